@@ -1,0 +1,52 @@
+# The few commands people run. `make run` and `make test` work on a fresh machine:
+# each creates .venv when missing, installing the pinned CPU torch first so that no
+# resolver reaches for a CUDA build.
+SHELL := /bin/bash
+VENV ?= .venv
+PY := $(VENV)/bin/python
+PIP := $(PY) -m pip
+STAMP := $(VENV)/.installed-stamp
+PG_BIN := /usr/lib/postgresql/15/bin
+
+.PHONY: setup run test lint format typecheck pytest bench system-deps clean
+
+$(STAMP): pyproject.toml
+	@test -x $(PY) || python3 -m venv $(VENV)
+	$(PIP) install -q --upgrade pip
+	$(PIP) install -q torch==2.13.0
+	$(PIP) install -q -e '.[dev]'
+	@touch $(STAMP)
+
+setup: $(STAMP)
+
+# System packages the tests drive for real (PostgreSQL server binaries).
+system-deps:
+	@if [ ! -x $(PG_BIN)/initdb ]; then \
+	  echo "installing PostgreSQL 15 server binaries"; \
+	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq postgresql-15 >/dev/null; \
+	fi
+
+run: setup
+	$(VENV)/bin/spar sim --preset medium --seed 0 --policy scripted --out runs/demo
+
+lint: setup
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+
+format: setup
+	$(VENV)/bin/ruff format .
+	$(VENV)/bin/ruff check --fix .
+
+typecheck: setup
+	$(VENV)/bin/mypy core storage server bench tests
+
+pytest: setup system-deps
+	$(PY) -m pytest -q
+
+test: lint typecheck pytest
+
+bench: setup
+	$(PY) bench/sim.py
+
+clean:
+	rm -rf $(VENV) build *.egg-info .mypy_cache .ruff_cache .pytest_cache

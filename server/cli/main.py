@@ -1,0 +1,37 @@
+"""Entry point of the ``spar`` command: one Typer app, a sub-command module per concern."""
+
+from __future__ import annotations
+
+import typer
+
+app = typer.Typer(
+    name="spar",
+    help="SPAR console: human-in-the-loop preference alignment for river-following drones.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+
+@app.command()
+def version() -> None:
+    """Print the installed SPAR version."""
+    from importlib.metadata import version as pkg_version
+
+    typer.echo(pkg_version("spar-console"))
+
+
+def _register_commands() -> None:
+    # Imported here rather than at module top so that `spar --help` stays fast and a
+    # broken optional dependency of one command cannot take the others down.
+    pass
+
+
+def run() -> None:
+    """Console-script entry point."""
+    _register_commands()
+    app()
+
+
+if __name__ == "__main__":
+    run()
