@@ -1,0 +1,30 @@
+"""All tables of the store; importing this package registers them on ``Base.metadata``."""
+
+from storage.models.base import Base
+from storage.models.checkpoints import Checkpoint, CheckpointSortie, CheckpointStatus
+from storage.models.events import AuditEvent, FailsafeEvent
+from storage.models.fleet import Scenario, ScenarioKind, Vehicle
+from storage.models.jobs import JobStatus, RetrainJob
+from storage.models.sorties import DecisionSource, Relabel, Sortie, Step
+from storage.models.users import ApiToken, Role, User
+
+__all__ = [
+    "ApiToken",
+    "AuditEvent",
+    "Base",
+    "Checkpoint",
+    "CheckpointSortie",
+    "CheckpointStatus",
+    "DecisionSource",
+    "FailsafeEvent",
+    "JobStatus",
+    "Relabel",
+    "RetrainJob",
+    "Role",
+    "Scenario",
+    "ScenarioKind",
+    "Sortie",
+    "Step",
+    "User",
+    "Vehicle",
+]

@@ -1,0 +1,136 @@
+"""Sorties (one episode each), their decided steps, and append-only relabels of steps."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from enum import StrEnum
+from typing import Any
+
+from sqlalchemy import (
+    JSON,
+    Boolean,
+    CheckConstraint,
+    Float,
+    ForeignKey,
+    Integer,
+    LargeBinary,
+    SmallInteger,
+    String,
+    Text,
+    UniqueConstraint,
+)
+from sqlalchemy.orm import Mapped, mapped_column
+
+from core.end_reasons import EndReason
+from storage.models.base import Base, BigId, UtcDateTime, str_enum, utcnow
+
+
+class DecisionSource(StrEnum):
+    """Who settled a step: a person, the gate's timeout (hold), or no overseer at all."""
+
+    HUMAN = "human"
+    TIMEOUT = "timeout"
+    AUTO = "auto"
+
+
+def _joint_action_check(column: str, *, nullable: bool = False) -> CheckConstraint:
+    condition = f"{column} BETWEEN 0 AND 80"
+    if nullable:
+        condition = f"{column} IS NULL OR ({condition})"
+    return CheckConstraint(condition, name=f"{column}_in_space")
+
+
+class Sortie(Base):
+    __tablename__ = "sorties"
+
+    id: Mapped[int] = mapped_column(BigId, primary_key=True)
+    vehicle_id: Mapped[int] = mapped_column(ForeignKey("vehicles.id", ondelete="RESTRICT"))
+    scenario_id: Mapped[int | None] = mapped_column(ForeignKey("scenarios.id", ondelete="RESTRICT"))
+    start_checkpoint_id: Mapped[int | None] = mapped_column(
+        ForeignKey("checkpoints.id", ondelete="RESTRICT")
+    )
+    overseer_id: Mapped[int | None] = mapped_column(ForeignKey("users.id", ondelete="SET NULL"))
+    ic_seed: Mapped[int | None] = mapped_column(Integer)  # initial-condition seed (sim)
+    config: Mapped[dict[str, Any] | None] = mapped_column(JSON)  # switches, gate mode, ...
+    started_at: Mapped[datetime] = mapped_column(UtcDateTime, default=utcnow)
+    ended_at: Mapped[datetime | None] = mapped_column(UtcDateTime)
+    end_reason: Mapped[EndReason | None] = mapped_column(str_enum(EndReason, "end_reason"))
+    # The observation after the last step: offline-RL formats need T+1 observations.
+    final_obs_bits: Mapped[bytes | None] = mapped_column(LargeBinary(32))
+    notes: Mapped[str | None] = mapped_column(Text)
+
+
+class Step(Base):
+    __tablename__ = "steps"
+    __table_args__ = (
+        UniqueConstraint("sortie_id", "t"),
+        CheckConstraint("t >= 0", name="t_non_negative"),
+        _joint_action_check("agent_action"),
+        _joint_action_check("human_action", nullable=True),
+        _joint_action_check("executed_action"),
+        CheckConstraint(
+            "(intervened AND human_action IS NOT NULL AND executed_action = human_action)"
+            " OR (NOT intervened AND executed_action = agent_action)",
+            name="executed_matches_decision",
+        ),
+    )
+
+    id: Mapped[int] = mapped_column(BigId, primary_key=True)
+    sortie_id: Mapped[int] = mapped_column(ForeignKey("sorties.id", ondelete="RESTRICT"))
+    t: Mapped[int] = mapped_column(Integer)
+    obs_bits: Mapped[bytes] = mapped_column(LargeBinary(32))  # np.packbits of the 256-bit grid
+    rgb_frame: Mapped[str | None] = mapped_column(String(64))  # sha256 in the frame store
+    mask_frame: Mapped[str | None] = mapped_column(String(64))
+    # Pose in local metres (x, y, z, yaw) and geodetic when known (field flights).
+    x_m: Mapped[float | None] = mapped_column(Float)
+    y_m: Mapped[float | None] = mapped_column(Float)
+    z_m: Mapped[float | None] = mapped_column(Float)
+    yaw_rad: Mapped[float | None] = mapped_column(Float)
+    lat_deg: Mapped[float | None] = mapped_column(Float)
+    lon_deg: Mapped[float | None] = mapped_column(Float)
+    alt_m: Mapped[float | None] = mapped_column(Float)
+    # Actions as joint indices 0..80 (core.actions.action_to_index).
+    agent_action: Mapped[int] = mapped_column(SmallInteger)
+    human_action: Mapped[int | None] = mapped_column(SmallInteger)
+    executed_action: Mapped[int] = mapped_column(SmallInteger)
+    branch_probs: Mapped[list[float] | None] = mapped_column(JSON)  # 4 branches x 3
+    agent_logp: Mapped[float] = mapped_column(Float, default=0.0)
+    intervened: Mapped[bool] = mapped_column(Boolean)
+    label: Mapped[float] = mapped_column(Float, default=0.0)
+    true_reward: Mapped[float | None] = mapped_column(Float)
+    estimated_reward: Mapped[float | None] = mapped_column(Float)
+    checkpoint_id: Mapped[int | None] = mapped_column(
+        ForeignKey("checkpoints.id", ondelete="RESTRICT"), index=True
+    )
+    decided_by_id: Mapped[int | None] = mapped_column(ForeignKey("users.id", ondelete="SET NULL"))
+    decision_source: Mapped[DecisionSource | None] = mapped_column(
+        str_enum(DecisionSource, "decision_source")
+    )
+    decision_latency_ms: Mapped[float | None] = mapped_column(Float)
+    done: Mapped[bool] = mapped_column(Boolean, default=False)
+    end_reason: Mapped[EndReason | None] = mapped_column(str_enum(EndReason, "step_end_reason"))
+    excluded: Mapped[bool] = mapped_column(Boolean, default=False)
+    recorded_at: Mapped[datetime] = mapped_column(UtcDateTime, default=utcnow)
+
+
+class Relabel(Base):
+    """One revision of a step's decision; rows are only ever added (see storage.relabels)."""
+
+    __tablename__ = "relabels"
+    __table_args__ = (
+        UniqueConstraint("step_id", "revision"),
+        CheckConstraint("revision >= 1", name="revision_positive"),
+        _joint_action_check("human_action", nullable=True),
+        CheckConstraint("NOT intervened OR human_action IS NOT NULL", name="intervened_has_human"),
+    )
+
+    id: Mapped[int] = mapped_column(BigId, primary_key=True)
+    step_id: Mapped[int] = mapped_column(ForeignKey("steps.id", ondelete="RESTRICT"), index=True)
+    revision: Mapped[int] = mapped_column(Integer)
+    author_id: Mapped[int] = mapped_column(ForeignKey("users.id", ondelete="RESTRICT"))
+    created_at: Mapped[datetime] = mapped_column(UtcDateTime, default=utcnow)
+    reason: Mapped[str] = mapped_column(Text)
+    human_action: Mapped[int | None] = mapped_column(SmallInteger)
+    intervened: Mapped[bool] = mapped_column(Boolean)
+    label: Mapped[float] = mapped_column(Float, default=0.0)
+    excluded: Mapped[bool] = mapped_column(Boolean, default=False)
