@@ -41,6 +41,10 @@ class HitlStep:
     # A step kept for the record but left out of retraining (an unhandled safety
     # violation's terminal transition, or an annotator's exclusion).
     excluded: bool = False
+    # The decision (a^h, m, f, exclusion) was revised by an annotator after the flight.
+    # a^e stays what was actually flown (the observations that follow came from it), so
+    # the executed-action rule below binds only decisions taken live.
+    relabelled: bool = False
 
     def __post_init__(self) -> None:
         obs = np.asarray(self.obs)
@@ -53,13 +57,13 @@ class HitlStep:
         object.__setattr__(self, "executed_action", validate_action(self.executed_action))
         if self.human_action is not None:
             object.__setattr__(self, "human_action", validate_action(self.human_action))
-        if self.intervened:
-            if self.human_action is None:
-                raise BufferError("an intervened step needs the human action")
-            if self.executed_action != self.human_action:
+        if self.intervened and self.human_action is None:
+            raise BufferError("an intervened step needs the human action")
+        if not self.relabelled:
+            if self.intervened and self.executed_action != self.human_action:
                 raise BufferError("on an intervened step the executed action is the human's")
-        elif self.executed_action != self.agent_action:
-            raise BufferError("on an approved step the executed action is the agent's")
+            if not self.intervened and self.executed_action != self.agent_action:
+                raise BufferError("on an approved step the executed action is the agent's")
         if self.end_reason is not None and not isinstance(self.end_reason, EndReason):
             object.__setattr__(self, "end_reason", EndReason(self.end_reason))
 
