@@ -24,6 +24,9 @@ def version() -> None:
 def _register_commands() -> None:
     # Imported here rather than at module top so that `spar --help` stays fast and a
     # broken optional dependency of one command cannot take the others down.
+    from server.cli.bench_command import bench_app
+
+    app.add_typer(bench_app)
     pass
 
 

@@ -1,0 +1,1 @@
+"""Benchmarks and the paper protocol; never imported by the product (core, storage, server)."""
