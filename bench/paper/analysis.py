@@ -1,0 +1,293 @@
+"""From the raw per-seed records of the protocol to ``results.json``: statistics and claims.
+
+Everything the report and the figures show is computed here, so that ``results.json``
+holds every number of the report (report.py and figures.py only read this dict).
+
+Definitions (also printed in the report):
+- final ``mean``: mean over seeds of the per-seed mean episodic reward of Cp4 over the
+  five ICs; ``std``: the paper's error bar, the standard deviation over the five ICs,
+  averaged over seeds; ``std_across_seeds``: spread of the per-seed means; ``ci95``:
+  percentile bootstrap interval of the mean, resampling seeds.
+- per-checkpoint ``mean``/``std``/``ci95`` at Cp_i: over seeds, of the reward of Cp_i on IC i.
+- SPAR-R is "flat" when the 95 % bootstrap interval of its per-checkpoint gain over the
+  novice (pooled over seeds x checkpoints) contains zero.
+"""
+
+from __future__ import annotations
+
+import zlib
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from bench.paper.stats import bootstrap_ci95, moving_average, sample_std, summarise
+
+NOVICE = "novice"
+
+# The paper's table of HITL demonstration statistics (Results, Simulation), for comparison.
+PAPER_TABLE1: dict[str, Any] = {
+    "episodes": [
+        {"episode": 0, "steps": 76, "interventions": 24, "intervention_rate": 24 / 76},
+        {"episode": 1, "steps": 456, "interventions": 22, "intervention_rate": 22 / 456},
+        {"episode": 2, "steps": 158, "interventions": 28, "intervention_rate": 28 / 158},
+        {"episode": 3, "steps": 82, "interventions": 31, "intervention_rate": 31 / 82},
+        {"episode": 4, "steps": 74, "interventions": 39, "intervention_rate": 39 / 74},
+    ],
+    "overall": {"steps": 846, "interventions": 144, "intervention_rate": 144 / 846},
+}
+
+
+class AnalysisError(ValueError):
+    """Raw seed records that do not fit together (different methods, missing fields)."""
+
+
+def _ci_seed(*parts: str) -> int:
+    # A stable (process-independent) seed per statistic, unlike Python's salted hash().
+    return zlib.crc32("/".join(parts).encode())
+
+
+def _summary_dict(values: Sequence[float] | np.ndarray, *parts: str) -> dict[str, Any]:
+    return summarise(values, seed=_ci_seed(*parts)).to_dict()
+
+
+def table1(seeds: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """HITL demonstration statistics: the first seed's table, every seed's totals, summaries."""
+    per_seed = []
+    for rec in seeds:
+        overall = rec["hitl"]["overall"]
+        per_seed.append({"seed": rec["seed"], **overall})
+    across = {
+        key: _summary_dict([p[key] for p in per_seed], "table1", key)
+        for key in ("steps", "interventions", "intervention_rate")
+    }
+    first = seeds[0]["hitl"]
+    return {
+        "first_seed": {
+            "seed": seeds[0]["seed"],
+            "episodes": first["episodes"],
+            "overall": first["overall"],
+        },
+        "per_seed": per_seed,
+        "across_seeds": across,
+        "paper": PAPER_TABLE1,
+    }
+
+
+def per_checkpoint(seeds: Sequence[Mapping[str, Any]], methods: Sequence[str]) -> dict[str, Any]:
+    """Evaluation 1: Cp_i on IC i (and the novice on IC i), summarised over seeds per i."""
+    out: dict[str, Any] = {}
+    novice = np.array([rec["novice"] for rec in seeds], dtype=np.float64)  # (S, 5)
+    for name in [NOVICE, *methods]:
+        if name == NOVICE:
+            rewards = novice
+        else:
+            rewards = np.array(
+                [rec["methods"][name]["per_checkpoint"] for rec in seeds], dtype=np.float64
+            )  # (S, 5)
+        entry: dict[str, Any] = {
+            "reward": rewards.tolist(),
+            "mean": rewards.mean(axis=0).tolist(),
+            "std": [sample_std(rewards[:, i]) for i in range(rewards.shape[1])],
+            "ci95": [
+                list(bootstrap_ci95(rewards[:, i], seed=_ci_seed("per_checkpoint", name, str(i))))
+                for i in range(rewards.shape[1])
+            ],
+        }
+        if name != NOVICE:
+            gain = rewards - novice  # (S, 5)
+            entry["gain_over_novice"] = _summary_dict(gain.ravel(), "gain", name)
+            entry["checkpoints_above_novice"] = int((rewards.mean(0) > novice.mean(0)).sum())
+        out[name] = entry
+    return out
+
+
+def final(seeds: Sequence[Mapping[str, Any]], methods: Sequence[str]) -> dict[str, Any]:
+    """Evaluation 2: Cp4 on all five ICs; mean, std (over ICs), CI95 (over seeds)."""
+    out: dict[str, Any] = {}
+    for name in [NOVICE, *methods]:
+        if name == NOVICE:
+            rewards = np.array([rec["novice"] for rec in seeds], dtype=np.float64)
+        else:
+            rewards = np.array([rec["methods"][name]["final"] for rec in seeds], dtype=np.float64)
+        seed_means = rewards.mean(axis=1)  # (S,)
+        seed_stds = np.array([sample_std(r) for r in rewards])  # (S,)
+        out[name] = {
+            "rewards": rewards.tolist(),
+            "per_seed_mean": seed_means.tolist(),
+            "per_seed_std": seed_stds.tolist(),
+            "mean": float(seed_means.mean()),
+            "std": float(seed_stds.mean()),
+            "std_across_seeds": sample_std(seed_means),
+            "ci95": list(bootstrap_ci95(seed_means, seed=_ci_seed("final", name))),
+        }
+    return out
+
+
+def ranking(final_stats: Mapping[str, Any], methods: Sequence[str]) -> list[str]:
+    """Methods by final mean, best first; ties keep the order of ``methods``."""
+    return sorted(methods, key=lambda m: -final_stats[m]["mean"])
+
+
+def _fmt(x: float) -> str:
+    return f"{x:.2f}"
+
+
+def claims(
+    final_stats: Mapping[str, Any], per_ckpt: Mapping[str, Any], methods: Sequence[str]
+) -> list[dict[str, Any]]:
+    """The paper's four claims about the final ranking, each judged from our numbers.
+
+    ``holds`` is True / False, or None when a method the claim names was not run.
+    """
+    out: list[dict[str, Any]] = []
+    has = set(methods)
+
+    def need(*names: str) -> bool:
+        return all(n in has for n in names)
+
+    order = ranking(final_stats, methods)
+    means = {m: final_stats[m]["mean"] for m in methods}
+    stds = {m: final_stats[m]["std"] for m in methods}
+
+    def rivals(target: str) -> list[str]:
+        return [m for m in methods if m != target]
+
+    # 1. SPAR-H highest final mean.
+    c: dict[str, Any] = {"id": "spar_h_highest_mean", "claim": "SPAR-H has the highest final mean"}
+    if need("SPAR-H") and rivals("SPAR-H"):
+        best = max(rivals("SPAR-H"), key=lambda m: means[m])
+        c["holds"] = bool(means["SPAR-H"] > means[best])
+        lo, hi = final_stats["SPAR-H"]["ci95"]
+        blo, bhi = final_stats[best]["ci95"]
+        overlap = not (lo > bhi or blo > hi)
+        c["evidence"] = (
+            f"SPAR-H {_fmt(means['SPAR-H'])} (CI95 [{_fmt(lo)}, {_fmt(hi)}]) vs best other "
+            f"{best} {_fmt(means[best])} (CI95 [{_fmt(blo)}, {_fmt(bhi)}]); the intervals "
+            f"{'overlap' if overlap else 'do not overlap'}"
+        )
+    else:
+        c["holds"] = None
+        c["evidence"] = "needs SPAR-H and at least one other method"
+    out.append(c)
+
+    # 2. SPAR-H lowest std (the paper's error bar: spread over the five ICs).
+    c = {"id": "spar_h_lowest_std", "claim": "SPAR-H has the lowest final std (over ICs)"}
+    if need("SPAR-H") and rivals("SPAR-H"):
+        low = min(rivals("SPAR-H"), key=lambda m: stds[m])
+        c["holds"] = bool(stds["SPAR-H"] < stds[low])
+        c["evidence"] = f"SPAR-H std {_fmt(stds['SPAR-H'])} vs lowest other {low} {_fmt(stds[low])}"
+    else:
+        c["holds"] = None
+        c["evidence"] = "needs SPAR-H and at least one other method"
+    out.append(c)
+
+    # 3. SPAR-P second by final mean.
+    c = {"id": "spar_p_second", "claim": "SPAR-P ranks second by final mean"}
+    if need("SPAR-P") and len(methods) >= 2:
+        rank = order.index("SPAR-P") + 1
+        second = order[1]
+        # A tie with the method placed second counts as second too.
+        c["holds"] = bool(means["SPAR-P"] == means[second])
+        c["evidence"] = (
+            f"SPAR-P is rank {rank} of {len(order)} with {_fmt(means['SPAR-P'])}; ranking: "
+            + ", ".join(f"{m} {_fmt(means[m])}" for m in order)
+        )
+    else:
+        c["holds"] = None
+        c["evidence"] = "needs SPAR-P and at least one other method"
+    out.append(c)
+
+    # 4. SPAR-R flat in gain over the novice (per-checkpoint evaluation).
+    c = {
+        "id": "spar_r_flat",
+        "claim": "SPAR-R is flat: no clear per-checkpoint gain over the novice",
+    }
+    if need("SPAR-R"):
+        g = per_ckpt["SPAR-R"]["gain_over_novice"]
+        lo, hi = g["ci95"]
+        c["holds"] = bool(lo <= 0.0 <= hi)
+        c["evidence"] = (
+            f"mean gain of SPAR-R's Cp_i over the novice on IC i: {_fmt(g['mean'])} "
+            f"(CI95 [{_fmt(lo)}, {_fmt(hi)}], n={g['n']} seed x checkpoint pairs)"
+        )
+    else:
+        c["holds"] = None
+        c["evidence"] = "needs SPAR-R"
+    out.append(c)
+
+    # 5. SPAR-D below SPAR-P by final mean.
+    c = {"id": "spar_d_below_spar_p", "claim": "SPAR-D's final mean is below SPAR-P's"}
+    if need("SPAR-D", "SPAR-P"):
+        c["holds"] = bool(means["SPAR-D"] < means["SPAR-P"])
+        c["evidence"] = f"SPAR-D {_fmt(means['SPAR-D'])} vs SPAR-P {_fmt(means['SPAR-P'])}"
+    else:
+        c["holds"] = None
+        c["evidence"] = "needs SPAR-D and SPAR-P"
+    out.append(c)
+    return out
+
+
+def online(seeds: Sequence[Mapping[str, Any]], window: int) -> dict[str, Any] | None:
+    """Online scenario: per-seed records, moving averages and summaries over seeds."""
+    recs = [rec["online"] for rec in seeds if rec.get("online") is not None]
+    if not recs:
+        return None
+    out: dict[str, Any] = {"window": window, "per_seed": [], "across_seeds": {}}
+    for rec in recs:
+        entry: dict[str, Any] = {"seed": rec["seed"], "river_seed": rec["river_seed"]}
+        for arm in ("spar_h", "novice"):
+            flags = [f for sortie in rec[arm]["sorties"] for f in sortie["intervened"]]
+            ma = moving_average(flags, window)
+            half = len(ma) // 2
+            entry[arm] = {
+                **rec[arm],
+                "moving_average": ma,
+                "second_half_moving_average_mean": float(np.mean(ma[half:])) if ma else 0.0,
+            }
+        out["per_seed"].append(entry)
+    for arm in ("spar_h", "novice"):
+        out["across_seeds"][arm] = {
+            "intervention_rate": _summary_dict(
+                [e[arm]["intervention_rate"] for e in out["per_seed"]], "online", arm, "rate"
+            ),
+            "second_half_moving_average_mean": _summary_dict(
+                [e[arm]["second_half_moving_average_mean"] for e in out["per_seed"]],
+                "online",
+                arm,
+                "half",
+            ),
+            "reward": _summary_dict(
+                [e[arm]["reward"] for e in out["per_seed"]], "online", arm, "reward"
+            ),
+        }
+    return out
+
+
+def build_results(
+    seeds: Sequence[Mapping[str, Any]], methods: Sequence[str], config: Mapping[str, Any]
+) -> dict[str, Any]:
+    """The whole ``results.json`` dict from the raw per-seed records."""
+    if not seeds:
+        raise AnalysisError("no seed records to analyse")
+    for rec in seeds:
+        missing = [m for m in methods if m not in rec["methods"]]
+        if missing:
+            raise AnalysisError(f"seed {rec['seed']} lacks methods {missing}")
+    ckpt = per_checkpoint(seeds, methods)
+    fin = final(seeds, methods)
+    return {
+        "config": dict(config),
+        "methods": list(methods),
+        "table1": table1(seeds),
+        "per_checkpoint": ckpt,
+        "final": fin,
+        "ranking": ranking(fin, methods),
+        "claims": claims(fin, ckpt, methods),
+        "reward_estimates": seeds[0].get("reward_estimates"),
+        "online": online(seeds, int(config.get("online_window", 50))),
+        "seeds": [
+            {k: v for k, v in rec.items() if k not in ("reward_estimates", "online")}
+            for rec in seeds
+        ],
+    }
