@@ -264,6 +264,25 @@ def online(seeds: Sequence[Mapping[str, Any]], window: int) -> dict[str, Any] | 
     return out
 
 
+def reward_estimates(raw: Mapping[str, Any] | None) -> dict[str, Any] | None:
+    """The two R_phi series with the mean estimate at intervened vs approved steps."""
+    if raw is None:
+        return None
+    out: dict[str, Any] = {"seed": raw["seed"]}
+    for key in ("episode0_agent", "episode4_executed"):
+        series = dict(raw[key])
+        mask = np.asarray(series["intervened"], dtype=bool)
+        margins = {}
+        for net in ("novice", "spar_h_cp4"):
+            r = np.asarray(series[net], dtype=np.float64)
+            on = float(r[mask].mean()) if mask.any() else 0.0
+            off = float(r[~mask].mean()) if (~mask).any() else 0.0
+            margins[net] = {"intervened": on, "approved": off, "difference": on - off}
+        series["margins"] = margins
+        out[key] = series
+    return out
+
+
 def build_results(
     seeds: Sequence[Mapping[str, Any]], methods: Sequence[str], config: Mapping[str, Any]
 ) -> dict[str, Any]:
@@ -284,7 +303,7 @@ def build_results(
         "final": fin,
         "ranking": ranking(fin, methods),
         "claims": claims(fin, ckpt, methods),
-        "reward_estimates": seeds[0].get("reward_estimates"),
+        "reward_estimates": reward_estimates(seeds[0].get("reward_estimates")),
         "online": online(seeds, int(config.get("online_window", 50))),
         "seeds": [
             {k: v for k, v in rec.items() if k not in ("reward_estimates", "online")}
