@@ -1,0 +1,48 @@
+"""The river simulator: procedural rivers, drone kinematics, FPV rendering, RiverEnv.
+
+Importing this package registers the Gymnasium id ``spar/River-v0``.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+
+from core.sim.config import RiverConfig
+from core.sim.env import RiverEnv
+from core.sim.errors import (
+    EpisodeStateError,
+    InvalidInitialConditionError,
+    InvalidSeedError,
+    SimConfigError,
+    UnknownPresetError,
+)
+from core.sim.initial_conditions import InitialCondition
+from core.sim.kinematics import Pose
+from core.sim.presets import PRESETS, RiverPreset
+from core.sim.river import Bridge, River, Tributary, make_river
+from core.sim.snapshot import SimSnapshot
+
+ENV_ID = "spar/River-v0"
+
+if ENV_ID not in gym.registry:
+    gym.register(id=ENV_ID, entry_point="core.sim.env:RiverEnv")
+
+__all__ = [
+    "ENV_ID",
+    "PRESETS",
+    "Bridge",
+    "EpisodeStateError",
+    "InitialCondition",
+    "InvalidInitialConditionError",
+    "InvalidSeedError",
+    "Pose",
+    "River",
+    "RiverConfig",
+    "RiverEnv",
+    "RiverPreset",
+    "SimConfigError",
+    "SimSnapshot",
+    "Tributary",
+    "UnknownPresetError",
+    "make_river",
+]

@@ -1,0 +1,85 @@
+"""A first-person pinhole camera pitched down, with its per-pixel rays precomputed.
+
+Body frame: forward (nose), right, down. The camera has no roll and looks ``pitch``
+below the nose, so the horizon is a single image row and everything above it is sky.
+All per-frame work only rotates these rays by the yaw and scales them by the altitude.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+_GROUND_EPS = 1e-4  # rays this close to the horizon never meet the ground usefully
+
+
+@dataclass(frozen=True, eq=False)
+class Camera:
+    """Rays of a (width x height) image; ``fov_deg`` is the horizontal field of view."""
+
+    width: int
+    height: int
+    fov_deg: float
+    pitch_deg: float
+    focal_px: float
+    fwd: np.ndarray  # (H, W) float32 ray components in the body frame (camera z = 1)
+    right: np.ndarray
+    down: np.ndarray
+    horizon_row: int  # first row whose rays all go down
+    ground_a: np.ndarray  # (H - horizon_row, W) forward metres per metre of altitude
+    ground_b: np.ndarray  # (H - horizon_row, W) right metres per metre of altitude
+    inv_down: np.ndarray  # (H, W) 1 / down (inf on the horizon)
+    ground_t: np.ndarray  # (H, W) ray length to the ground per metre of altitude (inf above)
+
+    def project(self, rel_body: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Pixel (col, row) and depth of body-frame points (..., 3) as (fwd, right, down)."""
+        p = np.radians(self.pitch_deg)
+        f, r, d = rel_body[..., 0], rel_body[..., 1], rel_body[..., 2]
+        z_c = f * np.cos(p) + d * np.sin(p)
+        y_c = -f * np.sin(p) + d * np.cos(p)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            col = self.focal_px * r / z_c + self.width / 2 - 0.5
+            row = self.focal_px * y_c / z_c + self.height / 2 - 0.5
+        return col, row, z_c
+
+
+def make_camera(width: int, height: int, fov_deg: float, pitch_deg: float) -> Camera:
+    """Precompute the rays of a camera; raises ``ValueError`` on a bad size or angle."""
+    if int(width) < 8 or int(height) < 8 or int(width) > 4096 or int(height) > 4096:
+        raise ValueError(f"camera size must be within 8..4096 pixels, got {width}x{height}")
+    if not 10.0 <= float(fov_deg) <= 170.0:
+        raise ValueError(f"field of view must be within 10..170 degrees, got {fov_deg}")
+    if not 0.0 <= float(pitch_deg) < 90.0:
+        raise ValueError(f"camera pitch must be within [0, 90) degrees down, got {pitch_deg}")
+    w, h = int(width), int(height)
+    focal = (w / 2) / np.tan(np.radians(fov_deg) / 2)
+    xs = (np.arange(w) + 0.5 - w / 2) / focal
+    ys = (np.arange(h) + 0.5 - h / 2) / focal
+    x_c, y_c = np.meshgrid(xs, ys)  # (H, W); camera z = 1
+    p = np.radians(pitch_deg)
+    fwd = np.cos(p) - y_c * np.sin(p)
+    down = np.sin(p) + y_c * np.cos(p)
+    right = x_c
+    row_down = down[:, 0]
+    below = np.nonzero(row_down > _GROUND_EPS)[0]
+    horizon_row = int(below[0]) if below.size else h
+    with np.errstate(divide="ignore"):
+        inv_down = np.where(np.abs(down) > 1e-12, 1.0 / down, np.inf)
+    ground_t = np.where(down > _GROUND_EPS, inv_down, np.inf)
+    g = slice(horizon_row, h)
+    return Camera(
+        width=w,
+        height=h,
+        fov_deg=float(fov_deg),
+        pitch_deg=float(pitch_deg),
+        focal_px=float(focal),
+        fwd=fwd.astype(np.float32),
+        right=right.astype(np.float32),
+        down=down.astype(np.float32),
+        horizon_row=horizon_row,
+        ground_a=(fwd[g] * inv_down[g]).astype(np.float32),
+        ground_b=(right[g] * inv_down[g]).astype(np.float32),
+        inv_down=inv_down.astype(np.float32),
+        ground_t=ground_t.astype(np.float32),
+    )

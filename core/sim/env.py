@@ -1,0 +1,342 @@
+"""``RiverEnv``: the Gymnasium environment of vision-driven river following."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import replace
+from typing import Any, SupportsFloat
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from core.actions import N_BRANCHES, N_CHOICES, NOOP, Action, effective_action
+from core.end_reasons import EndReason
+from core.perception.patchify import GRID, patchify_mask
+from core.sim.camera import Camera, make_camera
+from core.sim.config import RiverConfig
+from core.sim.corridor import CorridorLimits, corridor_violation, limits_from_degrees, yaw_error
+from core.sim.errors import EpisodeStateError, InvalidInitialConditionError, SimConfigError
+from core.sim.initial_conditions import InitialCondition, sample_initial_condition
+from core.sim.kinematics import Pose, StepSizes, apply_action
+from core.sim.perception_noise import corrupt_mask
+from core.sim.renderer import render_rgb, render_water_mask, sky_rows
+from core.sim.river import River, make_river
+from core.sim.snapshot import SimSnapshot
+
+OBS_BITS = GRID * GRID
+_RESET_OPTIONS = frozenset({"ic", "ic_index"})
+
+
+class RiverEnv(gym.Env[np.ndarray, np.ndarray]):
+    """A drone flying body-frame waypoint steps over a procedural river.
+
+    Observation: the 16x16 water patch grid of the first-person mask, flattened row-major
+    (MultiBinary(256), int8). Reward: 1 for entering a segment not visited before.
+    Construct with a ``RiverConfig`` and/or keyword overrides of its fields.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}  # noqa: RUF012
+
+    def __init__(
+        self,
+        config: RiverConfig | None = None,
+        *,
+        render_mode: str | None = None,
+        river: River | None = None,
+        **overrides: Any,
+    ) -> None:
+        unknown = sorted(set(overrides) - RiverConfig.field_names())
+        if unknown:
+            raise SimConfigError(f"unknown RiverEnv setting(s): {', '.join(unknown)}")
+        base = config if config is not None else RiverConfig()
+        if not isinstance(base, RiverConfig):
+            raise SimConfigError(f"config must be a RiverConfig, got {type(base).__name__}")
+        if "initial_conditions" in overrides:
+            overrides["initial_conditions"] = tuple(overrides["initial_conditions"])
+        self.config = replace(base, **overrides) if overrides else base
+        if render_mode not in (None, "rgb_array"):
+            raise SimConfigError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.render_mode = render_mode
+        cfg = self.config
+        if river is None:
+            river = make_river(
+                cfg.preset,
+                cfg.river_seed,
+                segment_length_m=cfg.segment_length_m,
+                cell_m=cfg.raster_cell_m,
+            )
+        elif (river.preset.name, river.seed, river.segment_length_m) != self._river_key():
+            raise SimConfigError("the river passed in was not built from this config's preset/seed")
+        self.river = river
+        self.action_space = spaces.MultiDiscrete(np.full(N_BRANCHES, N_CHOICES, dtype=np.int64))
+        self.observation_space = spaces.MultiBinary(OBS_BITS)
+        self._limits: CorridorLimits = limits_from_degrees(
+            cfg.altitude_band_m, cfg.yaw_limit_deg, cfg.corridor_width_scale
+        )
+        self._sizes = StepSizes(
+            cfg.vertical_step_m, cfg.yaw_step_deg, cfg.longitudinal_step_m, cfg.lateral_step_m
+        )
+        self._mask_camera = make_camera(cfg.mask_size, cfg.mask_size, cfg.fov_deg, cfg.pitch_deg)
+        self._display_cameras: dict[tuple[int, int], tuple[Camera, np.ndarray]] = {}
+        self._noise_rng = np.random.default_rng(0)
+        self._pose: Pose | None = None
+        self._ic: InitialCondition | None = None
+        self._step = 0
+        self._idle = 0
+        self._covered = 0
+        self._segment = 0
+        self._visited = np.zeros(river.n_segments, dtype=bool)
+        self._end_reason: EndReason | None = None
+        self._done = False
+        self._last_eff: Action = NOOP
+        self._mask = np.zeros((cfg.mask_size, cfg.mask_size), dtype=np.float32)
+        self._observed = self._mask
+        self._deck = np.zeros(self._mask.shape, dtype=bool)
+        self._obs = np.zeros(OBS_BITS, dtype=np.int8)
+
+    # ----------------------------------------------------------------- episode
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start an episode from a random IC (reproducible from ``seed``) or a given one.
+
+        ``options``: ``{"ic": InitialCondition}`` or ``{"ic_index": i}`` into the config's
+        ``initial_conditions``.
+        """
+        if seed is not None:
+            from core.sim.errors import check_seed
+
+            seed = check_seed("reset seed", seed)
+        super().reset(seed=seed)
+        ic = self._pick_initial_condition(options or {})
+        pose = ic.pose
+        reason, where = corridor_violation(self.river, pose, self._limits)
+        if reason is not None:
+            raise InvalidInitialConditionError(
+                f"initial condition {ic} is not a valid start: it would end as {reason}"
+            )
+        # Drawn on every reset, noise or not, so the spawn stream does not depend on it.
+        self._noise_rng = np.random.default_rng(int(self.np_random.integers(0, 2**63 - 1)))
+        self._ic = ic
+        self._pose = pose
+        self._step = 0
+        self._idle = 0
+        self._covered = 0
+        self._visited = np.zeros(self.river.n_segments, dtype=bool)
+        self._segment = self.river.segment_of(where.s_m)
+        self._visited[self._segment] = True  # where it starts is not "entered"
+        self._end_reason = None
+        self._done = False
+        self._last_eff = NOOP
+        self._render_observation()
+        return self._obs.copy(), self._info()
+
+    def step(
+        self, action: Sequence[int] | np.ndarray
+    ) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
+        """Execute one action; see the class docstring for reward and endings."""
+        if self._pose is None:
+            raise EpisodeStateError("call reset() before step()")
+        if self._done:
+            raise EpisodeStateError(
+                f"the episode already ended ({self._end_reason}); call reset() or restore()"
+            )
+        eff = effective_action(action, self.config.switches)
+        self._last_eff = eff
+        self._pose = apply_action(self._pose, eff, self._sizes)
+        self._step += 1
+        reason, where = corridor_violation(self.river, self._pose, self._limits)
+        self._segment = self.river.segment_of(where.s_m)
+        reward = 0.0
+        if reason is None:
+            if not self._visited[self._segment]:
+                self._visited[self._segment] = True
+                self._covered += 1
+                self._idle = 0
+                reward = 1.0
+            else:
+                self._idle += 1
+            if self._segment == self.river.n_segments - 1:
+                reason = EndReason.SUCCESS
+            elif self._idle >= self.config.idle_limit:
+                reason = EndReason.IDLE
+        terminated = reason is not None
+        truncated = False
+        if not terminated and self._step >= self.config.max_steps:
+            reason = EndReason.MAX_STEP_REACHED
+            truncated = True
+        self._end_reason = reason
+        self._done = terminated or truncated
+        self._render_observation()
+        return self._obs.copy(), reward, terminated, truncated, self._info()
+
+    # -------------------------------------------------------------- rendering
+    def render(self) -> np.ndarray:
+        """The display RGB frame (``render_mode`` 'rgb_array')."""
+        return self.render_rgb(self.config.display_size)
+
+    def render_rgb(self, size: tuple[int, int] | None = None) -> np.ndarray:
+        """First-person RGB frame (H, W, 3) uint8 at ``size`` = (width, height)."""
+        pose = self._require_pose()
+        w, h = size if size is not None else self.config.display_size
+        key = (int(w), int(h))
+        if key not in self._display_cameras:
+            cam = make_camera(key[0], key[1], self.config.fov_deg, self.config.pitch_deg)
+            self._display_cameras[key] = (cam, sky_rows(cam))
+        cam, sky = self._display_cameras[key]
+        return render_rgb(cam, self.river, pose, sky)
+
+    def render_mask(self) -> np.ndarray:
+        """Ground-truth (128, 128) float32 water mask of the current view."""
+        self._require_pose()
+        return self._mask.copy()
+
+    def observed_mask(self) -> np.ndarray:
+        """The mask the policy sees (the truth, or its corrupted version with noise on)."""
+        self._require_pose()
+        return self._observed.copy()
+
+    def deck_mask(self) -> np.ndarray:
+        """(128, 128) bool pixels of the current view covered by a bridge deck."""
+        self._require_pose()
+        return self._deck.copy()
+
+    # -------------------------------------------------------- snapshot/restore
+    def snapshot(self) -> SimSnapshot:
+        """A full copy of the episode state (visited set, counters, RNGs, renders)."""
+        pose = self._require_pose()
+        assert self._ic is not None
+        return SimSnapshot(
+            river_key=self._river_key(),
+            pose=pose,
+            step=self._step,
+            idle_steps=self._idle,
+            segments_covered=self._covered,
+            segment=self._segment,
+            visited=self._visited.copy(),
+            end_reason=self._end_reason,
+            done=self._done,
+            ic=self._ic,
+            np_random_state=self.np_random.bit_generator.state,
+            noise_state=self._noise_rng.bit_generator.state,
+            mask=self._mask,
+            observed=self._observed,
+            deck=self._deck,
+            obs=self._obs,
+            last_effective_action=self._last_eff,
+        )
+
+    def restore(self, snapshot: SimSnapshot) -> None:
+        """Put the episode back exactly where ``snapshot`` was taken."""
+        if not isinstance(snapshot, SimSnapshot):
+            raise EpisodeStateError(f"restore() needs a SimSnapshot, got {type(snapshot).__name__}")
+        if snapshot.river_key != self._river_key():
+            raise EpisodeStateError(
+                f"snapshot of river {snapshot.river_key} cannot restore river {self._river_key()}"
+            )
+        self._pose = snapshot.pose
+        self._step = snapshot.step
+        self._idle = snapshot.idle_steps
+        self._covered = snapshot.segments_covered
+        self._segment = snapshot.segment
+        self._visited = snapshot.visited.copy()
+        self._end_reason = snapshot.end_reason
+        self._done = snapshot.done
+        self._ic = snapshot.ic
+        self.np_random.bit_generator.state = snapshot.np_random_state
+        self._noise_rng.bit_generator.state = snapshot.noise_state
+        # Renders are replaced, never written in place, so sharing them is safe.
+        self._mask = snapshot.mask
+        self._observed = snapshot.observed
+        self._deck = snapshot.deck
+        self._obs = snapshot.obs
+        self._last_eff = snapshot.last_effective_action
+
+    # ------------------------------------------------------------- accessors
+    @property
+    def pose(self) -> Pose:
+        """Current pose (x, y, z, yaw)."""
+        return self._require_pose()
+
+    def current_observation(self) -> np.ndarray:
+        """The observation of the current state (as returned by the last reset/step)."""
+        self._require_pose()
+        return self._obs.copy()
+
+    def current_info(self) -> dict[str, Any]:
+        """The info dict of the current state."""
+        self._require_pose()
+        return self._info()
+
+    # --------------------------------------------------------------- helpers
+    def _river_key(self) -> tuple[str, int, float]:
+        return (self.config.preset, self.config.river_seed, float(self.config.segment_length_m))
+
+    def _require_pose(self) -> Pose:
+        if self._pose is None:
+            raise EpisodeStateError("call reset() first")
+        return self._pose
+
+    def _pick_initial_condition(self, options: dict[str, Any]) -> InitialCondition:
+        unknown = sorted(set(options) - _RESET_OPTIONS)
+        if unknown:
+            raise SimConfigError(
+                f"unknown reset option(s) {', '.join(unknown)}; use 'ic' or 'ic_index'"
+            )
+        if "ic" in options and "ic_index" in options:
+            raise SimConfigError("give either 'ic' or 'ic_index', not both")
+        if "ic" in options:
+            ic = options["ic"]
+            if not isinstance(ic, InitialCondition):
+                raise InvalidInitialConditionError(f"'ic' must be an InitialCondition, got {ic!r}")
+            if not all(math.isfinite(v) for v in (ic.x, ic.y, ic.z, ic.yaw)):
+                raise InvalidInitialConditionError(
+                    f"initial condition has a non-finite value: {ic}"
+                )
+            return ic
+        if "ic_index" in options:
+            ics = self.config.initial_conditions
+            i = options["ic_index"]
+            if isinstance(i, bool) or not isinstance(i, int | np.integer) or not 0 <= i < len(ics):
+                raise SimConfigError(
+                    f"ic_index must be an integer in [0, {len(ics)}) (the config's "
+                    f"initial_conditions), got {i!r}"
+                )
+            return ics[int(i)]
+        return sample_initial_condition(
+            self.river,
+            self.np_random,
+            altitude_m=self.config.spawn_altitude_m,
+            max_yaw_offset_deg=self.config.spawn_yaw_deg,
+        )
+
+    def _render_observation(self) -> None:
+        assert self._pose is not None
+        self._mask, self._deck = render_water_mask(self._mask_camera, self.river, self._pose)
+        severity = self.config.perception_noise
+        if severity > 0.0:
+            self._observed = corrupt_mask(self._mask, self._deck, self._noise_rng, severity)
+        else:
+            self._observed = self._mask
+        self._obs = patchify_mask(self._observed).reshape(-1).astype(np.int8)
+
+    def _info(self) -> dict[str, Any]:
+        assert self._pose is not None
+        n = self.river.n_segments
+        where = self.river.locate(self._pose.x, self._pose.y)
+        return {
+            "end_reason": self._end_reason,
+            "pose": tuple(self._pose),
+            "segment": self._segment,
+            "segments_covered": self._covered,
+            "n_segments": n,
+            "coverage": self._covered / n,
+            "effective_action": self._last_eff,
+            "step": self._step,
+            "ic": self._ic,
+            "s_m": where.s_m,
+            "lateral_m": where.lateral_m,
+            "yaw_error_rad": yaw_error(self._pose, where),
+        }

@@ -1,0 +1,72 @@
+"""Initial conditions: where and how the drone starts an episode."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from core.sim.kinematics import Pose, wrap_angle
+
+if TYPE_CHECKING:
+    from core.sim.river import River
+
+_SPAWN_BRIDGE_CLEARANCE_M = 15.0  # never start right under / in front of a deck
+
+
+@dataclass(frozen=True)
+class InitialCondition:
+    """A start pose in world metres; ``yaw`` is counter-clockwise from +x in radians."""
+
+    x: float
+    y: float
+    z: float
+    yaw: float
+
+    @property
+    def pose(self) -> Pose:
+        """The pose this condition starts from."""
+        return Pose(float(self.x), float(self.y), float(self.z), wrap_angle(float(self.yaw)))
+
+    @classmethod
+    def on_river(
+        cls,
+        river: River,
+        s_m: float,
+        *,
+        lateral_m: float = 0.0,
+        z_m: float = 8.0,
+        yaw_offset_deg: float = 0.0,
+    ) -> InitialCondition:
+        """A start at arc length ``s_m``, ``lateral_m`` left of the centre line, heading
+        ``yaw_offset_deg`` from the local downstream tangent."""
+        x, y = river.point_at(s_m)
+        heading = river.heading_at(s_m)
+        x -= lateral_m * math.sin(heading)
+        y += lateral_m * math.cos(heading)
+        return cls(x=x, y=y, z=float(z_m), yaw=wrap_angle(heading + math.radians(yaw_offset_deg)))
+
+
+def sample_initial_condition(
+    river: River,
+    rng: np.random.Generator,
+    *,
+    altitude_m: tuple[float, float],
+    max_yaw_offset_deg: float,
+    lateral_fraction: float = 0.5,
+) -> InitialCondition:
+    """A random start inside the corridor: along the first 85 % of the river, within
+    ``lateral_fraction`` of the half width, clear of bridges, heading near downstream."""
+    length = river.length_m
+    for _ in range(1000):
+        s = float(rng.uniform(0.0, 0.85 * length))
+        if any(abs(s - b.s_m) < b.half_length_m + _SPAWN_BRIDGE_CLEARANCE_M for b in river.bridges):
+            continue
+        half = river.width_at(s) / 2
+        lateral = float(rng.uniform(-lateral_fraction, lateral_fraction) * half)
+        z = float(rng.uniform(*altitude_m))
+        yaw_off = float(rng.uniform(-max_yaw_offset_deg, max_yaw_offset_deg))
+        return InitialCondition.on_river(river, s, lateral_m=lateral, z_m=z, yaw_offset_deg=yaw_off)
+    raise RuntimeError("no spawn position clear of bridges was found")  # pragma: no cover

@@ -1,0 +1,324 @@
+"""Procedural rivers: a bending centre-line with a varying width, banks, tributaries, bridges.
+
+World frame: x east, y north, z up, metres; headings are counter-clockwise from +x.
+Everything is drawn from one ``numpy`` generator seeded by the river seed, so the same
+(preset, seed) gives the same river bit for bit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from core.sim.errors import check_seed
+from core.sim.presets import RiverPreset, get_preset
+from core.sim.world_raster import WorldRaster, build_world_raster
+
+SAMPLE_SPACING_M = 0.5  # centre-line resolution; matches the default raster cell
+BANK_WIDTH_M = 4.0  # strip of sand / mud drawn along every water edge
+BRIDGE_BANK_OVERHANG_M = 12.0  # a deck reaches this far past each water edge
+MIN_BRIDGE_GAP_M = 70.0
+
+
+@dataclass(frozen=True)
+class Bridge:
+    """A deck box spanning the river across its local tangent."""
+
+    s_m: float  # arc length of the deck centre along the main river
+    center: tuple[float, float]
+    heading_rad: float  # local river tangent; the deck spans across it
+    half_length_m: float  # half of the deck's extent along the river
+    half_span_m: float  # half of the deck's extent across the river
+    z_bottom_m: float
+    z_top_m: float
+
+    def contains(self, x: float, y: float, z: float) -> bool:
+        """Whether the point lies inside the deck box (a collision)."""
+        dx, dy = x - self.center[0], y - self.center[1]
+        c, s = np.cos(self.heading_rad), np.sin(self.heading_rad)
+        along = dx * c + dy * s
+        across = -dx * s + dy * c
+        return bool(
+            abs(along) <= self.half_length_m
+            and abs(across) <= self.half_span_m
+            and self.z_bottom_m <= z <= self.z_top_m
+        )
+
+    def corners_xy(self) -> np.ndarray:
+        """The four footprint corners, shape (4, 2)."""
+        c, s = np.cos(self.heading_rad), np.sin(self.heading_rad)
+        u = np.array([c, s]) * self.half_length_m
+        v = np.array([-s, c]) * self.half_span_m
+        ctr = np.array(self.center)
+        return np.stack([ctr + u + v, ctr + u - v, ctr - u - v, ctr - u + v])
+
+
+@dataclass(frozen=True)
+class Tributary:
+    """A side branch: water the camera sees, outside the corridor the drone must keep to."""
+
+    junction_s_m: float
+    centerline: np.ndarray  # (M, 2)
+    widths: np.ndarray  # (M,)
+
+
+@dataclass(frozen=True)
+class RiverLocation:
+    """Where a horizontal position lies relative to the main river."""
+
+    inside_map: bool
+    index: int  # nearest centre-line sample
+    s_m: float  # arc length of the projection (may be < 0 before the source)
+    lateral_m: float  # signed offset, positive to the left of the flow
+    heading_rad: float  # local tangent heading
+    half_width_m: float
+
+
+@dataclass(frozen=True, eq=False)
+class River:
+    """Geometry of one procedural river plus its precomputed world rasters."""
+
+    preset: RiverPreset
+    seed: int
+    centerline: np.ndarray  # (N, 2)
+    arc_length: np.ndarray  # (N,)
+    headings: np.ndarray  # (N,) tangent heading
+    widths: np.ndarray  # (N,)
+    tributaries: tuple[Tributary, ...]
+    bridges: tuple[Bridge, ...]
+    segment_length_m: float
+    raster: WorldRaster = field(repr=False)
+
+    @property
+    def length_m(self) -> float:
+        """Total centre-line arc length."""
+        return float(self.arc_length[-1])
+
+    @property
+    def n_segments(self) -> int:
+        """Number of reward segments along the arc length."""
+        return int(np.ceil(self.length_m / self.segment_length_m - 1e-9))
+
+    @property
+    def tangents(self) -> np.ndarray:
+        """(N, 2) unit tangents."""
+        return np.stack([np.cos(self.headings), np.sin(self.headings)], axis=1)
+
+    @property
+    def normals(self) -> np.ndarray:
+        """(N, 2) unit normals pointing to the left bank."""
+        return np.stack([-np.sin(self.headings), np.cos(self.headings)], axis=1)
+
+    @property
+    def left_bank(self) -> np.ndarray:
+        """(N, 2) left water edge."""
+        return self.centerline + self.normals * (self.widths[:, None] / 2)
+
+    @property
+    def right_bank(self) -> np.ndarray:
+        """(N, 2) right water edge."""
+        return self.centerline - self.normals * (self.widths[:, None] / 2)
+
+    def index_at(self, s_m: float) -> int:
+        """Centre-line sample nearest to arc length ``s_m`` (clamped to the river)."""
+        i = round(float(s_m) / SAMPLE_SPACING_M)
+        return min(max(i, 0), len(self.arc_length) - 1)
+
+    def point_at(self, s_m: float) -> tuple[float, float]:
+        """Centre-line point at arc length ``s_m``."""
+        p = self.centerline[self.index_at(s_m)]
+        return float(p[0]), float(p[1])
+
+    def heading_at(self, s_m: float) -> float:
+        """Tangent heading at arc length ``s_m``."""
+        return float(self.headings[self.index_at(s_m)])
+
+    def width_at(self, s_m: float) -> float:
+        """Water width at arc length ``s_m``."""
+        return float(self.widths[self.index_at(s_m)])
+
+    def segment_of(self, s_m: float) -> int:
+        """Reward segment index of arc length ``s_m`` (clamped to [0, n_segments))."""
+        k = int(np.floor(s_m / self.segment_length_m))
+        return min(max(k, 0), self.n_segments - 1)
+
+    def locate(self, x: float, y: float) -> RiverLocation:
+        """Project a horizontal position on the main river via the nearest-sample raster."""
+        r = self.raster
+        col = int(np.floor((x - r.origin[0]) / r.cell_m))
+        row = int(np.floor((y - r.origin[1]) / r.cell_m))
+        inside = 0 <= row < r.nearest_index.shape[0] and 0 <= col < r.nearest_index.shape[1]
+        if inside:
+            i = int(r.nearest_index[row, col])
+        else:
+            # Off the map: fall back to the brute-force nearest sample, so callers still
+            # get a meaningful (far) location.
+            d2 = (self.centerline[:, 0] - x) ** 2 + (self.centerline[:, 1] - y) ** 2
+            i = int(np.argmin(d2))
+        heading = float(self.headings[i])
+        c, s = np.cos(heading), np.sin(heading)
+        dx, dy = x - self.centerline[i, 0], y - self.centerline[i, 1]
+        along = dx * c + dy * s
+        lateral = -dx * s + dy * c
+        return RiverLocation(
+            inside_map=inside,
+            index=i,
+            s_m=float(self.arc_length[i] + along),
+            lateral_m=float(lateral),
+            heading_rad=heading,
+            half_width_m=float(self.widths[i] / 2),
+        )
+
+    def bridge_at(self, x: float, y: float, z: float) -> Bridge | None:
+        """The bridge whose deck box contains the point, if any."""
+        for bridge in self.bridges:
+            if bridge.contains(x, y, z):
+                return bridge
+        return None
+
+
+def _smooth_series(
+    rng: np.random.Generator, s: np.ndarray, wavelengths: tuple[float, float], n_terms: int
+) -> np.ndarray:
+    """A sum of sinusoids in arc length with random wavelengths/phases, peak-normalised."""
+    total = np.zeros_like(s)
+    for _ in range(n_terms):
+        lam = rng.uniform(*wavelengths)
+        phase = rng.uniform(0.0, 2 * np.pi)
+        weight = rng.uniform(0.5, 1.0)
+        total += weight * np.sin(2 * np.pi * s / lam + phase)
+    peak = float(np.max(np.abs(total)))
+    return total / peak if peak > 0 else total
+
+
+def _integrate_heading(headings: np.ndarray, start: np.ndarray, ds: float) -> np.ndarray:
+    """Points of a curve of unit speed given its heading at every sample."""
+    steps = np.stack([np.cos(headings), np.sin(headings)], axis=1) * ds
+    pts = np.empty((len(headings), 2))
+    pts[0] = start
+    # Trapezoid on the heading keeps the curve symmetric under resampling.
+    pts[1:] = start + np.cumsum((steps[1:] + steps[:-1]) / 2, axis=0)
+    return pts
+
+
+def _place_bridges(
+    rng: np.random.Generator,
+    preset: RiverPreset,
+    arc: np.ndarray,
+    pts: np.ndarray,
+    headings: np.ndarray,
+    widths: np.ndarray,
+    avoid_s: list[float],
+) -> tuple[Bridge, ...]:
+    length = float(arc[-1])
+    bridges: list[Bridge] = []
+    chosen: list[float] = []
+    for _ in range(200):
+        if len(bridges) == preset.n_bridges:
+            break
+        s_b = float(rng.uniform(0.15 * length, 0.92 * length))
+        if any(abs(s_b - other) < MIN_BRIDGE_GAP_M for other in chosen):
+            continue
+        if any(abs(s_b - other) < 30.0 for other in avoid_s):
+            continue
+        i = round(s_b / SAMPLE_SPACING_M)
+        bottom = float(rng.uniform(*preset.deck_bottom_range_m))
+        bridges.append(
+            Bridge(
+                s_m=float(arc[i]),
+                center=(float(pts[i, 0]), float(pts[i, 1])),
+                heading_rad=float(headings[i]),
+                half_length_m=float(rng.uniform(3.0, 5.0)),
+                half_span_m=float(widths[i] / 2 + BRIDGE_BANK_OVERHANG_M),
+                z_bottom_m=bottom,
+                z_top_m=bottom + preset.deck_thickness_m,
+            )
+        )
+        chosen.append(s_b)
+    return tuple(sorted(bridges, key=lambda b: b.s_m))
+
+
+def _make_tributaries(
+    rng: np.random.Generator,
+    preset: RiverPreset,
+    arc: np.ndarray,
+    pts: np.ndarray,
+    headings: np.ndarray,
+    widths: np.ndarray,
+) -> tuple[Tributary, ...]:
+    length = float(arc[-1])
+    tributaries: list[Tributary] = []
+    lo, hi = 0.25, 0.75
+    for k in range(preset.n_tributaries):
+        # Spread several tributaries over disjoint stretches of the river.
+        span = (hi - lo) / preset.n_tributaries
+        s_j = float(rng.uniform(lo + k * span, lo + (k + 1) * span) * length)
+        i = round(s_j / SAMPLE_SPACING_M)
+        side = 1.0 if rng.random() < 0.5 else -1.0
+        # The branch leaves forward-outward, so it looks like a fork ahead of the drone.
+        off = side * rng.uniform(np.radians(35), np.radians(65))
+        n = int(rng.uniform(90.0, 160.0) / SAMPLE_SPACING_M)
+        s_loc = np.arange(n) * SAMPLE_SPACING_M
+        wiggle = _smooth_series(rng, s_loc, (60.0, 140.0), 2) * 0.3
+        heads = headings[i] + off + wiggle - wiggle[0]
+        t_pts = _integrate_heading(heads, pts[i], SAMPLE_SPACING_M)
+        base = widths[i] * rng.uniform(0.45, 0.7)
+        t_widths = base * (1.0 - 0.4 * s_loc / s_loc[-1])
+        tributaries.append(Tributary(junction_s_m=float(arc[i]), centerline=t_pts, widths=t_widths))
+    return tuple(tributaries)
+
+
+def make_river(
+    preset: str | RiverPreset = "medium",
+    seed: int = 0,
+    *,
+    segment_length_m: float = 5.0,
+    cell_m: float = 0.5,
+) -> River:
+    """Generate the river of ``preset`` and ``seed`` with its rasters (deterministic)."""
+    p = get_preset(preset) if isinstance(preset, str) else preset
+    seed = check_seed("river seed", seed)
+    if not segment_length_m > 0:
+        raise ValueError(f"segment_length_m must be > 0, got {segment_length_m}")
+    if not 0.1 <= cell_m <= 2.0:
+        raise ValueError(f"raster cell_m must be in [0.1, 2.0] m, got {cell_m}")
+    rng = np.random.default_rng(seed)
+
+    n = round(p.length_m / SAMPLE_SPACING_M) + 1
+    arc = np.arange(n) * SAMPLE_SPACING_M
+    course = rng.uniform(-np.pi, np.pi)
+    # Bounded heading swing around a mean course: the river always progresses along
+    # the course, so it can never cross itself.
+    headings = course + p.bend_amplitude_rad * _smooth_series(rng, arc, p.bend_wavelength_m, 3)
+    pts = _integrate_heading(headings, np.zeros(2), SAMPLE_SPACING_M)
+    w_lo, w_hi = p.width_range_m
+    w_mid, w_amp = (w_lo + w_hi) / 2, (w_hi - w_lo) / 2
+    widths = w_mid + w_amp * _smooth_series(rng, arc, (60.0, 200.0), 3)
+
+    tributaries = _make_tributaries(rng, p, arc, pts, headings, widths)
+    bridges = _place_bridges(
+        rng, p, arc, pts, headings, widths, [t.junction_s_m for t in tributaries]
+    )
+    raster = build_world_raster(
+        rng=rng,
+        centerline=pts,
+        headings=headings,
+        widths=widths,
+        tributaries=[(t.centerline, t.widths) for t in tributaries],
+        bridges=[(b.corners_xy(), b.z_bottom_m) for b in bridges],
+        bank_width_m=BANK_WIDTH_M,
+        cell_m=cell_m,
+    )
+    return River(
+        preset=p,
+        seed=seed,
+        centerline=pts,
+        arc_length=arc,
+        headings=headings,
+        widths=widths,
+        tributaries=tributaries,
+        bridges=bridges,
+        segment_length_m=float(segment_length_m),
+        raster=raster,
+    )
