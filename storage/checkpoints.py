@@ -1,0 +1,184 @@
+"""The checkpoint registry: candidates, one active checkpoint, retirement, rollback, lineage.
+
+Statuses: a retrain registers a *candidate*; ``promote`` makes it *active* and retires
+the previous active one; ``rollback`` retires the active one and re-activates its
+parent (the checkpoint it was retrained from). The database holds at most one active
+row (partial unique index), so two concurrent promotes cannot both win.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+from sqlalchemy import select, update
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session
+
+from storage.audit import record_audit
+from storage.errors import (
+    CheckpointStateError,
+    InvalidRecordError,
+    NotFoundError,
+    UnknownSortieError,
+)
+from storage.models import Checkpoint, CheckpointSortie, CheckpointStatus, Sortie
+from storage.models.base import utcnow
+
+_SHA256 = re.compile(r"^[0-9a-f]{64}$")
+
+
+def register_candidate(
+    session: Session,
+    *,
+    method: str,
+    config: dict[str, Any],
+    sha256: str,
+    path: str,
+    metrics: dict[str, Any] | None = None,
+    parent_id: int | None = None,
+    trained_on: Iterable[int] = (),
+    actor_id: int | None = None,
+) -> Checkpoint:
+    """Record a new candidate checkpoint and the sorties it was trained on."""
+    if not _SHA256.match(sha256):
+        raise InvalidRecordError(f"sha256 must be 64 lowercase hex digits, got {sha256!r}")
+    if parent_id is not None and session.get(Checkpoint, parent_id) is None:
+        raise NotFoundError(f"parent checkpoint {parent_id} does not exist")
+    sortie_ids = sorted(set(int(i) for i in trained_on))
+    known = set(session.scalars(select(Sortie.id).where(Sortie.id.in_(sortie_ids))))
+    if missing := [i for i in sortie_ids if i not in known]:
+        raise UnknownSortieError(f"sorties {missing} do not exist")
+    checkpoint = Checkpoint(
+        method=method,
+        config=config,
+        sha256=sha256,
+        path=path,
+        metrics=metrics or {},
+        parent_id=parent_id,
+        status=CheckpointStatus.CANDIDATE,
+    )
+    session.add(checkpoint)
+    try:
+        session.flush()
+        session.add_all(
+            CheckpointSortie(checkpoint_id=checkpoint.id, sortie_id=i) for i in sortie_ids
+        )
+        record_audit(
+            session,
+            action="checkpoint.register",
+            actor_id=actor_id,
+            target=f"checkpoint:{checkpoint.id}",
+            detail={"method": method, "sha256": sha256, "trained_on": sortie_ids},
+            commit=False,
+        )
+        session.commit()
+    except IntegrityError as exc:
+        session.rollback()
+        raise InvalidRecordError(f"checkpoint refused: {exc.orig}") from exc
+    return checkpoint
+
+
+def get_checkpoint(session: Session, checkpoint_id: int) -> Checkpoint:
+    """The checkpoint, or ``NotFoundError``."""
+    checkpoint = session.get(Checkpoint, checkpoint_id)
+    if checkpoint is None:
+        raise NotFoundError(f"checkpoint {checkpoint_id} does not exist")
+    return checkpoint
+
+
+def active_checkpoint(session: Session) -> Checkpoint | None:
+    """The checkpoint the runner should fly, if any."""
+    stmt = select(Checkpoint).where(Checkpoint.status == CheckpointStatus.ACTIVE)
+    return session.scalar(stmt)
+
+
+def promote(session: Session, checkpoint_id: int, *, actor_id: int | None = None) -> Checkpoint:
+    """Make a checkpoint active, retiring the one that was active."""
+    checkpoint = get_checkpoint(session, checkpoint_id)
+    if checkpoint.status is CheckpointStatus.ACTIVE:
+        raise CheckpointStateError(f"checkpoint {checkpoint_id} is already active")
+    previous = active_checkpoint(session)
+    try:
+        if previous is not None:
+            session.execute(
+                update(Checkpoint)
+                .where(Checkpoint.id == previous.id)
+                .values(status=CheckpointStatus.RETIRED)
+            )
+        session.execute(
+            update(Checkpoint)
+            .where(Checkpoint.id == checkpoint_id)
+            .values(status=CheckpointStatus.ACTIVE, promoted_at=utcnow())
+        )
+        record_audit(
+            session,
+            action="checkpoint.promote",
+            actor_id=actor_id,
+            target=f"checkpoint:{checkpoint_id}",
+            detail={"retired": previous.id if previous is not None else None},
+            commit=False,
+        )
+        session.commit()
+    except IntegrityError as exc:
+        session.rollback()
+        raise CheckpointStateError(
+            f"checkpoint {checkpoint_id} not promoted: another promotion won the race"
+        ) from exc
+    session.refresh(checkpoint)
+    return checkpoint
+
+
+def rollback(session: Session, *, actor_id: int | None = None) -> Checkpoint:
+    """Retire the active checkpoint and re-activate its parent (repeat to walk further up)."""
+    current = active_checkpoint(session)
+    if current is None:
+        raise CheckpointStateError("no active checkpoint to roll back")
+    if current.parent_id is None:
+        raise CheckpointStateError(
+            f"checkpoint {current.id} has no parent: nothing to roll back to"
+        )
+    restored = promote(session, current.parent_id, actor_id=actor_id)
+    record_audit(
+        session, action="checkpoint.rollback", actor_id=actor_id, target=f"checkpoint:{current.id}"
+    )
+    return restored
+
+
+def retire(session: Session, checkpoint_id: int, *, actor_id: int | None = None) -> Checkpoint:
+    """Retire a candidate (rejected by validation) or the active checkpoint."""
+    checkpoint = get_checkpoint(session, checkpoint_id)
+    checkpoint.status = CheckpointStatus.RETIRED
+    record_audit(
+        session,
+        action="checkpoint.retire",
+        actor_id=actor_id,
+        target=f"checkpoint:{checkpoint_id}",
+        commit=False,
+    )
+    session.commit()
+    return checkpoint
+
+
+def lineage(session: Session, checkpoint_id: int) -> list[Checkpoint]:
+    """The chain of parents, root first, ending with this checkpoint."""
+    chain: list[Checkpoint] = []
+    seen: set[int] = set()
+    node: Checkpoint | None = get_checkpoint(session, checkpoint_id)
+    while node is not None and node.id not in seen:
+        seen.add(node.id)
+        chain.append(node)
+        node = session.get(Checkpoint, node.parent_id) if node.parent_id is not None else None
+    return list(reversed(chain))
+
+
+def trained_on(session: Session, checkpoint_id: int) -> Sequence[int]:
+    """The sorties a checkpoint was trained on."""
+    get_checkpoint(session, checkpoint_id)
+    stmt = (
+        select(CheckpointSortie.sortie_id)
+        .where(CheckpointSortie.checkpoint_id == checkpoint_id)
+        .order_by(CheckpointSortie.sortie_id)
+    )
+    return session.scalars(stmt).all()

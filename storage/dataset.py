@@ -1,0 +1,108 @@
+"""From stored sorties to the learning core's buffer D and to D_pref.
+
+Each sortie becomes one episode, steps in t order, with relabels applied: the latest
+revision of a step sets its a^h, m, f and exclusion. a^e stays as recorded (what was
+flown); a relabelled step carries ``relabelled=True`` so the buffer knows a^e may then
+differ from the revised decision (e.g. a missed intervention: m=1, a^h=X, a^e=a^a).
+Excluded steps stay in their episode, flagged, so the recurrent encoder still sees the
+whole sequence; the learning core leaves them out of the losses.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from sqlalchemy import func, select
+from sqlalchemy.orm import Session
+
+from core.actions import Action
+from core.buffer import HitlBuffer, HitlStep
+from storage.codec import decode_action, unpack_obs
+from storage.errors import DatasetError, UnknownSortieError
+from storage.models import Relabel, Sortie, Step
+from storage.relabels import recorded_decision, relabel_decision
+
+
+def build_buffer(session: Session, sortie_ids: Sequence[int]) -> HitlBuffer:
+    """The buffer of these sorties, one episode each in the order given, relabels applied."""
+    ids = [int(i) for i in sortie_ids]
+    if len(set(ids)) != len(ids):
+        raise DatasetError(f"sortie ids must not repeat: {ids}")
+    known = set(session.scalars(select(Sortie.id).where(Sortie.id.in_(ids))))
+    missing = [i for i in ids if i not in known]
+    if missing:
+        raise UnknownSortieError(f"sorties {missing} do not exist")
+    steps_by_sortie: dict[int, list[Step]] = {i: [] for i in ids}
+    for step in session.scalars(
+        select(Step).where(Step.sortie_id.in_(ids)).order_by(Step.sortie_id, Step.t)
+    ):
+        steps_by_sortie[step.sortie_id].append(step)
+    latest = _latest_relabels(session, ids)
+    buffer = HitlBuffer()
+    for sortie_id in ids:
+        rows = steps_by_sortie[sortie_id]
+        if not rows:
+            raise DatasetError(f"sortie {sortie_id} has no recorded steps")
+        for expected_t, row in enumerate(rows):
+            if row.t != expected_t:
+                raise DatasetError(f"sortie {sortie_id} has no step t={expected_t} (gap in record)")
+        buffer.append_episode([to_hitl_step(row, latest.get(row.id)) for row in rows])
+    return buffer
+
+
+def to_hitl_step(step: Step, relabel: Relabel | None) -> HitlStep:
+    """One stored step (and its winning revision, if any) as a buffer step."""
+    decision = relabel_decision(relabel) if relabel is not None else recorded_decision(step)
+    return HitlStep(
+        obs=unpack_obs(step.obs_bits),
+        agent_action=decode_action(step.agent_action),
+        human_action=decision.human_action,
+        executed_action=decode_action(step.executed_action),
+        intervened=decision.intervened,
+        label=decision.label,
+        agent_logp=step.agent_logp,
+        true_reward=step.true_reward,
+        done=step.done,
+        end_reason=step.end_reason,
+        excluded=decision.excluded,
+        relabelled=relabel is not None,
+    )
+
+
+def _latest_relabels(session: Session, sortie_ids: Sequence[int]) -> dict[int, Relabel]:
+    newest = (
+        select(Relabel.step_id, func.max(Relabel.revision).label("revision"))
+        .join(Step, Step.id == Relabel.step_id)
+        .where(Step.sortie_id.in_(sortie_ids))
+        .group_by(Relabel.step_id)
+        .subquery()
+    )
+    stmt = select(Relabel).join(
+        newest,
+        (Relabel.step_id == newest.c.step_id) & (Relabel.revision == newest.c.revision),
+    )
+    return {r.step_id: r for r in session.scalars(stmt)}
+
+
+@dataclass(frozen=True)
+class PreferencePair:
+    """One member of D_pref: at step ``t`` of episode ``episode``, a^h is preferred to a^a."""
+
+    episode: int
+    t: int
+    obs: np.ndarray
+    preferred: Action  # a^h
+    rejected: Action  # a^a
+
+
+def build_preferences(buffer: HitlBuffer) -> list[PreferencePair]:
+    """D_pref (Eq. pref_dataset): intervened steps with a^h != a^a, exclusions left out."""
+    pairs = []
+    for e, episode in enumerate(buffer.episodes):
+        for t, step in enumerate(episode):
+            if step.is_preference and not step.excluded:
+                assert step.human_action is not None  # implied by is_preference
+                pairs.append(PreferencePair(e, t, step.obs, step.human_action, step.agent_action))
+    return pairs

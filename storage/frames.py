@@ -1,0 +1,114 @@
+"""Content-addressed frame files (RGB and mask PNGs) under the data directory.
+
+A frame's address is the sha256 of its PNG bytes; files live at ``<root>/ab/<sha>.png``.
+Writing is atomic (temporary file, fsync, rename) so a step never references a torn file.
+Masks are stored as 8-bit greyscale (value x 255): a 0/1 mask round-trips exactly.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import re
+import tempfile
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from storage.errors import InvalidRecordError, NotFoundError
+
+_SHA256 = re.compile(r"^[0-9a-f]{64}$")
+
+
+class FrameStore:
+    """PNG files addressed by content under ``root``."""
+
+    def __init__(self, root: Path | str) -> None:
+        self.root = Path(root)
+
+    def path_of(self, sha256: str) -> Path:
+        """Where the frame with this address lives (whether or not it exists)."""
+        if not _SHA256.match(sha256):
+            raise InvalidRecordError(f"not a frame address: {sha256!r}")
+        return self.root / sha256[:2] / f"{sha256}.png"
+
+    def relative_path(self, sha256: str) -> str:
+        """Path relative to the store root, for exports."""
+        return self.path_of(sha256).relative_to(self.root).as_posix()
+
+    def put_rgb(self, rgb: np.ndarray) -> str:
+        """Store an (H, W, 3) uint8 RGB image; returns its sha256 address."""
+        arr = np.asarray(rgb)
+        if arr.ndim != 3 or arr.shape[2] != 3 or arr.dtype != np.uint8:
+            raise InvalidRecordError(
+                f"an RGB frame is (H, W, 3) uint8, got {arr.shape} {arr.dtype}"
+            )
+        return self.put_png(_encode_png(cv2.cvtColor(arr, cv2.COLOR_RGB2BGR)))
+
+    def put_mask(self, mask: np.ndarray) -> str:
+        """Store an (H, W) mask with values in [0, 1] (float) or a uint8 0..255 mask."""
+        arr = np.asarray(mask)
+        if arr.ndim != 2:
+            raise InvalidRecordError(f"a mask is (H, W), got {arr.shape}")
+        if arr.dtype != np.uint8:
+            if not np.all(np.isfinite(arr)) or arr.min() < 0.0 or arr.max() > 1.0:
+                raise InvalidRecordError("a float mask must hold values in [0, 1]")
+            arr = np.rint(arr * 255.0).astype(np.uint8)
+        return self.put_png(_encode_png(arr))
+
+    def put_png(self, png: bytes) -> str:
+        """Store already-encoded PNG bytes (used by imports); returns the sha256 address."""
+        sha = hashlib.sha256(png).hexdigest()
+        target = self.path_of(sha)
+        if target.exists():
+            return sha
+        target.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=".tmp-", suffix=".png")
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                fh.write(png)
+                fh.flush()
+                os.fsync(fh.fileno())
+            os.replace(tmp, target)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+        return sha
+
+    def get_png(self, sha256: str) -> bytes:
+        """The PNG bytes of a stored frame, checked against their address."""
+        path = self.path_of(sha256)
+        try:
+            data = path.read_bytes()
+        except FileNotFoundError as exc:
+            raise NotFoundError(f"frame {sha256} is not in the frame store at {self.root}") from exc
+        if hashlib.sha256(data).hexdigest() != sha256:
+            raise InvalidRecordError(
+                f"frame file {path} is corrupt (content does not match its sha256)"
+            )
+        return data
+
+    def get_rgb(self, sha256: str) -> np.ndarray:
+        """An RGB frame as (H, W, 3) uint8."""
+        bgr = _decode_png(self.get_png(sha256), cv2.IMREAD_COLOR)
+        return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+
+    def get_mask(self, sha256: str) -> np.ndarray:
+        """A mask as (H, W) float32 in [0, 1]."""
+        grey = _decode_png(self.get_png(sha256), cv2.IMREAD_GRAYSCALE)
+        return grey.astype(np.float32) / 255.0
+
+
+def _encode_png(image: np.ndarray) -> bytes:
+    ok, buf = cv2.imencode(".png", image)
+    if not ok:
+        raise InvalidRecordError("PNG encoding failed")
+    return buf.tobytes()
+
+
+def _decode_png(data: bytes, flags: int) -> np.ndarray:
+    image = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), flags)
+    if image is None:
+        raise InvalidRecordError("frame file is not a readable PNG")
+    return image

@@ -1,0 +1,255 @@
+"""The runner's write path: a sortie opened, each decided step committed, the sortie closed.
+
+``record_step`` returns only after its transaction has committed, so the runner sends the
+command it records afterwards: a crash between the two loses a command, never a record.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from datetime import datetime
+from typing import Any
+
+import numpy as np
+from sqlalchemy import Connection, Engine, insert, select, update
+from sqlalchemy.exc import IntegrityError
+
+from core.actions import Action
+from core.end_reasons import EndReason
+from storage.codec import (
+    check_finite,
+    encode_action,
+    encode_branch_probs,
+    encode_optional_action,
+    pack_obs,
+)
+from storage.errors import InvalidRecordError, SortieClosedError, UnknownSortieError
+from storage.frames import FrameStore
+from storage.models import DecisionSource, Sortie, Step
+from storage.models.base import utcnow
+
+
+@dataclass(frozen=True)
+class Pose:
+    """Local pose in metres and radians (the simulator's and the vehicle's local frame)."""
+
+    x_m: float
+    y_m: float
+    z_m: float
+    yaw_rad: float
+
+
+@dataclass(frozen=True)
+class GeoPosition:
+    """WGS-84 position when known (field flights)."""
+
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+
+
+@dataclass(frozen=True, kw_only=True)
+class StepRecord:
+    """Everything the runner knows about one decided step, before the command is sent."""
+
+    t: int
+    obs: np.ndarray  # (256,) 0/1 patch grid
+    agent_action: Action | Sequence[int]
+    executed_action: Action | Sequence[int]
+    intervened: bool
+    human_action: Action | Sequence[int] | None = None
+    branch_probs: Sequence[float] | np.ndarray | None = None  # 4 branches x 3
+    agent_logp: float = 0.0
+    label: float = 0.0
+    true_reward: float | None = None
+    estimated_reward: float | None = None
+    pose: Pose | None = None
+    geo: GeoPosition | None = None
+    rgb_frame: str | None = None  # sha256 from FrameStore.put_rgb
+    mask_frame: str | None = None  # sha256 from FrameStore.put_mask
+    checkpoint_id: int | None = None
+    decided_by_id: int | None = None
+    decision_source: DecisionSource | None = None
+    decision_latency_ms: float | None = None
+    done: bool = False
+    end_reason: EndReason | None = None
+    excluded: bool = False
+
+
+def step_row(sortie_id: int, step: StepRecord) -> dict[str, Any]:
+    """Validate a step and turn it into column values; raises ``InvalidRecordError``."""
+    if step.t < 0:
+        raise InvalidRecordError(f"step index t must be >= 0, got {step.t}")
+    agent = encode_action(step.agent_action, "agent action")
+    human = encode_optional_action(step.human_action, "human action")
+    executed = encode_action(step.executed_action, "executed action")
+    if step.intervened and human is None:
+        raise InvalidRecordError(f"step t={step.t}: an intervened step needs the human action")
+    expected, who = (human, "human's") if step.intervened else (agent, "agent's")
+    if executed != expected:
+        raise InvalidRecordError(
+            f"step t={step.t}: the executed action must be the {who} (a^e = a^h if m else a^a)"
+        )
+    end_reason = EndReason(step.end_reason) if step.end_reason is not None else None
+    pose, geo = step.pose, step.geo
+    return {
+        "sortie_id": sortie_id,
+        "t": int(step.t),
+        "obs_bits": pack_obs(step.obs),
+        "rgb_frame": step.rgb_frame,
+        "mask_frame": step.mask_frame,
+        "x_m": check_finite(pose.x_m, "x_m") if pose else None,
+        "y_m": check_finite(pose.y_m, "y_m") if pose else None,
+        "z_m": check_finite(pose.z_m, "z_m") if pose else None,
+        "yaw_rad": check_finite(pose.yaw_rad, "yaw_rad") if pose else None,
+        "lat_deg": check_finite(geo.lat_deg, "lat_deg") if geo else None,
+        "lon_deg": check_finite(geo.lon_deg, "lon_deg") if geo else None,
+        "alt_m": check_finite(geo.alt_m, "alt_m") if geo else None,
+        "agent_action": agent,
+        "human_action": human,
+        "executed_action": executed,
+        "branch_probs": encode_branch_probs(step.branch_probs),
+        "agent_logp": check_finite(step.agent_logp, "agent_logp"),
+        "intervened": bool(step.intervened),
+        "label": check_finite(step.label, "label"),
+        "true_reward": check_finite(step.true_reward, "true_reward"),
+        "estimated_reward": check_finite(step.estimated_reward, "estimated_reward"),
+        "checkpoint_id": step.checkpoint_id,
+        "decided_by_id": step.decided_by_id,
+        "decision_source": DecisionSource(step.decision_source) if step.decision_source else None,
+        "decision_latency_ms": check_finite(step.decision_latency_ms, "decision_latency_ms"),
+        "done": bool(step.done),
+        "end_reason": end_reason,
+        "excluded": bool(step.excluded),
+        "recorded_at": utcnow(),
+    }
+
+
+class SortieRecorder:
+    """Writes sorties and their steps, one committed transaction per step."""
+
+    def __init__(self, engine: Engine, frames: FrameStore | None = None) -> None:
+        self.engine = engine
+        self.frames = frames
+
+    def start_sortie(
+        self,
+        *,
+        vehicle_id: int,
+        scenario_id: int | None = None,
+        start_checkpoint_id: int | None = None,
+        overseer_id: int | None = None,
+        ic_seed: int | None = None,
+        config: dict[str, Any] | None = None,
+        started_at: datetime | None = None,
+        notes: str | None = None,
+    ) -> int:
+        """Open a sortie; returns its id. Unknown vehicle/scenario/checkpoint is refused."""
+        values = {
+            "vehicle_id": vehicle_id,
+            "scenario_id": scenario_id,
+            "start_checkpoint_id": start_checkpoint_id,
+            "overseer_id": overseer_id,
+            "ic_seed": ic_seed,
+            "config": config,
+            "started_at": started_at or utcnow(),
+            "notes": notes,
+        }
+        try:
+            with self.engine.begin() as conn:
+                result = conn.execute(insert(Sortie).values(**values))
+                return int(result.inserted_primary_key[0])  # type: ignore[index]
+        except IntegrityError as exc:
+            raise InvalidRecordError(
+                "sortie refused: vehicle, scenario, checkpoint or overseer does not exist"
+                f" ({_first_line(exc)})"
+            ) from exc
+
+    def record_step(
+        self,
+        sortie_id: int,
+        step: StepRecord,
+        *,
+        rgb: np.ndarray | None = None,
+        mask: np.ndarray | None = None,
+    ) -> int:
+        """Commit one step (frames written first when given); returns the step id."""
+        return self.record_steps(sortie_id, [step], rgbs=[rgb], masks=[mask])[0]
+
+    def record_steps(
+        self,
+        sortie_id: int,
+        steps: Sequence[StepRecord],
+        *,
+        rgbs: Sequence[np.ndarray | None] | None = None,
+        masks: Sequence[np.ndarray | None] | None = None,
+    ) -> list[int]:
+        """Commit several steps in one transaction (imports, batched logging): all or none."""
+        rows = [step_row(sortie_id, s) for s in steps]  # validate everything before writing
+        for i, row in enumerate(rows):
+            rgb = rgbs[i] if rgbs is not None else None
+            mask = masks[i] if masks is not None else None
+            if rgb is not None or mask is not None:
+                row.update(self._store_frames(rgb, mask))
+        try:
+            with self.engine.begin() as conn:
+                _require_open_sortie(conn, sortie_id)
+                ids = []
+                for row in rows:
+                    result = conn.execute(insert(Step).values(**row))
+                    ids.append(int(result.inserted_primary_key[0]))  # type: ignore[index]
+                return ids
+        except IntegrityError as exc:
+            raise InvalidRecordError(
+                f"step refused for sortie {sortie_id}: {_integrity_reason(exc)}"
+            ) from exc
+
+    def end_sortie(
+        self,
+        sortie_id: int,
+        *,
+        end_reason: EndReason | None,
+        final_obs: np.ndarray | None = None,
+        ended_at: datetime | None = None,
+    ) -> None:
+        """Close a sortie with why it ended and the observation after its last step."""
+        values: dict[str, Any] = {
+            "ended_at": ended_at or utcnow(),
+            "end_reason": EndReason(end_reason) if end_reason is not None else None,
+            "final_obs_bits": pack_obs(final_obs) if final_obs is not None else None,
+        }
+        with self.engine.begin() as conn:
+            _require_open_sortie(conn, sortie_id)
+            conn.execute(update(Sortie).where(Sortie.id == sortie_id).values(**values))
+
+    def _store_frames(self, rgb: np.ndarray | None, mask: np.ndarray | None) -> dict[str, str]:
+        if self.frames is None:
+            raise InvalidRecordError("frames were given but this recorder has no frame store")
+        refs = {}
+        if rgb is not None:
+            refs["rgb_frame"] = self.frames.put_rgb(rgb)
+        if mask is not None:
+            refs["mask_frame"] = self.frames.put_mask(mask)
+        return refs
+
+
+def _require_open_sortie(conn: Connection, sortie_id: int) -> None:
+    row = conn.execute(select(Sortie.ended_at).where(Sortie.id == sortie_id)).first()
+    if row is None:
+        raise UnknownSortieError(f"sortie {sortie_id} does not exist")
+    if row.ended_at is not None:
+        raise SortieClosedError(f"sortie {sortie_id} has ended; it takes no more steps")
+
+
+def _integrity_reason(exc: IntegrityError) -> str:
+    text = _first_line(exc).lower()
+    if "unique" in text or "duplicate" in text:
+        return "a step with this t is already recorded"
+    if "foreign key" in text:
+        return "it references a checkpoint or user that does not exist"
+    return _first_line(exc)
+
+
+def _first_line(exc: IntegrityError) -> str:
+    return str(exc.orig).strip().splitlines()[0] if exc.orig else str(exc)

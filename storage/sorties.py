@@ -1,0 +1,97 @@
+"""Reading and deleting sorties; a sortie that trained a checkpoint cannot be deleted."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from sqlalchemy import delete, func, select
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session
+
+from storage.audit import record_audit
+from storage.errors import DeletionRefusedError, UnknownSortieError
+from storage.models import (
+    CheckpointSortie,
+    FailsafeEvent,
+    JobStatus,
+    Relabel,
+    RetrainJob,
+    Sortie,
+    Step,
+)
+
+
+def get_sortie(session: Session, sortie_id: int) -> Sortie:
+    """The sortie, or ``UnknownSortieError``."""
+    sortie = session.get(Sortie, sortie_id)
+    if sortie is None:
+        raise UnknownSortieError(f"sortie {sortie_id} does not exist")
+    return sortie
+
+
+def list_sorties(session: Session, *, limit: int = 100, offset: int = 0) -> Sequence[Sortie]:
+    """Most recent sorties first."""
+    stmt = select(Sortie).order_by(Sortie.id.desc()).limit(limit).offset(offset)
+    return session.scalars(stmt).all()
+
+
+def sortie_steps(session: Session, sortie_id: int) -> Sequence[Step]:
+    """A sortie's stored steps in time order (as recorded, relabels not applied)."""
+    get_sortie(session, sortie_id)
+    stmt = select(Step).where(Step.sortie_id == sortie_id).order_by(Step.t)
+    return session.scalars(stmt).all()
+
+
+def count_steps(session: Session, sortie_id: int) -> int:
+    """How many steps a sortie has."""
+    stmt = select(func.count()).select_from(Step).where(Step.sortie_id == sortie_id)
+    return int(session.scalar(stmt) or 0)
+
+
+def delete_sortie(session: Session, sortie_id: int, *, actor_id: int | None = None) -> None:
+    """Delete a sortie with its steps, relabels and failsafe events, unless it is in use.
+
+    Refused (``DeletionRefusedError``) if a checkpoint was trained on it or a pending job
+    will train on it. Frame files stay: they are content-addressed and may be shared.
+    """
+    get_sortie(session, sortie_id)
+    trained = session.scalars(
+        select(CheckpointSortie.checkpoint_id).where(CheckpointSortie.sortie_id == sortie_id)
+    ).all()
+    if trained:
+        raise DeletionRefusedError(
+            f"sortie {sortie_id} cannot be deleted: checkpoints {sorted(trained)} were trained"
+            " on it (retire and delete those first, or keep the sortie)"
+        )
+    pending = [
+        job.id
+        for job in session.scalars(
+            select(RetrainJob).where(RetrainJob.status.in_([JobStatus.QUEUED, JobStatus.RUNNING]))
+        )
+        if sortie_id in job.sortie_ids
+    ]
+    if pending:
+        raise DeletionRefusedError(
+            f"sortie {sortie_id} cannot be deleted: retrain jobs {pending} are about to use it"
+        )
+    step_ids = select(Step.id).where(Step.sortie_id == sortie_id).scalar_subquery()
+    try:
+        session.execute(delete(Relabel).where(Relabel.step_id.in_(step_ids)))
+        session.execute(delete(Step).where(Step.sortie_id == sortie_id))
+        session.execute(delete(FailsafeEvent).where(FailsafeEvent.sortie_id == sortie_id))
+        session.execute(delete(Sortie).where(Sortie.id == sortie_id))
+        record_audit(
+            session,
+            action="sortie.delete",
+            actor_id=actor_id,
+            target=f"sortie:{sortie_id}",
+            commit=False,
+        )
+        session.commit()
+    except IntegrityError as exc:
+        # A checkpoint linked the sortie between the check above and the delete: the
+        # foreign key refuses, and nothing of the sortie is lost.
+        session.rollback()
+        raise DeletionRefusedError(
+            f"sortie {sortie_id} cannot be deleted: it became referenced ({exc.orig})"
+        ) from exc
