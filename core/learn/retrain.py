@@ -1,0 +1,299 @@
+"""Algorithm 1's inner loop: E epochs over the cumulative buffer, GRU frozen.
+
+One ``retrain`` call is what happens at an episode boundary: the reference policy
+pi_theta0 is the snapshot of the incoming checkpoint (the policy at the end of the
+previous episode), z is computed once with the frozen GRU (it cannot change while the
+encoder is frozen, which makes E epochs cheap), and each epoch does full-batch steps:
+
+1. reward BT on D_pref (Eq. spar-r), reward head only                 [SPAR-H, SPAR-R]
+2. r_t = R_phi(s_t, a^e_t), K-step reward-to-go, standardised per episode (Eq. rtg)
+3. KL_t and rho_t against pi_theta0; FOCOPS on m_t = 0 steps (Eqs. ratio, focops_loss)
+4. the method's policy loss, policy head only: SPAR-H = SPAR-P + alpha FOCOPS,
+   SPAR-R = FOCOPS, SPAR-P, SPAR-D (reference refreshed by snapshot at each epoch, as
+   the paper says), IWR, HG-DAgger, COACH.
+
+Nothing to learn is a documented no-op, reported in ``RetrainStats.noop_reason``:
+SPAR-P / SPAR-D with an empty D_pref, IWR / HG-DAgger with no intervened step. SPAR-H
+and SPAR-R with an empty D_pref skip their BT terms (``skipped_terms``) and still run
+FOCOPS under the unchanged R_phi, as Algorithm 1 would.
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import Tensor
+
+from core.buffer import HitlBuffer
+from core.learn import losses as L
+from core.learn.batch import HitlBatch, build_batch
+from core.learn.methods import Method
+from core.model import RiverNet
+from core.model.checkpoint import Checkpoint, CheckpointMeta, load_checkpoint
+
+
+class RetrainConfigError(ValueError):
+    """A retraining hyperparameter out of its range."""
+
+
+@dataclass(frozen=True)
+class RetrainConfig:
+    """Hyperparameters (the authors' defaults, ARCHITECTURE.md); all overridable."""
+
+    alpha: float = 1.0  # weight of FOCOPS in SPAR-H
+    beta: float = 1.0  # DPO inverse temperature (SPAR-D)
+    gamma: float = 0.99  # discount of the K-step reward-to-go
+    eta: float = 0.05  # FOCOPS KL threshold
+    lam: float = 1.5  # FOCOPS greediness lambda
+    epochs: int = 10  # E
+    k: int = 5  # K
+    lr: float = 3e-4  # Adam, one optimiser per head
+    zeta: float = 0.1  # COACH weak positive on approved steps
+    batch_mean_gate: bool = False  # True: the authors' code (gate on the batch-mean KL)
+    steps_per_epoch: int = 1  # full-batch gradient steps per epoch (authors: 1)
+    eps: float = 1e-8  # advantage standardisation
+    coach_use_labels: bool = True  # a recorded nonzero label f_t overrides the derived one
+
+    def __post_init__(self) -> None:
+        for name in ("epochs", "k", "steps_per_epoch"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+                raise RetrainConfigError(f"{name} must be an int >= 1, got {v!r}")
+        for name in ("beta", "eta", "lam", "lr", "eps"):
+            if not getattr(self, name) > 0:
+                raise RetrainConfigError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        if not 0 <= self.gamma <= 1:
+            raise RetrainConfigError(f"gamma must be in [0, 1], got {self.gamma!r}")
+        if self.alpha < 0:
+            raise RetrainConfigError(f"alpha must be >= 0, got {self.alpha!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready record, stored as the checkpoint's hyperparameters."""
+        return asdict(self)
+
+
+@dataclass
+class RetrainStats:
+    """What one retrain did; accuracies are over D_pref (None when it is empty)."""
+
+    method: str
+    loss_per_epoch: list[float] = field(default_factory=list)  # policy + reward loss
+    policy_loss_per_epoch: list[float] = field(default_factory=list)
+    reward_loss_per_epoch: list[float] = field(default_factory=list)
+    kl: float = 0.0  # final mean KL(pi || pi_theta0) over valid steps
+    gate_acceptance: float | None = None  # share of FOCOPS steps with the gate open
+    reward_pref_acc_before: float | None = None  # P(R(s,a^h) > R(s,a^a)) on D_pref
+    reward_pref_acc_after: float | None = None
+    policy_pref_acc_before: float | None = None  # P(log pi(a^h) > log pi(a^a)) on D_pref
+    policy_pref_acc_after: float | None = None
+    n_episodes: int = 0
+    n_steps: int = 0
+    n_interventions: int = 0
+    n_preferences: int = 0
+    noop_reason: str | None = None
+    skipped_terms: list[str] = field(default_factory=list)
+    seconds: float = 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready record."""
+        return asdict(self)
+
+
+CheckpointLike = Checkpoint | tuple[RiverNet, CheckpointMeta] | str | Path
+
+
+def retrain(
+    checkpoint: CheckpointLike,
+    buffer: HitlBuffer | HitlBatch,
+    method: Method | str,
+    config: RetrainConfig | None = None,
+) -> tuple[Checkpoint, RetrainStats]:
+    """Retrain a copy of ``checkpoint`` on the cumulative ``buffer`` with ``method``.
+
+    The input net is never modified. Returns the new checkpoint (meta: method,
+    hyperparameters, parent sha256, data counts and fingerprint; unsaved, so its
+    ``sha256`` is None) and the stats. Raises ``EmptyBufferError`` for a buffer with no
+    usable step, ``UnknownMethodError`` for a bad method name.
+    """
+    t0 = time.perf_counter()
+    cfg = config or RetrainConfig()
+    m = Method.parse(method)
+    parent_net, parent_meta = _resolve(checkpoint)
+    net = copy.deepcopy(parent_net)
+    batch = buffer if isinstance(buffer, HitlBatch) else build_batch(buffer, net.cfg)
+    stats = RetrainStats(
+        method=m.value,
+        n_episodes=batch.n_episodes,
+        n_steps=batch.n_steps,
+        n_interventions=batch.n_interventions,
+        n_preferences=batch.n_preferences,
+    )
+
+    for p in net.encoder.parameters():
+        p.requires_grad_(False)  # frozen GRU: its hidden state stays valid across the swap
+    with torch.no_grad():
+        z, _ = net.encode(batch.obs, batch.prev_actions)  # (N, T, 64), fixed for the retrain
+        ref_logits = net.policy_logits(z)  # pi_theta0, (N, T, 4, 3)
+    stats.reward_pref_acc_before, stats.policy_pref_acc_before = _pref_accuracy(net, z, batch)
+
+    stats.noop_reason = _noop_reason(m, batch)
+    if stats.noop_reason is None:
+        _inner_loop(net, z, ref_logits, batch, m, cfg, stats)
+
+    with torch.no_grad():
+        kl = L.categorical_kl(net.policy_logits(z), ref_logits)
+        stats.kl = float(L.masked_mean(kl, batch.valid))
+    stats.reward_pref_acc_after, stats.policy_pref_acc_after = _pref_accuracy(net, z, batch)
+    for p in net.encoder.parameters():
+        p.requires_grad_(True)
+    stats.seconds = time.perf_counter() - t0
+    meta = CheckpointMeta(
+        method=m.value,
+        hyperparams=cfg.to_dict(),
+        parent_sha256=parent_meta.sha256,
+        data={
+            "n_episodes": batch.n_episodes,
+            "n_steps": batch.n_steps,
+            "n_interventions": batch.n_interventions,
+            "n_preferences": batch.n_preferences,
+            "fingerprint": batch.fingerprint,
+        },
+        metrics={
+            k: v
+            for k, v in stats.to_dict().items()
+            if k not in ("loss_per_epoch", "policy_loss_per_epoch", "reward_loss_per_epoch")
+        },
+    )
+    return Checkpoint(net, meta), stats
+
+
+def _resolve(checkpoint: CheckpointLike) -> tuple[RiverNet, CheckpointMeta]:
+    if isinstance(checkpoint, str | Path):
+        return load_checkpoint(checkpoint)
+    net, meta = checkpoint
+    if not isinstance(net, RiverNet) or not isinstance(meta, CheckpointMeta):
+        raise TypeError("checkpoint must be a path or a (RiverNet, CheckpointMeta) pair")
+    return net, meta
+
+
+def _noop_reason(m: Method, b: HitlBatch) -> str | None:
+    focops_steps = int((b.valid & ~b.intervened).sum())
+    if m.needs_preferences and b.n_preferences == 0:
+        return f"{m.value}: no preference pair (Eq. pref_dataset) among {b.n_steps} steps"
+    if m.needs_interventions and b.n_interventions == 0:
+        return f"{m.value}: no intervened step among {b.n_steps} steps"
+    if m.uses_focops and b.n_preferences == 0 and focops_steps == 0:
+        return f"{m.value}: neither a preference pair nor an approved (m=0) step"
+    return None
+
+
+def _inner_loop(
+    net: RiverNet,
+    z: Tensor,
+    ref_logits: Tensor,
+    b: HitlBatch,
+    m: Method,
+    cfg: RetrainConfig,
+    stats: RetrainStats,
+) -> None:
+    # One optimiser per head: each loss can only ever move its own head.
+    pi_opt = torch.optim.Adam(net.policy_head.parameters(), lr=cfg.lr)
+    r_opt = torch.optim.Adam(net.reward_head.parameters(), lr=cfg.lr)
+    has_pref = b.n_preferences > 0
+    focops_mask = b.valid & ~b.intervened  # Eq. spar-h: FOCOPS applies on m_t = 0
+    run_bt = m.learns_reward and has_pref
+    run_focops = m.uses_focops and bool(focops_mask.any())
+    if m.learns_reward and not has_pref:
+        stats.skipped_terms.append("SPAR-R reward BT: empty D_pref")
+    if m is Method.SPAR_H and not has_pref:
+        stats.skipped_terms.append("SPAR-P: empty D_pref")
+    if m.uses_focops and not run_focops:
+        stats.skipped_terms.append("FOCOPS: no approved (m=0) step")
+    ref_logp_e = RiverNet.log_prob(ref_logits, b.executed)  # (N, T)
+    takeover = b.intervened & b.valid
+    f = L.coach_feedback(b.intervened, cfg.zeta)
+    if cfg.coach_use_labels:
+        f = torch.where(b.label != 0, b.label, f)
+    gates: list[float] = []
+
+    for _epoch in range(cfg.epochs):
+        if m is Method.SPAR_D:  # the paper: "refresh pi_ref by snapshot at each epoch"
+            with torch.no_grad():
+                dpo_ref = net.policy_logits(z)
+            dpo_ref_h, dpo_ref_a = net.log_prob(dpo_ref, b.human), net.log_prob(dpo_ref, b.agent)
+        epoch_pi = epoch_r = 0.0
+        for _ in range(cfg.steps_per_epoch):
+            if run_bt:
+                r_loss = L.spar_r_loss(net.reward(z, b.human), net.reward(z, b.agent), b.pref)
+                r_opt.zero_grad(set_to_none=True)
+                r_loss.backward()
+                r_opt.step()
+                epoch_r += float(r_loss.detach()) / cfg.steps_per_epoch
+
+            logits = net.policy_logits(z)  # (N, T, 4, 3)
+            if run_focops:
+                with torch.no_grad():  # advantages under the current R_phi, a constant here
+                    r_hat = net.reward(z, b.executed)  # (N, T)
+                    G = L.reward_to_go(r_hat, b.valid, cfg.gamma, cfg.k)
+                    A = L.standardise_per_episode(G, focops_mask, cfg.eps)
+                kl = L.categorical_kl(logits, ref_logits)
+                logp_e = net.log_prob(logits, b.executed)
+                focops = L.focops_loss(
+                    logp_e, ref_logp_e, kl, A, focops_mask, cfg.eta, cfg.lam, cfg.batch_mean_gate
+                )
+                gate = L.focops_gate(kl, focops_mask, cfg.eta, cfg.batch_mean_gate)
+                gates.append(float(gate.sum() / focops_mask.sum()))
+            else:
+                focops = logits.sum() * 0.0
+
+            if m in (Method.SPAR_H, Method.SPAR_P):
+                spar_p = L.spar_p_loss(
+                    net.log_prob(logits, b.human), net.log_prob(logits, b.agent), b.pref
+                )
+            if m is Method.SPAR_H:
+                pi_loss = L.spar_h_loss(spar_p, focops, cfg.alpha)
+            elif m is Method.SPAR_R:
+                pi_loss = focops
+            elif m is Method.SPAR_P:
+                pi_loss = spar_p
+            elif m is Method.SPAR_D:
+                pi_loss = L.spar_d_loss(
+                    net.log_prob(logits, b.human),
+                    net.log_prob(logits, b.agent),
+                    dpo_ref_h,
+                    dpo_ref_a,
+                    b.pref,
+                    cfg.beta,
+                )
+            elif m is Method.IWR:
+                pi_loss = L.iwr_loss(net.log_prob(logits, b.executed), b.intervened, b.valid)
+            elif m is Method.HG_DAGGER:
+                pi_loss = L.hg_dagger_loss(net.log_prob(logits, b.human), takeover)
+            else:
+                pi_loss = L.coach_loss(net.log_prob(logits, b.agent), f, b.valid)
+
+            if pi_loss.requires_grad:
+                pi_opt.zero_grad(set_to_none=True)
+                pi_loss.backward()
+                pi_opt.step()
+            epoch_pi += float(pi_loss.detach()) / cfg.steps_per_epoch
+        stats.policy_loss_per_epoch.append(epoch_pi)
+        stats.reward_loss_per_epoch.append(epoch_r)
+        stats.loss_per_epoch.append(epoch_pi + epoch_r)
+    stats.gate_acceptance = sum(gates) / len(gates) if gates else None
+
+
+@torch.no_grad()
+def _pref_accuracy(net: RiverNet, z: Tensor, b: HitlBatch) -> tuple[float | None, float | None]:
+    if b.n_preferences == 0:
+        return None, None
+    r_ok = net.reward(z, b.human) > net.reward(z, b.agent)
+    logits = net.policy_logits(z)
+    p_ok = net.log_prob(logits, b.human) > net.log_prob(logits, b.agent)
+    n = float(b.n_preferences)
+    return float((r_ok & b.pref).sum()) / n, float((p_ok & b.pref).sum()) / n
