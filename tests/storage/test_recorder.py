@@ -1,0 +1,153 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from sqlalchemy import func, select
+
+from core.actions import action_to_index
+from core.end_reasons import EndReason
+from storage.db import make_engine
+from storage.errors import InvalidRecordError, SortieClosedError, UnknownSortieError
+from storage.frames import FrameStore
+from storage.models import Sortie, Step
+from storage.recorder import SortieRecorder, StepRecord
+from tests.storage.rollouts import synthetic_rollout
+
+
+def _step(t: int = 0, **overrides) -> StepRecord:
+    values = dict(
+        t=t,
+        obs=np.zeros(256, dtype=np.uint8),
+        agent_action=(1, 1, 0, 1),
+        executed_action=(1, 1, 0, 1),
+        intervened=False,
+    )
+    values.update(overrides)
+    return StepRecord(**values)
+
+
+def _count_steps(engine) -> int:
+    with engine.connect() as conn:
+        return int(conn.execute(select(func.count()).select_from(Step)).scalar_one())
+
+
+def test_a_recorded_step_is_visible_to_another_connection_when_record_step_returns(
+    engine, db_url, world
+):
+    recorder = SortieRecorder(engine)
+    sortie = recorder.start_sortie(vehicle_id=world.vehicle_id, scenario_id=world.scenario_id)
+    other = make_engine(db_url)  # a separate engine: a separate connection pool
+    try:
+        for t in range(3):
+            step_id = recorder.record_step(sortie, _step(t))
+            with other.connect() as conn:
+                stored_t = conn.execute(select(Step.t).where(Step.id == step_id)).scalar_one()
+            assert stored_t == t
+    finally:
+        other.dispose()
+
+
+def test_steps_keep_every_recorded_field(engine, session, world):
+    recorder = SortieRecorder(engine)
+    rollout = synthetic_rollout(seed=1, n_steps=8)
+    sortie = recorder.start_sortie(vehicle_id=world.vehicle_id, ic_seed=7)
+    for rec in rollout.records:
+        recorder.record_step(sortie, rec)
+    recorder.end_sortie(sortie, end_reason=EndReason.SUCCESS, final_obs=rollout.final_obs)
+    stored = session.scalars(select(Step).where(Step.sortie_id == sortie).order_by(Step.t)).all()
+    assert len(stored) == 8
+    rec, row = rollout.records[1], stored[1]
+    assert row.intervened and rec.intervened
+    assert row.branch_probs == pytest.approx(list(rec.branch_probs))
+    assert row.agent_logp == pytest.approx(rec.agent_logp)
+    assert row.estimated_reward == pytest.approx(rec.estimated_reward)
+    s = session.get(Sortie, sortie)
+    assert s.end_reason is EndReason.SUCCESS and s.ended_at is not None and s.ic_seed == 7
+    assert s.ended_at.tzinfo is not None
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        ({"agent_action": (1, 1, 3, 1)}, "agent action is outside the action space"),
+        ({"agent_action": (1, 1, 1)}, "outside the action space"),
+        ({"human_action": (0, 0, 0, 9), "intervened": True}, "human action is outside"),
+        ({"intervened": True}, "needs the human action"),
+        ({"executed_action": (0, 1, 1, 1)}, "executed action must be the agent's"),
+        (
+            {"intervened": True, "human_action": (0, 1, 1, 1)},
+            "executed action must be the human's",
+        ),
+        ({"obs": np.full(256, 2)}, "0/1 bits"),
+        ({"obs": np.zeros(255)}, "shape"),
+        ({"branch_probs": [0.5] * 11}, "12 numbers"),
+        ({"agent_logp": float("nan")}, "finite"),
+        ({"t": -1}, "t must be >= 0"),
+    ],
+)
+def test_bad_steps_are_refused_and_nothing_is_written(engine, world, overrides, message):
+    recorder = SortieRecorder(engine)
+    sortie = recorder.start_sortie(vehicle_id=world.vehicle_id)
+    with pytest.raises(InvalidRecordError, match=message):
+        recorder.record_step(sortie, _step(**overrides))
+    assert _count_steps(engine) == 0
+
+
+def test_a_step_for_an_unknown_sortie_is_refused(engine, world):
+    with pytest.raises(UnknownSortieError, match="sortie 999 does not exist"):
+        SortieRecorder(engine).record_step(999, _step())
+    assert _count_steps(engine) == 0
+
+
+def test_a_duplicate_step_index_is_refused_and_the_first_kept(engine, world):
+    recorder = SortieRecorder(engine)
+    sortie = recorder.start_sortie(vehicle_id=world.vehicle_id)
+    recorder.record_step(sortie, _step(0))
+    with pytest.raises(InvalidRecordError, match="already recorded"):
+        recorder.record_step(
+            sortie, _step(0, agent_action=(0, 1, 1, 1), executed_action=(0, 1, 1, 1))
+        )
+    with engine.connect() as conn:
+        assert conn.execute(select(Step.agent_action)).scalars().all() == [
+            action_to_index((1, 1, 0, 1))
+        ]
+
+
+def test_a_batch_is_all_or_nothing(engine, world):
+    recorder = SortieRecorder(engine)
+    sortie = recorder.start_sortie(vehicle_id=world.vehicle_id)
+    with pytest.raises(InvalidRecordError):
+        recorder.record_steps(sortie, [_step(0), _step(1), _step(1)])
+    assert _count_steps(engine) == 0
+    assert len(recorder.record_steps(sortie, [_step(0), _step(1)])) == 2
+
+
+def test_an_ended_sortie_takes_no_more_steps(engine, world):
+    recorder = SortieRecorder(engine)
+    sortie = recorder.start_sortie(vehicle_id=world.vehicle_id)
+    recorder.record_step(sortie, _step(0))
+    recorder.end_sortie(sortie, end_reason=EndReason.COLLISION)
+    with pytest.raises(SortieClosedError):
+        recorder.record_step(sortie, _step(1))
+    with pytest.raises(SortieClosedError):
+        recorder.end_sortie(sortie, end_reason=EndReason.SUCCESS)
+    assert _count_steps(engine) == 1
+
+
+def test_a_sortie_for_an_unknown_vehicle_is_refused(engine, world):
+    with pytest.raises(InvalidRecordError, match="does not exist"):
+        SortieRecorder(engine).start_sortie(vehicle_id=12345)
+
+
+def test_frames_are_stored_beside_the_step_and_read_back(engine, session, world, tmp_path):
+    frames = FrameStore(tmp_path / "frames")
+    recorder = SortieRecorder(engine, frames)
+    sortie = recorder.start_sortie(vehicle_id=world.vehicle_id)
+    rng = np.random.default_rng(0)
+    rgb = rng.integers(0, 256, (48, 64, 3), dtype=np.uint8)
+    mask = (rng.random((128, 128)) > 0.5).astype(np.float32)
+    step_id = recorder.record_step(sortie, _step(0), rgb=rgb, mask=mask)
+    row = session.get(Step, step_id)
+    np.testing.assert_array_equal(frames.get_rgb(row.rgb_frame), rgb)
+    np.testing.assert_array_equal(frames.get_mask(row.mask_frame), mask)
+    assert frames.path_of(row.rgb_frame).is_file()
