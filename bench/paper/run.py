@@ -1,0 +1,344 @@
+"""Entry point of the paper protocol: ``python -m bench.paper`` / ``spar bench paper``.
+
+Validates every argument before any work starts (exit code 2 with a message, no
+traceback), runs the protocol over the seeds on a pool of worker processes with a
+progress bar, and writes results.json, report.md, the PNG figures and timing.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import multiprocessing
+import os
+import sys
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import Future, ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+from tqdm import tqdm
+
+from bench.paper.analysis import build_results
+from bench.paper.figures import write_figures
+from bench.paper.online import run_online
+from bench.paper.protocol import (
+    HitlData,
+    ProtocolSettings,
+    collect_hitl,
+    evaluate_novice,
+    quick_settings,
+    run_method,
+)
+from bench.paper.report import render_report
+from bench.paper.seeding import MAX_SEEDS
+from core.learn import Method, RetrainConfig, UnknownMethodError
+from core.model.checkpoint import CheckpointError, load_checkpoint
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+DEFAULT_OUT = REPO_ROOT / "bench" / "results" / "paper"
+
+NOTES = [
+    "Evaluation flies the plain policy without the overseer. The paper does not say "
+    "whether evaluation samples or takes the greedy action; we sample (default "
+    "`--eval-policy sample`), from one seeded generator per (seed, IC) that is the same "
+    "for every method and the novice, so differences come from the weights only.",
+    "Each (checkpoint, IC) pair is one evaluation episode, as in the paper.",
+    "Seeds: seed s flies river 100 + s of the evaluation range (the novice was pretrained "
+    "on the disjoint training range); its five ICs, HITL sampling and evaluation streams "
+    "are derived from s by a stable hash. The online scenario flies river 600 + s.",
+    "Cp_i is retrained from Cp_{i-1} (the novice for Cp0) on the cumulative buffer of "
+    "episodes 0..i with the shared defaults (alpha=1, beta=1, gamma=0.99, eta=0.05, "
+    "lambda=1.5, E=10, K=5); the same hyperparameters for every method.",
+    "Episode and sortie limits are the environment's (MaxStepReached at `max_steps`, "
+    "Idle after 40 steps without a new segment).",
+]
+
+
+class UsageError(Exception):
+    """A command-line argument that cannot be used; the message says why."""
+
+
+@dataclass(frozen=True)
+class RunArgs:
+    """The validated command line."""
+
+    seeds: list[int]
+    methods: list[str]
+    novice: Path
+    out: Path
+    quick: bool
+    workers: int
+    eval_greedy: bool
+    online: bool
+
+
+def default_novice_path() -> Path:
+    """The shipped novice checkpoint (core/model/novice/novice.pt)."""
+    try:
+        from core.model import novice  # the product package that ships the weights
+    except ImportError as e:
+        raise UsageError(f"no shipped novice checkpoint ({e}); pass --novice PATH") from None
+    return Path(novice.NOVICE_PATH)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command-line parser (``--help`` documents every option)."""
+    p = argparse.ArgumentParser(
+        prog="spar bench paper",
+        description=(
+            "Run the SPAR-H paper's simulated protocol: HITL data from the novice and the "
+            "scripted overseer, sequential retraining of every method, the two "
+            "evaluations, the reward-estimate figures, the online scenario; over several "
+            "seeds. Writes report.md, results.json and PNG figures."
+        ),
+    )
+    p.add_argument("--seeds", type=int, default=5, help="number of independent seeds (>= 1)")
+    p.add_argument("--first-seed", type=int, default=0, help="seeds are first..first+N-1")
+    p.add_argument(
+        "--methods",
+        default=",".join(m.value for m in Method),
+        help="comma-separated methods (default: all seven)",
+    )
+    p.add_argument("--novice", type=Path, default=None, help="novice checkpoint (default: shipped)")
+    p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output directory")
+    p.add_argument("--quick", action="store_true", help="1 seed, short episodes (smoke test)")
+    p.add_argument(
+        "--workers", type=int, default=min(2, os.cpu_count() or 1), help="worker processes"
+    )
+    p.add_argument(
+        "--eval-policy",
+        choices=("sample", "greedy"),
+        default="sample",
+        help="evaluation action choice (seeded either way)",
+    )
+    p.add_argument("--no-online", action="store_true", help="skip the online scenario")
+    return p
+
+
+def parse_methods(text: str) -> list[str]:
+    """Canonical method names from a comma-separated list, in order, without repeats."""
+    names: list[str] = []
+    for part in text.split(","):
+        if not part.strip():
+            continue
+        try:
+            name = Method.parse(part).value
+        except UnknownMethodError as e:
+            raise UsageError(str(e)) from None
+        if name not in names:
+            names.append(name)
+    if not names:
+        raise UsageError("--methods is empty; give at least one method")
+    return names
+
+
+def validate(ns: argparse.Namespace) -> RunArgs:
+    """Check every argument before any work starts; ``UsageError`` says what is wrong."""
+    n_seeds = 1 if ns.quick else ns.seeds
+    if n_seeds < 1:
+        raise UsageError(f"--seeds must be >= 1, got {ns.seeds}")
+    if ns.first_seed < 0 or ns.first_seed + n_seeds > MAX_SEEDS:
+        raise UsageError(f"seeds must lie in [0, {MAX_SEEDS}), got first seed {ns.first_seed}")
+    if ns.workers < 1:
+        raise UsageError(f"--workers must be >= 1, got {ns.workers}")
+    methods = parse_methods(ns.methods)
+    novice = ns.novice if ns.novice is not None else default_novice_path()
+    if not novice.is_file():
+        raise UsageError(f"novice checkpoint not found: {novice}")
+    try:
+        load_checkpoint(novice)
+    except CheckpointError as e:
+        raise UsageError(f"novice checkpoint unusable: {e}") from None
+    if ns.out.exists() and not ns.out.is_dir():
+        raise UsageError(f"--out {ns.out} exists and is not a directory")
+    return RunArgs(
+        seeds=list(range(ns.first_seed, ns.first_seed + n_seeds)),
+        methods=methods,
+        novice=novice,
+        out=ns.out,
+        quick=ns.quick,
+        workers=ns.workers,
+        eval_greedy=ns.eval_policy == "greedy",
+        online=not ns.no_online,
+    )
+
+
+def _init_worker() -> None:
+    # One thread per process: the 2 cores are shared by workers, and fixed threading
+    # keeps float reductions in the same order on every run.
+    torch.set_num_threads(1)
+    torch.use_deterministic_algorithms(True)
+
+
+class _Inline:
+    """A one-process stand-in for the pool (``--workers 1``): runs each call at submit."""
+
+    def submit(self, fn: Callable[..., Any], *args: Any) -> Future[Any]:
+        fut: Future[Any] = Future()
+        fut.set_result(fn(*args))
+        return fut
+
+
+def _wait(futures: Sequence[Future[Any]], bar: tqdm) -> list[Any]:
+    out = []
+    for fut in futures:
+        out.append(fut.result())
+        bar.update(1)
+    return out
+
+
+def _novice_record(path: Path) -> dict[str, Any]:
+    digest = hashlib.sha256(path.read_bytes()).hexdigest()
+    try:
+        shown = str(path.resolve().relative_to(REPO_ROOT))
+    except ValueError:
+        shown = path.name  # outside the checkout: the hash identifies it
+    return {"path": shown, "sha256": digest}
+
+
+def run_protocol(
+    args: RunArgs, settings: ProtocolSettings, retrain_config: RetrainConfig
+) -> tuple[list[dict[str, Any]], dict[str, float]]:
+    """Every seed's raw record (ordered by seed) and the wall time of each phase."""
+    n_tasks = len(args.seeds) * (2 + len(args.methods) + (1 if args.online else 0))
+    timing: dict[str, float] = {}
+    ctx = multiprocessing.get_context("spawn")  # no forked torch state in the workers
+    pool: Any = (
+        _Inline()
+        if args.workers == 1
+        else ProcessPoolExecutor(args.workers, mp_context=ctx, initializer=_init_worker)
+    )
+    try:
+        with tqdm(total=n_tasks, desc="paper protocol", unit="task", file=sys.stderr) as bar:
+            t0 = time.perf_counter()
+            online_futs = (
+                [pool.submit(run_online, s, args.novice, settings) for s in args.seeds]
+                if args.online and settings.online is not None
+                else []
+            )
+            hitl_futs = [pool.submit(collect_hitl, s, args.novice, settings) for s in args.seeds]
+            hitl: list[HitlData] = _wait(hitl_futs, bar)
+            timing["hitl_s"] = time.perf_counter() - t0
+            novice_futs = [pool.submit(evaluate_novice, h, args.novice, settings) for h in hitl]
+            method_futs = [
+                [
+                    pool.submit(run_method, h, m, args.novice, settings, retrain_config)
+                    for m in args.methods
+                ]
+                for h in hitl
+            ]
+            novice = _wait(novice_futs, bar)
+            methods = [_wait(futs, bar) for futs in method_futs]
+            online = _wait(online_futs, bar)
+            timing["total_protocol_s"] = time.perf_counter() - t0
+    finally:
+        if isinstance(pool, ProcessPoolExecutor):
+            pool.shutdown(cancel_futures=True)
+    records = []
+    retrain_seconds: dict[str, float] = {m: 0.0 for m in args.methods}
+    for k, h in enumerate(hitl):
+        per_method = {}
+        for m, res in zip(args.methods, methods[k], strict=True):
+            retrain_seconds[m] += res.pop("retrain_seconds")
+            per_method[m] = res
+        est = per_method.get(Method.SPAR_H.value, {}).pop("reward_estimates", None)
+        records.append(
+            {
+                "seed": h.seed,
+                "river_seed": h.river_seed,
+                "ic_seeds": h.ic_seeds,
+                "ics": [{"x": ic.x, "y": ic.y, "z": ic.z, "yaw": ic.yaw} for ic in h.ics],
+                "hitl": {"episodes": h.table, "overall": _overall(h)},
+                "novice": novice[k],
+                "methods": per_method,
+                "reward_estimates": est,
+                "online": online[k] if online else None,
+            }
+        )
+    timing.update({f"retrain_{m}_s": v for m, v in retrain_seconds.items()})
+    return records, timing
+
+
+def _overall(h: HitlData) -> dict[str, Any]:
+    b = h.buffer
+    return {
+        "steps": b.n_steps,
+        "interventions": b.n_interventions,
+        "intervention_rate": b.intervention_rate,
+        "preferences": b.n_preferences,
+        "excluded_steps": sum(s.excluded for s in b.steps()),
+    }
+
+
+def write_outputs(results: dict[str, Any], out: Path) -> dict[str, str]:
+    """results.json (sorted keys), the figures and report.md in ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "results.json").write_text(json.dumps(results, sort_keys=True, indent=1) + "\n")
+    figures = write_figures(results, out)
+    (out / "report.md").write_text(render_report(results, figures))
+    return figures
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Parse, validate, run, write; returns the process exit code."""
+    parser = build_parser()
+    ns = parser.parse_args(argv)
+    try:
+        args = validate(ns)
+    except UsageError as e:
+        parser.print_usage(sys.stderr)
+        print(f"{parser.prog}: error: {e}", file=sys.stderr)
+        return 2
+    _init_worker()
+    settings = quick_settings() if args.quick else ProtocolSettings()
+    if args.eval_greedy:
+        settings = ProtocolSettings(**{**settings.__dict__, "eval_greedy": True})
+    if not args.online:
+        settings = ProtocolSettings(**{**settings.__dict__, "online": None})
+    retrain_config = RetrainConfig()
+    t0 = time.perf_counter()
+    records, timing = run_protocol(args, settings, retrain_config)
+    config = {
+        "seeds": args.seeds,
+        "methods": args.methods,
+        "quick": args.quick,
+        "novice": _novice_record(args.novice),
+        "settings": settings.to_dict(),
+        "retrain": retrain_config.to_dict(),
+        "eval_policy": "greedy" if args.eval_greedy else "sample",
+        "online_window": settings.online.window if settings.online else 0,
+        "notes": NOTES,
+    }
+    results = build_results(records, args.methods, config)
+    write_outputs(results, args.out)
+    timing["wall_s"] = time.perf_counter() - t0
+    timing["workers"] = float(args.workers)
+    (args.out / "timing.json").write_text(json.dumps(timing, sort_keys=True, indent=1) + "\n")
+    _print_summary(results, timing, args.out)
+    return 0
+
+
+def _print_summary(results: dict[str, Any], timing: dict[str, float], out: Path) -> None:
+    t1 = results["table1"]["first_seed"]["overall"]
+    print(
+        f"HITL data (seed {results['table1']['first_seed']['seed']}): {t1['steps']} steps, "
+        f"{t1['interventions']} interventions, {100 * t1['intervention_rate']:.2f} %"
+    )
+    print("final checkpoint (mean, std over ICs, CI95 over seeds):")
+    for m in results["ranking"]:
+        f = results["final"][m]
+        lo, hi = f["ci95"]
+        print(f"  {m:10s} {f['mean']:8.2f} {f['std']:8.2f}  [{lo:.2f}, {hi:.2f}]")
+    for c in results["claims"]:
+        verdict = {True: "yes", False: "no", None: "not tested"}[c["holds"]]
+        print(f"  claim: {c['claim']}: {verdict} ({c['evidence']})")
+    print(f"wall time {timing['wall_s']:.1f} s; wrote {out}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

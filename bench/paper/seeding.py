@@ -1,0 +1,45 @@
+"""Every random stream of the protocol, derived from (run seed, purpose) by a stable hash.
+
+No stream depends on scheduling (which worker runs what, in which order), so the same
+command writes the same results.json with one worker or several.
+"""
+
+from __future__ import annotations
+
+import zlib
+
+import torch
+
+from core.learn.seeds import check_eval_seeds
+
+# Evaluation river seeds (core.learn.seeds.EVAL_RIVER_SEEDS): the novice was pretrained
+# on the disjoint training range, and its own manifest scores rivers 0-3, so the protocol
+# starts further up to fly rivers nothing else reports on.
+PROTOCOL_RIVER_BASE = 100
+ONLINE_RIVER_BASE = 600
+MAX_SEEDS = 300  # keeps both river ranges inside the evaluation seeds, disjoint
+
+
+def stream_seed(seed: int, *parts: object) -> int:
+    """A 31-bit seed for the stream named ``parts`` of run seed ``seed``."""
+    key = "/".join(str(p) for p in (seed, *parts))
+    return zlib.crc32(key.encode()) & 0x7FFF_FFFF
+
+
+def torch_generator(seed: int, *parts: object) -> torch.Generator:
+    """A CPU torch generator for policy sampling on the stream named ``parts``."""
+    return torch.Generator().manual_seed(stream_seed(seed, *parts))
+
+
+def protocol_river_seed(seed: int) -> int:
+    """The river of run seed ``seed`` for the offline protocol (HITL data + evaluations)."""
+    river = PROTOCOL_RIVER_BASE + seed
+    check_eval_seeds([river])
+    return river
+
+
+def online_river_seed(seed: int) -> int:
+    """The river of run seed ``seed`` for the online deployment scenario."""
+    river = ONLINE_RIVER_BASE + seed
+    check_eval_seeds([river])
+    return river
