@@ -22,7 +22,7 @@ from core.sim.initial_conditions import InitialCondition, sample_initial_conditi
 from core.sim.kinematics import Pose, StepSizes, apply_action
 from core.sim.perception_noise import corrupt_mask
 from core.sim.renderer import render_rgb, render_water_mask, sky_rows
-from core.sim.river import River, make_river
+from core.sim.river import River, RiverLocation, make_river
 from core.sim.snapshot import SimSnapshot
 
 OBS_BITS = GRID * GRID
@@ -82,6 +82,7 @@ class RiverEnv(gym.Env[np.ndarray, np.ndarray]):
         self._display_cameras: dict[tuple[int, int], tuple[Camera, np.ndarray]] = {}
         self._noise_rng = np.random.default_rng(0)
         self._pose: Pose | None = None
+        self._where: RiverLocation | None = None
         self._ic: InitialCondition | None = None
         self._step = 0
         self._idle = 0
@@ -125,6 +126,7 @@ class RiverEnv(gym.Env[np.ndarray, np.ndarray]):
         self._idle = 0
         self._covered = 0
         self._visited = np.zeros(self.river.n_segments, dtype=bool)
+        self._where = where
         self._segment = self.river.segment_of(where.s_m)
         self._visited[self._segment] = True  # where it starts is not "entered"
         self._end_reason = None
@@ -148,6 +150,7 @@ class RiverEnv(gym.Env[np.ndarray, np.ndarray]):
         self._pose = apply_action(self._pose, eff, self._sizes)
         self._step += 1
         reason, where = corridor_violation(self.river, self._pose, self._limits)
+        self._where = where
         self._segment = self.river.segment_of(where.s_m)
         reward = 0.0
         if reason is None:
@@ -226,6 +229,7 @@ class RiverEnv(gym.Env[np.ndarray, np.ndarray]):
             deck=self._deck,
             obs=self._obs,
             last_effective_action=self._last_eff,
+            where=self._where,
         )
 
     def restore(self, snapshot: SimSnapshot) -> None:
@@ -253,6 +257,7 @@ class RiverEnv(gym.Env[np.ndarray, np.ndarray]):
         self._deck = snapshot.deck
         self._obs = snapshot.obs
         self._last_eff = snapshot.last_effective_action
+        self._where = snapshot.where
 
     # ------------------------------------------------------------- accessors
     @property
@@ -323,9 +328,9 @@ class RiverEnv(gym.Env[np.ndarray, np.ndarray]):
         self._obs = patchify_mask(self._observed).reshape(-1).astype(np.int8)
 
     def _info(self) -> dict[str, Any]:
-        assert self._pose is not None
+        assert self._pose is not None and self._where is not None
         n = self.river.n_segments
-        where = self.river.locate(self._pose.x, self._pose.y)
+        where = self._where
         return {
             "end_reason": self._end_reason,
             "pose": tuple(self._pose),

@@ -2,9 +2,9 @@
 
 Ground: every pixel's ray meets the ground plane at a point obtained from the camera's
 precomputed rays (rotate by yaw, scale by altitude); the point is looked up in the
-river's rasters with ``cv2.remap``. Bridges: a slab test of the rays against each deck
-box near the drone, limited to the box's projected bounding rectangle. Sky: the rows
-above the horizon.
+river's rasters with ``cv2.remap``. Bridges: decks and piers are boxes, so their visible
+faces project to convex polygons (clipped at the near plane) that are filled over the
+ground, farthest first. Sky: the rows above the horizon (the camera has no roll).
 """
 
 from __future__ import annotations
@@ -15,9 +15,10 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from core.sim.boxes import FACES
 from core.sim.camera import Camera
 from core.sim.kinematics import Pose
-from core.sim.river import Bridge, River
+from core.sim.river import River
 from core.sim.world_raster import WorldRaster
 
 BRIDGE_RANGE_M = 400.0  # farther decks are a few pixels at most; skip them
@@ -25,22 +26,22 @@ HAZE_DISTANCE_M = 450.0
 SKY_ZENITH_RGB = np.array([88, 140, 212], dtype=np.float32)
 SKY_HORIZON_RGB = np.array([196, 218, 236], dtype=np.float32)
 HAZE_RGB = np.array([182, 200, 214], dtype=np.float32)
-# Deck faces, shaded by orientation: top, underside, along-river faces, ends.
-DECK_TOP_RGB = (172, 170, 164)
-DECK_UNDER_RGB = (64, 62, 60)
-DECK_FRONT_RGB = (122, 118, 110)
-DECK_END_RGB = (142, 138, 128)
-FACE_COLORS = np.array([DECK_FRONT_RGB, DECK_END_RGB, DECK_TOP_RGB, DECK_UNDER_RGB], np.uint8)
-
-
-@dataclass(frozen=True)
-class BridgeHit:
-    """Pixels of one image rectangle where a ray meets a deck before the ground."""
-
-    rows: slice
-    cols: slice
-    hit: np.ndarray  # (h, w) bool inside the rectangle
-    face: np.ndarray  # (h, w) int8 index into FACE_COLORS
+NEAR_PLANE_M = 0.05
+_SHIFT = 4  # fixed-point bits for the polygon fills
+_COORD_LIMIT = 1e5  # pixels; far beyond any image, safe for int32 at _SHIFT bits
+FACE_INDEX = np.array(FACES, dtype=np.intp)  # (6, 4) corner indices per face
+# Box faces shaded by orientation, in boxes.FACES order: +u, -u, +v, -v, top, underside.
+FACE_COLORS = np.array(
+    [
+        (124, 120, 112),
+        (124, 120, 112),
+        (146, 142, 132),
+        (146, 142, 132),
+        (176, 174, 168),
+        (66, 64, 62),
+    ],
+    dtype=np.uint8,
+)
 
 
 def ground_maps(camera: Camera, raster: WorldRaster, pose: Pose) -> tuple[np.ndarray, np.ndarray]:
@@ -56,76 +57,113 @@ def ground_maps(camera: Camera, raster: WorldRaster, pose: Pose) -> tuple[np.nda
     return mapx, mapy
 
 
-def _bridge_rectangle(camera: Camera, bridge: Bridge, pose: Pose) -> tuple[slice, slice] | None:
-    """Image rectangle that can contain the deck, or None when it is out of view."""
-    corners = bridge.corners_xy()
-    pts = np.concatenate(
+@dataclass(frozen=True)
+class FacePolygon:
+    """One visible box face projected into the image (pixel centres at integers)."""
+
+    face: int  # index into boxes.FACES
+    points: np.ndarray  # (n, 2) int32 (col, row) in fixed point (_SHIFT bits), near-clipped
+    distance_m: float  # from the camera to the box centre, for painter's ordering
+
+
+def _to_camera(camera: Camera, pts: np.ndarray, pose: Pose) -> np.ndarray:
+    """World points (..., 3) to camera coordinates (..., 3) = (x right, y down, z forward)."""
+    c, s = math.cos(pose.yaw), math.sin(pose.yaw)
+    p = math.radians(camera.pitch_deg)
+    rel = pts - np.array([pose.x, pose.y, pose.z])
+    # Rows: body (fwd, right, down) rotated by the pitch into the camera frame.
+    rot = np.array(
         [
-            np.column_stack([corners, np.full(4, bridge.z_bottom_m)]),
-            np.column_stack([corners, np.full(4, bridge.z_top_m)]),
+            [s, -c, 0.0],
+            [-c * math.sin(p), -s * math.sin(p), -math.cos(p)],
+            [c * math.cos(p), s * math.cos(p), -math.sin(p)],
         ]
     )
+    return rel @ rot.T
+
+
+def _clip_near(poly: np.ndarray) -> np.ndarray:
+    """Sutherland-Hodgman clip of a camera-frame polygon (n, 3) against z >= NEAR_PLANE_M."""
+    out: list[np.ndarray] = []
+    n = len(poly)
+    for i in range(n):
+        a, b = poly[i], poly[(i + 1) % n]
+        a_in, b_in = a[2] >= NEAR_PLANE_M, b[2] >= NEAR_PLANE_M
+        if a_in:
+            out.append(a)
+        if a_in != b_in:
+            t = (NEAR_PLANE_M - a[2]) / (b[2] - a[2])
+            out.append(a + t * (b - a))
+    return np.array(out) if out else np.zeros((0, 3))
+
+
+def _project(camera: Camera, cam_pts: np.ndarray) -> np.ndarray:
+    """Camera-frame points (..., 3) in front of the camera to pixel (col, row) (..., 2)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv_z = 1.0 / cam_pts[..., 2]
+    out = np.empty((*cam_pts.shape[:-1], 2))
+    out[..., 0] = camera.focal_px * cam_pts[..., 0] * inv_z + (camera.width / 2 - 0.5)
+    out[..., 1] = camera.focal_px * cam_pts[..., 1] * inv_z + (camera.height / 2 - 0.5)
+    return out
+
+
+def box_polygons(camera: Camera, river: River, pose: Pose) -> list[FacePolygon]:
+    """Visible faces of the bridge decks and piers in view, farthest first."""
+    boxes = river.boxes
+    if not boxes:
+        return []
+    centers, radii = river.box_centers, river.box_radii
     c, s = math.cos(pose.yaw), math.sin(pose.yaw)
-    dx, dy, dz = pts[:, 0] - pose.x, pts[:, 1] - pose.y, pts[:, 2] - pose.z
-    body = np.column_stack([dx * c + dy * s, dx * s - dy * c, -dz])
-    col, row, depth = camera.project(body)
-    if np.all(depth <= 0):
-        return None
-    if np.any(depth <= 0.05):
-        # Part of the box is beside or behind the camera: its projection is unbounded.
-        return slice(0, camera.height), slice(0, camera.width)
-    c0 = max(int(np.floor(col.min())), 0)
-    c1 = min(int(np.ceil(col.max())) + 1, camera.width)
-    r0 = max(int(np.floor(row.min())), 0)
-    r1 = min(int(np.ceil(row.max())) + 1, camera.height)
-    if c0 >= c1 or r0 >= r1:
-        return None
-    return slice(r0, r1), slice(c0, c1)
+    dx, dy = centers[:, 0] - pose.x, centers[:, 1] - pose.y
+    dist = np.hypot(dx, dy)
+    fwd, right = dx * c + dy * s, dx * s - dy * c
+    # Half-angle the footprint circle subtends; inside it the box may be anywhere.
+    with np.errstate(invalid="ignore"):
+        spread = np.where(
+            dist > radii, np.arcsin(np.minimum(1.0, radii / np.maximum(dist, 1e-9))), np.pi
+        )
+    off_axis = np.abs(np.arctan2(right, fwd)) - spread
+    half_fov = math.radians(camera.fov_deg) / 2
+    candidates = np.nonzero(
+        (dist <= BRIDGE_RANGE_M + radii) & (fwd >= -radii) & (off_axis <= half_fov)
+    )[0]
+    if candidates.size == 0:
+        return []
+    cam_pts = _to_camera(camera, river.box_corners[candidates], pose)  # (k, 8, 3)
+    pix = _project(camera, cam_pts)  # (k, 8, 2)
+    in_front = cam_pts[..., 2] >= NEAR_PLANE_M  # (k, 8)
+    all_front: np.ndarray = np.all(in_front, axis=1)
+    any_front: np.ndarray = np.any(in_front, axis=1)
+    lo, hi = pix.min(axis=1), pix.max(axis=1)  # (k, 2)
+    # Boxes wholly in front but projecting outside the image (or under half a pixel,
+    # which covers no pixel centre) draw nothing.
+    off_image = (
+        (hi[:, 0] < -1) | (lo[:, 0] > camera.width) | (hi[:, 1] < -1) | (lo[:, 1] > camera.height)
+    )
+    tiny = (hi - lo).max(axis=1) < 0.5
+    drawn = any_front & ~(all_front & (off_image | tiny))
+    fixed = _fixed_points(pix)
+    polys: list[FacePolygon] = []
+    for j in np.nonzero(drawn)[0].tolist():
+        b = int(candidates[j])
+        front = bool(all_front[j])
+        for face in boxes[b].visible_faces(pose.x, pose.y, pose.z):
+            idx = FACE_INDEX[face]
+            if front:
+                pts = fixed[j, idx]
+            else:
+                clipped = _clip_near(cam_pts[j, idx])
+                if len(clipped) < 3:
+                    continue
+                pts = _fixed_points(_project(camera, clipped))
+            polys.append(FacePolygon(face, pts, float(dist[b])))
+    polys.sort(key=lambda fp: -fp.distance_m)
+    return polys
 
 
-def bridge_hits(camera: Camera, river: River, pose: Pose) -> list[BridgeHit]:
-    """Deck pixels of every bridge in view (slab test of the rays against the boxes)."""
-    hits: list[BridgeHit] = []
-    for bridge in river.bridges:
-        bx, by = bridge.center
-        if math.hypot(bx - pose.x, by - pose.y) > BRIDGE_RANGE_M + bridge.half_span_m:
-            continue
-        rect = _bridge_rectangle(camera, bridge, pose)
-        if rect is None:
-            continue
-        rows, cols = rect
-        fwd, right = camera.fwd[rows, cols], camera.right[rows, cols]
-        down = camera.down[rows, cols]
-        rel = pose.yaw - bridge.heading_rad
-        cr, sr = math.cos(rel), math.sin(rel)
-        du = cv2.addWeighted(fwd, cr, right, sr, 0.0)
-        dv = cv2.addWeighted(fwd, sr, right, -cr, 0.0)
-        cb, sb = math.cos(bridge.heading_rad), math.sin(bridge.heading_rad)
-        ox, oy = pose.x - bx, pose.y - by
-        ou, ov = ox * cb + oy * sb, -ox * sb + oy * cb
-        with np.errstate(divide="ignore", invalid="ignore"):
-            tu1 = (-bridge.half_length_m - ou) / du
-            tu2 = (bridge.half_length_m - ou) / du
-            tv1 = (-bridge.half_span_m - ov) / dv
-            tv2 = (bridge.half_span_m - ov) / dv
-            # Up is -down in the body frame.
-            inv_up = -camera.inv_down[rows, cols]
-            tw1 = (bridge.z_bottom_m - pose.z) * inv_up
-            tw2 = (bridge.z_top_m - pose.z) * inv_up
-        near_u, far_u = np.fmin(tu1, tu2), np.fmax(tu1, tu2)
-        near_v, far_v = np.fmin(tv1, tv2), np.fmax(tv1, tv2)
-        near_w, far_w = np.fmin(tw1, tw2), np.fmax(tw1, tw2)
-        t_near = np.fmax(np.fmax(near_u, near_v), near_w)
-        t_far = np.fmin(np.fmin(far_u, far_v), far_w)
-        t_ground = camera.ground_t[rows, cols] * pose.z
-        hit = (t_near <= t_far) & (t_far > 0) & (t_near < t_ground)
-        if not hit.any():
-            continue
-        face = np.where(t_near == near_u, 0, np.where(t_near == near_v, 1, 2)).astype(np.int8)
-        # Seen from below, the horizontal face is the underside.
-        face[(face == 2) & (down < 0)] = 3
-        hits.append(BridgeHit(rows=rows, cols=cols, hit=hit, face=face))
-    return hits
+def _fixed_points(points: np.ndarray) -> np.ndarray:
+    # Clamp before the fixed-point conversion so near-plane vertices cannot overflow.
+    return np.round(np.clip(points, -_COORD_LIMIT, _COORD_LIMIT) * (1 << _SHIFT)).astype(np.int32)
 
 
 def render_water_mask(camera: Camera, river: River, pose: Pose) -> tuple[np.ndarray, np.ndarray]:
@@ -140,11 +178,13 @@ def render_water_mask(camera: Camera, river: River, pose: Pose) -> tuple[np.ndar
         borderMode=cv2.BORDER_CONSTANT,
         borderValue=0,
     )
-    deck = np.zeros((camera.height, camera.width), dtype=bool)
-    for h in bridge_hits(camera, river, pose):
-        deck[h.rows, h.cols] |= h.hit
-    mask[deck] = 0.0
-    return mask, deck
+    deck = np.zeros((camera.height, camera.width), dtype=np.uint8)
+    for fp in box_polygons(camera, river, pose):
+        cv2.fillConvexPoly(deck, fp.points, 1, lineType=cv2.LINE_8, shift=_SHIFT)
+    deck_px = deck.view(bool)
+    # The ground is never in front of a box (both stand above it), so boxes simply cover it.
+    mask[deck_px] = 0.0
+    return mask, deck_px
 
 
 def sky_rows(camera: Camera) -> np.ndarray:
@@ -174,9 +214,9 @@ def render_rgb(camera: Camera, river: River, pose: Pose, sky: np.ndarray) -> np.
         borderValue=(78, 116, 54),
     )
     _apply_haze(camera, pose, ground)
-    for h in bridge_hits(camera, river, pose):
-        region = out[h.rows, h.cols]
-        region[h.hit] = FACE_COLORS[h.face[h.hit]]
+    for fp in box_polygons(camera, river, pose):
+        color = tuple(int(v) for v in FACE_COLORS[fp.face])
+        cv2.fillConvexPoly(out, fp.points, color, lineType=cv2.LINE_AA, shift=_SHIFT)
     return out
 
 

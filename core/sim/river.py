@@ -8,9 +8,11 @@ Everything is drawn from one ``numpy`` generator seeded by the river seed, so th
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
+from core.sim.boxes import Box
 from core.sim.errors import check_seed
 from core.sim.presets import RiverPreset, get_preset
 from core.sim.world_raster import WorldRaster, build_world_raster
@@ -19,11 +21,13 @@ SAMPLE_SPACING_M = 0.5  # centre-line resolution; matches the default raster cel
 BANK_WIDTH_M = 4.0  # strip of sand / mud drawn along every water edge
 BRIDGE_BANK_OVERHANG_M = 12.0  # a deck reaches this far past each water edge
 MIN_BRIDGE_GAP_M = 70.0
+PIER_HALF_SIZE_M = 1.2
+PIER_BANK_OFFSET_M = 2.5  # pier centre this far outside the water edge
 
 
 @dataclass(frozen=True)
 class Bridge:
-    """A deck box spanning the river across its local tangent."""
+    """A deck box spanning the river across its local tangent, carried by piers on the banks."""
 
     s_m: float  # arc length of the deck centre along the main river
     center: tuple[float, float]
@@ -32,26 +36,52 @@ class Bridge:
     half_span_m: float  # half of the deck's extent across the river
     z_bottom_m: float
     z_top_m: float
+    water_half_width_m: float  # half the river width under the deck
 
-    def contains(self, x: float, y: float, z: float) -> bool:
-        """Whether the point lies inside the deck box (a collision)."""
-        dx, dy = x - self.center[0], y - self.center[1]
-        c, s = np.cos(self.heading_rad), np.sin(self.heading_rad)
-        along = dx * c + dy * s
-        across = -dx * s + dy * c
-        return bool(
-            abs(along) <= self.half_length_m
-            and abs(across) <= self.half_span_m
-            and self.z_bottom_m <= z <= self.z_top_m
+    @cached_property
+    def deck(self) -> Box:
+        """The deck box."""
+        return Box(
+            self.center,
+            self.heading_rad,
+            self.half_length_m,
+            self.half_span_m,
+            self.z_bottom_m,
+            self.z_top_m,
         )
 
-    def corners_xy(self) -> np.ndarray:
-        """The four footprint corners, shape (4, 2)."""
+    @cached_property
+    def boxes(self) -> tuple[Box, ...]:
+        """Deck and piers; piers stand on the banks, just outside the water and at the ends."""
         c, s = np.cos(self.heading_rad), np.sin(self.heading_rad)
-        u = np.array([c, s]) * self.half_length_m
-        v = np.array([-s, c]) * self.half_span_m
-        ctr = np.array(self.center)
-        return np.stack([ctr + u + v, ctr + u - v, ctr - u - v, ctr - u + v])
+        piers = []
+        half = min(PIER_HALF_SIZE_M, self.half_length_m)
+        for v in (
+            self.water_half_width_m + PIER_BANK_OFFSET_M,
+            self.half_span_m - PIER_HALF_SIZE_M,
+        ):
+            for side in (-1.0, 1.0):
+                cx = self.center[0] - side * v * s
+                cy = self.center[1] + side * v * c
+                piers.append(
+                    Box(
+                        (float(cx), float(cy)),
+                        self.heading_rad,
+                        half,
+                        PIER_HALF_SIZE_M,
+                        0.0,
+                        self.z_bottom_m,
+                    )
+                )
+        return (self.deck, *piers)
+
+    def contains(self, x: float, y: float, z: float) -> bool:
+        """Whether the point lies inside the deck or a pier (a collision)."""
+        return any(b.contains(x, y, z) for b in self.boxes)
+
+    def corners_xy(self) -> np.ndarray:
+        """The four deck footprint corners, shape (4, 2)."""
+        return self.deck.corners[[0, 1, 3, 2], :2].copy()
 
 
 @dataclass(frozen=True)
@@ -120,6 +150,26 @@ class River:
         """(N, 2) right water edge."""
         return self.centerline - self.normals * (self.widths[:, None] / 2)
 
+    @cached_property
+    def boxes(self) -> tuple[Box, ...]:
+        """Every bridge deck and pier of the river."""
+        return tuple(box for bridge in self.bridges for box in bridge.boxes)
+
+    @cached_property
+    def box_corners(self) -> np.ndarray:
+        """(n_boxes, 8, 3) corners of ``boxes``, for vectorised projection."""
+        return np.array([b.corners for b in self.boxes]).reshape(-1, 8, 3)
+
+    @cached_property
+    def box_centers(self) -> np.ndarray:
+        """(n_boxes, 2) footprint centres of ``boxes``."""
+        return np.array([b.center for b in self.boxes], dtype=np.float64).reshape(-1, 2)
+
+    @cached_property
+    def box_radii(self) -> np.ndarray:
+        """(n_boxes,) footprint bounding radii of ``boxes``."""
+        return np.array([b.bounding_radius_m for b in self.boxes], dtype=np.float64)
+
     def index_at(self, s_m: float) -> int:
         """Centre-line sample nearest to arc length ``s_m`` (clamped to the river)."""
         i = round(float(s_m) / SAMPLE_SPACING_M)
@@ -173,6 +223,12 @@ class River:
     def bridge_at(self, x: float, y: float, z: float) -> Bridge | None:
         """The bridge whose deck box contains the point, if any."""
         for bridge in self.bridges:
+            bx, by = bridge.center
+            # Cheap reject first: the step loop asks this every step.
+            if abs(x - bx) > bridge.half_span_m + bridge.half_length_m:
+                continue
+            if abs(y - by) > bridge.half_span_m + bridge.half_length_m:
+                continue
             if bridge.contains(x, y, z):
                 return bridge
         return None
@@ -233,6 +289,7 @@ def _place_bridges(
                 half_span_m=float(widths[i] / 2 + BRIDGE_BANK_OVERHANG_M),
                 z_bottom_m=bottom,
                 z_top_m=bottom + preset.deck_thickness_m,
+                water_half_width_m=float(widths[i] / 2),
             )
         )
         chosen.append(s_b)

@@ -11,6 +11,7 @@ import numpy as np
 from core.end_reasons import EndReason
 from core.sim.initial_conditions import InitialCondition
 from core.sim.kinematics import Pose
+from core.sim.river import RiverLocation
 
 
 @dataclass(frozen=True, eq=False)
@@ -38,3 +39,4 @@ class SimSnapshot:
     deck: np.ndarray
     obs: np.ndarray
     last_effective_action: tuple[int, int, int, int]
+    where: RiverLocation | None
