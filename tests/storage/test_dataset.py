@@ -1,0 +1,78 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from core.buffer import HitlBuffer
+from storage.dataset import build_buffer, build_preferences
+from storage.errors import DatasetError, UnknownSortieError
+from storage.recorder import SortieRecorder
+from tests.storage.rollouts import record_rollout, synthetic_rollout
+
+
+def assert_same_buffer(got: HitlBuffer, want: HitlBuffer) -> None:
+    """Step by step: grid bits, actions, flags, labels, log-probs, rewards, endings."""
+    assert [len(e) for e in got.episodes] == [len(e) for e in want.episodes]
+    for g, w in zip(got.steps(), want.steps(), strict=True):
+        np.testing.assert_array_equal(g.obs, w.obs)
+        assert g.obs.dtype == np.uint8
+        assert (g.agent_action, g.human_action, g.executed_action) == (
+            w.agent_action,
+            w.human_action,
+            w.executed_action,
+        )
+        assert (g.intervened, g.excluded, g.done, g.end_reason) == (
+            w.intervened,
+            w.excluded,
+            w.done,
+            w.end_reason,
+        )
+        assert g.label == pytest.approx(w.label)
+        assert g.agent_logp == pytest.approx(w.agent_logp, abs=1e-12)
+        assert g.true_reward == pytest.approx(w.true_reward)
+        assert g.relabelled == w.relabelled
+
+
+def test_stored_sorties_give_the_in_memory_buffer(engine, session, world):
+    recorder = SortieRecorder(engine)
+    rollouts = [synthetic_rollout(seed=s, n_steps=12 + s) for s in range(3)]
+    ids = [record_rollout(recorder, r, vehicle_id=world.vehicle_id) for r in rollouts]
+    want = HitlBuffer()
+    for r in rollouts:
+        want.append_episode(r.steps)
+    got = build_buffer(session, ids)
+    assert_same_buffer(got, want)
+    assert got.n_interventions == want.n_interventions > 0
+    # episodes come in the order asked for
+    assert_same_buffer(build_buffer(session, ids[::-1]), HitlBuffer(want.episodes[::-1]))
+
+
+def test_preferences_are_the_intervened_steps_where_the_human_disagreed(engine, session, world):
+    rollout = synthetic_rollout(seed=4, n_steps=30)
+    sortie = record_rollout(SortieRecorder(engine), rollout, vehicle_id=world.vehicle_id)
+    pairs = build_preferences(build_buffer(session, [sortie]))
+    want = [
+        (t, s.human_action, s.agent_action)
+        for t, s in enumerate(rollout.steps)
+        if s.intervened and s.human_action != s.agent_action
+    ]
+    assert [(p.t, p.preferred, p.rejected) for p in pairs] == want
+    # the overseer also "intervened" with the agent's own action: not a preference
+    assert sum(s.intervened for s in rollout.steps) > len(want) > 0
+
+
+def test_unknown_or_repeated_sorties_and_gaps_are_refused(engine, session, world):
+    recorder = SortieRecorder(engine)
+    rollout = synthetic_rollout(seed=5, n_steps=5)
+    sortie = recorder.start_sortie(vehicle_id=world.vehicle_id)
+    for rec in rollout.records[:2] + rollout.records[3:]:
+        recorder.record_step(sortie, rec)
+    with pytest.raises(DatasetError, match="no step t=2"):
+        build_buffer(session, [sortie])
+    with pytest.raises(UnknownSortieError, match=r"\[77\]"):
+        build_buffer(session, [sortie, 77])
+    with pytest.raises(DatasetError, match="repeat"):
+        build_buffer(session, [sortie, sortie])
+    empty = recorder.start_sortie(vehicle_id=world.vehicle_id)
+    with pytest.raises(DatasetError, match="no recorded steps"):
+        build_buffer(session, [empty])

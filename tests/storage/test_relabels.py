@@ -1,0 +1,111 @@
+from __future__ import annotations
+
+import pytest
+from sqlalchemy import func, select
+
+from storage.dataset import build_buffer, build_preferences
+from storage.errors import AuthError, InvalidRecordError, MissingStepError
+from storage.models import Relabel, Step
+from storage.recorder import SortieRecorder
+from storage.relabels import decision_history, relabel_step
+from tests.storage.rollouts import record_rollout, synthetic_rollout
+
+
+@pytest.fixture
+def recorded(engine, session, world):
+    rollout = synthetic_rollout(seed=11, n_steps=12)
+    sortie = record_rollout(SortieRecorder(engine), rollout, vehicle_id=world.vehicle_id)
+    steps = session.scalars(select(Step).where(Step.sortie_id == sortie).order_by(Step.t)).all()
+    return sortie, rollout, steps
+
+
+def test_latest_revision_wins_and_the_original_is_kept(session, world, recorded):
+    sortie, rollout, steps = recorded
+    approved = next(s for s in steps if not s.intervened)
+    # A missed intervention: the annotator says the agent should have been overridden.
+    relabel_step(
+        session,
+        step_id=approved.id,
+        author_id=world.annotator.id,
+        reason="should have turned left",
+        intervened=True,
+        human_action=(1, 0, 1, 1),
+    )
+    relabel_step(
+        session, step_id=approved.id, author_id=world.admin.id, reason="and it was bad", label=-1.0
+    )
+    step = build_buffer(session, [sortie]).episodes[0][approved.t]
+    assert step.relabelled and step.intervened and step.human_action == (1, 0, 1, 1)
+    assert step.label == -1.0
+    assert step.executed_action == rollout.steps[approved.t].executed_action  # a^e as flown
+    assert step.is_preference
+    history = decision_history(session, approved.id)
+    assert [h.revision for h in history] == [0, 1, 2]
+    assert history[0].decision.intervened is False and history[0].decision.human_action is None
+    session.refresh(approved)
+    assert approved.intervened is False and approved.human_action is None  # never overwritten
+
+
+def test_a_wrong_override_relabelled_leaves_d_pref(session, world, recorded):
+    sortie, _, steps = recorded
+    before = build_preferences(build_buffer(session, [sortie]))
+    target = steps[before[0].t]
+    relabel_step(
+        session,
+        step_id=target.id,
+        author_id=world.annotator.id,
+        reason="override was wrong",
+        intervened=False,
+        human_action=None,
+    )
+    after = build_preferences(build_buffer(session, [sortie]))
+    assert [p.t for p in after] == [p.t for p in before[1:]]
+
+
+def test_an_exclusion_is_honoured_and_the_step_kept_in_sequence(session, world, recorded):
+    sortie, _, steps = recorded
+    pref_t = build_preferences(build_buffer(session, [sortie]))[0].t
+    relabel_step(
+        session,
+        step_id=steps[pref_t].id,
+        author_id=world.annotator.id,
+        reason="glare",
+        excluded=True,
+    )
+    buffer = build_buffer(session, [sortie])
+    assert buffer.n_steps == len(steps)
+    assert buffer.episodes[0][pref_t].excluded
+    assert pref_t not in [p.t for p in build_preferences(buffer)]
+
+
+def test_bad_relabels_are_refused_and_nothing_is_written(session, world, recorded):
+    _, _, steps = recorded
+    cases = [
+        (MissingStepError, dict(step_id=10_000, author_id=world.annotator.id, reason="x")),
+        (AuthError, dict(step_id=steps[0].id, author_id=world.overseer.id, reason="x")),
+        (InvalidRecordError, dict(step_id=steps[0].id, author_id=world.annotator.id, reason=" ")),
+        (
+            InvalidRecordError,
+            dict(
+                step_id=steps[0].id,
+                author_id=world.annotator.id,
+                reason="x",
+                human_action=(3, 1, 1, 1),
+                intervened=True,
+            ),
+        ),  # fmt: skip
+        (
+            InvalidRecordError,
+            dict(
+                step_id=steps[0].id,
+                author_id=world.annotator.id,
+                reason="x",
+                human_action=None,
+                intervened=True,
+            ),
+        ),  # fmt: skip
+    ]
+    for error, kwargs in cases:
+        with pytest.raises(error):
+            relabel_step(session, **kwargs)
+    assert session.scalar(select(func.count()).select_from(Relabel)) == 0
