@@ -1,0 +1,250 @@
+"""retrain(): gradient routing, frozen encoder, each method lowering its loss, no-ops."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+import torch
+
+from core.buffer import HitlBuffer
+from core.learn import (
+    EmptyBufferError,
+    Method,
+    RetrainConfig,
+    RetrainConfigError,
+    UnknownMethodError,
+    build_batch,
+    retrain,
+)
+from core.learn import losses as L
+from core.model import RiverNet, RiverNetConfig
+from core.model.checkpoint import (
+    CheckpointError,
+    CheckpointMeta,
+    load_checkpoint,
+    save_checkpoint,
+)
+
+from .buffers import make_buffer
+
+FAST = RetrainConfig(lr=1e-2, epochs=8)
+
+
+@pytest.fixture
+def net() -> RiverNet:
+    torch.manual_seed(0)
+    return RiverNet(RiverNetConfig(latent_dim=32, policy_hidden=32, reward_hidden=32))
+
+
+def _params(module: torch.nn.Module) -> list[torch.Tensor]:
+    return [p.detach().clone() for p in module.parameters()]
+
+
+def _same(a: list[torch.Tensor], b: list[torch.Tensor]) -> bool:
+    return all(torch.equal(x, y) for x, y in zip(a, b, strict=True))
+
+
+def _grads_after(net: RiverNet, loss_of: str) -> dict[str, bool]:
+    """Which parts get a gradient from one loss, z computed with the frozen GRU."""
+    bt = build_batch(make_buffer(), net.cfg)
+    with torch.no_grad():
+        z, _ = net.encode(bt.obs, bt.prev_actions)
+        ref = net.policy_logits(z)
+    net.zero_grad(set_to_none=True)
+    logits = net.policy_logits(z)
+    if loss_of == "spar_p":
+        loss = L.spar_p_loss(
+            net.log_prob(logits, bt.human), net.log_prob(logits, bt.agent), bt.pref
+        )
+    elif loss_of == "spar_r":
+        loss = L.spar_r_loss(net.reward(z, bt.human), net.reward(z, bt.agent), bt.pref)
+    else:
+        with torch.no_grad():
+            adv = L.standardise_per_episode(
+                L.reward_to_go(net.reward(z, bt.executed), bt.valid, 0.99, 5), bt.valid
+            )
+        logp = net.log_prob(logits, bt.executed)
+        kl = L.categorical_kl(logits, ref)
+        loss = L.focops_loss(logp, logp.detach(), kl, adv, bt.valid & ~bt.intervened, 0.05, 1.5)
+    loss.backward()
+
+    def touched(m: torch.nn.Module) -> bool:
+        return any(p.grad is not None and bool(p.grad.abs().sum() > 0) for p in m.parameters())
+
+    return {
+        "encoder": touched(net.encoder),
+        "policy": touched(net.policy_head),
+        "reward": touched(net.reward_head),
+    }
+
+
+def test_gradient_routing(net: RiverNet) -> None:
+    assert _grads_after(net, "spar_p") == {"encoder": False, "policy": True, "reward": False}
+    assert _grads_after(net, "spar_r") == {"encoder": False, "policy": False, "reward": True}
+    assert _grads_after(net, "focops") == {"encoder": False, "policy": True, "reward": False}
+
+
+def test_encoder_bit_identical_heads_changed(net: RiverNet) -> None:
+    enc, pol, rew = _params(net.encoder), _params(net.policy_head), _params(net.reward_head)
+    (new, _), stats = retrain((net, CheckpointMeta()), make_buffer(), "SPAR-H", FAST)
+    assert _same(enc, _params(new.encoder))
+    assert not _same(pol, _params(new.policy_head))
+    assert not _same(rew, _params(new.reward_head))
+    # the input checkpoint is untouched (a runner may still be flying it)
+    assert _same(pol, _params(net.policy_head)) and _same(rew, _params(net.reward_head))
+    assert all(p.requires_grad for p in new.encoder.parameters())
+    assert stats.noop_reason is None and len(stats.loss_per_epoch) == FAST.epochs
+
+
+@pytest.mark.parametrize(
+    ("method", "reward_moves"),
+    [
+        (Method.SPAR_P, False),
+        (Method.SPAR_D, False),
+        (Method.IWR, False),
+        (Method.HG_DAGGER, False),
+        (Method.COACH, False),
+        (Method.SPAR_R, True),
+    ],
+)
+def test_heads_each_method_reaches(net: RiverNet, method: Method, reward_moves: bool) -> None:
+    rew = _params(net.reward_head)
+    cfg = RetrainConfig(lr=1e-2, epochs=3, steps_per_epoch=2)
+    (new, _), _ = retrain((net, CheckpointMeta()), make_buffer(), method, cfg)
+    assert _same(rew, _params(new.reward_head)) != reward_moves
+    assert not _same(_params(net.policy_head), _params(new.policy_head))
+
+
+@pytest.mark.parametrize("method", [m for m in Method if m is not Method.SPAR_D])
+def test_each_method_lowers_its_loss(net: RiverNet, method: Method) -> None:
+    _, stats = retrain((net, CheckpointMeta()), make_buffer(), method, FAST)
+    losses = stats.loss_per_epoch
+    assert all(math.isfinite(x) for x in losses)
+    assert losses[-1] < losses[0], losses
+
+
+def test_spar_d_lowers_dpo_loss_against_the_parent(net: RiverNet) -> None:
+    buf = make_buffer()
+    (new, _), stats = retrain((net, CheckpointMeta()), buf, Method.SPAR_D, FAST)
+    bt = build_batch(buf, net.cfg)
+    with torch.no_grad():
+        z, _ = net.encode(bt.obs, bt.prev_actions)
+        ref, cur = net.policy_logits(z), new.policy_logits(z)
+        loss = L.spar_d_loss(
+            new.log_prob(cur, bt.human),
+            new.log_prob(cur, bt.agent),
+            net.log_prob(ref, bt.human),
+            net.log_prob(ref, bt.agent),
+            bt.pref,
+            1.0,
+        )
+    assert loss.item() < math.log(2.0) - 1e-3
+    # the reference is refreshed at each epoch: the first step of every epoch scores log 2
+    assert stats.policy_loss_per_epoch == pytest.approx([math.log(2.0)] * FAST.epochs)
+
+
+def test_preference_accuracy_rises(net: RiverNet) -> None:
+    cfg = RetrainConfig(lr=1e-2, epochs=30)
+    _, p = retrain((net, CheckpointMeta()), make_buffer(), Method.SPAR_P, cfg)
+    assert p.policy_pref_acc_before is not None and p.policy_pref_acc_after is not None
+    assert p.policy_pref_acc_after > p.policy_pref_acc_before
+    assert p.policy_pref_acc_after == 1.0
+    assert p.reward_pref_acc_after == p.reward_pref_acc_before  # reward head untouched
+    _, r = retrain((net, CheckpointMeta()), make_buffer(), Method.SPAR_R, cfg)
+    assert r.reward_pref_acc_after == 1.0 and r.reward_pref_acc_before != 1.0
+    assert r.gate_acceptance is not None and 0 < r.gate_acceptance <= 1
+    assert r.kl > 0
+
+
+def test_gate_switch(net: RiverNet) -> None:
+    # a tiny eta and a big step: after the first step some states exceed it, not all
+    cfg = RetrainConfig(lr=5e-2, epochs=6, eta=2e-3)
+    _, per_state = retrain((net, CheckpointMeta()), make_buffer(), Method.SPAR_R, cfg)
+    cfg_b = RetrainConfig(lr=5e-2, epochs=6, eta=2e-3, batch_mean_gate=True)
+    _, batch = retrain((net, CheckpointMeta()), make_buffer(), Method.SPAR_R, cfg_b)
+    assert per_state.gate_acceptance is not None and batch.gate_acceptance is not None
+    assert per_state.gate_acceptance < 1.0
+    # the batch gate is all-or-nothing per step: acceptance is a multiple of 1 / epochs
+    assert (batch.gate_acceptance * 6) == pytest.approx(round(batch.gate_acceptance * 6))
+
+
+def test_meta_lineage_and_round_trip(net: RiverNet, tmp_path: Path) -> None:
+    parent = tmp_path / "parent.ckpt"
+    sha = save_checkpoint(parent, net, CheckpointMeta(method="pretrain"))
+    buf = make_buffer()
+    (new, meta), stats = retrain(parent, buf, "spar_h", RetrainConfig(epochs=2))
+    assert meta.method == "SPAR-H" and meta.parent_sha256 == sha
+    assert meta.hyperparams["epochs"] == 2 and meta.hyperparams["eta"] == 0.05
+    assert meta.data["n_steps"] == buf.n_steps == stats.n_steps
+    assert meta.data["n_interventions"] == buf.n_interventions
+    assert meta.data["n_preferences"] == buf.n_preferences
+    child = tmp_path / "child.ckpt"
+    save_checkpoint(child, new, meta)
+    again, meta2 = load_checkpoint(child)
+    assert meta2.parent_sha256 == sha and meta2.metrics["kl"] == pytest.approx(stats.kl)
+    assert all(torch.equal(a, b) for a, b in zip(again.parameters(), new.parameters(), strict=True))
+
+
+def test_empty_pref_set(net: RiverNet) -> None:
+    buf = make_buffer(intervene_every=None)
+    for method in (Method.SPAR_P, Method.SPAR_D):
+        (new, _), stats = retrain((net, CheckpointMeta()), buf, method, FAST)
+        assert stats.noop_reason is not None and "no preference pair" in stats.noop_reason
+        assert _same(_params(net), _params(new)) and stats.loss_per_epoch == []
+        assert stats.policy_pref_acc_before is None
+    # SPAR-H: BT terms skipped, FOCOPS still runs under the unchanged R_phi
+    (new, _), stats = retrain((net, CheckpointMeta()), buf, Method.SPAR_H, FAST)
+    assert stats.noop_reason is None
+    assert any("SPAR-P" in s for s in stats.skipped_terms)
+    assert any("reward BT" in s for s in stats.skipped_terms)
+    assert _same(_params(net.reward_head), _params(new.reward_head))
+    assert not _same(_params(net.policy_head), _params(new.policy_head))
+
+
+def test_no_intervened_steps(net: RiverNet) -> None:
+    buf = make_buffer(intervene_every=None)
+    for method in (Method.IWR, Method.HG_DAGGER):
+        (new, _), stats = retrain((net, CheckpointMeta()), buf, method, FAST)
+        assert stats.noop_reason is not None and "no intervened step" in stats.noop_reason
+        assert _same(_params(net), _params(new))
+    # COACH still has its weak positives on approved steps
+    (new, _), stats = retrain((net, CheckpointMeta()), buf, Method.COACH, FAST)
+    assert stats.noop_reason is None
+    assert not _same(_params(net.policy_head), _params(new.policy_head))
+
+
+def test_all_intervened_skips_focops(net: RiverNet) -> None:
+    buf = make_buffer(intervene_every=1)
+    _, stats = retrain((net, CheckpointMeta()), buf, Method.SPAR_H, FAST)
+    assert any("FOCOPS" in s for s in stats.skipped_terms) and stats.gate_acceptance is None
+
+
+def test_coach_recorded_labels_override(net: RiverNet) -> None:
+    buf = make_buffer(intervene_every=None)
+    ep = buf.episodes[0]
+    buf.episodes[0] = [replace(s, label=-1.0) for s in ep]  # annotator: all bad
+    flagged = retrain((net, CheckpointMeta()), buf, Method.COACH, FAST)[1].loss_per_epoch[0]
+    plain = retrain(
+        (net, CheckpointMeta()), buf, Method.COACH, RetrainConfig(coach_use_labels=False)
+    )[1].loss_per_epoch[0]
+    assert flagged != pytest.approx(plain)
+
+
+def test_bad_input(net: RiverNet, tmp_path: Path) -> None:
+    with pytest.raises(EmptyBufferError):
+        retrain((net, CheckpointMeta()), HitlBuffer(), Method.SPAR_H)
+    with pytest.raises(UnknownMethodError, match="valid names"):
+        retrain((net, CheckpointMeta()), make_buffer(), "PPO")
+    with pytest.raises(RetrainConfigError, match="epochs"):
+        RetrainConfig(epochs=0)
+    with pytest.raises(RetrainConfigError, match="gamma"):
+        RetrainConfig(gamma=1.5)
+    bad = tmp_path / "bad.ckpt"
+    bad.write_bytes(b"not a checkpoint")
+    with pytest.raises(CheckpointError, match="not a SPAR checkpoint"):
+        retrain(bad, make_buffer(), Method.SPAR_H)
+    with pytest.raises(TypeError):
+        retrain((torch.nn.Linear(2, 2), CheckpointMeta()), make_buffer(), Method.SPAR_H)  # type: ignore[arg-type]
