@@ -235,7 +235,7 @@ def online(seeds: Sequence[Mapping[str, Any]], window: int) -> dict[str, Any] | 
         return None
     out: dict[str, Any] = {"window": window, "per_seed": [], "across_seeds": {}}
     for rec in recs:
-        entry: dict[str, Any] = {"seed": rec["seed"], "river_seed": rec["river_seed"]}
+        entry: dict[str, Any] = {k: v for k, v in rec.items() if k not in ("spar_h", "novice")}
         for arm in ("spar_h", "novice"):
             flags = [f for sortie in rec[arm]["sorties"] for f in sortie["intervened"]]
             ma = moving_average(flags, window)

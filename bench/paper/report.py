@@ -32,7 +32,7 @@ def _verdict(holds: bool | None) -> str:
 
 def _section_config(results: Mapping[str, Any]) -> list[str]:
     cfg = results["config"]
-    rows = [[k, f"`{cfg[k]}`"] for k in sorted(cfg)]
+    rows = [[k, f"`{cfg[k]}`"] for k in sorted(cfg) if k != "notes"]
     return ["## Setup", "", *_table(["setting", "value"], rows), ""]
 
 
