@@ -15,15 +15,14 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 
-from bench.paper.protocol import ProtocolSettings
+from bench.paper.protocol import ProtocolSettings, fly_hitl
 from bench.paper.seeding import online_river_seed, stream_seed, torch_generator
-from core.actions import NOOP, Action
 from core.buffer import HitlBuffer, HitlStep
 from core.learn import Method, RetrainConfig, retrain
 from core.model.checkpoint import Checkpoint, load_checkpoint
+from core.overseer import ScriptedOverseer
 from core.sim import InitialCondition, River, RiverConfig, RiverEnv
 
 SPAWN_ALTITUDE_M = 8.0
@@ -62,63 +61,32 @@ def fly_sorties(
     retrain_config: RetrainConfig,
 ) -> dict[str, Any]:
     """Fly every sortie in order with the scripted overseer; SPAR-H online when ``learn``."""
-    from core.overseer import ScriptedOverseer  # the product's overseer, shared by arms
-
     assert settings.online is not None
-    every = settings.online.retrain_every
+
+    def retrain_on_window(window: list[HitlStep], current: Checkpoint) -> Checkpoint | None:
+        # Field protocol: a window without an intervention triggers no retrain.
+        if not any(s.intervened and not s.excluded for s in window):
+            return None
+        new, _ = retrain(current, HitlBuffer([list(window)]), Method.SPAR_H, retrain_config)
+        new.net.eval()
+        return new
+
     checkpoint = novice
-    overseer = ScriptedOverseer()
     sorties: list[dict[str, Any]] = []
     for k, ic in enumerate(starts):
-        generator = torch_generator(seed, "online", k)
-        obs, info = env.reset(seed=stream_seed(seed, "online-reset", k), options={"ic": ic})
-        h: torch.Tensor | None = None
-        prev: Action = NOOP
-        window: list[HitlStep] = []
-        xy: list[list[float]] = []
-        flags: list[bool] = []
-        reward_total = 0.0
-        retrains = 0
-        while True:
-            proposal = checkpoint.net.act(obs, prev, h, generator=generator)
-            human = overseer.decide(env, proposal.action)
-            executed = human if human is not None else proposal.action
-            next_obs, reward, terminated, truncated, info = env.step(executed)
-            done = terminated or truncated
-            reward_total += float(reward)
-            end = info["end_reason"]
-            # An unhandled safety violation's terminal transition is not learned from.
-            unhandled = done and human is None and end is not None and end.is_safety_violation
-            window.append(
-                HitlStep(
-                    obs=obs.astype(np.uint8),
-                    agent_action=proposal.action,
-                    human_action=human,
-                    executed_action=executed,
-                    intervened=human is not None,
-                    agent_logp=proposal.logp,
-                    true_reward=float(reward),
-                    done=done,
-                    end_reason=end,
-                    excluded=bool(unhandled),
-                )
-            )
-            x, y, _z, _yaw = info["pose"]
-            xy.append([float(x), float(y)])
-            flags.append(human is not None)
-            obs, prev, h = next_obs, executed, proposal.h
-            if learn and (len(window) == every or done):
-                if any(s.intervened and not s.excluded for s in window):
-                    checkpoint, _ = retrain(
-                        checkpoint, HitlBuffer([window]), Method.SPAR_H, retrain_config
-                    )
-                    checkpoint.net.eval()
-                    retrains += 1
-                window = []
-            elif not learn and len(window) == every:
-                window = []
-            if done:
-                break
+        # Both arms meet the same overseer stream and the same sampling stream per sortie.
+        overseer = ScriptedOverseer(seed=stream_seed(seed, "online-overseer", k))
+        episode, checkpoint = fly_hitl(
+            env,
+            checkpoint,
+            overseer,
+            ic,
+            reset_seed=stream_seed(seed, "online-reset", k),
+            generator=torch_generator(seed, "online", k),
+            every=settings.online.retrain_every,
+            on_window=retrain_on_window if learn else None,
+        )
+        flags = [s.intervened for s in episode.steps]
         n = len(flags)
         sorties.append(
             {
@@ -126,11 +94,11 @@ def fly_sorties(
                 "steps": n,
                 "interventions": int(sum(flags)),
                 "intervention_rate": sum(flags) / n,
-                "reward": reward_total,
-                "end_reason": str(end),
-                "retrains": retrains,
+                "reward": episode.reward,
+                "end_reason": episode.end_reason,
+                "retrains": episode.retrains,
                 "intervened": flags,
-                "xy": xy,
+                "xy": episode.xy,
             }
         )
     steps = sum(s["steps"] for s in sorties)
