@@ -41,8 +41,9 @@ def find_bench_script(root: Path, module: str) -> Path:
     return entry
 
 
-def run_bench_module(module: str, args: list[str], root: Path = _CHECKOUT_ROOT) -> int:
-    """Run ``python -m <module> <args>`` in ``root`` and return its exit code."""
+def run_bench_module(module: str, args: list[str], root: Path | None = None) -> int:
+    """Run ``python -m <module> <args>`` in ``root`` (the checkout) and return its exit code."""
+    root = _CHECKOUT_ROOT if root is None else root
     find_bench_script(root, module)
     completed = subprocess.run([sys.executable, "-m", module, *args], cwd=root, check=False)
     return completed.returncode

@@ -1,0 +1,89 @@
+"""`spar bench paper` and `python -m bench.paper`: argument validation before any work."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+import typer
+from typer.testing import CliRunner
+
+from bench.paper.run import main
+from core.model import RiverNet
+from core.model.checkpoint import CheckpointMeta, save_checkpoint
+from server.cli import bench_command
+
+REPO = Path(__file__).resolve().parents[2]
+SPAR = Path(sys.executable).with_name("spar")
+
+
+@pytest.fixture
+def checkpoint(tmp_path) -> Path:
+    torch.manual_seed(0)
+    path = tmp_path / "net.pt"
+    save_checkpoint(path, RiverNet(), CheckpointMeta(created_at="fixed"))
+    return path
+
+
+def _spar(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [str(SPAR), "bench", "paper", *args], capture_output=True, text=True, cwd=REPO, timeout=120
+    )
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--methods", "SPAR-H,PPO"], "unknown method 'PPO'"),
+        (["--seeds", "0"], "--seeds must be >= 1"),
+        (["--workers", "0"], "--workers must be >= 1"),
+        (["--methods", ","], "--methods is empty"),
+    ],
+)
+def test_bad_arguments_exit_2_with_a_message(args, message, checkpoint, tmp_path, capsys):
+    out = tmp_path / "out"
+    code = main([*args, "--novice", str(checkpoint), "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert message in err
+    assert not out.exists()  # nothing ran
+
+
+def test_missing_or_corrupt_checkpoint_is_refused(tmp_path, capsys):
+    assert main(["--novice", str(tmp_path / "nope.pt"), "--out", str(tmp_path / "o")]) == 2
+    assert "novice checkpoint not found" in capsys.readouterr().err
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    assert main(["--novice", str(bad), "--out", str(tmp_path / "o")]) == 2
+    assert "novice checkpoint unusable" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
+def test_spar_cli_passes_arguments_and_exit_code_through(tmp_path):
+    res = _spar("--methods", "NOPE", "--out", str(tmp_path / "o"))
+    assert res.returncode == 2
+    assert "unknown method 'NOPE'" in res.stderr
+    assert "Traceback" not in res.stderr
+    res = _spar("--seeds", "0", "--out", str(tmp_path / "o"))
+    assert res.returncode == 2 and "--seeds must be >= 1" in res.stderr
+    res = _spar("--novice", str(tmp_path / "missing.pt"), "--out", str(tmp_path / "o"))
+    assert res.returncode == 2 and "not found" in res.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_spar_cli_help_is_the_scripts():
+    res = _spar("--help")
+    assert res.returncode == 0
+    assert "--seeds" in res.stdout and "--quick" in res.stdout
+
+
+def test_missing_bench_checkout_is_a_clear_error(tmp_path, monkeypatch):
+    monkeypatch.setattr(bench_command, "_CHECKOUT_ROOT", tmp_path)
+    cli = typer.Typer()
+    cli.add_typer(bench_command.bench_app)
+    res = CliRunner().invoke(cli, ["bench", "paper", "--quick"])
+    assert res.exit_code == 2
+    assert "source checkout" in res.output
