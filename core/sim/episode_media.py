@@ -1,0 +1,141 @@
+"""Pictures of a simulated episode: FPV frames with the mask overlay, video, top-down map."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from core.perception.patchify import GRID
+from core.sim.river import River
+
+WATER_TINT_RGB = np.array([0, 220, 255], dtype=np.float32)
+INSET_PX = 128  # side of the patch-grid inset drawn in the frame's corner
+
+
+def fpv_overlay(
+    rgb: np.ndarray, mask: np.ndarray, obs: np.ndarray, caption: str = ""
+) -> np.ndarray:
+    """The display frame with the water mask tinted, the 16x16 patch grid inset and a caption.
+
+    ``mask`` is the (128, 128) mask the policy saw, ``obs`` its (256,) patch bits.
+    """
+    h, w = rgb.shape[:2]
+    big = cv2.resize(mask.astype(np.float32), (w, h), interpolation=cv2.INTER_NEAREST) >= 0.5
+    tint = np.empty_like(rgb)
+    tint[:] = WATER_TINT_RGB.astype(np.uint8)
+    tinted = cv2.addWeighted(rgb, 0.65, tint, 0.35, 0.0)
+    frame = rgb.copy()
+    np.copyto(frame, tinted, where=big[..., None])
+    edges = cv2.Canny(big.astype(np.uint8) * 255, 50, 150) > 0
+    frame[edges] = (255, 255, 255)
+
+    grid = np.asarray(obs).reshape(GRID, GRID).astype(np.uint8) * 255
+    inset = cv2.resize(grid, (INSET_PX, INSET_PX), interpolation=cv2.INTER_NEAREST)
+    inset_rgb = np.stack([inset // 4, inset // 2 + 40, inset], axis=-1).astype(np.uint8)
+    side = min(INSET_PX, h - 8, w - 8)
+    if side > 16:
+        frame[4 : 4 + side, 4 : 4 + side] = inset_rgb[:side, :side]
+        cv2.rectangle(frame, (3, 3), (4 + side, 4 + side), (255, 255, 255), 1)
+    if caption:
+        cv2.putText(
+            frame, caption, (8, h - 10), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 3, cv2.LINE_AA
+        )
+        cv2.putText(
+            frame,
+            caption,
+            (8, h - 10),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            0.5,
+            (255, 255, 255),
+            1,
+            cv2.LINE_AA,
+        )
+    return frame
+
+
+def write_mp4(frames: Sequence[np.ndarray], path: Path, fps: int = 10) -> Path:
+    """Encode RGB frames as an H.264 MP4 with imageio-ffmpeg."""
+    import imageio.v2 as imageio
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with imageio.get_writer(
+        str(path), fps=fps, codec="libx264", quality=7, macro_block_size=8, ffmpeg_log_level="error"
+    ) as writer:
+        for frame in frames:
+            writer.append_data(frame)  # type: ignore[attr-defined]
+    return path
+
+
+def write_png_strip(
+    frames: Sequence[np.ndarray], path: Path, max_tiles: int = 12, tile_width: int = 320
+) -> Path:
+    """A grid of evenly spaced frames as one PNG (the no-ffmpeg fallback)."""
+    if not frames:
+        raise ValueError("no frames to write")
+    idx = np.unique(
+        np.linspace(0, len(frames) - 1, min(max_tiles, len(frames))).round().astype(int)
+    )
+    h, w = frames[0].shape[:2]
+    tile_h = round(h * tile_width / w)
+    tiles = [cv2.resize(frames[i], (tile_width, tile_h), interpolation=cv2.INTER_AREA) for i in idx]
+    per_row = min(4, len(tiles))
+    while len(tiles) % per_row:
+        tiles.append(np.zeros_like(tiles[0]))
+    rows = [np.hstack(tiles[i : i + per_row]) for i in range(0, len(tiles), per_row)]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(path), cv2.cvtColor(np.vstack(rows), cv2.COLOR_RGB2BGR))
+    return path
+
+
+def write_topdown(
+    river: River,
+    trajectory: np.ndarray | Sequence[tuple[float, float]],
+    path: Path,
+    title: str = "",
+    margin_m: float = 40.0,
+) -> Path:
+    """A top-down PNG of the river (water, banks, bridges) with the flown trajectory."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    r = river.raster
+    rows, cols = r.shape
+    extent = (
+        r.origin[0],
+        r.origin[0] + cols * r.cell_m,
+        r.origin[1],
+        r.origin[1] + rows * r.cell_m,
+    )
+    fig, ax = plt.subplots(figsize=(8, 8), dpi=110)
+    ax.imshow(r.color, origin="lower", extent=extent, interpolation="bilinear")
+    ax.plot(river.centerline[:, 0], river.centerline[:, 1], "--", color="white", lw=0.6, alpha=0.6)
+    for bridge in river.bridges:
+        fp = bridge.corners_xy()
+        ax.fill(fp[:, 0], fp[:, 1], color="0.75", ec="black", lw=0.8)
+    for k in range(0, river.n_segments, 10):
+        x, y = river.point_at(k * river.segment_length_m)
+        ax.annotate(str(k), (x, y), color="white", fontsize=6, ha="center")
+    traj = np.asarray(trajectory, dtype=np.float64)
+    if len(traj):
+        ax.plot(traj[:, 0], traj[:, 1], "-", color="red", lw=1.6, label="trajectory")
+        ax.plot(traj[0, 0], traj[0, 1], "o", color="yellow", ms=7, mec="black", label="start")
+        ax.plot(traj[-1, 0], traj[-1, 1], "X", color="red", ms=8, mec="black", label="end")
+        ax.legend(loc="upper right", fontsize=8)
+    ex, ey = river.centerline[:, 0], river.centerline[:, 1]
+    ax.set_xlim(ex.min() - margin_m, ex.max() + margin_m)
+    ax.set_ylim(ey.min() - margin_m, ey.max() + margin_m)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x east [m]")
+    ax.set_ylabel("y north [m]")
+    if title:
+        ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
