@@ -27,7 +27,9 @@ def _register_commands() -> None:
     from server.cli.bench_command import bench_app
 
     app.add_typer(bench_app)
-    pass
+    from server.cli.sim_command import sim_command
+
+    app.command("sim")(sim_command)
 
 
 def run() -> None:
