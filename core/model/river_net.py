@@ -123,25 +123,16 @@ class RiverNet(nn.Module):
         if h is None:
             h_in = np.zeros(self.cfg.latent_dim, dtype=np.float32)
         else:
-            h_in = h.detach().to(torch.float32).reshape(-1).numpy()
+            if h.requires_grad or h.dtype != torch.float32:
+                h = h.detach().to(torch.float32)
+            h_in = h.numpy().reshape(-1)
             if h_in.shape != (self.cfg.latent_dim,):
                 raise ValueError(f"h must hold {self.cfg.latent_dim} values, got {h.shape}")
         h_new, logits = fast.step(obs, prev, h_in)  # (64,), (4, 3)
-        logits = logits - logits.max(-1, keepdims=True)
-        logp_all = logits - np.log(np.exp(logits).sum(-1, keepdims=True))  # (4, 3)
-        probs = np.exp(logp_all)  # (4, 3)
-        rows = fast.rows
-        if greedy:
-            a = probs.argmax(-1)  # (4,)
-        else:
-            u = torch.rand(self.cfg.n_branches, generator=generator).numpy()  # (4,)
-            a = (u[:, None] >= probs.cumsum(-1)[:, :-1]).sum(-1)  # inverse CDF, (4,)
-            # float rounding of the CDF must never select a masked (zero-prob) choice
-            if fast.blocked[rows, a].any():
-                a = np.where(fast.blocked[rows, a], probs.argmax(-1), a)
-        logp = float(logp_all[rows, a].sum())
-        action: Action = tuple(int(v) for v in a)  # type: ignore[assignment]
+        u = None if greedy else torch.rand(self.cfg.n_branches, generator=generator).tolist()
+        a, logp, probs = fast.decide(logits, u)
         r_hat = fast.reward(h_new, a)
+        action: Action = (a[0], a[1], a[2], a[3])
         return PolicyStep(action, logp, probs, r_hat, torch.from_numpy(h_new).view(1, 1, -1))
 
     def _fast_policy(self) -> FastPolicy:

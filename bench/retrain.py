@@ -1,0 +1,170 @@
+"""Retrain and policy-forward timings: `python bench/retrain.py`.
+
+Builds a synthetic cumulative buffer of the paper's size (846 steps over 5 episodes,
+144 interventions; seeded random patch grids, no simulator needed), times one retrain
+per method at E = 10 (median of several runs after a warm-up) and the batch-1 policy
+forward used by runners (``RiverNet.act``: GRU step + policy head + R_phi estimate),
+then prints the figures and writes ``bench/results/retrain.json``.
+Budgets (ARCHITECTURE.md): spar_h_retrain_s <= 1.0 on 2 cores, policy_forward_ms <= 0.1.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+if __package__ in (None, ""):  # run as a script: make the repo root importable
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from core.actions import Action
+from core.buffer import HitlBuffer, HitlStep
+from core.learn import Method, RetrainConfig, build_batch, retrain
+from core.model import RiverNet, RiverNetConfig
+from core.model.checkpoint import CheckpointMeta
+
+N_STEPS, N_EPISODES, N_INTERVENTIONS = 846, 5, 144
+RESULTS = Path(__file__).resolve().parent / "results" / "retrain.json"
+
+
+def _action(rng: np.random.Generator) -> Action:
+    a = [int(x) for x in rng.integers(0, 3, 4)]
+    a[2] = min(a[2], 1)  # the default switches block 'back'; the policy never proposes it
+    return (a[0], a[1], a[2], a[3])
+
+
+def synthetic_buffer(seed: int = 0) -> HitlBuffer:
+    """846 steps in 5 episodes, 144 of them overrides with an action != the agent's."""
+    rng = np.random.default_rng(seed)
+    lengths = [N_STEPS // N_EPISODES + (i < N_STEPS % N_EPISODES) for i in range(N_EPISODES)]
+    overridden = set(rng.choice(N_STEPS, N_INTERVENTIONS, replace=False).tolist())
+    buf, k = HitlBuffer(), 0
+    for n in lengths:
+        steps = []
+        for t in range(n):
+            a, h = _action(rng), None
+            if k in overridden:
+                h = _action(rng)
+                while h == a:
+                    h = _action(rng)
+            steps.append(
+                HitlStep(
+                    obs=rng.integers(0, 2, 256).astype(np.uint8),
+                    agent_action=a,
+                    human_action=h,
+                    executed_action=h or a,
+                    intervened=h is not None,
+                    true_reward=float(rng.random() < 0.3),
+                    done=t == n - 1,
+                )
+            )
+            k += 1
+        buf.append_episode(steps)
+    return buf
+
+
+def time_retrain(net: RiverNet, buf: HitlBuffer, method: Method, repeats: int) -> float:
+    """Median wall time of ``retrain`` (buffer -> checkpoint, batch building included)."""
+    cfg = RetrainConfig(epochs=10)
+    retrain((net, CheckpointMeta()), buf, method, cfg)  # warm-up
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        retrain((net, CheckpointMeta()), buf, method, cfg)
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def time_policy_forward(net: RiverNet, n: int = 20_000) -> tuple[float, float, float]:
+    """Median ms of ``net.act`` (sampled), its p99, and of the pure-torch GRU + policy head."""
+    rng = np.random.default_rng(1)
+    obs = rng.integers(0, 2, (64, 256)).astype(np.int8)  # int8, as the simulator emits
+    gen = torch.Generator().manual_seed(0)
+    h, prev = None, (1, 1, 1, 1)
+    for i in range(500):  # warm-up
+        step = net.act(obs[i % 64], prev, h, generator=gen)
+        h, prev = step.h, step.action
+    act_times = np.empty(n)
+    for i in range(n):
+        t0 = time.perf_counter()
+        step = net.act(obs[i % 64], prev, h, generator=gen)
+        act_times[i] = time.perf_counter() - t0
+        h, prev = step.h, step.action
+    torch_times = np.empty(n // 4)
+    o = torch.from_numpy(obs[:1].astype(np.float32)).view(1, 1, 256)
+    p = torch.ones(1, 1, 4, dtype=torch.long)
+    with torch.inference_mode():
+        hh = None
+        for i in range(len(torch_times) + 200):
+            t0 = time.perf_counter()
+            z, hh = net.encode(o, p, hh)
+            net.policy_logits(z)
+            if i >= 200:
+                torch_times[i - 200] = time.perf_counter() - t0
+    return (
+        float(np.median(act_times) * 1e3),
+        float(np.percentile(act_times, 99) * 1e3),
+        float(np.median(torch_times) * 1e3),
+    )
+
+
+def main() -> dict[str, Any]:
+    """Run the benchmark, print it and write ``bench/results/retrain.json``."""
+    threads = min(2, os.cpu_count() or 1)
+    torch.set_num_threads(threads)
+    torch.manual_seed(0)
+    net = RiverNet(RiverNetConfig())
+    buf = synthetic_buffer()
+    batch = build_batch(buf, net.cfg)
+    assert (buf.n_steps, batch.n_interventions) == (N_STEPS, N_INTERVENTIONS)
+    results: dict[str, Any] = {}
+    for method in Method:
+        key = f"{method.name.lower()}_retrain_s"
+        results[key] = round(time_retrain(net, buf, method, repeats=5), 4)
+        print(f"{method.value:>10} retrain (E=10, {N_STEPS} steps): {results[key]:.3f} s")
+    fwd, fwd_p99, fwd_torch = time_policy_forward(net)
+    results["policy_forward_ms"] = round(fwd, 4)
+    results["policy_forward_p99_ms"] = round(fwd_p99, 4)
+    results["policy_forward_torch_ms"] = round(fwd_torch, 4)
+    print(f"policy forward (net.act, batch 1): {fwd:.4f} ms median, {fwd_p99:.4f} ms p99")
+    print(f"policy forward (torch GRU + head, inference_mode): {fwd_torch:.4f} ms")
+    results["budgets"] = {"spar_h_retrain_s": 1.0, "policy_forward_ms": 0.1}
+    results["within_budget"] = {
+        "spar_h_retrain_s": results["spar_h_retrain_s"] <= 1.0,
+        "policy_forward_ms": results["policy_forward_ms"] <= 0.1,
+    }
+    results["context"] = {
+        "torch_threads": torch.get_num_threads(),
+        "torch": torch.__version__,
+        "numpy": np.__version__,
+        "python": platform.python_version(),
+        "machine": platform.machine(),
+        "processor": platform.processor() or platform.machine(),
+        "cpu_count": os.cpu_count(),
+        "buffer": {
+            "steps": N_STEPS,
+            "episodes": N_EPISODES,
+            "interventions": N_INTERVENTIONS,
+            "preferences": batch.n_preferences,
+        },
+        "epochs": 10,
+        "retrain_repeats": 5,
+        "timed": "retrain() from a HitlBuffer: batch building, frozen-GRU encoding, E epochs",
+        "policy_forward": "RiverNet.act: numpy GRU step + policy head + sampling + R_phi",
+    }
+    RESULTS.parent.mkdir(parents=True, exist_ok=True)
+    RESULTS.write_text(json.dumps(results, indent=2) + "\n")
+    print(f"wrote {RESULTS}")
+    return results
+
+
+if __name__ == "__main__":
+    main()
