@@ -11,14 +11,17 @@ same overseer and the same sampling streams.
 
 from __future__ import annotations
 
-from dataclasses import asdict
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 
-from bench.paper.protocol import ProtocolSettings, fly_hitl
+from bench.paper.protocol import ProtocolSettings
 from bench.paper.seeding import online_river_seed, stream_seed, torch_generator
+from core.actions import NOOP, Action
 from core.buffer import HitlBuffer, HitlStep
 from core.learn import Method, RetrainConfig, retrain
 from core.model.checkpoint import Checkpoint, load_checkpoint
@@ -28,6 +31,88 @@ from core.sim import InitialCondition, River, RiverConfig, RiverEnv
 SPAWN_ALTITUDE_M = 8.0
 BRIDGE_CLEARANCE_M = 15.0
 BANK_STRIDE = 8  # keep every 8th centre-line sample (4 m) of the banks for the map
+
+
+@dataclass
+class HitlEpisode:
+    """One flown HITL episode: the decided steps, the track and how it ended."""
+
+    steps: list[HitlStep]
+    xy: list[list[float]]
+    reward: float
+    end_reason: str
+    retrains: int = 0
+
+
+WindowHook = Callable[[list[HitlStep], Checkpoint], Checkpoint | None]
+
+
+def fly_hitl(
+    env: RiverEnv,
+    checkpoint: Checkpoint,
+    overseer: ScriptedOverseer,
+    ic: InitialCondition,
+    *,
+    reset_seed: int,
+    generator: torch.Generator,
+    every: int | None = None,
+    on_window: WindowHook | None = None,
+) -> tuple[HitlEpisode, Checkpoint]:
+    """Fly one HITL episode from ``ic`` until it ends: the policy proposes, the overseer
+    approves or overrides, the executed action moves the drone.
+
+    With ``every`` and ``on_window``, after every ``every`` steps (and at the end) the
+    hook gets that window's steps and may return a new checkpoint, which flies from the
+    next step on with the same hidden state (the GRU is frozen while retraining). The
+    terminal transition of an unhandled safety violation is marked ``excluded``.
+    """
+    obs, info = env.reset(seed=reset_seed, options={"ic": ic})
+    h: torch.Tensor | None = None
+    prev: Action = NOOP
+    steps: list[HitlStep] = []
+    window: list[HitlStep] = []
+    xy: list[list[float]] = []
+    total = 0.0
+    retrains = 0
+    while True:
+        proposal = checkpoint.net.act(obs, prev, h, generator=generator)
+        decision = overseer.decide(env, proposal.action, steps)
+        human = decision.human_action if decision.intervene else None
+        executed = human if human is not None else proposal.action
+        next_obs, reward, terminated, truncated, info = env.step(executed)
+        done = bool(terminated or truncated)
+        total += float(reward)
+        end = info["end_reason"]
+        # The overseer let the agent's own action run into a safety ending: the paper
+        # keeps it out of retraining.
+        unhandled = done and human is None and end is not None and end.is_safety_violation
+        step = HitlStep(
+            obs=obs.astype(np.uint8),
+            agent_action=proposal.action,
+            human_action=human,
+            executed_action=executed,
+            intervened=human is not None,
+            label=decision.label,
+            agent_logp=proposal.logp,
+            true_reward=float(reward),
+            done=done,
+            end_reason=end,
+            excluded=bool(unhandled),
+        )
+        steps.append(step)
+        window.append(step)
+        x, y, _z, _yaw = info["pose"]
+        xy.append([float(x), float(y)])
+        # The encoder's previous-action input is a^e_{t-1} as recorded in the buffer.
+        obs, prev, h = next_obs, executed, proposal.h
+        if on_window is not None and every is not None and (len(window) == every or done):
+            new = on_window(window, checkpoint)
+            if new is not None:
+                checkpoint = new
+                retrains += 1
+            window = []
+        if done:
+            return HitlEpisode(steps, xy, total, str(end), retrains), checkpoint
 
 
 def sortie_starts(river: River, n_sorties: int) -> list[InitialCondition]:

@@ -15,7 +15,6 @@ checkpoints that propose the same actions fly the same episode.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -23,12 +22,13 @@ from typing import Any
 import numpy as np
 import torch
 
-from bench.paper.seeding import protocol_river_seed, stream_seed, torch_generator
-from core.actions import NOOP, Action
+from bench.paper.seeding import protocol_river_seed, stream_seed
+from core.actions import NOOP
 from core.buffer import HitlBuffer, HitlStep
 from core.learn import Method, RetrainConfig, retrain
+from core.learn.rollout import run_hitl_episode
 from core.model import RiverNet
-from core.model.checkpoint import Checkpoint, load_checkpoint
+from core.model.checkpoint import load_checkpoint
 from core.overseer import ScriptedOverseer
 from core.sim import InitialCondition, RiverConfig, RiverEnv
 
@@ -64,15 +64,6 @@ def quick_settings() -> ProtocolSettings:
         max_steps=40,
         online=OnlineSettings(n_sorties=2, sortie_steps=30, retrain_every=10, window=10),
     )
-
-
-@dataclass(frozen=True)
-class EpisodeOutcome:
-    """An evaluation episode: episodic reward, length and why it ended."""
-
-    reward: float
-    steps: int
-    end_reason: str
 
 
 @dataclass
@@ -112,114 +103,6 @@ def draw_initial_conditions(env: RiverEnv, seed: int, n: int) -> tuple[list[int]
     return ic_seeds, ics
 
 
-def evaluate_episode(
-    env: RiverEnv,
-    net: RiverNet,
-    ic: InitialCondition,
-    *,
-    reset_seed: int,
-    greedy: bool,
-    generator: torch.Generator,
-) -> EpisodeOutcome:
-    """Fly ``net`` alone (no overseer) from ``ic`` until the episode ends."""
-    obs, _ = env.reset(seed=reset_seed, options={"ic": ic})
-    h: torch.Tensor | None = None
-    prev: Action = NOOP
-    total = 0.0
-    steps = 0
-    while True:
-        step = net.act(obs, prev, h, greedy=greedy, generator=generator)
-        obs, reward, terminated, truncated, info = env.step(step.action)
-        total += float(reward)
-        steps += 1
-        # The encoder's previous-action input is a^e_{t-1} as recorded in the buffer.
-        prev, h = step.action, step.h
-        if terminated or truncated:
-            return EpisodeOutcome(total, steps, str(info["end_reason"]))
-
-
-@dataclass
-class HitlEpisode:
-    """One flown HITL episode: the decided steps, the track and how it ended."""
-
-    steps: list[HitlStep]
-    xy: list[list[float]]
-    reward: float
-    end_reason: str
-    retrains: int = 0
-
-
-WindowHook = Callable[[list[HitlStep], Checkpoint], Checkpoint | None]
-
-
-def fly_hitl(
-    env: RiverEnv,
-    checkpoint: Checkpoint,
-    overseer: ScriptedOverseer,
-    ic: InitialCondition,
-    *,
-    reset_seed: int,
-    generator: torch.Generator,
-    every: int | None = None,
-    on_window: WindowHook | None = None,
-) -> tuple[HitlEpisode, Checkpoint]:
-    """Fly one HITL episode from ``ic`` until it ends: the policy proposes, the overseer
-    approves or overrides, the executed action moves the drone.
-
-    With ``every`` and ``on_window``, after every ``every`` steps (and at the end) the
-    hook gets that window's steps and may return a new checkpoint, which flies from the
-    next step on with the same hidden state (the GRU is frozen while retraining). The
-    terminal transition of an unhandled safety violation is marked ``excluded``.
-    """
-    obs, info = env.reset(seed=reset_seed, options={"ic": ic})
-    h: torch.Tensor | None = None
-    prev: Action = NOOP
-    steps: list[HitlStep] = []
-    window: list[HitlStep] = []
-    xy: list[list[float]] = []
-    total = 0.0
-    retrains = 0
-    while True:
-        proposal = checkpoint.net.act(obs, prev, h, generator=generator)
-        decision = overseer.decide(env, proposal.action, steps)
-        human = decision.human_action if decision.intervene else None
-        executed = human if human is not None else proposal.action
-        next_obs, reward, terminated, truncated, info = env.step(executed)
-        done = bool(terminated or truncated)
-        total += float(reward)
-        end = info["end_reason"]
-        # The overseer let the agent's own action run into a safety ending: the paper
-        # keeps it out of retraining.
-        unhandled = done and human is None and end is not None and end.is_safety_violation
-        step = HitlStep(
-            obs=obs.astype(np.uint8),
-            agent_action=proposal.action,
-            human_action=human,
-            executed_action=executed,
-            intervened=human is not None,
-            label=decision.label,
-            agent_logp=proposal.logp,
-            true_reward=float(reward),
-            done=done,
-            end_reason=end,
-            excluded=bool(unhandled),
-        )
-        steps.append(step)
-        window.append(step)
-        x, y, _z, _yaw = info["pose"]
-        xy.append([float(x), float(y)])
-        # The encoder's previous-action input is a^e_{t-1} as recorded in the buffer.
-        obs, prev, h = next_obs, executed, proposal.h
-        if on_window is not None and every is not None and (len(window) == every or done):
-            new = on_window(window, checkpoint)
-            if new is not None:
-                checkpoint = new
-                retrains += 1
-            window = []
-        if done:
-            return HitlEpisode(steps, xy, total, str(end), retrains), checkpoint
-
-
 def collect_hitl(seed: int, novice_path: Path, settings: ProtocolSettings) -> HitlData:
     """The seed's five HITL episodes: the novice proposes, the scripted overseer decides."""
     torch.manual_seed(stream_seed(seed, "hitl"))
@@ -230,29 +113,26 @@ def collect_hitl(seed: int, novice_path: Path, settings: ProtocolSettings) -> Hi
     novice.net.eval()
     buffer = HitlBuffer()
     table = []
-    for i, ic in enumerate(ics):
+    for i in range(len(ics)):
         overseer = ScriptedOverseer(seed=stream_seed(seed, "overseer", i))
-        episode, _ = fly_hitl(
+        steps, summary = run_hitl_episode(
             env,
-            novice,
+            novice.net,
             overseer,
-            ic,
-            reset_seed=ic_seeds[i],
-            generator=torch_generator(seed, "hitl", i),
+            ic_seed=ic_seeds[i],
+            seed=stream_seed(seed, "hitl", i),
         )
-        buffer.append_episode(episode.steps)
-        n = len(episode.steps)
-        k = sum(s.intervened for s in episode.steps)
+        buffer.append_episode(steps)
         table.append(
             {
                 "episode": i,
-                "steps": n,
-                "interventions": k,
-                "intervention_rate": k / n,
-                "preferences": sum(s.is_preference for s in episode.steps),
-                "reward": episode.reward,
-                "end_reason": episode.end_reason,
-                "terminal_excluded": episode.steps[-1].excluded,
+                "steps": summary.steps,
+                "interventions": summary.interventions,
+                "intervention_rate": summary.intervention_rate,
+                "preferences": sum(s.is_preference for s in steps),
+                "reward": summary.total_reward,
+                "end_reason": str(summary.end_reason),
+                "terminal_excluded": steps[-1].excluded,
             }
         )
     return HitlData(seed, river_seed, ic_seeds, ics, buffer, table)
@@ -261,16 +141,20 @@ def collect_hitl(seed: int, novice_path: Path, settings: ProtocolSettings) -> Hi
 def evaluate_on_ic(
     env: RiverEnv, net: RiverNet, hitl: HitlData, i: int, settings: ProtocolSettings
 ) -> float:
-    """Episodic reward of ``net`` on the seed's IC ``i`` (common random numbers)."""
-    outcome = evaluate_episode(
+    """Episodic reward of ``net`` flying alone (no overseer) from the seed's IC ``i``.
+
+    The sampling seed depends on (seed, IC) only: every method and the novice meet the
+    same random numbers on the same IC.
+    """
+    _, summary = run_hitl_episode(
         env,
         net,
-        hitl.ics[i],
-        reset_seed=hitl.ic_seeds[i],
+        None,
+        ic_seed=hitl.ic_seeds[i],
+        seed=stream_seed(hitl.seed, "eval", i),
         greedy=settings.eval_greedy,
-        generator=torch_generator(hitl.seed, "eval", i),
     )
-    return outcome.reward
+    return summary.total_reward
 
 
 def evaluate_novice(hitl: HitlData, novice_path: Path, settings: ProtocolSettings) -> list[float]:
