@@ -63,16 +63,42 @@ class PostgresCluster:
             os.chown(self.base, entry.pw_uid, entry.pw_gid)
         data = self.base / "data"
         self.port = _free_port()
-        self._run([str(initdb), "-D", str(data), "-U", "postgres", "-A", "trust", "-E", "UTF8",
-                   "--locale=C", "--no-sync"])  # fmt: skip
+        self._run(
+            [
+                str(initdb),
+                "-D",
+                str(data),
+                "-U",
+                "postgres",
+                "-A",
+                "trust",
+                "-E",
+                "UTF8",
+                "--locale=C",
+                "--no-sync",
+            ]
+        )
         options = (
             f"-p {self.port} -k {self.base} -c listen_addresses=127.0.0.1"
             f" -c fsync={'on' if self.durable else 'off'}"
             f" -c synchronous_commit={'on' if self.durable else 'off'}"
             " -c full_page_writes=off -c max_connections=50"
         )
-        self._run([str(self.bin_dir / "pg_ctl"), "-D", str(data), "-o", options, "-w",
-                   "-t", "60", "-l", str(self.base / "server.log"), "start"])  # fmt: skip
+        self._run(
+            [
+                str(self.bin_dir / "pg_ctl"),
+                "-D",
+                str(data),
+                "-o",
+                options,
+                "-w",
+                "-t",
+                "60",
+                "-l",
+                str(self.base / "server.log"),
+                "start",
+            ]
+        )
 
     def stop(self) -> None:
         """Stop the server and delete its files."""
@@ -80,8 +106,10 @@ class PostgresCluster:
             return
         data = self.base / "data"
         if (data / "postmaster.pid").exists():
-            self._run([str(self.bin_dir / "pg_ctl"), "-D", str(data), "-m", "immediate", "-w",
-                       "stop"], check=False)  # fmt: skip
+            self._run(
+                [str(self.bin_dir / "pg_ctl"), "-D", str(data), "-m", "immediate", "-w", "stop"],
+                check=False,
+            )
         shutil.rmtree(self.base, ignore_errors=True)
         self.base = None
 

@@ -89,9 +89,14 @@ def sim_rollout(
         last = term or trunc or t == max_steps - 1
         reason = info["end_reason"] if (term or trunc) else None
         rec = StepRecord(
-            **{**rec.__dict__, "pose": Pose(x, y, z, yaw), "true_reward": float(reward),
-               "done": bool(term or trunc), "end_reason": reason},
-        )  # fmt: skip
+            **{
+                **rec.__dict__,
+                "pose": Pose(x, y, z, yaw),
+                "true_reward": float(reward),
+                "done": bool(term or trunc),
+                "end_reason": reason,
+            },
+        )
         out.records.append(rec)
         out.steps.append(_to_hitl(rec, float(reward), bool(term or trunc), reason))
         obs = next_obs
@@ -113,9 +118,13 @@ def synthetic_rollout(*, seed: int, n_steps: int = 20) -> Rollout:
         done = t == n_steps - 1
         reason = EndReason.MAX_STEP_REACHED if done else None
         rec = StepRecord(
-            **{**rec.__dict__, "true_reward": float(t % 3 == 0), "done": done,
-               "end_reason": reason},
-        )  # fmt: skip
+            **{
+                **rec.__dict__,
+                "true_reward": float(t % 3 == 0),
+                "done": done,
+                "end_reason": reason,
+            },
+        )
         out.records.append(rec)
         out.steps.append(_to_hitl(rec, float(t % 3 == 0), done, reason))
     out.final_obs = rng.integers(0, 2, 256).astype(np.uint8)

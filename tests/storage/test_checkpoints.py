@@ -5,6 +5,7 @@ from sqlalchemy import func, select
 
 from storage.checkpoints import (
     active_checkpoint,
+    get_checkpoint,
     lineage,
     promote,
     register_candidate,
@@ -43,13 +44,14 @@ def test_promote_keeps_one_active_and_rollback_walks_up_the_lineage(session):
     promote(session, child.id)
     promote(session, grandchild.id)
     session.expire_all()
-    assert active_checkpoint(session).id == grandchild.id
-    assert session.get(type(root), child.id).status is CheckpointStatus.RETIRED
+    active = active_checkpoint(session)
+    assert active is not None and active.id == grandchild.id
+    assert get_checkpoint(session, child.id).status is CheckpointStatus.RETIRED
     assert [c.id for c in lineage(session, grandchild.id)] == [root.id, child.id, grandchild.id]
     assert rollback(session).id == child.id
     assert rollback(session).id == root.id
     session.expire_all()
-    assert session.get(type(root), grandchild.id).status is CheckpointStatus.RETIRED
+    assert get_checkpoint(session, grandchild.id).status is CheckpointStatus.RETIRED
     with pytest.raises(CheckpointStateError, match="no parent"):
         rollback(session)
     with pytest.raises(CheckpointStateError, match="already active"):

@@ -27,9 +27,14 @@ def _write_sortie(db_url: str, vehicle_id: int, seed: int) -> int:
             action = tuple(int(v) for v in rng.integers(0, 3, 4))
             recorder.record_step(
                 sortie,
-                StepRecord(t=t, obs=rng.integers(0, 2, 256), agent_action=action,
-                           executed_action=action, intervened=False),
-            )  # fmt: skip
+                StepRecord(
+                    t=t,
+                    obs=rng.integers(0, 2, 256),
+                    agent_action=action,
+                    executed_action=action,
+                    intervened=False,
+                ),
+            )
         return sortie
     finally:
         engine.dispose()

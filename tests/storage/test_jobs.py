@@ -27,12 +27,14 @@ def test_jobs_are_claimed_oldest_first_and_run_to_an_end(session, sortie, world)
     )
     second = enqueue_retrain(session, method="iwr", sortie_ids=[sortie])
     claimed = claim_next_job(session, worker="w1")
+    assert claimed is not None
     assert claimed.id == first.id and claimed.status is JobStatus.RUNNING and claimed.worker == "w1"
     assert report_progress(session, first.id, 0.5) is JobStatus.RUNNING
     ckpt = register_candidate(session, method="spar-h", config={}, sha256="a" * 64, path="p")
     done = succeed_job(session, first.id, result_checkpoint_id=ckpt.id)
     assert done.status is JobStatus.SUCCEEDED and done.progress == 1.0 and done.finished_at
-    assert claim_next_job(session, worker="w2").id == second.id
+    second_claim = claim_next_job(session, worker="w2")
+    assert second_claim is not None and second_claim.id == second.id
     failed = fail_job(session, second.id, error="loss was NaN")
     assert failed.status is JobStatus.FAILED and failed.error == "loss was NaN"
     assert claim_next_job(session, worker="w3") is None

@@ -52,6 +52,7 @@ def test_sqlite_connections_are_wal_durable_and_enforce_foreign_keys(tmp_path):
             assert conn.exec_driver_sql("PRAGMA journal_mode").scalar() == "wal"
             assert conn.exec_driver_sql("PRAGMA foreign_keys").scalar() == 1
             assert conn.exec_driver_sql("PRAGMA synchronous").scalar() == 2  # FULL
-            assert conn.exec_driver_sql("PRAGMA busy_timeout").scalar() > 0
+            busy_ms = conn.exec_driver_sql("PRAGMA busy_timeout").scalar()
+            assert busy_ms is not None and busy_ms > 0
     finally:
         engine.dispose()

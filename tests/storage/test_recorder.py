@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 from sqlalchemy import func, select
@@ -15,7 +17,7 @@ from tests.storage.rollouts import synthetic_rollout
 
 
 def _step(t: int = 0, **overrides) -> StepRecord:
-    values = dict(
+    values: dict[str, Any] = dict(
         t=t,
         obs=np.zeros(256, dtype=np.uint8),
         agent_action=(1, 1, 0, 1),
@@ -58,6 +60,7 @@ def test_steps_keep_every_recorded_field(engine, session, world):
     assert len(stored) == 8
     rec, row = rollout.records[1], stored[1]
     assert row.intervened and rec.intervened
+    assert rec.branch_probs is not None
     assert row.branch_probs == pytest.approx(list(rec.branch_probs))
     assert row.agent_logp == pytest.approx(rec.agent_logp)
     assert row.estimated_reward == pytest.approx(rec.estimated_reward)

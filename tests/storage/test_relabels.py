@@ -93,7 +93,7 @@ def test_bad_relabels_are_refused_and_nothing_is_written(session, world, recorde
                 human_action=(3, 1, 1, 1),
                 intervened=True,
             ),
-        ),  # fmt: skip
+        ),
         (
             InvalidRecordError,
             dict(
@@ -103,7 +103,7 @@ def test_bad_relabels_are_refused_and_nothing_is_written(session, world, recorde
                 human_action=None,
                 intervened=True,
             ),
-        ),  # fmt: skip
+        ),
     ]
     for error, kwargs in cases:
         with pytest.raises(error):

@@ -36,6 +36,7 @@ def test_simulated_sorties_round_trip_through_the_store(engine, session, world, 
         np.testing.assert_array_equal(frames.get_rgb(row.rgb_frame), rollout.rgbs[i])
         np.testing.assert_array_equal(frames.get_mask(row.mask_frame), rollout.masks[i])
         pose = rollout.records[i].pose
+        assert pose is not None
         assert (row.x_m, row.y_m, row.z_m, row.yaw_rad) == (
             pose.x_m,
             pose.y_m,

@@ -18,7 +18,7 @@ from storage.users import (
 def test_passwords_are_stored_salted_and_verified(session):
     a = create_user(session, username="alice", role=Role.ADMIN, password="correct horse")
     b = create_user(session, username="bob", role="annotator", password="correct horse")
-    assert "correct horse" not in a.password_hash
+    assert a.password_hash and "correct horse" not in a.password_hash
     assert a.password_hash != b.password_hash  # salted
     assert authenticate(session, username="alice", password="correct horse").id == a.id
     with pytest.raises(AuthError, match="wrong username or password"):
