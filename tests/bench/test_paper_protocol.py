@@ -1,0 +1,170 @@
+"""bench.paper.protocol and bench.paper.online on a small random-weight checkpoint."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from bench.paper.online import fly_hitl, run_online, sortie_starts
+from bench.paper.protocol import (
+    collect_hitl,
+    evaluate_novice,
+    make_env,
+    quick_settings,
+    reward_series,
+    run_method,
+)
+from bench.paper.seeding import protocol_river_seed, stream_seed, torch_generator
+from core.buffer import HitlBuffer
+from core.learn import RetrainConfig
+from core.learn.rollout import run_hitl_episode
+from core.model import RiverNet
+from core.model.checkpoint import CheckpointMeta, load_checkpoint, save_checkpoint
+from core.overseer import ScriptedOverseer
+
+pytestmark = pytest.mark.timeout(120)
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory) -> Path:
+    torch.manual_seed(3)
+    path = tmp_path_factory.mktemp("ckpt") / "net.pt"
+    save_checkpoint(path, RiverNet(), CheckpointMeta(created_at="fixed"))
+    return path
+
+
+@pytest.fixture(scope="module")
+def settings():
+    return replace(quick_settings(), max_steps=30)
+
+
+@pytest.fixture(scope="module")
+def hitl(checkpoint, settings):
+    return collect_hitl(0, checkpoint, settings)
+
+
+def test_hitl_data_is_five_episodes_with_a_consistent_table(hitl):
+    assert len(hitl.buffer.episodes) == 5
+    assert [row["steps"] for row in hitl.table] == [len(e) for e in hitl.buffer.episodes]
+    for row, ep in zip(hitl.table, hitl.buffer.episodes, strict=True):
+        assert row["interventions"] == sum(s.intervened for s in ep)
+        assert row["terminal_excluded"] == ep[-1].excluded
+        assert ep[-1].done and not any(s.done for s in ep[:-1])
+    assert hitl.buffer.n_interventions > 0  # the overseer does step in on a random policy
+
+
+def test_hitl_data_is_reproducible_and_seeds_differ(checkpoint, settings, hitl):
+    again = collect_hitl(0, checkpoint, settings)
+    assert again.table == hitl.table
+    for a, b in zip(again.buffer.steps(), hitl.buffer.steps(), strict=True):
+        assert a.agent_action == b.agent_action and np.array_equal(a.obs, b.obs)
+    other = collect_hitl(1, checkpoint, settings)
+    assert other.river_seed != hitl.river_seed
+    assert other.ic_seeds != hitl.ic_seeds
+
+
+def test_sequential_checkpoints_train_on_the_cumulative_buffer(hitl, checkpoint, settings):
+    res = run_method(hitl, "SPAR-H", checkpoint, settings, RetrainConfig())
+    prefix_steps = np.cumsum([len(e) for e in hitl.buffer.episodes]).tolist()
+    assert [r["n_steps"] for r in res["retrain"]] == prefix_steps
+    assert len(res["per_checkpoint"]) == 5 and len(res["final"]) == 5
+    # Cp4 on IC 4 is the same episode in both evaluations.
+    assert res["final"][4] == res["per_checkpoint"][4]
+    est = res["reward_estimates"]
+    assert len(est["episode0_agent"]["novice"]) == len(hitl.buffer.episodes[0])
+    assert len(est["episode4_executed"]["spar_h_cp4"]) == len(hitl.buffer.episodes[4])
+    # Retraining moved the reward head (BT on preferences), so the curves differ.
+    assert est["episode4_executed"]["novice"] != est["episode4_executed"]["spar_h_cp4"]
+
+
+def test_evaluations_use_common_random_numbers(hitl, checkpoint, settings):
+    novice = evaluate_novice(hitl, checkpoint, settings)
+    assert novice == evaluate_novice(hitl, checkpoint, settings)
+    # Without interventions IWR has nothing to learn and keeps the novice's weights, so
+    # with the same random numbers per IC it must fly exactly the novice's episodes.
+    approved = HitlBuffer(
+        [
+            [
+                replace(s, human_action=None, executed_action=s.agent_action, intervened=False)
+                for s in ep
+            ]
+            for ep in hitl.buffer.episodes
+        ]
+    )
+    res = run_method(replace(hitl, buffer=approved), "IWR", checkpoint, settings, RetrainConfig())
+    assert all(r["noop_reason"] for r in res["retrain"])
+    assert res["final"] == novice
+    assert res["per_checkpoint"] == novice
+
+
+def test_reward_series_agent_and_executed_differ_only_at_overrides(hitl, checkpoint):
+    net = load_checkpoint(checkpoint).net
+    for ep in hitl.buffer.episodes:
+        agent = np.array(reward_series(net, ep, "agent"))
+        executed = np.array(reward_series(net, ep, "executed"))
+        differs = np.array([s.executed_action != s.agent_action for s in ep])
+        assert np.allclose(agent[~differs], executed[~differs])
+        if differs.any():
+            assert not np.allclose(agent[differs], executed[differs])
+    with pytest.raises(ValueError):
+        reward_series(net, hitl.buffer.episodes[0], "human")
+
+
+def test_fly_hitl_matches_the_product_rollout(checkpoint, settings):
+    ckpt = load_checkpoint(checkpoint)
+    env = make_env(protocol_river_seed(7), settings)
+    ic_seed = 12345
+    _, info = env.reset(seed=ic_seed)
+    ic = info["ic"]
+    ours, _ = fly_hitl(
+        env,
+        ckpt,
+        ScriptedOverseer(seed=5),
+        ic,
+        reset_seed=ic_seed,
+        generator=torch_generator(0, "x"),
+    )
+    theirs, summary = run_hitl_episode(
+        env,
+        ckpt.net,
+        ScriptedOverseer(seed=5),
+        ic_seed=ic_seed,
+        seed=stream_seed(0, "x"),
+    )
+    assert len(ours.steps) == len(theirs) == summary.steps
+    for a, b in zip(ours.steps, theirs, strict=True):
+        assert (a.agent_action, a.human_action, a.executed_action) == (
+            b.agent_action,
+            b.human_action,
+            b.executed_action,
+        )
+        assert a.excluded == b.excluded and a.label == b.label
+    assert ours.reward == summary.total_reward
+
+
+def test_sortie_starts_are_ordered_along_the_river_and_clear_of_bridges(settings):
+    env = make_env(600, settings)
+    starts = sortie_starts(env.river, 5)
+    s = [env.river.locate(ic.x, ic.y).s_m for ic in starts]
+    assert s == sorted(s) and s[-1] < env.river.length_m
+    for ic, s_m in zip(starts, s, strict=True):
+        assert all(abs(s_m - b.s_m) > b.half_length_m for b in env.river.bridges)
+        env.reset(options={"ic": ic})  # a valid start
+
+
+def test_online_retrains_only_on_windows_with_interventions(checkpoint, settings):
+    rec = run_online(0, checkpoint, settings)
+    every = settings.online.retrain_every
+    for sortie in rec["spar_h"]["sorties"]:
+        flags = sortie["intervened"]
+        windows = [flags[i : i + every] for i in range(0, len(flags), every)]
+        assert sortie["retrains"] == sum(any(w) for w in windows)
+    assert rec["novice"]["retrains"] == 0
+    assert rec["spar_h"]["retrains"] > 0
+    # Same starts, same first proposals: the arms only diverge after the first retrain.
+    a, b = rec["spar_h"]["sorties"][0], rec["novice"]["sorties"][0]
+    assert a["xy"][:every] == b["xy"][:every]
