@@ -19,13 +19,55 @@ PATCH_FLIP_PROBABILITY = 0.04
 SHADOW_DEPTH_FRACTION = 0.12  # of the image height, at full severity
 
 
+def add_glare(mask: np.ndarray, ellipses: np.ndarray) -> np.ndarray:
+    """Blind out (set to not-water) the filled ellipses (n, 5): cx, cy, rx, ry, angle_deg."""
+    glare = np.zeros(mask.shape, dtype=np.uint8)
+    for cx, cy, rx, ry, angle in ellipses.tolist():
+        axes = (max(1, int(rx)), max(1, int(ry)))
+        cv2.ellipse(glare, (int(cx), int(cy)), axes, float(angle), 0.0, 360.0, 1, thickness=-1)
+    out = mask.copy()
+    out[glare.astype(bool)] = 0.0
+    return out
+
+
+def add_bridge_shadow(mask: np.ndarray, deck: np.ndarray, depth_px: int) -> np.ndarray:
+    """Mark the ``depth_px`` image rows under every deck pixel as not-water."""
+    out = mask.copy()
+    if depth_px <= 0 or not deck.any():
+        return out
+    shadow = np.zeros_like(deck)
+    for i in range(1, min(depth_px, deck.shape[0] - 1) + 1):
+        shadow[i:] |= deck[:-i]
+    out[shadow] = 0.0
+    return out
+
+
+def confuse_banks(mask: np.ndarray, radius_px: int, widen: bool) -> np.ndarray:
+    """Grow the water over its banks (``widen``) or eat its edges away by ``radius_px``."""
+    k = 2 * max(1, radius_px) + 1
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+    out = cv2.dilate(mask, kernel) if widen else cv2.erode(mask, kernel)
+    return np.asarray(out, dtype=np.float32)
+
+
+def flip_patches(mask: np.ndarray, flips: np.ndarray) -> np.ndarray:
+    """Invert the patch-level verdict of the (16, 16) ``flips`` patches."""
+    h, w = mask.shape
+    grid = mask.reshape(h // PATCH, PATCH, w // PATCH, PATCH)
+    water_patch = grid.mean(axis=(1, 3)) > 0.5
+    flipped = np.where(water_patch, 0.0, 1.0).astype(np.float32)
+    fill = np.repeat(np.repeat(flipped, PATCH, axis=0), PATCH, axis=1)
+    big = np.repeat(np.repeat(flips, PATCH, axis=0), PATCH, axis=1)
+    return np.where(big, fill, mask).astype(np.float32)
+
+
 def corrupt_mask(
     mask: np.ndarray, deck: np.ndarray, rng: np.random.Generator, severity: float
 ) -> np.ndarray:
     """A corrupted copy of ``mask`` (H, W float32 0/1); ``deck`` marks bridge pixels."""
     if not 0.0 <= severity <= 1.0:
         raise ValueError(f"noise severity must be within [0, 1], got {severity}")
-    out = mask.copy()
+    out = mask.astype(np.float32, copy=True)
     if severity == 0.0:
         return out
     h, w = out.shape
@@ -33,45 +75,22 @@ def corrupt_mask(
     # corruption of later frames) does not depend on the scene.
     glare_on = rng.random() < GLARE_PROBABILITY * severity
     n_glare = int(rng.integers(1, 4))
-    centers = rng.uniform([0.0, h / 3], [w, h], size=(3, 2))
-    radii = rng.uniform(0.03, 0.08 + 0.12 * severity, size=(3, 2)) * w
-    angles = rng.uniform(0.0, 180.0, size=3)
+    ellipses = np.column_stack(
+        [
+            rng.uniform([0.0, h / 3], [w, h], size=(3, 2)),
+            rng.uniform(0.03, 0.08 + 0.12 * severity, size=(3, 2)) * np.array([w, 0.5 * w]),
+            rng.uniform(0.0, 180.0, size=3),
+        ]
+    )
     bank_on = rng.random() < BANK_CONFUSION_PROBABILITY * severity
-    dilate = rng.random() < 0.5
+    widen = bool(rng.random() < 0.5)
     flips = rng.random((h // PATCH, w // PATCH)) < PATCH_FLIP_PROBABILITY * severity
 
     if glare_on:
-        glare = np.zeros((h, w), dtype=np.uint8)
-        for i in range(n_glare):
-            cv2.ellipse(
-                glare,
-                (int(centers[i, 0]), int(centers[i, 1])),
-                (max(1, int(radii[i, 0])), max(1, int(radii[i, 1] * 0.5))),
-                float(angles[i]),
-                0.0,
-                360.0,
-                1,
-                thickness=-1,
-            )
-        out[glare.astype(bool)] = 0.0
-
-    depth = round(SHADOW_DEPTH_FRACTION * severity * h)
-    if depth > 0 and deck.any():
-        shadow = np.zeros_like(deck)
-        for i in range(1, depth + 1):
-            shadow[i:] |= deck[:-i]
-        out[shadow] = 0.0
-
+        out = add_glare(out, ellipses[:n_glare])
+    out = add_bridge_shadow(out, deck, round(SHADOW_DEPTH_FRACTION * severity * h))
     if bank_on:
-        k = 1 + 2 * max(1, round(3 * severity))
-        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
-        out = (cv2.dilate(out, kernel) if dilate else cv2.erode(out, kernel)).astype(np.float32)
-
+        out = confuse_banks(out, max(1, round(3 * severity)), widen)
     if flips.any():
-        grid = out.reshape(h // PATCH, PATCH, w // PATCH, PATCH)
-        water_patch = grid.mean(axis=(1, 3)) > 0.5
-        flipped = np.where(water_patch, 0.0, 1.0).astype(np.float32)
-        fill = np.repeat(np.repeat(flipped, PATCH, axis=0), PATCH, axis=1)
-        big = np.repeat(np.repeat(flips, PATCH, axis=0), PATCH, axis=1)
-        out = np.where(big, fill, out).astype(np.float32)
+        out = flip_patches(out, flips)
     return out
