@@ -30,6 +30,12 @@ def _register_commands() -> None:
     from server.cli.sim_command import sim_command
 
     app.command("sim")(sim_command)
+    from server.cli.db_command import db_app
+
+    app.add_typer(db_app, name="db")
+    from server.cli.pretrain_command import pretrain_command
+
+    app.command("pretrain")(pretrain_command)
 
 
 def run() -> None:
