@@ -139,9 +139,9 @@ def parse_methods(text: str) -> list[str]:
 
 def validate(ns: argparse.Namespace) -> RunArgs:
     """Check every argument before any work starts; ``UsageError`` says what is wrong."""
-    n_seeds = 1 if ns.quick else ns.seeds
-    if n_seeds < 1:
+    if ns.seeds < 1:
         raise UsageError(f"--seeds must be >= 1, got {ns.seeds}")
+    n_seeds = 1 if ns.quick else ns.seeds  # --quick is one seed by definition
     if ns.first_seed < 0 or ns.first_seed + n_seeds > MAX_SEEDS:
         raise UsageError(f"seeds must lie in [0, {MAX_SEEDS}), got first seed {ns.first_seed}")
     if ns.workers < 1:
