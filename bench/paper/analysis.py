@@ -234,14 +234,23 @@ def online(seeds: Sequence[Mapping[str, Any]], window: int) -> dict[str, Any] | 
     if not recs:
         return None
     out: dict[str, Any] = {"window": window, "per_seed": [], "across_seeds": {}}
-    for rec in recs:
-        entry: dict[str, Any] = {k: v for k, v in rec.items() if k not in ("spar_h", "novice")}
+    for k, rec in enumerate(recs):
+        # Only the first seed is drawn on the map; the others keep their numbers but not
+        # their tracks, so results.json stays small.
+        drop = set() if k == 0 else {"river"}
+        entry: dict[str, Any] = {
+            key: v for key, v in rec.items() if key not in {"spar_h", "novice", *drop}
+        }
         for arm in ("spar_h", "novice"):
             flags = [f for sortie in rec[arm]["sorties"] for f in sortie["intervened"]]
             ma = moving_average(flags, window)
             half = len(ma) // 2
+            sorties = rec[arm]["sorties"]
+            if k > 0:
+                sorties = [{key: v for key, v in s.items() if key != "xy"} for s in sorties]
             entry[arm] = {
                 **rec[arm],
+                "sorties": sorties,
                 "moving_average": ma,
                 "second_half_moving_average_mean": float(np.mean(ma[half:])) if ma else 0.0,
             }
