@@ -83,7 +83,7 @@ def default_novice_path() -> Path:
         from core.model import novice  # the product package that ships the weights
     except ImportError as e:
         raise UsageError(f"no shipped novice checkpoint ({e}); pass --novice PATH") from None
-    return Path(novice.NOVICE_PATH)
+    return novice.novice_path()
 
 
 def build_parser() -> argparse.ArgumentParser:
