@@ -83,8 +83,8 @@ def time_retrain(net: RiverNet, buf: HitlBuffer, method: Method, repeats: int) -
     return statistics.median(times)
 
 
-def time_policy_forward(net: RiverNet, n: int = 20_000) -> tuple[float, float, float]:
-    """Median ms of ``net.act`` (sampled), its p99, and of the pure-torch GRU + policy head."""
+def time_policy_forward(net: RiverNet, n: int = 20_000) -> tuple[float, float, float, float]:
+    """ms of ``net.act`` (sampled): median, p99, min; median of the pure-torch GRU + head."""
     rng = np.random.default_rng(1)
     obs = rng.integers(0, 2, (64, 256)).astype(np.int8)  # int8, as the simulator emits
     gen = torch.Generator().manual_seed(0)
@@ -112,14 +112,21 @@ def time_policy_forward(net: RiverNet, n: int = 20_000) -> tuple[float, float, f
     return (
         float(np.median(act_times) * 1e3),
         float(np.percentile(act_times, 99) * 1e3),
+        float(act_times.min() * 1e3),
         float(np.median(torch_times) * 1e3),
     )
 
 
 def main() -> dict[str, Any]:
-    """Run the benchmark, print it and write ``bench/results/retrain.json``."""
-    threads = min(2, os.cpu_count() or 1)
-    torch.set_num_threads(threads)
+    """Run the benchmark, print it and write ``bench/results/retrain.json``.
+
+    Retrains are timed with one torch thread: the tensors are tiny (846 x 64), so a
+    second intra-op thread buys nothing when the machine is idle and, when the 2 cores
+    are shared, makes torch's spinning thread pool 5-10x slower. The worker should do
+    the same (``torch.set_num_threads(1)``), which leaves the other core to the runner.
+    A 2-thread SPAR-H figure is recorded for comparison.
+    """
+    torch.set_num_threads(1)
     torch.manual_seed(0)
     net = RiverNet(RiverNetConfig())
     buf = synthetic_buffer()
@@ -130,11 +137,21 @@ def main() -> dict[str, Any]:
         key = f"{method.name.lower()}_retrain_s"
         results[key] = round(time_retrain(net, buf, method, repeats=5), 4)
         print(f"{method.value:>10} retrain (E=10, {N_STEPS} steps): {results[key]:.3f} s")
-    fwd, fwd_p99, fwd_torch = time_policy_forward(net)
+    torch.set_num_threads(min(2, os.cpu_count() or 1))
+    results["spar_h_retrain_s_2_threads"] = round(
+        time_retrain(net, buf, Method.SPAR_H, repeats=5), 4
+    )
+    print(f"    SPAR-H retrain with 2 torch threads: {results['spar_h_retrain_s_2_threads']:.3f} s")
+    torch.set_num_threads(1)
+    fwd, fwd_p99, fwd_min, fwd_torch = time_policy_forward(net)
     results["policy_forward_ms"] = round(fwd, 4)
     results["policy_forward_p99_ms"] = round(fwd_p99, 4)
+    results["policy_forward_min_ms"] = round(fwd_min, 4)
     results["policy_forward_torch_ms"] = round(fwd_torch, 4)
-    print(f"policy forward (net.act, batch 1): {fwd:.4f} ms median, {fwd_p99:.4f} ms p99")
+    print(
+        f"policy forward (net.act, batch 1): {fwd:.4f} ms median, {fwd_p99:.4f} ms p99,"
+        f" {fwd_min:.4f} ms min"
+    )
     print(f"policy forward (torch GRU + head, inference_mode): {fwd_torch:.4f} ms")
     results["budgets"] = {"spar_h_retrain_s": 1.0, "policy_forward_ms": 0.1}
     results["within_budget"] = {
@@ -142,13 +159,15 @@ def main() -> dict[str, Any]:
         "policy_forward_ms": results["policy_forward_ms"] <= 0.1,
     }
     results["context"] = {
-        "torch_threads": torch.get_num_threads(),
+        "torch_threads": 1,
+        "torch_threads_note": "retrains and forward timed with 1 torch thread on 2 shared cores",
         "torch": torch.__version__,
         "numpy": np.__version__,
         "python": platform.python_version(),
         "machine": platform.machine(),
         "processor": platform.processor() or platform.machine(),
         "cpu_count": os.cpu_count(),
+        "load_average_1m": os.getloadavg()[0],  # the 2 cores are shared; noise shows here
         "buffer": {
             "steps": N_STEPS,
             "episodes": N_EPISODES,

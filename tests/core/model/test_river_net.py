@@ -153,3 +153,27 @@ def test_act_bad_input(net: RiverNet) -> None:
         net.act(np.zeros(256), (1, 1, 3, 1))
     with pytest.raises(ValueError, match="h must"):
         net.act(np.zeros(256), (1, 1, 1, 1), h=torch.zeros(1, 1, 3))
+
+
+def test_act_without_block_backward_can_propose_back() -> None:
+    torch.manual_seed(0)
+    free = RiverNet(RiverNetConfig(switches=ActionSwitches(block_backward=False)))
+    obs = np.zeros(256, dtype=np.uint8)
+    gen = torch.Generator().manual_seed(1)
+    backs = sum(free.act(obs, (1, 1, 1, 1), generator=gen).action[2] == 2 for _ in range(300))
+    assert backs > 30  # about a third of the proposals
+    z, _ = free.encode(torch.zeros(1, 1, 256), torch.ones(1, 1, 4, dtype=torch.long))
+    with torch.no_grad():
+        expected = free.policy_logits(z)[0, 0].softmax(-1).numpy()
+    np.testing.assert_allclose(free.act(obs, (1, 1, 1, 1)).probs, expected, atol=1e-5)
+
+
+def test_act_follows_load_state_dict(net: RiverNet) -> None:
+    obs = np.ones(256, dtype=np.uint8)
+    before = net.act(obs, (1, 1, 1, 1), greedy=True)
+    torch.manual_seed(5)
+    other = RiverNet()
+    net.load_state_dict(other.state_dict())  # a hot swap into the running net
+    after = net.act(obs, (1, 1, 1, 1), greedy=True)
+    np.testing.assert_allclose(after.probs, other.act(obs, (1, 1, 1, 1)).probs, atol=1e-6)
+    assert not np.allclose(before.probs, after.probs)
