@@ -6,7 +6,10 @@ previous episode), z is computed once with the frozen GRU (it cannot change whil
 encoder is frozen, which makes E epochs cheap), and each epoch does full-batch steps:
 
 1. reward BT on D_pref (Eq. spar-r), reward head only                 [SPAR-H, SPAR-R]
-2. r_t = R_phi(s_t, a^e_t), K-step reward-to-go, standardised per episode (Eq. rtg)
+2. r_t = R_phi(s_t, a^e_t), K-step reward-to-go, standardised per episode (Eq. rtg).
+   Every valid step's reward enters its predecessors' K-step sums (intervened steps are
+   part of the executed trajectory); the advantages are standardised over, and used on,
+   the m_t = 0 steps only ("D minus D_pref" of Algorithm 1, "m_t = 0" of Eq. spar-h).
 3. KL_t and rho_t against pi_theta0; FOCOPS on m_t = 0 steps (Eqs. ratio, focops_loss)
 4. the method's policy loss, policy head only: SPAR-H = SPAR-P + alpha FOCOPS,
    SPAR-R = FOCOPS, SPAR-P, SPAR-D (reference refreshed by snapshot at each epoch, as
@@ -16,6 +19,9 @@ Nothing to learn is a documented no-op, reported in ``RetrainStats.noop_reason``
 SPAR-P / SPAR-D with an empty D_pref, IWR / HG-DAgger with no intervened step. SPAR-H
 and SPAR-R with an empty D_pref skip their BT terms (``skipped_terms``) and still run
 FOCOPS under the unchanged R_phi, as Algorithm 1 would.
+
+Threads: the tensors are tiny; run retraining with ``torch.set_num_threads(1)`` (see
+bench/retrain.py: a second intra-op thread only slows it down on shared cores).
 """
 
 from __future__ import annotations
