@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import gymnasium as gym
 import numpy as np
 
@@ -31,8 +33,17 @@ def test_spaces_and_observation(make_env) -> None:
     assert set(np.unique(obs).tolist()) <= {0, 1}
     assert env.observation_space.contains(obs)
     np.testing.assert_array_equal(obs, patchify_mask(env.observed_mask()).reshape(-1))
-    for key in ("end_reason", "pose", "segment", "segments_covered", "n_segments", "coverage",
-                "effective_action", "step", "ic"):
+    for key in (
+        "end_reason",
+        "pose",
+        "segment",
+        "segments_covered",
+        "n_segments",
+        "coverage",
+        "effective_action",
+        "step",
+        "ic",
+    ):
         assert key in info
     assert info["end_reason"] is None and info["step"] == 0 and info["effective_action"] == NOOP
     assert isinstance(info["ic"], InitialCondition)
@@ -69,11 +80,13 @@ def test_bridge_ahead_shows_up_in_mask_and_rgb(make_env) -> None:
 
 
 def test_same_seeds_same_trajectory_bit_for_bit(medium_river) -> None:
-    runs = []
+    runs: list[list[tuple[Any, ...]]] = []
     for _ in range(2):
         env = RiverEnv(RiverConfig(preset="medium", river_seed=0))  # its own river each time
         obs, info = env.reset(seed=7)
-        trace = [(obs, info["pose"], env.render_mask(), env.render_rgb(size=(64, 48)))]
+        trace: list[tuple[Any, ...]] = [
+            (obs, info["pose"], env.render_mask(), env.render_rgb(size=(64, 48)))
+        ]
         for a in _random_actions(60, 1):
             obs, r, te, tr, info = env.step(a)
             trace.append((obs, info["pose"], env.render_mask(), r))

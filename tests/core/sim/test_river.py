@@ -30,7 +30,7 @@ def test_preset_features(preset: str) -> None:
     p = PRESETS[preset]
     assert river.length_m == pytest.approx(p.length_m)
     assert 300 <= river.length_m <= 1000
-    assert 10.0 - 1e-9 <= river.widths.min() and river.widths.max() <= 30.0 + 1e-9
+    assert river.widths.min() >= 10.0 - 1e-9 and river.widths.max() <= 30.0 + 1e-9
     assert river.widths.max() - river.widths.min() > 3.0  # the width varies
     turn = np.abs(np.diff(river.headings)).sum()
     assert turn > 0.5  # it bends

@@ -1,0 +1,45 @@
+"""The scripted pilot follows the river from the patch grid and beats a random policy."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from core.sim.rollout import make_policy, run_episode
+from core.sim.scripted_pilot import FORWARD, YAW_LEFT, YAW_RIGHT, ScriptedPilot, trace_river
+
+
+def _grid(rows: dict[int, range]) -> np.ndarray:
+    g = np.zeros((16, 16), dtype=bool)
+    for r, cols in rows.items():
+        g[r, list(cols)] = True
+    return g
+
+
+def test_trace_follows_the_river_not_a_separate_blob() -> None:
+    rows = {r: range(5, 11) for r in range(8, 16)}
+    rows[7] = range(5, 11)
+    g = _grid(rows)
+    g[6, 13:16] = True  # a tributary / reflection off to the side, not connected
+    trace = trace_river(g)
+    assert [r for r, _ in trace] == list(range(15, 6, -1))
+    assert all(c == 7.5 for _, c in trace)
+
+
+def test_turns_towards_a_river_bending_right_and_goes_straight_when_centred() -> None:
+    pilot = ScriptedPilot()
+    bend = _grid({r: range(max(0, 4 + (15 - r)), min(16, 11 + (15 - r))) for r in range(6, 16)})
+    assert pilot.act(bend.reshape(-1)) == YAW_RIGHT
+    pilot.reset()
+    straight = _grid({r: range(4, 12) for r in range(6, 16)})
+    assert pilot.act(straight.reshape(-1)) == FORWARD
+    pilot.reset()
+    assert pilot.act(np.zeros(256, dtype=np.int8)) in (YAW_LEFT, YAW_RIGHT)
+
+
+def test_scripted_beats_random_on_the_medium_river(make_env) -> None:
+    env = make_env()
+    scripted = run_episode(env, make_policy("scripted", env, 0), ic_seed=0, record_frames=False)
+    rand = run_episode(env, make_policy("random", env, 0), ic_seed=0, record_frames=False)
+    assert scripted.total_reward >= 30
+    assert scripted.total_reward > rand.total_reward
+    assert scripted.segments_covered == scripted.total_reward
