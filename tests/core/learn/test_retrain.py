@@ -248,3 +248,17 @@ def test_bad_input(net: RiverNet, tmp_path: Path) -> None:
         retrain(bad, make_buffer(), Method.SPAR_H)
     with pytest.raises(TypeError):
         retrain((torch.nn.Linear(2, 2), CheckpointMeta()), make_buffer(), Method.SPAR_H)  # type: ignore[arg-type]
+
+
+def test_spar_h_decomposes_into_its_paths(net: RiverNet) -> None:
+    buf, meta = make_buffer(), CheckpointMeta()
+    (h0, _), _ = retrain((net, meta), buf, Method.SPAR_H, replace(FAST, alpha=0.0))
+    (p, _), _ = retrain((net, meta), buf, Method.SPAR_P, FAST)
+    (r, _), _ = retrain((net, meta), buf, Method.SPAR_R, FAST)
+    (h1, _), _ = retrain((net, meta), buf, Method.SPAR_H, FAST)
+    # alpha = 0 leaves only the SPAR-P term on the policy; the reward BT is SPAR-R's
+    assert _same(_params(h0.policy_head), _params(p.policy_head))
+    assert _same(_params(h1.reward_head), _params(r.reward_head))
+    # with alpha = 1 the FOCOPS path moves the policy too
+    assert not _same(_params(h1.policy_head), _params(p.policy_head))
+    assert not _same(_params(h1.policy_head), _params(r.policy_head))
