@@ -19,7 +19,13 @@ from core.learn.losses import (
     standardise_per_episode,
 )
 from core.learn.methods import Method, UnknownMethodError
-from core.learn.retrain import RetrainConfig, RetrainConfigError, RetrainStats, retrain
+from core.learn.retrain import (
+    RetrainConfig,
+    RetrainConfigError,
+    RetrainDivergedError,
+    RetrainStats,
+    retrain,
+)
 
 __all__ = [
     "EmptyBufferError",
@@ -27,6 +33,7 @@ __all__ = [
     "Method",
     "RetrainConfig",
     "RetrainConfigError",
+    "RetrainDivergedError",
     "RetrainStats",
     "UnknownMethodError",
     "build_batch",

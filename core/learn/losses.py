@@ -12,6 +12,9 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
+# exp(20) ~ 5e8: far beyond any ratio inside the trust region, still finite in float32.
+MAX_LOG_RATIO = 20.0
+
 
 def masked_mean(x: Tensor, mask: Tensor) -> Tensor:
     """Mean of ``x`` over ``mask``; 0 (attached to the graph) when the mask is empty."""
@@ -82,10 +85,13 @@ def focops_loss(
     """Eqs. (ratio), (focops_loss): E[1{KL_t <= eta} (KL_t - rho_t A_t / lambda)] on ``mask``.
 
     rho_t = exp(log pi(a^e_t|s_t) - log pi_0(a^e_t|s_t)); ``adv`` is treated as a constant.
+    The log-ratio is capped at ``MAX_LOG_RATIO`` and shut states are selected out, not
+    multiplied by 0, so a far-off ungated state cannot turn 0 * inf into NaN.
     """
-    rho = torch.exp(logp - logp_ref.detach())  # (N, T)
-    gate = focops_gate(kl, mask, eta, batch_mean_gate)  # (N, T)
-    return masked_mean(gate * (kl - rho * adv.detach() / lam), mask)
+    rho = torch.exp((logp - logp_ref.detach()).clamp(max=MAX_LOG_RATIO))  # (N, T)
+    gate = focops_gate(kl, mask, eta, batch_mean_gate) > 0  # (N, T)
+    term = torch.where(gate, kl - rho * adv.detach() / lam, torch.zeros_like(kl))
+    return masked_mean(term, mask)
 
 
 def spar_h_loss(spar_p: Tensor, focops: Tensor, alpha: float) -> Tensor:

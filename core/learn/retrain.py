@@ -47,6 +47,10 @@ class RetrainConfigError(ValueError):
     """A retraining hyperparameter out of its range."""
 
 
+class RetrainDivergedError(ValueError):
+    """A loss became NaN or infinite; no weights are returned."""
+
+
 @dataclass(frozen=True)
 class RetrainConfig:
     """Hyperparameters (the authors' defaults, ARCHITECTURE.md); all overridable."""
@@ -227,7 +231,7 @@ def _inner_loop(
         f = torch.where(b.label != 0, b.label, f)
     gates: list[float] = []
 
-    for _epoch in range(cfg.epochs):
+    for epoch in range(cfg.epochs):
         if m is Method.SPAR_D:  # the paper: "refresh pi_ref by snapshot at each epoch"
             with torch.no_grad():
                 dpo_ref = net.policy_logits(z)
@@ -236,6 +240,7 @@ def _inner_loop(
         for _ in range(cfg.steps_per_epoch):
             if run_bt:
                 r_loss = L.spar_r_loss(net.reward(z, b.human), net.reward(z, b.agent), b.pref)
+                _check_finite(r_loss, "SPAR-R reward BT", epoch)
                 r_opt.zero_grad(set_to_none=True)
                 r_loss.backward()
                 r_opt.step()
@@ -283,6 +288,7 @@ def _inner_loop(
             else:
                 pi_loss = L.coach_loss(net.log_prob(logits, b.agent), f, b.valid)
 
+            _check_finite(pi_loss, f"{m.value} policy loss", epoch)
             if pi_loss.requires_grad:
                 pi_opt.zero_grad(set_to_none=True)
                 pi_loss.backward()
@@ -292,6 +298,13 @@ def _inner_loop(
         stats.reward_loss_per_epoch.append(epoch_r)
         stats.loss_per_epoch.append(epoch_pi + epoch_r)
     stats.gate_acceptance = sum(gates) / len(gates) if gates else None
+
+
+def _check_finite(loss: Tensor, what: str, epoch: int) -> None:
+    if not torch.isfinite(loss):
+        raise RetrainDivergedError(
+            f"{what} is {float(loss.detach())} at epoch {epoch + 1}; lower lr or check the data"
+        )
 
 
 @torch.no_grad()

@@ -171,3 +171,13 @@ def test_coach_by_hand_and_sign() -> None:
     assert logp.grad is not None
     assert logp.grad[0, 0] > 0  # negative feedback pushes log pi(a^a) down
     assert logp.grad[0, 1] < 0  # weak positive pushes it up
+
+
+def test_focops_far_off_shut_state_stays_finite() -> None:
+    # a state the policy moved far from the reference: huge ratio, KL above eta
+    logp = t([-1.0, 200.0]).requires_grad_()
+    ref, kl, adv = t([-1.0, -1.0]), t([0.0, 5.0]), t([1.0, 1.0])
+    loss = L.focops_loss(logp, ref, kl, adv, b([1, 1]), eta=0.05, lam=1.0)
+    assert loss.item() == pytest.approx(-0.5)  # only the open state: (0 - 1 * 1) / 2
+    loss.backward()
+    assert logp.grad is not None and torch.isfinite(logp.grad).all()

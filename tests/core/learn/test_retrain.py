@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 from pathlib import Path
+from typing import cast
 
 import pytest
 import torch
@@ -15,6 +16,7 @@ from core.learn import (
     Method,
     RetrainConfig,
     RetrainConfigError,
+    RetrainDivergedError,
     UnknownMethodError,
     build_batch,
     retrain,
@@ -262,3 +264,10 @@ def test_spar_h_decomposes_into_its_paths(net: RiverNet) -> None:
     # with alpha = 1 the FOCOPS path moves the policy too
     assert not _same(_params(h1.policy_head), _params(p.policy_head))
     assert not _same(_params(h1.policy_head), _params(r.policy_head))
+
+
+def test_divergence_is_a_clear_error(net: RiverNet) -> None:
+    with torch.no_grad():
+        cast(torch.nn.Linear, net.policy_head[2]).bias.fill_(float("nan"))
+    with pytest.raises(RetrainDivergedError, match="SPAR-P policy loss is nan at epoch 1"):
+        retrain((net, CheckpointMeta()), make_buffer(), Method.SPAR_P, FAST)
