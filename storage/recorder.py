@@ -9,10 +9,10 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import datetime
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
-from sqlalchemy import Connection, Engine, insert, select, update
+from sqlalchemy import Connection, Engine, Table, insert, select, update
 from sqlalchemy.exc import IntegrityError
 
 from core.actions import Action
@@ -132,6 +132,8 @@ class SortieRecorder:
     def __init__(self, engine: Engine, frames: FrameStore | None = None) -> None:
         self.engine = engine
         self.frames = frames
+        steps = cast(Table, Step.__table__)
+        self._insert_step = insert(steps).returning(steps.c.id, sort_by_parameter_order=True)
 
     def start_sortie(
         self,
@@ -195,11 +197,10 @@ class SortieRecorder:
         try:
             with self.engine.begin() as conn:
                 _require_open_sortie(conn, sortie_id)
-                ids = []
-                for row in rows:
-                    result = conn.execute(insert(Step).values(**row))
-                    ids.append(int(result.inserted_primary_key[0]))  # type: ignore[index]
-                return ids
+                # One prebuilt statement with bound parameters: compiled once and cached,
+                # which matters at 1000+ steps/s (``.values(**row)`` rebuilds it per row).
+                result = conn.execute(self._insert_step, rows)
+                return [int(step_id) for step_id in result.scalars()]
         except IntegrityError as exc:
             raise InvalidRecordError(
                 f"step refused for sortie {sortie_id}: {_integrity_reason(exc)}"
@@ -235,7 +236,10 @@ class SortieRecorder:
 
 
 def _require_open_sortie(conn: Connection, sortie_id: int) -> None:
-    row = conn.execute(select(Sortie.ended_at).where(Sortie.id == sortie_id)).first()
+    # A Core statement on the table, not the ORM entity: it compiles once and is cached,
+    # which keeps this check at tens of microseconds on the per-step path.
+    sorties = cast(Table, Sortie.__table__)
+    row = conn.execute(select(sorties.c.ended_at).where(sorties.c.id == sortie_id)).first()
     if row is None:
         raise UnknownSortieError(f"sortie {sortie_id} does not exist")
     if row.ended_at is not None:

@@ -1,0 +1,152 @@
+"""Preference-store write throughput: `python bench/store.py`.
+
+Measures steps per second through ``SortieRecorder`` (the runner's write path, full
+validation, a realistic step: grid, 12 branch probabilities, pose, rewards; no frames):
+
+- ``sqlite_durable_steps_per_s``: one committed transaction per step, SQLite WAL with
+  synchronous=FULL (the default: a returned step survives a power cut);
+- ``sqlite_batched_steps_per_s``: ``record_steps`` with 100 steps per transaction;
+- ``postgres_durable_steps_per_s``: one transaction per step on a throwaway PostgreSQL
+  cluster with fsync and synchronous_commit on.
+
+Prints the figures and writes ``bench/results/store.json``.
+Budget (ARCHITECTURE.md): sqlite_durable_steps_per_s >= 1000.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+if __package__ in (None, ""):  # run as a script: make the repo root importable
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from sqlalchemy import Engine
+
+from storage.db import make_engine, make_sessionmaker
+from storage.fleet import get_or_create_vehicle
+from storage.migrate import upgrade
+from storage.recorder import Pose, SortieRecorder, StepRecord
+from tests.storage.pg_cluster import PostgresCluster
+
+RESULTS = Path(__file__).resolve().parent / "results" / "store.json"
+N_DURABLE = 3000
+N_BATCHED = 20_000
+BATCH = 100
+BUDGET_SQLITE_DURABLE = 1000.0
+
+
+def _steps(n: int, seed: int = 0) -> list[StepRecord]:
+    rng = np.random.default_rng(seed)
+    out = []
+    for t in range(n):
+        agent = tuple(int(v) for v in rng.integers(0, 3, 4))
+        human = tuple(int(v) for v in rng.integers(0, 3, 4)) if t % 6 == 0 else None
+        out.append(
+            StepRecord(
+                t=t,
+                obs=rng.integers(0, 2, 256).astype(np.uint8),
+                agent_action=agent,
+                human_action=human,
+                executed_action=human or agent,
+                intervened=human is not None,
+                branch_probs=rng.dirichlet(np.ones(3), size=4).reshape(-1),
+                agent_logp=float(-rng.random() * 4),
+                true_reward=float(t % 5 == 0),
+                estimated_reward=float(rng.normal()),
+                pose=Pose(*(float(v) for v in rng.normal(size=4))),
+                decision_latency_ms=float(rng.random() * 200),
+            )
+        )
+    return out
+
+
+def _prepare(url: str) -> tuple[Engine, int]:
+    engine = make_engine(url)
+    upgrade(engine)
+    with make_sessionmaker(engine)() as session:
+        vehicle_id = get_or_create_vehicle(session, name="bench").id
+    return engine, vehicle_id
+
+
+def _rate(n: int, run: Callable[[], None]) -> float:
+    start = time.perf_counter()
+    run()
+    return n / (time.perf_counter() - start)
+
+
+def _durable(url: str, n: int) -> float:
+    engine, vehicle_id = _prepare(url)
+    recorder = SortieRecorder(engine)
+    sortie = recorder.start_sortie(vehicle_id=vehicle_id)
+    steps = _steps(n)
+    recorder.record_step(sortie, steps[0])  # warm-up: connection, statement caches
+
+    def run() -> None:
+        for step in steps[1:]:
+            recorder.record_step(sortie, step)
+
+    rate = _rate(n - 1, run)
+    engine.dispose()
+    return rate
+
+
+def _batched(url: str, n: int) -> float:
+    engine, vehicle_id = _prepare(url)
+    recorder = SortieRecorder(engine)
+    sortie = recorder.start_sortie(vehicle_id=vehicle_id)
+    steps = _steps(n)
+
+    def run() -> None:
+        for i in range(0, n, BATCH):
+            recorder.record_steps(sortie, steps[i : i + BATCH])
+
+    rate = _rate(n, run)
+    engine.dispose()
+    return rate
+
+
+def main() -> dict[str, Any]:
+    """Run the three measurements, print them and write the JSON."""
+    with tempfile.TemporaryDirectory(prefix="spar-bench-store-") as tmp:
+        sqlite_durable = _durable(f"sqlite:///{tmp}/durable.db", N_DURABLE)
+        sqlite_batched = _batched(f"sqlite:///{tmp}/batched.db", N_BATCHED)
+    with PostgresCluster(durable=True) as cluster:
+        postgres_durable = _durable(cluster.create_database("bench"), N_DURABLE)
+    results = {
+        "sqlite_durable_steps_per_s": round(sqlite_durable, 1),
+        "sqlite_batched_steps_per_s": round(sqlite_batched, 1),
+        "postgres_durable_steps_per_s": round(postgres_durable, 1),
+        "budget_sqlite_durable_steps_per_s": BUDGET_SQLITE_DURABLE,
+        "sqlite_durable_within_budget": sqlite_durable >= BUDGET_SQLITE_DURABLE,
+        "settings": {
+            "sqlite": "journal_mode=WAL, synchronous=FULL, one transaction per step",
+            "sqlite_batch_size": BATCH,
+            "postgres": "PostgreSQL 15, fsync=on, synchronous_commit=on, TCP loopback",
+            "n_durable_steps": N_DURABLE,
+            "n_batched_steps": N_BATCHED,
+            "frames": "not included (PNG encoding is the runner's cost, measured apart)",
+        },
+        "machine": {"cpus": os.cpu_count(), "platform": platform.platform()},
+    }
+    for key in ("sqlite_durable", "sqlite_batched", "postgres_durable"):
+        print(f"{key:>18}: {results[f'{key}_steps_per_s']:>9.1f} steps/s")
+    verdict = "within" if results["sqlite_durable_within_budget"] else "OVER"
+    print(f"budget sqlite_durable >= {BUDGET_SQLITE_DURABLE:.0f} steps/s: {verdict}")
+    RESULTS.parent.mkdir(parents=True, exist_ok=True)
+    RESULTS.write_text(json.dumps(results, indent=2) + "\n")
+    print(f"wrote {RESULTS}")
+    return results
+
+
+if __name__ == "__main__":
+    main()
