@@ -23,6 +23,7 @@ from core.sim.world_raster import WorldRaster
 
 BRIDGE_RANGE_M = 400.0  # farther decks are a few pixels at most; skip them
 HAZE_DISTANCE_M = 450.0
+HAZE_MIN_ALPHA = 0.12  # nearer rows are left as they are: the blend is not free
 SKY_ZENITH_RGB = np.array([88, 140, 212], dtype=np.float32)
 SKY_HORIZON_RGB = np.array([196, 218, 236], dtype=np.float32)
 HAZE_RGB = np.array([182, 200, 214], dtype=np.float32)
@@ -99,7 +100,7 @@ def _clip_near(poly: np.ndarray) -> np.ndarray:
 
 def _project(camera: Camera, cam_pts: np.ndarray) -> np.ndarray:
     """Camera-frame points (..., 3) in front of the camera to pixel (col, row) (..., 2)."""
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         inv_z = 1.0 / cam_pts[..., 2]
     out = np.empty((*cam_pts.shape[:-1], 2))
     out[..., 0] = camera.focal_px * cam_pts[..., 0] * inv_z + (camera.width / 2 - 0.5)
@@ -107,58 +108,111 @@ def _project(camera: Camera, cam_pts: np.ndarray) -> np.ndarray:
     return out
 
 
+@dataclass(frozen=True)
+class _ProjectedBoxes:
+    """The river's boxes that may be in view, with their corners in the camera frame."""
+
+    index: list[int]  # into river.boxes
+    distance_m: list[float]
+    cam_pts: np.ndarray  # (k, 8, 3) camera-frame corners
+    fixed: np.ndarray  # (k, 8, 2) int32 fixed-point pixel corners (valid when all_front)
+    all_front: list[bool]
+    any_front: list[bool]
+
+
+def _bridges_in_view(camera: Camera, river: River, pose: Pose) -> list[int]:
+    """Indices into ``river.boxes`` of every box of the bridges that may be in view."""
+    c, s = math.cos(pose.yaw), math.sin(pose.yaw)
+    half_fov = math.radians(camera.fov_deg) / 2
+    out: list[int] = []
+    start = 0
+    # Plain floats: for two or three bridges this beats any array set-up.
+    for bridge in river.bridges:
+        n = len(bridge.boxes)
+        dx, dy = bridge.center[0] - pose.x, bridge.center[1] - pose.y
+        r = bridge.bounding_radius_m
+        dist = math.hypot(dx, dy)
+        fwd = dx * c + dy * s
+        visible = dist <= r or (
+            dist <= BRIDGE_RANGE_M + r
+            and fwd >= -r
+            and abs(math.atan2(dx * s - dy * c, fwd)) - math.asin(r / dist) <= half_fov
+        )
+        if visible:
+            out.extend(range(start, start + n))
+        start += n
+    return out
+
+
+def _project_boxes(camera: Camera, river: River, pose: Pose) -> _ProjectedBoxes | None:
+    index = _bridges_in_view(camera, river, pose)
+    if not index:
+        return None
+    cam_pts = _to_camera(camera, river.box_corners[index], pose)  # (k, 8, 3)
+    depth = cam_pts[..., 2]
+    front_min, front_max = depth.min(axis=1), depth.max(axis=1)
+    any_front = front_max >= NEAR_PLANE_M
+    if not any_front.any():
+        return None
+    pix = _project(camera, cam_pts)  # (k, 8, 2); garbage where a corner is behind
+    return _ProjectedBoxes(
+        index=index,
+        distance_m=river.box_distances(pose.x, pose.y, index),
+        cam_pts=cam_pts,
+        fixed=_fixed_points(pix),
+        all_front=(front_min >= NEAR_PLANE_M).tolist(),
+        any_front=any_front.tolist(),
+    )
+
+
+def _clipped_face(camera: Camera, cam_pts: np.ndarray, face: int) -> np.ndarray | None:
+    clipped = _clip_near(cam_pts[FACE_INDEX[face]])
+    if len(clipped) < 3:
+        return None
+    return _fixed_points(_project(camera, clipped))
+
+
 def box_polygons(camera: Camera, river: River, pose: Pose) -> list[FacePolygon]:
     """Visible faces of the bridge decks and piers in view, farthest first."""
-    boxes = river.boxes
-    if not boxes:
+    proj = _project_boxes(camera, river, pose)
+    if proj is None:
         return []
-    centers, radii = river.box_centers, river.box_radii
-    c, s = math.cos(pose.yaw), math.sin(pose.yaw)
-    dx, dy = centers[:, 0] - pose.x, centers[:, 1] - pose.y
-    dist = np.hypot(dx, dy)
-    fwd, right = dx * c + dy * s, dx * s - dy * c
-    # Half-angle the footprint circle subtends; inside it the box may be anywhere.
-    with np.errstate(invalid="ignore"):
-        spread = np.where(
-            dist > radii, np.arcsin(np.minimum(1.0, radii / np.maximum(dist, 1e-9))), np.pi
-        )
-    off_axis = np.abs(np.arctan2(right, fwd)) - spread
-    half_fov = math.radians(camera.fov_deg) / 2
-    candidates = np.nonzero(
-        (dist <= BRIDGE_RANGE_M + radii) & (fwd >= -radii) & (off_axis <= half_fov)
-    )[0]
-    if candidates.size == 0:
-        return []
-    cam_pts = _to_camera(camera, river.box_corners[candidates], pose)  # (k, 8, 3)
-    pix = _project(camera, cam_pts)  # (k, 8, 2)
-    in_front = cam_pts[..., 2] >= NEAR_PLANE_M  # (k, 8)
-    all_front: np.ndarray = np.all(in_front, axis=1)
-    any_front: np.ndarray = np.any(in_front, axis=1)
-    lo, hi = pix.min(axis=1), pix.max(axis=1)  # (k, 2)
-    # Boxes wholly in front but projecting outside the image (or under half a pixel,
-    # which covers no pixel centre) draw nothing.
-    off_image = (
-        (hi[:, 0] < -1) | (lo[:, 0] > camera.width) | (hi[:, 1] < -1) | (lo[:, 1] > camera.height)
-    )
-    tiny = (hi - lo).max(axis=1) < 0.5
-    drawn = any_front & ~(all_front & (off_image | tiny))
-    fixed = _fixed_points(pix)
     polys: list[FacePolygon] = []
-    for j in np.nonzero(drawn)[0].tolist():
-        b = int(candidates[j])
-        front = bool(all_front[j])
-        for face in boxes[b].visible_faces(pose.x, pose.y, pose.z):
-            idx = FACE_INDEX[face]
-            if front:
-                pts = fixed[j, idx]
+    for j, b in enumerate(proj.index):
+        if not proj.any_front[j]:
+            continue
+        for face in river.boxes[b].visible_faces(pose.x, pose.y, pose.z):
+            if proj.all_front[j]:
+                pts: np.ndarray | None = proj.fixed[j, FACE_INDEX[face]]
             else:
-                clipped = _clip_near(cam_pts[j, idx])
-                if len(clipped) < 3:
-                    continue
-                pts = _fixed_points(_project(camera, clipped))
-            polys.append(FacePolygon(face, pts, float(dist[b])))
+                pts = _clipped_face(camera, proj.cam_pts[j], face)
+            if pts is not None:
+                polys.append(FacePolygon(face, pts, proj.distance_m[j]))
     polys.sort(key=lambda fp: -fp.distance_m)
     return polys
+
+
+def box_silhouettes(camera: Camera, river: River, pose: Pose) -> list[np.ndarray]:
+    """Fixed-point convex polygons covering every box pixel (for the mask: no shading).
+
+    A convex box wholly in front of the camera projects to the convex hull of its
+    corners; a box reaching behind the camera is drawn face by face after clipping.
+    """
+    proj = _project_boxes(camera, river, pose)
+    if proj is None:
+        return []
+    out: list[np.ndarray] = []
+    for j, b in enumerate(proj.index):
+        if not proj.any_front[j]:
+            continue
+        if proj.all_front[j]:
+            out.append(cv2.convexHull(proj.fixed[j]))
+            continue
+        for face in river.boxes[b].visible_faces(pose.x, pose.y, pose.z):
+            pts = _clipped_face(camera, proj.cam_pts[j], face)
+            if pts is not None:
+                out.append(pts)
+    return out
 
 
 def _fixed_points(points: np.ndarray) -> np.ndarray:
@@ -179,8 +233,8 @@ def render_water_mask(camera: Camera, river: River, pose: Pose) -> tuple[np.ndar
         borderValue=0,
     )
     deck = np.zeros((camera.height, camera.width), dtype=np.uint8)
-    for fp in box_polygons(camera, river, pose):
-        cv2.fillConvexPoly(deck, fp.points, 1, lineType=cv2.LINE_8, shift=_SHIFT)
+    for poly in box_silhouettes(camera, river, pose):
+        cv2.fillConvexPoly(deck, poly, 1, lineType=cv2.LINE_8, shift=_SHIFT)
     deck_px = deck.view(bool)
     # The ground is never in front of a box (both stand above it), so boxes simply cover it.
     mask[deck_px] = 0.0
@@ -206,8 +260,7 @@ def render_rgb(camera: Camera, river: River, pose: Pose, sky: np.ndarray) -> np.
     ground = out[hr:]
     cv2.remap(
         river.raster.color,
-        mapx,
-        mapy,
+        *cv2.convertMaps(mapx, mapy, cv2.CV_16SC2),  # fixed-point maps: ~40 % faster remap
         cv2.INTER_LINEAR,
         dst=ground,
         borderMode=cv2.BORDER_CONSTANT,
@@ -223,11 +276,12 @@ def render_rgb(camera: Camera, river: River, pose: Pose, sky: np.ndarray) -> np.
 def _apply_haze(camera: Camera, pose: Pose, ground: np.ndarray) -> None:
     """Blend far ground rows into the haze colour (only the band near the horizon)."""
     dist = camera.ground_a[:, camera.width // 2] * pose.z  # (rows,) forward distance
-    alpha = 1.0 - np.exp(-dist / HAZE_DISTANCE_M)
-    band = np.nonzero(alpha > 0.08)[0]
+    alpha = (1.0 - np.exp(-dist / HAZE_DISTANCE_M)).astype(np.float32)
+    band = np.flatnonzero(alpha > HAZE_MIN_ALPHA)
     if band.size == 0:
         return
     last = int(band[-1]) + 1
-    a = alpha[:last, None, None].astype(np.float32)
-    blended = ground[:last].astype(np.float32) * (1 - a) + HAZE_RGB * a
-    ground[:last] = blended.astype(np.uint8)
+    w_haze = np.repeat(alpha[:last, None], camera.width, axis=1)
+    haze = np.empty_like(ground[:last])
+    haze[:] = HAZE_RGB.astype(np.uint8)
+    ground[:last] = cv2.blendLinear(ground[:last], haze, 1.0 - w_haze, w_haze)

@@ -7,6 +7,7 @@ Everything is drawn from one ``numpy`` generator seeded by the river seed, so th
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -74,6 +75,11 @@ class Bridge:
                     )
                 )
         return (self.deck, *piers)
+
+    @cached_property
+    def bounding_radius_m(self) -> float:
+        """Horizontal radius around ``center`` that holds the deck and every pier."""
+        return float(np.hypot(self.half_span_m, self.half_length_m))
 
     def contains(self, x: float, y: float, z: float) -> bool:
         """Whether the point lies inside the deck or a pier (a collision)."""
@@ -164,6 +170,10 @@ class River:
     def box_centers(self) -> np.ndarray:
         """(n_boxes, 2) footprint centres of ``boxes``."""
         return np.array([b.center for b in self.boxes], dtype=np.float64).reshape(-1, 2)
+
+    def box_distances(self, x: float, y: float, index: list[int]) -> list[float]:
+        """Horizontal distances from (x, y) to the centres of ``boxes[index]``."""
+        return [math.hypot(self.boxes[i].center[0] - x, self.boxes[i].center[1] - y) for i in index]
 
     @cached_property
     def box_radii(self) -> np.ndarray:
