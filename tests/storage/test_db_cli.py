@@ -6,6 +6,7 @@ from server.cli.db_command import db_app
 from storage.dataset import build_buffer
 from storage.db import make_engine, make_sessionmaker
 from storage.fleet import get_or_create_vehicle
+from storage.migrate import head_revision
 from storage.recorder import SortieRecorder
 from tests.storage.rollouts import record_rollout, synthetic_rollout
 from tests.storage.test_dataset import assert_same_buffer
@@ -18,7 +19,7 @@ def test_upgrade_current_and_check(empty_db_url):
     assert result.exit_code == 1 and "run `spar db upgrade`" in result.output
     result = runner.invoke(db_app, ["upgrade", "--url", empty_db_url])
     assert result.exit_code == 0, result.output
-    assert "upgraded from empty to 0001" in result.output
+    assert f"upgraded from empty to {head_revision()}" in result.output
     result = runner.invoke(db_app, ["current", "--url", empty_db_url])
     assert result.exit_code == 0 and "up to date" in result.output
     assert runner.invoke(db_app, ["check", "--url", empty_db_url]).exit_code == 0

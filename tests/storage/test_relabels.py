@@ -1,7 +1,8 @@
 from __future__ import annotations
 
 import pytest
-from sqlalchemy import func, select
+from sqlalchemy import func, select, update
+from sqlalchemy.exc import DBAPIError
 
 from storage.dataset import build_buffer, build_preferences
 from storage.errors import AuthError, InvalidRecordError, MissingStepError
@@ -109,3 +110,18 @@ def test_bad_relabels_are_refused_and_nothing_is_written(session, world, recorde
         with pytest.raises(error):
             relabel_step(session, **kwargs)
     assert session.scalar(select(func.count()).select_from(Relabel)) == 0
+
+
+def test_the_database_refuses_to_edit_steps_or_relabels(engine, session, world, recorded):
+    _, _, steps = recorded
+    relabel_step(session, step_id=steps[0].id, author_id=world.annotator.id, reason="x", label=1.0)
+    recorded_label = steps[0].label
+    for statement in (
+        update(Step).where(Step.id == steps[0].id).values(label=recorded_label + 5.0),
+        update(Relabel).values(reason="rewritten"),
+    ):
+        with pytest.raises(DBAPIError, match="append-only"), engine.begin() as conn:
+            conn.execute(statement)
+    session.expire_all()
+    assert session.scalars(select(Relabel.reason)).all() == ["x"]
+    assert session.scalar(select(Step.label).where(Step.id == steps[0].id)) == recorded_label
