@@ -120,6 +120,13 @@ def final(seeds: Sequence[Mapping[str, Any]], methods: Sequence[str]) -> dict[st
             "std": float(seed_stds.mean()),
             "std_across_seeds": sample_std(seed_means),
             "ci95": list(bootstrap_ci95(seed_means, seed=_ci_seed("final", name))),
+            "diverged_retrains": 0
+            if name == NOVICE
+            else sum(
+                r.get("diverged") is not None
+                for rec in seeds
+                for r in rec["methods"][name]["retrain"]
+            ),
         }
     return out
 

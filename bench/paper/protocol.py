@@ -26,6 +26,7 @@ from bench.paper.seeding import protocol_river_seed, stream_seed
 from core.actions import NOOP
 from core.buffer import HitlBuffer, HitlStep
 from core.learn import Method, RetrainConfig, retrain
+from core.learn.retrain import RetrainDivergedError
 from core.learn.rollout import run_hitl_episode
 from core.model import RiverNet
 from core.model.checkpoint import load_checkpoint
@@ -237,12 +238,21 @@ def run_method(
     seconds = 0.0
     for i in range(n):
         # Cp_i: from Cp_{i-1} (the novice for Cp0) on the cumulative buffer of episodes 0..i.
-        checkpoint, stats = retrain(checkpoint, hitl.buffer.prefix(i + 1), method, retrain_config)
-        checkpoint.net.eval()
-        seconds += stats.seconds
-        record = {k: getattr(stats, k) for k in _STATS_FIELDS}
-        record["final_loss"] = stats.loss_per_epoch[-1] if stats.loss_per_epoch else None
-        retrain_records.append(record)
+        try:
+            checkpoint, stats = retrain(
+                checkpoint, hitl.buffer.prefix(i + 1), method, retrain_config
+            )
+        except RetrainDivergedError as e:
+            # As the product's validation gate would, keep the incoming weights: Cp_i is
+            # Cp_{i-1}, and the report counts the failure against the method.
+            retrain_records.append({"diverged": str(e)})
+        else:
+            checkpoint.net.eval()
+            seconds += stats.seconds
+            record: dict[str, Any] = {k: getattr(stats, k) for k in _STATS_FIELDS}
+            record["final_loss"] = stats.loss_per_epoch[-1] if stats.loss_per_epoch else None
+            record["diverged"] = None
+            retrain_records.append(record)
         per_checkpoint.append(evaluate_on_ic(env, checkpoint.net, hitl, i, settings))
     # Evaluation 2 reuses evaluation 1's last entry: Cp4 on IC 4 with the same streams.
     final = [evaluate_on_ic(env, checkpoint.net, hitl, j, settings) for j in range(n - 1)]

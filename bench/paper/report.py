@@ -166,6 +166,15 @@ def _section_final(results: Mapping[str, Any], figures: Mapping[str, str]) -> li
         )
     header = ["Rank", "Method", "mean", "std", "std across seeds", "CI95", "per-seed means"]
     out += _table(header, rows)
+    diverged = [
+        f"{m} ({fin[m]['diverged_retrains']})" for m in order if fin[m]["diverged_retrains"]
+    ]
+    if diverged:
+        out += [
+            "",
+            "Retrains whose loss became non-finite (the incoming weights were kept, as the "
+            "product's validation gate would): " + ", ".join(diverged) + ".",
+        ]
     if "final" in figures:
         out += ["", f"![final checkpoint evaluation]({figures['final']})"]
     return [*out, ""]
