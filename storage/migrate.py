@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 from alembic import command
 from alembic.config import Config
@@ -11,7 +12,7 @@ from alembic.script import ScriptDirectory
 from sqlalchemy import Engine
 from sqlalchemy.exc import OperationalError
 
-from storage.db import check_connection
+from storage.db import check_connection, make_engine
 from storage.errors import DatabaseNotMigratedError, DatabaseUnreachableError
 
 MIGRATIONS_DIR = Path(__file__).resolve().parent / "migrations"
@@ -68,3 +69,14 @@ def ensure_migrated(engine: Engine) -> None:
             f"database at {where} is not migrated (at revision {state}, need {needed}): "
             "run `spar db upgrade`"
         )
+
+
+def open_migrated_engine(url: str, **engine_kwargs: Any) -> Engine:
+    """The start-up path of the server and worker: an engine, refused unless at head."""
+    engine = make_engine(url, **engine_kwargs)
+    try:
+        ensure_migrated(engine)
+    except Exception:
+        engine.dispose()
+        raise
+    return engine
