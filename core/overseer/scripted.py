@@ -40,6 +40,7 @@ from core.sim import RiverEnv, SimSnapshot
 YAW = 1
 LATERAL = 3
 FORWARD_INDEX = 0
+FORWARD: Action = (NOOP_INDEX, NOOP_INDEX, FORWARD_INDEX, NOOP_INDEX)
 
 # Search scores: an unsafe sequence ranks below every safe one whatever it gains, and
 # among unsafe ones the later the ending the better; an Idle ending is bad but not
@@ -58,7 +59,7 @@ class OverseerConfig:
 
     # Safety check: the proposal, then `continuation` until `lookahead_steps` steps.
     lookahead_steps: int = 3
-    continuation: Literal["repeat", "hold"] = "repeat"
+    continuation: Literal["repeat", "hold", "forward"] = "repeat"
     # Inefficiency: no new segment for this many steps while swaying or stalling.
     inefficiency_window: int = 10
     sway_min_reversals: int = 2
@@ -82,9 +83,9 @@ class OverseerConfig:
             raise OverseerConfigError(
                 f"sway_min_reversals must be a positive int, got {self.sway_min_reversals!r}"
             )
-        if self.continuation not in ("repeat", "hold"):
+        if self.continuation not in ("repeat", "hold", "forward"):
             raise OverseerConfigError(
-                f"continuation must be 'repeat' or 'hold', got {self.continuation!r}"
+                f"continuation must be 'repeat', 'hold' or 'forward', got {self.continuation!r}"
             )
         if self.mistake_kind not in ("miss", "random", "either"):
             raise OverseerConfigError(
@@ -204,7 +205,7 @@ class ScriptedOverseer:
 
     def _safety_check(self, model: Lookahead, action: Action) -> Outcome:
         cfg = self.config
-        follow = action if cfg.continuation == "repeat" else NOOP
+        follow = {"repeat": action, "hold": NOOP, "forward": FORWARD}[cfg.continuation]
         return model.simulate([action] + [follow] * (cfg.lookahead_steps - 1))
 
     def _assess(

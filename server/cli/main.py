@@ -33,6 +33,9 @@ def _register_commands() -> None:
     from server.cli.db_command import db_app
 
     app.add_typer(db_app, name="db")
+    from server.cli.pretrain_command import pretrain_command
+
+    app.command("pretrain")(pretrain_command)
 
 
 def run() -> None:

@@ -1,0 +1,158 @@
+"""Novice pretraining: GAE, the seed split, a tiny seeded run, `spar pretrain` end to end."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import typer
+from typer.testing import CliRunner
+
+from core.learn.pretrain import (
+    METHOD,
+    PretrainConfig,
+    PretrainConfigError,
+    file_sha256,
+    gae,
+    pretrain,
+)
+from core.learn.rollout import make_env_factory
+from core.learn.seeds import (
+    EVAL_RIVER_SEEDS,
+    TRAIN_RIVER_SEEDS,
+    SeedSplitError,
+    check_split,
+    check_train_seeds,
+    novice_eval_specs,
+    train_river_seed,
+)
+from core.model import RiverNetConfig
+from core.model.checkpoint import load_checkpoint
+from server.cli.pretrain_command import pretrain_command
+
+
+def _app() -> typer.Typer:
+    app = typer.Typer()
+    app.command("pretrain")(pretrain_command)
+    app.command("unused")(lambda: None)  # two commands keep the sub-command name required
+    return app
+
+
+def test_gae_matches_a_hand_computation() -> None:
+    rewards = np.array([1.0, 0.0, 1.0])
+    values = np.array([0.5, 0.2, 0.1, 0.3])
+    adv, ret = gae(rewards, values, terminated=True, gamma=0.9, lam=0.8)
+    # delta_2 = 1 - 0.1; delta_1 = 0.9*0.1 - 0.2; delta_0 = 1 + 0.9*0.2 - 0.5; A = delta + 0.72 A'
+    assert adv == pytest.approx([0.68 + 0.72 * (-0.11 + 0.72 * 0.9), -0.11 + 0.72 * 0.9, 0.9])
+    assert ret == pytest.approx(adv + values[:3])
+    adv_cut, _ = gae(rewards, values, terminated=False, gamma=0.9, lam=0.8)
+    # A truncated episode bootstraps from V(s_T) = 0.3.
+    assert adv_cut[2] == pytest.approx(1.0 + 0.9 * 0.3 - 0.1)
+    with pytest.raises(ValueError, match="entries"):
+        gae(rewards, values[:3], terminated=True, gamma=0.9, lam=0.8)
+
+
+def test_training_and_evaluation_rivers_are_disjoint() -> None:
+    check_split()
+    assert not set(EVAL_RIVER_SEEDS) & {train_river_seed(s, k) for s in range(5) for k in range(50)}
+    assert all(train_river_seed(3, k) in TRAIN_RIVER_SEEDS for k in range(100))
+    with pytest.raises(SeedSplitError, match="evaluation seed"):
+        check_train_seeds([10_000, 7])
+    specs = novice_eval_specs()
+    assert len(specs) == 20 and len(set(specs)) == 20
+    assert all(s.river_seed in EVAL_RIVER_SEEDS for s in specs)
+    assert all(r in TRAIN_RIVER_SEEDS for r in PretrainConfig().train_river_seeds())
+
+
+def _tiny(seed: int = 0) -> PretrainConfig:
+    return PretrainConfig(
+        seed=seed, iterations=1, episodes_per_iteration=2, n_train_rivers=1, max_steps=30
+    )
+
+
+def test_pretrain_is_seeded_and_trains_the_reward_head() -> None:
+    factory = make_env_factory("medium", max_steps=30)
+    seen = []
+    a = pretrain(
+        _tiny(), progress=False, env_factory=factory, on_iteration=lambda s, n: seen.append(s)
+    )
+    b = pretrain(_tiny(), progress=False, env_factory=factory)
+    c = pretrain(_tiny(seed=1), progress=False, env_factory=factory)
+    assert len(seen) == 1 and seen[0].iteration == 0
+    assert np.isfinite([seen[0].policy_loss, seen[0].value_loss, seen[0].reward_loss]).all()
+    sa, sb, sc = a.net.state_dict(), b.net.state_dict(), c.net.state_dict()
+    assert all(torch.equal(sa[k], sb[k]) for k in sa)
+    assert not all(torch.equal(sa[k], sc[k]) for k in sa)
+    assert a.stop_reason == "iterations (1)" and a.net.cfg == RiverNetConfig()
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"seed": -1},
+        {"iterations": 0},
+        {"max_minutes": 0.0},
+        {"gamma": 1.5},
+        {"target_coverage": 0.0},
+        {"preset": "lunar"},
+        {"episodes_per_iteration": True},
+    ],
+)
+def test_bad_pretrain_config_is_refused(kwargs: dict[str, object]) -> None:
+    with pytest.raises(PretrainConfigError):
+        PretrainConfig(**kwargs)  # type: ignore[arg-type]
+
+
+@pytest.mark.timeout(120)
+def test_spar_pretrain_one_iteration_writes_checkpoint_and_manifest(tmp_path: Path) -> None:
+    out = tmp_path / "nested" / "novice.pt"
+    args = ["pretrain", "--out", str(out), "--seed", "0", "--iterations", "1"]
+    args += ["--episodes-per-iteration", "2", "--eval-ics", "2", "--max-steps", "30"]
+    result = CliRunner().invoke(_app(), [*args, "--no-progress"])
+    assert result.exit_code == 0, result.output
+    assert "novice (sampled)" in result.output and "overseer-alone" in result.output
+    ckpt = load_checkpoint(out, expected_config=RiverNetConfig())
+    assert ckpt.meta.method == METHOD
+    assert ckpt.meta.hyperparams["seed"] == 0 and ckpt.meta.hyperparams["iterations"] == 1
+    manifest = json.loads(out.with_suffix(".json").read_text())
+    assert manifest["sha256"] == file_sha256(out)
+    assert manifest["payload_sha256"] == ckpt.meta.sha256
+    assert manifest["seed"] == 0 and manifest["iterations_run"] == 1
+    assert manifest["command"].startswith("spar pretrain --out")
+    assert manifest["wall_seconds"] >= manifest["train_seconds"] > 0
+    rows = {r["controller"]: r for r in manifest["metrics"]["table"]}
+    assert set(rows) == {"novice (sampled)", "novice (greedy)", "random", "overseer-alone"}
+    assert manifest["metrics"]["overseer_alone"]["n_episodes"] == 2
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--seed", "-3"], "--seed must be >= 0"),
+        (["--iterations", "0"], "iterations must be a positive integer"),
+        (["--eval-ics", "21"], "--eval-ics"),
+    ],
+)
+def test_spar_pretrain_bad_numbers_exit_2(tmp_path: Path, extra: list[str], message: str) -> None:
+    result = CliRunner().invoke(_app(), ["pretrain", "--out", str(tmp_path / "n.pt"), *extra])
+    assert result.exit_code == 2
+    assert message in result.output
+    assert "Traceback" not in result.output
+    assert not (tmp_path / "n.pt").exists()
+
+
+def test_spar_pretrain_unwritable_out_exits_2(tmp_path: Path) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    for out, message in [
+        (blocker / "n.pt", "cannot create the output directory"),
+        (tmp_path, "must name a .pt file"),
+        (tmp_path / "n.txt", "must name a .pt file"),
+    ]:
+        result = CliRunner().invoke(_app(), ["pretrain", "--out", str(out), "--iterations", "1"])
+        assert result.exit_code == 2, result.output
+        assert message in result.output
+        assert "Traceback" not in result.output
