@@ -16,12 +16,12 @@ from __future__ import annotations
 import json
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
-from sqlalchemy import insert
+from sqlalchemy import Table, insert
 from sqlalchemy.orm import Session
 
 from core.actions import N_BRANCHES
@@ -180,13 +180,19 @@ def import_parquet(session: Session, in_dir: Path | str, *, frames: FrameStore) 
     names = NameMaps(session)
     try:
         new_ids = [_insert_sortie(session, names, row) for row in sorties]
-        step_ids: dict[tuple[int, int], int] = {}
+        values = []
         for row in steps:
-            sortie_id = new_ids[row["sortie"]]
-            values = step_row(sortie_id, _step_record(row, names, frames, src))
-            values["recorded_at"] = row["recorded_at"]
-            step_id = session.execute(insert(Step).values(**values)).inserted_primary_key[0]  # type: ignore[attr-defined]
-            step_ids[(row["sortie"], row["t"])] = int(step_id)
+            record = _step_record(row, names, frames, src)
+            values.append(
+                {**step_row(new_ids[row["sortie"]], record), "recorded_at": row["recorded_at"]}
+            )
+        step_ids: dict[tuple[int, int], int] = {}
+        if values:
+            table = cast(Table, Step.__table__)
+            stmt = insert(table).returning(table.c.id, sort_by_parameter_order=True)
+            inserted = session.execute(stmt, values).scalars().all()
+            for row, step_id in zip(steps, inserted, strict=True):
+                step_ids[(row["sortie"], row["t"])] = int(step_id)
         for row in relabels:
             session.add(
                 Relabel(

@@ -4,7 +4,8 @@ from typing import Any
 
 import numpy as np
 import pytest
-from sqlalchemy import func, select
+from sqlalchemy import func, insert, select
+from sqlalchemy.exc import IntegrityError
 
 from core.actions import action_to_index
 from core.end_reasons import EndReason
@@ -12,7 +13,7 @@ from storage.db import make_engine
 from storage.errors import InvalidRecordError, SortieClosedError, UnknownSortieError
 from storage.frames import FrameStore
 from storage.models import Sortie, Step
-from storage.recorder import SortieRecorder, StepRecord
+from storage.recorder import SortieRecorder, StepRecord, step_row
 from tests.storage.rollouts import synthetic_rollout
 
 
@@ -154,3 +155,10 @@ def test_frames_are_stored_beside_the_step_and_read_back(engine, session, world,
     np.testing.assert_array_equal(frames.get_rgb(row.rgb_frame), rgb)
     np.testing.assert_array_equal(frames.get_mask(row.mask_frame), mask)
     assert frames.path_of(row.rgb_frame).is_file()
+
+
+def test_the_database_enforces_foreign_keys_itself(engine, world):
+    row = step_row(4242, _step(0))  # a sortie that does not exist, written around the recorder
+    with pytest.raises(IntegrityError), engine.begin() as conn:
+        conn.execute(insert(Step).values(**row))
+    assert _count_steps(engine) == 0
