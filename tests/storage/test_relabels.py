@@ -1,9 +1,13 @@
 from __future__ import annotations
 
+from typing import Any
+
+import numpy as np
 import pytest
 from sqlalchemy import func, select, update
 from sqlalchemy.exc import DBAPIError
 
+from core.buffer import BufferError, HitlStep
 from storage.dataset import build_buffer, build_preferences
 from storage.errors import AuthError, InvalidRecordError, MissingStepError
 from storage.models import Relabel, Step
@@ -125,3 +129,23 @@ def test_the_database_refuses_to_edit_steps_or_relabels(engine, session, world, 
     session.expire_all()
     assert session.scalars(select(Relabel.reason)).all() == ["x"]
     assert session.scalar(select(Step.label).where(Step.id == steps[0].id)) == recorded_label
+
+
+def test_only_a_relabelled_step_may_differ_from_what_was_executed():
+    obs = np.zeros(256, dtype=np.uint8)
+    missed: dict[str, Any] = dict(
+        obs=obs, agent_action=(1, 1, 0, 1), human_action=(1, 0, 1, 1), intervened=True
+    )
+    with pytest.raises(BufferError, match="executed action is the human's"):
+        HitlStep(executed_action=(1, 1, 0, 1), **missed)
+    step = HitlStep(executed_action=(1, 1, 0, 1), relabelled=True, **missed)
+    assert step.is_preference
+    with pytest.raises(BufferError, match="needs the human action"):
+        HitlStep(
+            obs=obs,
+            agent_action=(1, 1, 1, 1),
+            human_action=None,
+            executed_action=(1, 1, 1, 1),
+            intervened=True,
+            relabelled=True,
+        )
