@@ -22,7 +22,8 @@ class Camera:
     height: int
     fov_deg: float
     pitch_deg: float
-    focal_px: float
+    focal_x_px: float  # horizontal focal length in pixels
+    focal_y_px: float  # vertical; differs from focal_x_px when the image is squeezed
     fwd: np.ndarray  # (H, W) float32 ray components in the body frame (camera z = 1)
     right: np.ndarray
     down: np.ndarray
@@ -32,20 +33,16 @@ class Camera:
     inv_down: np.ndarray  # (H, W) 1 / down (inf on the horizon)
     ground_t: np.ndarray  # (H, W) ray length to the ground per metre of altitude (inf above)
 
-    def project(self, rel_body: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Pixel (col, row) and depth of body-frame points (..., 3) as (fwd, right, down)."""
-        p = np.radians(self.pitch_deg)
-        f, r, d = rel_body[..., 0], rel_body[..., 1], rel_body[..., 2]
-        z_c = f * np.cos(p) + d * np.sin(p)
-        y_c = -f * np.sin(p) + d * np.cos(p)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            col = self.focal_px * r / z_c + self.width / 2 - 0.5
-            row = self.focal_px * y_c / z_c + self.height / 2 - 0.5
-        return col, row, z_c
 
+def make_camera(
+    width: int, height: int, fov_deg: float, pitch_deg: float, aspect: float | None = None
+) -> Camera:
+    """Precompute the rays of a camera; raises ``ValueError`` on a bad size or angle.
 
-def make_camera(width: int, height: int, fov_deg: float, pitch_deg: float) -> Camera:
-    """Precompute the rays of a camera; raises ``ValueError`` on a bad size or angle."""
+    ``aspect`` (width / height) of the field of view defaults to the image's own (square
+    pixels). The policy's 128x128 mask uses the display's aspect instead: it is the
+    display frame squeezed to a square, as a real frame is resized before segmentation.
+    """
     if int(width) < 8 or int(height) < 8 or int(width) > 4096 or int(height) > 4096:
         raise ValueError(f"camera size must be within 8..4096 pixels, got {width}x{height}")
     if not 10.0 <= float(fov_deg) <= 170.0:
@@ -53,9 +50,14 @@ def make_camera(width: int, height: int, fov_deg: float, pitch_deg: float) -> Ca
     if not 0.0 <= float(pitch_deg) < 90.0:
         raise ValueError(f"camera pitch must be within [0, 90) degrees down, got {pitch_deg}")
     w, h = int(width), int(height)
-    focal = (w / 2) / np.tan(np.radians(fov_deg) / 2)
-    xs = (np.arange(w) + 0.5 - w / 2) / focal
-    ys = (np.arange(h) + 0.5 - h / 2) / focal
+    view_aspect = w / h if aspect is None else float(aspect)
+    if not 0.1 <= view_aspect <= 10.0:
+        raise ValueError(f"camera aspect must be within 0.1..10, got {aspect}")
+    tan_half = np.tan(np.radians(fov_deg) / 2)
+    focal_x = (w / 2) / tan_half
+    focal_y = (h / 2) / (tan_half / view_aspect)
+    xs = (np.arange(w) + 0.5 - w / 2) / focal_x
+    ys = (np.arange(h) + 0.5 - h / 2) / focal_y
     x_c, y_c = np.meshgrid(xs, ys)  # (H, W); camera z = 1
     p = np.radians(pitch_deg)
     fwd = np.cos(p) - y_c * np.sin(p)
@@ -73,7 +75,8 @@ def make_camera(width: int, height: int, fov_deg: float, pitch_deg: float) -> Ca
         height=h,
         fov_deg=float(fov_deg),
         pitch_deg=float(pitch_deg),
-        focal_px=float(focal),
+        focal_x_px=float(focal_x),
+        focal_y_px=float(focal_y),
         fwd=fwd.astype(np.float32),
         right=right.astype(np.float32),
         down=down.astype(np.float32),

@@ -78,7 +78,11 @@ class RiverEnv(gym.Env[np.ndarray, np.ndarray]):
         self._sizes = StepSizes(
             cfg.vertical_step_m, cfg.yaw_step_deg, cfg.longitudinal_step_m, cfg.lateral_step_m
         )
-        self._mask_camera = make_camera(cfg.mask_size, cfg.mask_size, cfg.fov_deg, cfg.pitch_deg)
+        # The mask sees exactly the display's field of view, squeezed to 128x128.
+        disp_w, disp_h = cfg.display_size
+        self._mask_camera = make_camera(
+            cfg.mask_size, cfg.mask_size, cfg.fov_deg, cfg.pitch_deg, aspect=disp_w / disp_h
+        )
         self._display_cameras: dict[tuple[int, int], tuple[Camera, np.ndarray]] = {}
         self._noise_rng = np.random.default_rng(0)
         self._pose: Pose | None = None
@@ -181,12 +185,21 @@ class RiverEnv(gym.Env[np.ndarray, np.ndarray]):
         return self.render_rgb(self.config.display_size)
 
     def render_rgb(self, size: tuple[int, int] | None = None) -> np.ndarray:
-        """First-person RGB frame (H, W, 3) uint8 at ``size`` = (width, height)."""
+        """First-person RGB frame (H, W, 3) uint8 at ``size`` = (width, height).
+
+        The field of view is the display's at any size (``fov_deg`` across, the display's
+        aspect); sizes of another aspect are that view stretched.
+        """
         pose = self._require_pose()
         w, h = size if size is not None else self.config.display_size
         key = (int(w), int(h))
         if key not in self._display_cameras:
-            cam = make_camera(key[0], key[1], self.config.fov_deg, self.config.pitch_deg)
+            # Every size shows the same view (the display's), so a 128x128 frame lines up
+            # pixel for pixel with the mask.
+            disp_w, disp_h = self.config.display_size
+            cam = make_camera(
+                key[0], key[1], self.config.fov_deg, self.config.pitch_deg, aspect=disp_w / disp_h
+            )
             self._display_cameras[key] = (cam, sky_rows(cam))
         cam, sky = self._display_cameras[key]
         return render_rgb(cam, self.river, pose, sky)

@@ -39,14 +39,14 @@ def fpv_overlay(
     if side > 16:
         frame[4 : 4 + side, 4 : 4 + side] = inset_rgb[:side, :side]
         cv2.rectangle(frame, (3, 3), (4 + side, 4 + side), (255, 255, 255), 1)
-    if caption:
-        cv2.putText(
-            frame, caption, (8, h - 10), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 3, cv2.LINE_AA
-        )
+    if caption and h > 40:
+        # A darkened strip keeps the caption readable over bright water or sky.
+        strip = frame[h - 26 :]
+        strip[:] = (strip.astype(np.uint16) * 2 // 5).astype(np.uint8)
         cv2.putText(
             frame,
             caption,
-            (8, h - 10),
+            (8, h - 8),
             cv2.FONT_HERSHEY_SIMPLEX,
             0.5,
             (255, 255, 255),
@@ -111,7 +111,14 @@ def write_topdown(
         r.origin[1],
         r.origin[1] + rows * r.cell_m,
     )
-    fig, ax = plt.subplots(figsize=(8, 8), dpi=110)
+    pts = np.concatenate([river.centerline, *[t.centerline for t in river.tributaries]])
+    lo = pts.min(axis=0) - margin_m
+    hi = pts.max(axis=0) + margin_m
+    # Size the figure to the river's extent so long, thin rivers are not lost in white.
+    span_x, span_y = hi - lo
+    width_in = 9.0
+    height_in = float(np.clip(width_in * span_y / span_x, 3.0, 11.0)) + 0.8
+    fig, ax = plt.subplots(figsize=(width_in, height_in), dpi=110)
     ax.imshow(r.color, origin="lower", extent=extent, interpolation="bilinear")
     ax.plot(river.centerline[:, 0], river.centerline[:, 1], "--", color="white", lw=0.6, alpha=0.6)
     for bridge in river.bridges:
@@ -126,9 +133,8 @@ def write_topdown(
         ax.plot(traj[0, 0], traj[0, 1], "o", color="yellow", ms=7, mec="black", label="start")
         ax.plot(traj[-1, 0], traj[-1, 1], "X", color="red", ms=8, mec="black", label="end")
         ax.legend(loc="upper right", fontsize=8)
-    ex, ey = river.centerline[:, 0], river.centerline[:, 1]
-    ax.set_xlim(ex.min() - margin_m, ex.max() + margin_m)
-    ax.set_ylim(ey.min() - margin_m, ey.max() + margin_m)
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
     ax.set_aspect("equal")
     ax.set_xlabel("x east [m]")
     ax.set_ylabel("y north [m]")

@@ -103,8 +103,8 @@ def _project(camera: Camera, cam_pts: np.ndarray) -> np.ndarray:
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         inv_z = 1.0 / cam_pts[..., 2]
     out = np.empty((*cam_pts.shape[:-1], 2))
-    out[..., 0] = camera.focal_px * cam_pts[..., 0] * inv_z + (camera.width / 2 - 0.5)
-    out[..., 1] = camera.focal_px * cam_pts[..., 1] * inv_z + (camera.height / 2 - 0.5)
+    out[..., 0] = camera.focal_x_px * cam_pts[..., 0] * inv_z + (camera.width / 2 - 0.5)
+    out[..., 1] = camera.focal_y_px * cam_pts[..., 1] * inv_z + (camera.height / 2 - 0.5)
     return out
 
 

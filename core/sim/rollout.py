@@ -62,7 +62,7 @@ def run_episode(
         end = info["end_reason"]
         snap(
             f"step {info['step']}  {describe_action(info['effective_action'])}  "
-            f"reward {rec.total_reward:.0f}  alt {info['pose'][2]:.0f} m"
+            f"reward {rec.total_reward:.0f}  alt {info['pose'][2]:.1f} m"
             + (f"  END {end}" if end else "")
         )
         if terminated or truncated:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import cv2
 import gymnasium as gym
 import numpy as np
 
@@ -139,3 +140,18 @@ def test_gymnasium_registration_and_kwargs() -> None:
     obs, _ = env.reset(seed=0)
     assert obs.shape == (256,)
     env.close()
+
+
+def test_mask_lines_up_with_the_rgb_view(make_env) -> None:
+    """The mask is the display view squeezed to 128x128, so the overlay fits the frame."""
+    env = make_env()
+    env.reset(options={"ic": InitialCondition.on_river(env.river, 150.0, lateral_m=3.0, z_m=9.0)})
+    mask = env.render_mask() >= 0.5
+    below_horizon = np.zeros_like(mask)
+    below_horizon[int(np.argmax(mask.any(axis=1))) :] = True
+    for size in ((128, 128), (640, 480)):
+        rgb = env.render_rgb(size=size)
+        small = cv2.resize(rgb, (128, 128), interpolation=cv2.INTER_AREA).astype(int)
+        blue = small[..., 2] > small[..., 0] + 15  # water is blue; land green or brown
+        agree = (blue == mask)[below_horizon].mean()
+        assert agree > 0.97, (size, agree)
