@@ -187,7 +187,16 @@ class SortieRecorder:
         rgbs: Sequence[np.ndarray | None] | None = None,
         masks: Sequence[np.ndarray | None] | None = None,
     ) -> list[int]:
-        """Commit several steps in one transaction (imports, batched logging): all or none."""
+        """Commit several steps in one transaction (imports, batched logging): all or none.
+
+        Frame files are written before the transaction, so a committed step never points
+        at a missing file; a refused step may leave its (content-addressed) files behind.
+        """
+        if not steps:
+            return []
+        for name, frames in (("rgbs", rgbs), ("masks", masks)):
+            if frames is not None and len(frames) != len(steps):
+                raise InvalidRecordError(f"{len(steps)} steps but {len(frames)} {name}")
         rows = [step_row(sortie_id, s) for s in steps]  # validate everything before writing
         for i, row in enumerate(rows):
             rgb = rgbs[i] if rgbs is not None else None

@@ -124,6 +124,10 @@ def test_a_batch_is_all_or_nothing(engine, world):
         recorder.record_steps(sortie, [_step(0), _step(1), _step(1)])
     assert _count_steps(engine) == 0
     assert len(recorder.record_steps(sortie, [_step(0), _step(1)])) == 2
+    assert recorder.record_steps(sortie, []) == []
+    with pytest.raises(InvalidRecordError, match="2 steps but 1 masks"):
+        recorder.record_steps(sortie, [_step(2), _step(3)], masks=[None])
+    assert _count_steps(engine) == 2
 
 
 def test_an_ended_sortie_takes_no_more_steps(engine, world):
