@@ -23,14 +23,15 @@ def fpv_overlay(
     ``mask`` is the (128, 128) mask the policy saw, ``obs`` its (256,) patch bits.
     """
     h, w = rgb.shape[:2]
-    big = cv2.resize(mask.astype(np.float32), (w, h), interpolation=cv2.INTER_NEAREST) >= 0.5
+    water = (np.asarray(mask) >= 0.5).astype(np.uint8)
+    big = cv2.resize(water, (w, h), interpolation=cv2.INTER_NEAREST)
     tint = np.empty_like(rgb)
     tint[:] = WATER_TINT_RGB.astype(np.uint8)
     tinted = cv2.addWeighted(rgb, 0.65, tint, 0.35, 0.0)
     frame = rgb.copy()
-    np.copyto(frame, tinted, where=big[..., None])
-    edges = cv2.Canny(big.astype(np.uint8) * 255, 50, 150) > 0
-    frame[edges] = (255, 255, 255)
+    cv2.copyTo(tinted, big, frame)
+    edges = cv2.morphologyEx(big, cv2.MORPH_GRADIENT, np.ones((3, 3), np.uint8))
+    cv2.copyTo(np.full_like(rgb, 255), edges, frame)
 
     grid = np.asarray(obs).reshape(GRID, GRID).astype(np.uint8) * 255
     inset = cv2.resize(grid, (INSET_PX, INSET_PX), interpolation=cv2.INTER_NEAREST)
@@ -42,7 +43,7 @@ def fpv_overlay(
     if caption and h > 40:
         # A darkened strip keeps the caption readable over bright water or sky.
         strip = frame[h - 26 :]
-        strip[:] = (strip.astype(np.uint16) * 2 // 5).astype(np.uint8)
+        strip[:] = cv2.convertScaleAbs(strip, alpha=0.4)
         cv2.putText(
             frame,
             caption,
@@ -62,7 +63,13 @@ def write_mp4(frames: Sequence[np.ndarray], path: Path, fps: int = 10) -> Path:
 
     path.parent.mkdir(parents=True, exist_ok=True)
     with imageio.get_writer(
-        str(path), fps=fps, codec="libx264", quality=7, macro_block_size=8, ffmpeg_log_level="error"
+        str(path),
+        fps=fps,
+        codec="libx264",
+        quality=7,
+        macro_block_size=8,
+        ffmpeg_log_level="error",
+        ffmpeg_params=["-preset", "veryfast"],  # the demo video need not be tiny
     ) as writer:
         for frame in frames:
             writer.append_data(frame)  # type: ignore[attr-defined]
