@@ -16,12 +16,15 @@ import numpy as np
 from core.sim.boxes import Box
 from core.sim.errors import check_seed
 from core.sim.presets import RiverPreset, get_preset
+from core.sim.spline import catmull_rom, resample_by_arc_length
 from core.sim.world_raster import WorldRaster, build_world_raster
 
 SAMPLE_SPACING_M = 0.5  # centre-line resolution; matches the default raster cell
 BANK_WIDTH_M = 4.0  # strip of sand / mud drawn along every water edge
 BRIDGE_BANK_OVERHANG_M = 12.0  # a deck reaches this far past each water edge
 MIN_BRIDGE_GAP_M = 70.0
+CENTERLINE_KNOTS_PER_BEND = 5  # knots per shortest bend wavelength
+WIDTH_KNOT_SPACING_M = 45.0
 PIER_HALF_SIZE_M = 1.2
 PIER_BANK_OFFSET_M = 2.5  # pier centre this far outside the water edge
 
@@ -336,6 +339,38 @@ def _make_tributaries(
     return tuple(tributaries)
 
 
+def _centerline_spline(rng: np.random.Generator, p: RiverPreset) -> tuple[np.ndarray, np.ndarray]:
+    """Centre-line: a Catmull-Rom spline through knots whose chord headings swing around
+    a random mean course by at most ``bend_amplitude_rad``.
+
+    With the swing bounded below 90 degrees the river always progresses along its
+    course, so it can never cross itself.
+    """
+    spacing = min(p.bend_wavelength_m) / CENTERLINE_KNOTS_PER_BEND
+    n_knots = int(np.ceil(p.length_m / spacing)) + 4  # spare knots: the spline is cut to length
+    s_knots = np.arange(n_knots) * spacing
+    course = rng.uniform(-np.pi, np.pi)
+    chord_heading = course + p.bend_amplitude_rad * _smooth_series(
+        rng, s_knots, p.bend_wavelength_m, 3
+    )
+    chords = np.column_stack([np.cos(chord_heading), np.sin(chord_heading)]) * spacing
+    knots = np.vstack([np.zeros(2), np.cumsum(chords, axis=0)])
+    dense = catmull_rom(knots, samples_per_segment=max(8, int(spacing / 0.1)))
+    return resample_by_arc_length(dense, SAMPLE_SPACING_M, p.length_m)
+
+
+def _width_spline(rng: np.random.Generator, p: RiverPreset, arc: np.ndarray) -> np.ndarray:
+    """Water width along the arc length: a 1-D Catmull-Rom spline through random knots."""
+    w_lo, w_hi = p.width_range_m
+    n_knots = int(np.ceil(arc[-1] / WIDTH_KNOT_SPACING_M)) + 1
+    knots = rng.uniform(w_lo, w_hi, size=(n_knots, 1))
+    samples = max(1, round(WIDTH_KNOT_SPACING_M / SAMPLE_SPACING_M))
+    curve = catmull_rom(knots, samples_per_segment=samples)[:, 0]
+    s_curve = np.arange(len(curve)) * (WIDTH_KNOT_SPACING_M / samples)
+    # The spline may overshoot its knots slightly; the preset's range is a hard limit.
+    return np.clip(np.interp(arc, s_curve, curve), w_lo, w_hi)
+
+
 def make_river(
     preset: str | RiverPreset = "medium",
     seed: int = 0,
@@ -352,16 +387,9 @@ def make_river(
         raise ValueError(f"raster cell_m must be in [0.1, 2.0] m, got {cell_m}")
     rng = np.random.default_rng(seed)
 
-    n = round(p.length_m / SAMPLE_SPACING_M) + 1
-    arc = np.arange(n) * SAMPLE_SPACING_M
-    course = rng.uniform(-np.pi, np.pi)
-    # Bounded heading swing around a mean course: the river always progresses along
-    # the course, so it can never cross itself.
-    headings = course + p.bend_amplitude_rad * _smooth_series(rng, arc, p.bend_wavelength_m, 3)
-    pts = _integrate_heading(headings, np.zeros(2), SAMPLE_SPACING_M)
-    w_lo, w_hi = p.width_range_m
-    w_mid, w_amp = (w_lo + w_hi) / 2, (w_hi - w_lo) / 2
-    widths = w_mid + w_amp * _smooth_series(rng, arc, (60.0, 200.0), 3)
+    pts, headings = _centerline_spline(rng, p)
+    arc = np.arange(len(pts)) * SAMPLE_SPACING_M
+    widths = _width_spline(rng, p, arc)
 
     tributaries = _make_tributaries(rng, p, arc, pts, headings, widths)
     bridges = _place_bridges(

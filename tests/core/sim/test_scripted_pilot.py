@@ -32,8 +32,6 @@ def test_turns_towards_a_river_bending_right_and_goes_straight_when_centred() ->
     pilot.reset()
     straight = _grid({r: range(4, 12) for r in range(6, 16)})
     assert pilot.act(straight.reshape(-1)) == FORWARD
-    pilot.reset()
-    assert pilot.act(np.zeros(256, dtype=np.int8)) in (YAW_LEFT, YAW_RIGHT)
 
 
 def test_scripted_beats_random_on_the_medium_river(make_env) -> None:
@@ -43,3 +41,20 @@ def test_scripted_beats_random_on_the_medium_river(make_env) -> None:
     assert scripted.total_reward >= 30
     assert scripted.total_reward > rand.total_reward
     assert scripted.segments_covered == scripted.total_reward
+
+
+def test_caps_turns_in_a_row_and_flies_on_when_blind() -> None:
+    pilot = ScriptedPilot()
+    bend = _grid({r: range(max(0, 4 + (15 - r)), min(16, 11 + (15 - r))) for r in range(6, 16)})
+    actions = [pilot.act(bend.reshape(-1)) for _ in range(4)]
+    assert actions == [YAW_RIGHT] * 3 + [FORWARD]  # no spin into a yaw violation
+    pilot.reset()
+    blind = [pilot.act(np.zeros(256, dtype=np.int8)) for _ in range(pilot.max_blind_forward + 1)]
+    assert blind[:-1] == [FORWARD] * pilot.max_blind_forward
+    assert blind[-1] in (YAW_LEFT, YAW_RIGHT)
+
+
+def test_trace_steps_over_a_deck_band() -> None:
+    rows = {r: range(5, 11) for r in range(6, 16) if r not in (9, 10)}
+    trace = trace_river(_grid(rows))
+    assert [r for r, _ in trace] == [15, 14, 13, 12, 11, 8, 7, 6]
