@@ -6,10 +6,13 @@ validation, a realistic step: grid, 12 branch probabilities, pose, rewards; no f
 - ``sqlite_durable_steps_per_s``: one committed transaction per step, SQLite WAL with
   synchronous=FULL (the default: a returned step survives a power cut);
 - ``sqlite_batched_steps_per_s``: ``record_steps`` with 100 steps per transaction;
+- ``sqlite_normal_steps_per_s`` (reference): as durable, synchronous=NORMAL, so the
+  cost of the per-commit fsync can be read off;
 - ``postgres_durable_steps_per_s``: one transaction per step on a throwaway PostgreSQL
   cluster with fsync and synchronous_commit on.
 
-Prints the figures and writes ``bench/results/store.json``.
+Each figure is the median of several runs (the machine is shared); every run is saved
+too. Prints the figures and writes ``bench/results/store.json``.
 Budget (ARCHITECTURE.md): sqlite_durable_steps_per_s >= 1000.
 """
 
@@ -18,6 +21,7 @@ from __future__ import annotations
 import json
 import os
 import platform
+import statistics
 import sys
 import tempfile
 import time
@@ -32,15 +36,16 @@ if __package__ in (None, ""):  # run as a script: make the repo root importable
 
 from sqlalchemy import Engine
 
-from storage.db import make_engine, make_sessionmaker
+from storage.db import SqliteSync, make_engine, make_sessionmaker
 from storage.fleet import get_or_create_vehicle
 from storage.migrate import upgrade
 from storage.recorder import Pose, SortieRecorder, StepRecord
 from tests.storage.pg_cluster import PostgresCluster
 
 RESULTS = Path(__file__).resolve().parent / "results" / "store.json"
-N_DURABLE = 3000
-N_BATCHED = 20_000
+N_DURABLE = 1000
+N_BATCHED = 5000
+REPEATS = 7
 BATCH = 100
 BUDGET_SQLITE_DURABLE = 1000.0
 
@@ -70,75 +75,99 @@ def _steps(n: int, seed: int = 0) -> list[StepRecord]:
     return out
 
 
-def _prepare(url: str) -> tuple[Engine, int]:
-    engine = make_engine(url)
+def _prepare(url: str, synchronous: SqliteSync) -> tuple[Engine, int]:
+    engine = make_engine(url, sqlite_synchronous=synchronous)
     upgrade(engine)
     with make_sessionmaker(engine)() as session:
         vehicle_id = get_or_create_vehicle(session, name="bench").id
     return engine, vehicle_id
 
 
-def _rate(n: int, run: Callable[[], None]) -> float:
-    start = time.perf_counter()
-    run()
-    return n / (time.perf_counter() - start)
+def _median_rate(
+    url: str,
+    n: int,
+    write: Callable[[SortieRecorder, int, list[StepRecord]], None],
+    *,
+    synchronous: SqliteSync = "FULL",
+) -> tuple[float, list[float]]:
+    """Steps/s of ``write`` over REPEATS fresh sorties: the median and every run.
 
-
-def _durable(url: str, n: int) -> float:
-    engine, vehicle_id = _prepare(url)
+    The machine is shared, so one run can land on a busy moment; the median of several
+    short runs is the steadier figure, and the runs are saved beside it.
+    """
+    engine, vehicle_id = _prepare(url, synchronous)
     recorder = SortieRecorder(engine)
-    sortie = recorder.start_sortie(vehicle_id=vehicle_id)
     steps = _steps(n)
-    recorder.record_step(sortie, steps[0])  # warm-up: connection, statement caches
-
-    def run() -> None:
-        for step in steps[1:]:
-            recorder.record_step(sortie, step)
-
-    rate = _rate(n - 1, run)
+    warm = recorder.start_sortie(vehicle_id=vehicle_id)
+    recorder.record_step(warm, steps[0])  # warm-up: connection, statement caches
+    rates = []
+    for _ in range(REPEATS):
+        sortie = recorder.start_sortie(vehicle_id=vehicle_id)
+        start = time.perf_counter()
+        write(recorder, sortie, steps)
+        rates.append(n / (time.perf_counter() - start))
     engine.dispose()
-    return rate
+    return statistics.median(rates), [round(r, 1) for r in rates]
 
 
-def _batched(url: str, n: int) -> float:
-    engine, vehicle_id = _prepare(url)
-    recorder = SortieRecorder(engine)
-    sortie = recorder.start_sortie(vehicle_id=vehicle_id)
-    steps = _steps(n)
+def _one_per_transaction(recorder: SortieRecorder, sortie: int, steps: list[StepRecord]) -> None:
+    for step in steps:
+        recorder.record_step(sortie, step)
 
-    def run() -> None:
-        for i in range(0, n, BATCH):
-            recorder.record_steps(sortie, steps[i : i + BATCH])
 
-    rate = _rate(n, run)
-    engine.dispose()
-    return rate
+def _batched(recorder: SortieRecorder, sortie: int, steps: list[StepRecord]) -> None:
+    for i in range(0, len(steps), BATCH):
+        recorder.record_steps(sortie, steps[i : i + BATCH])
 
 
 def main() -> dict[str, Any]:
     """Run the three measurements, print them and write the JSON."""
     with tempfile.TemporaryDirectory(prefix="spar-bench-store-") as tmp:
-        sqlite_durable = _durable(f"sqlite:///{tmp}/durable.db", N_DURABLE)
-        sqlite_batched = _batched(f"sqlite:///{tmp}/batched.db", N_BATCHED)
+        sqlite_durable, sqlite_durable_runs = _median_rate(
+            f"sqlite:///{tmp}/durable.db", N_DURABLE, _one_per_transaction
+        )
+        sqlite_normal, sqlite_normal_runs = _median_rate(
+            f"sqlite:///{tmp}/normal.db", N_DURABLE, _one_per_transaction, synchronous="NORMAL"
+        )
+        sqlite_batched, sqlite_batched_runs = _median_rate(
+            f"sqlite:///{tmp}/batched.db", N_BATCHED, _batched
+        )
     with PostgresCluster(durable=True) as cluster:
-        postgres_durable = _durable(cluster.create_database("bench"), N_DURABLE)
+        postgres_durable, postgres_durable_runs = _median_rate(
+            cluster.create_database("bench"), N_DURABLE, _one_per_transaction
+        )
     results = {
         "sqlite_durable_steps_per_s": round(sqlite_durable, 1),
         "sqlite_batched_steps_per_s": round(sqlite_batched, 1),
+        "sqlite_normal_steps_per_s": round(sqlite_normal, 1),
         "postgres_durable_steps_per_s": round(postgres_durable, 1),
         "budget_sqlite_durable_steps_per_s": BUDGET_SQLITE_DURABLE,
         "sqlite_durable_within_budget": sqlite_durable >= BUDGET_SQLITE_DURABLE,
         "settings": {
             "sqlite": "journal_mode=WAL, synchronous=FULL, one transaction per step",
+            "sqlite_normal": "as durable but synchronous=NORMAL (survives a process crash,"
+            " not a power cut): the fsync-free reference",
             "sqlite_batch_size": BATCH,
             "postgres": "PostgreSQL 15, fsync=on, synchronous_commit=on, TCP loopback",
-            "n_durable_steps": N_DURABLE,
-            "n_batched_steps": N_BATCHED,
+            "steps_per_run_durable": N_DURABLE,
+            "steps_per_run_batched": N_BATCHED,
+            "runs": REPEATS,
+            "figure": "median over runs",
             "frames": "not included (PNG encoding is the runner's cost, measured apart)",
         },
-        "machine": {"cpus": os.cpu_count(), "platform": platform.platform()},
+        "runs_steps_per_s": {
+            "sqlite_durable": sqlite_durable_runs,
+            "sqlite_batched": sqlite_batched_runs,
+            "sqlite_normal": sqlite_normal_runs,
+            "postgres_durable": postgres_durable_runs,
+        },
+        "machine": {
+            "cpus": os.cpu_count(),
+            "load_average_1m_at_end": round(os.getloadavg()[0], 2),
+            "platform": platform.platform(),
+        },
     }
-    for key in ("sqlite_durable", "sqlite_batched", "postgres_durable"):
+    for key in ("sqlite_durable", "sqlite_batched", "sqlite_normal", "postgres_durable"):
         print(f"{key:>18}: {results[f'{key}_steps_per_s']:>9.1f} steps/s")
     verdict = "within" if results["sqlite_durable_within_budget"] else "OVER"
     print(f"budget sqlite_durable >= {BUDGET_SQLITE_DURABLE:.0f} steps/s: {verdict}")

@@ -4,6 +4,9 @@ Durability choice for SQLite: ``journal_mode=WAL`` with ``synchronous=FULL``. In
 FULL syncs the log on every commit, so a step whose ``record_step`` returned survives a
 power cut, not just a crash of the process; NORMAL would be faster but could lose the
 last commits on power loss, which is exactly the data this store exists to keep.
+Deployments on a slow disk may choose NORMAL (``SPAR_SQLITE_SYNCHRONOUS=NORMAL``,
+``StoreSettings.sqlite_synchronous``): a committed step then survives a crash of the
+process but not of the machine.
 """
 
 from __future__ import annotations

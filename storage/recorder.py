@@ -12,7 +12,7 @@ from datetime import datetime
 from typing import Any, cast
 
 import numpy as np
-from sqlalchemy import Connection, Engine, Table, insert, select, update
+from sqlalchemy import Connection, Engine, Insert, Table, bindparam, insert, select, update
 from sqlalchemy.exc import IntegrityError
 
 from core.actions import Action
@@ -133,7 +133,8 @@ class SortieRecorder:
         self.engine = engine
         self.frames = frames
         steps = cast(Table, Step.__table__)
-        self._insert_step = insert(steps).returning(steps.c.id, sort_by_parameter_order=True)
+        self._insert_steps = insert(steps).returning(steps.c.id, sort_by_parameter_order=True)
+        self._insert_step_if_open = _insert_if_sortie_open(steps)
 
     def start_sortie(
         self,
@@ -176,8 +177,25 @@ class SortieRecorder:
         rgb: np.ndarray | None = None,
         mask: np.ndarray | None = None,
     ) -> int:
-        """Commit one step (frames written first when given); returns the step id."""
-        return self.record_steps(sortie_id, [step], rgbs=[rgb], masks=[mask])[0]
+        """Commit one step (frames written first when given); returns the step id.
+
+        The runner's hot path: one statement that inserts only if the sortie exists and is
+        open, so a step costs a single round trip and a single commit.
+        """
+        row = step_row(sortie_id, step)
+        if rgb is not None or mask is not None:
+            row.update(self._store_frames(rgb, mask))
+        try:
+            with self.engine.begin() as conn:
+                step_id = conn.execute(self._insert_step_if_open, row).scalar()
+                if step_id is None:
+                    _require_open_sortie(conn, sortie_id)  # raises, saying which
+                    raise UnknownSortieError(f"sortie {sortie_id} does not exist")
+                return int(step_id)
+        except IntegrityError as exc:
+            raise InvalidRecordError(
+                f"step refused for sortie {sortie_id}: {_integrity_reason(exc)}"
+            ) from exc
 
     def record_steps(
         self,
@@ -208,7 +226,7 @@ class SortieRecorder:
                 _require_open_sortie(conn, sortie_id)
                 # One prebuilt statement with bound parameters: compiled once and cached,
                 # which matters at 1000+ steps/s (``.values(**row)`` rebuilds it per row).
-                result = conn.execute(self._insert_step, rows)
+                result = conn.execute(self._insert_steps, rows)
                 return [int(step_id) for step_id in result.scalars()]
         except IntegrityError as exc:
             raise InvalidRecordError(
@@ -242,6 +260,19 @@ class SortieRecorder:
         if mask is not None:
             refs["mask_frame"] = self.frames.put_mask(mask)
         return refs
+
+
+def _insert_if_sortie_open(steps: Table) -> Insert:
+    """INSERT INTO steps SELECT <bound values> WHERE the sortie exists and has not ended."""
+    sorties = cast(Table, Sortie.__table__)
+    columns = [c for c in steps.c if c.name != "id"]
+    values = [bindparam(c.name, type_=c.type) for c in columns]
+    is_open = (
+        select(sorties.c.id)
+        .where(sorties.c.id == bindparam("sortie_id"), sorties.c.ended_at.is_(None))
+        .exists()
+    )
+    return insert(steps).from_select(columns, select(*values).where(is_open)).returning(steps.c.id)
 
 
 def _require_open_sortie(conn: Connection, sortie_id: int) -> None:

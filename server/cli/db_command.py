@@ -55,7 +55,7 @@ def _engine(settings: StoreSettings, *, create: bool = False) -> Iterator[Engine
             raise DatabaseNotMigratedError(
                 f"no database at {parsed.database}: run `spar db upgrade`"
             )
-        engine = make_engine(parsed)
+        engine = make_engine(parsed, sqlite_synchronous=settings.sqlite_synchronous)
         yield engine
     except DatabaseUnreachableError as exc:
         raise _fail(str(exc), EXIT_UNREACHABLE) from None

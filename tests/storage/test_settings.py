@@ -31,3 +31,11 @@ def test_open_migrated_engine_refuses_an_unmigrated_database(empty_db_url, db_ur
     open_migrated_engine(db_url).dispose()
     with pytest.raises(DatabaseUnreachableError, match="not a database URL"):
         open_migrated_engine("::nonsense::")
+
+
+def test_sqlite_durability_level_comes_from_the_environment():
+    assert StoreSettings.from_env({}).sqlite_synchronous == "FULL"
+    relaxed = StoreSettings.from_env({"SPAR_SQLITE_SYNCHRONOUS": "normal"})
+    assert relaxed.sqlite_synchronous == "NORMAL"
+    with pytest.raises(ValueError, match="FULL or NORMAL"):
+        StoreSettings.from_env({"SPAR_SQLITE_SYNCHRONOUS": "OFF"})
