@@ -59,6 +59,13 @@ from core.sim import RiverConfig, RiverEnv
 
 METHOD = "pretrain-ppo"
 MANIFEST_VERSION = 1
+# Manifest metrics key -> controller name in its table.
+NOVICE_TABLE_KEYS = {
+    "novice_sampled": "novice (sampled)",
+    "novice_greedy": "novice (greedy)",
+    "random": "random",
+    "overseer_alone": "overseer-alone",
+}
 
 
 class PretrainConfigError(ValueError):
@@ -480,10 +487,10 @@ def evaluate_novice(
     return NoviceMetrics(
         specs=tuple(specs),
         novice_sampled=evaluate_policy(
-            factory, net, specs, greedy=False, seed=seed, name="novice (sampled)"
+            factory, net, specs, greedy=False, seed=seed, name=NOVICE_TABLE_KEYS["novice_sampled"]
         ),
         novice_greedy=evaluate_policy(
-            factory, net, specs, greedy=True, seed=seed, name="novice (greedy)"
+            factory, net, specs, greedy=True, seed=seed, name=NOVICE_TABLE_KEYS["novice_greedy"]
         ),
         random=evaluate_random(factory, specs, seed=seed),
         overseer_alone=evaluate_overseer_alone(factory, specs, seed=seed),

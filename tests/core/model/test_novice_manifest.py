@@ -1,0 +1,73 @@
+"""The shipped novice: its manifest describes the file beside it, and its numbers hold."""
+
+from __future__ import annotations
+
+import hashlib
+
+import pytest
+
+from core.learn.pretrain import METHOD, NOVICE_TABLE_KEYS
+from core.learn.rollout import evaluate_policy, make_env_factory
+from core.learn.seeds import EVAL_RIVER_SEEDS, TRAIN_RIVER_SEEDS, EpisodeSpec, novice_eval_specs
+from core.model import RiverNetConfig
+from core.model.checkpoint import load_checkpoint
+from core.model.novice import load_manifest, load_novice, manifest_path, novice_path
+
+
+def test_manifest_matches_the_shipped_checkpoint() -> None:
+    manifest = load_manifest()
+    path = novice_path()
+    assert manifest_path().parent == path.parent
+    assert manifest["checkpoint"] == path.name
+    assert manifest["sha256"] == hashlib.sha256(path.read_bytes()).hexdigest()
+    ckpt = load_checkpoint(path, expected_config=RiverNetConfig())
+    assert ckpt.meta.sha256 == manifest["payload_sha256"]
+    assert ckpt.meta.method == METHOD == manifest["method"]
+    assert ckpt.net.cfg.to_dict() == manifest["net_config"]
+    assert ckpt.meta.hyperparams == manifest["pretrain_config"]
+    assert ckpt.meta.hyperparams["seed"] == manifest["seed"]
+    assert f"--seed {manifest['seed']}" in manifest["command"]
+    assert manifest["wall_seconds"] <= 600, "pretraining must fit in 10 minutes"
+    assert load_novice().meta.sha256 == ckpt.meta.sha256
+    trained_on = ckpt.meta.data["train_river_seeds"]
+    assert trained_on and all(s in TRAIN_RIVER_SEEDS for s in trained_on)
+
+
+def test_manifest_metrics_show_a_real_novice() -> None:
+    metrics = load_manifest()["metrics"]
+    specs = [EpisodeSpec(**s) for s in metrics["specs"]]
+    assert specs == novice_eval_specs()
+    assert all(s.river_seed in EVAL_RIVER_SEEDS for s in specs)
+    rows = {r["controller"]: r for r in metrics["table"]}
+    assert set(rows) == set(NOVICE_TABLE_KEYS.values())
+    novice, rand = rows["novice (sampled)"], rows["random"]
+    alone = rows["overseer-alone"]
+    # Stored means agree with the stored episodes.
+    for key, row in NOVICE_TABLE_KEYS.items():
+        episodes = metrics[key]["episodes"]
+        assert len(episodes) == 20
+        mean = sum(e["total_reward"] for e in episodes) / len(episodes)
+        assert rows[row]["mean_reward"] == pytest.approx(mean)
+    # Clearly better than random, clearly short of the overseer and of full traversal.
+    assert novice["mean_reward"] > 5 * max(rand["mean_reward"], 1.0)
+    assert novice["mean_coverage"] > rand["mean_coverage"] + 0.05
+    assert novice["mean_coverage"] < 0.6 * alone["mean_coverage"]
+    assert novice["mean_coverage"] < 0.5
+
+
+@pytest.mark.timeout(120)
+def test_novice_reproduces_its_first_manifest_episodes() -> None:
+    metrics = load_manifest()["metrics"]
+    stored = metrics["novice_sampled"]["episodes"][:2]
+    specs = novice_eval_specs()[:2]
+    again = evaluate_policy(
+        make_env_factory("medium"),
+        load_novice().net,
+        specs,
+        greedy=False,
+        seed=load_manifest()["seed"],
+    )
+    for old, new in zip(stored, again.episodes, strict=True):
+        # Same seeds, same weights: the same flight, up to float rounding across machines.
+        assert abs(new.total_reward - old["total_reward"]) <= 0.1 * new.n_segments
+        assert (new.river_seed, new.ic_seed) == (old["river_seed"], old["ic_seed"])
