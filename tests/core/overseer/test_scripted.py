@@ -88,7 +88,8 @@ def test_env_state_is_restored_exactly(model: str) -> None:
     rng = np.random.default_rng(0)
     actions = all_actions()
     history: list[HitlStep] = []
-    for _ in range(40):
+    # The env model steps the real simulator ~600 times per search: fewer steps.
+    for _ in range(40 if model == "kinematic" else 8):
         proposal = actions[int(rng.integers(len(actions)))]
         overseer.decide(a, proposal, history)
         overseer.best_action(a)
