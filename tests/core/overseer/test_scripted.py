@@ -64,6 +64,31 @@ def test_intervenes_when_the_proposal_leaves_the_corridor(env: RiverEnv) -> None
     assert terminated and info["end_reason"] == "OutOfVolumeHorizontal"
 
 
+def test_intervenes_before_flying_into_a_bridge_deck(env: RiverEnv) -> None:
+    bridge = env.river.bridges[0]
+    ic = InitialCondition.on_river(
+        env.river,
+        bridge.s_m - bridge.half_length_m - 1.5,
+        z_m=(bridge.z_bottom_m + bridge.z_top_m) / 2,
+    )
+    env.reset(options={"ic": ic})
+    decision = ScriptedOverseer(seed=0).decide(env, FORWARD, [])
+    assert decision.intervene and decision.reason == "unsafe:Collision"
+    assert decision.human_action is not None
+    snap = env.snapshot()
+    for _ in range(3):  # the override, held, stays clear of the deck
+        _, _, terminated, _, info = env.step(decision.human_action)
+        assert not terminated, info["end_reason"]
+    env.restore(snap)
+    reasons = set()
+    for _ in range(3):
+        _, _, terminated, _, info = env.step(FORWARD)
+        if terminated:
+            reasons.add(info["end_reason"])
+            break
+    assert reasons == {"Collision"}
+
+
 def test_approves_a_safe_efficient_proposal(env: RiverEnv) -> None:
     env.reset(options={"ic": _centre_aligned(env)})
     decision = ScriptedOverseer(OverseerConfig(zeta=0.3), seed=0).decide(env, FORWARD, [])
