@@ -55,9 +55,8 @@ def validate_action(action: Sequence[int] | np.ndarray) -> Action:
         raise InvalidActionError(
             f"an action has {N_BRANCHES} branches {BRANCHES}, got shape {arr.shape}"
         )
-    if not np.issubdtype(arr.dtype, np.integer):
-        if not np.all(np.equal(np.mod(arr, 1), 0)):
-            raise InvalidActionError(f"action branches must be integers, got {arr.tolist()}")
+    if not np.issubdtype(arr.dtype, np.integer) and not np.all(np.equal(np.mod(arr, 1), 0)):
+        raise InvalidActionError(f"action branches must be integers, got {arr.tolist()}")
     values = tuple(int(v) for v in arr.tolist())
     for name, v in zip(BRANCHES, values, strict=True):
         if v not in (0, 1, 2):
@@ -90,7 +89,9 @@ def action_to_index(action: Sequence[int] | np.ndarray) -> int:
 def index_to_action(index: int) -> Action:
     """Inverse of ``action_to_index``."""
     if not 0 <= int(index) < N_JOINT_ACTIONS:
-        raise InvalidActionError(f"joint action index must be in [0, {N_JOINT_ACTIONS}), got {index}")
+        raise InvalidActionError(
+            f"joint action index must be in [0, {N_JOINT_ACTIONS}), got {index}"
+        )
     digits = []
     rest = int(index)
     for _ in range(N_BRANCHES):
@@ -107,7 +108,5 @@ def all_actions() -> list[Action]:
 def describe_action(action: Sequence[int] | np.ndarray) -> str:
     """A short human-readable label, e.g. ``'yaw right'`` or ``'hold'``."""
     a = validate_action(action)
-    parts = [
-        f"{BRANCHES[i]} {CHOICE_NAMES[i][v]}" for i, v in enumerate(a) if v != NOOP_INDEX
-    ]
+    parts = [f"{BRANCHES[i]} {CHOICE_NAMES[i][v]}" for i, v in enumerate(a) if v != NOOP_INDEX]
     return ", ".join(parts) if parts else "hold"
