@@ -50,7 +50,13 @@ class ActionSwitches:
 
 def validate_action(action: Sequence[int] | np.ndarray) -> Action:
     """Return ``action`` as a 4-tuple of ints, or raise ``InvalidActionError`` saying why."""
-    arr = np.asarray(action)
+    try:
+        arr = np.asarray(action)
+        numeric = np.issubdtype(arr.dtype, np.number) or arr.dtype == np.bool_
+    except (TypeError, ValueError) as exc:  # ragged or exotic input
+        raise InvalidActionError(f"an action must be 4 integers in {{0, 1, 2}}: {exc}") from exc
+    if not numeric:
+        raise InvalidActionError(f"action branches must be integers, got {action!r}")
     if arr.shape != (N_BRANCHES,):
         raise InvalidActionError(
             f"an action has {N_BRANCHES} branches {BRANCHES}, got shape {arr.shape}"
