@@ -30,5 +30,9 @@ def patchify_mask(mask: np.ndarray) -> np.ndarray:
         water = m >= 128
     else:
         water = m >= PIXEL_WATER_THRESHOLD
-    counts = water.reshape(GRID, PATCH, GRID, PATCH).sum(axis=(1, 3))  # (16, 16)
+    # Water pixels per patch as two small matrix products with a 0/1 block matrix: exact
+    # (small integers in float32) and ~4x faster than a reshape-sum, which matters in a
+    # simulator step budgeted at 0.5 ms.
+    blocks = np.repeat(np.eye(GRID, dtype=np.float32), PATCH, axis=1)  # (16, 128)
+    counts = blocks @ water.astype(np.float32) @ blocks.T  # (16, 16)
     return counts > PATCH * PATCH * PATCH_WATER_FRACTION

@@ -96,7 +96,9 @@ class RiverEnv(gym.Env[np.ndarray, np.ndarray]):
         self._end_reason: EndReason | None = None
         self._done = False
         self._last_eff: Action = NOOP
-        self._mask = np.zeros((cfg.mask_size, cfg.mask_size), dtype=np.float32)
+        # Masks are kept as 0/1 uint8 (cheap to render and patchify); the public
+        # accessors hand out float32 copies.
+        self._mask = np.zeros((cfg.mask_size, cfg.mask_size), dtype=np.uint8)
         self._observed = self._mask
         self._deck = np.zeros(self._mask.shape, dtype=bool)
         self._obs = np.zeros(OBS_BITS, dtype=np.int8)
@@ -207,12 +209,12 @@ class RiverEnv(gym.Env[np.ndarray, np.ndarray]):
     def render_mask(self) -> np.ndarray:
         """Ground-truth (128, 128) float32 water mask of the current view."""
         self._require_pose()
-        return self._mask.copy()
+        return self._mask.astype(np.float32)
 
     def observed_mask(self) -> np.ndarray:
         """The mask the policy sees (the truth, or its corrupted version with noise on)."""
         self._require_pose()
-        return self._observed.copy()
+        return self._observed.astype(np.float32)
 
     def deck_mask(self) -> np.ndarray:
         """(128, 128) bool pixels of the current view covered by a bridge deck."""
@@ -335,10 +337,12 @@ class RiverEnv(gym.Env[np.ndarray, np.ndarray]):
         self._mask, self._deck = render_water_mask(self._mask_camera, self.river, self._pose)
         severity = self.config.perception_noise
         if severity > 0.0:
-            self._observed = corrupt_mask(self._mask, self._deck, self._noise_rng, severity)
+            noisy = corrupt_mask(self._mask, self._deck, self._noise_rng, severity)
+            self._observed = (noisy >= 0.5).astype(np.uint8)
         else:
             self._observed = self._mask
-        self._obs = patchify_mask(self._observed).reshape(-1).astype(np.int8)
+        # A 0/1 uint8 array viewed as bool is exactly the water test of the patch rule.
+        self._obs = patchify_mask(self._observed.view(bool)).reshape(-1).astype(np.int8)
 
     def _info(self) -> dict[str, Any]:
         assert self._pose is not None and self._where is not None

@@ -64,7 +64,7 @@ def flip_patches(mask: np.ndarray, flips: np.ndarray) -> np.ndarray:
 def corrupt_mask(
     mask: np.ndarray, deck: np.ndarray, rng: np.random.Generator, severity: float
 ) -> np.ndarray:
-    """A corrupted copy of ``mask`` (H, W float32 0/1); ``deck`` marks bridge pixels."""
+    """A corrupted float32 copy of ``mask`` (H, W, 0/1 values); ``deck`` marks bridge pixels."""
     if not 0.0 <= severity <= 1.0:
         raise ValueError(f"noise severity must be within [0, 1], got {severity}")
     out = mask.astype(np.float32, copy=True)

@@ -100,8 +100,8 @@ def _clip_near(poly: np.ndarray) -> np.ndarray:
 
 def _project(camera: Camera, cam_pts: np.ndarray) -> np.ndarray:
     """Camera-frame points (..., 3) in front of the camera to pixel (col, row) (..., 2)."""
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        inv_z = 1.0 / cam_pts[..., 2]
+    # Corners behind the camera get finite nonsense (never drawn) instead of warnings.
+    inv_z = 1.0 / np.maximum(cam_pts[..., 2], 1e-6)
     out = np.empty((*cam_pts.shape[:-1], 2))
     out[..., 0] = camera.focal_x_px * cam_pts[..., 0] * inv_z + (camera.width / 2 - 0.5)
     out[..., 1] = camera.focal_y_px * cam_pts[..., 1] * inv_z + (camera.height / 2 - 0.5)
@@ -149,10 +149,8 @@ def _project_boxes(camera: Camera, river: River, pose: Pose) -> _ProjectedBoxes 
     if not index:
         return None
     cam_pts = _to_camera(camera, river.box_corners[index], pose)  # (k, 8, 3)
-    depth = cam_pts[..., 2]
-    front_min, front_max = depth.min(axis=1), depth.max(axis=1)
-    any_front = front_max >= NEAR_PLANE_M
-    if not any_front.any():
+    n_front = np.count_nonzero(cam_pts[..., 2] >= NEAR_PLANE_M, axis=1).tolist()  # (k,)
+    if not any(n_front):
         return None
     pix = _project(camera, cam_pts)  # (k, 8, 2); garbage where a corner is behind
     return _ProjectedBoxes(
@@ -160,8 +158,8 @@ def _project_boxes(camera: Camera, river: River, pose: Pose) -> _ProjectedBoxes 
         distance_m=river.box_distances(pose.x, pose.y, index),
         cam_pts=cam_pts,
         fixed=_fixed_points(pix),
-        all_front=(front_min >= NEAR_PLANE_M).tolist(),
-        any_front=any_front.tolist(),
+        all_front=[n == 8 for n in n_front],
+        any_front=[n > 0 for n in n_front],
     )
 
 
@@ -217,28 +215,32 @@ def box_silhouettes(camera: Camera, river: River, pose: Pose) -> list[np.ndarray
 
 def _fixed_points(points: np.ndarray) -> np.ndarray:
     # Clamp before the fixed-point conversion so near-plane vertices cannot overflow.
-    return np.round(np.clip(points, -_COORD_LIMIT, _COORD_LIMIT) * (1 << _SHIFT)).astype(np.int32)
+    limit = _COORD_LIMIT * (1 << _SHIFT)
+    scaled = np.clip(points * (1 << _SHIFT), -limit, limit)
+    return np.rint(scaled, out=scaled).astype(np.int32)
 
 
 def render_water_mask(camera: Camera, river: River, pose: Pose) -> tuple[np.ndarray, np.ndarray]:
-    """Ground-truth water mask (H, W) float32 in {0, 1} and the (H, W) bool deck pixels."""
-    mask = np.zeros((camera.height, camera.width), dtype=np.float32)
+    """Ground-truth water mask (H, W) uint8 in {0, 1} and the (H, W) bool deck pixels."""
+    mask = np.zeros((camera.height, camera.width), dtype=np.uint8)
     mapx, mapy = ground_maps(camera, river.raster, pose)
-    mask[camera.horizon_row :] = cv2.remap(
+    cv2.remap(
         river.raster.water,
         mapx,
         mapy,
         cv2.INTER_NEAREST,
+        dst=mask[camera.horizon_row :],
         borderMode=cv2.BORDER_CONSTANT,
         borderValue=0,
     )
     deck = np.zeros((camera.height, camera.width), dtype=np.uint8)
-    for poly in box_silhouettes(camera, river, pose):
-        cv2.fillConvexPoly(deck, poly, 1, lineType=cv2.LINE_8, shift=_SHIFT)
-    deck_px = deck.view(bool)
     # The ground is never in front of a box (both stand above it), so boxes simply cover it.
-    mask[deck_px] = 0.0
-    return mask, deck_px
+    polys = box_silhouettes(camera, river, pose)
+    for poly in polys:
+        cv2.fillConvexPoly(deck, poly, 1, lineType=cv2.LINE_8, shift=_SHIFT)
+    if polys:
+        cv2.subtract(mask, deck, dst=mask)  # saturating: water stays only where no deck
+    return mask, deck.view(bool)
 
 
 def sky_rows(camera: Camera) -> np.ndarray:

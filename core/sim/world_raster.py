@@ -36,7 +36,7 @@ class WorldRaster:
     origin: tuple[float, float]  # world (x, y) of cell (0, 0)'s corner
     cell_m: float
     labels: np.ndarray  # (H, W) uint8: LAND / BANK / RIVER / TRIBUTARY
-    water: np.ndarray  # (H, W) float32, 1 on any water (what a segmenter calls water)
+    water: np.ndarray  # (H, W) uint8, 1 on any water (what a segmenter calls water)
     color: np.ndarray  # (H, W, 3) uint8 RGB ground texture
     nearest_index: np.ndarray  # (H, W) int32, nearest main centre-line sample
 
@@ -113,7 +113,7 @@ def build_world_raster(
     labels[bank_zone.astype(bool)] = BANK
     labels[trib_mask.astype(bool)] = TRIBUTARY
     labels[river_mask.astype(bool)] = RIVER
-    water = any_water.astype(np.float32)
+    water = any_water.astype(np.uint8)
 
     # Nearest main centre-line sample for every cell: a labelled distance transform
     # from the sample pixels (exact enough at half a cell).

@@ -41,3 +41,14 @@ def test_grid_is_row_major_16_by_16() -> None:
 def test_wrong_shape_is_a_clear_error(shape: tuple[int, ...]) -> None:
     with pytest.raises(ValueError, match="128x128"):
         patchify_mask(np.zeros(shape))
+
+
+def test_matches_a_direct_count_on_random_masks() -> None:
+    rng = np.random.default_rng(0)
+    for density in (0.3, 0.5, 0.51, 0.7):
+        mask = rng.random((128, 128)) < density
+        direct = mask.reshape(16, 8, 16, 8).sum(axis=(1, 3)) > 32
+        np.testing.assert_array_equal(patchify_mask(mask), direct)
+        np.testing.assert_array_equal(patchify_mask(mask.astype(np.float32)), direct)
+        np.testing.assert_array_equal(patchify_mask(mask.astype(np.uint8) * 255), direct)
+    assert patchify_mask(np.zeros((128, 128), bool)).dtype == np.bool_
