@@ -532,6 +532,22 @@ def git_commit(repo: Path) -> str | None:
     return out.stdout.strip() or None
 
 
+def git_dirty(repo: Path) -> bool | None:
+    """Whether ``core/`` has uncommitted changes (None when git is not available): a
+    dirty tree means the recorded commit does not fully describe the code that ran."""
+    try:
+        out = subprocess.run(
+            ["git", "-C", str(repo), "status", "--porcelain", "--", "."],
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return bool(out.stdout.strip())
+
+
 def manifest_path_for(checkpoint: Path) -> Path:
     """The manifest beside a checkpoint: same name, ``.json``."""
     return checkpoint.with_suffix(".json")
@@ -561,6 +577,7 @@ def write_novice(
         metrics={} if metrics is None else {"table": metrics.table()},
     )
     digest_payload = save_checkpoint(out, result.net, meta)
+    core_dir = Path(__file__).resolve().parents[1]
     manifest = {
         "manifest_version": MANIFEST_VERSION,
         "checkpoint": out.name,
@@ -569,7 +586,8 @@ def write_novice(
         "method": METHOD,
         "command": command,
         "seed": cfg.seed,
-        "git_commit": git_commit(Path(__file__).resolve().parent),
+        "git_commit": git_commit(core_dir),
+        "git_core_dirty": git_dirty(core_dir),
         "torch_version": torch.__version__,
         "python_version": platform.python_version(),
         "net_config": result.net.cfg.to_dict(),
