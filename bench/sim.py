@@ -4,7 +4,8 @@ Measures, in one process on the ``medium`` river (seed 0):
 
 - ``steps_per_s``: ``RiverEnv.step`` throughput with the 16x16 patch observation (the
   128x128 mask rendered, bridges included, patchified) under a novice-like policy
-  (60 % forward, otherwise a uniformly random action); resets are not timed;
+  (60 % forward, otherwise a uniformly random action); resets are not timed; the median
+  of 5 rounds (the machine is shared), the rounds listed beside it;
 - ``display_frame_ms``: mean time of one 640x480 RGB display frame along the same flights;
 - context: per-preset step rates, p95 frame time, mask-only render time, snapshot +
   restore time (what a lookahead planner pays per probe), river generation time.
@@ -35,6 +36,7 @@ from core.sim.renderer import render_water_mask
 RESULTS = Path(__file__).resolve().parent / "results" / "sim.json"
 STEPS_BUDGET = 2000.0
 FRAME_BUDGET_MS = 5.0
+ROUNDS = 5
 
 
 def _novice_actions(n: int, seed: int) -> np.ndarray:
@@ -102,15 +104,19 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--frames", type=int, default=300, help="timed 640x480 frames")
     parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args(argv)
-    if args.steps < 100 or args.frames < 10:
-        parser.error("--steps must be >= 100 and --frames >= 10")
+    if args.steps < 100 * ROUNDS or args.frames < 10:
+        parser.error(f"--steps must be >= {100 * ROUNDS} and --frames >= 10")
 
     t0 = time.perf_counter()
     river = make_river("medium", 0)
     river_ms = (time.perf_counter() - t0) * 1000
     env = RiverEnv(RiverConfig(preset="medium", river_seed=0), river=river)
 
-    steps_per_s, episodes = time_steps(env, args.steps)
+    # Other processes share the machine: time several rounds and report the median.
+    rounds = [time_steps(env, args.steps // ROUNDS, seed=r) for r in range(ROUNDS)]
+    rates = sorted(rate for rate, _ in rounds)
+    steps_per_s = float(np.median(rates))
+    episodes = sum(n for _, n in rounds)
     per_preset = {"medium": round(steps_per_s, 1)}
     for preset in ("easy", "hard"):
         other = RiverEnv(RiverConfig(preset=preset, river_seed=0))
@@ -123,6 +129,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "steps_per_s": round(steps_per_s, 1),
         "display_frame_ms": round(float(frames.mean()), 3),
         "display_frame_p95_ms": round(float(np.percentile(frames, 95)), 3),
+        "steps_per_s_rounds": [round(r, 1) for r in rates],
         "steps_per_s_by_preset": per_preset,
         "steps_per_s_with_noise_0.5": round(noisy_steps_per_s, 1),
         "mask_render_us": round(time_mask_only(env, 2000), 1),
@@ -150,7 +157,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(results, indent=2) + "\n")
     print(f"steps_per_s         {results['steps_per_s']:>10.1f}  (budget >= {STEPS_BUDGET:.0f})")
-    print(f"display_frame_ms    {results['display_frame_ms']:>10.3f}  (budget <= {FRAME_BUDGET_MS})")
+    print(
+        f"display_frame_ms    {results['display_frame_ms']:>10.3f}  (budget <= {FRAME_BUDGET_MS})"
+    )
     print(f"display_frame_p95   {results['display_frame_p95_ms']:>10.3f} ms")
     print(f"by preset           {per_preset}")
     print(f"with noise 0.5      {results['steps_per_s_with_noise_0.5']:>10.1f} steps/s")

@@ -11,7 +11,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from core.perception.patchify import PATCH
+from core.perception.patchify import PATCH, patchify_mask
 
 GLARE_PROBABILITY = 0.6
 BANK_CONFUSION_PROBABILITY = 0.5
@@ -35,10 +35,10 @@ def add_bridge_shadow(mask: np.ndarray, deck: np.ndarray, depth_px: int) -> np.n
     out = mask.copy()
     if depth_px <= 0 or not deck.any():
         return out
-    shadow = np.zeros_like(deck)
-    for i in range(1, min(depth_px, deck.shape[0] - 1) + 1):
-        shadow[i:] |= deck[:-i]
-    out[shadow] = 0.0
+    # A column kernel anchored at its bottom smears every deck pixel downwards.
+    kernel = np.ones((depth_px + 1, 1), dtype=np.uint8)
+    shadow = cv2.dilate(deck.astype(np.uint8), kernel, anchor=(0, depth_px))
+    out[shadow.astype(bool)] = 0.0
     return out
 
 
@@ -52,13 +52,14 @@ def confuse_banks(mask: np.ndarray, radius_px: int, widen: bool) -> np.ndarray:
 
 def flip_patches(mask: np.ndarray, flips: np.ndarray) -> np.ndarray:
     """Invert the patch-level verdict of the (16, 16) ``flips`` patches."""
-    h, w = mask.shape
-    grid = mask.reshape(h // PATCH, PATCH, w // PATCH, PATCH)
-    water_patch = grid.mean(axis=(1, 3)) > 0.5
-    flipped = np.where(water_patch, 0.0, 1.0).astype(np.float32)
-    fill = np.repeat(np.repeat(flipped, PATCH, axis=0), PATCH, axis=1)
-    big = np.repeat(np.repeat(flips, PATCH, axis=0), PATCH, axis=1)
-    return np.where(big, fill, mask).astype(np.float32)
+    out = mask.copy()
+    cells = np.argwhere(flips).tolist()
+    if not cells:
+        return out
+    water = patchify_mask(out)
+    for r, c in cells:
+        out[r * PATCH : (r + 1) * PATCH, c * PATCH : (c + 1) * PATCH] = 0.0 if water[r, c] else 1.0
+    return out
 
 
 def corrupt_mask(
