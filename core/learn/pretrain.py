@@ -55,6 +55,7 @@ from core.learn.seeds import (
 )
 from core.model import RiverNet, RiverNetConfig
 from core.model.checkpoint import CheckpointMeta, save_checkpoint
+from core.overseer.scripted import ScriptedOverseer
 from core.sim import RiverConfig, RiverEnv
 
 METHOD = "pretrain-ppo"
@@ -65,6 +66,7 @@ NOVICE_TABLE_KEYS = {
     "novice_greedy": "novice (greedy)",
     "random": "random",
     "overseer_alone": "overseer-alone",
+    "novice_with_overseer": "novice + overseer",
 }
 
 
@@ -439,27 +441,24 @@ def pretrain(
 # --------------------------------------------------------------- novice + manifest
 @dataclass(frozen=True)
 class NoviceMetrics:
-    """The novice beside a random policy and the scripted overseer flying alone."""
+    """The novice beside a random policy and the scripted overseer flying alone, plus the
+    novice with the overseer deciding (the HITL data regime of the later experiments)."""
 
     specs: tuple[EpisodeSpec, ...]
-    novice_sampled: EvalResult
-    novice_greedy: EvalResult
-    random: EvalResult
-    overseer_alone: EvalResult
+    results: dict[str, EvalResult]  # keyed like NOVICE_TABLE_KEYS, in its order
 
     def table(self) -> list[dict[str, Any]]:
-        """One row per controller: mean episodic reward, mean coverage, mean steps."""
-        rows = []
-        for r in (self.novice_sampled, self.novice_greedy, self.random, self.overseer_alone):
-            rows.append(
-                {
-                    "controller": r.name,
-                    "mean_reward": r.mean_reward,
-                    "mean_coverage": r.mean_coverage,
-                    "mean_steps": r.mean_steps,
-                }
-            )
-        return rows
+        """One row per controller: mean episodic reward, coverage, steps, interventions."""
+        return [
+            {
+                "controller": r.name,
+                "mean_reward": r.mean_reward,
+                "mean_coverage": r.mean_coverage,
+                "mean_steps": r.mean_steps,
+                "intervention_rate": r.intervention_rate,
+            }
+            for r in self.results.values()
+        ]
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready record with the per-episode detail."""
@@ -467,10 +466,7 @@ class NoviceMetrics:
             "preset": "medium",
             "specs": [asdict(s) for s in self.specs],
             "table": self.table(),
-            "novice_sampled": self.novice_sampled.to_dict(),
-            "novice_greedy": self.novice_greedy.to_dict(),
-            "random": self.random.to_dict(),
-            "overseer_alone": self.overseer_alone.to_dict(),
+            **{key: r.to_dict() for key, r in self.results.items()},
         }
 
 
@@ -481,20 +477,33 @@ def evaluate_novice(
     specs: Sequence[EpisodeSpec] | None = None,
     env_factory: Callable[[int], RiverEnv] | None = None,
 ) -> NoviceMetrics:
-    """The manifest's evaluation: 20 ICs on evaluation rivers (medium preset)."""
+    """The manifest's evaluation: 20 ICs on evaluation rivers (medium preset).
+
+    Every controller meets the same ICs; episode ``i`` samples with seed ``seed + i``.
+    """
     specs = list(specs) if specs is not None else novice_eval_specs()
     factory = env_factory or make_env_factory("medium")
-    return NoviceMetrics(
-        specs=tuple(specs),
-        novice_sampled=evaluate_policy(
-            factory, net, specs, greedy=False, seed=seed, name=NOVICE_TABLE_KEYS["novice_sampled"]
+    names = NOVICE_TABLE_KEYS
+    results = {
+        "novice_sampled": evaluate_policy(
+            factory, net, specs, greedy=False, seed=seed, name=names["novice_sampled"]
         ),
-        novice_greedy=evaluate_policy(
-            factory, net, specs, greedy=True, seed=seed, name=NOVICE_TABLE_KEYS["novice_greedy"]
+        "novice_greedy": evaluate_policy(
+            factory, net, specs, greedy=True, seed=seed, name=names["novice_greedy"]
         ),
-        random=evaluate_random(factory, specs, seed=seed),
-        overseer_alone=evaluate_overseer_alone(factory, specs, seed=seed),
-    )
+        "random": evaluate_random(factory, specs, seed=seed),
+        "overseer_alone": evaluate_overseer_alone(factory, specs, seed=seed),
+        "novice_with_overseer": evaluate_policy(
+            factory,
+            net,
+            specs,
+            greedy=False,
+            seed=seed,
+            overseer=ScriptedOverseer(seed=seed),
+            name=names["novice_with_overseer"],
+        ),
+    }
+    return NoviceMetrics(specs=tuple(specs), results=results)
 
 
 def format_table(metrics: NoviceMetrics) -> str:
@@ -502,12 +511,13 @@ def format_table(metrics: NoviceMetrics) -> str:
     n = len(metrics.specs)
     lines = [
         f"{'controller':<20} {'mean reward':>12} {'mean coverage':>14} {'mean steps':>11}"
-        f"   ({n} ICs, medium, evaluation rivers)"
+        f" {'interventions':>14}   ({n} ICs, medium, evaluation rivers)"
     ]
     for row in metrics.table():
         lines.append(
             f"{row['controller']:<20} {row['mean_reward']:>12.2f} "
-            f"{row['mean_coverage']:>14.3f} {row['mean_steps']:>11.1f}"
+            f"{row['mean_coverage']:>14.3f} {row['mean_steps']:>11.1f} "
+            f"{row['intervention_rate']:>14.3f}"
         )
     return "\n".join(lines)
 

@@ -100,6 +100,12 @@ class EvalResult:
         return float(self.coverages.mean()) if self.episodes else math.nan
 
     @property
+    def intervention_rate(self) -> float:
+        """Interventions over all steps of all episodes (0 without an overseer)."""
+        steps = sum(e.steps for e in self.episodes)
+        return sum(e.interventions for e in self.episodes) / steps if steps else 0.0
+
+    @property
     def mean_steps(self) -> float:
         """Mean episode length."""
         return float(np.mean([e.steps for e in self.episodes])) if self.episodes else math.nan
@@ -117,6 +123,7 @@ class EvalResult:
             "mean_coverage": self.mean_coverage,
             "std_coverage": float(self.coverages.std()) if self.episodes else math.nan,
             "mean_steps": self.mean_steps,
+            "intervention_rate": self.intervention_rate,
             "end_reasons": dict(sorted(reasons.items())),
             "episodes": [e.to_dict() for e in self.episodes],
         }

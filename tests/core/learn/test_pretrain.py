@@ -13,6 +13,7 @@ from typer.testing import CliRunner
 
 from core.learn.pretrain import (
     METHOD,
+    NOVICE_TABLE_KEYS,
     PretrainConfig,
     PretrainConfigError,
     file_sha256,
@@ -124,7 +125,8 @@ def test_spar_pretrain_one_iteration_writes_checkpoint_and_manifest(tmp_path: Pa
     assert manifest["command"].startswith("spar pretrain --out")
     assert manifest["wall_seconds"] >= manifest["train_seconds"] > 0
     rows = {r["controller"]: r for r in manifest["metrics"]["table"]}
-    assert set(rows) == {"novice (sampled)", "novice (greedy)", "random", "overseer-alone"}
+    assert set(rows) == set(NOVICE_TABLE_KEYS.values())
+    assert rows["random"]["intervention_rate"] == 0.0
     assert manifest["metrics"]["overseer_alone"]["n_episodes"] == 2
 
 

@@ -53,6 +53,10 @@ def test_manifest_metrics_show_a_real_novice() -> None:
     assert novice["mean_coverage"] > rand["mean_coverage"] + 0.05
     assert novice["mean_coverage"] < 0.6 * alone["mean_coverage"]
     assert novice["mean_coverage"] < 0.5
+    # With the overseer deciding, the novice needs help but not all the time.
+    hitl = rows["novice + overseer"]
+    assert 0.01 < hitl["intervention_rate"] < 0.5
+    assert hitl["mean_coverage"] > novice["mean_coverage"]
 
 
 @pytest.mark.timeout(120)
