@@ -146,29 +146,33 @@ def _ground_colors(
 ) -> np.ndarray:
     shape = labels.shape
     per_m = 1.0 / cell_m
+    # All noise fields are drawn first and in a fixed order, so the colours (and the
+    # generator's later state) depend only on the seed.
     fields = np.clip(_smooth_noise(rng, shape, int(40 * per_m)) * 0.8 + 0.5, 0.0, 1.0)
     grain = _smooth_noise(rng, shape, max(2, int(2 * per_m)))
-    land = GRASS_RGB * (1 - fields[..., None]) + FIELD_RGB * fields[..., None]
-    land = land * (1.0 + 0.08 * grain[..., None])
+    swell = _smooth_noise(rng, shape, int(12 * per_m))
+    sparkle = _smooth_noise(rng, shape, max(2, int(1.5 * per_m)))
 
-    bank = BANK_RGB * (1.0 + 0.10 * grain[..., None])
+    shade = 1.0 + 0.08 * grain
+    out = (GRASS_RGB + (FIELD_RGB - GRASS_RGB) * fields[..., None]) * shade[..., None]
+
+    bank = labels == BANK
+    out[bank] = BANK_RGB * (1.0 + 0.10 * grain[bank])[:, None]
 
     # Water: deeper towards the middle, with slow brightness swells and sun glints
-    # (specular sparkles) -- the variation a segmenter has to see through.
-    depth = cv2.distanceTransform(water.astype(np.uint8), cv2.DIST_L2, 3) * cell_m
-    depth_t = np.clip(depth / 6.0, 0.0, 1.0)[..., None]
-    wcol = SHALLOW_WATER_RGB * (1 - depth_t) + DEEP_WATER_RGB * depth_t
-    swell = _smooth_noise(rng, shape, int(12 * per_m))
-    wcol = wcol * (1.0 + 0.12 * swell[..., None])
-    sparkle = _smooth_noise(rng, shape, max(2, int(1.5 * per_m)))
-    glint = np.clip((sparkle - 1.6) * 1.5, 0.0, 0.85) * (swell > 0.3)
-    wcol = wcol * (1 - glint[..., None]) + GLINT_RGB * glint[..., None]
-
-    out = np.where((labels == BANK)[..., None], bank, land)
-    out = np.where(water[..., None], wcol, out)
-    tributary = (labels == TRIBUTARY)[..., None]
+    # (specular sparkles) -- the variation a segmenter has to see through. Computed on
+    # the water cells only: they are a small part of the map.
+    wet = water.astype(bool)
+    depth = cv2.distanceTransform(water.astype(np.uint8), cv2.DIST_L2, 3)[wet] * cell_m
+    depth_t = np.clip(depth / 6.0, 0.0, 1.0)[:, None]
+    wcol = SHALLOW_WATER_RGB + (DEEP_WATER_RGB - SHALLOW_WATER_RGB) * depth_t
+    wcol *= (1.0 + 0.12 * swell[wet])[:, None]
+    glint = (np.clip((sparkle[wet] - 1.6) * 1.5, 0.0, 0.85) * (swell[wet] > 0.3))[:, None]
+    wcol = wcol * (1 - glint) + GLINT_RGB * glint
     # Tributaries carry more sediment: a browner tint.
-    out = np.where(tributary, out * np.array([1.15, 1.0, 0.85], dtype=np.float32), out)
+    trib = (labels[wet] == TRIBUTARY)[:, None]
+    wcol = np.where(trib, wcol * np.array([1.15, 1.0, 0.85], dtype=np.float32), wcol)
+    out[wet] = wcol
     return np.clip(out, 0, 255).astype(np.uint8)
 
 
