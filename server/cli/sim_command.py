@@ -54,13 +54,13 @@ def sim_command(
         )
     except SimConfigError as exc:
         raise _fail(str(exc)) from None
-    env = RiverEnv(cfg, render_mode="rgb_array")
-    rec = run_episode(env, make_policy(policy, env, ic_seed), ic_seed=ic_seed)
-
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise _fail(f"cannot create output directory {out}: {exc}") from None
+    env = RiverEnv(cfg, render_mode="rgb_array")
+    rec = run_episode(env, make_policy(policy, env, ic_seed), ic_seed=ic_seed)
+
     written: list[Path] = []
     if fmt == "mp4":
         try:

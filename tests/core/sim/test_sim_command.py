@@ -99,3 +99,11 @@ def test_bad_input_exits_2_without_traceback(tmp_path: Path, args: list[str], me
     assert message in result.output
     assert "Traceback" not in result.output
     assert not (tmp_path / "summary.json").exists()
+
+
+def test_output_path_that_is_a_file_is_refused(tmp_path: Path) -> None:
+    blocker = tmp_path / "taken"
+    blocker.write_text("not a directory")
+    result = CliRunner().invoke(_app(), ["--max-steps", "2", "--out", str(blocker / "run")])
+    assert result.exit_code == 2
+    assert "cannot create output directory" in result.output
