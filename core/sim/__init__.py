@@ -1,6 +1,14 @@
 """The river simulator: procedural rivers, drone kinematics, FPV rendering, RiverEnv.
 
 Importing this package registers the Gymnasium id ``spar/River-v0``.
+
+- ``make_river(preset, seed) -> River``: centre-line spline, widths, banks, tributaries,
+  bridges, reward segments and the rasters the camera looks up (``river.py``).
+- ``RiverEnv`` / ``RiverConfig``: the environment and its settings (``env.py``,
+  ``config.py``); ``InitialCondition`` for starts, ``SimSnapshot`` for ``snapshot()`` /
+  ``restore()``.
+- ``scripted_pilot.ScriptedPilot``: a river-centring controller on the patch grid;
+  ``rollout`` and ``episode_media`` fly and picture an episode (``spar sim``).
 """
 
 from __future__ import annotations

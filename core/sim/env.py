@@ -32,9 +32,26 @@ _RESET_OPTIONS = frozenset({"ic", "ic_index"})
 class RiverEnv(gym.Env[np.ndarray, np.ndarray]):
     """A drone flying body-frame waypoint steps over a procedural river.
 
+    Construct with a ``RiverConfig`` and/or keyword overrides of its fields
+    (``RiverEnv(preset="hard", river_seed=3)``); pass ``river=`` to share a generated
+    river between environments.
+
     Observation: the 16x16 water patch grid of the first-person mask, flattened row-major
-    (MultiBinary(256), int8). Reward: 1 for entering a segment not visited before.
-    Construct with a ``RiverConfig`` and/or keyword overrides of its fields.
+    (MultiBinary(256), int8). Reward: 1 for entering a segment not visited before in the
+    episode (the spawn segment counts as visited), else 0; so the episodic reward is
+    ``info["segments_covered"]``.
+
+    Endings: Collision (inside a deck or pier), OutOfVolumeVertical (outside the altitude
+    band), OutOfVolumeHorizontal (beyond ``corridor_width_scale`` x the local half width,
+    or before the source), YawOverDeviation (heading error to the local tangent above
+    ``yaw_limit_deg``), Success (entering the last segment), Idle (``idle_limit`` steps
+    without a new segment) -- all ``terminated`` -- and MaxStepReached (``max_steps``),
+    reported as ``truncated``. A safety ending's step earns no reward.
+
+    ``info``: end_reason (EndReason | None), pose (x, y, z, yaw_rad), segment,
+    segments_covered, n_segments, coverage (segments_covered / n_segments),
+    effective_action (after the switches), step, ic, and s_m / lateral_m /
+    yaw_error_rad (position relative to the river).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}  # noqa: RUF012
