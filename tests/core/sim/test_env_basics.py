@@ -155,3 +155,29 @@ def test_mask_lines_up_with_the_rgb_view(make_env) -> None:
         blue = small[..., 2] > small[..., 0] + 15  # water is blue; land green or brown
         agree = (blue == mask)[below_horizon].mean()
         assert agree > 0.97, (size, agree)
+
+
+def test_random_flights_keep_the_invariants() -> None:
+    from core.actions import ActionSwitches
+
+    rng = np.random.default_rng(0)
+    for preset, switches in (
+        ("easy", ActionSwitches()),
+        ("hard", ActionSwitches(block_backward=False, first_branch_wins=False)),
+    ):
+        env = RiverEnv(RiverConfig(preset=preset, river_seed=5, switches=switches, max_steps=60))
+        for episode in range(4):
+            obs, info = env.reset(seed=episode)
+            total = 0.0
+            while True:
+                obs, reward, terminated, truncated, info = env.step(rng.integers(0, 3, size=4))
+                total += float(reward)
+                assert env.observation_space.contains(obs)
+                assert reward in (0.0, 1.0)
+                assert info["segments_covered"] == total
+                assert 0 <= info["segment"] < info["n_segments"]
+                assert (info["end_reason"] is not None) == (terminated or truncated)
+                assert not (terminated and truncated)
+                if terminated or truncated:
+                    break
+            assert info["step"] <= 60
