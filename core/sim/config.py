@@ -40,6 +40,12 @@ class RiverConfig:
     initial_conditions: tuple[InitialCondition, ...] = ()
 
     def __post_init__(self) -> None:
+        # Lists given for the pair / sequence fields become tuples, so a config stays
+        # hashable and compares equal to the same config written with tuples.
+        for name in ("display_size", "altitude_band_m", "spawn_altitude_m", "initial_conditions"):
+            value = getattr(self, name)
+            if isinstance(value, list):
+                object.__setattr__(self, name, tuple(value))
         get_preset(self.preset)
         check_seed("river_seed", self.river_seed)
         if not isinstance(self.switches, ActionSwitches):

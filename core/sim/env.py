@@ -70,8 +70,6 @@ class RiverEnv(gym.Env[np.ndarray, np.ndarray]):
         base = config if config is not None else RiverConfig()
         if not isinstance(base, RiverConfig):
             raise SimConfigError(f"config must be a RiverConfig, got {type(base).__name__}")
-        if "initial_conditions" in overrides:
-            overrides["initial_conditions"] = tuple(overrides["initial_conditions"])
         self.config = replace(base, **overrides) if overrides else base
         if render_mode not in (None, "rgb_array"):
             raise SimConfigError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
