@@ -24,14 +24,9 @@ class Camera:
     pitch_deg: float
     focal_x_px: float  # horizontal focal length in pixels
     focal_y_px: float  # vertical; differs from focal_x_px when the image is squeezed
-    fwd: np.ndarray  # (H, W) float32 ray components in the body frame (camera z = 1)
-    right: np.ndarray
-    down: np.ndarray
     horizon_row: int  # first row whose rays all go down
     ground_a: np.ndarray  # (H - horizon_row, W) forward metres per metre of altitude
     ground_b: np.ndarray  # (H - horizon_row, W) right metres per metre of altitude
-    inv_down: np.ndarray  # (H, W) 1 / down (inf on the horizon)
-    ground_t: np.ndarray  # (H, W) ray length to the ground per metre of altitude (inf above)
 
 
 def make_camera(
@@ -66,9 +61,6 @@ def make_camera(
     row_down = down[:, 0]
     below = np.nonzero(row_down > _GROUND_EPS)[0]
     horizon_row = int(below[0]) if below.size else h
-    with np.errstate(divide="ignore"):
-        inv_down = np.where(np.abs(down) > 1e-12, 1.0 / down, np.inf)
-    ground_t = np.where(down > _GROUND_EPS, inv_down, np.inf)
     g = slice(horizon_row, h)
     return Camera(
         width=w,
@@ -77,12 +69,7 @@ def make_camera(
         pitch_deg=float(pitch_deg),
         focal_x_px=float(focal_x),
         focal_y_px=float(focal_y),
-        fwd=fwd.astype(np.float32),
-        right=right.astype(np.float32),
-        down=down.astype(np.float32),
         horizon_row=horizon_row,
-        ground_a=(fwd[g] * inv_down[g]).astype(np.float32),
-        ground_b=(right[g] * inv_down[g]).astype(np.float32),
-        inv_down=inv_down.astype(np.float32),
-        ground_t=ground_t.astype(np.float32),
+        ground_a=(fwd[g] / down[g]).astype(np.float32),
+        ground_b=(right[g] / down[g]).astype(np.float32),
     )

@@ -169,19 +169,9 @@ class River:
         """(n_boxes, 8, 3) corners of ``boxes``, for vectorised projection."""
         return np.array([b.corners for b in self.boxes]).reshape(-1, 8, 3)
 
-    @cached_property
-    def box_centers(self) -> np.ndarray:
-        """(n_boxes, 2) footprint centres of ``boxes``."""
-        return np.array([b.center for b in self.boxes], dtype=np.float64).reshape(-1, 2)
-
     def box_distances(self, x: float, y: float, index: list[int]) -> list[float]:
         """Horizontal distances from (x, y) to the centres of ``boxes[index]``."""
         return [math.hypot(self.boxes[i].center[0] - x, self.boxes[i].center[1] - y) for i in index]
-
-    @cached_property
-    def box_radii(self) -> np.ndarray:
-        """(n_boxes,) footprint bounding radii of ``boxes``."""
-        return np.array([b.bounding_radius_m for b in self.boxes], dtype=np.float64)
 
     def index_at(self, s_m: float) -> int:
         """Centre-line sample nearest to arc length ``s_m`` (clamped to the river)."""

@@ -45,10 +45,6 @@ class WorldRaster:
         """(rows, cols) of the rasters."""
         return (int(self.labels.shape[0]), int(self.labels.shape[1]))
 
-    def to_cells(self, xy: np.ndarray) -> np.ndarray:
-        """World (..., 2) points to fractional (col, row) cell coordinates."""
-        return (np.asarray(xy, dtype=np.float64) - np.array(self.origin)) / self.cell_m
-
 
 def _fixed(points_cells: np.ndarray) -> np.ndarray:
     return np.round(points_cells * (1 << _FIXED_SHIFT)).astype(np.int32)
