@@ -52,6 +52,9 @@ class ProtocolSettings:
     n_episodes: int = 5
     max_steps: int = 500  # the environment's MaxStepReached limit (HITL and evaluation)
     eval_greedy: bool = False
+    # Sampled evaluation episodes per (checkpoint, IC), averaged: the paper flies one; a
+    # few more make the comparison less a matter of one sampling draw.
+    eval_episodes: int = 5
     online: OnlineSettings | None = field(default_factory=OnlineSettings)
 
     def to_dict(self) -> dict[str, Any]:
@@ -63,6 +66,7 @@ def quick_settings() -> ProtocolSettings:
     """A genuinely short protocol for smoke tests: short episodes, short sorties."""
     return ProtocolSettings(
         max_steps=40,
+        eval_episodes=1,
         online=OnlineSettings(n_sorties=2, sortie_steps=30, retrain_every=10, window=10),
     )
 
@@ -142,20 +146,24 @@ def collect_hitl(seed: int, novice_path: Path, settings: ProtocolSettings) -> Hi
 def evaluate_on_ic(
     env: RiverEnv, net: RiverNet, hitl: HitlData, i: int, settings: ProtocolSettings
 ) -> float:
-    """Episodic reward of ``net`` flying alone (no overseer) from the seed's IC ``i``.
+    """Mean episodic reward of ``net`` flying alone (no overseer) from the seed's IC ``i``
+    over ``settings.eval_episodes`` episodes.
 
-    The sampling seed depends on (seed, IC) only: every method and the novice meet the
-    same random numbers on the same IC.
+    The sampling seeds depend on (seed, IC, repeat) only: every method and the novice
+    meet the same random numbers on the same IC.
     """
-    _, summary = run_hitl_episode(
-        env,
-        net,
-        None,
-        ic_seed=hitl.ic_seeds[i],
-        seed=stream_seed(hitl.seed, "eval", i),
-        greedy=settings.eval_greedy,
-    )
-    return summary.total_reward
+    total = 0.0
+    for r in range(settings.eval_episodes):
+        _, summary = run_hitl_episode(
+            env,
+            net,
+            None,
+            ic_seed=hitl.ic_seeds[i],
+            seed=stream_seed(hitl.seed, "eval", i, r),
+            greedy=settings.eval_greedy,
+        )
+        total += summary.total_reward
+    return total / settings.eval_episodes
 
 
 def evaluate_novice(hitl: HitlData, novice_path: Path, settings: ProtocolSettings) -> list[float]:

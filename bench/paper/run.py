@@ -16,7 +16,7 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -47,7 +47,9 @@ NOTES = [
     "whether evaluation samples or takes the greedy action; we sample (default "
     "`--eval-policy sample`), from one seeded generator per (seed, IC) that is the same "
     "for every method and the novice, so differences come from the weights only.",
-    "Each (checkpoint, IC) pair is one evaluation episode, as in the paper.",
+    "The paper flies one evaluation episode per (checkpoint, IC); we average "
+    "`eval_episodes` sampled episodes (see settings) so that one sampling draw does not "
+    "decide a comparison. The same number for every method and the novice.",
     "Seeds: seed s flies river 100 + s of the evaluation range (the novice was pretrained "
     "on the disjoint training range); its five ICs, HITL sampling and evaluation streams "
     "are derived from s by a stable hash. The online scenario flies river 600 + s.",
@@ -74,6 +76,7 @@ class RunArgs:
     quick: bool
     workers: int
     eval_greedy: bool
+    eval_episodes: int | None
     online: bool
 
 
@@ -116,6 +119,12 @@ def build_parser() -> argparse.ArgumentParser:
         default="sample",
         help="evaluation action choice (seeded either way)",
     )
+    p.add_argument(
+        "--eval-episodes",
+        type=int,
+        default=None,
+        help="sampled episodes per (checkpoint, IC), averaged (default 5; 1 with --quick)",
+    )
     p.add_argument("--no-online", action="store_true", help="skip the online scenario")
     return p
 
@@ -144,6 +153,8 @@ def validate(ns: argparse.Namespace) -> RunArgs:
     n_seeds = 1 if ns.quick else ns.seeds  # --quick is one seed by definition
     if ns.first_seed < 0 or ns.first_seed + n_seeds > MAX_SEEDS:
         raise UsageError(f"seeds must lie in [0, {MAX_SEEDS}), got first seed {ns.first_seed}")
+    if ns.eval_episodes is not None and ns.eval_episodes < 1:
+        raise UsageError(f"--eval-episodes must be >= 1, got {ns.eval_episodes}")
     if ns.workers < 1:
         raise UsageError(f"--workers must be >= 1, got {ns.workers}")
     methods = parse_methods(ns.methods)
@@ -164,6 +175,7 @@ def validate(ns: argparse.Namespace) -> RunArgs:
         quick=ns.quick,
         workers=ns.workers,
         eval_greedy=ns.eval_policy == "greedy",
+        eval_episodes=ns.eval_episodes,
         online=not ns.no_online,
     )
 
@@ -296,10 +308,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     _init_worker()
     settings = quick_settings() if args.quick else ProtocolSettings()
-    if args.eval_greedy:
-        settings = ProtocolSettings(**{**settings.__dict__, "eval_greedy": True})
-    if not args.online:
-        settings = ProtocolSettings(**{**settings.__dict__, "online": None})
+    settings = replace(
+        settings,
+        eval_greedy=args.eval_greedy,
+        eval_episodes=args.eval_episodes or settings.eval_episodes,
+        online=settings.online if args.online else None,
+    )
     retrain_config = RetrainConfig()
     t0 = time.perf_counter()
     records, timing = run_protocol(args, settings, retrain_config)
