@@ -133,7 +133,9 @@ def plot_online_rate(online: Mapping[str, Any], path: Path) -> None:
     ax.set_xlabel("step (sorties back to back; dotted lines = sortie boundaries)")
     ax.set_ylabel(f"intervention rate (moving avg, {online['window']} steps)")
     ax.set_title(f"Online deployment scenario, seed {rec['seed']}")
-    ax.set_ylim(0, 1)
+    ax.axhline(0.23, color="k", ls="--", lw=0.8, label="paper's field run, 2nd half: < 0.23")
+    peak = max(max(rec[arm]["moving_average"], default=0.0) for arm in ("spar_h", "novice"))
+    ax.set_ylim(0, max(0.3, 1.15 * peak))
     ax.legend(fontsize=8)
     _save(fig, path)
 
