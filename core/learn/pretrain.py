@@ -360,9 +360,26 @@ def pretrain(
     ``on_iteration(stats, net)`` is called after every iteration (for logging or
     snapshots); ``env_factory`` maps a training river seed to its environment.
     """
+    # Seeding and the thread count are process-wide in torch: set them for the run only,
+    # so a caller (a test, the worker) gets its own RNG state and threads back.
+    threads = torch.get_num_threads()
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(cfg.seed)
+        torch.set_num_threads(cfg.threads)
+        try:
+            return _pretrain_loop(cfg, net_config, progress, env_factory, on_iteration)
+        finally:
+            torch.set_num_threads(threads)
+
+
+def _pretrain_loop(
+    cfg: PretrainConfig,
+    net_config: RiverNetConfig | None,
+    progress: bool,
+    env_factory: Callable[[int], RiverEnv] | None,
+    on_iteration: Callable[[IterationStats, RiverNet], None] | None,
+) -> PretrainResult:
     start = time.perf_counter()
-    torch.manual_seed(cfg.seed)
-    torch.set_num_threads(cfg.threads)
     rng = np.random.default_rng(cfg.seed)
     sampling = torch.Generator().manual_seed(cfg.seed)
     river_seeds = cfg.train_river_seeds()

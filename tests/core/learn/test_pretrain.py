@@ -76,10 +76,16 @@ def _tiny(seed: int = 0) -> PretrainConfig:
 
 def test_pretrain_is_seeded_and_trains_the_reward_head() -> None:
     factory = make_env_factory("medium", max_steps=30)
+    torch.manual_seed(123)
+    before = torch.random.get_rng_state()
+    threads = torch.get_num_threads()
     seen = []
     a = pretrain(
         _tiny(), progress=False, env_factory=factory, on_iteration=lambda s, n: seen.append(s)
     )
+    # The run leaves the caller's global torch state as it found it.
+    assert torch.equal(torch.random.get_rng_state(), before)
+    assert torch.get_num_threads() == threads
     b = pretrain(_tiny(), progress=False, env_factory=factory)
     c = pretrain(_tiny(seed=1), progress=False, env_factory=factory)
     assert len(seen) == 1 and seen[0].iteration == 0
