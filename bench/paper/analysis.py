@@ -160,6 +160,11 @@ def claims(
     def rivals(target: str) -> list[str]:
         return [m for m in methods if m != target]
 
+    def overlap(a: str, b: str) -> str:
+        (alo, ahi), (blo, bhi) = final_stats[a]["ci95"], final_stats[b]["ci95"]
+        word = "overlap" if not (alo > bhi or blo > ahi) else "do not overlap"
+        return f"the CI95 of {a} and {b} {word}"
+
     # 1. SPAR-H highest final mean.
     c: dict[str, Any] = {"id": "spar_h_highest_mean", "claim": "SPAR-H has the highest final mean"}
     if need("SPAR-H") and rivals("SPAR-H"):
@@ -167,11 +172,10 @@ def claims(
         c["holds"] = bool(means["SPAR-H"] > means[best])
         lo, hi = final_stats["SPAR-H"]["ci95"]
         blo, bhi = final_stats[best]["ci95"]
-        overlap = not (lo > bhi or blo > hi)
         c["evidence"] = (
             f"SPAR-H {_fmt(means['SPAR-H'])} (CI95 [{_fmt(lo)}, {_fmt(hi)}]) vs best other "
-            f"{best} {_fmt(means[best])} (CI95 [{_fmt(blo)}, {_fmt(bhi)}]); the intervals "
-            f"{'overlap' if overlap else 'do not overlap'}"
+            f"{best} {_fmt(means[best])} (CI95 [{_fmt(blo)}, {_fmt(bhi)}]); "
+            + overlap("SPAR-H", best)
         )
     else:
         c["holds"] = None
@@ -199,6 +203,7 @@ def claims(
         c["evidence"] = (
             f"SPAR-P is rank {rank} of {len(order)} with {_fmt(means['SPAR-P'])}; ranking: "
             + ", ".join(f"{m} {_fmt(means[m])}" for m in order)
+            + (f"; {overlap('SPAR-P', second)}" if second != "SPAR-P" else "")
         )
     else:
         c["holds"] = None
@@ -227,11 +232,16 @@ def claims(
     c = {"id": "spar_d_below_spar_p", "claim": "SPAR-D's final mean is below SPAR-P's"}
     if need("SPAR-D", "SPAR-P"):
         c["holds"] = bool(means["SPAR-D"] < means["SPAR-P"])
-        c["evidence"] = f"SPAR-D {_fmt(means['SPAR-D'])} vs SPAR-P {_fmt(means['SPAR-P'])}"
+        c["evidence"] = (
+            f"SPAR-D {_fmt(means['SPAR-D'])} vs SPAR-P {_fmt(means['SPAR-P'])}; "
+            + overlap("SPAR-D", "SPAR-P")
+        )
     else:
         c["holds"] = None
         c["evidence"] = "needs SPAR-D and SPAR-P"
     out.append(c)
+    for c in out:
+        c["group"] = "issue"
     return out
 
 
@@ -280,22 +290,84 @@ def online(seeds: Sequence[Mapping[str, Any]], window: int) -> dict[str, Any] | 
     return out
 
 
-def reward_estimates(raw: Mapping[str, Any] | None) -> dict[str, Any] | None:
-    """The two R_phi series with the mean estimate at intervened vs approved steps."""
-    if raw is None:
+_SERIES = ("episode0_agent", "episode4_executed")
+
+
+def _margins(series: Mapping[str, Any]) -> dict[str, Any] | None:
+    """Mean R_phi at intervened and at approved steps per net; None without both kinds."""
+    mask = np.asarray(series["intervened"], dtype=bool)
+    if not mask.any() or mask.all():
         return None
-    out: dict[str, Any] = {"seed": raw["seed"]}
-    for key in ("episode0_agent", "episode4_executed"):
-        series = dict(raw[key])
-        mask = np.asarray(series["intervened"], dtype=bool)
-        margins = {}
-        for net in ("novice", "spar_h_cp4"):
-            r = np.asarray(series[net], dtype=np.float64)
-            on = float(r[mask].mean()) if mask.any() else 0.0
-            off = float(r[~mask].mean()) if (~mask).any() else 0.0
-            margins[net] = {"intervened": on, "approved": off, "difference": on - off}
-        series["margins"] = margins
-        out[key] = series
+    out: dict[str, Any] = {}
+    for net in ("novice", "spar_h_cp4"):
+        r = np.asarray(series[net], dtype=np.float64)
+        on, off = float(r[mask].mean()), float(r[~mask].mean())
+        out[net] = {"intervened": on, "approved": off, "difference": on - off}
+    # How much retraining moved the margin: the quantity the paper's figures show.
+    out["change"] = out["spar_h_cp4"]["difference"] - out["novice"]["difference"]
+    return out
+
+
+def reward_estimates(seeds: Sequence[Mapping[str, Any]]) -> dict[str, Any] | None:
+    """R_phi series of the first seed (for the figures) and the margins of every seed.
+
+    The margin of a series is mean R_phi at intervened steps minus at approved steps;
+    ``change`` is Cp4's margin minus the novice's.
+    """
+    raws = [rec["reward_estimates"] for rec in seeds if rec.get("reward_estimates")]
+    if not raws:
+        return None
+    first = raws[0]
+    out: dict[str, Any] = {"seed": first["seed"], "per_seed": [], "across_seeds": {}}
+    for key in _SERIES:
+        out[key] = {**first[key], "margins": _margins(first[key])}
+    for raw in raws:
+        out["per_seed"].append({"seed": raw["seed"], **{k: _margins(raw[k]) for k in _SERIES}})
+    for key in _SERIES:
+        changes = [p[key]["change"] for p in out["per_seed"] if p[key] is not None]
+        out["across_seeds"][key] = {
+            "change": _summary_dict(changes, "r_phi", key) if changes else None,
+            "seeds_with_margins": len(changes),
+        }
+    return out
+
+
+def reward_claims(est: Mapping[str, Any] | None) -> list[dict[str, Any]]:
+    """The paper's two reward-estimator claims, judged over seeds from the margins."""
+    specs = (
+        (
+            "r_phi_depresses_rejected",
+            "episode0_agent",
+            -1,
+            "SPAR-H's Cp4 R_phi depresses the rejected agent proposals (episode 0, a^a): the "
+            "intervened-minus-approved margin falls from the novice to Cp4",
+        ),
+        (
+            "r_phi_lifts_human",
+            "episode4_executed",
+            1,
+            "SPAR-H's Cp4 R_phi lifts the executed human actions (episode 4, a^e): the "
+            "intervened-minus-approved margin rises from the novice to Cp4",
+        ),
+    )
+    out = []
+    for cid, key, sign, text in specs:
+        c: dict[str, Any] = {"id": cid, "claim": text, "group": "reward_estimator"}
+        summary = est["across_seeds"][key]["change"] if est else None
+        if summary is None:
+            c["holds"] = None
+            c["evidence"] = "needs SPAR-H and episodes with both intervened and approved steps"
+        else:
+            assert est is not None
+            per = [p[key]["change"] for p in est["per_seed"] if p[key] is not None]
+            agree = sum(1 for v in per if sign * v > 0)
+            c["holds"] = bool(sign * summary["mean"] > 0)
+            c["evidence"] = (
+                f"mean change of the margin {_fmt(summary['mean'])} (CI95 "
+                f"[{_fmt(summary['ci95'][0])}, {_fmt(summary['ci95'][1])}]); in the claimed "
+                f"direction on {agree} of {len(per)} seeds"
+            )
+        out.append(c)
     return out
 
 
@@ -311,6 +383,7 @@ def build_results(
             raise AnalysisError(f"seed {rec['seed']} lacks methods {missing}")
     ckpt = per_checkpoint(seeds, methods)
     fin = final(seeds, methods)
+    est = reward_estimates(seeds)
     return {
         "config": dict(config),
         "methods": list(methods),
@@ -318,8 +391,8 @@ def build_results(
         "per_checkpoint": ckpt,
         "final": fin,
         "ranking": ranking(fin, methods),
-        "claims": claims(fin, ckpt, methods),
-        "reward_estimates": reward_estimates(seeds[0].get("reward_estimates")),
+        "claims": claims(fin, ckpt, methods) + reward_claims(est),
+        "reward_estimates": est,
         "online": online(seeds, int(config.get("online_window", 50))),
         "seeds": [
             {k: v for k, v in rec.items() if k not in ("reward_estimates", "online")}

@@ -191,14 +191,18 @@ def _section_reward_estimates(results: Mapping[str, Any], figures: Mapping[str, 
         "and at approved steps, and their difference (the local preference margin):",
         "",
     ]
+    labels = {
+        "episode0_agent": "episode 0, agent actions a^a",
+        "episode4_executed": "episode 4, executed actions a^e",
+    }
     rows = []
-    for key, label in (
-        ("episode0_agent", "episode 0, agent actions a^a"),
-        ("episode4_executed", "episode 4, executed actions a^e"),
-    ):
-        s = est[key]
+    for key, label in labels.items():
+        margins = est[key]["margins"]
+        if margins is None:
+            rows.append([label, "(no intervened or no approved step)", "", "", ""])
+            continue
         for net in ("novice", "spar_h_cp4"):
-            m = s["margins"][net]
+            m = margins[net]
             rows.append(
                 [
                     label,
@@ -209,25 +213,54 @@ def _section_reward_estimates(results: Mapping[str, Any], figures: Mapping[str, 
                 ]
             )
     out += _table(["Series", "Net", "mean R (intervened)", "mean R (approved)", "difference"], rows)
+    out += ["", "Change of the margin (Cp4 minus novice) over all seeds:", ""]
+    rows = []
+    for key, label in labels.items():
+        a = est["across_seeds"][key]
+        ch = a["change"]
+        rows.append(
+            [
+                label,
+                f"{_f(ch['mean'], 3)} {_ci(ch['ci95'])}" if ch else "n/a",
+                str(a["seeds_with_margins"]),
+            ]
+        )
+    out += _table(["Series", "mean change (CI95)", "seeds"], rows)
     for key in ("reward_ep0_agent", "reward_ep4_executed"):
         if key in figures:
             out += ["", f"![{key}]({figures[key]})"]
     return [*out, ""]
 
 
+def _claim_lines(claims: Sequence[Mapping[str, Any]]) -> list[str]:
+    out = [f"- {c['claim']}: {_verdict(c['holds'])}. {c['evidence']}." for c in claims]
+    tested = [c for c in claims if c["holds"] is not None]
+    n_yes = sum(bool(c["holds"]) for c in tested)
+    return [*out, "", f"{n_yes} of {len(tested)} tested claims hold in this run."]
+
+
 def _section_claims(results: Mapping[str, Any]) -> list[str]:
+    claims = results["claims"]
+    t1 = results["table1"]
+    ours = t1["across_seeds"]["intervention_rate"]["mean"]
+    paper = t1["paper"]["overall"]["intervention_rate"]
     out = [
         "## 5. Do the paper's claims hold here?",
         "",
         "Each claim is judged mechanically from the numbers above; no method was tuned to "
-        "reach a ranking.",
+        "reach a ranking. Context: our scripted overseer intervened on "
+        f"{_pct(ours)} of the HITL steps (mean over seeds), the paper's human on "
+        f"{_pct(paper)}, so every method here learns from fewer corrections.",
         "",
+        "The claims about the final ranking and the per-checkpoint evaluation:",
+        "",
+        *_claim_lines([c for c in claims if c["group"] == "issue"]),
+        "",
+        "The paper's claims about the reward estimator (its two reward-estimate figures), "
+        "judged on every seed's recorded episodes 0 and 4:",
+        "",
+        *_claim_lines([c for c in claims if c["group"] == "reward_estimator"]),
     ]
-    for c in results["claims"]:
-        out.append(f"- {c['claim']}: {_verdict(c['holds'])}. {c['evidence']}.")
-    held = [c for c in results["claims"] if c["holds"] is not None]
-    n_yes = sum(bool(c["holds"]) for c in held)
-    out += ["", f"{n_yes} of {len(held)} tested claims hold in this run."]
     return [*out, ""]
 
 
@@ -306,6 +339,35 @@ def _section_notes(results: Mapping[str, Any]) -> list[str]:
     return ["## Notes on choices the paper leaves open", "", *[f"- {n}" for n in notes], ""]
 
 
+def _section_summary(results: Mapping[str, Any]) -> list[str]:
+    t1 = results["table1"]
+    first, paper = t1["first_seed"], t1["paper"]["overall"]
+    across = t1["across_seeds"]
+    n_seeds = len(t1["per_seed"])
+    fin = results["final"]
+    issue = [c for c in results["claims"] if c["group"] == "issue"]
+    tested = [c for c in issue if c["holds"] is not None]
+    return [
+        "## Summary",
+        "",
+        f"- HITL data, seed {first['seed']}: {first['overall']['steps']} steps, "
+        f"{first['overall']['interventions']} interventions, "
+        f"{_pct(first['overall']['intervention_rate'])}; over {n_seeds} seed(s) "
+        f"{_f(across['steps']['mean'], 1)} steps and "
+        f"{_pct(across['intervention_rate']['mean'])} on average (paper: "
+        f"{paper['steps']} steps, {paper['interventions']} interventions, "
+        f"{_pct(paper['intervention_rate'])}).",
+        "- Final checkpoint, mean episodic reward over seeds (best first): "
+        + ", ".join(f"{m} {_f(fin[m]['mean'])}" for m in results["ranking"])
+        + f"; the novice {_f(fin['novice']['mean'])}.",
+        f"- The paper's claims: {sum(bool(c['holds']) for c in tested)} of {len(tested)} "
+        "hold here ("
+        + "; ".join(f"{c['claim']}: {_verdict(c['holds'])}" for c in issue)
+        + "). Details in section 5.",
+        "",
+    ]
+
+
 def render_report(results: Mapping[str, Any], figures: Mapping[str, str]) -> str:
     """The whole Markdown report; ``figures`` maps figure keys to PNG names beside it."""
     lines = [
@@ -315,6 +377,7 @@ def render_report(results: Mapping[str, Any], figures: Mapping[str, str]) -> str
         "`results.json` beside this file.",
         "",
     ]
+    lines += _section_summary(results)
     lines += _section_config(results)
     lines += _section_table1(results)
     lines += _section_per_checkpoint(results, figures)

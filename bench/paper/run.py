@@ -45,8 +45,8 @@ DEFAULT_OUT = REPO_ROOT / "bench" / "results" / "paper"
 NOTES = [
     "Evaluation flies the plain policy without the overseer. The paper does not say "
     "whether evaluation samples or takes the greedy action; we sample (default "
-    "`--eval-policy sample`), from one seeded generator per (seed, IC) that is the same "
-    "for every method and the novice, so differences come from the weights only.",
+    "`--eval-policy sample`), from seeded generators per (seed, IC, repeat) that are the "
+    "same for every method and the novice, so differences come from the weights only.",
     "The paper flies one evaluation episode per (checkpoint, IC); we average "
     "`eval_episodes` sampled episodes (see settings) so that one sampling draw does not "
     "decide a comparison. The same number for every method and the novice.",

@@ -126,3 +126,26 @@ def test_online_moving_average_and_second_half():
     assert onl["second_half_moving_average_mean"] == pytest.approx(
         np.mean(onl["moving_average"][half:])
     )
+
+
+def test_reward_estimator_claims_follow_the_margins():
+    recs = [fake_record(s, ALL_METHODS) for s in range(3)]
+    for r in recs:
+        for key, cp4_at_interventions in (("episode0_agent", -1.0), ("episode4_executed", 1.0)):
+            s = r["reward_estimates"][key]
+            mask = np.array(s["intervened"])
+            s["novice"] = [0.0] * len(mask)
+            s["spar_h_cp4"] = np.where(mask, cp4_at_interventions, 0.0).tolist()
+    results = build_results(recs, ALL_METHODS, fake_config())
+    assert _claim(results, "r_phi_depresses_rejected")["holds"] is True
+    assert _claim(results, "r_phi_lifts_human")["holds"] is True
+    assert "on 3 of 3 seeds" in _claim(results, "r_phi_lifts_human")["evidence"]
+    for r in recs:  # flip both: both claims fail
+        for key in ("episode0_agent", "episode4_executed"):
+            s = r["reward_estimates"][key]
+            s["spar_h_cp4"] = [-v for v in s["spar_h_cp4"]]
+    results = build_results(recs, ALL_METHODS, fake_config())
+    assert _claim(results, "r_phi_depresses_rejected")["holds"] is False
+    assert _claim(results, "r_phi_lifts_human")["holds"] is False
+    report = render_report(results, {})
+    assert "0 of 2 tested claims hold" in report
