@@ -93,7 +93,8 @@ def plot_final(results: Mapping[str, Any], path: Path) -> None:
     colours = [NOVICE_COLOUR if m == "novice" else _colour(m) for m in names]
     ax.bar(names, means, yerr=stds, capsize=4, color=colours)
     ax.set_ylabel("episodic reward")
-    ax.set_title("Final checkpoint Cp4 on all five ICs (mean, std over ICs)")
+    n = len(fin["novice"]["rewards"])
+    ax.set_title(f"Final checkpoint Cp4 on all five ICs (mean over {n} seed(s); std over ICs)")
     ax.tick_params(axis="x", labelrotation=20)
     _save(fig, path)
 
