@@ -8,9 +8,10 @@
    is the baseline of both (``evaluate_novice``).
 4. For SPAR-H, R_phi of the novice and of Cp4 along the recorded episodes 0 and 4.
 
-Evaluation flies the plain policy, no overseer. Policy sampling uses one generator per
-(seed, IC), identical for every method and the novice (common random numbers), so two
-checkpoints that propose the same actions fly the same episode.
+Evaluation flies the plain policy, no overseer, ``eval_episodes`` sampled episodes per
+(checkpoint, IC). Policy sampling is seeded per (seed, IC, repeat), identical for every
+method and the novice (common random numbers), so two checkpoints that propose the same
+actions fly the same episodes.
 """
 
 from __future__ import annotations
@@ -97,7 +98,9 @@ def make_env(river_seed: int, settings: ProtocolSettings) -> RiverEnv:
     )
 
 
-def draw_initial_conditions(env: RiverEnv, seed: int, n: int) -> tuple[list[int], list[Any]]:
+def draw_initial_conditions(
+    env: RiverEnv, seed: int, n: int
+) -> tuple[list[int], list[InitialCondition]]:
     """``n`` random ICs of the env's river: the reset seeds and the ICs they draw."""
     rng = np.random.default_rng(stream_seed(seed, "ics"))
     ic_seeds = [int(s) for s in rng.integers(0, 2**31 - 1, size=n)]
