@@ -60,8 +60,8 @@ NOTES = [
     "Idle after 40 steps without a new segment).",
     "The online scenario's 'long river' is a 600 m medium-preset river, more than one "
     "battery-limited sortie (`sortie_steps` steps of at most 1 m) can cover; the sorties "
-    "start at five evenly spaced points along its first 85 %, so together they fly it "
-    "end to end as the field sorties flew the Wabash stretch.",
+    "start at five evenly spaced points along its first 85 %, so consecutive sorties fly "
+    "consecutive stretches, as the field sorties flew consecutive stretches of the Wabash.",
     "A retrain whose loss turns non-finite keeps the incoming weights (the product's "
     "validation gate would refuse the candidate); the report counts such retrains.",
 ]
