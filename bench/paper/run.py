@@ -152,6 +152,13 @@ def parse_methods(text: str) -> list[str]:
     return names
 
 
+def _caller_path(path: Path) -> Path:
+    # `spar bench paper` runs us inside the checkout; a relative path typed by the user
+    # means their own directory, which the CLI passes in SPAR_CALLER_CWD.
+    base = os.environ.get("SPAR_CALLER_CWD")
+    return path if path.is_absolute() or not base else Path(base) / path
+
+
 def validate(ns: argparse.Namespace) -> RunArgs:
     """Check every argument before any work starts; ``UsageError`` says what is wrong."""
     if ns.seeds < 1:
@@ -164,20 +171,21 @@ def validate(ns: argparse.Namespace) -> RunArgs:
     if ns.workers < 1:
         raise UsageError(f"--workers must be >= 1, got {ns.workers}")
     methods = parse_methods(ns.methods)
-    novice = ns.novice if ns.novice is not None else default_novice_path()
+    novice = _caller_path(ns.novice) if ns.novice is not None else default_novice_path()
+    out = _caller_path(ns.out)
     if not novice.is_file():
         raise UsageError(f"novice checkpoint not found: {novice}")
     try:
         load_checkpoint(novice)
     except CheckpointError as e:
         raise UsageError(f"novice checkpoint unusable: {e}") from None
-    if ns.out.exists() and not ns.out.is_dir():
-        raise UsageError(f"--out {ns.out} exists and is not a directory")
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out} exists and is not a directory")
     return RunArgs(
         seeds=list(range(ns.first_seed, ns.first_seed + n_seeds)),
         methods=methods,
         novice=novice,
-        out=ns.out,
+        out=out,
         quick=ns.quick,
         workers=ns.workers,
         eval_greedy=ns.eval_policy == "greedy",

@@ -8,6 +8,7 @@ parser validates them before any work starts.
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -23,6 +24,7 @@ bench_app = typer.Typer(
 # The checkout root is two levels above this file (server/cli/bench_command.py); an
 # editable install keeps it there, a wheel install has no bench/ beside it.
 _CHECKOUT_ROOT = Path(__file__).resolve().parents[2]
+CALLER_CWD_ENV = "SPAR_CALLER_CWD"
 
 
 def find_bench_script(root: Path, module: str) -> Path:
@@ -45,7 +47,12 @@ def run_bench_module(module: str, args: list[str], root: Path | None = None) -> 
     """Run ``python -m <module> <args>`` in ``root`` (the checkout) and return its exit code."""
     root = _CHECKOUT_ROOT if root is None else root
     find_bench_script(root, module)
-    completed = subprocess.run([sys.executable, "-m", module, *args], cwd=root, check=False)
+    # The child runs in the checkout; relative paths on the command line still mean the
+    # caller's directory, which the benchmark reads from this variable.
+    env = {**os.environ, CALLER_CWD_ENV: os.getcwd()}
+    completed = subprocess.run(
+        [sys.executable, "-m", module, *args], cwd=root, env=env, check=False
+    )
     return completed.returncode
 
 

@@ -87,3 +87,15 @@ def test_missing_bench_checkout_is_a_clear_error(tmp_path, monkeypatch):
     res = CliRunner().invoke(cli, ["bench", "paper", "--quick"])
     assert res.exit_code == 2
     assert "source checkout" in res.output
+
+
+def test_relative_paths_mean_the_callers_directory(checkpoint, monkeypatch):
+    from bench.paper.run import build_parser, validate
+
+    monkeypatch.setenv(bench_command.CALLER_CWD_ENV, str(checkpoint.parent))
+    args = validate(build_parser().parse_args(["--novice", checkpoint.name, "--out", "o"]))
+    assert args.novice == checkpoint.parent / checkpoint.name
+    assert args.out == checkpoint.parent / "o"
+    monkeypatch.delenv(bench_command.CALLER_CWD_ENV)
+    args = validate(build_parser().parse_args(["--novice", str(checkpoint), "--out", "o"]))
+    assert args.out == Path("o")
