@@ -158,9 +158,10 @@ def fly_sorties(
 
     checkpoint = novice
     sorties: list[dict[str, Any]] = []
+    overseer_config = settings.overseer_config()
     for k, ic in enumerate(starts):
         # Both arms meet the same overseer stream and the same sampling stream per sortie.
-        overseer = ScriptedOverseer(seed=stream_seed(seed, "online-overseer", k))
+        overseer = ScriptedOverseer(overseer_config, seed=stream_seed(seed, "online-overseer", k))
         episode, checkpoint = fly_hitl(
             env,
             checkpoint,

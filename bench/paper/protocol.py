@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, get_args
 
 import numpy as np
 import torch
@@ -31,8 +31,12 @@ from core.learn.retrain import RetrainDivergedError
 from core.learn.rollout import run_hitl_episode
 from core.model import RiverNet
 from core.model.checkpoint import load_checkpoint
-from core.overseer import ScriptedOverseer
+from core.overseer import OverseerConfig, ScriptedOverseer
 from core.sim import InitialCondition, RiverConfig, RiverEnv
+
+MistakeKind = Literal["miss", "random", "either"]
+MISTAKE_KINDS: tuple[str, ...] = get_args(MistakeKind)
+DEFAULT_MISTAKE_KIND: MistakeKind = OverseerConfig.mistake_kind
 
 
 @dataclass(frozen=True)
@@ -57,10 +61,21 @@ class ProtocolSettings:
     # few more make the comparison less a matter of one sampling draw.
     eval_episodes: int = 5
     online: OnlineSettings | None = field(default_factory=OnlineSettings)
+    # The scripted overseer's imperfection (HITL collection and the online scenario): on
+    # a needed intervention, with this probability, a mistake of this kind. 0 = the
+    # scripted overseer's own near-perfect behaviour.
+    overseer_mistake_rate: float = 0.0
+    overseer_mistake_kind: MistakeKind = DEFAULT_MISTAKE_KIND
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready record."""
         return asdict(self)
+
+    def overseer_config(self) -> OverseerConfig:
+        """The scripted overseer's configuration (``OverseerConfigError`` if unusable)."""
+        return OverseerConfig(
+            mistake_rate=self.overseer_mistake_rate, mistake_kind=self.overseer_mistake_kind
+        )
 
 
 def quick_settings() -> ProtocolSettings:
@@ -121,8 +136,9 @@ def collect_hitl(seed: int, novice_path: Path, settings: ProtocolSettings) -> Hi
     novice.net.eval()
     buffer = HitlBuffer()
     table = []
+    overseer_config = settings.overseer_config()
     for i in range(len(ics)):
-        overseer = ScriptedOverseer(seed=stream_seed(seed, "overseer", i))
+        overseer = ScriptedOverseer(overseer_config, seed=stream_seed(seed, "overseer", i))
         steps, summary = run_hitl_episode(
             env,
             novice.net,

@@ -332,10 +332,27 @@ def _section_online(results: Mapping[str, Any], figures: Mapping[str, str]) -> l
     return [*out, ""]
 
 
+OVERSEER_NOTE = (
+    "The overseer is scripted and near-perfect by default (it intervenes whenever its "
+    "lookahead or inefficiency test says so); `--overseer-mistake-rate` (with "
+    "`--overseer-mistake-kind`) models an imperfect human."
+)
+
+
+def _overseer_note(results: Mapping[str, Any]) -> str:
+    settings = results["config"].get("settings") or {}
+    if "overseer_mistake_rate" not in settings:
+        return OVERSEER_NOTE
+    return (
+        f"{OVERSEER_NOTE} This run: mistake rate `{settings['overseer_mistake_rate']}`, "
+        f"kind `{settings.get('overseer_mistake_kind')}`."
+    )
+
+
 def _section_notes(results: Mapping[str, Any]) -> list[str]:
-    notes = results["config"].get("notes", [])
-    if not notes:
-        return []
+    # The overseer note is the report's own (not in results.json's notes), so it
+    # follows the settings the run recorded.
+    notes = [*results["config"].get("notes", []), _overseer_note(results)]
     return ["## Notes on choices the paper leaves open", "", *[f"- {n}" for n in notes], ""]
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import math
 import multiprocessing
 import os
 import sys
@@ -27,7 +28,10 @@ from bench.paper.analysis import build_results
 from bench.paper.figures import write_figures
 from bench.paper.online import run_online
 from bench.paper.protocol import (
+    DEFAULT_MISTAKE_KIND,
+    MISTAKE_KINDS,
     HitlData,
+    MistakeKind,
     ProtocolSettings,
     collect_hitl,
     evaluate_novice,
@@ -84,6 +88,8 @@ class RunArgs:
     eval_greedy: bool
     eval_episodes: int | None
     online: bool
+    overseer_mistake_rate: float = 0.0
+    overseer_mistake_kind: MistakeKind = DEFAULT_MISTAKE_KIND
 
 
 def default_novice_path() -> Path:
@@ -132,6 +138,21 @@ def build_parser() -> argparse.ArgumentParser:
         help="sampled episodes per (checkpoint, IC), averaged (default 5; 1 with --quick)",
     )
     p.add_argument("--no-online", action="store_true", help="skip the online scenario")
+    p.add_argument(
+        "--overseer-mistake-rate",
+        type=float,
+        default=0.0,
+        metavar="P",
+        help="probability in [0, 1] that the scripted overseer errs on a needed "
+        "intervention, in the HITL data and the online scenario (default 0: near-perfect)",
+    )
+    p.add_argument(
+        "--overseer-mistake-kind",
+        choices=MISTAKE_KINDS,
+        default=DEFAULT_MISTAKE_KIND,
+        help="what a mistake is: miss the intervention, override with a random action, "
+        f"or either at random (default {DEFAULT_MISTAKE_KIND})",
+    )
     return p
 
 
@@ -170,6 +191,14 @@ def validate(ns: argparse.Namespace) -> RunArgs:
         raise UsageError(f"--eval-episodes must be >= 1, got {ns.eval_episodes}")
     if ns.workers < 1:
         raise UsageError(f"--workers must be >= 1, got {ns.workers}")
+    rate = ns.overseer_mistake_rate
+    if not (math.isfinite(rate) and 0.0 <= rate <= 1.0):
+        raise UsageError(f"--overseer-mistake-rate must be in [0, 1], got {rate}")
+    if ns.overseer_mistake_kind not in MISTAKE_KINDS:  # argparse checks it; callers may not
+        raise UsageError(
+            f"--overseer-mistake-kind must be one of {', '.join(MISTAKE_KINDS)}, "
+            f"got {ns.overseer_mistake_kind!r}"
+        )
     methods = parse_methods(ns.methods)
     novice = _caller_path(ns.novice) if ns.novice is not None else default_novice_path()
     out = _caller_path(ns.out)
@@ -191,6 +220,8 @@ def validate(ns: argparse.Namespace) -> RunArgs:
         eval_greedy=ns.eval_policy == "greedy",
         eval_episodes=ns.eval_episodes,
         online=not ns.no_online,
+        overseer_mistake_rate=float(rate),
+        overseer_mistake_kind=ns.overseer_mistake_kind,
     )
 
 
@@ -327,6 +358,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         eval_greedy=args.eval_greedy,
         eval_episodes=args.eval_episodes or settings.eval_episodes,
         online=settings.online if args.online else None,
+        overseer_mistake_rate=args.overseer_mistake_rate,
+        overseer_mistake_kind=args.overseer_mistake_kind,
     )
     retrain_config = RetrainConfig()
     t0 = time.perf_counter()

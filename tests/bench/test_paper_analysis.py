@@ -149,3 +149,16 @@ def test_reward_estimator_claims_follow_the_margins():
     assert _claim(results, "r_phi_lifts_human")["holds"] is False
     report = render_report(results, {})
     assert "0 of 2 tested claims hold" in report
+
+
+def test_report_notes_the_overseer_and_its_recorded_mistake_setting():
+    results, _ = _results()
+    report = render_report(results, {})
+    assert "## Notes on choices the paper leaves open" in report
+    assert "- a note" in report
+    assert "near-perfect by default" in report and "`--overseer-mistake-rate`" in report
+    assert "This run:" not in report  # a config without the settings: no claim about them
+    results["config"]["settings"] = {"overseer_mistake_rate": 0.2, "overseer_mistake_kind": "miss"}
+    report = render_report(results, {})
+    assert "This run: mistake rate `0.2`, kind `miss`." in report
+    assert "'overseer_mistake_rate': 0.2" in report  # the setup table shows the settings

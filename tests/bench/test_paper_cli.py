@@ -41,6 +41,9 @@ def _spar(*args: str) -> subprocess.CompletedProcess[str]:
         (["--seeds", "0"], "--seeds must be >= 1"),
         (["--workers", "0"], "--workers must be >= 1"),
         (["--methods", ","], "--methods is empty"),
+        (["--overseer-mistake-rate", "1.5"], "--overseer-mistake-rate must be in [0, 1]"),
+        (["--overseer-mistake-rate", "-0.1"], "--overseer-mistake-rate must be in [0, 1]"),
+        (["--overseer-mistake-rate", "nan"], "--overseer-mistake-rate must be in [0, 1]"),
     ],
 )
 def test_bad_arguments_exit_2_with_a_message(args, message, checkpoint, tmp_path, capsys):
@@ -99,3 +102,41 @@ def test_relative_paths_mean_the_callers_directory(checkpoint, monkeypatch):
     monkeypatch.delenv(bench_command.CALLER_CWD_ENV)
     args = validate(build_parser().parse_args(["--novice", str(checkpoint), "--out", "o"]))
     assert args.out == Path("o")
+
+
+def test_unknown_mistake_kind_is_refused_by_argparse(checkpoint, tmp_path, capsys):
+    out = tmp_path / "out"
+    with pytest.raises(SystemExit) as exc:
+        main(["--overseer-mistake-kind", "sloppy", "--novice", str(checkpoint), "--out", str(out)])
+    assert exc.value.code == 2
+    assert "--overseer-mistake-kind" in capsys.readouterr().err
+    assert not out.exists()
+
+
+class _StopError(Exception):
+    pass
+
+
+def test_mistake_options_reach_the_recorded_settings(checkpoint, tmp_path, monkeypatch):
+    from bench.paper import run
+
+    seen = []
+
+    def fake_run_protocol(args, settings, retrain_config):
+        seen.append(settings)
+        raise _StopError  # no work: only what main hands the protocol matters here
+
+    monkeypatch.setattr(run, "run_protocol", fake_run_protocol)
+    monkeypatch.setattr(run, "_init_worker", lambda: None)  # keep this process's torch setup
+    base = ["--quick", "--novice", str(checkpoint), "--out", str(tmp_path / "o")]
+    with pytest.raises(_StopError):
+        main(base)
+    with pytest.raises(_StopError):
+        main([*base, "--overseer-mistake-rate", "0.25", "--overseer-mistake-kind", "random"])
+    default, imperfect = (s.to_dict() for s in seen)
+    assert default["overseer_mistake_rate"] == 0.0
+    assert default["overseer_mistake_kind"] == "either"  # OverseerConfig's default
+    assert imperfect["overseer_mistake_rate"] == 0.25
+    assert imperfect["overseer_mistake_kind"] == "random"
+    cfg = seen[1].overseer_config()
+    assert (cfg.mistake_rate, cfg.mistake_kind) == (0.25, "random")

@@ -9,8 +9,11 @@ import numpy as np
 import pytest
 import torch
 
+import bench.paper.online
+import bench.paper.protocol
 from bench.paper.online import fly_hitl, run_online, sortie_starts
 from bench.paper.protocol import (
+    ProtocolSettings,
     collect_hitl,
     evaluate_novice,
     make_env,
@@ -24,7 +27,7 @@ from core.learn import RetrainConfig
 from core.learn.rollout import run_hitl_episode
 from core.model import RiverNet
 from core.model.checkpoint import CheckpointMeta, load_checkpoint, save_checkpoint
-from core.overseer import ScriptedOverseer
+from core.overseer import OverseerConfig, ScriptedOverseer
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -168,3 +171,45 @@ def test_online_retrains_only_on_windows_with_interventions(checkpoint, settings
     # Same starts, same first proposals: the arms only diverge after the first retrain.
     a, b = rec["spar_h"]["sorties"][0], rec["novice"]["sorties"][0]
     assert a["xy"][:every] == b["xy"][:every]
+
+
+def _record_overseers(monkeypatch, module) -> list[OverseerConfig]:
+    """Every OverseerConfig the module's ScriptedOverseer constructions receive."""
+    configs: list[OverseerConfig] = []
+
+    class Recording(ScriptedOverseer):
+        def __init__(self, config: OverseerConfig | None = None, seed: int = 0) -> None:
+            super().__init__(config, seed)
+            configs.append(self.config)
+
+    monkeypatch.setattr(module, "ScriptedOverseer", Recording)
+    return configs
+
+
+def test_default_settings_give_the_default_overseer():
+    # What keeps results.json unchanged by the option: the default is OverseerConfig().
+    assert ProtocolSettings().overseer_config() == OverseerConfig()
+    assert quick_settings().overseer_config() == OverseerConfig()
+
+
+def test_mistake_rate_reaches_every_hitl_overseer(checkpoint, settings, hitl, monkeypatch):
+    configs = _record_overseers(monkeypatch, bench.paper.protocol)
+    imperfect = replace(settings, overseer_mistake_rate=1.0, overseer_mistake_kind="miss")
+    data = collect_hitl(0, checkpoint, imperfect)
+    assert len(configs) == len(data.ics) == 5
+    assert all(c.mistake_rate == 1.0 and c.mistake_kind == "miss" for c in configs)
+    # An overseer that misses every needed intervention never steps in; the perfect one
+    # does on the same seed.
+    assert data.buffer.n_interventions == 0 < hitl.buffer.n_interventions
+    assert data.table != hitl.table
+
+
+def test_mistake_rate_reaches_every_online_overseer(checkpoint, settings, monkeypatch):
+    configs = _record_overseers(monkeypatch, bench.paper.online)
+    imperfect = replace(settings, overseer_mistake_rate=1.0, overseer_mistake_kind="miss")
+    rec = run_online(0, checkpoint, imperfect)
+    assert settings.online is not None
+    assert len(configs) == 2 * settings.online.n_sorties  # both arms, every sortie
+    assert all(c.mistake_rate == 1.0 and c.mistake_kind == "miss" for c in configs)
+    for arm in ("spar_h", "novice"):
+        assert rec[arm]["interventions"] == 0 and rec[arm]["retrains"] == 0
