@@ -1,0 +1,71 @@
+"""The HITL buffer contract: step invariants, D_pref membership and buffer totals."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from core.actions import NOOP, InvalidActionError
+from core.buffer import BufferError, HitlBuffer, HitlStep
+from core.end_reasons import EndReason
+
+OBS = np.zeros(256, dtype=np.uint8)
+LEFT = (1, 0, 1, 1)
+FORWARD = (1, 1, 0, 1)
+
+
+def approved(action=FORWARD, **kw) -> HitlStep:
+    return HitlStep(OBS, action, None, action, False, **kw)
+
+
+def override(agent=FORWARD, human=LEFT, **kw) -> HitlStep:
+    return HitlStep(OBS, agent, human, human, True, **kw)
+
+
+def test_executed_action_must_follow_the_decision() -> None:
+    with pytest.raises(BufferError, match="human's"):
+        HitlStep(OBS, FORWARD, LEFT, FORWARD, True)
+    with pytest.raises(BufferError, match="agent's"):
+        HitlStep(OBS, FORWARD, None, LEFT, False)
+    with pytest.raises(BufferError, match="needs the human action"):
+        HitlStep(OBS, FORWARD, None, FORWARD, True)
+
+
+def test_a_relabelled_step_keeps_the_flown_action() -> None:
+    # A missed intervention found by an annotator: a^h is new, a^e is what was flown.
+    step = HitlStep(OBS, FORWARD, LEFT, FORWARD, True, relabelled=True)
+    assert step.is_preference and step.executed_action == FORWARD
+
+
+@pytest.mark.parametrize("obs", [np.zeros(255), np.zeros((16, 16)), np.full(256, 2)])
+def test_bad_observations_are_refused(obs) -> None:
+    with pytest.raises(BufferError):
+        HitlStep(obs, NOOP, None, NOOP, False)
+
+
+def test_actions_are_validated_and_end_reasons_coerced() -> None:
+    with pytest.raises(InvalidActionError):
+        HitlStep(OBS, (1, 1, 1, 3), None, (1, 1, 1, 3), False)
+    step = approved(done=True, end_reason="Idle")
+    assert step.end_reason is EndReason.IDLE
+
+
+def test_preference_set_is_intervened_and_different() -> None:
+    assert override().is_preference
+    assert not override(agent=LEFT, human=LEFT).is_preference  # same action: no pair
+    assert not approved().is_preference
+
+
+def test_buffer_totals_and_prefix() -> None:
+    buf = HitlBuffer()
+    buf.append_episode([approved(), override(), approved()])
+    buf.append_episode([override(agent=LEFT, human=LEFT), approved()])
+    assert buf.n_steps == 5
+    assert buf.n_interventions == 2
+    assert buf.n_preferences == 1
+    assert buf.intervention_rate == pytest.approx(0.4)
+    first = buf.prefix(1)
+    assert first.n_steps == 3 and buf.n_steps == 5
+    with pytest.raises(BufferError):
+        buf.append_episode([])
+    assert HitlBuffer().intervention_rate == 0.0
