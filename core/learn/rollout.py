@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import torch
@@ -27,7 +27,7 @@ from core.buffer import HitlStep
 from core.end_reasons import EndReason
 from core.learn.seeds import EpisodeSpec
 from core.model import RiverNet
-from core.overseer.scripted import OverseerConfig, ScriptedOverseer
+from core.overseer.scripted import OverseerConfig, OverseerDecision, ScriptedOverseer
 from core.sim import InitialCondition, RiverConfig, RiverEnv
 
 EnvFactory = Callable[[int], RiverEnv]
@@ -35,6 +35,22 @@ EnvFactory = Callable[[int], RiverEnv]
 
 class RolloutError(ValueError):
     """A rollout request that cannot be flown (bad IC choice, empty spec list, ...)."""
+
+
+class EpisodeObserver(Protocol):
+    """Watches a HITL episode as it is flown (to draw it, say); must not change the env.
+
+    ``on_reset`` sees the first observation, ``on_step`` every decided step right after
+    the env stepped it, with the overseer's decision (None without an overseer).
+    """
+
+    def on_reset(self, obs: np.ndarray, info: dict[str, Any]) -> None:
+        """The episode has started at ``obs``."""
+
+    def on_step(
+        self, step: HitlStep, decision: OverseerDecision | None, info: dict[str, Any]
+    ) -> None:
+        """``step`` was executed; ``info`` is what the env returned for it."""
 
 
 @dataclass(frozen=True)
@@ -163,17 +179,22 @@ def run_hitl_episode(
     ic: InitialCondition | None = None,
     seed: int = 0,
     greedy: bool = False,
+    observer: EpisodeObserver | None = None,
 ) -> tuple[list[HitlStep], EpisodeSummary]:
     """Fly one episode with the policy proposing and ``overseer`` deciding (None: no one).
 
     ``seed`` seeds the policy's sampling; the overseer draws from its own generator.
+    ``observer`` (optional) is told of the reset and of every step, e.g. to render them.
     """
     gen = torch.Generator().manual_seed(int(seed))
     obs, info = reset_env(env, ic_seed, ic)
+    if observer is not None:
+        observer.on_reset(obs, info)
     h: torch.Tensor | None = None
     prev: Action = NOOP
     steps: list[HitlStep] = []
     while True:
+        decision: OverseerDecision | None = None
         proposal = net.act(obs, prev, h, greedy=greedy, generator=gen)
         h = proposal.h
         agent = proposal.action
@@ -206,6 +227,8 @@ def run_hitl_episode(
                 excluded=excluded,
             )
         )
+        if observer is not None:
+            observer.on_step(steps[-1], decision, info)
         prev, obs = executed, next_obs
         if done:
             break

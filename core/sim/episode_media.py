@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -13,14 +14,24 @@ from core.sim.river import River
 
 WATER_TINT_RGB = np.array([0, 220, 255], dtype=np.float32)
 INSET_PX = 128  # side of the patch-grid inset drawn in the frame's corner
+CAPTION_RGB = (255, 255, 255)
+# The paper's HITL trajectory colours (Fig. online trajectories).
+AGENT_STEP_COLOR = "tab:green"
+OVERRIDE_STEP_COLOR = "tab:red"
+END_COLOR = "tab:orange"
 
 
 def fpv_overlay(
-    rgb: np.ndarray, mask: np.ndarray, obs: np.ndarray, caption: str = ""
+    rgb: np.ndarray,
+    mask: np.ndarray,
+    obs: np.ndarray,
+    caption: str = "",
+    caption_rgb: tuple[int, int, int] = CAPTION_RGB,
 ) -> np.ndarray:
     """The display frame with the water mask tinted, the 16x16 patch grid inset and a caption.
 
-    ``mask`` is the (128, 128) mask the policy saw, ``obs`` its (256,) patch bits.
+    ``mask`` is the (128, 128) mask the policy saw, ``obs`` its (256,) patch bits;
+    ``caption_rgb`` colours the caption (e.g. red for an overseer's override).
     """
     h, w = rgb.shape[:2]
     water = (np.asarray(mask) >= 0.5).astype(np.uint8)
@@ -44,13 +55,16 @@ def fpv_overlay(
         # A darkened strip keeps the caption readable over bright water or sky.
         strip = frame[h - 26 :]
         strip[:] = cv2.convertScaleAbs(strip, alpha=0.4)
+        # A long caption shrinks to fit rather than running off the frame's edge.
+        (text_w, _), _ = cv2.getTextSize(caption, cv2.FONT_HERSHEY_SIMPLEX, 0.5, 1)
+        scale = 0.5 * min(1.0, (w - 16) / max(text_w, 1))
         cv2.putText(
             frame,
             caption,
             (8, h - 8),
             cv2.FONT_HERSHEY_SIMPLEX,
-            0.5,
-            (255, 255, 255),
+            scale,
+            caption_rgb,
             1,
             cv2.LINE_AA,
         )
@@ -103,8 +117,14 @@ def write_topdown(
     path: Path,
     title: str = "",
     margin_m: float = 40.0,
+    overrides: Sequence[bool] | None = None,
 ) -> Path:
-    """A top-down PNG of the river (water, banks, bridges) with the flown trajectory."""
+    """A top-down PNG of the river (water, banks, bridges) with the flown trajectory.
+
+    With ``overrides`` (one flag per step, so one fewer than trajectory points), each
+    step's end point is dotted green (the agent's action flew) or red (an override),
+    and the end orange, as in the paper's HITL trajectory figure.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -135,7 +155,9 @@ def write_topdown(
         x, y = river.point_at(k * river.segment_length_m)
         ax.annotate(str(k), (x, y), color="white", fontsize=6, ha="center")
     traj = np.asarray(trajectory, dtype=np.float64)
-    if len(traj):
+    if len(traj) and overrides is not None:
+        _plot_hitl_track(ax, traj, overrides)
+    elif len(traj):
         ax.plot(traj[:, 0], traj[:, 1], "-", color="red", lw=1.6, label="trajectory")
         ax.plot(traj[0, 0], traj[0, 1], "o", color="yellow", ms=7, mec="black", label="start")
         ax.plot(traj[-1, 0], traj[-1, 1], "X", color="red", ms=8, mec="black", label="end")
@@ -152,3 +174,32 @@ def write_topdown(
     fig.savefig(path)
     plt.close(fig)
     return path
+
+
+def _plot_hitl_track(ax: Any, traj: np.ndarray, overrides: Sequence[bool]) -> None:
+    over = np.asarray(overrides, dtype=bool)
+    if over.shape != (len(traj) - 1,):
+        raise ValueError(f"need one override flag per step: {len(traj) - 1}, got {over.shape}")
+    ends = traj[1:]  # step t's dot sits where its executed action took the drone
+    n_over = int(over.sum())
+    ax.plot(traj[:, 0], traj[:, 1], "-", color="white", lw=0.8, alpha=0.8)
+    ax.plot(traj[0, 0], traj[0, 1], "o", color="yellow", ms=7, mec="black", label="start")
+    ax.scatter(
+        *ends[~over].T,
+        s=10,
+        color=AGENT_STEP_COLOR,
+        zorder=3,
+        label=f"agent action ({len(over) - n_over})",
+    )
+    # Overrides drawn last and larger: they are the few steps a reader looks for.
+    ax.scatter(
+        *ends[over].T,
+        s=22,
+        color=OVERRIDE_STEP_COLOR,
+        ec="black",
+        lw=0.4,
+        zorder=4,
+        label=f"override ({n_over})",
+    )
+    ax.scatter(*traj[-1:].T, s=70, color=END_COLOR, ec="black", zorder=5, label="end")
+    ax.legend(loc="upper right", fontsize=8)

@@ -1,16 +1,29 @@
-"""``spar sim``: fly one simulated episode and write its FPV video and top-down map."""
+"""``spar sim``: fly one simulated episode and write its FPV video and top-down map.
+
+Besides the simulator's own pilots (``random``, ``scripted``) it flies a learned
+policy (the shipped ``novice`` or any ``--checkpoint``), optionally under the scripted
+overseer: the HITL loop as a new user first sees it.
+"""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
 from core.sim.errors import SimConfigError
 
+if TYPE_CHECKING:
+    from core.model import RiverNet
+    from core.sim import RiverEnv
+    from core.sim.rollout import EpisodeRecord
+
 FORMATS = ("mp4", "png")
+LEARNED = "novice"  # the shipped novice; --checkpoint flies any other RiverNet
+CHECKPOINT_POLICY = "checkpoint"  # the policy name recorded for --checkpoint
+OVERSEERS = ("none", "scripted")
 
 
 def _fail(message: str) -> typer.Exit:
@@ -22,7 +35,19 @@ def sim_command(
     preset: Annotated[str, typer.Option(help="River preset: easy, medium or hard.")] = "medium",
     seed: Annotated[int, typer.Option(help="River seed (>= 0).")] = 0,
     ic_seed: Annotated[int, typer.Option(help="Initial-condition seed (>= 0).")] = 0,
-    policy: Annotated[str, typer.Option(help="random or scripted.")] = "scripted",
+    policy: Annotated[
+        str | None,
+        typer.Option(help="random, scripted or novice (default scripted, or --checkpoint's)."),
+    ] = None,
+    checkpoint: Annotated[
+        Path | None, typer.Option(help="Fly this RiverNet checkpoint (a learned policy).")
+    ] = None,
+    overseer: Annotated[
+        str, typer.Option(help="none, or scripted: it approves or overrides each proposal.")
+    ] = "none",
+    greedy: Annotated[
+        bool, typer.Option("--greedy", help="Learned policy: argmax instead of sampling.")
+    ] = False,
     max_steps: Annotated[int, typer.Option(help="Step limit (truncation).")] = 500,
     out: Annotated[Path, typer.Option(help="Output directory.")] = Path("runs/sim"),
     noise: Annotated[float, typer.Option(help="Perception noise severity 0..1.")] = 0.0,
@@ -37,8 +62,23 @@ def sim_command(
         raise _fail(f"unknown preset {preset!r}; choose one of: {', '.join(PRESETS)}")
     if seed < 0 or ic_seed < 0:
         raise _fail(f"seeds must be >= 0, got --seed {seed} --ic-seed {ic_seed}")
-    if policy not in POLICIES:
-        raise _fail(f"unknown policy {policy!r}; choose one of: {', '.join(POLICIES)}")
+    if policy is not None and policy not in (*POLICIES, LEARNED):
+        raise _fail(f"unknown policy {policy!r}; choose one of: {', '.join((*POLICIES, LEARNED))}")
+    if checkpoint is not None and policy is not None:
+        raise _fail(f"--checkpoint is the policy to fly; drop --policy {policy}")
+    if checkpoint is not None:
+        policy = CHECKPOINT_POLICY
+    policy = policy or "scripted"
+    learned = policy in (LEARNED, CHECKPOINT_POLICY)
+    if overseer not in OVERSEERS:
+        raise _fail(f"unknown overseer {overseer!r}; choose one of: {', '.join(OVERSEERS)}")
+    if overseer != "none" and not learned:
+        raise _fail(
+            f"--overseer {overseer} supervises a learned policy; use --policy {LEARNED} or "
+            f"--checkpoint PATH, not --policy {policy}"
+        )
+    if greedy and not learned:
+        raise _fail(f"--greedy applies to a learned policy, not --policy {policy}")
     if fmt not in FORMATS:
         raise _fail(f"unknown format {fmt!r}; choose one of: {', '.join(FORMATS)}")
     if not 1 <= fps <= 120:
@@ -48,6 +88,8 @@ def sim_command(
     from core.sim.episode_media import write_mp4, write_png_strip, write_topdown
     from core.sim.rollout import make_policy, run_episode
 
+    # Load the policy before flying or writing anything: a bad file must cost nothing.
+    net, sha256 = _load_learned(checkpoint) if learned else (None, None)
     try:
         cfg = RiverConfig(
             preset=preset, river_seed=seed, max_steps=max_steps, perception_noise=noise
@@ -59,7 +101,16 @@ def sim_command(
     except OSError as exc:
         raise _fail(f"cannot create output directory {out}: {exc}") from None
     env = RiverEnv(cfg, render_mode="rgb_array")
-    rec = run_episode(env, make_policy(policy, env, ic_seed), ic_seed=ic_seed)
+    overrides: list[bool] | None = None
+    hitl: dict[str, Any] = {}
+    if net is None:
+        rec = run_episode(env, make_policy(policy, env, ic_seed), ic_seed=ic_seed)
+    else:
+        rec, overrides, hitl = _fly_learned(env, net, overseer, ic_seed=ic_seed, greedy=greedy)
+        where = str(checkpoint) if checkpoint else None
+        hitl = {"checkpoint": where, "checkpoint_sha256": sha256, **hitl}
+        if overseer == "none":
+            overrides = None  # nobody decided: the plain trajectory map
 
     written: list[Path] = []
     if fmt == "mp4":
@@ -70,12 +121,21 @@ def sim_command(
             written.append(write_png_strip(rec.frames, out / "fpv.png"))
     else:
         written.append(write_png_strip(rec.frames, out / "fpv.png"))
+    who = f"{policy} policy" + (f" + {overseer} overseer" if overseer != "none" else "")
     title = (
-        f"{preset} river seed {seed}, IC seed {ic_seed}, {policy} policy: "
+        f"{preset} river seed {seed}, IC seed {ic_seed}, {who}: "
         f"{rec.steps} steps, reward {rec.total_reward:.0f}, {rec.end_reason}"
     )
+    if overrides is not None:
+        title += f", {sum(overrides)} overrides"
     written.append(
-        write_topdown(env.river, [p[:2] for p in rec.trajectory], out / "topdown.png", title)
+        write_topdown(
+            env.river,
+            [p[:2] for p in rec.trajectory],
+            out / "topdown.png",
+            title,
+            overrides=overrides,
+        )
     )
     summary = {
         "preset": preset,
@@ -89,6 +149,7 @@ def sim_command(
         "n_segments": rec.n_segments,
         "coverage": rec.coverage,
         "end_reason": str(rec.end_reason),
+        **hitl,
     }
     summary_path = out / "summary.json"
     summary_path.write_text(json.dumps(summary, indent=2) + "\n")
@@ -98,6 +159,57 @@ def sim_command(
         f"steps {rec.steps}  reward {rec.total_reward:.0f}  "
         f"coverage {rec.coverage:.1%} ({rec.segments_covered}/{rec.n_segments} segments)  "
         f"end {rec.end_reason}"
+        + (
+            f"  interventions {hitl['interventions']} ({hitl['intervention_rate']:.1%})"
+            if hitl
+            else ""
+        )
     )
     for path in written:
         typer.echo(f"wrote {path}")
+
+
+def _load_learned(checkpoint: Path | None) -> tuple[RiverNet, str | None]:
+    """The net to fly (``checkpoint``'s, else the novice) and its sha256; a bad file exits 2."""
+    from core.model.checkpoint import CheckpointError, load_checkpoint
+    from core.model.novice import load_novice
+
+    try:
+        loaded = load_checkpoint(checkpoint) if checkpoint is not None else load_novice()
+    except CheckpointError as exc:
+        raise _fail(str(exc)) from None
+    return loaded.net, loaded.meta.sha256
+
+
+def _fly_learned(
+    env: RiverEnv, net: RiverNet, overseer: str, *, ic_seed: int, greedy: bool
+) -> tuple[EpisodeRecord, list[bool], dict[str, Any]]:
+    """Fly ``net`` (under the scripted overseer if asked) as an ``EpisodeRecord``.
+
+    Sampling, and the overseer's own stream, are seeded from ``ic_seed`` so that one
+    seed names one episode, as for the simulator's pilots.
+    """
+    from core.learn.demo_flight import fly_demo
+    from core.overseer import ScriptedOverseer
+    from core.sim.rollout import EpisodeRecord
+
+    judge = ScriptedOverseer(seed=ic_seed) if overseer == "scripted" else None
+    flight = fly_demo(env, net, judge, ic_seed=ic_seed, seed=ic_seed, greedy=greedy)
+    s = flight.summary
+    rec = EpisodeRecord(
+        steps=s.steps,
+        total_reward=s.total_reward,
+        end_reason=s.end_reason,
+        coverage=s.coverage,
+        segments_covered=s.segments_covered,
+        n_segments=s.n_segments,
+        trajectory=flight.trajectory,
+        frames=flight.frames,
+    )
+    extra = {
+        "overseer": overseer,
+        "greedy": greedy,
+        "interventions": s.interventions,
+        "intervention_rate": s.intervention_rate,
+    }
+    return rec, flight.overrides, extra
