@@ -11,6 +11,7 @@ same overseer and the same sampling streams.
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -20,12 +21,12 @@ import numpy as np
 import torch
 
 from bench.paper.protocol import ProtocolSettings
-from bench.paper.seeding import online_river_seed, stream_seed, torch_generator
-from core.actions import NOOP, Action
+from bench.paper.seeding import online_river_seed, stream_seed
 from core.buffer import HitlBuffer, HitlStep
 from core.learn import Method, RetrainConfig, retrain
+from core.learn.rollout import run_hitl_episode
 from core.model.checkpoint import Checkpoint, load_checkpoint
-from core.overseer import ScriptedOverseer
+from core.overseer import OverseerDecision, ScriptedOverseer
 from core.sim import InitialCondition, River, RiverConfig, RiverEnv
 
 SPAWN_ALTITUDE_M = 8.0
@@ -47,6 +48,48 @@ class HitlEpisode:
 WindowHook = Callable[[list[HitlStep], Checkpoint], Checkpoint | None]
 
 
+class SortieWatcher:
+    """An ``EpisodeObserver`` of one sortie: keeps the track and retrains in flight.
+
+    With ``every`` and ``on_window``, after every ``every`` steps (and at the end) the
+    hook gets that window's steps and the current checkpoint and may return a new one;
+    its weights are loaded in place into the flown net (``checkpoint.net``), so they
+    propose from the next step on with the same GRU hidden state (the encoder is frozen
+    while retraining, so the state stays valid).
+    """
+
+    def __init__(
+        self, checkpoint: Checkpoint, every: int | None = None, on_window: WindowHook | None = None
+    ) -> None:
+        self.checkpoint = checkpoint
+        self.every = every
+        self.on_window = on_window
+        self.window: list[HitlStep] = []
+        self.xy: list[list[float]] = []
+        self.retrains = 0
+
+    def on_reset(self, obs: np.ndarray, info: dict[str, Any]) -> None:
+        """Nothing to keep of the start: the track holds one point per step."""
+
+    def on_step(
+        self, step: HitlStep, decision: OverseerDecision | None, info: dict[str, Any]
+    ) -> None:
+        """Record the step's pose; at a window's end, retrain and swap the weights in."""
+        x, y, _z, _yaw = info["pose"]
+        self.xy.append([float(x), float(y)])
+        if self.on_window is None or self.every is None:
+            return
+        self.window.append(step)
+        if len(self.window) == self.every or step.done:
+            new = self.on_window(self.window, self.checkpoint)
+            if new is not None:
+                net = self.checkpoint.net
+                net.load_state_dict(new.net.state_dict())  # in place: the next act sees it
+                self.checkpoint = Checkpoint(net, new.meta)
+                self.retrains += 1
+            self.window = []
+
+
 def fly_hitl(
     env: RiverEnv,
     checkpoint: Checkpoint,
@@ -54,65 +97,25 @@ def fly_hitl(
     ic: InitialCondition,
     *,
     reset_seed: int,
-    generator: torch.Generator,
+    seed: int,
     every: int | None = None,
     on_window: WindowHook | None = None,
 ) -> tuple[HitlEpisode, Checkpoint]:
-    """Fly one HITL episode from ``ic`` until it ends: the policy proposes, the overseer
-    approves or overrides, the executed action moves the drone.
+    """Fly one HITL episode from ``ic`` with ``run_hitl_episode`` (the paper's loop).
 
-    With ``every`` and ``on_window``, after every ``every`` steps (and at the end) the
-    hook gets that window's steps and may return a new checkpoint, which flies from the
-    next step on with the same hidden state (the GRU is frozen while retraining). The
-    terminal transition of an unhandled safety violation is marked ``excluded``.
+    ``seed`` seeds the policy's sampling. With ``every`` and ``on_window`` the sortie
+    retrains in flight (see ``SortieWatcher``): new weights are loaded in place into
+    ``checkpoint.net``, which must therefore be a net this sortie may modify. Returns
+    the episode and the checkpoint flown at its end (same net, latest meta).
     """
-    obs, info = env.reset(seed=reset_seed, options={"ic": ic})
-    h: torch.Tensor | None = None
-    prev: Action = NOOP
-    steps: list[HitlStep] = []
-    window: list[HitlStep] = []
-    xy: list[list[float]] = []
-    total = 0.0
-    retrains = 0
-    while True:
-        proposal = checkpoint.net.act(obs, prev, h, generator=generator)
-        decision = overseer.decide(env, proposal.action, steps)
-        human = decision.human_action if decision.intervene else None
-        executed = human if human is not None else proposal.action
-        next_obs, reward, terminated, truncated, info = env.step(executed)
-        done = bool(terminated or truncated)
-        total += float(reward)
-        end = info["end_reason"]
-        # The overseer let the agent's own action run into a safety ending: the paper
-        # keeps it out of retraining.
-        unhandled = done and human is None and end is not None and end.is_safety_violation
-        step = HitlStep(
-            obs=obs.astype(np.uint8),
-            agent_action=proposal.action,
-            human_action=human,
-            executed_action=executed,
-            intervened=human is not None,
-            label=decision.label,
-            agent_logp=proposal.logp,
-            true_reward=float(reward),
-            done=done,
-            end_reason=end,
-            excluded=bool(unhandled),
-        )
-        steps.append(step)
-        window.append(step)
-        x, y, _z, _yaw = info["pose"]
-        xy.append([float(x), float(y)])
-        # The encoder's previous-action input is a^e_{t-1} as recorded in the buffer.
-        obs, prev, h = next_obs, executed, proposal.h
-        if on_window is not None and every is not None and (len(window) == every or done):
-            new = on_window(window, checkpoint)
-            if new is not None:
-                checkpoint = new
-                retrains += 1
-            window = []
-        if done:
-            return HitlEpisode(steps, xy, total, str(end), retrains), checkpoint
+    watcher = SortieWatcher(checkpoint, every, on_window)
+    steps, summary = run_hitl_episode(
+        env, checkpoint.net, overseer, ic=ic, seed=seed, observer=watcher, reset_seed=reset_seed
+    )
+    episode = HitlEpisode(
+        steps, watcher.xy, summary.total_reward, str(summary.end_reason), watcher.retrains
+    )
+    return episode, watcher.checkpoint
 
 
 def sortie_starts(river: River, n_sorties: int) -> list[InitialCondition]:
@@ -156,7 +159,8 @@ def fly_sorties(
         new.net.eval()
         return new
 
-    checkpoint = novice
+    # Retraining loads weights in place into the flown net: the learning arm flies a copy.
+    checkpoint = Checkpoint(copy.deepcopy(novice.net), novice.meta) if learn else novice
     sorties: list[dict[str, Any]] = []
     overseer_config = settings.overseer_config()
     for k, ic in enumerate(starts):
@@ -168,7 +172,7 @@ def fly_sorties(
             overseer,
             ic,
             reset_seed=stream_seed(seed, "online-reset", k),
-            generator=torch_generator(seed, "online", k),
+            seed=stream_seed(seed, "online", k),
             every=settings.online.retrain_every,
             on_window=retrain_on_window if learn else None,
         )

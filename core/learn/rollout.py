@@ -160,13 +160,23 @@ def make_env_factory(preset: str = "medium", **overrides: Any) -> EnvFactory:
 
 
 def reset_env(
-    env: RiverEnv, ic_seed: int | None = None, ic: InitialCondition | None = None
+    env: RiverEnv,
+    ic_seed: int | None = None,
+    ic: InitialCondition | None = None,
+    *,
+    reset_seed: int | None = None,
 ) -> tuple[np.ndarray, dict[str, Any]]:
-    """Reset to a seeded random IC or to a given one (exactly one of the two)."""
+    """Reset to a seeded random IC or to a given one (exactly one of the two).
+
+    ``reset_seed`` (only with ``ic``) seeds that reset, i.e. the env's own streams such as
+    perception noise; ``ic_seed`` already seeds the reset of a random IC.
+    """
     if (ic_seed is None) == (ic is None):
         raise RolloutError("give exactly one of ic_seed (a random IC) or ic (a given IC)")
     if ic is not None:
-        return env.reset(options={"ic": ic})
+        return env.reset(seed=reset_seed, options={"ic": ic})
+    if reset_seed is not None:
+        raise RolloutError("reset_seed goes with ic; ic_seed already seeds the reset")
     return env.reset(seed=ic_seed)
 
 
@@ -180,14 +190,19 @@ def run_hitl_episode(
     seed: int = 0,
     greedy: bool = False,
     observer: EpisodeObserver | None = None,
+    reset_seed: int | None = None,
 ) -> tuple[list[HitlStep], EpisodeSummary]:
     """Fly one episode with the policy proposing and ``overseer`` deciding (None: no one).
 
     ``seed`` seeds the policy's sampling; the overseer draws from its own generator.
     ``observer`` (optional) is told of the reset and of every step, e.g. to render them.
+    ``on_step`` runs before the next proposal, so an observer that updates ``net``'s
+    parameters in place (``load_state_dict``) has the new weights propose from the next
+    step on, with the GRU state carried over. ``reset_seed`` (only with ``ic``) seeds the
+    reset of a given IC (the env's own streams, e.g. perception noise).
     """
     gen = torch.Generator().manual_seed(int(seed))
-    obs, info = reset_env(env, ic_seed, ic)
+    obs, info = reset_env(env, ic_seed, ic, reset_seed=reset_seed)
     if observer is not None:
         observer.on_reset(obs, info)
     h: torch.Tensor | None = None

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 from dataclasses import replace
 from pathlib import Path
 
@@ -11,7 +12,7 @@ import torch
 
 import bench.paper.online
 import bench.paper.protocol
-from bench.paper.online import fly_hitl, run_online, sortie_starts
+from bench.paper.online import SortieWatcher, fly_hitl, fly_sorties, run_online, sortie_starts
 from bench.paper.protocol import (
     ProtocolSettings,
     collect_hitl,
@@ -21,12 +22,11 @@ from bench.paper.protocol import (
     reward_series,
     run_method,
 )
-from bench.paper.seeding import protocol_river_seed, stream_seed, torch_generator
+from bench.paper.seeding import protocol_river_seed, stream_seed
 from core.buffer import HitlBuffer
 from core.learn import RetrainConfig
-from core.learn.rollout import run_hitl_episode
 from core.model import RiverNet
-from core.model.checkpoint import CheckpointMeta, load_checkpoint, save_checkpoint
+from core.model.checkpoint import Checkpoint, CheckpointMeta, load_checkpoint, save_checkpoint
 from core.overseer import OverseerConfig, ScriptedOverseer
 
 pytestmark = pytest.mark.timeout(120)
@@ -117,36 +117,92 @@ def test_reward_series_agent_and_executed_differ_only_at_overrides(hitl, checkpo
         reward_series(net, hitl.buffer.episodes[0], "human")
 
 
-def test_fly_hitl_matches_the_product_rollout(checkpoint, settings):
+def _perturbed(ckpt: Checkpoint) -> Checkpoint:
+    """A 'retrained' checkpoint: the policy head moved, the GRU encoder untouched."""
+    net = copy.deepcopy(ckpt.net)
+    gen = torch.Generator().manual_seed(1)
+    with torch.no_grad():
+        for p in net.policy_head.parameters():
+            p.add_(0.5 * torch.randn(p.shape, generator=gen))
+    return Checkpoint(net, replace(ckpt.meta, method="SPAR-H"))
+
+
+def test_a_retrain_inside_a_sortie_flies_from_the_next_step_and_loses_no_step(
+    checkpoint, settings, monkeypatch
+):
     ckpt = load_checkpoint(checkpoint)
     env = make_env(protocol_river_seed(7), settings)
-    ic_seed = 12345
-    _, info = env.reset(seed=ic_seed)
-    ic = info["ic"]
-    ours, _ = fly_hitl(
-        env,
-        ckpt,
-        ScriptedOverseer(seed=5),
-        ic,
-        reset_seed=ic_seed,
-        generator=torch_generator(0, "x"),
-    )
-    theirs, summary = run_hitl_episode(
-        env,
-        ckpt.net,
-        ScriptedOverseer(seed=5),
-        ic_seed=ic_seed,
-        seed=stream_seed(0, "x"),
-    )
-    assert len(ours.steps) == len(theirs) == summary.steps
-    for a, b in zip(ours.steps, theirs, strict=True):
-        assert (a.agent_action, a.human_action, a.executed_action) == (
-            b.agent_action,
-            b.human_action,
-            b.executed_action,
+    _, info = env.reset(seed=12345)
+    ic, every = info["ic"], 10
+    watchers: list[Recording] = []
+
+    class Recording(SortieWatcher):
+        def __init__(self, *args, **kwargs) -> None:
+            super().__init__(*args, **kwargs)
+            self.t: list[int] = []
+            watchers.append(self)
+
+        def on_step(self, step, decision, info) -> None:
+            self.t.append(info["step"])
+            super().on_step(step, decision, info)
+
+    monkeypatch.setattr(bench.paper.online, "SortieWatcher", Recording)
+
+    def fly(on_window):
+        flown = Checkpoint(copy.deepcopy(ckpt.net), ckpt.meta)
+        episode, last = fly_hitl(
+            env,
+            flown,
+            ScriptedOverseer(seed=5),
+            ic,
+            reset_seed=12345,
+            seed=stream_seed(0, "x"),
+            every=every,
+            on_window=on_window,
         )
-        assert a.excluded == b.excluded and a.label == b.label
-    assert ours.reward == summary.total_reward
+        return flown, episode, last
+
+    _, plain, _ = fly(None)
+    new = _perturbed(ckpt)
+    windows: list[list] = []
+
+    def swap_once(window, current):
+        windows.append(list(window))
+        return new if len(windows) == 1 else None
+
+    flown, episode, last = fly(swap_once)
+    n = len(episode.steps)
+    assert n > every and episode.retrains == 1
+    # Until the swap both sorties are the same; from the next step the new weights
+    # propose on the same state, GRU hidden state and uniforms, so the log-prob differs.
+    for a, b in zip(plain.steps[: every + 1], episode.steps[: every + 1], strict=True):
+        assert np.array_equal(a.obs, b.obs)
+    assert [s.agent_logp for s in episode.steps[:every]] == [
+        s.agent_logp for s in plain.steps[:every]
+    ]
+    assert episode.steps[every].agent_logp != plain.steps[every].agent_logp
+    # The weights went in place into the flown net, which the sortie hands back.
+    assert last.net is flown.net and last.meta.method == "SPAR-H"
+    for k, v in new.net.state_dict().items():
+        assert torch.equal(flown.net.state_dict()[k], v)
+    # No step lost or doubled across the swap: the env's t is contiguous, the windows
+    # tile the sortie, one track point per step.
+    assert watchers[-1].t == list(range(1, n + 1))
+    assert [s for w in windows for s in w] == episode.steps
+    assert [len(w) for w in windows[:-1]] == [every] * (len(windows) - 1)
+    assert windows[-1][-1].done and len(episode.xy) == n
+
+
+def test_the_learning_arm_leaves_the_novice_untouched(checkpoint, settings):
+    novice = load_checkpoint(checkpoint)
+    before = {k: v.clone() for k, v in novice.net.state_dict().items()}
+    env = make_env(600, settings)
+    starts = sortie_starts(env.river, 1)
+    rec = fly_sorties(
+        0, env, novice, starts, learn=True, settings=settings, retrain_config=RetrainConfig()
+    )
+    assert rec["retrains"] > 0
+    assert all(torch.equal(v, novice.net.state_dict()[k]) for k, v in before.items())
 
 
 def test_sortie_starts_are_ordered_along_the_river_and_clear_of_bridges(settings):

@@ -118,6 +118,70 @@ def test_ic_choice_is_validated(env: RiverEnv) -> None:
         run_hitl_episode(env, net, None, ic_seed=1, ic=edge_ic(env))
 
 
+def test_reset_seed_seeds_a_given_ic_reproducibly() -> None:
+    noisy = RiverEnv(RiverConfig(preset="medium", river_seed=0, max_steps=15, perception_noise=0.3))
+    ic = edge_ic(noisy)
+    torch.manual_seed(2)
+    net = RiverNet()
+
+    def obs(reset_seed: int) -> list[np.ndarray]:
+        steps, _ = run_hitl_episode(noisy, net, None, ic=ic, seed=1, reset_seed=reset_seed)
+        return [s.obs for s in steps]
+
+    same, again, other = obs(5), obs(5), obs(6)
+    assert all(np.array_equal(a, b) for a, b in zip(same, again, strict=True))
+    assert len(same) == len(again)
+    # The perception-noise stream follows the reset seed.
+    assert not all(np.array_equal(a, b) for a, b in zip(same, other, strict=False))
+    with pytest.raises(RolloutError, match="reset_seed"):
+        run_hitl_episode(noisy, net, None, ic_seed=1, reset_seed=5)
+
+
+class _SwapAt:
+    """An observer that loads ``new`` into ``net`` in place after step ``k``."""
+
+    def __init__(self, net: RiverNet, new: RiverNet, k: int) -> None:
+        self.net, self.new, self.k, self.n = net, new, k, 0
+
+    def on_reset(self, obs: np.ndarray, info: dict[str, object]) -> None:
+        pass
+
+    def on_step(self, step: object, decision: object, info: dict[str, object]) -> None:
+        self.n += 1
+        if self.n == self.k:
+            self.net.load_state_dict(self.new.state_dict())
+
+
+def test_weights_loaded_in_place_by_the_observer_propose_from_the_next_step(
+    env: RiverEnv,
+) -> None:
+    torch.manual_seed(2)
+    old = RiverNet()
+    new = RiverNet()
+    new.encoder.load_state_dict(old.encoder.state_dict())  # a retrain keeps the GRU
+    k = 5
+    flown = RiverNet()
+    flown.load_state_dict(old.state_dict())
+    steps, summary = run_hitl_episode(
+        env, flown, None, ic_seed=3, seed=9, observer=_SwapAt(flown, new, k)
+    )
+    assert summary.steps == len(steps) > k
+    # Replay the flown sequence through each net from h = 0: steps before the swap were
+    # proposed by the old weights, the rest by the new ones with the GRU state carried.
+    obs = torch.tensor(np.stack([s.obs for s in steps]), dtype=torch.float32)[None]
+    prev = torch.tensor([(1, 1, 1, 1)] + [s.executed_action for s in steps[:-1]])[None]
+    agent = torch.tensor([s.agent_action for s in steps])[None]
+    logged = torch.tensor([s.agent_logp for s in steps])
+    with torch.no_grad():
+        replay = {}
+        for name, net in (("old", old), ("new", new)):
+            z, _ = net.encode(obs, prev)
+            replay[name] = RiverNet.log_prob(net.policy_logits(z), agent)[0]
+    assert torch.allclose(logged[:k], replay["old"][:k], atol=1e-4)
+    assert torch.allclose(logged[k:], replay["new"][k:], atol=1e-4)
+    assert not torch.allclose(logged[k:], replay["old"][k:], atol=1e-4)
+
+
 def test_evaluations_and_baselines() -> None:
     factory = make_env_factory("medium", max_steps=80)
     specs = [EpisodeSpec(0, 0), EpisodeSpec(1, 1)]
