@@ -10,9 +10,7 @@ Budgets (ARCHITECTURE.md): spar_h_retrain_s <= 1.0 on 2 cores, policy_forward_ms
 
 from __future__ import annotations
 
-import json
 import os
-import platform
 import statistics
 import sys
 import time
@@ -25,6 +23,7 @@ import torch
 if __package__ in (None, ""):  # run as a script: make the repo root importable
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from bench.reporting import machine_context, write_results
 from core.actions import Action
 from core.buffer import HitlBuffer, HitlStep
 from core.learn import Method, RetrainConfig, build_batch, retrain
@@ -163,11 +162,7 @@ def main() -> dict[str, Any]:
         "torch_threads_note": "retrains and forward timed with 1 torch thread on 2 shared cores",
         "torch": torch.__version__,
         "numpy": np.__version__,
-        "python": platform.python_version(),
-        "machine": platform.machine(),
-        "processor": platform.processor() or platform.machine(),
-        "cpu_count": os.cpu_count(),
-        "load_average_1m": os.getloadavg()[0],  # the 2 cores are shared; noise shows here
+        **machine_context(),
         "buffer": {
             "steps": N_STEPS,
             "episodes": N_EPISODES,
@@ -179,9 +174,7 @@ def main() -> dict[str, Any]:
         "timed": "retrain() from a HitlBuffer: batch building, frozen-GRU encoding, E epochs",
         "policy_forward": "RiverNet.act: numpy GRU step + policy head + sampling + R_phi",
     }
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps(results, indent=2) + "\n")
-    print(f"wrote {RESULTS}")
+    write_results(RESULTS, results)
     return results
 
 

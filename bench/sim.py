@@ -17,9 +17,6 @@ Budgets (ARCHITECTURE.md): steps_per_s >= 2000, display_frame_ms <= 5.
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import platform
 import sys
 import time
 from pathlib import Path
@@ -30,6 +27,7 @@ import numpy as np
 if __package__ in (None, ""):  # run as a script: make the repo root importable
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from bench.reporting import machine_context, write_results
 from core.sim import RiverConfig, RiverEnv, make_river
 from core.sim.renderer import render_water_mask
 
@@ -145,17 +143,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             "n_frames": args.frames,
             "display_size": [640, 480],
             "policy": "novice: 60% forward, else uniform random",
-            "machine": platform.machine(),
-            "processor": platform.processor() or platform.machine(),
-            "cpu_count": os.cpu_count(),
-            "python": platform.python_version(),
             "numpy": np.__version__,
             "opencv": __import__("cv2").__version__,
-            "load_average_1min": round(os.getloadavg()[0], 2),
+            **machine_context(),
         },
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(results, indent=2) + "\n")
     print(f"steps_per_s         {results['steps_per_s']:>10.1f}  (budget >= {STEPS_BUDGET:.0f})")
     print(
         f"display_frame_ms    {results['display_frame_ms']:>10.3f}  (budget <= {FRAME_BUDGET_MS})"
@@ -166,7 +158,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     print(f"mask render         {results['mask_render_us']:>10.1f} us")
     print(f"snapshot+restore    {results['snapshot_restore_us']:>10.2f} us")
     print(f"river generation    {results['river_generation_ms']:>10.1f} ms")
-    print(f"wrote {args.out}")
+    write_results(args.out, results)
     return results
 
 

@@ -18,9 +18,6 @@ Budget (ARCHITECTURE.md): sqlite_durable_steps_per_s >= 1000.
 
 from __future__ import annotations
 
-import json
-import os
-import platform
 import statistics
 import sys
 import tempfile
@@ -36,6 +33,7 @@ if __package__ in (None, ""):  # run as a script: make the repo root importable
 
 from sqlalchemy import Engine
 
+from bench.reporting import machine_context, write_results
 from storage.db import SqliteSync, make_engine, make_sessionmaker
 from storage.fleet import get_or_create_vehicle
 from storage.migrate import upgrade
@@ -161,19 +159,13 @@ def main() -> dict[str, Any]:
             "sqlite_normal": sqlite_normal_runs,
             "postgres_durable": postgres_durable_runs,
         },
-        "machine": {
-            "cpus": os.cpu_count(),
-            "load_average_1m_at_end": round(os.getloadavg()[0], 2),
-            "platform": platform.platform(),
-        },
+        "machine": machine_context(),  # read at the end of the runs
     }
     for key in ("sqlite_durable", "sqlite_batched", "sqlite_normal", "postgres_durable"):
         print(f"{key:>18}: {results[f'{key}_steps_per_s']:>9.1f} steps/s")
     verdict = "within" if results["sqlite_durable_within_budget"] else "OVER"
     print(f"budget sqlite_durable >= {BUDGET_SQLITE_DURABLE:.0f} steps/s: {verdict}")
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps(results, indent=2) + "\n")
-    print(f"wrote {RESULTS}")
+    write_results(RESULTS, results)
     return results
 
 

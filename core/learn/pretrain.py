@@ -544,35 +544,30 @@ def file_sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def git_commit(repo: Path) -> str | None:
-    """The repository's HEAD commit, or None when git is not available."""
+def _git(repo: Path, *args: str) -> str | None:
+    """stdout of ``git -C repo ARGS``, or None when git (or the repository) is not there."""
     try:
         out = subprocess.run(
-            ["git", "-C", str(repo), "rev-parse", "HEAD"],
-            capture_output=True,
-            text=True,
-            timeout=10,
-            check=True,
+            ["git", "-C", str(repo), *args], capture_output=True, text=True, timeout=10, check=True
         )
     except (OSError, subprocess.SubprocessError):
         return None
-    return out.stdout.strip() or None
+    return out.stdout
+
+
+def git_commit(repo: Path) -> str | None:
+    """The repository's HEAD commit, or None when git is not available."""
+    out = _git(repo, "rev-parse", "HEAD")
+    if out is None:
+        return None
+    return out.strip() or None
 
 
 def git_dirty(repo: Path) -> bool | None:
     """Whether ``core/`` has uncommitted changes (None when git is not available): a
     dirty tree means the recorded commit does not fully describe the code that ran."""
-    try:
-        out = subprocess.run(
-            ["git", "-C", str(repo), "status", "--porcelain", "--", "."],
-            capture_output=True,
-            text=True,
-            timeout=10,
-            check=True,
-        )
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return bool(out.stdout.strip())
+    out = _git(repo, "status", "--porcelain", "--", ".")
+    return None if out is None else bool(out.strip())
 
 
 def manifest_path_for(checkpoint: Path) -> Path:
