@@ -26,11 +26,17 @@ from storage.models.base import Base, BigId, UtcDateTime, str_enum, utcnow
 
 
 class DecisionSource(StrEnum):
-    """Who settled a step: a person, the gate's timeout (hold), or no overseer at all."""
+    """Who settled a step.
+
+    ``HUMAN``: an overseer in the console. ``SCRIPTED``: the scripted overseer (the
+    console's auto mode, benchmarks). ``TIMEOUT``: nobody answered in time and the gate
+    settled it. ``AUTO``: no overseer at all, the proposal executed unreviewed.
+    """
 
     HUMAN = "human"
     TIMEOUT = "timeout"
     AUTO = "auto"
+    SCRIPTED = "scripted"  # migration 0003
 
 
 def _joint_action_check(column: str, *, nullable: bool = False) -> CheckConstraint:
