@@ -23,6 +23,7 @@ METHOD_COLOURS: dict[str, str] = {
     "IWR": "tab:blue",
     "HG-DAgger": "tab:cyan",
     "COACH": "tab:brown",
+    "SPAR-HA": "tab:green",
 }
 
 FIGURE_FILES: dict[str, str] = {

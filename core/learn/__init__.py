@@ -1,7 +1,8 @@
-"""HITL learning: the seven methods' losses and Algorithm 1's retraining loop."""
+"""HITL learning: the methods' losses, Algorithm 1's retraining loop, the product default."""
 
 from core.learn.batch import EmptyBufferError, HitlBatch, build_batch
 from core.learn.losses import (
+    anchor_loss,
     categorical_kl,
     coach_feedback,
     coach_loss,
@@ -14,11 +15,18 @@ from core.learn.losses import (
     reward_to_go,
     spar_d_loss,
     spar_h_loss,
+    spar_ha_loss,
     spar_p_loss,
     spar_r_loss,
     standardise_per_episode,
 )
 from core.learn.methods import Method, UnknownMethodError
+from core.learn.product_default import (
+    PRODUCT_DEFAULT_METHOD,
+    product_default,
+    product_default_config,
+    product_default_record,
+)
 from core.learn.retrain import (
     RetrainConfig,
     RetrainConfigError,
@@ -28,6 +36,7 @@ from core.learn.retrain import (
 )
 
 __all__ = [
+    "PRODUCT_DEFAULT_METHOD",
     "EmptyBufferError",
     "HitlBatch",
     "Method",
@@ -36,6 +45,7 @@ __all__ = [
     "RetrainDivergedError",
     "RetrainStats",
     "UnknownMethodError",
+    "anchor_loss",
     "build_batch",
     "categorical_kl",
     "coach_feedback",
@@ -46,10 +56,14 @@ __all__ = [
     "iwr_loss",
     "iwr_weights",
     "masked_mean",
+    "product_default",
+    "product_default_config",
+    "product_default_record",
     "retrain",
     "reward_to_go",
     "spar_d_loss",
     "spar_h_loss",
+    "spar_ha_loss",
     "spar_p_loss",
     "spar_r_loss",
     "standardise_per_episode",

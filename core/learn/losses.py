@@ -140,3 +140,24 @@ def coach_feedback(intervened: Tensor, zeta: float) -> Tensor:
 def coach_loss(logp_a: Tensor, f: Tensor, valid: Tensor) -> Tensor:
     """COACH: theta += alpha f_t grad log pi(a^a_t|s_t), i.e. minimise -mean f_t log pi(a^a_t)."""
     return masked_mean(-f.detach() * logp_a, valid)
+
+
+def anchor_loss(logp_e: Tensor, intervened: Tensor, valid: Tensor) -> Tensor:
+    """The anchor of SPAR-HA: -mean_t w_t log pi(a^e_t|s_t), IWR's weights ``iwr_weights``.
+
+    It keeps the approved actions likely and pulls the policy to a^h where the overseer
+    intervened; it is never gated, so it still holds where the FOCOPS gate has shut.
+    """
+    return masked_mean(-logp_e * iwr_weights(intervened, valid), valid)
+
+
+def spar_ha_loss(anchor: Tensor, spar_p: Tensor, focops: Tensor, alpha: float) -> Tensor:
+    """SPAR-HA (anchored SPAR-H, the product default; not in the paper):
+
+        L_HA = L_anchor (all valid steps) + L_SPAR-P (D_pref: m=1, a^h != a^a)
+               + alpha * L_FOCOPS^{R_phi} (m=0),
+
+    minimised until the held-out -log pi(a^h|s) on a split of the buffer's own
+    interventions stops falling (early stopping, in ``retrain``).
+    """
+    return anchor + spar_p + alpha * focops

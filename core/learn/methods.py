@@ -1,4 +1,9 @@
-"""The seven HITL methods compared in the paper, with their display names."""
+"""The seven HITL methods compared in the paper, and the product default, with their names.
+
+``SPAR-HA`` (anchored SPAR-H) is not in the paper: it is the product's default method
+(``core.learn.product_default``), SPAR-H with an anchor that keeps the executed actions
+likely; see ``core.learn.losses.spar_ha_loss``.
+"""
 
 from __future__ import annotations
 
@@ -6,7 +11,7 @@ from enum import Enum
 
 
 class UnknownMethodError(ValueError):
-    """A method name that is none of the seven."""
+    """A method name that is none of the known methods."""
 
 
 class Method(Enum):
@@ -19,6 +24,12 @@ class Method(Enum):
     IWR = "IWR"
     HG_DAGGER = "HG-DAgger"
     COACH = "COACH"
+    SPAR_HA = "SPAR-HA"  # the product default; not one of the paper's seven
+
+    @classmethod
+    def paper_methods(cls) -> list[Method]:
+        """The seven methods the paper compares, in its order."""
+        return [m for m in cls if m is not cls.SPAR_HA]
 
     @classmethod
     def parse(cls, name: str | Method) -> Method:
@@ -35,12 +46,12 @@ class Method(Enum):
     @property
     def learns_reward(self) -> bool:
         """Methods whose reward head is trained by BT on D_pref (Eq. spar-r)."""
-        return self in (Method.SPAR_H, Method.SPAR_R)
+        return self in (Method.SPAR_H, Method.SPAR_R, Method.SPAR_HA)
 
     @property
     def uses_focops(self) -> bool:
         """Methods whose policy gets the FOCOPS surrogate under R_phi on m=0 steps."""
-        return self in (Method.SPAR_H, Method.SPAR_R)
+        return self in (Method.SPAR_H, Method.SPAR_R, Method.SPAR_HA)
 
     @property
     def needs_preferences(self) -> bool:
@@ -50,4 +61,4 @@ class Method(Enum):
     @property
     def needs_interventions(self) -> bool:
         """Imitation methods with nothing to learn when no step was intervened."""
-        return self in (Method.IWR, Method.HG_DAGGER)
+        return self in (Method.IWR, Method.HG_DAGGER, Method.SPAR_HA)

@@ -13,7 +13,14 @@ encoder is frozen, which makes E epochs cheap), and each epoch does full-batch s
 3. KL_t and rho_t against pi_theta0; FOCOPS on m_t = 0 steps (Eqs. ratio, focops_loss)
 4. the method's policy loss, policy head only: SPAR-H = SPAR-P + alpha FOCOPS,
    SPAR-R = FOCOPS, SPAR-P, SPAR-D (reference refreshed by snapshot at each epoch, as
-   the paper says), IWR, HG-DAgger, COACH.
+   the paper says), IWR, HG-DAgger, COACH; and the product default SPAR-HA = anchor +
+   SPAR-P + alpha FOCOPS (``losses.spar_ha_loss``).
+
+SPAR-HA alone holds out a split of the buffer's intervened steps (every
+1/``holdout_fraction``-th, in buffer order) from all its losses, scores -log pi(a^h|s) on
+them after every epoch, and returns the heads of the best epoch (epoch 0 = the incoming
+weights), stopping after ``patience`` epochs without improvement. The paper's seven
+methods ignore these settings.
 
 Nothing to learn is a documented no-op, reported in ``RetrainStats.noop_reason``:
 SPAR-P / SPAR-D with an empty D_pref, IWR / HG-DAgger with no intervened step. SPAR-H
@@ -28,7 +35,7 @@ from __future__ import annotations
 
 import copy
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -68,9 +75,17 @@ class RetrainConfig:
     steps_per_epoch: int = 1  # full-batch gradient steps per epoch (authors: 1)
     eps: float = 1e-8  # advantage standardisation
     coach_use_labels: bool = True  # a recorded nonzero label f_t overrides the derived one
+    # SPAR-HA only: share of the intervened steps held out for early stopping, and how
+    # many epochs without a better held-out score end the retrain.
+    holdout_fraction: float = 0.2
+    patience: int = 3
 
     def __post_init__(self) -> None:
-        for name in ("epochs", "k", "steps_per_epoch"):
+        if not 0.0 <= self.holdout_fraction < 1.0:
+            raise RetrainConfigError(
+                f"holdout_fraction must be in [0, 1), got {self.holdout_fraction!r}"
+            )
+        for name in ("epochs", "k", "steps_per_epoch", "patience"):
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
                 raise RetrainConfigError(f"{name} must be an int >= 1, got {v!r}")
@@ -107,6 +122,12 @@ class RetrainStats:
     n_preferences: int = 0
     noop_reason: str | None = None
     skipped_terms: list[str] = field(default_factory=list)
+    # SPAR-HA's early stopping: held-out intervened steps, -log pi(a^h|s) on them before
+    # and at the kept epoch, and which epoch was kept (0 = the incoming weights).
+    holdout_steps: int = 0
+    holdout_nll_before: float | None = None
+    holdout_nll_kept: float | None = None
+    kept_epoch: int | None = None
     seconds: float = 0.0
 
     def to_dict(self) -> dict[str, Any]:
@@ -214,6 +235,12 @@ def _inner_loop(
     # One optimiser per head: each loss can only ever move its own head.
     pi_opt = torch.optim.Adam(net.policy_head.parameters(), lr=cfg.lr)
     r_opt = torch.optim.Adam(net.reward_head.parameters(), lr=cfg.lr)
+    holdout = holdout_mask(b, cfg.holdout_fraction) if m is Method.SPAR_HA else None
+    stopper: _EarlyStop | None = None
+    if holdout is not None and bool(holdout.any()):
+        # The held-out steps leave every loss; the GRU still reads them (z is fixed).
+        b = replace(b, valid=b.valid & ~holdout, pref=b.pref & ~holdout)
+        stopper = _EarlyStop(net, z, b.human, holdout, cfg.patience, stats)
     has_pref = b.n_preferences > 0
     focops_mask = b.valid & ~b.intervened  # Eq. spar-h: FOCOPS applies on m_t = 0
     run_bt = m.learns_reward and has_pref
@@ -262,7 +289,7 @@ def _inner_loop(
             else:
                 focops = logits.sum() * 0.0
 
-            if m in (Method.SPAR_H, Method.SPAR_P):
+            if m in (Method.SPAR_H, Method.SPAR_P, Method.SPAR_HA):
                 spar_p = L.spar_p_loss(
                     net.log_prob(logits, b.human), net.log_prob(logits, b.agent), b.pref
                 )
@@ -285,6 +312,9 @@ def _inner_loop(
                 pi_loss = L.iwr_loss(net.log_prob(logits, b.executed), b.intervened, b.valid)
             elif m is Method.HG_DAGGER:
                 pi_loss = L.hg_dagger_loss(net.log_prob(logits, b.human), takeover)
+            elif m is Method.SPAR_HA:
+                anchor = L.anchor_loss(net.log_prob(logits, b.executed), b.intervened, b.valid)
+                pi_loss = L.spar_ha_loss(anchor, spar_p, focops, cfg.alpha)
             else:
                 pi_loss = L.coach_loss(net.log_prob(logits, b.agent), f, b.valid)
 
@@ -297,7 +327,74 @@ def _inner_loop(
         stats.policy_loss_per_epoch.append(epoch_pi)
         stats.reward_loss_per_epoch.append(epoch_r)
         stats.loss_per_epoch.append(epoch_pi + epoch_r)
+        if stopper is not None and stopper.after_epoch(epoch + 1):
+            break
+    if stopper is not None:
+        stopper.restore_best()
     stats.gate_acceptance = sum(gates) / len(gates) if gates else None
+
+
+def holdout_mask(b: HitlBatch, fraction: float) -> Tensor:
+    """(N, T) bool: every 1/``fraction``-th valid intervened step, in buffer order.
+
+    Step r (0-based rank among the intervened steps) is held out when
+    floor((r + 1) f) > floor(r f): floor(n f) steps, spread evenly over the buffer.
+    """
+    cand = (b.intervened & b.valid).flatten()
+    rank = torch.cumsum(cand.long(), 0) - 1  # rank among the candidates
+    f = float(fraction)
+    pick = cand & (torch.floor((rank + 1) * f) > torch.floor(rank * f))
+    return pick.view_as(b.valid)
+
+
+class _EarlyStop:
+    """Keeps the heads of the epoch with the lowest held-out -log pi(a^h|s)."""
+
+    def __init__(
+        self,
+        net: RiverNet,
+        z: Tensor,
+        human: Tensor,
+        holdout: Tensor,
+        patience: int,
+        stats: RetrainStats,
+    ) -> None:
+        self.net, self.z, self.human, self.holdout = net, z, human, holdout
+        self.patience, self.stats = patience, stats
+        stats.holdout_steps = int(holdout.sum())
+        self.best = self._score()
+        stats.holdout_nll_before = stats.holdout_nll_kept = self.best
+        stats.kept_epoch = 0
+        self.best_state = self._state()
+        self.since_best = 0
+
+    @torch.no_grad()
+    def _score(self) -> float:
+        logp = self.net.log_prob(self.net.policy_logits(self.z), self.human)
+        return float(L.masked_mean(-logp, self.holdout))
+
+    def _state(self) -> dict[str, Tensor]:
+        heads = {
+            **self.net.policy_head.state_dict(prefix="p."),
+            **self.net.reward_head.state_dict(prefix="r."),
+        }
+        return {k: v.detach().clone() for k, v in heads.items()}
+
+    def after_epoch(self, epoch: int) -> bool:
+        """Score the epoch just done; True when it is time to stop."""
+        score = self._score()
+        if score < self.best:
+            self.best, self.best_state, self.since_best = score, self._state(), 0
+            self.stats.holdout_nll_kept, self.stats.kept_epoch = score, epoch
+            return False
+        self.since_best += 1
+        return self.since_best >= self.patience
+
+    def restore_best(self) -> None:
+        """Load the kept epoch's heads into the net."""
+        st = self.best_state
+        self.net.policy_head.load_state_dict({k[2:]: v for k, v in st.items() if k[:2] == "p."})
+        self.net.reward_head.load_state_dict({k[2:]: v for k, v in st.items() if k[:2] == "r."})
 
 
 def _check_finite(loss: Tensor, what: str, epoch: int) -> None:

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
-METHODS = ["SPAR-H", "SPAR-P", "SPAR-R", "SPAR-D", "IWR", "HG-DAgger", "COACH"]
+METHODS = ["SPAR-H", "SPAR-P", "SPAR-R", "SPAR-D", "IWR", "HG-DAgger", "COACH", "SPAR-HA"]
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
 

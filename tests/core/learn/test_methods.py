@@ -16,7 +16,10 @@ def test_names_and_parse() -> None:
         "IWR",
         "HG-DAgger",
         "COACH",
+        "SPAR-HA",
     ]
+    assert [m.value for m in Method.paper_methods()] == [m.value for m in Method][:7]
+    assert Method.parse("spar_ha") is Method.SPAR_HA
     assert Method.parse("SPAR-H") is Method.SPAR_H
     assert Method.parse("spar_h") is Method.SPAR_H
     assert Method.parse("hg-dagger") is Method.HG_DAGGER
