@@ -17,10 +17,9 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
-import torch
 
 from core.actions import NOOP, Action, all_actions
 from core.buffer import HitlStep
@@ -29,6 +28,9 @@ from core.learn.seeds import EpisodeSpec
 from core.model import RiverNet
 from core.overseer.scripted import OverseerConfig, OverseerDecision, ScriptedOverseer
 from core.sim import InitialCondition, RiverConfig, RiverEnv
+
+if TYPE_CHECKING:
+    from core.runner import Execution, Frame, LoopObserver, LoopStep, SimVehicle
 
 EnvFactory = Callable[[int], RiverEnv]
 
@@ -194,60 +196,54 @@ def run_hitl_episode(
 ) -> tuple[list[HitlStep], EpisodeSummary]:
     """Fly one episode with the policy proposing and ``overseer`` deciding (None: no one).
 
-    ``seed`` seeds the policy's sampling; the overseer draws from its own generator.
-    ``observer`` (optional) is told of the reset and of every step, e.g. to render them.
-    ``on_step`` runs before the next proposal, so an observer that updates ``net``'s
-    parameters in place (``load_state_dict``) has the new weights propose from the next
-    step on, with the GRU state carried over. ``reset_seed`` (only with ``ic``) seeds the
-    reset of a given IC (the env's own streams, e.g. perception noise).
+    Flown by the one step loop (``core.runner``) with the simulator as vehicle and its
+    ground-truth segmentation. ``seed`` seeds the policy's sampling; the overseer draws
+    from its own generator. ``observer`` (optional) is told of the reset and of every
+    step, e.g. to render them. ``on_step`` runs before the next proposal, so an observer
+    that updates ``net``'s parameters in place (``load_state_dict``) has the new weights
+    propose from the next step on, with the GRU state carried over. ``reset_seed`` (only
+    with ``ic``) seeds the reset of a given IC (the env's own streams, e.g. noise).
     """
-    gen = torch.Generator().manual_seed(int(seed))
-    obs, info = reset_env(env, ic_seed, ic, reset_seed=reset_seed)
-    if observer is not None:
-        observer.on_reset(obs, info)
-    h: torch.Tensor | None = None
-    prev: Action = NOOP
-    steps: list[HitlStep] = []
-    while True:
-        decision: OverseerDecision | None = None
-        proposal = net.act(obs, prev, h, greedy=greedy, generator=gen)
-        h = proposal.h
-        agent = proposal.action
-        if overseer is not None:
-            decision = overseer.decide(env, agent, steps)
-            intervened, label = decision.intervene, decision.label
-            human = decision.human_action if intervened else None
-        else:
-            intervened, label, human = False, 0.0, None
-        executed = human if human is not None else agent
-        next_obs, reward, terminated, truncated, info = env.step(executed)
-        done = bool(terminated or truncated)
-        end_reason: EndReason | None = info["end_reason"] if done else None
-        # The paper drops the terminal transition of a violation nobody prevented.
-        excluded = bool(
-            end_reason is not None and end_reason.is_safety_violation and not intervened
-        )
-        steps.append(
-            HitlStep(
-                obs=np.asarray(obs, dtype=np.uint8),
-                agent_action=agent,
-                human_action=human,
-                executed_action=executed,
-                intervened=intervened,
-                label=label,
-                agent_logp=proposal.logp,
-                true_reward=float(reward),
-                done=done,
-                end_reason=end_reason,
-                excluded=excluded,
-            )
-        )
-        if observer is not None:
-            observer.on_step(steps[-1], decision, info)
-        prev, obs = executed, next_obs
-        if done:
-            break
-    return steps, _summary(env, info, steps, ic_seed)
+    from core.runner import (
+        GroundTruthSegmenter,
+        PolicySlot,
+        ScriptedDecider,
+        SimVehicle,
+        StepLoop,
+        Unreviewed,
+    )
+
+    vehicle = SimVehicle(env)
+    frame = vehicle.start(ic_seed=ic_seed, ic=ic, reset_seed=reset_seed)
+    loop = StepLoop(
+        frames=vehicle,
+        segmenter=GroundTruthSegmenter(),
+        policy=PolicySlot(net),
+        decider=ScriptedDecider(overseer, env) if overseer is not None else Unreviewed(),
+        vehicle=vehicle,
+        observers=[_episode_observer_adapter(observer, vehicle)] if observer is not None else [],
+        greedy=greedy,
+        seed=seed,
+    )
+    loop.start(frame)
+    steps = loop.run()
+    return steps, _summary(env, vehicle.info, steps, ic_seed)
+
+
+def _episode_observer_adapter(observer: EpisodeObserver, vehicle: SimVehicle) -> LoopObserver:
+    """An ``EpisodeObserver`` (obs, overseer decision, env info) watching the loop."""
+    from core.runner import LoopObserver
+
+    class Adapter(LoopObserver):
+        def on_start(self, frame: Frame, obs: object) -> None:
+            observer.on_reset(vehicle.env.current_observation(), vehicle.info)
+
+        def on_step(self, step: LoopStep, execution: Execution) -> None:
+            detail = step.decision.detail
+            decision = detail if isinstance(detail, OverseerDecision) else None
+            observer.on_step(step.hitl, decision, execution.info)
+
+    return Adapter()
 
 
 def _summary(

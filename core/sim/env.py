@@ -201,13 +201,16 @@ class RiverEnv(gym.Env[np.ndarray, np.ndarray]):
         """The display RGB frame (``render_mode`` 'rgb_array')."""
         return self.render_rgb(self.config.display_size)
 
-    def render_rgb(self, size: tuple[int, int] | None = None) -> np.ndarray:
+    def render_rgb(
+        self, size: tuple[int, int] | None = None, pose: Pose | None = None
+    ) -> np.ndarray:
         """First-person RGB frame (H, W, 3) uint8 at ``size`` = (width, height).
 
         The field of view is the display's at any size (``fov_deg`` across, the display's
-        aspect); sizes of another aspect are that view stretched.
+        aspect); sizes of another aspect are that view stretched. ``pose`` renders the
+        view from another pose on this river (a frame rendered after the env moved on).
         """
-        pose = self._require_pose()
+        pose = pose if pose is not None else self._require_pose()
         w, h = size if size is not None else self.config.display_size
         key = (int(w), int(h))
         if key not in self._display_cameras:

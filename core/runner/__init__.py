@@ -1,0 +1,55 @@
+"""The one step loop and its parts (ARCHITECTURE.md, "Data flow of one step").
+
+``StepLoop`` flies an episode: frame -> segment -> patchify -> propose -> decide ->
+record (durable before the command) -> execute, with a swap point for new weights
+between two steps (``PolicySlot``). Frames, segmentation, decisions, the vehicle and the
+record are interfaces (``core.runner.interfaces``); the simulator implements frames and
+vehicle (``SimVehicle``), the scripted overseer and nobody are deciders here, and the
+browser's decision gate is ``DecisionGate``.
+"""
+
+from core.runner.deciders import ScriptedDecider, Unreviewed
+from core.runner.gate import DecisionConflictError, DecisionGate, GateMode
+from core.runner.loop import Held, LoopStateError, StepLoop, Stepped, StepRequest
+from core.runner.observers import LoopObserver
+from core.runner.policy_slot import PolicySlot, SwapRefusedError
+from core.runner.segmenters import GroundTruthSegmenter
+from core.runner.sim_vehicle import SimVehicle
+from core.runner.types import (
+    Decision,
+    DecisionOrigin,
+    Execution,
+    Frame,
+    Hold,
+    LoopStep,
+    Proposal,
+    VehiclePose,
+    hitl_step,
+)
+
+__all__ = [
+    "Decision",
+    "DecisionConflictError",
+    "DecisionGate",
+    "DecisionOrigin",
+    "Execution",
+    "Frame",
+    "GateMode",
+    "GroundTruthSegmenter",
+    "Held",
+    "Hold",
+    "LoopObserver",
+    "LoopStateError",
+    "LoopStep",
+    "PolicySlot",
+    "Proposal",
+    "ScriptedDecider",
+    "SimVehicle",
+    "StepLoop",
+    "StepRequest",
+    "Stepped",
+    "SwapRefusedError",
+    "Unreviewed",
+    "VehiclePose",
+    "hitl_step",
+]

@@ -1,0 +1,222 @@
+"""The decision gate between the loop and the people deciding in the browser.
+
+Modes (the console's): **gate**, every step waits for the overseer (the paper's
+protocol); **veto**, the proposal executes once a window runs out unless the overseer
+acts (any key stops the countdown); **auto** is not decided here (the scripted overseer
+decides, ``ScriptedDecider``). Safety: with no overseer present, on a decision timeout
+or on e-stop the step is *held*, never executed, and stays open for a later decision.
+
+Concurrency: the loop's thread blocks in ``decide``; decisions arrive from the server's
+threads through ``submit``. A decision names its step; one for a step that is not the
+open one (late, early, duplicate) raises ``DecisionConflictError`` and changes nothing,
+and of two racing on the open step exactly one wins (both go through one lock).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from enum import StrEnum
+
+from core.actions import Action, validate_action
+from core.runner.interfaces import DecisionRequest
+from core.runner.types import Decision, DecisionOrigin, Hold
+
+
+class GateMode(StrEnum):
+    """How a sortie's steps are decided."""
+
+    GATE = "gate"
+    VETO = "veto"
+    AUTO = "auto"
+
+
+class DecisionConflictError(Exception):
+    """A decision for a step that is not awaiting one (late, early or already decided)."""
+
+
+@dataclass(frozen=True)
+class OpenStep:
+    """The step waiting for a decision, as the console shows it."""
+
+    t: int
+    mode: GateMode
+    offered_at: float  # monotonic seconds
+    countdown_ends_at: float | None  # veto mode, while the countdown runs (monotonic)
+    decision_deadline: float  # monotonic seconds; past it the vehicle holds
+
+
+HOLD_NO_OVERSEER = "no overseer connected"
+HOLD_TIMEOUT = "decision timeout"
+HOLD_ESTOP = "e-stop"
+HOLD_CLOSED = "sortie stopping"
+
+
+class DecisionGate:
+    """Browser decisions for one sortie (implements ``core.runner.interfaces.Decider``)."""
+
+    def __init__(
+        self,
+        mode: GateMode = GateMode.GATE,
+        *,
+        decision_timeout_s: float = 30.0,
+        veto_window_s: float = 2.0,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        if mode == GateMode.AUTO:
+            raise ValueError("auto mode is decided by the scripted overseer, not by a gate")
+        if not decision_timeout_s > 0 or not veto_window_s > 0:
+            raise ValueError("the decision timeout and the veto window must be positive")
+        self.mode = mode
+        self.decision_timeout_s = float(decision_timeout_s)
+        self.veto_window_s = float(veto_window_s)
+        self._clock = clock
+        self._cond = threading.Condition()
+        self._open: OpenStep | None = None
+        self._decision: Decision | None = None
+        self._countdown_stopped = False
+        self._present = 0
+        self._estop = False
+        self._closed = False
+        self._held_t: int | None = None
+
+    # ------------------------------------------------------------- overseers
+    def overseer_joined(self) -> None:
+        """A controlling overseer's connection opened."""
+        with self._cond:
+            self._present += 1
+            self._cond.notify_all()
+
+    def overseer_left(self) -> None:
+        """A controlling overseer's connection closed."""
+        with self._cond:
+            self._present = max(0, self._present - 1)
+            self._cond.notify_all()
+
+    @property
+    def overseer_present(self) -> bool:
+        """Whether a controlling overseer is connected."""
+        return self._present > 0
+
+    @property
+    def open_step(self) -> OpenStep | None:
+        """The step awaiting a decision, if any."""
+        return self._open
+
+    def estop(self) -> None:
+        """Hold at once: the open step (and every later one) is held until ``resume``."""
+        with self._cond:
+            self._estop = True
+            self._cond.notify_all()
+
+    def resume(self) -> None:
+        """Clear an e-stop; decisions are taken again."""
+        with self._cond:
+            self._estop = False
+            self._cond.notify_all()
+
+    def close(self) -> None:
+        """The sortie is stopping: release a waiting ``decide`` with a hold."""
+        with self._cond:
+            self._closed = True
+            self._cond.notify_all()
+
+    # -------------------------------------------------------------- deciding
+    def decide(self, request: DecisionRequest) -> Decision | Hold:
+        """Block until the overseer settles step ``request.t``, the veto window passes, or
+        the step must be held."""
+        with self._cond:
+            now = self._clock()
+            retry = self._held_t == request.t
+            veto = self.mode == GateMode.VETO
+            self._decision = None
+            self._countdown_stopped = False
+            self._open = OpenStep(
+                t=request.t,
+                mode=self.mode,
+                offered_at=now,
+                countdown_ends_at=now + self.veto_window_s if veto else None,
+                decision_deadline=now + self.decision_timeout_s,
+            )
+            if self._closed or self._estop:
+                return self._hold(request.t, HOLD_CLOSED if self._closed else HOLD_ESTOP)
+            if not self._present and not retry:
+                # Nobody is watching: hold now; the retry waits (no spinning on holds).
+                return self._hold(request.t, HOLD_NO_OVERSEER)
+            while True:
+                if self._decision is not None:
+                    decision, self._open = self._decision, None
+                    self._held_t = None
+                    return decision
+                if self._closed or self._estop:
+                    return self._hold(request.t, HOLD_CLOSED if self._closed else HOLD_ESTOP)
+                now = self._clock()
+                open_step = self._open
+                assert open_step is not None
+                if open_step.countdown_ends_at is not None and not self._countdown_stopped:
+                    if not self._present:
+                        return self._hold(request.t, HOLD_NO_OVERSEER)
+                    if now >= open_step.countdown_ends_at:
+                        self._open, self._held_t = None, None
+                        return Decision(
+                            origin=DecisionOrigin.TIMEOUT,
+                            latency_ms=(now - open_step.offered_at) * 1e3,
+                        )
+                    wait = open_step.countdown_ends_at - now
+                else:
+                    if now >= open_step.decision_deadline:
+                        reason = HOLD_TIMEOUT if self._present else HOLD_NO_OVERSEER
+                        return self._hold(request.t, reason)
+                    wait = open_step.decision_deadline - now
+                self._cond.wait(timeout=wait)
+
+    def _hold(self, t: int, reason: str) -> Hold:
+        self._held_t = t
+        self._open = None
+        return Hold(reason)
+
+    def submit(
+        self,
+        t: int,
+        *,
+        human_action: Sequence[int] | None,
+        label: float = 0.0,
+        user_id: int | None = None,
+    ) -> Decision:
+        """Approve (``human_action`` None) or override step ``t``; the winning decision.
+
+        Raises ``DecisionConflictError`` when step ``t`` is not the one awaiting a decision
+        (late, early, duplicate, or lost to a racing overseer); nothing changes then.
+        """
+        action: Action | None = validate_action(human_action) if human_action is not None else None
+        with self._cond:
+            open_step = self._open
+            if open_step is None or open_step.t != t or self._decision is not None:
+                raise DecisionConflictError(self._conflict_reason(t))
+            self._decision = Decision(
+                origin=DecisionOrigin.HUMAN,
+                human_action=action,
+                label=float(label),
+                decided_by=user_id,
+                latency_ms=(self._clock() - open_step.offered_at) * 1e3,
+            )
+            self._cond.notify_all()
+            return self._decision
+
+    def stop_countdown(self, t: int) -> None:
+        """Veto mode: the overseer is acting on step ``t``; wait for the decision instead."""
+        with self._cond:
+            if self._open is None or self._open.t != t or self._decision is not None:
+                raise DecisionConflictError(self._conflict_reason(t))
+            self._countdown_stopped = True
+            self._cond.notify_all()
+
+    def _conflict_reason(self, t: int) -> str:
+        open_step = self._open
+        if open_step is None:
+            return f"step {t} is not awaiting a decision (no step is open)"
+        if open_step.t != t:
+            return f"step {t} is not awaiting a decision (step {open_step.t} is)"
+        return f"step {t} was already decided"

@@ -1,0 +1,185 @@
+"""What flows through one step of the loop: frame, proposal, decision, execution."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from enum import StrEnum
+from typing import Any
+
+import numpy as np
+
+from core.actions import Action, validate_action
+from core.buffer import HitlStep
+from core.end_reasons import EndReason
+
+
+@dataclass(frozen=True)
+class VehiclePose:
+    """Local pose in metres and radians (x east/along, y, z up, yaw)."""
+
+    x_m: float
+    y_m: float
+    z_m: float
+    yaw_rad: float
+
+
+class Frame:
+    """One camera frame: the image (rendered lazily when the source can), truth if known.
+
+    ``truth_mask`` is the ground-truth (128, 128) water mask of a simulated camera (None
+    for real video); ``rgb()`` returns the display image, rendering it once on first use
+    so that loops nobody watches never pay for it.
+    """
+
+    __slots__ = ("_render", "_rgb", "pose", "t", "telemetry", "truth_mask")
+
+    def __init__(
+        self,
+        *,
+        t: int,
+        truth_mask: np.ndarray | None = None,
+        rgb: np.ndarray | None = None,
+        render: Callable[[], np.ndarray] | None = None,
+        pose: VehiclePose | None = None,
+        telemetry: dict[str, Any] | None = None,
+    ) -> None:
+        if rgb is None and render is None and truth_mask is None:
+            raise ValueError("a frame needs an image, a renderer or a truth mask")
+        self.t = t
+        self.truth_mask = truth_mask
+        self._rgb = rgb
+        self._render = render
+        self.pose = pose
+        self.telemetry = telemetry or {}
+
+    @property
+    def has_image(self) -> bool:
+        """Whether ``rgb()`` can give an image."""
+        return self._rgb is not None or self._render is not None
+
+    def rgb(self) -> np.ndarray:
+        """The (H, W, 3) uint8 RGB image of this frame."""
+        if self._rgb is None:
+            if self._render is None:
+                raise ValueError("this frame has no image (a truth-mask-only source)")
+            self._rgb = self._render()
+            self._render = None
+        return self._rgb
+
+
+@dataclass(frozen=True)
+class Proposal:
+    """The policy's proposal for one step, and which checkpoint made it."""
+
+    action: Action  # a^a
+    logp: float  # log pi(a^a | s)
+    probs: np.ndarray  # (4, 3) per-branch probabilities
+    reward_estimate: float  # R_phi(s, a^a)
+    checkpoint_id: int | None  # the store's id of the proposing checkpoint, when known
+
+
+class DecisionOrigin(StrEnum):
+    """Who settled a step; the values are the store's ``DecisionSource``."""
+
+    HUMAN = "human"  # an overseer in the console
+    SCRIPTED = "scripted"  # the scripted overseer
+    TIMEOUT = "timeout"  # a veto window ran out: the proposal executed unopposed
+    AUTO = "auto"  # nobody oversees: the proposal executed unreviewed
+
+
+@dataclass(frozen=True)
+class Decision:
+    """How a step was settled: approved (``human_action`` None) or overridden."""
+
+    origin: DecisionOrigin
+    human_action: Action | None = None
+    label: float = 0.0  # evaluative label f_t (COACH)
+    decided_by: int | None = None  # the store's user id of the overseer, when a person
+    latency_ms: float | None = None  # proposal offered -> decision taken
+    reason: str | None = None  # why it was overridden (the scripted overseer says)
+    detail: Any = None  # the decider's own record (e.g. an ``OverseerDecision``)
+
+    def __post_init__(self) -> None:
+        if self.human_action is not None:
+            object.__setattr__(self, "human_action", validate_action(self.human_action))
+
+    @property
+    def intervened(self) -> bool:
+        """m_t: the overseer replaced the proposal."""
+        return self.human_action is not None
+
+    def executed(self, proposal: Proposal) -> Action:
+        """a^e = a^h if m else a^a."""
+        return self.human_action if self.human_action is not None else proposal.action
+
+
+@dataclass(frozen=True)
+class Hold:
+    """The step could not be settled (no overseer, timeout, e-stop): the vehicle holds."""
+
+    reason: str
+
+
+@dataclass(frozen=True)
+class Execution:
+    """What executing an action did (reward is known only in simulation)."""
+
+    reward: float | None
+    terminated: bool
+    truncated: bool
+    end_reason: EndReason | None
+    pose: VehiclePose | None = None
+    info: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def done(self) -> bool:
+        """The episode ended with this step."""
+        return self.terminated or self.truncated
+
+
+@dataclass(frozen=True)
+class LoopStep:
+    """Everything known about a decided step; handed to the recorder before the command.
+
+    ``outcome`` is the execution as the vehicle predicts it (a simulator knows it exactly)
+    or None when only the command itself will tell (a real vehicle); ``hitl`` is the
+    buffer record built from it.
+    """
+
+    t: int
+    frame: Frame
+    mask: np.ndarray  # (128, 128) the segmentation the policy saw
+    obs: np.ndarray  # (256,) uint8 patch grid
+    proposal: Proposal
+    decision: Decision
+    executed: Action
+    outcome: Execution | None
+    hitl: HitlStep
+
+
+def hitl_step(
+    obs: np.ndarray, proposal: Proposal, decision: Decision, outcome: Execution | None
+) -> HitlStep:
+    """The buffer record of a decided step (outcome unknown: not done, no reward)."""
+    done = outcome.done if outcome is not None else False
+    end_reason = outcome.end_reason if outcome is not None and done else None
+    # The paper drops the terminal transition of a violation nobody prevented.
+    excluded = bool(
+        end_reason is not None and end_reason.is_safety_violation and not decision.intervened
+    )
+    return HitlStep(
+        obs=np.asarray(obs, dtype=np.uint8),
+        agent_action=proposal.action,
+        human_action=decision.human_action,
+        executed_action=decision.executed(proposal),
+        intervened=decision.intervened,
+        label=decision.label,
+        agent_logp=proposal.logp,
+        true_reward=float(outcome.reward)
+        if outcome is not None and outcome.reward is not None
+        else None,
+        done=done,
+        end_reason=end_reason,
+        excluded=excluded,
+    )
