@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import typer
 from typer.testing import CliRunner
@@ -58,27 +59,27 @@ def test_spar_sim_writes_video_map_and_summary(tmp_path: Path) -> None:
     assert len(frames) == 13 and frames[0].shape == (480, 640, 3)
 
 
-def test_png_format_and_noise(tmp_path: Path) -> None:
-    result = CliRunner().invoke(
-        _app(),
-        [
-            "--policy",
-            "random",
-            "--max-steps",
-            "5",
-            "--format",
-            "png",
-            "--noise",
-            "0.5",
-            "--ic-seed",
-            "3",
-            "--out",
-            str(tmp_path),
-        ],
-    )
+def _png_run(out: Path, noise: str) -> np.ndarray:
+    args = ["--policy", "random", "--max-steps", "5", "--format", "png", "--ic-seed", "3"]
+    result = CliRunner().invoke(_app(), [*args, "--noise", noise, "--out", str(out)])
     assert result.exit_code == 0, result.output
-    assert (tmp_path / "fpv.png").exists() and (tmp_path / "topdown.png").exists()
+    assert (out / "fpv.png").exists() and (out / "topdown.png").exists()
     assert "reward" in result.output and "coverage" in result.output
+    assert json.loads((out / "summary.json").read_text())["noise"] == float(noise)
+    import imageio.v3 as iio
+
+    return np.asarray(iio.imread(out / "fpv.png"))
+
+
+def test_png_format_and_noise(tmp_path: Path) -> None:
+    # The FPV strip overlays the mask the policy saw: --noise must corrupt it (seeded),
+    # while the random pilot flies the same path whatever it sees.
+    noisy = _png_run(tmp_path / "noisy", "0.5")
+    again = _png_run(tmp_path / "again", "0.5")
+    clean = _png_run(tmp_path / "clean", "0")
+    np.testing.assert_array_equal(noisy, again)
+    assert noisy.shape == clean.shape
+    assert np.mean(noisy != clean) > 0.001
 
 
 @pytest.mark.parametrize(
