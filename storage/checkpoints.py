@@ -149,6 +149,8 @@ def rollback(session: Session, *, actor_id: int | None = None) -> Checkpoint:
 def retire(session: Session, checkpoint_id: int, *, actor_id: int | None = None) -> Checkpoint:
     """Retire a candidate (rejected by validation) or the active checkpoint."""
     checkpoint = get_checkpoint(session, checkpoint_id)
+    if checkpoint.status is CheckpointStatus.RETIRED:
+        raise CheckpointStateError(f"checkpoint {checkpoint_id} is already retired")
     checkpoint.status = CheckpointStatus.RETIRED
     record_audit(
         session,

@@ -66,8 +66,19 @@ def test_bad_checkpoints_are_refused(session):
     _candidate(session, 5)
     with pytest.raises(InvalidRecordError, match="refused"):
         _candidate(session, 5)  # same weights twice
-    retire(session, active_or_none := _candidate(session, 6).id)
-    assert active_or_none and active_checkpoint(session) is None
+
+
+def test_retire_takes_a_candidate_or_the_active_checkpoint_out_of_service(session):
+    rejected, flown = _candidate(session, 6), _candidate(session, 8)
+    assert retire(session, rejected.id).status is CheckpointStatus.RETIRED
+    promote(session, flown.id)
+    assert retire(session, flown.id).status is CheckpointStatus.RETIRED
+    session.expire_all()
+    assert active_checkpoint(session) is None  # the active one was retired: nothing flies
+    statuses = {c.id: c.status for c in (get_checkpoint(session, i) for i in (rejected.id, flown.id))}
+    assert statuses == {rejected.id: CheckpointStatus.RETIRED, flown.id: CheckpointStatus.RETIRED}
+    with pytest.raises(CheckpointStateError, match="already retired"):
+        retire(session, flown.id)
 
 
 def test_a_sortie_a_checkpoint_was_trained_on_cannot_be_deleted(engine, session, world):
