@@ -1,10 +1,14 @@
-"""Reading and deleting sorties; a sortie that trained a checkpoint cannot be deleted."""
+"""Reading and deleting sorties; a sortie that trained a checkpoint cannot be deleted.
+
+``delete_sortie`` is the only way steps and relabels leave the store: the database's
+DELETE triggers refuse them otherwise (migration 0004).
+"""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 
-from sqlalchemy import delete, func, select
+from sqlalchemy import delete, func, insert, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -17,6 +21,7 @@ from storage.models import (
     Relabel,
     RetrainJob,
     Sortie,
+    SortieDeletionPermit,
     Step,
 )
 
@@ -76,10 +81,18 @@ def delete_sortie(session: Session, sortie_id: int, *, actor_id: int | None = No
         )
     step_ids = select(Step.id).where(Step.sortie_id == sortie_id).scalar_subquery()
     try:
+        # The permit is what the DELETE triggers on steps and relabels wait for (migration
+        # 0004); it goes again before the commit, so no other connection ever sees it.
+        session.execute(insert(SortieDeletionPermit).values(sortie_id=sortie_id))
         session.execute(delete(Relabel).where(Relabel.step_id.in_(step_ids)))
         session.execute(delete(Step).where(Step.sortie_id == sortie_id))
         session.execute(delete(FailsafeEvent).where(FailsafeEvent.sortie_id == sortie_id))
-        session.execute(delete(Sortie).where(Sortie.id == sortie_id))
+        gone = session.execute(delete(Sortie).where(Sortie.id == sortie_id))
+        session.execute(
+            delete(SortieDeletionPermit).where(SortieDeletionPermit.sortie_id == sortie_id)
+        )
+        if gone.rowcount != 1:  # type: ignore[attr-defined]
+            raise UnknownSortieError(f"sortie {sortie_id} was deleted meanwhile")
         record_audit(
             session,
             action="sortie.delete",
@@ -88,9 +101,12 @@ def delete_sortie(session: Session, sortie_id: int, *, actor_id: int | None = No
             commit=False,
         )
         session.commit()
+    except UnknownSortieError:
+        session.rollback()
+        raise
     except IntegrityError as exc:
         # A checkpoint linked the sortie between the check above and the delete: the
-        # foreign key refuses, and nothing of the sortie is lost.
+        # triggers or the foreign key refuse, and nothing of the sortie is lost.
         session.rollback()
         raise DeletionRefusedError(
             f"sortie {sortie_id} cannot be deleted: it became referenced ({exc.orig})"

@@ -5,7 +5,7 @@ from storage.models.checkpoints import Checkpoint, CheckpointSortie, CheckpointS
 from storage.models.events import AuditEvent, FailsafeEvent
 from storage.models.fleet import Scenario, ScenarioKind, Vehicle
 from storage.models.jobs import JobStatus, RetrainJob
-from storage.models.sorties import DecisionSource, Relabel, Sortie, Step
+from storage.models.sorties import DecisionSource, Relabel, Sortie, SortieDeletionPermit, Step
 from storage.models.users import ApiToken, Role, User
 
 __all__ = [
@@ -24,6 +24,7 @@ __all__ = [
     "Scenario",
     "ScenarioKind",
     "Sortie",
+    "SortieDeletionPermit",
     "Step",
     "User",
     "Vehicle",

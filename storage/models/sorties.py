@@ -140,3 +140,17 @@ class Relabel(Base):
     intervened: Mapped[bool] = mapped_column(Boolean)
     label: Mapped[float] = mapped_column(Float, default=0.0)
     excluded: Mapped[bool] = mapped_column(Boolean, default=False)
+
+
+class SortieDeletionPermit(Base):
+    """A sortie being deleted, inside ``storage.sorties.delete_sortie``'s transaction only.
+
+    The DELETE triggers on steps and relabels (migration 0004) let a row go only while
+    its sortie has a permit; the permit is removed before that transaction commits, so
+    no other connection ever sees one.
+    """
+
+    __tablename__ = "sortie_deletion_permits"
+
+    # No foreign key: the sortie row itself is deleted before the permit.
+    sortie_id: Mapped[int] = mapped_column(BigId, primary_key=True, autoincrement=False)

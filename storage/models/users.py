@@ -23,8 +23,9 @@ class User(Base):
     id: Mapped[int] = mapped_column(BigId, primary_key=True)
     username: Mapped[str] = mapped_column(String(64), unique=True)
     role: Mapped[Role] = mapped_column(str_enum(Role, "role"))
-    # scrypt, salted, self-describing (see storage.users); NULL = cannot log in
-    # (e.g. an author brought in by an import).
+    # argon2id (pwdlib's PHC string; scrypt before migration 0004, upgraded at the next
+    # login), see storage.users; NULL = cannot log in (e.g. an author brought in by an
+    # import).
     password_hash: Mapped[str | None] = mapped_column(String(255))
     disabled: Mapped[bool] = mapped_column(Boolean, default=False)
     created_at: Mapped[datetime] = mapped_column(UtcDateTime, default=utcnow)
@@ -38,4 +39,8 @@ class ApiToken(Base):
     name: Mapped[str] = mapped_column(String(64))
     token_sha256: Mapped[str] = mapped_column(String(64), unique=True)
     created_at: Mapped[datetime] = mapped_column(UtcDateTime, default=utcnow)
+    # Every token expires (migration 0004; storage.users.DEFAULT_TOKEN_LIFETIME).
+    expires_at: Mapped[datetime] = mapped_column(UtcDateTime)
+    # Written at most once per storage.users.LAST_USED_RESOLUTION, not on every request.
+    last_used_at: Mapped[datetime | None] = mapped_column(UtcDateTime)
     revoked_at: Mapped[datetime | None] = mapped_column(UtcDateTime)

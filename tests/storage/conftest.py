@@ -111,7 +111,7 @@ class World:
 
 @pytest.fixture
 def world(session: Session) -> World:
-    # No passwords: scrypt is deliberately slow and only the auth tests need it.
+    # No passwords: argon2id is deliberately slow and only the auth tests need it.
     admin = create_user(session, username="ada", role=Role.ADMIN, password=None)
     annotator = create_user(session, username="ann", role=Role.ANNOTATOR, password=None)
     overseer = create_user(session, username="otto", role=Role.OVERSEER, password=None)

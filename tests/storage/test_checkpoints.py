@@ -75,8 +75,8 @@ def test_retire_takes_a_candidate_or_the_active_checkpoint_out_of_service(sessio
     assert retire(session, flown.id).status is CheckpointStatus.RETIRED
     session.expire_all()
     assert active_checkpoint(session) is None  # the active one was retired: nothing flies
-    statuses = {c.id: c.status for c in (get_checkpoint(session, i) for i in (rejected.id, flown.id))}
-    assert statuses == {rejected.id: CheckpointStatus.RETIRED, flown.id: CheckpointStatus.RETIRED}
+    for checkpoint_id in (rejected.id, flown.id):
+        assert get_checkpoint(session, checkpoint_id).status is CheckpointStatus.RETIRED
     with pytest.raises(CheckpointStateError, match="already retired"):
         retire(session, flown.id)
 

@@ -1,24 +1,46 @@
+"""Accounts, passwords and API tokens: what a login or a request with a token may do."""
+
 from __future__ import annotations
 
-import pytest
-from sqlalchemy import select
+from datetime import timedelta
 
-from storage.errors import AuthError
-from storage.models import ApiToken, Role, User
+import pytest
+from sqlalchemy import select, update
+
+from storage.db import make_engine, make_sessionmaker
+from storage.errors import AuthError, NotFoundError
+from storage.models import ApiToken, AuditEvent, Role, User
+from storage.models.base import utcnow
 from storage.users import (
+    ARGON2,
+    DEFAULT_TOKEN_LIFETIME,
+    DUMMY_HASH,
+    LAST_USED_RESOLUTION,
+    LegacyScryptHasher,
     authenticate,
     create_user,
+    disable_user,
+    enable_user,
     issue_token,
+    list_tokens,
+    list_users,
     revoke_token,
     set_password,
+    set_role,
     user_for_token,
 )
 
 
-def test_passwords_are_stored_salted_and_verified(session):
+def _stored_hash(session, username: str) -> str | None:
+    session.expire_all()
+    return session.scalar(select(User.password_hash).where(User.username == username))
+
+
+def test_passwords_are_stored_as_salted_argon2id_and_verified(session):
     a = create_user(session, username="alice", role=Role.ADMIN, password="correct horse")
     b = create_user(session, username="bob", role="annotator", password="correct horse")
-    assert a.password_hash and "correct horse" not in a.password_hash
+    assert a.password_hash and a.password_hash.startswith("$argon2id$")
+    assert "correct horse" not in a.password_hash
     assert a.password_hash != b.password_hash  # salted
     assert authenticate(session, username="alice", password="correct horse").id == a.id
     with pytest.raises(AuthError, match="wrong username or password"):
@@ -27,21 +49,180 @@ def test_passwords_are_stored_salted_and_verified(session):
         authenticate(session, username="nobody", password="correct horse")
     set_password(session, user_id=a.id, password="battery staple")
     assert authenticate(session, username="alice", password="battery staple").id == a.id
-    with pytest.raises(AuthError, match="at least"):
-        create_user(session, username="carl", role=Role.OVERSEER, password="short")
+    with pytest.raises(AuthError, match="wrong username or password"):
+        authenticate(session, username="alice", password="correct horse")
+    for bad in ("short", "x" * 1025):
+        with pytest.raises(AuthError, match="at least 8 characters"):
+            create_user(session, username="carl", role=Role.OVERSEER, password=bad)
     with pytest.raises(AuthError, match="taken"):
         create_user(session, username="alice", role=Role.OVERSEER, password=None)
-    nopass = session.scalar(select(User).where(User.username == "bob"))
-    assert nopass.role is Role.ANNOTATOR
+    with pytest.raises(AuthError, match="1 to 64"):
+        create_user(session, username="", role=Role.OVERSEER, password=None)
+    assert [u.username for u in list_users(session)] == ["alice", "bob"]
 
 
-def test_tokens_are_stored_as_hashes_and_can_be_revoked(session, world):
+def test_an_account_without_a_password_cannot_log_in(session):
+    ghost = create_user(session, username="ghost", role=Role.ANNOTATOR, password=None)
+    assert ghost.password_hash is None
+    for attempt in ("", "anything at all", "None"):
+        with pytest.raises(AuthError, match="wrong username or password"):
+            authenticate(session, username="ghost", password=attempt)
+    # A stored value that is no hash we know matches nothing either.
+    session.execute(update(User).where(User.id == ghost.id).values(password_hash="plain text"))
+    session.commit()
+    with pytest.raises(AuthError, match="wrong username or password"):
+        authenticate(session, username="ghost", password="plain text")
+
+
+def test_a_scrypt_hash_is_upgraded_to_argon2id_at_the_next_successful_login(session):
+    legacy = LegacyScryptHasher().hash("old but good")
+    user = create_user(session, username="vera", role=Role.ADMIN, password=None)
+    session.execute(update(User).where(User.id == user.id).values(password_hash=legacy))
+    session.commit()
+    with pytest.raises(AuthError, match="wrong username or password"):
+        authenticate(session, username="vera", password="old but bad!")
+    assert _stored_hash(session, "vera") == legacy  # a failed login changes nothing
+    assert authenticate(session, username="vera", password="old but good").id == user.id
+    upgraded = _stored_hash(session, "vera")
+    assert upgraded is not None and upgraded.startswith("$argon2id$")
+    assert not ARGON2.check_needs_rehash(upgraded)
+    assert authenticate(session, username="vera", password="old but good").id == user.id
+    assert _stored_hash(session, "vera") == upgraded  # an up-to-date hash is kept
+
+
+def test_every_refusal_costs_one_argon2id_verification(session, monkeypatch):
+    # No username oracle: unknown, disabled and password-less users are refused after the
+    # same work as a wrong password for a real user (one argon2id verification at the
+    # store's cost), not sooner. Counted, not timed: bench/auth.py measures the times.
+    create_user(session, username="rita", role=Role.OVERSEER, password="real secret")
+    locked = create_user(session, username="lock", role=Role.OVERSEER, password="real secret")
+    disable_user(session, user_id=locked.id)
+    create_user(session, username="nopw", role=Role.OVERSEER, password=None)
+    assert not ARGON2.check_needs_rehash(DUMMY_HASH)  # the dummy costs what a real hash does
+    verified: list[str] = []
+    real_verify = ARGON2.verify
+
+    def counting_verify(password, hash):
+        verified.append(hash)
+        return real_verify(password, hash)
+
+    monkeypatch.setattr(ARGON2, "verify", counting_verify)
+    for username, password in [
+        ("rita", "wrong secret"),
+        ("nobody", "real secret"),
+        ("lock", "real secret"),  # the right password of a disabled user
+        ("nopw", "real secret"),
+    ]:
+        verified.clear()
+        with pytest.raises(AuthError, match=r"^wrong username or password$"):
+            authenticate(session, username=username, password=password)
+        assert len(verified) == 1, username
+        assert (verified[0] == DUMMY_HASH) is (username != "rita"), username
+
+
+def test_tokens_are_stored_as_hashes_and_revocation_is_immediate(session, world, db_url):
     issued = issue_token(session, user_id=world.admin.id, name="ci")
     stored = session.scalars(select(ApiToken.token_sha256)).all()
     assert issued.token not in stored and len(stored[0]) == 64
+    assert issued.token.startswith("spar_") and len(issued.token) > 40
     assert user_for_token(session, issued.token).id == world.admin.id
-    revoke_token(session, token_id=issued.token_id)
+    other = make_engine(db_url)  # another process, e.g. the admin's request: its own pool
+    try:
+        with make_sessionmaker(other)() as admin_session:
+            revoke_token(admin_session, token_id=issued.token_id, actor_id=world.admin.id)
+    finally:
+        other.dispose()
     with pytest.raises(AuthError, match="revoked"):
         user_for_token(session, issued.token)
-    with pytest.raises(AuthError):
+    with pytest.raises(AuthError, match="invalid API token"):
         user_for_token(session, "spar_not-a-token")
+    with pytest.raises(NotFoundError):
+        revoke_token(session, token_id=9999)
+    actions = session.scalars(select(AuditEvent.action)).all()
+    assert "token.revoke" in actions
+
+
+def test_tokens_expire(session, world, monkeypatch):
+    before = utcnow()
+    default = issue_token(session, user_id=world.overseer.id, name="console")
+    lifetime = DEFAULT_TOKEN_LIFETIME
+    assert before + lifetime <= default.expires_at <= utcnow() + lifetime
+    hour = timedelta(hours=1)
+    short = issue_token(session, user_id=world.overseer.id, name="pad", expires_in=hour)
+    session.expire_all()
+    assert session.get(ApiToken, short.token_id).expires_at == short.expires_at
+    start = utcnow()
+    monkeypatch.setattr("storage.users.utcnow", lambda: start + timedelta(minutes=59))
+    assert user_for_token(session, short.token).id == world.overseer.id
+    monkeypatch.setattr("storage.users.utcnow", lambda: start + timedelta(hours=1, seconds=1))
+    with pytest.raises(AuthError, match="expired"):
+        user_for_token(session, short.token)
+    assert user_for_token(session, default.token).id == world.overseer.id
+    monkeypatch.setattr("storage.users.utcnow", lambda: start + DEFAULT_TOKEN_LIFETIME)
+    with pytest.raises(AuthError, match="expired"):
+        user_for_token(session, default.token)
+    for bad in (timedelta(0), timedelta(seconds=-5), timedelta(days=366)):
+        with pytest.raises(AuthError, match="at most 365 days"):
+            issue_token(session, user_id=world.overseer.id, name="x", expires_in=bad)
+    with pytest.raises(AuthError, match="token name"):
+        issue_token(session, user_id=world.overseer.id, name="")
+    with pytest.raises(NotFoundError):
+        issue_token(session, user_id=4242, name="x")
+
+
+def test_last_use_is_noted_at_most_once_a_minute(session, world, monkeypatch):
+    issued = issue_token(session, user_id=world.annotator.id, name="laptop")
+
+    def last_used():
+        session.expire_all()
+        return session.get(ApiToken, issued.token_id).last_used_at
+
+    assert last_used() is None
+    t0 = utcnow()
+    for seconds, noted in [(0, 0), (30, 0), (LAST_USED_RESOLUTION.seconds, 60), (70, 60)]:
+        monkeypatch.setattr("storage.users.utcnow", lambda s=seconds: t0 + timedelta(seconds=s))
+        user_for_token(session, issued.token)
+        assert last_used() == t0 + timedelta(seconds=noted), seconds
+
+
+def test_a_disabled_users_tokens_are_refused(session, world):
+    kept = issue_token(session, user_id=world.annotator.id, name="laptop")
+    # Disabled by hand (not through disable_user): the token is not revoked, still refused.
+    session.execute(update(User).where(User.id == world.annotator.id).values(disabled=True))
+    session.commit()
+    with pytest.raises(AuthError, match="disabled"):
+        user_for_token(session, kept.token)
+    with pytest.raises(AuthError, match="disabled"):
+        issue_token(session, user_id=world.annotator.id, name="another")
+    session.execute(update(User).where(User.id == world.annotator.id).values(disabled=False))
+    session.commit()
+    assert user_for_token(session, kept.token).id == world.annotator.id
+
+    # disable_user also revokes every live token, so enabling again does not revive them.
+    a = issue_token(session, user_id=world.overseer.id, name="a")
+    b = issue_token(session, user_id=world.overseer.id, name="b")
+    disable_user(session, user_id=world.overseer.id, actor_id=world.admin.id)
+    for issued in (a, b):
+        with pytest.raises(AuthError):
+            user_for_token(session, issued.token)
+    tokens = list_tokens(session, user_id=world.overseer.id)
+    assert [t.id for t in tokens] == [b.token_id, a.token_id]
+    assert all(t.revoked_at is not None for t in tokens)
+    enable_user(session, user_id=world.overseer.id, actor_id=world.admin.id)
+    with pytest.raises(AuthError, match="revoked"):
+        user_for_token(session, a.token)
+    fresh = issue_token(session, user_id=world.overseer.id, name="c")
+    assert user_for_token(session, fresh.token).id == world.overseer.id
+    assert len(list_tokens(session)) == 4
+    actions = session.scalars(select(AuditEvent.action).order_by(AuditEvent.id)).all()
+    assert actions == ["user.disable", "user.enable"]
+
+
+def test_roles_can_be_changed_and_unknown_roles_are_refused(session, world):
+    assert set_role(session, user_id=world.overseer.id, role="annotator").role is Role.ANNOTATOR
+    session.expire_all()
+    assert session.get(User, world.overseer.id).role is Role.ANNOTATOR
+    with pytest.raises(AuthError, match="unknown role 'pilot'"):
+        set_role(session, user_id=world.overseer.id, role="pilot")
+    with pytest.raises(NotFoundError):
+        set_role(session, user_id=4242, role=Role.ADMIN)
