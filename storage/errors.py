@@ -31,6 +31,10 @@ class InvalidRecordError(StorageError):
     """A value that breaks the store's rules (bad action, bad grid, inconsistent decision)."""
 
 
+class CorruptFrameError(InvalidRecordError):
+    """A frame file whose bytes no longer match its address (put the frame again)."""
+
+
 class SortieClosedError(StorageError):
     """A step or end was sent for a sortie that has already ended."""
 

@@ -13,6 +13,7 @@ Importing writes everything in one transaction: all of it or none of it.
 
 from __future__ import annotations
 
+import hashlib
 import json
 from collections.abc import Sequence
 from pathlib import Path
@@ -36,7 +37,7 @@ from storage.codec import (
     unpack_obs,
 )
 from storage.errors import DatasetError, InvalidRecordError
-from storage.frames import FrameStore
+from storage.frames import FrameStore, is_frame_address, require_readable_png
 from storage.models import Relabel, Sortie, Step
 from storage.portable import EXPORT_FORMAT_VERSION, NameMaps, load_sorties, scenario_fields
 from storage.recorder import GeoPosition, Pose, StepRecord, step_row
@@ -310,14 +311,17 @@ def _import_frame(rel_path: str | None, frames: FrameStore, src: Path) -> str | 
     path = (src / rel_path).resolve()
     if src.resolve() not in path.parents:
         raise InvalidRecordError(f"frame path {rel_path!r} points outside the export")
+    # Everything is checked before a byte is written to this store.
+    if path.suffix != ".png" or not is_frame_address(path.stem):
+        raise InvalidRecordError(f"frame file {rel_path!r} is not named <sha256>.png")
     try:
         data = path.read_bytes()
     except FileNotFoundError as exc:
         raise DatasetError(f"frame file {rel_path} is missing from the export") from exc
-    sha = frames.put_png(data)
-    if path.stem != sha:
+    if hashlib.sha256(data).hexdigest() != path.stem:
         raise InvalidRecordError(f"frame file {rel_path} does not match its sha256 name")
-    return sha
+    require_readable_png(data, f"frame file {rel_path}")
+    return frames.put_png(data)
 
 
 def _check_manifest(src: Path) -> None:

@@ -1,7 +1,10 @@
 """Content-addressed frame files (RGB and mask PNGs) under the data directory.
 
 A frame's address is the sha256 of its PNG bytes; files live at ``<root>/ab/<sha>.png``.
-Writing is atomic (temporary file, fsync, rename) so a step never references a torn file.
+Writing is atomic (temporary file, fsync, rename, fsync of the directory) so a step never
+references a torn or vanished file, even after a power cut. Reading checks the bytes
+against the address: a corrupt file is reported (``CorruptFrameError``), and putting the
+same content again replaces it. Only PNG bytes are stored.
 Masks are stored as 8-bit greyscale (value x 255): a 0/1 mask round-trips exactly.
 """
 
@@ -16,9 +19,22 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from storage.errors import InvalidRecordError, NotFoundError
+from storage.errors import CorruptFrameError, InvalidRecordError, NotFoundError
 
-_SHA256 = re.compile(r"^[0-9a-f]{64}$")
+_SHA256 = re.compile(r"[0-9a-f]{64}")  # used with fullmatch: "$" would let a "\n" through
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def is_frame_address(value: object) -> bool:
+    """Whether ``value`` is a frame address: exactly 64 lowercase hex digits."""
+    return isinstance(value, str) and _SHA256.fullmatch(value) is not None
+
+
+def require_readable_png(data: bytes, what: str) -> None:
+    """Refuse bytes that are not a PNG a reader can decode (imports: foreign files)."""
+    if not data.startswith(PNG_SIGNATURE):
+        raise InvalidRecordError(f"{what} is not a PNG file")
+    _decode_png(data, cv2.IMREAD_UNCHANGED, what)
 
 
 class FrameStore:
@@ -29,7 +45,7 @@ class FrameStore:
 
     def path_of(self, sha256: str) -> Path:
         """Where the frame with this address lives (whether or not it exists)."""
-        if not _SHA256.match(sha256):
+        if not is_frame_address(sha256):
             raise InvalidRecordError(f"not a frame address: {sha256!r}")
         return self.root / sha256[:2] / f"{sha256}.png"
 
@@ -58,12 +74,24 @@ class FrameStore:
         return self.put_png(_encode_png(arr))
 
     def put_png(self, png: bytes) -> str:
-        """Store already-encoded PNG bytes (used by imports); returns the sha256 address."""
+        """Store already-encoded PNG bytes (used by imports); returns the sha256 address.
+
+        A file already at that address is kept if its bytes are right and replaced if
+        they are not (a corrupt frame is repaired by putting its content again).
+        """
+        if not isinstance(png, bytes | bytearray | memoryview):
+            raise InvalidRecordError(f"PNG bytes expected, got {type(png).__name__}")
+        png = bytes(png)
+        if not png.startswith(PNG_SIGNATURE):
+            raise InvalidRecordError("not a PNG (the frame store keeps PNG files only)")
         sha = hashlib.sha256(png).hexdigest()
         target = self.path_of(sha)
-        if target.exists():
+        if _holds(target, png):
             return sha
+        new_dir = not target.parent.is_dir()
         target.parent.mkdir(parents=True, exist_ok=True)
+        if new_dir:
+            _fsync_dir(target.parent.parent)  # the new shard directory's own entry
         fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=".tmp-", suffix=".png")
         try:
             with os.fdopen(fd, "wb") as fh:
@@ -74,6 +102,8 @@ class FrameStore:
         except BaseException:
             Path(tmp).unlink(missing_ok=True)
             raise
+        # The rename lives in the directory: without this a power cut may forget it.
+        _fsync_dir(target.parent)
         return sha
 
     def get_png(self, sha256: str) -> bytes:
@@ -84,8 +114,9 @@ class FrameStore:
         except FileNotFoundError as exc:
             raise NotFoundError(f"frame {sha256} is not in the frame store at {self.root}") from exc
         if hashlib.sha256(data).hexdigest() != sha256:
-            raise InvalidRecordError(
-                f"frame file {path} is corrupt (content does not match its sha256)"
+            raise CorruptFrameError(
+                f"frame file {path} is corrupt (content does not match its sha256);"
+                " putting the same frame again repairs it"
             )
         return data
 
@@ -100,6 +131,24 @@ class FrameStore:
         return grey.astype(np.float32) / 255.0
 
 
+def _holds(path: Path, content: bytes) -> bool:
+    """Whether ``path`` exists with exactly these bytes."""
+    try:
+        if path.stat().st_size != len(content):
+            return False
+        return path.read_bytes() == content
+    except FileNotFoundError:
+        return False
+
+
+def _fsync_dir(directory: Path) -> None:
+    fd = os.open(directory, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
 def _encode_png(image: np.ndarray) -> bytes:
     ok, buf = cv2.imencode(".png", image)
     if not ok:
@@ -107,8 +156,8 @@ def _encode_png(image: np.ndarray) -> bytes:
     return buf.tobytes()
 
 
-def _decode_png(data: bytes, flags: int) -> np.ndarray:
+def _decode_png(data: bytes, flags: int, what: str = "frame file") -> np.ndarray:
     image = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), flags)
     if image is None:
-        raise InvalidRecordError("frame file is not a readable PNG")
+        raise InvalidRecordError(f"{what} is not a readable PNG")
     return image
