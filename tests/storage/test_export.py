@@ -2,18 +2,20 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import shutil
 import uuid
 
 import numpy as np
+import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 from sqlalchemy import select
 
 from storage.dataset import build_buffer
 from storage.db import make_engine, make_sessionmaker
-from storage.errors import DatasetError
+from storage.errors import DatasetError, InvalidRecordError
 from storage.export_minari import export_minari, import_minari
 from storage.export_parquet import export_parquet, import_parquet
 from storage.frames import FrameStore
@@ -139,3 +141,49 @@ def test_exports_refuse_a_non_empty_directory_and_foreign_input(session, stored,
     (tmp_path / "fake" / "manifest.json").write_text(json.dumps({"format": "other"}))
     with pytest.raises(DatasetError, match="not a SPAR Parquet export"):
         import_parquet(session, tmp_path / "fake", frames=frames)
+
+
+def _retarget_first_frame(export_dir, data: bytes, name: str) -> None:
+    """Put ``data`` in the export as ``frames/<name>`` and point the first step at it."""
+    table = pq.read_table(export_dir / "steps.parquet")
+    rows = table.to_pylist()
+    rel = f"frames/{name}"
+    (export_dir / rel).parent.mkdir(parents=True, exist_ok=True)
+    (export_dir / rel).write_bytes(data)
+    rows[0]["rgb_path"] = rel
+    pq.write_table(pa.Table.from_pylist(rows, schema=table.schema), export_dir / "steps.parquet")
+
+
+@pytest.mark.parametrize(
+    ("tamper", "message"),
+    [
+        ("non_png", "is not a PNG"),
+        ("bad_name", "not named <sha256>.png"),
+        ("renamed_content", "does not match its sha256 name"),
+        ("truncated_png", "not a readable PNG"),
+    ],
+)
+def test_an_import_checks_every_frame_before_writing_anything(
+    session, stored, fresh, tmp_path, tamper, message
+):
+    ids, frames = stored
+    export_dir = tmp_path / "export"
+    export_parquet(session, ids, export_dir, frames=frames)
+    real = next((export_dir / "frames").rglob("*.png")).read_bytes()
+    if tamper == "non_png":
+        data = b"GIF89a pretending to be a frame"
+        _retarget_first_frame(export_dir, data, f"ab/{hashlib.sha256(data).hexdigest()}.png")
+    elif tamper == "bad_name":
+        _retarget_first_frame(export_dir, real, "ab/frame-0001.png")
+    elif tamper == "renamed_content":
+        # A valid PNG under another frame's name: the names are the addresses.
+        _retarget_first_frame(export_dir, real[:-1] + bytes([real[-1] ^ 1]), f"ab/{'a' * 64}.png")
+    else:
+        data = real[: len(real) // 2]
+        _retarget_first_frame(export_dir, data, f"ab/{hashlib.sha256(data).hexdigest()}.png")
+    _, session2 = fresh
+    target = FrameStore(tmp_path / "frames-dst")
+    with pytest.raises(InvalidRecordError, match=message):
+        import_parquet(session2, export_dir, frames=target)
+    assert not (tmp_path / "frames-dst").exists()  # the bad frame is the first one read
+    assert session2.scalars(select(Step)).all() == []

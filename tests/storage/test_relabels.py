@@ -4,15 +4,17 @@ from typing import Any
 
 import numpy as np
 import pytest
-from sqlalchemy import func, select, update
+from sqlalchemy import delete, func, insert, select, text, update
 from sqlalchemy.exc import DBAPIError
 
 from core.buffer import BufferError, HitlStep
+from storage.checkpoints import register_candidate
 from storage.dataset import build_buffer, build_preferences
-from storage.errors import AuthError, InvalidRecordError, MissingStepError
-from storage.models import Relabel, Step
+from storage.errors import AuthError, DeletionRefusedError, InvalidRecordError, MissingStepError
+from storage.models import Relabel, SortieDeletionPermit, Step
 from storage.recorder import SortieRecorder
 from storage.relabels import decision_history, relabel_step
+from storage.sorties import delete_sortie
 from tests.storage.rollouts import record_rollout, synthetic_rollout
 
 
@@ -149,3 +151,48 @@ def test_only_a_relabelled_step_may_differ_from_what_was_executed():
             intervened=True,
             relabelled=True,
         )
+
+
+def test_the_database_refuses_to_delete_steps_or_relabels(engine, session, world, recorded):
+    sortie, _, steps = recorded
+    relabel_step(session, step_id=steps[0].id, author_id=world.annotator.id, reason="x", label=1.0)
+    statements = [
+        delete(Relabel),
+        delete(Step).where(Step.id == steps[-1].id),
+        delete(Step).where(Step.sortie_id == sortie),
+    ]
+    if engine.dialect.name == "postgresql":
+        statements += [text("TRUNCATE relabels"), text("TRUNCATE steps CASCADE")]
+    for statement in statements:
+        with pytest.raises(DBAPIError, match="append-only"), engine.begin() as conn:
+            conn.execute(statement)
+    session.expire_all()
+    assert session.scalar(select(func.count()).select_from(Step)) == len(steps)
+    assert session.scalar(select(func.count()).select_from(Relabel)) == 1
+
+
+def test_only_the_sortie_deletion_path_removes_steps_and_relabels(engine, session, world, recorded):
+    sortie, _, steps = recorded
+    relabel_step(session, step_id=steps[2].id, author_id=world.annotator.id, reason="x", label=1.0)
+    delete_sortie(session, sortie, actor_id=world.admin.id)
+    assert session.scalar(select(func.count()).select_from(Step)) == 0
+    assert session.scalar(select(func.count()).select_from(Relabel)) == 0
+    assert session.scalar(select(func.count()).select_from(SortieDeletionPermit)) == 0
+
+
+def test_a_permit_does_not_free_the_steps_of_a_sortie_a_checkpoint_learnt_from(
+    engine, session, world, recorded
+):
+    # The triggers repeat delete_sortie's own refusal, so no other path can get round it.
+    sortie, _, steps = recorded
+    relabel_step(session, step_id=steps[0].id, author_id=world.annotator.id, reason="x", label=1.0)
+    register_candidate(
+        session, method="spar-h", config={}, sha256="c" * 64, path="c.pt", trained_on=[sortie]
+    )
+    for statement in (delete(Relabel), delete(Step).where(Step.sortie_id == sortie)):
+        with pytest.raises(DBAPIError, match="checkpoint was trained"), engine.begin() as conn:
+            conn.execute(insert(SortieDeletionPermit).values(sortie_id=sortie))
+            conn.execute(statement)
+    with pytest.raises(DeletionRefusedError, match="were trained on it"):
+        delete_sortie(session, sortie)
+    assert session.scalar(select(func.count()).select_from(Step)) == len(steps)
