@@ -38,7 +38,7 @@ from storage.db import SqliteSync, make_engine, make_sessionmaker
 from storage.fleet import get_or_create_vehicle
 from storage.migrate import upgrade
 from storage.recorder import Pose, SortieRecorder, StepRecord
-from tests.storage.pg_cluster import PostgresCluster
+from storage.testing.pg_cluster import PostgresCluster
 
 RESULTS = Path(__file__).resolve().parent / "results" / "store.json"
 N_DURABLE = 1000

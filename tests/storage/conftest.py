@@ -21,8 +21,8 @@ from storage.db import make_engine, make_sessionmaker
 from storage.fleet import get_or_create_sim_scenario, get_or_create_vehicle
 from storage.migrate import upgrade
 from storage.models import Role, User
+from storage.testing.pg_cluster import PostgresCluster
 from storage.users import create_user
-from tests.storage.pg_cluster import PostgresCluster
 
 BACKENDS = ["sqlite", pytest.param("postgresql", marks=pytest.mark.postgres)]
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import stat
 from pathlib import Path
 
 import numpy as np
@@ -66,7 +67,7 @@ def test_the_directory_is_fsynced_after_the_rename(tmp_path, monkeypatch):
 
     def fsync(fd):
         info = os.fstat(fd)
-        kind = "dir" if os.path.stat.S_ISDIR(info.st_mode) else "file"
+        kind = "dir" if stat.S_ISDIR(info.st_mode) else "file"
         events.append((f"fsync-{kind}", info.st_ino))
         real_fsync(fd)
 

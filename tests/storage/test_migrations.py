@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 from datetime import UTC, datetime
+from typing import Any
 
 import pytest
 from alembic import command
@@ -61,7 +62,7 @@ def _plain(value: object) -> str:
     return repr(value)
 
 
-def _snapshot(engine: Engine) -> dict[str, object]:
+def _snapshot(engine: Engine) -> dict[str, Any]:
     """Everything an upgrade could change: tables, columns, keys, indexes, triggers, rows."""
     insp = inspect(engine)
     schema = {

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from sqlalchemy import delete, func, insert, select, text, update
 from sqlalchemy.exc import DBAPIError
+from sqlalchemy.sql import Executable
 
 from core.buffer import BufferError, HitlStep
 from storage.checkpoints import register_candidate
@@ -156,7 +157,7 @@ def test_only_a_relabelled_step_may_differ_from_what_was_executed():
 def test_the_database_refuses_to_delete_steps_or_relabels(engine, session, world, recorded):
     sortie, _, steps = recorded
     relabel_step(session, step_id=steps[0].id, author_id=world.annotator.id, reason="x", label=1.0)
-    statements = [
+    statements: list[Executable] = [
         delete(Relabel),
         delete(Step).where(Step.id == steps[-1].id),
         delete(Step).where(Step.sortie_id == sortie),
