@@ -240,13 +240,20 @@ class SortieRecorder:
         end_reason: EndReason | None,
         final_obs: np.ndarray | None = None,
         ended_at: datetime | None = None,
+        notes: str | None = None,
     ) -> None:
-        """Close a sortie with why it ended and the observation after its last step."""
+        """Close a sortie with why it ended and the observation after its last step.
+
+        ``notes`` says why a sortie that did not end as an episode was closed (stopped by
+        an overseer, server shutdown); it replaces the sortie's notes when given.
+        """
         values: dict[str, Any] = {
             "ended_at": ended_at or utcnow(),
             "end_reason": EndReason(end_reason) if end_reason is not None else None,
             "final_obs_bits": pack_obs(final_obs) if final_obs is not None else None,
         }
+        if notes is not None:
+            values["notes"] = notes
         with self.engine.begin() as conn:
             _require_open_sortie(conn, sortie_id)
             conn.execute(update(Sortie).where(Sortie.id == sortie_id).values(**values))

@@ -78,7 +78,7 @@ class DecisionGate:
         self._decision: Decision | None = None
         self._countdown_stopped = False
         self._present = 0
-        self._estop = False
+        self._suspended: str | None = None
         self._closed = False
         self._held_t: int | None = None
 
@@ -95,6 +95,12 @@ class DecisionGate:
             self._present = max(0, self._present - 1)
             self._cond.notify_all()
 
+    def set_presence(self, connections: int) -> None:
+        """How many connections the controlling overseer has open (after a handover)."""
+        with self._cond:
+            self._present = max(0, int(connections))
+            self._cond.notify_all()
+
     @property
     def overseer_present(self) -> bool:
         """Whether a controlling overseer is connected."""
@@ -105,16 +111,17 @@ class DecisionGate:
         """The step awaiting a decision, if any."""
         return self._open
 
-    def estop(self) -> None:
-        """Hold at once: the open step (and every later one) is held until ``resume``."""
+    def suspend(self, reason: str = HOLD_ESTOP) -> None:
+        """Hold at once (e-stop, pause): the open step and every later one are held with
+        ``reason`` until ``resume``."""
         with self._cond:
-            self._estop = True
+            self._suspended = reason
             self._cond.notify_all()
 
     def resume(self) -> None:
-        """Clear an e-stop; decisions are taken again."""
+        """Lift a suspension; decisions are taken again."""
         with self._cond:
-            self._estop = False
+            self._suspended = None
             self._cond.notify_all()
 
     def close(self) -> None:
@@ -140,8 +147,8 @@ class DecisionGate:
                 countdown_ends_at=now + self.veto_window_s if veto else None,
                 decision_deadline=now + self.decision_timeout_s,
             )
-            if self._closed or self._estop:
-                return self._hold(request.t, HOLD_CLOSED if self._closed else HOLD_ESTOP)
+            if self._closed or self._suspended:
+                return self._hold(request.t, HOLD_CLOSED if self._closed else self._suspended)
             if not self._present and not retry:
                 # Nobody is watching: hold now; the retry waits (no spinning on holds).
                 return self._hold(request.t, HOLD_NO_OVERSEER)
@@ -150,8 +157,8 @@ class DecisionGate:
                     decision, self._open = self._decision, None
                     self._held_t = None
                     return decision
-                if self._closed or self._estop:
-                    return self._hold(request.t, HOLD_CLOSED if self._closed else HOLD_ESTOP)
+                if self._closed or self._suspended:
+                    return self._hold(request.t, HOLD_CLOSED if self._closed else self._suspended)
                 now = self._clock()
                 open_step = self._open
                 assert open_step is not None
@@ -172,10 +179,10 @@ class DecisionGate:
                     wait = open_step.decision_deadline - now
                 self._cond.wait(timeout=wait)
 
-    def _hold(self, t: int, reason: str) -> Hold:
+    def _hold(self, t: int, reason: str | None) -> Hold:
         self._held_t = t
         self._open = None
-        return Hold(reason)
+        return Hold(reason or HOLD_ESTOP)
 
     def submit(
         self,

@@ -36,6 +36,12 @@ def _register_commands() -> None:
     from server.cli.pretrain_command import pretrain_command
 
     app.command("pretrain")(pretrain_command)
+    from server.cli.serve_command import serve_command
+
+    app.command("serve")(serve_command)
+    from server.cli.users_command import users_app
+
+    app.add_typer(users_app, name="users")
 
 
 def run() -> None:

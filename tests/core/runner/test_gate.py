@@ -147,7 +147,7 @@ def test_estop_releases_a_waiting_step_as_a_hold():
     gate.overseer_joined()
     thread, out = decide_in_thread(gate, 0)
     wait_open(gate, 0)
-    gate.estop()
+    gate.suspend()
     thread.join(5)
     assert out == [Hold(HOLD_ESTOP)]
     assert gate.decide(request(0)) == Hold(HOLD_ESTOP)

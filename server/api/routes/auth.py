@@ -1,0 +1,111 @@
+"""Login, logout, who am I. Failed logins are rate-limited and audited."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, HTTPException, Request, Response, status
+
+from server.api.schemas import LoginIn, LoginOut, UserPublic
+from server.deps import CurrentUser, SessionDep, StateDep
+from server.security import CSRF_COOKIE, SESSION_COOKIE, RetryLaterError, csrf_for
+from storage.audit import record_audit
+from storage.errors import AuthError
+from storage.models import User
+from storage.users import authenticate, issue_token, revoke_token, user_for_token
+
+router = APIRouter(prefix="/auth", tags=["auth"])
+
+
+def user_public(user: User) -> UserPublic:
+    return UserPublic(
+        id=user.id,
+        username=user.username,
+        role=str(user.role),
+        disabled=bool(user.disabled),
+        created_at=user.created_at,
+    )
+
+
+@router.post("/login", response_model=LoginOut)
+def login(
+    body: LoginIn, request: Request, response: Response, session: SessionDep, state: StateDep
+) -> LoginOut:
+    """Exchange a username and password for a session token (also set as a cookie)."""
+    client = request.client.host if request.client else "unknown"
+    keys = (f"user:{body.username.lower()}", f"addr:{client}")
+    try:
+        state.limiter.check(*keys)
+    except RetryLaterError as exc:
+        raise HTTPException(
+            status.HTTP_429_TOO_MANY_REQUESTS,
+            f"too many failed logins; try again in {exc.seconds} s",
+            headers={"Retry-After": str(exc.seconds)},
+        ) from exc
+    try:
+        user = authenticate(session, username=body.username, password=body.password)
+    except AuthError as exc:
+        state.limiter.failed(*keys)
+        record_audit(
+            session, action="auth.login_failed", detail={"username": body.username, "from": client}
+        )
+        raise HTTPException(status.HTTP_401_UNAUTHORIZED, str(exc)) from exc
+    state.limiter.succeeded(keys[0])
+    issued = issue_token(session, user_id=user.id, name="console session")
+    record_audit(session, action="auth.login", actor_id=user.id, detail={"from": client})
+    token_row = user_for_token(session, issued.token)  # proves the new token works
+    assert token_row.id == user.id
+    csrf = csrf_for(issued.token)
+    max_age = int(state.settings.session_hours * 3600)
+    secure = state.settings.cookie_secure
+    response.set_cookie(
+        SESSION_COOKIE,
+        issued.token,
+        max_age=max_age,
+        httponly=True,
+        samesite="strict",
+        secure=secure,
+        path="/",
+    )
+    response.set_cookie(
+        CSRF_COOKIE,
+        csrf,
+        max_age=max_age,
+        httponly=False,
+        samesite="strict",
+        secure=secure,
+        path="/",
+    )
+    return LoginOut(
+        token=issued.token,
+        expires_at=getattr(issued, "expires_at", None),
+        csrf_token=csrf,
+        user=user_public(user),
+    )
+
+
+@router.post("/logout", status_code=status.HTTP_204_NO_CONTENT)
+def logout(
+    principal: CurrentUser, response: Response, session: SessionDep, state: StateDep
+) -> Response:
+    """Revoke the token in use; its open WebSockets close at once."""
+    from sqlalchemy import select
+
+    from storage.models import ApiToken
+
+    row = session.scalar(select(ApiToken).where(ApiToken.token_sha256 == principal.token_sha))
+    if row is not None:
+        revoke_token(session, token_id=row.id)
+    from server.api.ws import close_connections
+
+    close_connections(state, [principal.token_sha], "logged out")
+    response = Response(status_code=status.HTTP_204_NO_CONTENT)
+    response.delete_cookie(SESSION_COOKIE, path="/")
+    response.delete_cookie(CSRF_COOKIE, path="/")
+    return response
+
+
+@router.get("/me", response_model=UserPublic)
+def me(principal: CurrentUser, session: SessionDep) -> UserPublic:
+    """The logged-in user."""
+    user = session.get(User, principal.user_id)
+    assert user is not None
+    return user_public(user)

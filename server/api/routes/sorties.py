@@ -1,0 +1,415 @@
+"""Sorties: create and fly (overseer, admin), list and read with their steps (every role)."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Annotated
+
+from fastapi import APIRouter, HTTPException, Query, status
+from sqlalchemy import func, select
+from sqlalchemy.orm import Session
+
+from core.runner import DecisionConflictError
+from server.api.schemas import (
+    DecisionIn,
+    DecisionOut,
+    EffectiveDecision,
+    HandoverIn,
+    PosePublic,
+    RevisionPublic,
+    SortieCreate,
+    SortieList,
+    SortiePublic,
+    StepList,
+    StepPublic,
+)
+from server.deps import AnyRole, Flier, SessionDep, StateDep
+from server.sorties.manager import NoCheckpointError, TooManySortiesError
+from server.sorties.run import (
+    NotInControlError,
+    SortieRun,
+    SortieSpec,
+    SortieStateError,
+)
+from storage.accounts import user_by_name
+from storage.audit import record_audit
+from storage.codec import decode_action, decode_optional_action
+from storage.errors import NotFoundError
+from storage.models import Relabel, Role, Sortie, Step, User
+from storage.relabels import decision_history, recorded_decision, relabel_decision
+from storage.sortie_queries import SortieFilter, SortieSummary, search_sorties, summaries
+
+router = APIRouter(prefix="/sorties", tags=["sorties"])
+
+SortieId = Annotated[int, Query(ge=1)]
+
+
+def sortie_public(summary: SortieSummary, run: SortieRun | None) -> SortiePublic:
+    s = summary.sortie
+    config = s.config or {}
+    steps = run.stats.steps if run is not None and run.live else summary.steps
+    interventions = (
+        run.stats.interventions if run is not None and run.live else summary.interventions
+    )
+    reward = run.stats.episode_reward if run is not None and run.live else summary.reward
+    state = str(run.state) if run is not None else ("ended" if s.ended_at else "orphaned")
+    return SortiePublic(
+        id=s.id,
+        state=state,
+        mode=config.get("mode"),
+        vehicle=summary.vehicle,
+        preset=config.get("preset"),
+        river_seed=config.get("river_seed"),
+        ic_seed=s.ic_seed,
+        checkpoint_id=run.loop.policy.checkpoint_id if run is not None else s.start_checkpoint_id,
+        controller=run.controller[1] if run is not None and run.controller else None,
+        t=run.loop.t if run is not None else summary.steps,
+        steps=steps,
+        interventions=interventions,
+        intervention_rate=interventions / steps if steps else 0.0,
+        episode_reward=reward,
+        started_at=s.started_at,
+        ended_at=s.ended_at,
+        end_reason=str(s.end_reason)
+        if s.end_reason
+        else (str(run.end_reason) if run is not None and run.end_reason else None),
+        stop_reason=s.notes if s.ended_at else (run.stop_reason if run is not None else None),
+        live=bool(run is not None and run.live),
+    )
+
+
+def _public(session: Session, state: StateDep, sortie_id: int) -> SortiePublic:
+    found = summaries(session, [sortie_id])
+    if not found:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"sortie {sortie_id} does not exist")
+    return sortie_public(found[0], state.manager.get(sortie_id))
+
+
+def _live(state: StateDep, session: Session, sortie_id: int) -> SortieRun:
+    run = state.manager.get(sortie_id)
+    if run is None:
+        if session.get(Sortie, sortie_id) is None:
+            raise HTTPException(status.HTTP_404_NOT_FOUND, f"sortie {sortie_id} does not exist")
+        raise HTTPException(
+            status.HTTP_409_CONFLICT, f"sortie {sortie_id} is not flying on this server"
+        )
+    return run
+
+
+@router.post("", response_model=SortiePublic, status_code=status.HTTP_201_CREATED)
+def create_sortie(
+    body: SortieCreate, principal: Flier, session: SessionDep, state: StateDep
+) -> SortiePublic:
+    """Open a simulated sortie (state ``ready``); its creator controls it."""
+    spec = SortieSpec(
+        preset=body.preset,
+        river_seed=body.river_seed,
+        ic_seed=body.ic_seed,
+        mode=body.mode,
+        veto_window_s=body.veto_window_s,
+        decision_timeout_s=body.decision_timeout_s or state.settings.decision_timeout_s,
+        step_hz=body.step_hz,
+    )
+    try:
+        run = state.manager.create(
+            spec, checkpoint_id=body.checkpoint_id, creator=(principal.user_id, principal.username)
+        )
+    except NotFoundError as exc:
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_ENTITY, str(exc)) from exc
+    except (NoCheckpointError, TooManySortiesError) as exc:
+        raise HTTPException(status.HTTP_409_CONFLICT, str(exc)) from exc
+    except ValueError as exc:  # an IC seed that gives no valid start on this river, ...
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_ENTITY, str(exc)) from exc
+    record_audit(
+        session,
+        action="sortie.create",
+        actor_id=principal.user_id,
+        target=f"sortie:{run.sortie_id}",
+        detail=spec.to_config(),
+    )
+    return _public(session, state, run.sortie_id)
+
+
+@router.get("", response_model=SortieList)
+def list_sorties(
+    principal: AnyRole,
+    session: SessionDep,
+    state: StateDep,
+    limit: Annotated[int, Query(ge=1, le=500)] = 50,
+    offset: Annotated[int, Query(ge=0)] = 0,
+    since: datetime | None = None,
+    until: datetime | None = None,
+    vehicle: Annotated[str | None, Query(max_length=64)] = None,
+    checkpoint_id: Annotated[int | None, Query(ge=1)] = None,
+    has_interventions: bool | None = None,
+    live: bool | None = None,
+) -> SortieList:
+    """Sorties, newest first, filtered."""
+    f = SortieFilter(
+        since=since,
+        until=until,
+        vehicle=vehicle,
+        checkpoint_id=checkpoint_id,
+        has_interventions=has_interventions,
+        open_only=live,
+    )
+    rows, total = search_sorties(session, f, limit=limit, offset=offset)
+    items = [sortie_public(r, state.manager.get(r.sortie.id)) for r in rows]
+    return SortieList(items=items, total=total, limit=limit, offset=offset)
+
+
+@router.get("/{sortie_id}", response_model=SortiePublic)
+def get_sortie(
+    sortie_id: int, principal: AnyRole, session: SessionDep, state: StateDep
+) -> SortiePublic:
+    """One sortie."""
+    return _public(session, state, sortie_id)
+
+
+def _transition(
+    sortie_id: int, action: str, principal: Flier, session: Session, state: StateDep
+) -> SortiePublic:
+    run = _live(state, session, sortie_id)
+    try:
+        if action == "start":
+            run.start()
+        elif action == "pause":
+            run.pause(principal.username)
+        elif action == "resume":
+            run.resume(principal.username)
+        elif action == "estop":
+            run.estop(principal.username, principal.user_id)
+        elif action == "stop":
+            run.stop(f"stopped by {principal.username}")
+    except SortieStateError as exc:
+        raise HTTPException(status.HTTP_409_CONFLICT, str(exc)) from exc
+    if action in ("stop", "resume"):  # e-stops are audited by the run itself
+        record_audit(
+            session,
+            action=f"sortie.{action}",
+            actor_id=principal.user_id,
+            target=f"sortie:{sortie_id}",
+        )
+    return _public(session, state, sortie_id)
+
+
+@router.post("/{sortie_id}/start", response_model=SortiePublic)
+def start(sortie_id: int, principal: Flier, session: SessionDep, state: StateDep) -> SortiePublic:
+    """Start flying a ready sortie."""
+    return _transition(sortie_id, "start", principal, session, state)
+
+
+@router.post("/{sortie_id}/pause", response_model=SortiePublic)
+def pause(sortie_id: int, principal: Flier, session: SessionDep, state: StateDep) -> SortiePublic:
+    """Hold the vehicle and wait; ``resume`` continues."""
+    return _transition(sortie_id, "pause", principal, session, state)
+
+
+@router.post("/{sortie_id}/resume", response_model=SortiePublic)
+def resume(sortie_id: int, principal: Flier, session: SessionDep, state: StateDep) -> SortiePublic:
+    """Continue after a pause or an e-stop."""
+    return _transition(sortie_id, "resume", principal, session, state)
+
+
+@router.post("/{sortie_id}/estop", response_model=SortiePublic)
+def estop(sortie_id: int, principal: Flier, session: SessionDep, state: StateDep) -> SortiePublic:
+    """Hold the vehicle at once and pause the sortie (audited)."""
+    return _transition(sortie_id, "estop", principal, session, state)
+
+
+@router.post("/{sortie_id}/stop", response_model=SortiePublic)
+def stop(sortie_id: int, principal: Flier, session: SessionDep, state: StateDep) -> SortiePublic:
+    """End the sortie (the step in progress finishes first)."""
+    return _transition(sortie_id, "stop", principal, session, state)
+
+
+@router.post("/{sortie_id}/control/take", response_model=SortiePublic)
+def take_control(
+    sortie_id: int, principal: Flier, session: SessionDep, state: StateDep
+) -> SortiePublic:
+    """Control a sortie nobody controls (409 while somebody else does)."""
+    run = _live(state, session, sortie_id)
+    try:
+        run.take_control(principal.user_id, principal.username)
+    except NotInControlError as exc:
+        raise HTTPException(status.HTTP_409_CONFLICT, str(exc)) from exc
+    record_audit(
+        session, action="sortie.control", actor_id=principal.user_id, target=f"sortie:{sortie_id}"
+    )
+    return _public(session, state, sortie_id)
+
+
+@router.post("/{sortie_id}/control/release", response_model=SortiePublic)
+def release_control(
+    sortie_id: int, principal: Flier, session: SessionDep, state: StateDep
+) -> SortiePublic:
+    """Give up control (the sortie then holds at its next step until someone takes it)."""
+    run = _live(state, session, sortie_id)
+    try:
+        run.release_control(principal.user_id)
+    except NotInControlError as exc:
+        raise HTTPException(status.HTTP_409_CONFLICT, str(exc)) from exc
+    return _public(session, state, sortie_id)
+
+
+@router.post("/{sortie_id}/control/handover", response_model=SortiePublic)
+def hand_over(
+    sortie_id: int, body: HandoverIn, principal: Flier, session: SessionDep, state: StateDep
+) -> SortiePublic:
+    """Hand control to another overseer (or admin)."""
+    run = _live(state, session, sortie_id)
+    try:
+        to = user_by_name(session, body.username)
+    except NotFoundError as exc:
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_ENTITY, str(exc)) from exc
+    if to.disabled or to.role not in (Role.OVERSEER, Role.ADMIN):
+        raise HTTPException(
+            status.HTTP_422_UNPROCESSABLE_ENTITY, f"{to.username} cannot fly (role {to.role})"
+        )
+    try:
+        run.hand_over(principal.user_id, (to.id, to.username))
+    except NotInControlError as exc:
+        raise HTTPException(status.HTTP_409_CONFLICT, str(exc)) from exc
+    record_audit(
+        session,
+        action="sortie.handover",
+        actor_id=principal.user_id,
+        target=f"sortie:{sortie_id}",
+        detail={"to": to.username},
+    )
+    return _public(session, state, sortie_id)
+
+
+@router.post("/{sortie_id}/decisions", response_model=DecisionOut)
+def decide(
+    sortie_id: int, body: DecisionIn, principal: Flier, session: SessionDep, state: StateDep
+) -> DecisionOut:
+    """Approve (``action`` null) or override the open step ``t``; 409 when late or not yours."""
+    run = _live(state, session, sortie_id)
+    try:
+        decision, executed = run.decide(principal.user_id, body.t, body.action, body.label)
+    except (DecisionConflictError, NotInControlError, SortieStateError) as exc:
+        raise HTTPException(status.HTTP_409_CONFLICT, str(exc)) from exc
+    return DecisionOut(t=body.t, executed=list(executed), intervened=decision.intervened)
+
+
+# ------------------------------------------------------------------------ steps
+def step_public(
+    step: Step, latest: Relabel | None, names: dict[int, str], history: list[RevisionPublic] | None
+) -> StepPublic:
+    eff = relabel_decision(latest) if latest is not None else recorded_decision(step)
+    human = decode_optional_action(step.human_action)
+    pose = (
+        PosePublic(x=step.x_m, y=step.y_m, z=step.z_m, yaw=step.yaw_rad)
+        if step.x_m is not None
+        and step.y_m is not None
+        and step.z_m is not None
+        and step.yaw_rad is not None
+        else None
+    )
+    probs = step.branch_probs
+    return StepPublic(
+        id=step.id,
+        t=step.t,
+        agent_action=list(decode_action(step.agent_action)),
+        human_action=list(human) if human else None,
+        executed_action=list(decode_action(step.executed_action)),
+        intervened=step.intervened,
+        label=step.label,
+        excluded=step.excluded,
+        branch_probs=[probs[i : i + 3] for i in range(0, len(probs), 3)] if probs else None,
+        agent_logp=step.agent_logp,
+        estimated_reward=step.estimated_reward,
+        true_reward=step.true_reward,
+        checkpoint_id=step.checkpoint_id,
+        decision_source=str(step.decision_source) if step.decision_source else None,
+        decided_by=names.get(step.decided_by_id) if step.decided_by_id else None,
+        decision_latency_ms=step.decision_latency_ms,
+        pose=pose,
+        rgb_frame=step.rgb_frame,
+        mask_frame=step.mask_frame,
+        done=step.done,
+        end_reason=str(step.end_reason) if step.end_reason else None,
+        recorded_at=step.recorded_at,
+        effective=EffectiveDecision(
+            human_action=list(eff.human_action) if eff.human_action else None,
+            intervened=eff.intervened,
+            label=eff.label,
+            excluded=eff.excluded,
+            revision=latest.revision if latest is not None else 0,
+        ),
+        history=history,
+    )
+
+
+def _latest_relabels(session: Session, step_ids: list[int]) -> dict[int, Relabel]:
+    if not step_ids:
+        return {}
+    newest = (
+        select(Relabel.step_id, func.max(Relabel.revision).label("rev"))
+        .where(Relabel.step_id.in_(step_ids))
+        .group_by(Relabel.step_id)
+        .subquery()
+    )
+    rows = session.scalars(
+        select(Relabel).join(
+            newest, (Relabel.step_id == newest.c.step_id) & (Relabel.revision == newest.c.rev)
+        )
+    )
+    return {r.step_id: r for r in rows}
+
+
+def _usernames(session: Session) -> dict[int, str]:
+    return {u.id: u.username for u in session.scalars(select(User))}
+
+
+@router.get("/{sortie_id}/steps", response_model=StepList)
+def list_steps(
+    sortie_id: int,
+    principal: AnyRole,
+    session: SessionDep,
+    offset: Annotated[int, Query(ge=0)] = 0,
+    limit: Annotated[int, Query(ge=1, le=1000)] = 100,
+    intervened: bool | None = None,
+) -> StepList:
+    """A page of a sortie's steps in time order (with their effective decisions)."""
+    if session.get(Sortie, sortie_id) is None:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"sortie {sortie_id} does not exist")
+    stmt = select(Step).where(Step.sortie_id == sortie_id)
+    count = select(func.count(Step.id)).where(Step.sortie_id == sortie_id)
+    if intervened is not None:
+        stmt = stmt.where(Step.intervened.is_(intervened))
+        count = count.where(Step.intervened.is_(intervened))
+    steps = list(session.scalars(stmt.order_by(Step.t).offset(offset).limit(limit)))
+    latest = _latest_relabels(session, [s.id for s in steps])
+    names = _usernames(session)
+    return StepList(
+        items=[step_public(s, latest.get(s.id), names, None) for s in steps],
+        total=int(session.scalar(count) or 0),
+        offset=offset,
+        limit=limit,
+    )
+
+
+@router.get("/{sortie_id}/steps/{t}", response_model=StepPublic)
+def get_step(sortie_id: int, t: int, principal: AnyRole, session: SessionDep) -> StepPublic:
+    """One step with its relabel history (revision 0 is as recorded)."""
+    step = session.scalar(select(Step).where(Step.sortie_id == sortie_id, Step.t == t))
+    if step is None:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"sortie {sortie_id} has no step {t}")
+    names = _usernames(session)
+    history = [
+        RevisionPublic(
+            revision=r.revision,
+            author=names.get(r.author_id) if r.author_id else None,
+            created_at=r.created_at,
+            reason=r.reason,
+            human_action=list(r.decision.human_action) if r.decision.human_action else None,
+            intervened=r.decision.intervened,
+            label=r.decision.label,
+            excluded=r.decision.excluded,
+        )
+        for r in decision_history(session, step.id)
+    ]
+    latest = _latest_relabels(session, [step.id]).get(step.id)
+    return step_public(step, latest, names, history)

@@ -1,0 +1,238 @@
+"""Request and response bodies (Create / Update / Public, as the FastAPI template splits them)."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, StringConstraints, field_validator
+
+from core.actions import InvalidActionError, validate_action
+from core.runner import GateMode
+from core.sim.presets import PRESETS
+
+Branch = Annotated[int, Field(ge=0, le=2)]
+ActionList = Annotated[list[Branch], Field(min_length=4, max_length=4)]
+Username = Annotated[
+    str, StringConstraints(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.-]+$")
+]
+Password = Annotated[str, StringConstraints(min_length=8, max_length=256)]
+Label = Annotated[float, Field(ge=-1.0, le=1.0)]
+
+
+class Strict(BaseModel):
+    """Unknown fields are refused (a typo is an error, not a silent default)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+
+class LoginIn(Strict):
+    username: Annotated[str, StringConstraints(min_length=1, max_length=64)]
+    password: Annotated[str, StringConstraints(min_length=1, max_length=256)]
+
+
+class UserPublic(BaseModel):
+    id: int
+    username: str
+    role: str
+    disabled: bool = False
+    created_at: datetime | None = None
+
+
+class LoginOut(BaseModel):
+    token: str
+    token_type: Literal["bearer"] = "bearer"
+    expires_at: datetime | None
+    csrf_token: str
+    user: UserPublic
+
+
+class SortieCreate(Strict):
+    preset: str = "medium"
+    river_seed: Annotated[int, Field(ge=0, le=2**31 - 1)] = 0
+    ic_seed: Annotated[int, Field(ge=0, le=2**31 - 1)] = 0
+    mode: GateMode = GateMode.GATE
+    checkpoint_id: Annotated[int, Field(ge=1)] | None = None
+    veto_window_s: Annotated[float, Field(ge=0.2, le=30)] = 2.0
+    decision_timeout_s: Annotated[float, Field(ge=1, le=600)] | None = None
+    step_hz: Annotated[float, Field(ge=0.5, le=50)] = 10.0
+
+    @field_validator("preset")
+    @classmethod
+    def _known_preset(cls, v: str) -> str:
+        if v not in PRESETS:
+            raise ValueError(f"unknown preset {v!r}; choose one of {', '.join(sorted(PRESETS))}")
+        return v
+
+
+class SortiePublic(BaseModel):
+    id: int
+    state: str
+    mode: str | None
+    vehicle: str | None
+    preset: str | None
+    river_seed: int | None
+    ic_seed: int | None
+    checkpoint_id: int | None
+    controller: str | None
+    t: int
+    steps: int
+    interventions: int
+    intervention_rate: float
+    episode_reward: float | None
+    started_at: datetime
+    ended_at: datetime | None
+    end_reason: str | None
+    stop_reason: str | None
+    live: bool
+
+
+class SortieList(BaseModel):
+    items: list[SortiePublic]
+    total: int
+    limit: int
+    offset: int
+
+
+class DecisionIn(Strict):
+    t: Annotated[int, Field(ge=0)]
+    action: ActionList | None = None
+    label: Label = 0.0
+
+    @field_validator("action")
+    @classmethod
+    def _valid_action(cls, v: list[int] | None) -> list[int] | None:
+        if v is not None:
+            try:
+                validate_action(v)
+            except InvalidActionError as exc:
+                raise ValueError(str(exc)) from exc
+        return v
+
+
+class DecisionOut(BaseModel):
+    t: int
+    executed: list[int]
+    intervened: bool
+
+
+class HandoverIn(Strict):
+    username: Username
+
+
+class PosePublic(BaseModel):
+    x: float
+    y: float
+    z: float
+    yaw: float
+
+
+class EffectiveDecision(BaseModel):
+    human_action: list[int] | None
+    intervened: bool
+    label: float
+    excluded: bool
+    revision: int
+
+
+class RevisionPublic(BaseModel):
+    revision: int
+    author: str | None
+    created_at: datetime | None
+    reason: str | None
+    human_action: list[int] | None
+    intervened: bool
+    label: float
+    excluded: bool
+
+
+class StepPublic(BaseModel):
+    id: int
+    t: int
+    agent_action: list[int]
+    human_action: list[int] | None
+    executed_action: list[int]
+    intervened: bool
+    label: float
+    excluded: bool
+    branch_probs: list[list[float]] | None
+    agent_logp: float
+    estimated_reward: float | None
+    true_reward: float | None
+    checkpoint_id: int | None
+    decision_source: str | None
+    decided_by: str | None
+    decision_latency_ms: float | None
+    pose: PosePublic | None
+    rgb_frame: str | None
+    mask_frame: str | None
+    done: bool
+    end_reason: str | None
+    recorded_at: datetime
+    effective: EffectiveDecision
+    history: list[RevisionPublic] | None = None
+
+
+class StepList(BaseModel):
+    items: list[StepPublic]
+    total: int
+    offset: int
+    limit: int
+
+
+class RelabelIn(Strict):
+    intervened: bool
+    human_action: ActionList | None = None
+    label: Label = 0.0
+    excluded: bool = False
+    reason: Annotated[str, StringConstraints(strip_whitespace=True, min_length=1, max_length=2000)]
+
+
+class CheckpointPublic(BaseModel):
+    id: int
+    parent_id: int | None
+    method: str
+    status: str
+    sha256: str
+    created_at: datetime
+    promoted_at: datetime | None
+    metrics: dict[str, Any]
+
+
+class UserCreate(Strict):
+    username: Username
+    role: Literal["overseer", "annotator", "admin"]
+    password: Password
+
+
+class UserUpdate(Strict):
+    role: Literal["overseer", "annotator", "admin"] | None = None
+    disabled: bool | None = None
+    password: Password | None = None
+
+
+class TokenCreate(Strict):
+    name: Annotated[str, StringConstraints(strip_whitespace=True, min_length=1, max_length=64)]
+
+
+class TokenPublic(BaseModel):
+    id: int
+    name: str
+    created_at: datetime
+    revoked_at: datetime | None
+    expires_at: datetime | None = None
+    last_used_at: datetime | None = None
+
+
+class TokenIssued(BaseModel):
+    id: int
+    token: str
+
+
+class AuditPublic(BaseModel):
+    id: int
+    actor: str | None
+    action: str
+    target: str | None
+    detail: dict[str, Any]
+    created_at: datetime

@@ -1,0 +1,225 @@
+"""The per-sortie WebSocket: proposals, frames and state out; decisions in.
+
+Checks, in order: the Origin (a cross-site page may not drive a vehicle with the
+visitor's cookie), the token (cookie, ``?token=`` or ``Authorization``), the role, the
+sortie. Each incoming message re-checks the token, and revoking it closes the socket
+at once (``close_connections``).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import logging
+from typing import Any
+from urllib.parse import urlsplit
+
+from fastapi import APIRouter, WebSocket, WebSocketDisconnect
+from pydantic import ValidationError
+from starlette.websockets import WebSocketState
+
+from core.runner import DecisionConflictError
+from server.api.schemas import DecisionIn
+from server.deps import Principal, authenticate_token
+from server.security import SESSION_COOKIE, bearer_token
+from server.sorties.hub import Viewer
+from server.sorties.run import NotInControlError, SortieRun, SortieStateError
+from server.state import AppState
+from storage.models import Role
+from storage.sortie_queries import summaries
+
+log = logging.getLogger(__name__)
+router = APIRouter()
+
+MAX_MESSAGE_BYTES = 4096
+CLOSE_UNAUTHENTICATED = 4401
+CLOSE_FORBIDDEN = 4403
+CLOSE_UNKNOWN_SORTIE = 4404
+CLOSE_TOO_BIG = 1009
+CLOSE_NOT_JSON = 1003
+WS_ROLES = (Role.OVERSEER, Role.ADMIN)
+
+
+def close_connections(state: AppState, token_shas: list[str], reason: str) -> None:
+    """Close every WebSocket opened with one of these tokens (they were just revoked)."""
+    for ws in state.connections.take(token_shas):
+        asyncio.run_coroutine_threadsafe(
+            _close(ws, CLOSE_UNAUTHENTICATED, reason), state.event_loop
+        )
+
+
+async def _close(ws: WebSocket, code: int, reason: str) -> None:
+    with contextlib.suppress(Exception):
+        if ws.application_state != WebSocketState.DISCONNECTED:
+            await ws.close(code=code, reason=reason)
+
+
+def _origin_allowed(ws: WebSocket, state: AppState) -> bool:
+    origin = ws.headers.get("origin")
+    if origin is None:
+        return True  # not a browser (browsers always send Origin on WebSockets)
+    host = ws.headers.get("host", "")
+    allowed = {f"http://{host}", f"https://{host}", *state.settings.allowed_origins}
+    return origin in allowed or urlsplit(origin).netloc == host
+
+
+def _token(ws: WebSocket) -> str | None:
+    return (
+        bearer_token(ws.headers.get("authorization"))
+        or ws.query_params.get("token")
+        or ws.cookies.get(SESSION_COOKIE)
+    )
+
+
+@router.websocket("/sorties/{sortie_id}/ws")
+async def sortie_socket(ws: WebSocket, sortie_id: int) -> None:
+    state: AppState = ws.app.state.spar
+    if not _origin_allowed(ws, state):
+        await ws.close(code=CLOSE_FORBIDDEN, reason="cross-origin WebSocket refused")
+        return
+    token = _token(ws)
+    try:
+        principal = await asyncio.to_thread(_principal, state, token)
+    except PermissionError as exc:
+        await ws.close(code=CLOSE_UNAUTHENTICATED, reason=str(exc))
+        return
+    if principal.role not in WS_ROLES:
+        await ws.close(code=CLOSE_FORBIDDEN, reason=f"role {principal.role} cannot watch sorties")
+        return
+    run = state.manager.get(sortie_id)
+    if run is None:
+        await ws.close(code=CLOSE_UNKNOWN_SORTIE, reason=f"sortie {sortie_id} is not live here")
+        return
+    await ws.accept()
+    viewer = Viewer(run.resync_messages)
+    state.connections.add(principal.token_sha, ws)
+    run.hub.add(viewer)
+    run.viewer_joined(principal.user_id)
+    sender = asyncio.create_task(_send_loop(ws, viewer))
+    try:
+        await ws.send_text(json.dumps(await asyncio.to_thread(_hello, state, run, principal)))
+        for message in run.resync_messages():
+            viewer.push_text(json.dumps(message))
+        for kind, t, payload in run.current_frames():
+            from server.sorties.hub import frame_message
+
+            viewer.push_frame(kind, frame_message(kind, t, payload))
+        await _receive_loop(ws, state, run, principal, viewer)
+    except WebSocketDisconnect:
+        pass
+    finally:
+        sender.cancel()
+        run.viewer_left(principal.user_id)
+        run.hub.remove(viewer)
+        state.connections.remove(principal.token_sha, ws)
+
+
+def _principal(state: AppState, token: str | None) -> Principal:
+    from fastapi import HTTPException
+
+    with state.store.sessions() as session:
+        try:
+            return authenticate_token(session, token, via_cookie=False)
+        except HTTPException as exc:
+            raise PermissionError(str(exc.detail)) from exc
+
+
+def _hello(state: AppState, run: SortieRun, principal: Principal) -> dict[str, Any]:
+    from server.api.routes.sorties import sortie_public
+
+    with state.store.sessions() as session:
+        summary = summaries(session, [run.sortie_id])[0]
+        sortie = sortie_public(summary, run).model_dump(mode="json")
+    return {
+        "type": "hello",
+        "sortie": sortie,
+        "user": {
+            "id": principal.user_id,
+            "username": principal.username,
+            "role": str(principal.role),
+        },
+        "you_control": run.is_controller(principal.user_id),
+    }
+
+
+async def _send_loop(ws: WebSocket, viewer: Viewer) -> None:
+    try:
+        while True:
+            texts, frames = await viewer.next_batch()
+            for text in texts:
+                await ws.send_text(text)
+            for frame in frames:
+                await ws.send_bytes(frame)
+    except (WebSocketDisconnect, RuntimeError, asyncio.CancelledError):
+        return
+    except Exception:  # a broken socket ends its own sender, nothing else
+        log.debug("viewer send loop ended", exc_info=True)
+
+
+async def _receive_loop(
+    ws: WebSocket, state: AppState, run: SortieRun, principal: Principal, viewer: Viewer
+) -> None:
+    while True:
+        raw = await ws.receive()
+        if raw["type"] == "websocket.disconnect":
+            return
+        data = raw.get("text")
+        if data is None:
+            data_bytes = raw.get("bytes") or b""
+            if len(data_bytes) > MAX_MESSAGE_BYTES:
+                await ws.close(code=CLOSE_TOO_BIG, reason="message too big")
+                return
+            await ws.close(code=CLOSE_NOT_JSON, reason="send JSON text messages")
+            return
+        if len(data.encode()) > MAX_MESSAGE_BYTES:
+            await ws.close(code=CLOSE_TOO_BIG, reason=f"message over {MAX_MESSAGE_BYTES} bytes")
+            return
+        try:
+            message = json.loads(data)
+        except json.JSONDecodeError:
+            await ws.close(code=CLOSE_NOT_JSON, reason="not JSON")
+            return
+        try:
+            await asyncio.to_thread(_principal, state, principal.token)
+        except PermissionError as exc:
+            await ws.close(code=CLOSE_UNAUTHENTICATED, reason=str(exc))
+            return
+        reply = await asyncio.to_thread(_handle, run, principal, message)
+        if reply is not None:
+            viewer.push_text(json.dumps(reply))
+
+
+def _handle(run: SortieRun, principal: Principal, message: Any) -> dict[str, Any] | None:
+    if not isinstance(message, dict) or not isinstance(message.get("type"), str):
+        return {"type": "error", "code": 422, "detail": "a message is an object with a 'type'"}
+    kind = message["type"]
+    t = message.get("t")
+    try:
+        if kind == "ping":
+            return {"type": "pong"}
+        if kind == "decide":
+            body = DecisionIn.model_validate({k: v for k, v in message.items() if k != "type"})
+            decision, executed = run.decide(principal.user_id, body.t, body.action, body.label)
+            return {
+                "type": "decided",
+                "t": body.t,
+                "executed": list(executed),
+                "intervened": decision.intervened,
+            }
+        if kind == "countdown_stop":
+            if not isinstance(t, int) or isinstance(t, bool):
+                return {"type": "error", "code": 422, "detail": "countdown_stop needs an integer t"}
+            run.stop_countdown(principal.user_id, t)
+            return None
+        if kind == "estop":
+            run.estop(principal.username, principal.user_id)
+            return None
+    except ValidationError as exc:
+        detail = "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in exc.errors())
+        return {"type": "error", "code": 422, "detail": detail, "t": t}
+    except (DecisionConflictError, SortieStateError) as exc:
+        return {"type": "error", "code": 409, "detail": str(exc), "t": t}
+    except NotInControlError as exc:
+        return {"type": "error", "code": 403, "detail": str(exc), "t": t}
+    return {"type": "error", "code": 422, "detail": f"unknown message type {kind!r}"}

@@ -1,0 +1,117 @@
+"""The FastAPI app factory: ``create_app(settings)``; all work happens in the lifespan."""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import sys
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from importlib.metadata import version
+from pathlib import Path
+
+from fastapi import APIRouter, FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from fastapi.staticfiles import StaticFiles
+from starlette.concurrency import run_in_threadpool
+
+from server.api import ws
+from server.api.routes import auth, checkpoints, console, frames, health, relabels, sorties, users
+from server.bootstrap import ADMIN_USERNAME, open_store
+from server.security import LoginLimiter
+from server.settings import ServerSettings
+from server.sorties.manager import ObserverFactory, SortieManager
+from server.state import AppState
+from storage.errors import StorageError
+
+log = logging.getLogger("spar.serve")
+
+WEB_DIR = Path(__file__).resolve().parent.parent / "web"
+SHUTDOWN_REASON = "server shutdown"
+
+
+def api_router() -> APIRouter:
+    """Every REST route and the WebSocket, under ``/api``."""
+    router = APIRouter(prefix="/api")
+    for module in (health, auth, console, sorties, relabels, frames, checkpoints, users):
+        router.include_router(module.router)
+    router.include_router(ws.router)
+    return router
+
+
+def create_app(
+    settings: ServerSettings | None = None,
+    *,
+    observer_factory: ObserverFactory | None = None,
+    announce: bool = True,
+) -> FastAPI:
+    """The console app. ``observer_factory`` adds loop observers to each sortie (the map)."""
+    settings = settings or ServerSettings()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        store = await run_in_threadpool(open_store, settings)
+        if store.first_admin_password is not None and announce:
+            # Printed once to the terminal, never logged or written anywhere.
+            print(
+                f"\n  First start: created user '{ADMIN_USERNAME}' with password "
+                f"{store.first_admin_password}\n"
+                f"  (change it: spar users passwd {ADMIN_USERNAME})\n",
+                file=sys.stderr,
+                flush=True,
+            )
+        manager = SortieManager(
+            engine=store.engine,
+            sessions=store.sessions,
+            frames=store.frames,
+            event_loop=asyncio.get_running_loop(),
+            max_live=settings.max_live_sorties,
+            frame_width=settings.stored_frame_width,
+            observer_factory=observer_factory,
+        )
+        app.state.spar = AppState(
+            settings=settings,
+            store=store,
+            manager=manager,
+            limiter=LoginLimiter(settings.login_max_failures, settings.login_window_s),
+            event_loop=asyncio.get_running_loop(),
+        )
+        try:
+            yield
+        finally:
+            await run_in_threadpool(manager.stop_all, SHUTDOWN_REASON)
+            store.engine.dispose()
+
+    app = FastAPI(
+        title="SPAR console",
+        version=version("spar-console"),
+        description="Human-in-the-loop river following: fly, oversee, relabel, retrain.",
+        lifespan=lifespan,
+    )
+    app.include_router(api_router())
+
+    @app.exception_handler(StorageError)
+    async def storage_error(_request: Request, exc: StorageError) -> JSONResponse:
+        # A refusal by the store that a route did not map itself: the request was wrong.
+        return JSONResponse({"detail": str(exc)}, status_code=422)
+
+    @app.exception_handler(RequestValidationError)
+    async def invalid_request(_request: Request, exc: RequestValidationError) -> JSONResponse:
+        errors = exc.errors()
+        reason = "; ".join(
+            f"{'.'.join(str(p) for p in e.get('loc', ()))}: {e.get('msg')}" for e in errors
+        )
+        return JSONResponse(
+            {"detail": reason or "invalid request", "errors": _jsonable(errors)}, 422
+        )
+
+    if WEB_DIR.is_dir():
+        app.mount("/", StaticFiles(directory=WEB_DIR, html=True), name="web")
+    return app
+
+
+def _jsonable(errors: object) -> object:
+    import json
+
+    return json.loads(json.dumps(errors, default=str))

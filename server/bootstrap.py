@@ -1,0 +1,105 @@
+"""First start and every start: the store migrated, an admin, an active checkpoint.
+
+Run by the app's lifespan before it serves anything. Nothing here happens at import.
+"""
+
+from __future__ import annotations
+
+import logging
+import secrets
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+from sqlalchemy import Engine, func, select
+from sqlalchemy.orm import Session, sessionmaker
+
+from core.model.checkpoint import load_checkpoint
+from core.model.novice import novice_path
+from server.settings import ServerSettings
+from server.sorties.manager import close_orphaned_sorties
+from storage.checkpoints import promote, register_candidate
+from storage.db import make_engine, make_sessionmaker
+from storage.frames import FrameStore
+from storage.migrate import current_revision, head_revision, upgrade
+from storage.models import Checkpoint, Role, User
+from storage.recorder import SortieRecorder
+from storage.users import create_user
+
+log = logging.getLogger("spar.serve")
+
+ADMIN_USERNAME = "admin"
+
+
+@dataclass
+class Store:
+    """The open store of a running server."""
+
+    engine: Engine
+    sessions: sessionmaker[Session]
+    frames: FrameStore
+    data_dir: Path
+    first_admin_password: str | None  # set on first start only, printed once
+    closed_orphans: list[int]
+
+
+def open_store(settings: ServerSettings) -> Store:
+    """Migrate (new database: create; older revision: upgrade, said in the log), then
+    make sure an admin and an active checkpoint exist."""
+    store = settings.store()
+    store.data_dir.mkdir(parents=True, exist_ok=True)
+    engine = make_engine(store.database_url, sqlite_synchronous=store.sqlite_synchronous)
+    where = engine.url.render_as_string(hide_password=True)
+    current, head = current_revision(engine), head_revision()
+    if current is None:
+        log.info("creating the store at %s (schema %s)", where, head)
+        upgrade(engine)
+    elif current != head:
+        log.warning("upgrading the store at %s from schema %s to %s", where, current, head)
+        upgrade(engine)
+    sessions = make_sessionmaker(engine)
+    frames = FrameStore(store.frames_dir)
+    with sessions() as session:
+        password = _ensure_admin(session, settings)
+        _ensure_active_checkpoint(session, store.data_dir)
+        orphans = close_orphaned_sorties(session, SortieRecorder(engine, frames))
+    if orphans:
+        log.warning("closed %d sortie(s) left open by an earlier run: %s", len(orphans), orphans)
+    return Store(engine, sessions, frames, store.data_dir, password, orphans)
+
+
+def _ensure_admin(session: Session, settings: ServerSettings) -> str | None:
+    if session.scalar(select(func.count()).select_from(User)):
+        return None
+    given = settings.admin_password.get_secret_value() if settings.admin_password else None
+    password = given or secrets.token_urlsafe(12)
+    create_user(session, username=ADMIN_USERNAME, role=Role.ADMIN, password=password)
+    return None if given else password
+
+
+def _ensure_active_checkpoint(session: Session, data_dir: Path) -> None:
+    """On a store with no checkpoint at all, the shipped novice becomes the active one.
+
+    The file is copied into the data directory so the store stays self-contained.
+    """
+    if session.scalar(select(func.count()).select_from(Checkpoint)):
+        return
+    source = novice_path()
+    net, meta = load_checkpoint(source)
+    assert meta.sha256 is not None
+    target_dir = data_dir / "checkpoints"
+    target_dir.mkdir(parents=True, exist_ok=True)
+    target = target_dir / f"{meta.sha256}.pt"
+    if not target.exists():
+        shutil.copyfile(source, target)
+    load_checkpoint(target)  # the copy is verified before it is registered
+    checkpoint = register_candidate(
+        session,
+        method=meta.method,
+        config={"net": net.cfg.to_dict(), "meta": meta.to_dict()},
+        sha256=meta.sha256,
+        path=str(target.resolve()),
+        metrics=dict(meta.metrics),
+    )
+    promote(session, checkpoint.id)
+    log.info("registered the shipped novice as checkpoint %d (active)", checkpoint.id)

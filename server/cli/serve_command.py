@@ -1,0 +1,61 @@
+"""``spar serve``: the console (FastAPI + the viser map) on the embedded defaults."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from server.settings import ServerSettings
+
+
+def serve_command(
+    host: Annotated[str | None, typer.Option(help="Address to bind (default 127.0.0.1).")] = None,
+    port: Annotated[int | None, typer.Option(help="Console port (default 8000).")] = None,
+    map_port: Annotated[int | None, typer.Option(help="viser map port (default 8080).")] = None,
+    data_dir: Annotated[
+        Path | None, typer.Option(help="Data directory (default $SPAR_DATA_DIR or ./data).")
+    ] = None,
+    no_map: Annotated[bool, typer.Option("--no-map", help="Run without the 3-D map.")] = False,
+    log_level: Annotated[str, typer.Option(help="debug, info, warning, error.")] = "info",
+) -> None:
+    """Serve the console until Ctrl-C; open sorties are ended cleanly on the way out."""
+    import uvicorn
+    from pydantic import ValidationError
+
+    overrides: dict[str, object] = {}
+    if host is not None:
+        overrides["host"] = host
+    if port is not None:
+        overrides["port"] = port
+    if map_port is not None:
+        overrides["map_port"] = map_port
+    if data_dir is not None:
+        overrides["data_dir"] = data_dir
+    if no_map:
+        overrides["map_enabled"] = False
+    try:
+        settings = ServerSettings(**overrides)  # type: ignore[arg-type]
+    except ValidationError as exc:
+        typer.echo(f"error: {exc.errors()[0]['loc'][0]}: {exc.errors()[0]['msg']}", err=True)
+        raise typer.Exit(2) from exc
+    if settings.port == settings.map_port:
+        typer.echo("error: --port and --map-port must differ", err=True)
+        raise typer.Exit(2)
+    level = log_level.upper()
+    if level not in ("DEBUG", "INFO", "WARNING", "ERROR"):
+        typer.echo(f"error: unknown log level {log_level!r}", err=True)
+        raise typer.Exit(2)
+    logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    from server.app import create_app
+    from server.console_app import console_observers
+
+    app = create_app(settings, observer_factory=console_observers(settings))
+    typer.echo(f"SPAR console: {settings.console_url}   (Ctrl-C to stop)", err=True)
+    try:
+        uvicorn.run(app, host=settings.host, port=settings.port, log_level=log_level.lower())
+    except OSError as exc:
+        typer.echo(f"error: cannot serve on {settings.host}:{settings.port}: {exc}", err=True)
+        raise typer.Exit(2) from exc

@@ -1,0 +1,66 @@
+"""The server's settings: one pydantic ``BaseSettings`` read from the environment and ``.env``.
+
+Every variable is ``SPAR_<NAME>`` (``SPAR_PORT``, ``SPAR_MAP_PORT``, ``SPAR_DATA_DIR``,
+``SPAR_DATABASE_URL``, ``SPAR_ADMIN_PASSWORD``...). Built in the app factory, never at
+import time, so tests point it at a temporary store.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Literal
+
+from pydantic import Field, SecretStr
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from storage.settings import StoreSettings, default_sqlite_url
+
+
+class ServerSettings(BaseSettings):
+    """What ``spar serve`` listens on, where it stores, and the console's safety timings."""
+
+    model_config = SettingsConfigDict(env_prefix="SPAR_", env_file=".env", extra="ignore")
+
+    host: str = "127.0.0.1"  # loopback unless configured otherwise
+    port: Annotated[int, Field(ge=1, le=65535)] = 8000
+    map_host: str = "127.0.0.1"
+    map_port: Annotated[int, Field(ge=1, le=65535)] = 8080
+    map_enabled: bool = True
+    data_dir: Path = Path("data")
+    database_url: str | None = None
+    sqlite_synchronous: Literal["FULL", "NORMAL"] = "FULL"
+    # First start only: the admin's password (else a random one is printed once).
+    admin_password: SecretStr | None = None
+    session_hours: Annotated[float, Field(gt=0, le=24 * 30)] = 12.0
+    # Gate mode: how long a step waits for the overseer before the vehicle holds.
+    decision_timeout_s: Annotated[float, Field(gt=0, le=600)] = 30.0
+    veto_window_s: Annotated[float, Field(gt=0, le=30)] = 2.0
+    login_max_failures: Annotated[int, Field(ge=1)] = 5
+    login_window_s: Annotated[float, Field(gt=0)] = 300.0
+    cookie_secure: bool = False  # set behind HTTPS
+    # Origins besides the console's own allowed to open the WebSocket / send cookies.
+    allowed_origins: list[str] = Field(default_factory=list)
+    max_live_sorties: Annotated[int, Field(ge=1, le=256)] = 16
+    # Stored RGB frames are downscaled to this width (height keeps the 4:3 aspect).
+    stored_frame_width: Annotated[int, Field(ge=64, le=640)] = 320
+
+    def store(self) -> StoreSettings:
+        """The store's settings: the URL, else SQLite in the data directory."""
+        url = self.database_url or default_sqlite_url(self.data_dir)
+        return StoreSettings(
+            data_dir=self.data_dir, database_url=url, sqlite_synchronous=self.sqlite_synchronous
+        )
+
+    @property
+    def console_url(self) -> str:
+        """Where a browser on this machine opens the console."""
+        return f"http://{_browser_host(self.host)}:{self.port}"
+
+    @property
+    def map_url(self) -> str:
+        """Where the viser map answers."""
+        return f"http://{_browser_host(self.map_host)}:{self.map_port}"
+
+
+def _browser_host(host: str) -> str:
+    return "127.0.0.1" if host in ("0.0.0.0", "::", "") else host

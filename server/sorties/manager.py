@@ -1,0 +1,224 @@
+"""The live sorties of this server: creating them, finding them, ending them all at shutdown."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import threading
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from sqlalchemy import Engine, select
+from sqlalchemy.orm import Session, sessionmaker
+
+from core.end_reasons import EndReason
+from core.model import RiverNet
+from core.model.checkpoint import load_checkpoint
+from core.overseer.scripted import ScriptedOverseer
+from core.runner import (
+    DecisionGate,
+    GateMode,
+    GroundTruthSegmenter,
+    LoopObserver,
+    PolicySlot,
+    ScriptedDecider,
+    SimVehicle,
+    StepLoop,
+)
+from core.sim import RiverConfig, RiverEnv
+from server.sorties.hub import SortieHub
+from server.sorties.run import SortieRun, SortieSpec
+from server.sorties.store_sink import StoreSink
+from storage.audit import record_audit, record_failsafe
+from storage.checkpoints import active_checkpoint, get_checkpoint
+from storage.errors import NotFoundError
+from storage.fleet import get_or_create_sim_scenario, get_or_create_vehicle
+from storage.frames import FrameStore
+from storage.models import Sortie
+from storage.recorder import SortieRecorder
+
+log = logging.getLogger(__name__)
+
+SIM_VEHICLE_NAME = "sim"
+ObserverFactory = Callable[[int, RiverEnv], Sequence[LoopObserver]]
+
+
+class TooManySortiesError(Exception):
+    """The server already flies its maximum number of live sorties."""
+
+
+class NoCheckpointError(Exception):
+    """No checkpoint to fly: none is active and none was named."""
+
+
+class SortieManager:
+    """Creates live sorties on the simulator and keeps them until they end."""
+
+    def __init__(
+        self,
+        *,
+        engine: Engine,
+        sessions: sessionmaker[Session],
+        frames: FrameStore,
+        event_loop: asyncio.AbstractEventLoop,
+        max_live: int,
+        frame_width: int,
+        observer_factory: ObserverFactory | None = None,
+    ) -> None:
+        self.engine = engine
+        self.sessions = sessions
+        self.frames = frames
+        self.recorder = SortieRecorder(engine, frames)
+        self.event_loop = event_loop
+        self.max_live = max_live
+        self.frame_width = frame_width
+        self.observer_factory = observer_factory
+        self._runs: dict[int, SortieRun] = {}
+        self._nets: dict[int, RiverNet] = {}
+        self._lock = threading.Lock()
+
+    # --------------------------------------------------------------- queries
+    def get(self, sortie_id: int) -> SortieRun | None:
+        """The live (or recently ended, this process) run of a sortie."""
+        return self._runs.get(sortie_id)
+
+    def live_runs(self) -> list[SortieRun]:
+        """Runs that have not ended."""
+        return [r for r in list(self._runs.values()) if r.live]
+
+    # -------------------------------------------------------------- creation
+    def create(
+        self,
+        spec: SortieSpec,
+        *,
+        checkpoint_id: int | None,
+        creator: tuple[int, str],
+    ) -> SortieRun:
+        """Open a sortie in the store and prepare its loop (state ``ready``)."""
+        with self._lock:
+            if len(self.live_runs()) >= self.max_live:
+                raise TooManySortiesError(
+                    f"this server already flies {self.max_live} live sorties; stop one first"
+                )
+            with self.sessions() as session:
+                checkpoint = (
+                    get_checkpoint(session, checkpoint_id)
+                    if checkpoint_id is not None
+                    else active_checkpoint(session)
+                )
+                if checkpoint is None:
+                    raise NoCheckpointError("no checkpoint is active: promote one or name one")
+                ckpt_id, ckpt_path = checkpoint.id, checkpoint.path
+                vehicle = get_or_create_vehicle(session, name=SIM_VEHICLE_NAME, kind="sim")
+                scenario = get_or_create_sim_scenario(
+                    session, preset=spec.preset, river_seed=spec.river_seed
+                )
+                vehicle_id, scenario_id = vehicle.id, scenario.id
+            net = self._net(ckpt_id, ckpt_path)
+            env = RiverEnv(RiverConfig(preset=spec.preset, river_seed=spec.river_seed))
+            sim = SimVehicle(env)
+            first = sim.start(ic_seed=spec.ic_seed)
+            sortie_id = self.recorder.start_sortie(
+                vehicle_id=vehicle_id,
+                scenario_id=scenario_id,
+                start_checkpoint_id=ckpt_id,
+                overseer_id=creator[0],
+                ic_seed=spec.ic_seed,
+                config=spec.to_config(),
+            )
+            gate = (
+                None
+                if spec.mode == GateMode.AUTO
+                else DecisionGate(
+                    spec.mode,
+                    decision_timeout_s=spec.decision_timeout_s,
+                    veto_window_s=spec.veto_window_s,
+                )
+            )
+            decider = (
+                gate if gate is not None else ScriptedDecider(ScriptedOverseer(seed=sortie_id), env)
+            )
+            observers = list(self.observer_factory(sortie_id, env)) if self.observer_factory else []
+            loop = StepLoop(
+                frames=sim,
+                segmenter=GroundTruthSegmenter(),
+                policy=PolicySlot(net, ckpt_id),
+                decider=decider,
+                vehicle=sim,
+                sink=StoreSink(self.recorder, self.frames, sortie_id, frame_width=self.frame_width),
+                observers=observers,
+                seed=sortie_id,
+            )
+            run = SortieRun(
+                sortie_id=sortie_id,
+                spec=spec,
+                loop=loop,
+                first_frame=first,
+                gate=gate,
+                hub=SortieHub(self.event_loop),
+                controller=creator,
+                record_event=lambda kind, t, detail: self._event(sortie_id, kind, t, detail),
+                record_end=lambda reason, obs, note: self._end(sortie_id, reason, obs, note),
+            )
+            self._runs[sortie_id] = run
+            return run
+
+    def _net(self, checkpoint_id: int, path: str) -> RiverNet:
+        # Each sortie gets its own copy: a hot-swap replaces one sortie's net object, and
+        # numpy snapshots (FastPolicy) must not be shared across threads mid-update.
+        if checkpoint_id not in self._nets:
+            self._nets[checkpoint_id] = load_checkpoint(Path(path)).net.eval()
+        import copy
+
+        return copy.deepcopy(self._nets[checkpoint_id])
+
+    def _event(self, sortie_id: int, kind: str, t: int | None, detail: dict[str, Any]) -> None:
+        try:
+            with self.sessions() as session:
+                record_failsafe(session, kind=kind, sortie_id=sortie_id, t=t, detail=detail)
+                if kind == "estop":
+                    record_audit(
+                        session,
+                        action="sortie.estop",
+                        actor_id=detail.get("by_id"),
+                        target=f"sortie:{sortie_id}",
+                        detail={"t": t},
+                    )
+        except Exception:  # an event that cannot be stored must not stop the hold itself
+            log.exception("sortie %s: failsafe event %s not stored", sortie_id, kind)
+
+    def _end(
+        self,
+        sortie_id: int,
+        reason: EndReason | None,
+        final_obs: np.ndarray | None,
+        note: str | None,
+    ) -> None:
+        self.recorder.end_sortie(sortie_id, end_reason=reason, final_obs=final_obs, notes=note)
+
+    # -------------------------------------------------------------- shutdown
+    def stop_all(self, reason: str) -> None:
+        """End every live sortie with ``reason`` (each finishes the step in progress)."""
+        for run in self.live_runs():
+            try:
+                run.stop(reason)
+            except Exception:
+                log.exception("sortie %s did not stop cleanly", run.sortie_id)
+
+
+def close_orphaned_sorties(session: Session, recorder: SortieRecorder) -> list[int]:
+    """Sorties left open by a process that died: closed with a note saying so."""
+    stmt = select(Sortie.id).where(Sortie.ended_at.is_(None))
+    ids = list(session.scalars(stmt))
+    for sortie_id in ids:
+        with contextlib.suppress(NotFoundError):  # deleted meanwhile
+            recorder.end_sortie(
+                sortie_id,
+                end_reason=None,
+                notes="closed at server start: left open by a server that stopped"
+                " without ending it",
+            )
+    return ids
