@@ -1,33 +1,18 @@
-"""Account administration for the console: listing users and tokens, roles, disabling.
+"""Account administration guards for the console, on top of ``storage.users``.
 
-Credentials themselves (hashing, login, issuing and checking tokens) are in
-``storage.users``; this module is what the admin page changes.
+``storage.users`` holds credentials and the plain operations; this module adds what an
+admin page needs besides: lookups by name and id, and the rule that the last enabled
+admin can be neither demoted nor disabled (or nobody could administer the console).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
-from sqlalchemy import select, update
+from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
-from storage.audit import record_audit
 from storage.errors import AuthError, NotFoundError
 from storage.models import ApiToken, Role, User
-from storage.models.base import utcnow
-
-
-def list_users(session: Session) -> Sequence[User]:
-    """Every user, oldest first."""
-    return session.scalars(select(User).order_by(User.id)).all()
-
-
-def get_user(session: Session, user_id: int) -> User:
-    """The user, or ``NotFoundError``."""
-    user = session.get(User, user_id)
-    if user is None:
-        raise NotFoundError(f"user {user_id} does not exist")
-    return user
+from storage.users import disable_user, enable_user, get_user, set_role
 
 
 def user_by_name(session: Session, username: str) -> User:
@@ -38,66 +23,38 @@ def user_by_name(session: Session, username: str) -> User:
     return user
 
 
-def count_admins(session: Session) -> int:
-    """Enabled admins: the last one may not be demoted or disabled."""
-    rows = session.scalars(select(User).where(User.role == Role.ADMIN, User.disabled.is_(False)))
-    return len(rows.all())
-
-
-def set_role(session: Session, *, user_id: int, role: Role | str, actor_id: int | None) -> User:
-    """Change a user's role (audited); the last enabled admin keeps theirs."""
-    user = get_user(session, user_id)
-    new = Role(role)
-    last_admin = user.role == Role.ADMIN and not user.disabled and count_admins(session) <= 1
-    if new != Role.ADMIN and last_admin:
-        raise AuthError("the last enabled admin cannot lose the admin role")
-    old = user.role
-    user.role = new
-    record_audit(
-        session,
-        action="user.role",
-        actor_id=actor_id,
-        target=f"user:{user_id}",
-        detail={"from": str(old), "to": str(new)},
-        commit=False,
-    )
-    session.commit()
-    return user
-
-
-def set_disabled(session: Session, *, user_id: int, disabled: bool, actor_id: int | None) -> User:
-    """Disable (or re-enable) a user; disabling revokes their tokens at once (audited)."""
-    user = get_user(session, user_id)
-    if disabled and user.role == Role.ADMIN and not user.disabled and count_admins(session) <= 1:
-        raise AuthError("the last enabled admin cannot be disabled")
-    user.disabled = bool(disabled)
-    if disabled:
-        session.execute(
-            update(ApiToken)
-            .where(ApiToken.user_id == user_id, ApiToken.revoked_at.is_(None))
-            .values(revoked_at=utcnow())
-        )
-    record_audit(
-        session,
-        action="user.disable" if disabled else "user.enable",
-        actor_id=actor_id,
-        target=f"user:{user_id}",
-        commit=False,
-    )
-    session.commit()
-    return user
-
-
-def list_tokens(session: Session, *, user_id: int) -> Sequence[ApiToken]:
-    """A user's tokens (revoked ones too, for the record), newest first."""
-    get_user(session, user_id)
-    stmt = select(ApiToken).where(ApiToken.user_id == user_id).order_by(ApiToken.id.desc())
-    return session.scalars(stmt).all()
-
-
 def get_token(session: Session, token_id: int) -> ApiToken:
     """The token row, or ``NotFoundError``."""
     row = session.get(ApiToken, token_id)
     if row is None:
         raise NotFoundError(f"API token {token_id} does not exist")
     return row
+
+
+def _is_last_admin(session: Session, user: User) -> bool:
+    if user.role != Role.ADMIN or user.disabled:
+        return False
+    admins = session.scalar(
+        select(func.count())
+        .select_from(User)
+        .where(User.role == Role.ADMIN, User.disabled.is_(False))
+    )
+    return int(admins or 0) <= 1
+
+
+def change_role(session: Session, *, user_id: int, role: Role | str, actor_id: int | None) -> User:
+    """``storage.users.set_role``, refused for the last enabled admin."""
+    user = get_user(session, user_id)
+    if Role(role) != Role.ADMIN and _is_last_admin(session, user):
+        raise AuthError("the last enabled admin cannot lose the admin role")
+    return set_role(session, user_id=user_id, role=role, actor_id=actor_id)
+
+
+def set_disabled(session: Session, *, user_id: int, disabled: bool, actor_id: int | None) -> User:
+    """Disable (tokens revoked at once) or re-enable; the last enabled admin stays."""
+    user = get_user(session, user_id)
+    if not disabled:
+        return enable_user(session, user_id=user_id, actor_id=actor_id)
+    if _is_last_admin(session, user):
+        raise AuthError("the last enabled admin cannot be disabled")
+    return disable_user(session, user_id=user_id, actor_id=actor_id)

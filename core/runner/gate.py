@@ -81,6 +81,9 @@ class DecisionGate:
         self._suspended: str | None = None
         self._closed = False
         self._held_t: int | None = None
+        # Told (under the gate's lock, so keep it quick) each time a step opens: only
+        # from then on can a decision for it be taken, so that is when to show it.
+        self.on_open: Callable[[OpenStep], None] | None = None
 
     # ------------------------------------------------------------- overseers
     def overseer_joined(self) -> None:
@@ -149,6 +152,8 @@ class DecisionGate:
             )
             if self._closed or self._suspended:
                 return self._hold(request.t, HOLD_CLOSED if self._closed else self._suspended)
+            if self.on_open is not None:
+                self.on_open(self._open)
             if not self._present and not retry:
                 # Nobody is watching: hold now; the retry waits (no spinning on holds).
                 return self._hold(request.t, HOLD_NO_OVERSEER)

@@ -42,7 +42,7 @@ class UserPublic(BaseModel):
 class LoginOut(BaseModel):
     token: str
     token_type: Literal["bearer"] = "bearer"
-    expires_at: datetime | None
+    expires_at: datetime
     csrf_token: str
     user: UserPublic
 
@@ -220,13 +220,14 @@ class TokenPublic(BaseModel):
     name: str
     created_at: datetime
     revoked_at: datetime | None
-    expires_at: datetime | None = None
-    last_used_at: datetime | None = None
+    expires_at: datetime
+    last_used_at: datetime | None
 
 
 class TokenIssued(BaseModel):
     id: int
     token: str
+    expires_at: datetime
 
 
 class AuditPublic(BaseModel):

@@ -10,14 +10,21 @@ from typing import Annotated
 import typer
 from sqlalchemy.orm import Session
 
-from storage.accounts import get_token, list_tokens, list_users, user_by_name
+from storage.accounts import get_token, user_by_name
 from storage.audit import record_audit
 from storage.db import make_sessionmaker
 from storage.errors import AuthError, NotFoundError, StorageError
 from storage.migrate import open_migrated_engine
 from storage.models import Role
 from storage.settings import StoreSettings
-from storage.users import MIN_PASSWORD_LENGTH, create_user, revoke_token, set_password
+from storage.users import (
+    MIN_PASSWORD_LENGTH,
+    create_user,
+    list_tokens,
+    list_users,
+    revoke_token,
+    set_password,
+)
 
 users_app = typer.Typer(
     name="users", help="Console accounts and their API tokens.", no_args_is_help=True

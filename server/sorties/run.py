@@ -34,7 +34,7 @@ from core.runner import (
     Proposal,
     StepLoop,
 )
-from core.runner.gate import HOLD_ESTOP
+from core.runner.gate import HOLD_ESTOP, OpenStep
 from server.sorties.hub import FRAME_MASK_PNG, FRAME_RGB_JPEG, SortieHub
 from server.sorties.media import encode_jpeg, encode_mask_png
 
@@ -155,8 +155,12 @@ class SortieRun:
         self._last_hold: tuple[int, str] | None = None
         self._last_proposal: dict[str, Any] | None = None
         self._last_frames: list[tuple[int, int, bytes]] = []
+        self._last_frame: Frame | None = None
         self._thread = threading.Thread(target=self._run, name=f"sortie-{sortie_id}", daemon=True)
-        loop.observers.append(_Publisher(self))
+        self._publisher = _Publisher(self)
+        loop.observers.append(self._publisher)
+        if gate is not None:
+            gate.on_open = self._publisher.step_opened
         self._thread.start()
 
     # --------------------------------------------------------------- reading
@@ -199,6 +203,14 @@ class SortieRun:
 
     def current_frames(self) -> list[tuple[int, int, bytes]]:
         """The open step's frames (kind, t, payload), for a viewer that just connected."""
+        frame = self._last_frame
+        if not self._last_frames and frame is not None and frame.has_image:
+            # Nobody watched when it was proposed: encode it now for the newcomer.
+            t = self._last_proposal["t"] if self._last_proposal else self.loop.t
+            self._last_frames = [
+                (FRAME_RGB_JPEG, t, encode_jpeg(frame.rgb())),
+                (FRAME_MASK_PNG, t, encode_mask_png(self.loop.segmenter.segment(frame))),
+            ]
         return [f for f in self._last_frames if f[1] == self.loop.t]
 
     # ----------------------------------------------------------- transitions
@@ -408,7 +420,6 @@ class _Publisher(LoopObserver):
 
     def on_proposal(self, t: int, frame: Frame, proposal: Proposal) -> None:
         run = self.run
-        gate = run.gate
         message = {
             "type": "proposal",
             "t": t,
@@ -419,21 +430,42 @@ class _Publisher(LoopObserver):
             "reward_estimate": proposal.reward_estimate,
             "checkpoint_id": proposal.checkpoint_id,
             "mode": str(run.spec.mode),
-            "countdown_ms": round(gate.veto_window_s * 1e3)
-            if gate is not None and gate.mode == GateMode.VETO
-            else None,
-            "timeout_ms": round(gate.decision_timeout_s * 1e3) if gate is not None else None,
+            "countdown_ms": None,
+            "timeout_ms": None,
         }
         run._last_proposal = message
-        run.hub.publish_json(message)
+        run._last_frames = []
+        run._last_frame = frame
         if run.hub.n_viewers and frame.has_image:
-            frames = [
+            run._last_frames = [
                 (FRAME_RGB_JPEG, t, encode_jpeg(frame.rgb())),
                 (FRAME_MASK_PNG, t, encode_mask_png(run.loop.segmenter.segment(frame))),
             ]
-            run._last_frames = frames
-            for kind, ft, payload in frames:
-                run.hub.publish_frame(kind, ft, payload)
+        if run.gate is None:  # auto mode: nobody decides, show it at once
+            self._publish(message)
+
+    def step_opened(self, open_step: OpenStep) -> None:
+        """The gate takes decisions for this step from now on: show its proposal."""
+        run = self.run
+        message = run._last_proposal
+        if message is None or message["t"] != open_step.t:
+            return
+        countdown = open_step.countdown_ends_at
+        message = {
+            **message,
+            "countdown_ms": None
+            if countdown is None
+            else round((countdown - open_step.offered_at) * 1e3),
+            "timeout_ms": round((open_step.decision_deadline - open_step.offered_at) * 1e3),
+        }
+        run._last_proposal = message
+        self._publish(message)
+
+    def _publish(self, message: dict[str, Any]) -> None:
+        run = self.run
+        run.hub.publish_json(message)
+        for kind, ft, payload in run._last_frames:
+            run.hub.publish_frame(kind, ft, payload)
 
     def on_step(self, step: LoopStep, execution: Execution) -> None:
         run = self.run

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from datetime import timedelta
+
 from fastapi import APIRouter, HTTPException, Request, Response, status
 
 from server.api.schemas import LoginIn, LoginOut, UserPublic
@@ -49,7 +51,8 @@ def login(
         )
         raise HTTPException(status.HTTP_401_UNAUTHORIZED, str(exc)) from exc
     state.limiter.succeeded(keys[0])
-    issued = issue_token(session, user_id=user.id, name="console session")
+    lifetime = timedelta(hours=state.settings.session_hours)
+    issued = issue_token(session, user_id=user.id, name="console session", expires_in=lifetime)
     record_audit(session, action="auth.login", actor_id=user.id, detail={"from": client})
     token_row = user_for_token(session, issued.token)  # proves the new token works
     assert token_row.id == user.id
@@ -76,7 +79,7 @@ def login(
     )
     return LoginOut(
         token=issued.token,
-        expires_at=getattr(issued, "expires_at", None),
+        expires_at=issued.expires_at,
         csrf_token=csrf,
         user=user_public(user),
     )
@@ -93,7 +96,7 @@ def logout(
 
     row = session.scalar(select(ApiToken).where(ApiToken.token_sha256 == principal.token_sha))
     if row is not None:
-        revoke_token(session, token_id=row.id)
+        revoke_token(session, token_id=row.id, actor_id=principal.user_id)
     from server.api.ws import close_connections
 
     close_connections(state, [principal.token_sha], "logged out")

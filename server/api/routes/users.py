@@ -19,11 +19,19 @@ from server.api.schemas import (
 )
 from server.api.ws import close_connections
 from server.deps import Admin, SessionDep, StateDep
-from storage.accounts import get_token, get_user, list_tokens, list_users, set_disabled, set_role
+from storage.accounts import change_role, get_token, set_disabled
 from storage.audit import list_audit, record_audit
 from storage.errors import AuthError, NotFoundError
 from storage.models import ApiToken, User
-from storage.users import create_user, issue_token, revoke_token, set_password
+from storage.users import (
+    create_user,
+    get_user,
+    issue_token,
+    list_tokens,
+    list_users,
+    revoke_token,
+    set_password,
+)
 
 router = APIRouter(tags=["users"])
 
@@ -34,8 +42,8 @@ def token_public(t: ApiToken) -> TokenPublic:
         name=t.name,
         created_at=t.created_at,
         revoked_at=t.revoked_at,
-        expires_at=getattr(t, "expires_at", None),
-        last_used_at=getattr(t, "last_used_at", None),
+        expires_at=t.expires_at,
+        last_used_at=t.last_used_at,
     )
 
 
@@ -73,7 +81,7 @@ def update_user(
     """Change a role, disable or enable, or set a new password."""
     try:
         if body.role is not None:
-            set_role(session, user_id=user_id, role=body.role, actor_id=principal.user_id)
+            change_role(session, user_id=user_id, role=body.role, actor_id=principal.user_id)
         if body.disabled is not None:
             tokens = [t.token_sha256 for t in list_tokens(session, user_id=user_id)]
             set_disabled(
@@ -120,6 +128,8 @@ def new_token(
         issued = issue_token(session, user_id=user_id, name=body.name)
     except NotFoundError as exc:
         raise _not_found(exc) from exc
+    except AuthError as exc:
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_ENTITY, str(exc)) from exc
     record_audit(
         session,
         action="token.issue",
@@ -127,7 +137,7 @@ def new_token(
         target=f"token:{issued.token_id}",
         detail={"user": user.username, "name": body.name},
     )
-    return TokenIssued(id=issued.token_id, token=issued.token)
+    return TokenIssued(id=issued.token_id, token=issued.token, expires_at=issued.expires_at)
 
 
 @router.delete("/tokens/{token_id}", status_code=status.HTTP_204_NO_CONTENT)

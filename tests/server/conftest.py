@@ -1,0 +1,91 @@
+"""Server fixtures: a live console per module, users of each role, a WebSocket client."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import pytest
+from websockets.sync.client import ClientConnection, connect
+
+from tests.server.live import ADMIN_PASSWORD, LiveServer, live_server
+
+PASSWORDS = {
+    "admin": ADMIN_PASSWORD,
+    "olga": "overseer-1",
+    "oscar": "overseer-2",
+    "anna": "annotator-1",
+}
+
+
+@dataclass(frozen=True)
+class Tokens:
+    admin: str
+    overseer: str
+    overseer2: str
+    annotator: str
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
+    with live_server(tmp_path_factory.mktemp("console")) as live:
+        yield live
+
+
+@pytest.fixture(scope="module")
+def tokens(server: LiveServer) -> Tokens:
+    admin = server.login("admin", ADMIN_PASSWORD)
+    with server.client(admin) as c:
+        for name, role in (("olga", "overseer"), ("oscar", "overseer"), ("anna", "annotator")):
+            r = c.post(
+                "/api/users", json={"username": name, "role": role, "password": PASSWORDS[name]}
+            )
+            assert r.status_code == 201, r.text
+    return Tokens(
+        admin=admin,
+        overseer=server.login("olga", PASSWORDS["olga"]),
+        overseer2=server.login("oscar", PASSWORDS["oscar"]),
+        annotator=server.login("anna", PASSWORDS["anna"]),
+    )
+
+
+class SortieSocket:
+    """A WebSocket client that sorts the server's messages by type."""
+
+    def __init__(self, conn) -> None:
+        self.conn = conn
+        self.frames: list[bytes] = []
+
+    def next(self, kind: str, *, timeout: float = 10.0, where=None) -> dict:
+        import time
+
+        deadline = time.monotonic() + timeout
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise TimeoutError(f"no {kind!r} message")
+            raw = self.conn.recv(timeout=left)
+            if isinstance(raw, bytes):
+                self.frames.append(raw)
+                continue
+            message = json.loads(raw)
+            if message["type"] == kind and (where is None or where(message)):
+                return message
+
+    def send(self, **message) -> None:
+        self.conn.send(json.dumps(message))
+
+
+@pytest.fixture
+def open_socket(server: LiveServer) -> Iterator:
+    opened: list[ClientConnection] = []
+
+    def open_(sortie_id: int, token: str) -> SortieSocket:
+        conn = connect(f"{server.ws_url}/api/sorties/{sortie_id}/ws?token={token}", open_timeout=10)
+        opened.append(conn)
+        return SortieSocket(conn)
+
+    yield open_
+    for conn in opened:
+        conn.close()

@@ -1,0 +1,81 @@
+"""A real console server (uvicorn on loopback, in a thread) for HTTP and WebSocket tests."""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+
+import httpx
+import uvicorn
+
+from server.app import create_app
+from server.settings import ServerSettings
+
+ADMIN_PASSWORD = "admin-pass-1"
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@dataclass
+class LiveServer:
+    url: str
+    ws_url: str
+    settings: ServerSettings
+    app: object
+
+    def client(self, token: str | None = None) -> httpx.Client:
+        headers = {"Authorization": f"Bearer {token}"} if token else {}
+        return httpx.Client(base_url=self.url, headers=headers, timeout=10)
+
+    def login(self, username: str, password: str) -> str:
+        with self.client() as c:
+            r = c.post("/api/auth/login", json={"username": username, "password": password})
+            r.raise_for_status()
+            return str(r.json()["token"])
+
+    @property
+    def state(self):  # the running AppState, for checks against the store
+        return self.app.state.spar  # type: ignore[attr-defined]
+
+
+@contextmanager
+def live_server(data_dir: Path, **overrides: object) -> Iterator[LiveServer]:
+    """Serve the console on a free loopback port until the block ends."""
+    port = free_port()
+    values: dict[str, object] = {
+        "data_dir": data_dir,
+        "port": port,
+        "map_enabled": False,
+        "admin_password": ADMIN_PASSWORD,
+        "decision_timeout_s": 30.0,
+        "sqlite_synchronous": "NORMAL",
+    }
+    values.update(overrides)
+    settings = ServerSettings(**values)  # type: ignore[arg-type]
+    app = create_app(settings, announce=False)
+    server = uvicorn.Server(
+        uvicorn.Config(
+            app, host="127.0.0.1", port=port, log_level="warning", ws="websockets-sansio"
+        )
+    )
+    thread = threading.Thread(target=server.run, daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 30
+    while not server.started:
+        if not thread.is_alive() or time.monotonic() > deadline:
+            raise RuntimeError("the console server did not start")
+        time.sleep(0.02)
+    try:
+        yield LiveServer(f"http://127.0.0.1:{port}", f"ws://127.0.0.1:{port}", settings, app)
+    finally:
+        server.should_exit = True
+        thread.join(30)
