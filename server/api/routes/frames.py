@@ -19,7 +19,7 @@ def get_frame(sha256: str, principal: AnyRole, state: StateDep) -> Response:
     """The PNG at this address (cached for ever: the address is its content)."""
     if not _ADDRESS.fullmatch(sha256):
         raise HTTPException(
-            status.HTTP_422_UNPROCESSABLE_ENTITY, "a frame address is 64 hex digits"
+            status.HTTP_422_UNPROCESSABLE_CONTENT, "a frame address is 64 hex digits"
         )
     try:
         png = state.store.frames.get_png(sha256)

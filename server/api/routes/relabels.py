@@ -39,7 +39,7 @@ def relabel(
     """Append a revision of step ``step_id``'s decision (the original stays)."""
     if body.intervened and body.human_action is None:
         raise HTTPException(
-            status.HTTP_422_UNPROCESSABLE_ENTITY, "an override (intervened) needs its human_action"
+            status.HTTP_422_UNPROCESSABLE_CONTENT, "an override (intervened) needs its human_action"
         )
     try:
         row = relabel_step(
@@ -59,7 +59,7 @@ def relabel(
     except AuthError as exc:
         raise HTTPException(status.HTTP_403_FORBIDDEN, str(exc)) from exc
     except InvalidRecordError as exc:
-        raise HTTPException(status.HTTP_422_UNPROCESSABLE_ENTITY, str(exc)) from exc
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, str(exc)) from exc
     return next(r for r in _history(session, step_id) if r.revision == row.revision)
 
 

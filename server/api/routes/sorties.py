@@ -115,11 +115,11 @@ def create_sortie(
             spec, checkpoint_id=body.checkpoint_id, creator=(principal.user_id, principal.username)
         )
     except NotFoundError as exc:
-        raise HTTPException(status.HTTP_422_UNPROCESSABLE_ENTITY, str(exc)) from exc
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, str(exc)) from exc
     except (NoCheckpointError, TooManySortiesError) as exc:
         raise HTTPException(status.HTTP_409_CONFLICT, str(exc)) from exc
     except ValueError as exc:  # an IC seed that gives no valid start on this river, ...
-        raise HTTPException(status.HTTP_422_UNPROCESSABLE_ENTITY, str(exc)) from exc
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, str(exc)) from exc
     record_audit(
         session,
         action="sortie.create",
@@ -261,10 +261,10 @@ def hand_over(
     try:
         to = user_by_name(session, body.username)
     except NotFoundError as exc:
-        raise HTTPException(status.HTTP_422_UNPROCESSABLE_ENTITY, str(exc)) from exc
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, str(exc)) from exc
     if to.disabled or to.role not in (Role.OVERSEER, Role.ADMIN):
         raise HTTPException(
-            status.HTTP_422_UNPROCESSABLE_ENTITY, f"{to.username} cannot fly (role {to.role})"
+            status.HTTP_422_UNPROCESSABLE_CONTENT, f"{to.username} cannot fly (role {to.role})"
         )
     try:
         run.hand_over(principal.user_id, (to.id, to.username))

@@ -129,7 +129,7 @@ def new_token(
     except NotFoundError as exc:
         raise _not_found(exc) from exc
     except AuthError as exc:
-        raise HTTPException(status.HTTP_422_UNPROCESSABLE_ENTITY, str(exc)) from exc
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, str(exc)) from exc
     record_audit(
         session,
         action="token.issue",
