@@ -189,11 +189,12 @@ def test_bad_users_and_relabels(server, tokens, flying):
         assert demote.status_code == 409 and "last" in demote.json()["detail"]
     step_id = _c.get(f"/api/sorties/{sid}/steps").json()["items"][0]["id"]
     with server.client(tokens.annotator) as c:
-        for body in (
+        bad_relabels: list[dict[str, object]] = [
             {"intervened": True, "reason": "no action given"},
             {"intervened": False, "reason": "   "},
             {"intervened": True, "human_action": [1, 1, 4, 1], "reason": "x"},
             {"intervened": False, "label": 3, "reason": "x"},
-        ):
+        ]
+        for body in bad_relabels:
             assert c.post(f"/api/steps/{step_id}/relabels", json=body).status_code == 422, body
         assert len(c.get(f"/api/steps/{step_id}/relabels").json()) == 1  # only revision 0

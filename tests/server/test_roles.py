@@ -81,7 +81,7 @@ def concrete(path: str) -> str:
 
 
 def test_every_route_is_in_the_matrix(server):
-    paths = server.app.openapi()["paths"]  # type: ignore[attr-defined]
+    paths = server.app.openapi()["paths"]
     routes = {(method.upper(), path) for path, ops in paths.items() for method in ops}
     assert routes == set(MATRIX), (routes - set(MATRIX), set(MATRIX) - routes)
 
