@@ -44,6 +44,7 @@ def get_or_create_site_scenario(
     site_name: str,
     origin: tuple[float, float, float] | None = None,
     name: str | None = None,
+    description: str | None = None,
 ) -> Scenario:
     """A real site (name and optional lat/lon/alt origin), created if missing."""
     name = name or f"site:{site_name}"
@@ -57,6 +58,7 @@ def get_or_create_site_scenario(
             origin_lat_deg=lat,
             origin_lon_deg=lon,
             origin_alt_m=alt,
+            description=description,
         )
         _add(session, scenario)
     return scenario

@@ -42,6 +42,12 @@ def _register_commands() -> None:
     from server.cli.users_command import users_app
 
     app.add_typer(users_app, name="users")
+    from server.cli.sites_command import sites_app
+
+    app.add_typer(sites_app, name="sites")
+    from server.cli.vehicle_sim_command import vehicle_sim_command
+
+    app.command("vehicle-sim")(vehicle_sim_command)
 
 
 def run() -> None:

@@ -227,3 +227,50 @@ def test_field_step_sizes_are_the_papers_defaults():
         15.0,
     )
     assert c.min_satellites == 9
+
+
+def test_the_simulator_runs_as_its_own_process_and_stops_on_sigterm():
+    import signal
+    import subprocess
+    import sys
+
+    port = next_port()
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "core.vehicle.simulator",
+            "--url",
+            f"udpout:127.0.0.1:{port}",
+            "--preset",
+            "easy",
+        ],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        vehicle = MavsdkVehicle.connect(
+            f"udpin://127.0.0.1:{port}", replace(CONFIG, connect_timeout_s=20.0)
+        )
+        try:
+            assert vehicle.telemetry.get().gps_fix == 3
+            assert proc.stdin is not None and proc.stdout is not None
+            assert "vehicle simulator on" in proc.stdout.readline()
+            proc.stdin.write("lose-gps\n")
+            proc.stdin.flush()
+            assert proc.stdout.readline().startswith("ok lose-gps")
+            assert vehicle.telemetry.wait_for(lambda s: s.gps_fix < 3, 3.0) is not None
+            proc.stdin.write("explode\n")
+            proc.stdin.flush()
+            assert "unknown fault 'explode'" in proc.stdout.readline()
+        finally:
+            vehicle.close()
+        proc.send_signal(signal.SIGTERM)
+        proc.stdin.write("pose\n")  # the stdin loop notices the stop on its next line
+        proc.stdin.flush()
+        assert proc.wait(timeout=10) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()

@@ -1,0 +1,29 @@
+"""``spar vehicle-sim``: the MAVLink vehicle simulator in the foreground (faults on stdin)."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+import typer
+
+
+def vehicle_sim_command(
+    url: Annotated[
+        str, typer.Option("--url", help="pymavlink endpoint the simulator sends to.")
+    ] = "udpout:127.0.0.1:14540",
+    preset: Annotated[str, typer.Option("--preset", help="easy, medium or hard.")] = "medium",
+    river_seed: Annotated[int, typer.Option("--river-seed", min=0)] = 0,
+    ic_seed: Annotated[int, typer.Option("--ic-seed", min=0)] = 0,
+    speed: Annotated[float, typer.Option("--speed", min=0.1, max=100.0, help="m/s")] = 12.0,
+) -> None:
+    """A PX4-speaking autopilot flying the simulator's river; connect with udpin://."""
+    from core.sim.errors import SimConfigError
+    from core.vehicle.simulator import main
+
+    argv = ["--url", url, "--preset", preset, "--river-seed", str(river_seed)]
+    argv += ["--ic-seed", str(ic_seed), "--speed", str(speed)]
+    try:
+        raise typer.Exit(main(argv))
+    except SimConfigError as exc:
+        typer.secho(f"error: {exc}", err=True, fg=typer.colors.RED)
+        raise typer.Exit(2) from None
