@@ -195,6 +195,8 @@ def test_bad_users_and_relabels(server, tokens, flying):
             {"intervened": True, "human_action": [1, 1, 4, 1], "reason": "x"},
             {"intervened": False, "label": 3, "reason": "x"},
         ]
-        for body in bad_relabels:
-            assert c.post(f"/api/steps/{step_id}/relabels", json=body).status_code == 422, body
+        for relabel in bad_relabels:
+            assert c.post(f"/api/steps/{step_id}/relabels", json=relabel).status_code == 422, (
+                relabel
+            )
         assert len(c.get(f"/api/steps/{step_id}/relabels").json()) == 1  # only revision 0
