@@ -1,0 +1,128 @@
+"""``MapObserver`` on a real step loop: the map shows what the loop flew."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from core.model.novice import load_novice
+from core.overseer.scripted import ScriptedOverseer
+from core.runner import (
+    Decision,
+    DecisionOrigin,
+    Execution,
+    Frame,
+    GroundTruthSegmenter,
+    PolicySlot,
+    ScriptedDecider,
+    SimVehicle,
+    StepLoop,
+    VehiclePose,
+)
+from core.sim import RiverConfig, RiverEnv
+from server.map import AGENT_RGB, END_RGB, OVERRIDE_RGB, MapObserver, MapServer
+from tests.server.map.scene_state import node
+
+_AUTO = Decision(origin=DecisionOrigin.AUTO)
+
+
+class _StepStub:
+    """The part of a ``LoopStep`` the observer reads."""
+
+    def __init__(self, decision: Decision) -> None:
+        self.decision = decision
+
+
+def _execution(pose: VehiclePose | None, done: bool) -> Execution:
+    return Execution(reward=0.0, terminated=done, truncated=False, end_reason=None, pose=pose)
+
+
+def _fly(map_server: MapServer, observer: MapObserver, max_steps: int | None) -> StepLoop:
+    env = RiverEnv(RiverConfig(preset="easy", river_seed=3))
+    map_server.add_sortie(observer.sortie_id, env.river)
+    vehicle = SimVehicle(env)
+    frame = vehicle.start(ic_seed=2)  # the scripted overseer overrides steps 20 and 39
+    loop = StepLoop(
+        frames=vehicle,
+        segmenter=GroundTruthSegmenter(),
+        policy=PolicySlot(load_novice().net),
+        decider=ScriptedDecider(ScriptedOverseer(seed=0), env),
+        vehicle=vehicle,
+        observers=[observer],
+        seed=0,
+    )
+    loop.start(frame)
+    loop.run(max_steps=max_steps)
+    return loop
+
+
+@pytest.mark.timeout(60)
+def test_the_map_draws_the_flown_steps(map_server: MapServer) -> None:
+    ticks = itertools.count(step=0.125)  # a frame every 1/8 s (exact in binary)
+    observer = MapObserver(map_server, 7, fpv_max_hz=4.0, clock=lambda: next(ticks))
+    loop = _fly(map_server, observer, max_steps=45)
+    assert observer.failures == 0
+    chunks = map_server.sortie_scene(7).trajectory.chunk_names
+    dots = [node(map_server, f"{c}/dots") for c in chunks]
+    points = np.concatenate([d.points for d in dots])
+    colors = [tuple(c) for d in dots for c in d.colors]
+    assert len(points) == len(loop.history)
+    want = [
+        END_RGB if s.done else OVERRIDE_RGB if s.intervened else AGENT_RGB for s in loop.history
+    ]
+    assert colors == want
+    assert colors.count(OVERRIDE_RGB) == 2  # the colours were really put to the test
+    assert loop.last_execution is not None and loop.last_execution.pose is not None
+    pose = loop.last_execution.pose
+    drone = node(map_server, "/sorties/7/drone")
+    np.testing.assert_allclose(drone.position, (pose.x_m, pose.y_m, pose.z_m), rtol=1e-6)
+    np.testing.assert_allclose(points[-1], drone.position, rtol=1e-6)
+    # on_start and one proposal per step: every other frame is let through at 4 Hz.
+    assert observer.fpv_sent == (1 + len(loop.history) + 1) // 2
+    assert node(map_server, "/sorties/7/drone/fpv").image.shape == (120, 160, 3)
+
+
+def test_the_last_step_ends_the_sortie(map_server: MapServer, easy_river) -> None:
+    map_server.add_sortie(2, easy_river)
+    observer = MapObserver(map_server, 2)
+    for t, (intervened, done) in enumerate([(False, False), (True, False), (False, True)]):
+        step = _StepStub(Decision(DecisionOrigin.HUMAN, (1, 1, 0, 1)) if intervened else _AUTO)
+        pose = VehiclePose(float(t), 0.0, 5.0, 0.0)
+        observer.on_step(step, _execution(pose, done))  # type: ignore[arg-type]
+    dots = node(map_server, "/sorties/2/trajectory/0/dots")
+    assert [tuple(c) for c in dots.colors] == [AGENT_RGB, OVERRIDE_RGB, END_RGB]
+    assert "ended" in node(map_server, "/sorties/2/drone/label").text
+    np.testing.assert_allclose(node(map_server, "/sorties/2/drone").position, (2.0, 0.0, 5.0))
+
+
+def test_a_held_step_shows_its_own_view(map_server: MapServer, easy_river) -> None:
+    map_server.add_sortie(1, easy_river)
+    now = [0.0]
+    observer = MapObserver(map_server, 1, fpv_max_hz=5.0, clock=lambda: now[0])
+    grey = np.full((480, 640, 3), 40, dtype=np.uint8)
+    white = np.full((480, 640, 3), 250, dtype=np.uint8)
+    pose = VehiclePose(1.0, 2.0, 5.0, 0.0)
+    observer.on_start(Frame(t=0, rgb=grey, pose=pose), None)
+    now[0] = 0.05  # the next proposal comes too soon for the throttle
+    observer.on_proposal(0, Frame(t=1, rgb=white, pose=pose), None)  # type: ignore[arg-type]
+    fpv = node(map_server, "/sorties/1/drone/fpv")
+    assert fpv.image.mean() == pytest.approx(40)
+    now[0] = 0.5  # the overseer is still deciding: the loop holds
+    observer.on_hold(1, "no overseer")
+    assert fpv.image.mean() == pytest.approx(250)
+    assert observer.fpv_sent == 2
+
+
+def test_a_failing_map_never_stops_the_flight(easy_river) -> None:
+    stopped = MapServer(port=55439)  # never started: every call fails
+    observer = MapObserver(stopped, 1)
+    frame = Frame(t=0, rgb=np.zeros((48, 64, 3), np.uint8), pose=VehiclePose(0, 0, 5, 0))
+    observer.on_start(frame, None)
+    observer.on_hold(0, "no overseer")
+
+    observer.on_step(_StepStub(_AUTO), _execution(frame.pose, True))  # type: ignore[arg-type]
+    assert observer.failures == 2
+    with pytest.raises(ValueError, match="fpv_max_hz"):
+        MapObserver(stopped, 1, fpv_max_hz=-1.0)
