@@ -64,6 +64,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--ic-seed", type=int, default=0)
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--serve-s", type=float, default=600.0)
+    ap.add_argument("--focus", action="store_true", help="aim viewers at the drone's last pose")
     args = ap.parse_args(argv)
     with MapServer(args.host, args.port) as map_server:
         loop, observer = fly_onto_map(
@@ -80,7 +81,8 @@ def main(argv: list[str] | None = None) -> None:
             f"{observer.fpv_sent} FPV frames sent; map at {map_server.url}",
             flush=True,
         )
-        map_server.focus(1)
+        if args.focus:
+            map_server.focus(1)
         with contextlib.suppress(KeyboardInterrupt):
             time.sleep(args.serve_s)
 

@@ -37,6 +37,17 @@ def ribbon_mesh(
     return verts, faces
 
 
+def inside_water(
+    points: np.ndarray, centerline: np.ndarray, left: np.ndarray, right: np.ndarray
+) -> np.ndarray:
+    """(N,) bool: which of ``points`` (N, 2) lie on the water of a stretch given by its
+    centre line and edges (within the local half width of the nearest centre sample)."""
+    half = np.linalg.norm(left - right, axis=1) / 2  # (M,)
+    d2 = ((points[:, None, :] - centerline[None, :, :]) ** 2).sum(axis=2)  # (N, M)
+    nearest = d2.argmin(axis=1)
+    return np.sqrt(d2[np.arange(len(points)), nearest]) < half[nearest]
+
+
 def wall_mesh(line: np.ndarray, z_low_m: float, z_high_m: float) -> tuple[np.ndarray, np.ndarray]:
     """A vertical curtain standing on the polyline ``line`` from ``z_low_m`` to ``z_high_m``."""
     n = len(line)
@@ -59,6 +70,12 @@ def polyline_segments(line: np.ndarray, z_m: float = 0.0) -> np.ndarray:
     pts[:, :2] = line
     pts[:, 2] = z_m
     return np.stack([pts[:-1], pts[1:]], axis=1)
+
+
+def segments_outside(segments: np.ndarray, inside: np.ndarray) -> np.ndarray:
+    """The (S, 2, 3) ``segments`` of a polyline whose two ends are not ``inside`` ((S+1,))."""
+    keep = ~(inside[:-1] | inside[1:])
+    return segments[keep]
 
 
 def dashed_segments(line: np.ndarray, z_m: float = 0.0, every: int = 2) -> np.ndarray:

@@ -31,6 +31,12 @@ from server.map.sortie_scene import FpvCamera, PoseLike, SortieScene
 FPV_SIZE = (160, 120)  # (width, height) of the image shown on the frustum
 FPV_JPEG_QUALITY = 70
 SLOT_SPACING_M = 2000.0  # sortie k is centred at (k * spacing, 0): wider than any preset
+LEGEND_MARKDOWN = (
+    "**Trajectory** (the paper's field figure): green = executed agent step, "
+    "red = overseer override, orange = end. Yellow fence: the flight corridor "
+    "(lateral limits, altitude band). Grey boxes: bridge decks and piers. "
+    "World frame: x east, y north, z up, metres."
+)
 _SORTIE_ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 
 
@@ -75,7 +81,7 @@ class MapServer:
         host: str = "127.0.0.1",
         port: int = 8080,
         *,
-        label: str = "SPAR map",
+        label: str = "green agent · red override · orange end",
         fpv_size: tuple[int, int] = FPV_SIZE,
         jpeg_quality: int = FPV_JPEG_QUALITY,
         slot_spacing_m: float = SLOT_SPACING_M,
@@ -129,8 +135,15 @@ class MapServer:
                 raise MapPortInUseError(f"map port {self.port} on {self.host} is in use")
             _refuse_share_tunnel(server)
             server.gui.configure_theme(show_share_button=False, show_logo=False)
+            # Never colour alone (CONSOLE.md): the panel says what the colours mean; it
+            # starts minimised so the map fills the console's small frame.
+            server.gui.add_markdown(LEGEND_MARKDOWN)
+            server.gui.main_panel.minimize()
             server.scene.set_up_direction("+z")
             server.scene.world_axes.visible = False
+            # No HDRI: viser fetches it from a CDN, and the console may run offline.
+            server.scene.configure_environment_map(hdri=None)
+            server.scene.configure_default_lights(enabled=True, cast_shadow=False)
             self._server = server
             return self
 
@@ -200,8 +213,12 @@ class MapServer:
         """Move the drone (world-frame pose) and, if given, show ``fpv_rgb`` (H, W, 3 uint8)."""
         with self._lock:
             sortie = self._sortie(sortie_id)
+            first = sortie.last_pose is None
             with self._require_server().atomic():
                 sortie.update_drone(pose, fpv_rgb)
+            if first:
+                # New viewers open behind the newest sortie's start, the river ahead.
+                self._aim_initial_camera(sortie)
 
     def add_step(self, sortie_id: int | str, pose: PoseLike, intervened: bool, done: bool) -> None:
         """Extend the trajectory to ``pose`` (where the step took the drone): green for an
@@ -271,8 +288,10 @@ class MapServer:
             ox, oy = sortie.offset_xy
             target = np.array([p.x_m + ox, p.y_m + oy, 0.0])
             back = np.array([np.cos(p.yaw_rad), np.sin(p.yaw_rad), 0.0])
-            # Behind and above the drone, so its frustum and the river ahead are in view.
-            eye = target - 60.0 * back + np.array([0.0, 0.0, 55.0])
+            # Behind and above the drone, looking a little ahead of it: the frustum, the
+            # FPV image and the river the drone is about to fly are all in view.
+            target = target + 15.0 * back + np.array([0.0, 0.0, p.z_m / 2])
+            eye = target - 45.0 * back + np.array([0.0, 0.0, 30.0])
         else:
             target = centre
             eye = centre + np.array([0.0, -0.55 * extent, 0.5 * extent])
@@ -288,6 +307,9 @@ class MapServer:
 def _check_port_free(host: str, port: int) -> None:
     family = socket.AF_INET6 if ":" in host else socket.AF_INET
     with socket.socket(family, socket.SOCK_STREAM) as probe:
+        # As asyncio's server does: a port left in TIME_WAIT by a previous run is free,
+        # one with a listener is not.
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             probe.bind((host, port))
         except OSError as exc:

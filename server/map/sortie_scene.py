@@ -33,7 +33,15 @@ from server.map.frames import (
     vertical_fov_rad,
 )
 from server.map.geometry import RiverGeometry, WaterBody
-from server.map.river_mesh import dashed_segments, polyline_segments, posts, ribbon_mesh, wall_mesh
+from server.map.river_mesh import (
+    dashed_segments,
+    inside_water,
+    polyline_segments,
+    posts,
+    ribbon_mesh,
+    segments_outside,
+    wall_mesh,
+)
 from server.map.trajectory import TrajectoryTrack
 
 WATER_RGB = (58, 132, 196)
@@ -46,7 +54,7 @@ PIER_RGB = (95, 95, 95)
 FRUSTUM_RGB = (30, 30, 30)
 ENDED_FRUSTUM_RGB = (160, 160, 160)
 GROUND_MARGIN_M = 60.0
-CORRIDOR_OPACITY = 0.12
+CORRIDOR_OPACITY = 0.08
 FRUSTUM_SCALE_M = 6.0
 DRONE_AXES_M = 3.0
 POST_EVERY = 10  # corridor fence posts at every 10th corridor point (~20 m)
@@ -185,7 +193,9 @@ class SortieScene:
             thickness=0.3,
         )
         for k, trib in enumerate(g.tributaries):
-            self._draw_water(f"{base}/tributaries/{k}", trib)
+            # A tributary starts on the main centre line: its edges are not drawn across
+            # the main river's water.
+            self._draw_water(f"{base}/tributaries/{k}", trib, within=g.main)
         if g.corridor is not None:
             c = g.corridor
             z_lo, z_hi = c.altitude_band_m
@@ -224,14 +234,19 @@ class SortieScene:
                     wxyz=body_wxyz_in_world(box.heading_rad),
                 )
 
-    def _draw_water(self, name: str, water: WaterBody) -> None:
+    def _draw_water(self, name: str, water: WaterBody, within: WaterBody | None = None) -> None:
         verts, faces = ribbon_mesh(water.left_bank, water.right_bank, 0.0)
         self._scene.add_mesh_simple(
             f"{name}/water", verts, faces, color=WATER_RGB, side="double", cast_shadow=False
         )
-        banks = np.concatenate(
-            [polyline_segments(water.left_bank, 0.05), polyline_segments(water.right_bank, 0.05)]
-        )
+        edges = []
+        for edge in (water.left_bank, water.right_bank):
+            segs = polyline_segments(edge, 0.05)
+            if within is not None:
+                wet = inside_water(edge, within.centerline, within.left_bank, within.right_bank)
+                segs = segments_outside(segs, wet)
+            edges.append(segs)
+        banks = np.concatenate(edges)
         self._scene.add_line_segments(f"{name}/banks", banks, BANK_RGB, thickness=0.6)
 
 

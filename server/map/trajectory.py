@@ -17,9 +17,9 @@ import viser
 AGENT_RGB = (44, 160, 44)
 OVERRIDE_RGB = (214, 39, 40)
 END_RGB = (255, 127, 14)
-CHUNK_POINTS = 128
+CHUNK_POINTS = 32  # small: a step resends its chunk (~1 KB at most)
 DOT_SIZE_M = 0.6
-LINE_THICKNESS_M = 0.2
+LINE_PX = 3.0  # lines keep their pixel width at any distance
 
 
 def step_rgb(intervened: bool, done: bool) -> tuple[int, int, int]:
@@ -113,7 +113,8 @@ class TrajectoryTrack:
             f"{name}/lines",
             placeholder,
             np.asarray(rgb, dtype=np.uint8),
-            thickness=LINE_THICKNESS_M,
+            thickness=LINE_PX,
+            thickness_units="screen",
         )
         chunk = _Chunk(dots, lines, [xyz], [rgb])
         self._chunks.append(chunk)

@@ -23,7 +23,7 @@ from core.runner import (
 )
 from core.sim import RiverConfig, RiverEnv
 from server.map import AGENT_RGB, END_RGB, OVERRIDE_RGB, MapObserver, MapServer
-from tests.server.map.scene_state import node
+from tests.server.map.scene_state import node, trajectory
 
 _AUTO = Decision(origin=DecisionOrigin.AUTO)
 
@@ -64,10 +64,7 @@ def test_the_map_draws_the_flown_steps(map_server: MapServer) -> None:
     observer = MapObserver(map_server, 7, fpv_max_hz=4.0, clock=lambda: next(ticks))
     loop = _fly(map_server, observer, max_steps=45)
     assert observer.failures == 0
-    chunks = map_server.sortie_scene(7).trajectory.chunk_names
-    dots = [node(map_server, f"{c}/dots") for c in chunks]
-    points = np.concatenate([d.points for d in dots])
-    colors = [tuple(c) for d in dots for c in d.colors]
+    points, colors = trajectory(map_server, 7)
     assert len(points) == len(loop.history)
     want = [
         END_RGB if s.done else OVERRIDE_RGB if s.intervened else AGENT_RGB for s in loop.history

@@ -22,7 +22,7 @@ from server.map import (
     UnknownSortieError,
 )
 from server.map.trajectory import CHUNK_POINTS
-from tests.server.map.scene_state import free_port, node, node_names, port_is_free
+from tests.server.map.scene_state import free_port, node, node_names, port_is_free, trajectory
 
 
 def test_page_answers_on_loopback(map_server: MapServer) -> None:
@@ -217,9 +217,9 @@ def test_concurrent_updates_from_sortie_threads(map_server: MapServer, easy_rive
         t.join(timeout=20)
     assert not errors
     for s in range(sorties):
-        dots = node(map_server, f"/sorties/{s}/trajectory/0/dots")
-        assert len(dots.points) == len(dots.colors) == steps
-        np.testing.assert_allclose(dots.points[:, 0], np.arange(steps))
-        np.testing.assert_allclose(dots.points[:, 1], s)
-        assert sum(tuple(c) == OVERRIDE_RGB for c in dots.colors) == len(range(0, steps - 1, 7))
-        assert tuple(dots.colors[-1]) == END_RGB
+        points, colors = trajectory(map_server, s)
+        assert len(points) == len(colors) == steps
+        np.testing.assert_allclose(points[:, 0], np.arange(steps))
+        np.testing.assert_allclose(points[:, 1], s)
+        assert colors.count(OVERRIDE_RGB) == len(range(0, steps - 1, 7))
+        assert colors[-1] == END_RGB
