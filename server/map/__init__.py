@@ -4,7 +4,8 @@
   ``update_drone``, ``add_step``, ``end_sortie``, ``remove_sortie``, ``focus``
   (``scene.py``; the nodes of one sortie in ``sortie_scene.py``).
 - ``MapObserver(map_server, sortie_id)``: a ``LoopObserver`` that feeds the map from a
-  sortie's step loop (``observer.py``).
+  sortie's step loop; ``map_observer_factory(map_server)`` makes one per new sortie
+  (``observer.py``).
 - ``river_geometry(river)`` / ``RiverGeometry.from_polylines(...)``: what is drawn of a
   site, as polylines and boxes in local metres (``geometry.py``).
 """
@@ -18,7 +19,7 @@ from server.map.geometry import (
     WaterBody,
     river_geometry,
 )
-from server.map.observer import MapObserver
+from server.map.observer import MapObserver, map_observer_factory
 from server.map.scene import (
     DuplicateSortieError,
     MapError,
@@ -48,5 +49,6 @@ __all__ = [
     "RiverGeometry",
     "UnknownSortieError",
     "WaterBody",
+    "map_observer_factory",
     "river_geometry",
 ]

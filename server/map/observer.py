@@ -10,7 +10,10 @@ import numpy as np
 
 from core.runner.observers import LoopObserver
 from core.runner.types import Execution, Frame, LoopStep, Proposal
+from core.sim import RiverEnv
+from core.sim.corridor import limits_from_degrees
 from server.map.scene import MapServer
+from server.map.sortie_scene import FpvCamera
 
 log = logging.getLogger(__name__)
 
@@ -98,3 +101,27 @@ class MapObserver(LoopObserver):
             self.failures += 1
             if self.failures == 1:  # once per sortie: a dead map must not flood the log
                 log.exception("map update for sortie %s failed", self.sortie_id)
+
+
+def map_observer_factory(
+    map_server: MapServer, *, fpv_max_hz: float = FPV_MAX_HZ
+) -> Callable[[int, RiverEnv], list[LoopObserver]]:
+    """For the console's sortie manager: ``(sortie_id, env) -> [MapObserver]``.
+
+    Each call draws the sortie's river with its env's corridor and camera (a sortie id
+    already on the map is redrawn), then returns the observer to attach to its loop.
+    """
+
+    def observers(sortie_id: int, env: RiverEnv) -> list[LoopObserver]:
+        cfg = env.config
+        limits = limits_from_degrees(
+            cfg.altitude_band_m, cfg.yaw_limit_deg, cfg.corridor_width_scale
+        )
+        if str(sortie_id) in map_server.sortie_ids():
+            map_server.remove_sortie(sortie_id)
+        map_server.add_sortie(
+            sortie_id, env.river, limits=limits, camera=FpvCamera.from_config(cfg)
+        )
+        return [MapObserver(map_server, sortie_id, fpv_max_hz=fpv_max_hz)]
+
+    return observers

@@ -30,6 +30,7 @@ from server.map.sortie_scene import FpvCamera, PoseLike, SortieScene
 
 FPV_SIZE = (160, 120)  # (width, height) of the image shown on the frustum
 FPV_JPEG_QUALITY = 70
+MAX_ENDED_SORTIES = 8  # older ended sorties leave the map, so a long-running server stays small
 SLOT_SPACING_M = 2000.0  # sortie k is centred at (k * spacing, 0): wider than any preset
 LEGEND_MARKDOWN = (
     "**Trajectory** (the paper's field figure): green = executed agent step, "
@@ -73,7 +74,9 @@ def _sortie_key(sortie_id: int | str) -> str:
 class MapServer:
     """The viser map on ``host:port`` (loopback by default); ``start()`` / ``stop()``.
 
-    ``fpv_size`` (width, height) is what FPV frames are shrunk to before they are sent.
+    ``fpv_size`` (width, height) is what FPV frames are shrunk to before they are sent;
+    beyond ``max_ended`` ended sorties, the oldest ended one leaves the map when a new
+    sortie arrives (live sorties always stay).
     """
 
     def __init__(
@@ -85,11 +88,14 @@ class MapServer:
         fpv_size: tuple[int, int] = FPV_SIZE,
         jpeg_quality: int = FPV_JPEG_QUALITY,
         slot_spacing_m: float = SLOT_SPACING_M,
+        max_ended: int = MAX_ENDED_SORTIES,
     ) -> None:
         if isinstance(port, bool) or not isinstance(port, int) or not 0 < port < 65536:
             raise ValueError(f"map port must be an integer in 1..65535, got {port!r}")
         if min(fpv_size) < 8 or max(fpv_size) > 1024:
             raise ValueError(f"fpv_size must be within 8..1024 pixels, got {fpv_size}")
+        if isinstance(max_ended, bool) or not isinstance(max_ended, int) or max_ended < 0:
+            raise ValueError(f"max_ended must be an integer >= 0, got {max_ended!r}")
         if not 1 <= jpeg_quality <= 100:
             raise ValueError(f"jpeg_quality must be within 1..100, got {jpeg_quality}")
         self.host = host
@@ -98,6 +104,7 @@ class MapServer:
         self.fpv_size = (int(fpv_size[0]), int(fpv_size[1]))
         self.jpeg_quality = int(jpeg_quality)
         self.slot_spacing_m = float(slot_spacing_m)
+        self.max_ended = int(max_ended)
         self._lock = threading.RLock()
         self._server: viser.ViserServer | None = None
         self._sorties: dict[str, SortieScene] = {}
@@ -188,6 +195,7 @@ class MapServer:
             server = self._require_server()
             if key in self._sorties:
                 raise DuplicateSortieError(f"sortie {key} is already on the map")
+            self._evict_ended()
             slot = next(k for k in range(len(self._slots) + 1) if k not in self._slots.values())
             lo, hi = geometry.bounds_xy()
             centre = (lo + hi) / 2
@@ -280,6 +288,12 @@ class MapServer:
             return self._sorties[key]
         except KeyError:
             raise UnknownSortieError(f"no sortie {key} on the map") from None
+
+    def _evict_ended(self) -> None:
+        ended = [key for key, s in self._sorties.items() if s.ended]  # oldest first
+        for key in ended[: max(0, len(ended) - self.max_ended)]:
+            self._sorties.pop(key).remove()
+            del self._slots[key]
 
     def _camera_for(self, sortie: SortieScene) -> tuple[tuple[float, float, float], ...]:
         centre, extent = sortie.bounds_center()

@@ -22,7 +22,14 @@ from core.runner import (
     VehiclePose,
 )
 from core.sim import RiverConfig, RiverEnv
-from server.map import AGENT_RGB, END_RGB, OVERRIDE_RGB, MapObserver, MapServer
+from server.map import (
+    AGENT_RGB,
+    END_RGB,
+    OVERRIDE_RGB,
+    MapObserver,
+    MapServer,
+    map_observer_factory,
+)
 from tests.server.map.scene_state import node, trajectory
 
 _AUTO = Decision(origin=DecisionOrigin.AUTO)
@@ -123,3 +130,20 @@ def test_a_failing_map_never_stops_the_flight(easy_river) -> None:
     assert observer.failures == 2
     with pytest.raises(ValueError, match="fpv_max_hz"):
         MapObserver(stopped, 1, fpv_max_hz=-1.0)
+
+
+def test_the_factory_draws_each_new_sortie(map_server: MapServer) -> None:
+    factory = map_observer_factory(map_server, fpv_max_hz=2.0)
+    env = RiverEnv(RiverConfig(preset="easy", river_seed=3, corridor_width_scale=0.5))
+    (observer,) = factory(21, env)
+    assert isinstance(observer, MapObserver) and observer.fpv_max_hz == 2.0
+    corridor = map_server.sortie_scene(21).geometry.corridor
+    assert corridor is not None
+    water = map_server.sortie_scene(21).geometry.main
+    np.testing.assert_allclose(
+        np.linalg.norm(corridor.left - corridor.right, axis=1),
+        0.5 * np.linalg.norm(water.left_bank - water.right_bank, axis=1),
+    )
+    map_server.add_step(21, (1.0, 0.0, 5.0, 0.0), True, False)
+    factory(21, env)  # the same id again (a store restarted from scratch): drawn anew
+    assert map_server.sortie_scene(21).trajectory.n_points == 0

@@ -223,3 +223,19 @@ def test_concurrent_updates_from_sortie_threads(map_server: MapServer, easy_rive
         np.testing.assert_allclose(points[:, 1], s)
         assert colors.count(OVERRIDE_RGB) == len(range(0, steps - 1, 7))
         assert colors[-1] == END_RGB
+
+
+def test_old_ended_sorties_leave_the_map(easy_river: River) -> None:
+    with MapServer(port=free_port(), max_ended=2) as server:
+        for k in range(4):
+            server.add_sortie(k, easy_river)
+        server.end_sortie(0)
+        server.end_sortie(1)
+        server.end_sortie(2)
+        server.add_sortie(4, easy_river)  # three ended, two kept: sortie 0 goes
+        assert server.sortie_ids() == ["1", "2", "3", "4"]
+        assert not any(n.startswith("/sorties/0/") for n in node_names(server))
+    with pytest.raises(ValueError, match="max_ended"):
+        MapServer(max_ended=-1)
+    with pytest.raises(ValueError, match="port"):
+        MapServer(port=0)
