@@ -2,8 +2,13 @@
 
 Statuses: a retrain registers a *candidate*; ``promote`` makes it *active* and retires
 the previous active one; ``rollback`` retires the active one and re-activates its
-parent (the checkpoint it was retrained from). The database holds at most one active
-row (partial unique index), so two concurrent promotes cannot both win.
+parent (the checkpoint it was retrained from), ``rollback_to`` any checkpoint that was
+active before. The database holds at most one active row (partial unique index), so two
+concurrent promotes cannot both win.
+
+The validation gate: a retrained checkpoint that never flew (it has a parent and was
+never active) is promoted only when its stored gate report passed, or with a written
+``override_reason``, which is audited with the failures it overrode.
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ from sqlalchemy.orm import Session
 from storage.audit import record_audit
 from storage.errors import (
     CheckpointStateError,
+    GateNotPassedError,
     InvalidRecordError,
     NotFoundError,
     UnknownSortieError,
@@ -94,13 +100,59 @@ def active_checkpoint(session: Session) -> Checkpoint | None:
     return session.scalar(stmt)
 
 
-def promote(session: Session, checkpoint_id: int, *, actor_id: int | None = None) -> Checkpoint:
-    """Make a checkpoint active, retiring the one that was active."""
+def set_gate_report(session: Session, checkpoint_id: int, report: dict[str, Any]) -> Checkpoint:
+    """Store the validation gate's report (a dict with a boolean ``passed``) with a checkpoint."""
+    if not isinstance(report.get("passed"), bool):
+        raise InvalidRecordError("a gate report needs a boolean 'passed'")
+    checkpoint = get_checkpoint(session, checkpoint_id)
+    checkpoint.gate_report = report
+    session.commit()
+    return checkpoint
+
+
+def gate_blocker(checkpoint: Checkpoint) -> str | None:
+    """Why the gate keeps this checkpoint from being promoted; None if nothing does."""
+    if checkpoint.parent_id is None or checkpoint.promoted_at is not None:
+        return None  # a root (the shipped novice, an import) or one that has flown before
+    report = checkpoint.gate_report
+    if report is None:
+        return f"checkpoint {checkpoint.id} has no validation gate report yet"
+    if not report.get("passed"):
+        failures = "; ".join(str(f) for f in report.get("failures", [])) or "no reason recorded"
+        return f"checkpoint {checkpoint.id} failed the validation gate: {failures}"
+    return None
+
+
+def promote(
+    session: Session,
+    checkpoint_id: int,
+    *,
+    actor_id: int | None = None,
+    override_reason: str | None = None,
+) -> Checkpoint:
+    """Make a checkpoint active, retiring the one that was active.
+
+    Refused (``GateNotPassedError``) for a candidate the gate has not passed, unless an
+    ``override_reason`` is written; the override is audited with what it overrode.
+    """
     checkpoint = get_checkpoint(session, checkpoint_id)
     if checkpoint.status is CheckpointStatus.ACTIVE:
         raise CheckpointStateError(f"checkpoint {checkpoint_id} is already active")
+    blocker = gate_blocker(checkpoint)
+    reason = (override_reason or "").strip()
+    if blocker is not None and not reason:
+        raise GateNotPassedError(f"{blocker}; promoting it anyway needs a written reason")
     previous = active_checkpoint(session)
     try:
+        if blocker is not None:
+            record_audit(
+                session,
+                action="checkpoint.promote_override",
+                actor_id=actor_id,
+                target=f"checkpoint:{checkpoint_id}",
+                detail={"reason": reason, "overrode": blocker},
+                commit=False,
+            )
         if previous is not None:
             session.execute(
                 update(Checkpoint)
@@ -142,6 +194,27 @@ def rollback(session: Session, *, actor_id: int | None = None) -> Checkpoint:
     restored = promote(session, current.parent_id, actor_id=actor_id)
     record_audit(
         session, action="checkpoint.rollback", actor_id=actor_id, target=f"checkpoint:{current.id}"
+    )
+    return restored
+
+
+def rollback_to(session: Session, checkpoint_id: int, *, actor_id: int | None = None) -> Checkpoint:
+    """Re-activate a checkpoint that was active before (any earlier one, not only the parent)."""
+    target = get_checkpoint(session, checkpoint_id)
+    if target.status is CheckpointStatus.ACTIVE:
+        raise CheckpointStateError(f"checkpoint {checkpoint_id} is already active")
+    if target.promoted_at is None and target.parent_id is not None:
+        raise CheckpointStateError(
+            f"checkpoint {checkpoint_id} was never active: promote it instead (the gate applies)"
+        )
+    current = active_checkpoint(session)
+    restored = promote(session, checkpoint_id, actor_id=actor_id)
+    record_audit(
+        session,
+        action="checkpoint.rollback",
+        actor_id=actor_id,
+        target=f"checkpoint:{current.id if current is not None else None}",
+        detail={"to": checkpoint_id},
     )
     return restored
 

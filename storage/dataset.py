@@ -19,9 +19,10 @@ from sqlalchemy.orm import Session
 
 from core.actions import Action
 from core.buffer import HitlBuffer, HitlStep
+from core.learn.validation_gate import ShadowEpisodes
 from storage.codec import decode_action, unpack_obs
 from storage.errors import DatasetError, UnknownSortieError
-from storage.models import Relabel, Sortie, Step
+from storage.models import DecisionSource, Relabel, Scenario, Sortie, Step
 from storage.relabels import recorded_decision, relabel_decision
 
 
@@ -106,3 +107,50 @@ def build_preferences(buffer: HitlBuffer) -> list[PreferencePair]:
                 assert step.human_action is not None  # implied by is_preference
                 pairs.append(PreferencePair(e, t, step.obs, step.human_action, step.agent_action))
     return pairs
+
+
+# Steps nobody looked at: their a^a was executed without a decision, so it says nothing
+# about what the overseer approves.
+UNREVIEWED_SOURCES = (DecisionSource.AUTO, DecisionSource.TIMEOUT)
+
+
+def sortie_river_seeds(session: Session, sortie_ids: Sequence[int]) -> set[int]:
+    """The simulated river seeds these sorties flew (site sorties have none)."""
+    ids = [int(i) for i in sortie_ids]
+    stmt = (
+        select(Scenario.river_seed)
+        .join(Sortie, Sortie.scenario_id == Scenario.id)
+        .where(Sortie.id.in_(ids), Scenario.river_seed.is_not(None))
+    )
+    return {int(seed) for seed in session.scalars(stmt) if seed is not None}
+
+
+def recent_sorties(session: Session, *, exclude: Sequence[int] = (), limit: int = 5) -> list[int]:
+    """The ``limit`` most recent sorties with recorded steps, leaving out ``exclude``."""
+    if limit <= 0:
+        return []
+    has_steps = select(Step.id).where(Step.sortie_id == Sortie.id).exists()
+    stmt = select(Sortie.id).where(has_steps).order_by(Sortie.id.desc()).limit(limit)
+    if exclude:
+        stmt = stmt.where(Sortie.id.not_in([int(i) for i in exclude]))
+    return [int(i) for i in session.scalars(stmt)]
+
+
+def build_shadow_episodes(session: Session, sortie_ids: Sequence[int]) -> ShadowEpisodes:
+    """These sorties' buffer (relabels applied) and, per step, whether someone decided it
+    (a person or the scripted overseer, or a later relabel)."""
+    buffer = build_buffer(session, sortie_ids)
+    relabelled = set(_latest_relabels(session, sortie_ids))
+    reviewed: dict[int, list[bool]] = {int(i): [] for i in sortie_ids}
+    rows = session.execute(
+        select(Step.id, Step.sortie_id, Step.decision_source)
+        .where(Step.sortie_id.in_(list(reviewed)))
+        .order_by(Step.sortie_id, Step.t)
+    )
+    for step_id, sortie_id, source in rows:
+        reviewed[sortie_id].append(step_id in relabelled or source not in UNREVIEWED_SOURCES)
+    return ShadowEpisodes(
+        sortie_ids=tuple(int(i) for i in sortie_ids),
+        buffer=buffer,
+        reviewed=tuple(tuple(reviewed[int(i)]) for i in sortie_ids),
+    )

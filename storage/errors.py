@@ -47,6 +47,10 @@ class CheckpointStateError(StorageError):
     """A checkpoint registry operation that the current statuses do not allow."""
 
 
+class GateNotPassedError(CheckpointStateError):
+    """A promotion of a candidate that has not passed the validation gate, without a reason."""
+
+
 class JobTransitionError(StorageError):
     """A retrain-job state change that the job's state machine does not allow."""
 

@@ -28,6 +28,7 @@ from core.learn.product_default import (
     product_default_record,
 )
 from core.learn.retrain import (
+    EpochReport,
     RetrainConfig,
     RetrainConfigError,
     RetrainDivergedError,
@@ -38,6 +39,7 @@ from core.learn.retrain import (
 __all__ = [
     "PRODUCT_DEFAULT_METHOD",
     "EmptyBufferError",
+    "EpochReport",
     "HitlBatch",
     "Method",
     "RetrainConfig",

@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import copy
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -138,18 +139,43 @@ class RetrainStats:
 CheckpointLike = Checkpoint | tuple[RiverNet, CheckpointMeta] | str | Path
 
 
+@dataclass(frozen=True)
+class EpochReport:
+    """Where a retrain stands after one epoch (what a worker shows as progress)."""
+
+    epoch: int  # 1-based, epochs done so far
+    epochs: int  # E, the most this retrain will run (early stopping may end it sooner)
+    loss: float  # policy + reward loss of the epoch
+    policy_loss: float
+    reward_loss: float
+    kl: float  # mean KL(pi || pi_theta0) over valid steps after the epoch
+    gate_acceptance: float | None  # share of FOCOPS steps with the gate open, this epoch
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready record."""
+        return asdict(self)
+
+
+# Called after every epoch; it may raise to stop the retrain (a cancelled job does).
+EpochCallback = Callable[[EpochReport], None]
+
+
 def retrain(
     checkpoint: CheckpointLike,
     buffer: HitlBuffer | HitlBatch,
     method: Method | str,
     config: RetrainConfig | None = None,
+    *,
+    on_epoch: EpochCallback | None = None,
 ) -> tuple[Checkpoint, RetrainStats]:
     """Retrain a copy of ``checkpoint`` on the cumulative ``buffer`` with ``method``.
 
-    The input net is never modified. Returns the new checkpoint (meta: method,
-    hyperparameters, parent sha256, data counts and fingerprint; unsaved, so its
-    ``sha256`` is None) and the stats. Raises ``EmptyBufferError`` for a buffer with no
-    usable step, ``UnknownMethodError`` for a bad method name.
+    The input net is never modified. ``on_epoch`` (optional) hears an ``EpochReport``
+    after every epoch; an exception it raises propagates and no weights are returned.
+    Returns the new checkpoint (meta: method, hyperparameters, parent sha256, data counts
+    and fingerprint; unsaved, so its ``sha256`` is None) and the stats. Raises
+    ``EmptyBufferError`` for a buffer with no usable step, ``UnknownMethodError`` for a
+    bad method name.
     """
     t0 = time.perf_counter()
     cfg = config or RetrainConfig()
@@ -174,7 +200,7 @@ def retrain(
 
     stats.noop_reason = _noop_reason(m, batch)
     if stats.noop_reason is None:
-        _inner_loop(net, z, ref_logits, batch, m, cfg, stats)
+        _inner_loop(net, z, ref_logits, batch, m, cfg, stats, on_epoch)
 
     with torch.no_grad():
         kl = L.categorical_kl(net.policy_logits(z), ref_logits)
@@ -231,6 +257,7 @@ def _inner_loop(
     m: Method,
     cfg: RetrainConfig,
     stats: RetrainStats,
+    on_epoch: EpochCallback | None = None,
 ) -> None:
     # One optimiser per head: each loss can only ever move its own head.
     pi_opt = torch.optim.Adam(net.policy_head.parameters(), lr=cfg.lr)
@@ -264,6 +291,7 @@ def _inner_loop(
                 dpo_ref = net.policy_logits(z)
             dpo_ref_h, dpo_ref_a = net.log_prob(dpo_ref, b.human), net.log_prob(dpo_ref, b.agent)
         epoch_pi = epoch_r = 0.0
+        epoch_gates = len(gates)
         for _ in range(cfg.steps_per_epoch):
             if run_bt:
                 r_loss = L.spar_r_loss(net.reward(z, b.human), net.reward(z, b.agent), b.pref)
@@ -327,11 +355,36 @@ def _inner_loop(
         stats.policy_loss_per_epoch.append(epoch_pi)
         stats.reward_loss_per_epoch.append(epoch_r)
         stats.loss_per_epoch.append(epoch_pi + epoch_r)
+        if on_epoch is not None:
+            on_epoch(_epoch_report(net, z, ref_logits, b, epoch, cfg, stats, gates[epoch_gates:]))
         if stopper is not None and stopper.after_epoch(epoch + 1):
             break
     if stopper is not None:
         stopper.restore_best()
     stats.gate_acceptance = sum(gates) / len(gates) if gates else None
+
+
+@torch.no_grad()
+def _epoch_report(
+    net: RiverNet,
+    z: Tensor,
+    ref_logits: Tensor,
+    b: HitlBatch,
+    epoch: int,
+    cfg: RetrainConfig,
+    stats: RetrainStats,
+    epoch_gates: list[float],
+) -> EpochReport:
+    kl = L.masked_mean(L.categorical_kl(net.policy_logits(z), ref_logits), b.valid)
+    return EpochReport(
+        epoch=epoch + 1,
+        epochs=cfg.epochs,
+        loss=stats.loss_per_epoch[-1],
+        policy_loss=stats.policy_loss_per_epoch[-1],
+        reward_loss=stats.reward_loss_per_epoch[-1],
+        kl=float(kl),
+        gate_acceptance=sum(epoch_gates) / len(epoch_gates) if epoch_gates else None,
+    )
 
 
 def holdout_mask(b: HitlBatch, fraction: float) -> Tensor:

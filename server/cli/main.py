@@ -48,6 +48,9 @@ def _register_commands() -> None:
     from server.cli.vehicle_sim_command import vehicle_sim_command
 
     app.command("vehicle-sim")(vehicle_sim_command)
+    from server.cli.worker_command import worker_command
+
+    app.command("worker")(worker_command)
 
 
 def run() -> None:

@@ -43,6 +43,8 @@ class Checkpoint(Base):
     )
     created_at: Mapped[datetime] = mapped_column(UtcDateTime, default=utcnow)
     promoted_at: Mapped[datetime | None] = mapped_column(UtcDateTime)
+    # Migration 0005: the validation gate's report (core.learn.validation_gate), once run.
+    gate_report: Mapped[dict[str, Any] | None] = mapped_column(JSON)
 
 
 class CheckpointSortie(Base):

@@ -6,7 +6,7 @@ from datetime import datetime
 from enum import StrEnum
 from typing import Any
 
-from sqlalchemy import JSON, CheckConstraint, Float, ForeignKey, Index, String, Text
+from sqlalchemy import JSON, CheckConstraint, Float, ForeignKey, Index, Integer, String, Text
 from sqlalchemy.orm import Mapped, mapped_column
 
 from storage.models.base import Base, BigId, UtcDateTime, str_enum, utcnow
@@ -47,3 +47,13 @@ class RetrainJob(Base):
     created_at: Mapped[datetime] = mapped_column(UtcDateTime, default=utcnow)
     started_at: Mapped[datetime | None] = mapped_column(UtcDateTime)
     finished_at: Mapped[datetime | None] = mapped_column(UtcDateTime)
+    # Migration 0005: leases, attempts, priority and live progress detail.
+    # How many times a worker has claimed the job (a lost lease re-queues it once).
+    attempts: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
+    # Online retrains jump the queue: higher first, then oldest first.
+    priority: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
+    # The claiming worker renews this; past it, any worker may re-queue or fail the job.
+    lease_expires_at: Mapped[datetime | None] = mapped_column(UtcDateTime)
+    heartbeat_at: Mapped[datetime | None] = mapped_column(UtcDateTime)
+    # Epoch, losses, KL, gate acceptance so far, and the stage the job is in.
+    detail: Mapped[dict[str, Any] | None] = mapped_column(JSON)

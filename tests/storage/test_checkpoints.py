@@ -3,6 +3,7 @@ from __future__ import annotations
 import pytest
 from sqlalchemy import func, select
 
+from storage.audit import list_audit
 from storage.checkpoints import (
     active_checkpoint,
     get_checkpoint,
@@ -11,11 +12,14 @@ from storage.checkpoints import (
     register_candidate,
     retire,
     rollback,
+    rollback_to,
+    set_gate_report,
     trained_on,
 )
 from storage.errors import (
     CheckpointStateError,
     DeletionRefusedError,
+    GateNotPassedError,
     InvalidRecordError,
     UnknownSortieError,
 )
@@ -30,10 +34,14 @@ def _sha(i: int) -> str:
     return f"{i:064x}"
 
 
-def _candidate(session, i: int, **kw):
-    return register_candidate(
+def _candidate(session, i: int, *, gate_passed: bool | None = True, **kw):
+    checkpoint = register_candidate(
         session, method="spar-h", config={"eta": 0.05}, sha256=_sha(i), path=f"ckpt/{i}.pt", **kw
     )
+    if gate_passed is not None:
+        failures = [] if gate_passed else ["simulated: coverage 0.1 vs active 0.4"]
+        set_gate_report(session, checkpoint.id, {"passed": gate_passed, "failures": failures})
+    return checkpoint
 
 
 def test_promote_keeps_one_active_and_rollback_walks_up_the_lineage(session):
@@ -56,6 +64,43 @@ def test_promote_keeps_one_active_and_rollback_walks_up_the_lineage(session):
         rollback(session)
     with pytest.raises(CheckpointStateError, match="already active"):
         promote(session, root.id)
+
+
+def test_a_candidate_is_promoted_past_a_failed_or_missing_gate_only_with_a_reason(session):
+    root = _candidate(session, 11, gate_passed=None)
+    promote(session, root.id)  # a root (the shipped novice) has no gate to pass
+    failed = _candidate(session, 12, parent_id=root.id, gate_passed=False)
+    ungated = _candidate(session, 13, parent_id=root.id, gate_passed=None)
+    with pytest.raises(GateNotPassedError, match="failed the validation gate: simulated"):
+        promote(session, failed.id)
+    with pytest.raises(GateNotPassedError, match="no validation gate report"):
+        promote(session, ungated.id, override_reason="   ")
+    session.expire_all()
+    active = active_checkpoint(session)
+    assert active is not None and active.id == root.id  # nothing changed
+    promote(session, failed.id, override_reason="field test needs it; sim eval is stale")
+    override = [e for e in list_audit(session) if e.action == "checkpoint.promote_override"]
+    assert len(override) == 1 and override[0].target == f"checkpoint:{failed.id}"
+    assert override[0].detail["reason"] == "field test needs it; sim eval is stale"
+    assert "simulated" in override[0].detail["overrode"]
+
+
+def test_rollback_to_reaches_any_checkpoint_that_was_active(session):
+    root = _candidate(session, 21, gate_passed=None)
+    promote(session, root.id)
+    a = _candidate(session, 22, parent_id=root.id)
+    promote(session, a.id)
+    b = _candidate(session, 23, parent_id=a.id)
+    promote(session, b.id)
+    never = _candidate(session, 24, parent_id=b.id, gate_passed=False)
+    assert rollback_to(session, root.id).id == root.id
+    session.expire_all()
+    assert get_checkpoint(session, b.id).status is CheckpointStatus.RETIRED
+    assert rollback_to(session, b.id).id == b.id
+    with pytest.raises(CheckpointStateError, match="never active"):
+        rollback_to(session, never.id)
+    with pytest.raises(CheckpointStateError, match="already active"):
+        rollback_to(session, b.id)
 
 
 def test_bad_checkpoints_are_refused(session):

@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+from datetime import timedelta
+
 import pytest
 
 from storage.checkpoints import register_candidate
@@ -9,10 +11,14 @@ from storage.jobs import (
     claim_next_job,
     enqueue_retrain,
     fail_job,
+    get_job,
+    heartbeat,
     report_progress,
+    requeue_expired,
     succeed_job,
 )
 from storage.models import JobStatus
+from storage.models.base import utcnow
 from storage.recorder import SortieRecorder
 
 
@@ -62,3 +68,42 @@ def test_a_job_over_unknown_sorties_is_refused(session):
         enqueue_retrain(session, method="spar-h", sortie_ids=[5, 6])
     with pytest.raises(UnknownSortieError):
         enqueue_retrain(session, method="spar-h", sortie_ids=[])
+
+
+def test_a_lost_lease_requeues_the_job_once_then_fails_it(session, sortie):
+    job = enqueue_retrain(session, method="spar-h", sortie_ids=[sortie])
+    first = claim_next_job(session, worker="dead-1", lease_s=10)
+    assert first is not None and first.attempts == 1 and first.lease_expires_at is not None
+    assert requeue_expired(session) == []  # the lease still runs
+    later = utcnow() + timedelta(seconds=11)
+    [requeued] = requeue_expired(session, now=later)
+    assert requeued.status is JobStatus.QUEUED and requeued.worker is None
+    assert "dead-1" in (requeued.error or "")
+    second = claim_next_job(session, worker="dead-2", lease_s=10)
+    assert second is not None and second.id == job.id and second.attempts == 2
+    [failed] = requeue_expired(session, now=utcnow() + timedelta(seconds=11))
+    assert failed.status is JobStatus.FAILED and "lost 2 times" in (failed.error or "")
+    assert claim_next_job(session, worker="w") is None
+
+
+def test_a_heartbeat_keeps_the_job_and_a_stale_worker_cannot_finish_it(session, sortie):
+    job = enqueue_retrain(session, method="spar-h", sortie_ids=[sortie])
+    claim_next_job(session, worker="w1", lease_s=10)
+    assert heartbeat(session, job.id, worker="w1", lease_s=60)
+    assert requeue_expired(session, now=utcnow() + timedelta(seconds=30)) == []
+    assert not heartbeat(session, job.id, worker="w2")  # not w2's job
+    [_] = requeue_expired(session, now=utcnow() + timedelta(seconds=61))
+    claim_next_job(session, worker="w2", lease_s=60)
+    assert not heartbeat(session, job.id, worker="w1")  # w1 came back too late
+    with pytest.raises(JobTransitionError, match="no longer held by worker w1"):
+        fail_job(session, job.id, error="late", worker="w1")
+    assert get_job(session, job.id).worker == "w2"
+    cancel_job(session, job.id)
+    assert not heartbeat(session, job.id, worker="w2")  # a cancelled job is nobody's
+
+
+def test_higher_priority_jobs_are_claimed_first(session, sortie):
+    normal = enqueue_retrain(session, method="spar-h", sortie_ids=[sortie])
+    online = enqueue_retrain(session, method="spar-ha", sortie_ids=[sortie], priority=10)
+    claims = [claim_next_job(session, worker="w") for _ in range(2)]
+    assert [c.id if c is not None else None for c in claims] == [online.id, normal.id]

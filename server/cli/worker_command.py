@@ -1,0 +1,97 @@
+"""``spar worker``: run queued retrain jobs from the store until Ctrl-C / SIGTERM."""
+
+from __future__ import annotations
+
+import logging
+import signal
+from pathlib import Path
+from types import FrameType
+from typing import Annotated
+
+import typer
+
+from server.cli.db_command import EXIT_NOT_MIGRATED, EXIT_UNREACHABLE, DataDirOption, UrlOption
+
+NameOption = Annotated[
+    str | None, typer.Option("--name", help="Worker name in the job records (default host:pid).")
+]
+
+
+def worker_command(
+    url: UrlOption = None,
+    data_dir: DataDirOption = None,
+    name: NameOption = None,
+    lease: Annotated[
+        float,
+        typer.Option("--lease", min=1.0, help="Seconds a claimed job is held without a beat."),
+    ] = 30.0,
+    poll: Annotated[
+        float, typer.Option("--poll", min=0.01, help="Seconds between looks at an empty queue.")
+    ] = 0.2,
+    margin: Annotated[
+        float,
+        typer.Option(
+            "--margin", min=0.0, max=1.0, help="Gate: coverage the candidate may lose vs active."
+        ),
+    ] = 0.05,
+    gate_rivers: Annotated[
+        int, typer.Option("--gate-rivers", min=1, help="Gate: held-out rivers flown.")
+    ] = 4,
+    gate_ics: Annotated[
+        int, typer.Option("--gate-ics", min=1, help="Gate: initial conditions per river.")
+    ] = 3,
+    once: Annotated[
+        bool, typer.Option("--once", help="Run the queued jobs, then exit when the queue is empty.")
+    ] = False,
+) -> None:
+    """Take queued retrain jobs one at a time: retrain, store the candidate, run the gate.
+
+    Several workers (on several hosts) may share one PostgreSQL store; use one with SQLite.
+    The first Ctrl-C / SIGTERM finishes the job in hand and exits.
+    """
+    from dataclasses import replace
+
+    from core.learn.validation_gate import FULL_GATE
+    from server.worker import Worker, WorkerSettings
+    from server.worker.process import default_worker_name
+    from storage.errors import DatabaseNotMigratedError, DatabaseUnreachableError
+    from storage.migrate import open_migrated_engine
+    from storage.settings import StoreSettings
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
+    store = StoreSettings.from_env(data_dir=data_dir, database_url=url)
+    try:
+        settings = WorkerSettings(
+            name=name or default_worker_name(),
+            lease_s=lease,
+            heartbeat_s=lease / 6,
+            poll_s=poll,
+            gate=replace(FULL_GATE, margin=margin, n_rivers=gate_rivers, ics_per_river=gate_ics),
+        )
+        engine = open_migrated_engine(
+            store.database_url, sqlite_synchronous=store.sqlite_synchronous
+        )
+    except ValueError as exc:
+        typer.secho(f"error: {exc}", err=True, fg=typer.colors.RED)
+        raise typer.Exit(2) from None
+    except DatabaseNotMigratedError as exc:
+        typer.secho(f"error: {exc}", err=True, fg=typer.colors.RED)
+        raise typer.Exit(EXIT_NOT_MIGRATED) from None
+    except DatabaseUnreachableError as exc:
+        typer.secho(f"error: {exc}", err=True, fg=typer.colors.RED)
+        raise typer.Exit(EXIT_UNREACHABLE) from None
+    worker = Worker(engine, Path(store.data_dir), settings)
+
+    def _stop(signum: int, _frame: FrameType | None) -> None:
+        typer.echo(f"{signal.Signals(signum).name}: finishing the job in hand, then exiting")
+        worker.stop()
+
+    signal.signal(signal.SIGINT, _stop)
+    signal.signal(signal.SIGTERM, _stop)
+    where = engine.url.render_as_string(hide_password=True)
+    typer.echo(f"worker {settings.name} on {where}, data in {store.data_dir}")
+    try:
+        n = worker.run(exit_when_idle=once)
+    finally:
+        engine.dispose()
+    typer.echo(f"worker {settings.name}: {n} jobs run, stopped")

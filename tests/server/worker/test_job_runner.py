@@ -1,0 +1,173 @@
+"""One job through the worker, in process: the candidate, its gate report, and each refusal."""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Any
+
+import pytest
+import torch
+from sqlalchemy import func, select
+from sqlalchemy.orm import Session
+
+from core.learn.validation_gate import GATE_RIVER_SEEDS
+from core.model.checkpoint import CheckpointMeta, load_checkpoint, save_checkpoint
+from server.worker.job_runner import JobOutcome
+from server.worker.requests import RetrainRequestError, queue_retrain
+from storage.checkpoints import active_checkpoint, get_checkpoint, promote, register_candidate
+from storage.checkpoints import trained_on as trained_on_of
+from storage.errors import GateNotPassedError
+from storage.jobs import cancel_job, get_job
+from storage.models import Checkpoint, CheckpointStatus, JobStatus, RetrainJob
+from tests.server.worker.conftest import NOVICE, TRAIN_RIVER, Store, make_worker
+
+
+def _active_id(s: Session) -> int:
+    active = active_checkpoint(s)
+    assert active is not None
+    return active.id
+
+
+def _result(s: Session, job: RetrainJob) -> Checkpoint:
+    assert job.result_checkpoint_id is not None
+    return get_checkpoint(s, job.result_checkpoint_id)
+
+
+def _detail(job: RetrainJob) -> dict[str, Any]:
+    assert job.detail is not None
+    return job.detail
+
+
+def _report(checkpoint: Checkpoint) -> dict[str, Any]:
+    assert checkpoint.gate_report is not None
+    return checkpoint.gate_report
+
+
+def _run_one(store: Store) -> JobOutcome:
+    worker = make_worker(store)
+    assert worker.run(exit_when_idle=True) == 1
+    return worker.outcomes[0][1]
+
+
+def test_a_job_stores_a_gated_candidate_with_lineage_progress_and_shadow_figures(store):
+    with store.sessions() as s:
+        job = queue_retrain(s, sortie_ids=store.trained, hyperparams={"epochs": 4})
+    assert job.method == "SPAR-HA" and job.config["retrain"]["epochs"] == 4
+    assert _run_one(store) is JobOutcome.SUCCEEDED
+    with store.sessions() as s:
+        done = get_job(s, job.id)
+        assert done.status is JobStatus.SUCCEEDED and done.progress == 1.0
+        epochs = _detail(done)["epochs"]
+        assert [e["epoch"] for e in epochs] == list(range(1, len(epochs) + 1))
+        assert all({"loss", "kl", "gate_acceptance"} <= set(e) for e in epochs)
+        cand = _result(s, done)
+        assert cand.status is CheckpointStatus.CANDIDATE and cand.parent_id == store.novice_id
+        assert list(trained_on_of(s, cand.id)) == sorted(store.trained)
+        _, meta = load_checkpoint(cand.path)
+        assert meta.sha256 == cand.sha256 and cand.config["job_id"] == job.id
+        assert cand.metrics["n_interventions"] > 0
+        report = _report(cand)
+        names = [c["name"] for c in report["checks"]]
+        assert names == ["losses_finite", "weights_finite", "hash", "architecture", "simulated"]
+        rivers = {spec["river_seed"] for spec in report["settings"]["specs"]}
+        assert TRAIN_RIVER not in rivers and rivers <= set(GATE_RIVER_SEEDS)
+        assert report["passed"] == all(c["passed"] for c in report["checks"])
+        shadow = report["shadow"]
+        assert set(shadow["sortie_ids"]) == set(store.others)  # never the trained ones
+        for who in ("candidate", "active"):
+            assert shadow[who]["intervened_steps"] > 0
+            assert 0.0 <= shadow[who]["agree_intervened"] <= 1.0
+        assert _active_id(s) == store.novice_id  # a job never promotes by itself
+
+
+def test_a_nan_loss_fails_the_job_with_the_reason_and_stores_nothing(store, tmp_path):
+    net, _ = load_checkpoint(NOVICE)
+    with torch.no_grad():
+        next(net.reward_head.parameters()).fill_(float("nan"))
+    path = tmp_path / "nan.pt"
+    sha = save_checkpoint(path, net, CheckpointMeta(method="broken"))
+    with store.sessions() as s:
+        bad = register_candidate(s, method="broken", config={}, sha256=sha, path=str(path))
+        job = queue_retrain(s, sortie_ids=store.trained, method="SPAR-H", parent_id=bad.id)
+        before = s.scalar(select(func.count()).select_from(Checkpoint))
+    assert _run_one(store) is JobOutcome.FAILED
+    with store.sessions() as s:
+        failed = get_job(s, job.id)
+        assert failed.status is JobStatus.FAILED
+        reason = "retrain diverged: SPAR-R reward BT is nan at epoch 1"
+        assert (failed.error or "").startswith(reason)
+        assert s.scalar(select(func.count()).select_from(Checkpoint)) == before
+        assert _active_id(s) == store.novice_id
+
+
+def test_a_cancelled_job_stops_at_the_next_epoch(store):
+    with store.sessions() as s:
+        job = queue_retrain(
+            s, sortie_ids=store.trained, method="SPAR-H", hyperparams={"epochs": 20_000}
+        )
+    worker = make_worker(store)
+    thread = threading.Thread(target=worker.run, kwargs={"exit_when_idle": True})
+    thread.start()
+    deadline = time.monotonic() + 30
+    with store.sessions() as s:
+        while (get_job(s, job.id).detail or {}).get("epoch", 0) < 2:
+            assert time.monotonic() < deadline, "the job never reported an epoch"
+            time.sleep(0.02)
+        cancel_job(s, job.id)
+    thread.join(timeout=30)
+    assert not thread.is_alive()
+    assert worker.outcomes == [(job.id, JobOutcome.CANCELLED)]
+    with store.sessions() as s:
+        cancelled = get_job(s, job.id)
+        assert cancelled.status is JobStatus.CANCELLED and cancelled.result_checkpoint_id is None
+        assert _detail(cancelled)["epoch"] < 20_000
+
+
+def test_a_corrupt_candidate_file_fails_the_gate_and_cannot_be_promoted(store, monkeypatch):
+    import server.worker.job_runner as job_runner
+
+    def save_then_corrupt(path, net, meta):
+        digest = save_checkpoint(path, net, meta)
+        raw = bytearray(path.read_bytes())
+        raw[-10] ^= 0xFF  # a flipped bit on disk after the write
+        path.write_bytes(bytes(raw))
+        return digest
+
+    monkeypatch.setattr(job_runner, "save_checkpoint", save_then_corrupt)
+    with store.sessions() as s:
+        job = queue_retrain(s, sortie_ids=store.trained, hyperparams={"epochs": 2})
+    assert _run_one(store) is JobOutcome.SUCCEEDED
+    with store.sessions() as s:
+        cand = _result(s, get_job(s, job.id))
+        report = _report(cand)
+        assert not report["passed"] and report["simulated"] is None  # never flown
+        assert any(f.startswith("hash: ") and "sha256 mismatch" in f for f in report["failures"])
+        with pytest.raises(GateNotPassedError, match="sha256 mismatch"):
+            promote(s, cand.id)
+        assert _active_id(s) == store.novice_id
+
+
+@pytest.mark.parametrize(
+    ("request_kw", "reason"),
+    [
+        ({"method": "SPAR-X"}, "unknown method 'SPAR-X'"),
+        ({"hyperparams": {"epochs": 0}}, "epochs must be an int >= 1"),
+        ({"hyperparams": {"lr": "fast"}}, "lr must be a finite float"),
+        ({"hyperparams": {"lr": float("nan")}}, "lr must be a finite float"),
+        ({"hyperparams": {"gama": 0.9}}, "unknown hyperparameters ['gama']"),
+        ({"hyperparams": {"epochs": 10_000, "steps_per_epoch": 10}}, "exceeds 20000"),
+        ({"parent_id": 424242}, "checkpoint 424242 does not exist"),
+        ({"sortie_ids": [424242]}, "sorties [424242] do not exist"),
+        ({"sortie_ids": []}, "at least one sortie"),
+    ],
+)
+def test_a_bad_request_is_refused_with_the_reason_and_nothing_is_queued(store, request_kw, reason):
+    kw = {"sortie_ids": store.trained, **request_kw}
+    with store.sessions() as s:
+        with pytest.raises(RetrainRequestError) as exc:
+            queue_retrain(s, **kw)
+        assert reason in str(exc.value)
+        from storage.jobs import list_jobs
+
+        assert list(list_jobs(s)) == []
