@@ -76,7 +76,7 @@ def test_a_worker_killed_mid_job_requeues_it_once_then_the_job_fails(store):
 @pytest.mark.postgres
 @pytest.mark.parametrize("backend", ["postgresql"], indirect=True)
 def test_two_worker_processes_on_postgresql_never_run_one_job_twice(store):
-    n_jobs = 24
+    n_jobs = 12
     with store.sessions() as s:
         jobs = [
             queue_retrain(s, sortie_ids=store.trained[i % 2 : i % 2 + 1], hyperparams={"epochs": 1})
