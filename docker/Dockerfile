@@ -1,6 +1,7 @@
-# SPAR image: the package, its CLI and the shipped novice checkpoint.
+# SPAR image: the console server, the retrain worker and the CLI, with the shipped novice.
 #   docker build -f docker/Dockerfile -t spar .
 #   docker run --rm -v "$PWD/runs:/app/runs" spar sim --preset medium --seed 0 --out runs/demo
+# The compose file beside this one runs it as server + worker on PostgreSQL.
 FROM python:3.11-slim
 
 ENV PYTHONDONTWRITEBYTECODE=1 PYTHONUNBUFFERED=1 PIP_NO_CACHE_DIR=1 \
@@ -21,8 +22,17 @@ COPY core core
 COPY storage storage
 COPY server server
 COPY bench bench
-RUN pip install .
+COPY web web
+# Editable, so that the server finds the console pages in /app/web beside its package.
+RUN pip install -e . \
+    && useradd --create-home --uid 10001 spar \
+    && mkdir -p /data && chown spar:spar /data
 
+USER spar
 VOLUME ["/data"]
+# 8000 console, 8080 viser map, 14540/udp MAVLink from a vehicle (PX4 SITL's default).
+EXPOSE 8000 8080 14540/udp
+HEALTHCHECK --interval=10s --timeout=3s --start-period=30s --retries=3 \
+    CMD ["python", "-c", "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/api/health', timeout=2)"]
 ENTRYPOINT ["spar"]
 CMD ["--help"]

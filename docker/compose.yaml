@@ -1,32 +1,81 @@
-# PostgreSQL-backed store plus a one-shot migration. Later services (console server,
-# retrain worker, PX4 SITL) attach to the same database and data volume.
-#   docker compose -f docker/compose.yaml up
+# The console on PostgreSQL: database, one-shot migration, console server, retrain worker;
+# optional vehicles: the MAVLink vehicle simulator (profile "sim") or PX4 SITL ("sitl").
+#   cp docker/env.example docker/.env    # then set the passwords in docker/.env
+#   docker compose -f docker/compose.yaml --env-file docker/.env up --build
+#   docker compose -f docker/compose.yaml --env-file docker/.env --profile sim up
+# Credentials come only from docker/.env (git-ignored); this file names no secret.
+# The console and the map are published on the host's loopback only.
+x-spar: &spar
+  build:
+    context: ..
+    dockerfile: docker/Dockerfile
+  image: spar:latest
+  env_file: [.env]
+  environment:
+    SPAR_DATABASE_URL: postgresql://${POSTGRES_USER:?set in docker/.env}:${POSTGRES_PASSWORD:?set in docker/.env}@postgres:5432/${POSTGRES_DB:?set in docker/.env}
+    SPAR_DATA_DIR: /data
+  volumes:
+    - spardata:/data
+  restart: unless-stopped
+
 services:
   postgres:
     image: postgres:15
-    environment:
-      POSTGRES_USER: spar
-      POSTGRES_PASSWORD: spar
-      POSTGRES_DB: spar
+    env_file: [.env]  # POSTGRES_USER, POSTGRES_PASSWORD, POSTGRES_DB
     volumes:
       - pgdata:/var/lib/postgresql/data
     healthcheck:
-      test: ["CMD-SHELL", "pg_isready -U spar -d spar"]
+      test: ["CMD-SHELL", "pg_isready -U \"$$POSTGRES_USER\" -d \"$$POSTGRES_DB\""]
       interval: 2s
       retries: 30
+    restart: unless-stopped
 
   migrate:
-    build:
-      context: ..
-      dockerfile: docker/Dockerfile
-    environment:
-      SPAR_DATABASE_URL: postgresql://spar:spar@postgres:5432/spar
+    <<: *spar
     command: ["db", "upgrade"]
+    restart: "no"
     depends_on:
       postgres:
         condition: service_healthy
-    volumes:
-      - spardata:/data
+
+  server:
+    <<: *spar
+    command: ["serve", "--host", "0.0.0.0", "--port", "8000", "--map-port", "8080"]
+    ports:
+      - "127.0.0.1:8000:8000"
+      - "127.0.0.1:8080:8080"
+      - "127.0.0.1:14540:14540/udp"  # MAVLink from PX4 SITL on the host network
+    depends_on:
+      migrate:
+        condition: service_completed_successfully
+
+  worker:
+    <<: *spar
+    command: ["worker"]
+    depends_on:
+      migrate:
+        condition: service_completed_successfully
+
+  # The MAVLink vehicle simulator, sending to the server's MAVLink port (udpin://0.0.0.0:14540).
+  vehicle-sim:
+    <<: *spar
+    profiles: ["sim"]
+    command: ["vehicle-sim", "--url", "udpout:server:14540", "--preset", "medium"]
+    stdin_open: true  # faults are typed on stdin: docker attach, then e.g. "drop-link 5"
+    depends_on:
+      server:
+        condition: service_started
+
+  # PX4 software-in-the-loop (the official SIH image, no Gazebo). It runs on the host's
+  # network and sends its offboard MAVLink to 127.0.0.1:14540, which the server publishes.
+  # Pull the image once: it is large.
+  px4-sitl:
+    image: px4io/px4-sitl:latest
+    profiles: ["sitl"]
+    network_mode: host
+    depends_on:
+      server:
+        condition: service_started
 
 volumes:
   pgdata:
