@@ -6,8 +6,9 @@
 - ``MapObserver(map_server, sortie_id)``: a ``LoopObserver`` that feeds the map from a
   sortie's step loop; ``map_observer_factory(map_server)`` makes one per new sortie
   (``observer.py``).
-- ``river_geometry(river)`` / ``RiverGeometry.from_polylines(...)``: what is drawn of a
-  site, as polylines and boxes in local metres (``geometry.py``).
+- ``river_geometry(river)`` / ``site_geometry(site)`` / ``RiverGeometry.from_polylines``:
+  what is drawn of a simulated river, a surveyed site or any other, as polylines and
+  boxes in local metres (``geometry.py``).
 """
 
 from server.map.frames import MapPose
@@ -18,6 +19,7 @@ from server.map.geometry import (
     RiverGeometry,
     WaterBody,
     river_geometry,
+    site_geometry,
 )
 from server.map.observer import MapObserver, map_observer_factory
 from server.map.scene import (
@@ -51,4 +53,5 @@ __all__ = [
     "WaterBody",
     "map_observer_factory",
     "river_geometry",
+    "site_geometry",
 ]

@@ -3,7 +3,8 @@
 Frame: the site's local world frame, x east, y north, z up, metres (the simulator's
 world frame; a real site converts its GeoJSON to local metres first). A simulated
 ``River`` becomes a ``RiverGeometry`` through ``river_geometry``; any other source
-builds one with ``RiverGeometry.from_polylines``, so both are drawn by the same code.
+builds one with ``RiverGeometry.from_polylines``, and a surveyed site (``spar sites
+import``) through ``site_geometry``, so all are drawn by the same code.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from core.sim.boxes import Box
 from core.sim.config import RiverConfig
 from core.sim.corridor import CorridorLimits, limits_from_degrees
 from core.sim.river import River
+from core.vehicle.sites import SiteGeometry
 
 DRAW_SPACING_M = 2.0  # polylines are thinned to about this spacing: enough for the eye
 
@@ -57,17 +59,17 @@ class WaterBody:
 
 @dataclass(frozen=True, eq=False)
 class Corridor:
-    """The flight volume: lateral limits (left, right; (N, 2) each) and an altitude band."""
+    """The flight volume: its lateral limits as fence polylines ((N, 2) each; the sim's
+    left and right limits, or one closed ring around a surveyed site) and an altitude band."""
 
-    left: np.ndarray
-    right: np.ndarray
+    fences: tuple[np.ndarray, ...]
     altitude_band_m: tuple[float, float]
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "left", _polyline("corridor left", self.left))
-        object.__setattr__(self, "right", _polyline("corridor right", self.right))
-        if len(self.left) != len(self.right):
-            raise GeometryError("corridor left and right need the same number of points")
+        if not self.fences:
+            raise GeometryError("a corridor needs at least one fence polyline")
+        fences = tuple(_polyline(f"corridor fence {k}", f) for k, f in enumerate(self.fences))
+        object.__setattr__(self, "fences", fences)
         lo, hi = (float(v) for v in self.altitude_band_m)
         if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
             raise GeometryError(f"altitude band must be low < high, got {self.altitude_band_m}")
@@ -84,13 +86,26 @@ class BridgeGeometry:
 
 @dataclass(frozen=True, eq=False)
 class RiverGeometry:
-    """Everything the map draws of one site (local metres, z up)."""
+    """Everything the map draws of one site (local metres, z up).
 
-    main: WaterBody
+    The water is a river with banks (``main``, with its ``tributaries``) and/or outlines
+    of water (``water_polygons``: closed rings, e.g. a surveyed polygon); at least one.
+    """
+
+    main: WaterBody | None
     tributaries: tuple[WaterBody, ...] = ()
     bridges: tuple[BridgeGeometry, ...] = ()
     corridor: Corridor | None = None
     label: str = ""
+    water_polygons: tuple[np.ndarray, ...] = ()
+
+    def __post_init__(self) -> None:
+        rings = tuple(_polyline(f"water polygon {k}", r) for k, r in enumerate(self.water_polygons))
+        if any(len(r) < 3 for r in rings):
+            raise GeometryError("a water polygon needs at least 3 points")
+        object.__setattr__(self, "water_polygons", rings)
+        if self.main is None and not rings:
+            raise GeometryError("a site needs water: a river with banks or a water polygon")
 
     @classmethod
     def from_polylines(
@@ -118,8 +133,9 @@ class RiverGeometry:
 
     def bounds_xy(self) -> tuple[np.ndarray, np.ndarray]:
         """(min, max) corners of the horizontal bounding box of all water, each (2,)."""
+        bodies = [w for w in (self.main, *self.tributaries) if w is not None]
         pts = np.vstack(
-            [np.vstack([w.left_bank, w.right_bank]) for w in (self.main, *self.tributaries)]
+            [np.vstack([w.left_bank, w.right_bank]) for w in bodies] + list(self.water_polygons)
         )
         return pts.min(axis=0), pts.max(axis=0)
 
@@ -169,8 +185,7 @@ def river_geometry(
     main = WaterBody(centre, centre + normals * half[:, None], centre - normals * half[:, None])
     lateral = limits.width_scale * half
     corridor = Corridor(
-        left=centre + normals * lateral[:, None],
-        right=centre - normals * lateral[:, None],
+        fences=(centre + normals * lateral[:, None], centre - normals * lateral[:, None]),
         altitude_band_m=limits.altitude_band_m,
     )
     tributaries = []
@@ -189,4 +204,24 @@ def river_geometry(
         bridges=bridges,
         corridor=corridor,
         label=f"{river.preset.name}/{river.seed}",
+    )
+
+
+def site_geometry(site: SiteGeometry) -> RiverGeometry:
+    """What the map draws of a surveyed site (``spar sites import``), in its ENU metres.
+
+    A centre-line site shows its banks at half its width either side (the very outline
+    its geofence uses) and a polygon site its water outline; either way the corridor
+    fence is the geofence's outline and altitude band.
+    """
+    ring = np.vstack([site.corridor_m, site.corridor_m[:1]])  # closed, as the fence is
+    corridor = Corridor(fences=(ring,), altitude_band_m=site.altitude_band_m)
+    if site.centreline_m is not None:
+        n = len(site.centreline_m)
+        # ``buffer_polyline`` returns the left edge, then the right edge reversed.
+        left, right = site.corridor_m[:n], site.corridor_m[n:][::-1]
+        main = WaterBody(site.centreline_m, left, right)
+        return RiverGeometry(main=main, corridor=corridor, label=site.name)
+    return RiverGeometry(
+        main=None, corridor=corridor, label=site.name, water_polygons=(site.corridor_m,)
     )

@@ -7,7 +7,11 @@ shaped as viser wants them: vertices (V, 3) float32, faces (F, 3) uint32, segmen
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
+from matplotlib.path import Path
+from matplotlib.tri import Triangulation
 
 
 def ribbon_mesh(
@@ -46,6 +50,34 @@ def inside_water(
     d2 = ((points[:, None, :] - centerline[None, :, :]) ** 2).sum(axis=2)  # (N, M)
     nearest = d2.argmin(axis=1)
     return np.sqrt(d2[np.arange(len(points)), nearest]) < half[nearest]
+
+
+def polygon_mesh(
+    ring: np.ndarray, z_m: float = 0.0, max_edge_m: float = 5.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """A flat, possibly concave polygon (a closed ring, (N, 2)) as triangles facing up.
+
+    Delaunay triangles of the ring's points (edges split to ``max_edge_m`` first, so the
+    triangulation follows the outline) whose centroids lie inside the polygon.
+    """
+    closed = np.vstack([ring, ring[:1]]) if not np.allclose(ring[0], ring[-1]) else ring
+    pts = [closed[:1]]
+    for a, b in itertools.pairwise(closed):
+        k = max(1, int(np.ceil(np.hypot(*(b - a)) / max_edge_m)))
+        pts.append(a + (b - a) * (np.arange(1, k + 1)[:, None] / k))
+    dense = np.vstack(pts)[:-1]  # the last point repeats the first
+    tri = Triangulation(dense[:, 0], dense[:, 1])
+    faces = tri.triangles
+    centroids = dense[faces].mean(axis=1)
+    faces = faces[Path(closed).contains_points(centroids)]
+    # Counter-clockwise seen from above: flip the triangles that are not.
+    a, b, c = (dense[faces[:, k]] for k in range(3))
+    cw = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]) < 0
+    faces[cw] = faces[cw][:, ::-1]
+    verts = np.empty((len(dense), 3), dtype=np.float32)
+    verts[:, :2] = dense
+    verts[:, 2] = z_m
+    return verts, faces.astype(np.uint32)
 
 
 def wall_mesh(line: np.ndarray, z_low_m: float, z_high_m: float) -> tuple[np.ndarray, np.ndarray]:

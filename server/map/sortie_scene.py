@@ -4,7 +4,8 @@ Scene tree (every child is in the sortie's world frame: x east, y north, z up, m
 the root node carries only the sortie's slot offset in the shared map):
 
     /sorties/{id}                      root frame, translated to the sortie's slot
-    /sorties/{id}/river/...            water, banks, centre line, tributaries, ground
+    /sorties/{id}/river/...            water, banks, centre line, tributaries, ground,
+                                       water_polygons/{k} (surveyed outlines)
     /sorties/{id}/river/corridor/...   lateral limits as curtains between the altitude band
     /sorties/{id}/river/bridges/{k}/{deck,pier_j}
     /sorties/{id}/drone                body frame (FLU: x nose, y left, z up) at the pose
@@ -36,6 +37,7 @@ from server.map.geometry import RiverGeometry, WaterBody
 from server.map.river_mesh import (
     dashed_segments,
     inside_water,
+    polygon_mesh,
     polyline_segments,
     posts,
     ribbon_mesh,
@@ -185,21 +187,43 @@ class SortieScene:
             side="double",
             cast_shadow=False,
         )
-        self._draw_water(f"{base}/main", g.main)
-        self._scene.add_line_segments(
-            f"{base}/main/centerline",
-            dashed_segments(g.main.centerline, 0.08, every=2),
-            CENTERLINE_RGB,
-            thickness=0.3,
-        )
+        if g.main is not None:
+            self._draw_water(f"{base}/main", g.main)
+            self._scene.add_line_segments(
+                f"{base}/main/centerline",
+                dashed_segments(g.main.centerline, 0.08, every=2),
+                CENTERLINE_RGB,
+                thickness=0.3,
+            )
         for k, trib in enumerate(g.tributaries):
             # A tributary starts on the main centre line: its edges are not drawn across
             # the main river's water.
             self._draw_water(f"{base}/tributaries/{k}", trib, within=g.main)
+        for k, ring in enumerate(g.water_polygons):
+            verts, faces = polygon_mesh(ring, 0.0)
+            self._scene.add_mesh_simple(
+                f"{base}/water_polygons/{k}/water",
+                verts,
+                faces,
+                color=WATER_RGB,
+                side="double",
+                cast_shadow=False,
+            )
+            closed = np.vstack([ring, ring[:1]])
+            self._scene.add_line_segments(
+                f"{base}/water_polygons/{k}/banks",
+                polyline_segments(closed, 0.05),
+                BANK_RGB,
+                thickness=0.6,
+            )
         if g.corridor is not None:
             c = g.corridor
             z_lo, z_hi = c.altitude_band_m
-            for side, line in (("left", c.left), ("right", c.right)):
+            # The simulator's two limits are named as its sides; other fences by number.
+            names = (
+                ("left", "right") if len(c.fences) == 2 else tuple(map(str, range(len(c.fences))))
+            )
+            for side, line in zip(names, c.fences, strict=True):
                 verts, faces = wall_mesh(line, z_lo, z_hi)
                 self._scene.add_mesh_simple(
                     f"{base}/corridor/{side}_wall",

@@ -140,8 +140,9 @@ def test_the_factory_draws_each_new_sortie(map_server: MapServer) -> None:
     corridor = map_server.sortie_scene(21).geometry.corridor
     assert corridor is not None
     water = map_server.sortie_scene(21).geometry.main
+    assert water is not None
     np.testing.assert_allclose(
-        np.linalg.norm(corridor.left - corridor.right, axis=1),
+        np.linalg.norm(corridor.fences[0] - corridor.fences[1], axis=1),
         0.5 * np.linalg.norm(water.left_bank - water.right_bank, axis=1),
     )
     map_server.add_step(21, (1.0, 0.0, 5.0, 0.0), True, False)

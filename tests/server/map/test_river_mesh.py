@@ -5,7 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from server.map.river_mesh import dashed_segments, polyline_segments, posts, ribbon_mesh, wall_mesh
+from server.map.river_mesh import (
+    dashed_segments,
+    polygon_mesh,
+    polyline_segments,
+    posts,
+    ribbon_mesh,
+    wall_mesh,
+)
 
 
 def _face_normals(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -46,3 +53,15 @@ def test_segments_join_consecutive_points() -> None:
     np.testing.assert_allclose(segs[:, 1, :2], segs[:, 0, :2] + [1.0, 0.0])
     dashes = dashed_segments(line, 0.1, every=2)
     np.testing.assert_allclose(dashes[:, 0, 0], [0, 1, 4, 5])
+
+
+def test_a_concave_polygon_is_filled_exactly() -> None:
+    ring = np.array(
+        [[0.0, 0.0], [100.0, 0.0], [100.0, 200.0], [80.0, 200.0], [80.0, 20.0], [20.0, 20.0],
+         [20.0, 200.0], [0.0, 200.0]]
+    )  # fmt: skip
+    verts, faces = polygon_mesh(ring, z_m=0.0)
+    normals = _face_normals(verts, faces)
+    assert (normals[:, 2] > 0).all()
+    # The U's area (100 x 200 minus the 60 x 180 gap), nothing of the gap filled.
+    assert np.abs(normals[:, 2]).sum() / 2 == pytest.approx(100 * 200 - 60 * 180, rel=1e-6)

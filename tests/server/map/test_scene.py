@@ -11,6 +11,8 @@ import viser.transforms as vtf
 from viser import _messages as viser_messages
 
 from core.sim.river import River
+from core.vehicle.geo import GeoOrigin
+from core.vehicle.sites import SiteGeometry
 from server.map import (
     AGENT_RGB,
     END_RGB,
@@ -20,6 +22,7 @@ from server.map import (
     MapPortInUseError,
     MapServer,
     UnknownSortieError,
+    site_geometry,
 )
 from server.map.trajectory import CHUNK_POINTS
 from tests.server.map.scene_state import free_port, node, node_names, port_is_free, trajectory
@@ -239,3 +242,18 @@ def test_old_ended_sorties_leave_the_map(easy_river: River) -> None:
         MapServer(max_ended=-1)
     with pytest.raises(ValueError, match="port"):
         MapServer(port=0)
+
+
+def test_a_surveyed_site_is_drawn_by_the_same_code(map_server: MapServer) -> None:
+    ring = np.array([[0.0, 0.0], [100.0, 0.0], [100.0, 200.0], [0.0, 200.0]])
+    site = SiteGeometry("pond", GeoOrigin(47.37, 8.54, 400.0), "polygon", ring)
+    map_server.add_sortie("field1", site_geometry(site))
+    names = node_names(map_server)
+    assert {
+        "/sorties/field1/river/water_polygons/0/water",
+        "/sorties/field1/river/water_polygons/0/banks",
+        "/sorties/field1/river/corridor/0_wall",
+    } <= names
+    assert not any(n.startswith("/sorties/field1/river/main") for n in names)
+    wall = node(map_server, "/sorties/field1/river/corridor/0_wall")
+    assert set(np.unique(wall.vertices[:, 2])) == set(site.altitude_band_m)
