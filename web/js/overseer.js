@@ -1,0 +1,670 @@
+// The overseer's page. Without ?sortie= it lists sorties and creates one; with
+// ?sortie=ID it flies that sortie: live FPV + mask, the proposal per branch, the
+// override pad (compose with keys, Enter sends), approve (space), e-stop (Escape),
+// the veto countdown, stats chart, link state, and the 3-D map beside it.
+import { BRANCH_LABELS, CHOICE_NAMES, NOOP, OVERRIDE_KEYS, describeAction, keyFor, sameAction } from "./actions.js";
+import { ApiError, api, el, formatTime, requireRole, showError } from "./api.js";
+import { StatsChart, movingRate } from "./chart.js";
+import { FpvView, decodeImage } from "./fpv.js";
+import { FRAME_MASK, FRAME_RGB, ReconnectingSocket, wsUrl } from "./ws.js";
+
+const $ = (id) => document.getElementById(id);
+
+const STATE_WORDS = {
+  ready: "READY",
+  running: "RUNNING",
+  paused: "PAUSED",
+  holding: "HOLDING",
+  estop: "E-STOP",
+  ended: "ENDED",
+};
+
+// ---------------------------------------------------------------- sortie picker
+
+async function showPicker(consoleInfo) {
+  $("picker").hidden = false;
+  $("f-sortie").textContent = "overseer · pick or create a sortie";
+  fillSelect($("c-preset"), consoleInfo.presets ?? ["easy", "medium", "hard"], "medium");
+  fillSelect($("c-mode"), consoleInfo.modes ?? ["gate", "veto", "auto"], "gate");
+  $("refresh-list").addEventListener("click", loadSortieList);
+  $("live-only").addEventListener("change", loadSortieList);
+  $("create-form").addEventListener("submit", createSortie);
+  await loadSortieList();
+}
+
+function fillSelect(select, values, preferred) {
+  select.textContent = "";
+  for (const value of values) select.append(el("option", { value, text: value, selected: value === preferred }));
+}
+
+async function loadSortieList() {
+  const body = $("sortie-table").querySelector("tbody");
+  try {
+    const page = await api("/api/sorties", { query: { limit: 50, live: $("live-only").checked ? "true" : undefined } });
+    body.textContent = "";
+    for (const s of page.items) {
+      const link = el("a", { href: `/overseer.html?sortie=${s.id}`, text: `sortie ${s.id}` });
+      body.append(
+        el("tr", {},
+          el("td", {}, link),
+          el("td", { text: STATE_WORDS[s.state] ?? s.state }),
+          el("td", { text: s.mode }),
+          el("td", { text: `${s.vehicle} ${s.preset}/${s.river_seed}` }),
+          el("td", { class: "num", text: s.steps }),
+          el("td", { class: "num", text: s.interventions }),
+          el("td", { text: s.controller ?? "—" }),
+          el("td", { text: formatTime(s.started_at) }),
+        ),
+      );
+    }
+    $("sortie-empty").hidden = page.items.length > 0;
+  } catch (err) {
+    showError(err, "list sorties");
+  }
+}
+
+async function createSortie(event) {
+  event.preventDefault();
+  const form = event.currentTarget;
+  const data = new FormData(form);
+  const body = {
+    preset: data.get("preset"),
+    river_seed: Number(data.get("river_seed")),
+    ic_seed: Number(data.get("ic_seed")),
+    mode: data.get("mode"),
+    veto_window_s: Number(data.get("veto_window_s")),
+    decision_timeout_s: Number(data.get("decision_timeout_s")),
+    step_hz: Number(data.get("step_hz")),
+  };
+  try {
+    const sortie = await api("/api/sorties", { method: "POST", body });
+    location.assign(`/overseer.html?sortie=${sortie.id}`);
+  } catch (err) {
+    showError(err, "create sortie");
+  }
+}
+
+// ---------------------------------------------------------------- flight view
+
+class FlightView {
+  constructor(sortieId, user, consoleInfo) {
+    this.id = sortieId;
+    this.user = user;
+    this.consoleInfo = consoleInfo;
+    this.sortie = null;
+    this.state = "ready";
+    this.stateReason = "";
+    this.mode = "gate";
+    this.controller = null;
+    this.link = "connecting";
+    this.linkDetail = "";
+    this.proposal = null; // the open step's proposal, null once decided
+    this.sentFor = null; // t of the decision in flight
+    this.composed = null; // [4] while an override is being composed
+    this.countdown = null; // {t, endsAt, total} while the veto countdown runs
+    this.checkpoints = new Map();
+    this.lastRgbT = -1;
+    this.lastMaskT = -1;
+    this.stepTimes = [];
+    this.fpv = new FpvView($("fpv"));
+    this.chart = new StatsChart($("chart"));
+    this.socket = null;
+  }
+
+  async open() {
+    $("flight").hidden = false;
+    $("estop").hidden = false;
+    for (const id of ["f-vehicle", "f-mode", "f-state", "f-ckpt", "f-link", "f-hz"]) $(id).hidden = false;
+    this.buildPad();
+    this.bindControls();
+    this.bindKeys();
+    this.showMap();
+    try {
+      this.sortie = await api(`/api/sorties/${this.id}`);
+    } catch (err) {
+      showError(err, `sortie ${this.id}`);
+      $("f-sortie").textContent = `sortie ${this.id} · not available`;
+      this.link = "refused";
+      this.linkDetail = err.detail ?? err.message;
+      this.render();
+      return;
+    }
+    this.applySortie(this.sortie);
+    await Promise.all([this.loadCheckpoints(), this.loadHistory()]);
+    this.render();
+    this.socket = new ReconnectingSocket(wsUrl(`/api/sorties/${this.id}/ws`), {
+      onJson: (m) => this.onMessage(m),
+      onFrame: (f) => this.onFrame(f),
+      onStatus: (status, detail) => this.onLink(status, detail),
+    }).start();
+    setInterval(() => this.renderTimers(), 200);
+  }
+
+  // ---- data in
+
+  applySortie(s) {
+    this.sortie = s;
+    this.state = s.state;
+    this.mode = s.mode;
+    this.controller = s.controller;
+    this.stateReason = s.end_reason ?? s.stop_reason ?? "";
+  }
+
+  async loadCheckpoints() {
+    try {
+      const list = await api("/api/checkpoints");
+      for (const c of list) this.checkpoints.set(c.id, c);
+    } catch (err) {
+      if (err.status !== 403) showError(err, "checkpoints");
+    }
+  }
+
+  /** The chart's history so far (the live link only brings new steps). */
+  async loadHistory() {
+    const flags = [];
+    const rewards = [];
+    const ts = [];
+    try {
+      for (let offset = 0; ; offset += 100) {
+        const page = await api(`/api/sorties/${this.id}/steps`, { query: { offset, limit: 100 } });
+        for (const step of page.items) {
+          ts.push(step.t);
+          flags.push(step.intervened);
+          rewards.push((rewards[rewards.length - 1] ?? 0) + (step.true_reward ?? 0));
+        }
+        if (page.items.length === 0 || offset + page.items.length >= page.total) break;
+      }
+    } catch (err) {
+      showError(err, "step history");
+      return;
+    }
+    const rates = movingRate(flags);
+    this.chart.reset(ts.map((t, i) => ({ t, rate: rates[i], reward: rewards[i] })));
+  }
+
+  onLink(status, detail) {
+    this.link = status;
+    this.linkDetail = detail;
+    if (status !== "open") this.stopCountdownLocally();
+    this.render();
+  }
+
+  onMessage(m) {
+    switch (m.type) {
+      case "hello":
+        this.applySortie(m.sortie);
+        this.youControlFlag = Boolean(m.you_control);
+        break;
+      case "state":
+        this.state = m.state;
+        this.stateReason = m.reason ?? "";
+        this.controller = m.controller ?? null;
+        if (m.mode) this.mode = m.mode;
+        if (m.state === "ended") this.proposal = null;
+        break;
+      case "proposal":
+        this.onProposal(m);
+        break;
+      case "step":
+        this.onStep(m);
+        break;
+      case "hold":
+        this.state = "holding";
+        this.stateReason = m.reason ?? "hold";
+        this.stopCountdownLocally();
+        break;
+      case "checkpoint":
+        if (this.sortie) this.sortie.checkpoint_id = m.checkpoint_id;
+        this.loadCheckpoints().then(() => this.render());
+        break;
+      case "decided":
+        if (this.sentFor === m.t) this.sentFor = null;
+        this.say(`t=${m.t} ${m.intervened ? "override" : "approval"} accepted: flew ${describeAction(m.executed)}`);
+        if (this.proposal && this.proposal.t === m.t) this.proposal = null;
+        break;
+      case "error":
+        if (m.t !== undefined && this.sentFor === m.t) this.sentFor = null;
+        showError(new ApiError(m.code, m.detail, "ws"), m.t !== undefined ? `step ${m.t}` : "link");
+        this.say(`refused (${m.code}): ${m.detail}`, true);
+        break;
+      default:
+        break;
+    }
+    this.render();
+  }
+
+  onProposal(m) {
+    const fresh = !this.proposal || this.proposal.t !== m.t;
+    this.proposal = { ...m, receivedAt: performance.now() };
+    if (fresh) {
+      this.composed = null;
+      this.sentFor = null;
+      this.say("");
+    }
+    if (m.mode) this.mode = m.mode;
+    if (this.state === "holding" || this.state === "ready") this.state = "running";
+    if (m.countdown_ms !== null && m.countdown_ms !== undefined && m.countdown_ms > 0) {
+      this.countdown = { t: m.t, endsAt: performance.now() + m.countdown_ms, total: m.countdown_ms };
+    } else {
+      this.countdown = null;
+    }
+    if (m.checkpoint_id !== undefined && this.sortie) this.sortie.checkpoint_id = m.checkpoint_id;
+  }
+
+  onStep(m) {
+    if (this.proposal && this.proposal.t === m.t) this.proposal = null;
+    if (this.countdown && this.countdown.t === m.t) this.countdown = null;
+    if (this.sentFor === m.t) this.sentFor = null;
+    this.composed = null;
+    this.lastStep = m;
+    const now = performance.now();
+    this.stepTimes.push(now);
+    if (this.stepTimes.length > 11) this.stepTimes.shift();
+    if (m.stats && this.sortie) {
+      this.sortie.steps = m.stats.steps;
+      this.sortie.interventions = m.stats.interventions;
+      this.chart.push({ t: m.t, rate: m.stats.intervention_rate_50, reward: m.stats.episode_reward });
+    }
+    if (m.done) {
+      this.state = "ended";
+      this.stateReason = m.end_reason ?? "";
+    }
+  }
+
+  async onFrame(frame) {
+    try {
+      if (frame.kind === FRAME_RGB) {
+        if (frame.t < this.lastRgbT) return;
+        this.lastRgbT = frame.t;
+        const image = await decodeImage(frame.payload, "image/jpeg");
+        if (frame.t < this.lastRgbT) return; // a newer one was decoded meanwhile
+        this.fpv.setRgb(image);
+        $("fpv-empty").hidden = true;
+        this.renderFpvNote();
+      } else if (frame.kind === FRAME_MASK) {
+        if (frame.t < this.lastMaskT) return;
+        this.lastMaskT = frame.t;
+        const image = await decodeImage(frame.payload, "image/png");
+        if (frame.t < this.lastMaskT) return;
+        this.fpv.setMask(image);
+        $("fpv-empty").hidden = true;
+      }
+    } catch (err) {
+      // A frame that does not decode is dropped; the next one replaces it.
+      this.say(`frame t=${frame.t} did not decode (${err.message})`, true);
+    }
+  }
+
+  // ---- decisions out
+
+  /** The server names the controller; hello's you_control covers an unnamed one. */
+  youControl() {
+    const c = this.controller;
+    if (c === null || c === undefined) return false;
+    if (typeof c === "object") return c.username === this.user.username || c.id === this.user.id;
+    if (typeof c === "number") return c === this.user.id;
+    return c === this.user.username || (this.youControlFlag === true && c === "");
+  }
+
+  /** Why a decision cannot be sent now, or "" when it can. */
+  whyNoDecision() {
+    if (this.link !== "open") return "link lost: decisions are disabled";
+    if (!this.youControl()) return this.controller ? `watching: ${controllerName(this.controller)} controls this sortie` : "take control to decide";
+    if (this.state === "ended") return "the sortie has ended";
+    if (this.state === "estop") return "e-stopped: resume to continue";
+    if (this.state === "paused") return "paused: resume to continue";
+    if (!this.proposal) return "no open step";
+    if (this.sentFor === this.proposal.t) return "decision sent, waiting for the server";
+    return "";
+  }
+
+  decide(action) {
+    const why = this.whyNoDecision();
+    if (why) {
+      this.say(why, true);
+      return;
+    }
+    const { t } = this.proposal;
+    if (!this.socket.send({ type: "decide", t, action })) {
+      this.say("link lost: not sent", true);
+      return;
+    }
+    this.sentFor = t;
+    this.countdown = null;
+    this.say(action === null ? `approving t=${t}…` : `overriding t=${t} with ${describeAction(action)}…`);
+    this.render();
+  }
+
+  approve() {
+    this.decide(null);
+  }
+
+  sendOverride() {
+    if (!this.composed) {
+      this.say("compose an override first (w/s a/d i/k j/l or the pad), then Enter", true);
+      return;
+    }
+    this.decide(this.composed.slice());
+  }
+
+  /** Keys toggle a branch (same key again = back to hold); the pad's buttons set it. */
+  compose(branch, choice, toggle) {
+    if (!this.composed) this.composed = NOOP.slice();
+    this.composed[branch] = toggle && this.composed[branch] === choice ? 1 : choice;
+    this.render();
+  }
+
+  clearComposed() {
+    this.composed = null;
+    this.render();
+  }
+
+  /** Any key or pad touch stops the veto countdown (the step then waits like gate mode). */
+  stopCountdown() {
+    if (!this.countdown) return;
+    const { t } = this.countdown;
+    this.countdown = null;
+    this.socket?.send({ type: "countdown_stop", t });
+    this.say(`countdown stopped at t=${t}: decide with space or Enter`);
+    this.render();
+  }
+
+  stopCountdownLocally() {
+    this.countdown = null;
+  }
+
+  async estop() {
+    // The WebSocket is the fast path; REST still works when the socket is down.
+    if (this.socket?.send({ type: "estop" })) {
+      this.say("E-STOP sent");
+      return;
+    }
+    await this.command("estop");
+  }
+
+  async command(name) {
+    try {
+      const s = await api(`/api/sorties/${this.id}/${name}`, { method: "POST" });
+      this.applySortie(s);
+      this.say(`${name}: sortie is ${STATE_WORDS[s.state] ?? s.state}`);
+    } catch (err) {
+      showError(err, name);
+    }
+    this.render();
+  }
+
+  async control(name) {
+    try {
+      await api(`/api/sorties/${this.id}/control/${name}`, { method: "POST" });
+      this.applySortie(await api(`/api/sorties/${this.id}`));
+    } catch (err) {
+      showError(err, `control ${name}`);
+    }
+    this.render();
+  }
+
+  // ---- input
+
+  bindControls() {
+    for (const name of ["start", "pause", "resume", "stop"]) $(`btn-${name}`).addEventListener("click", () => this.command(name));
+    $("btn-take").addEventListener("click", () => this.control("take"));
+    $("btn-release").addEventListener("click", () => this.control("release"));
+    $("estop").addEventListener("click", () => this.estop());
+    $("approve").addEventListener("click", (e) => {
+      e.currentTarget.blur();
+      this.approve();
+    });
+    $("send-override").addEventListener("click", (e) => {
+      e.currentTarget.blur();
+      this.sendOverride();
+    });
+    $("pad").addEventListener("pointerdown", () => this.stopCountdown());
+  }
+
+  bindKeys() {
+    document.addEventListener("keydown", (event) => {
+      if (event.ctrlKey || event.metaKey || event.altKey) return;
+      const target = event.target;
+      if (target instanceof HTMLElement && target.closest("input, select, textarea")) return;
+      const key = event.key.length === 1 ? event.key.toLowerCase() : event.key;
+      if (key === "Escape") {
+        event.preventDefault();
+        this.estop();
+        return;
+      }
+      if (["Shift", "Control", "Alt", "Meta", "Tab"].includes(key)) return;
+      this.stopCountdown();
+      if (key === " ") {
+        event.preventDefault(); // no page scroll, no click on a focused button
+        if (!event.repeat) this.approve();
+      } else if (key === "Enter") {
+        event.preventDefault();
+        if (!event.repeat) this.sendOverride();
+      } else if (key === "Backspace" || key === "Delete") {
+        event.preventDefault();
+        this.clearComposed();
+      } else if (key === "m") {
+        const on = this.fpv.toggleMask();
+        this.say(`water mask ${on ? "shown" : "hidden"}`);
+        this.renderFpvNote();
+      } else if (OVERRIDE_KEYS[key]) {
+        event.preventDefault();
+        const [branch, choice] = OVERRIDE_KEYS[key];
+        this.compose(branch, choice, true);
+      }
+    });
+    // A focused button would also "click" on a space keyup; that click is not a decision.
+    document.addEventListener("keyup", (event) => {
+      if (event.key === " " && !(event.target instanceof HTMLElement && event.target.closest("input, select, textarea"))) {
+        event.preventDefault();
+      }
+    });
+  }
+
+  buildPad() {
+    const pad = $("pad");
+    pad.textContent = "";
+    this.padButtons = [];
+    BRANCH_LABELS.forEach((label, b) => {
+      pad.append(el("span", { class: "branch", text: label }));
+      const row = [];
+      CHOICE_NAMES[b].forEach((name, c) => {
+        const key = keyFor(b, c);
+        const button = el("button", {
+          type: "button",
+          dataset: { branch: String(b), choice: String(c), testid: `pad-${b}-${c}` },
+          "aria-label": `${label} ${name}${key ? ` (key ${key})` : ""}`,
+          onclick: (e) => {
+            e.currentTarget.blur();
+            this.compose(b, c, false);
+          },
+        },
+        el("span", {}, el("span", { text: name }), key ? el("kbd", { class: "k", text: key }) : null),
+        el("span", { class: "p", text: "—" }),
+        el("span", { class: "bar" }));
+        row.push(button);
+        pad.append(button);
+      });
+      this.padButtons.push(row);
+    });
+  }
+
+  showMap() {
+    const url = this.consoleInfo.map_url;
+    if (!url) {
+      $("map-note").textContent = "no 3-D map configured on this server";
+      return;
+    }
+    const frame = $("map");
+    frame.addEventListener("load", () => ($("map-note").hidden = true));
+    frame.src = url;
+  }
+
+  say(text, warn = false) {
+    const status = $("decide-status");
+    status.textContent = text;
+    status.classList.toggle("warn", warn);
+  }
+
+  // ---- output
+
+  render() {
+    this.renderTopbar();
+    this.renderProposal();
+    this.renderControls();
+  }
+
+  renderTopbar() {
+    const s = this.sortie;
+    const bar = $("topbar");
+    $("f-sortie").textContent = `sortie ${this.id}`;
+    if (s) $("f-vehicle").textContent = `${s.vehicle} ${s.preset}/${s.river_seed}`;
+    $("f-mode").textContent = this.mode.toUpperCase();
+    const stateWord = STATE_WORDS[this.state] ?? this.state;
+    const tone = { holding: "hold", estop: "hold", ended: "end" }[this.state] ?? "";
+    const reason = this.stateReason && ["holding", "estop", "ended", "paused"].includes(this.state) ? `: ${this.stateReason}` : "";
+    $("f-state").replaceChildren(el("span", { class: `badge ${tone}`, dataset: { testid: "state" }, text: `${stateWord}${reason}` }));
+    const last = this.lastStep;
+    if (last) {
+      const kind = last.done ? "end" : last.intervened ? "override" : "agent";
+      const word = last.done ? "end" : last.intervened ? "override" : "agent";
+      $("f-last").hidden = false;
+      $("f-last").replaceChildren("last step ", el("span", { class: `badge ${kind}`, text: `t=${last.t} ${word}` }));
+    }
+    const ckptId = s?.checkpoint_id;
+    const ckpt = this.checkpoints.get(ckptId);
+    $("f-ckpt").textContent = ckptId === null || ckptId === undefined ? "ckpt —" : `ckpt ${ckptId}${ckpt ? ` (${ckpt.method})` : ""}`;
+    const linkWords = {
+      open: ["link ok", "ok"],
+      connecting: ["connecting…", "hold"],
+      lost: ["LINK LOST", "lost"],
+      refused: ["LINK REFUSED", "lost"],
+      closed: ["link closed", "lost"],
+    }[this.link] ?? [this.link, "lost"];
+    const linkBadge = el("span", { class: `badge ${linkWords[1]}`, dataset: { testid: "link" }, text: linkWords[0] });
+    $("f-link").replaceChildren(linkBadge, this.link !== "open" && this.linkDetail ? ` ${this.linkDetail}` : "");
+    $("f-hz").textContent = `${this.stepRate().toFixed(1)} Hz`;
+    bar.dataset.tone = this.link !== "open" && this.link !== "connecting" ? "lost" : tone;
+  }
+
+  stepRate() {
+    const times = this.stepTimes;
+    if (times.length < 2) return 0;
+    const now = performance.now();
+    if (now - times[times.length - 1] > 5000) return 0; // not stepping any more
+    return (times.length - 1) / ((times[times.length - 1] - times[0]) / 1000);
+  }
+
+  renderProposal() {
+    const p = this.proposal;
+    const why = this.whyNoDecision();
+    $("proposal-text").textContent = p ? `t=${p.t} · ${p.describe || describeAction(p.action)}` : this.state === "ended" ? "sortie ended" : "no open step";
+    $("reward-estimate").textContent = p && typeof p.reward_estimate === "number" ? `R̂φ ${p.reward_estimate.toFixed(2)}` : "R̂φ —";
+    this.padButtons.forEach((row, b) => {
+      row.forEach((button, c) => {
+        const prob = p?.probs?.[b]?.[c];
+        button.querySelector(".p").textContent = typeof prob === "number" ? formatProb(prob) : "—";
+        button.querySelector(".bar").style.width = typeof prob === "number" ? `${(prob * 100).toFixed(0)}%` : "0";
+        button.classList.toggle("proposed", Boolean(p) && p.action[b] === c);
+        button.classList.toggle("chosen", Boolean(this.composed) && this.composed[b] === c);
+        button.disabled = this.link !== "open";
+      });
+    });
+    const composedText = this.composed
+      ? `override: ${describeAction(this.composed)}${p && sameAction(this.composed, p.action) ? " (same as the proposal)" : ""} — Enter sends`
+      : "";
+    $("composed").textContent = composedText;
+    $("approve").disabled = Boolean(why);
+    $("send-override").disabled = Boolean(why) || !this.composed;
+    if (why && !$("decide-status").textContent) this.say(why, true);
+    this.renderTimers();
+  }
+
+  renderTimers() {
+    const bar = $("countdown");
+    const status = $("decide-status");
+    if (this.countdown) {
+      const left = Math.max(0, this.countdown.endsAt - performance.now());
+      bar.style.width = `${(left / this.countdown.total) * 100}%`;
+      status.textContent = `veto: flies the proposal in ${(left / 1000).toFixed(1)} s — any key stops the countdown`;
+      status.classList.add("warn");
+    } else {
+      bar.style.width = "0";
+    }
+    const p = this.proposal;
+    if (p && !this.countdown && p.timeout_ms && this.state === "running" && this.sentFor !== p.t && this.link === "open") {
+      const left = Math.max(0, p.timeout_ms - (performance.now() - p.receivedAt));
+      if (!status.textContent || status.dataset.timer === "1") {
+        status.textContent = `waiting for you: the vehicle holds in ${(left / 1000).toFixed(0)} s without a decision`;
+        status.dataset.timer = "1";
+        status.classList.remove("warn");
+      }
+    } else if (status.dataset.timer === "1") {
+      status.textContent = "";
+      status.dataset.timer = "";
+    }
+    $("f-hz").textContent = `${this.stepRate().toFixed(1)} Hz`;
+  }
+
+  renderFpvNote() {
+    const t = this.lastRgbT >= 0 ? `t=${this.lastRgbT} · ` : "";
+    $("fpv-note").replaceChildren(`${t}mask ${this.fpv.showMask ? "on" : "off"} `, el("kbd", { text: "m" }));
+  }
+
+  renderControls() {
+    const st = this.state;
+    const up = this.link === "open" || this.link === "connecting";
+    $("btn-start").disabled = st !== "ready";
+    $("btn-pause").disabled = !["running", "holding"].includes(st);
+    $("btn-resume").disabled = !["paused", "estop"].includes(st);
+    $("btn-stop").disabled = st === "ended";
+    $("estop").disabled = st === "ended";
+    const you = this.youControl();
+    $("btn-take").hidden = you;
+    $("btn-release").hidden = !you;
+    $("btn-take").disabled = st === "ended" || !up;
+    $("control-state").replaceChildren(
+      you
+        ? el("span", { class: "badge ok", text: "you control" })
+        : el("span", { class: "badge hold", text: this.controller ? `watching · ${controllerName(this.controller)} controls` : "watching · nobody controls" }),
+    );
+  }
+}
+
+function controllerName(c) {
+  return typeof c === "object" && c !== null ? c.username ?? String(c.id) : String(c);
+}
+
+function formatProb(p) {
+  return p >= 0.995 ? "1.00" : p.toFixed(2).replace(/^0/, "");
+}
+
+// ---------------------------------------------------------------- boot
+
+async function main() {
+  const user = await requireRole(["overseer", "admin"], "overseer");
+  if (!user) return;
+  let consoleInfo = {};
+  try {
+    consoleInfo = await api("/api/console");
+  } catch (err) {
+    showError(err, "console settings");
+  }
+  const raw = new URLSearchParams(location.search).get("sortie");
+  if (raw === null) {
+    await showPicker(consoleInfo);
+    return;
+  }
+  const id = Number(raw);
+  if (!Number.isInteger(id) || id < 1) {
+    showError(`"${raw}" is not a sortie id`, "address");
+    await showPicker(consoleInfo);
+    return;
+  }
+  document.title = `SPAR · sortie ${id}`;
+  const view = new FlightView(id, user, consoleInfo);
+  window.sparFlight = view; // for the browser tests and the curious: read-only use
+  await view.open();
+}
+
+main().catch((err) => showError(err, "overseer page"));
