@@ -115,9 +115,8 @@ class Annotator {
         },
       },
       el("td", { class: "num", text: s.id }),
-      el("td", { text: formatTime(s.started_at) || "not started" }),
-      el("td", { text: s.vehicle }),
-      el("td", { text: `${s.preset}/${s.river_seed}` }),
+      el("td", { title: formatTime(s.started_at), text: shortTime(s.started_at) || "not started" }),
+      el("td", { text: `${s.vehicle} ${s.preset}/${s.river_seed}` }),
       el("td", { class: "num", text: s.checkpoint_id ?? "—" }),
       el("td", { class: "num", text: s.steps }),
       el("td", { class: "num", text: s.interventions }),
@@ -301,7 +300,7 @@ class Annotator {
       const cells = CHOICE_NAMES[b].map((name, c) => {
         const p = probs[c];
         const mine = step.agent_action?.[b] === c;
-        return el("td", { class: "num", style: mine ? "font-weight:700;color:var(--agent)" : null, text: `${name} ${typeof p === "number" ? p.toFixed(2) : "—"}` });
+        return el("td", { class: mine ? "num agent-choice" : "num", text: `${name} ${typeof p === "number" ? p.toFixed(2) : "—"}` });
       });
       body.append(el("tr", {}, el("td", { text: label }), el("td", { text: CHOICE_NAMES[b][step.agent_action?.[b]] ?? "—" }), ...cells));
     });
@@ -315,16 +314,13 @@ class Annotator {
       eff.revision ? el("span", { class: "tag hold", text: ` relabelled (rev ${eff.revision})` }) : "",
     );
     const rows = [
-      ["t", `${step.t}${step.done ? ` · end: ${step.end_reason ?? "done"}` : ""}`],
-      ["proposed", describeAction(step.agent_action)],
+      ["t", `${step.t}${step.done ? ` · end: ${step.end_reason ?? "done"}` : ""} · checkpoint ${step.checkpoint_id ?? "—"} · ${formatTime(step.recorded_at)}`],
       ["as recorded", step.intervened ? `override: ${describeAction(step.human_action)}` : "approved"],
       ["executed", describeAction(step.executed_action)],
       ["decided by", `${step.decided_by ?? "—"} (${step.decision_source ?? "?"})${typeof step.decision_latency_ms === "number" ? ` in ${step.decision_latency_ms.toFixed(0)} ms` : ""}`],
       ["reward", `true ${fmt(step.true_reward)} · estimated ${fmt(step.estimated_reward)} · log p ${fmt(step.agent_logp)}`],
-      ["label / excl.", `${fmt(step.label)} / ${step.excluded ? "excluded" : "kept"}`],
+      ["label, excl.", `${fmt(step.label)} · ${step.excluded ? "excluded" : "kept"}`],
       ["now counts as", `${eff.intervened ? `override: ${describeAction(eff.human_action)}` : "approved"} · label ${fmt(eff.label)}${eff.excluded ? " · excluded" : ""}`],
-      ["checkpoint", step.checkpoint_id ?? "—"],
-      ["recorded", formatTime(step.recorded_at)],
     ];
     $("decision-facts").replaceChildren(...rows.map(([k, v]) => el("tr", {}, el("th", { text: k }), el("td", { text: String(v) }))));
   }
@@ -479,6 +475,12 @@ class Annotator {
 /** The decision as it stands after relabels (the API's `effective`), or as recorded. */
 function effective(step) {
   return step.effective ?? { human_action: step.human_action, intervened: step.intervened, label: step.label, excluded: step.excluded, revision: 0 };
+}
+
+/** "12-15 12:04": enough to tell sorties apart in a narrow list (full time on hover). */
+function shortTime(iso) {
+  const full = formatTime(iso);
+  return full ? full.slice(5, 16) : "";
 }
 
 function fmt(v) {

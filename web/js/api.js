@@ -142,10 +142,11 @@ export function renderNav(nav, user) {
   const who = document.createElement("span");
   who.className = "muted";
   who.dataset.testid = "who";
-  who.textContent = `${user.username} (${user.role})`;
+  who.textContent = user.username;
+  who.title = `logged in as ${user.username} (${user.role})`;
   const out = document.createElement("button");
   out.type = "button";
-  out.textContent = "Log out";
+  out.textContent = "log out";
   out.addEventListener("click", async () => {
     try {
       await api("/api/auth/logout", { method: "POST" });

@@ -101,6 +101,7 @@ class FlightView {
     this.proposal = null; // the open step's proposal, null once decided
     this.sentFor = null; // t of the decision in flight
     this.composed = null; // [4] while an override is being composed
+    this.keyed = new Set(); // branches the overseer set while composing
     this.countdown = null; // {t, endsAt, total} while the veto countdown runs
     this.checkpoints = new Map();
     this.lastRgbT = -1;
@@ -349,8 +350,12 @@ class FlightView {
 
   /** Keys toggle a branch (same key again = back to hold); the pad's buttons set it. */
   compose(branch, choice, toggle) {
-    if (!this.composed) this.composed = NOOP.slice();
+    if (!this.composed) {
+      this.composed = NOOP.slice();
+      this.keyed.clear();
+    }
     this.composed[branch] = toggle && this.composed[branch] === choice ? 1 : choice;
+    this.keyed.add(branch); // branches never touched hold by default (drawn dashed)
     this.render();
   }
 
@@ -529,7 +534,7 @@ class FlightView {
       const kind = last.done ? "end" : last.intervened ? "override" : "agent";
       const word = last.done ? "end" : last.intervened ? "override" : "agent";
       $("f-last").hidden = false;
-      $("f-last").replaceChildren("last step ", el("span", { class: `badge ${kind}`, text: `t=${last.t} ${word}` }));
+      $("f-last").replaceChildren(el("span", { class: `badge ${kind}`, title: "the last executed step", text: `t=${last.t} ${word}` }));
     }
     const ckptId = s?.checkpoint_id;
     const ckpt = this.checkpoints.get(ckptId);
@@ -558,7 +563,11 @@ class FlightView {
   renderProposal() {
     const p = this.proposal;
     const why = this.whyNoDecision();
-    $("proposal-text").textContent = p ? `t=${p.t} · ${p.describe || describeAction(p.action)}` : this.state === "ended" ? "sortie ended" : "no open step";
+    const text = p ? p.describe || describeAction(p.action) : this.state === "ended" ? "sortie ended" : "no open step";
+    $("proposal-what").textContent = p ? `space flies t=${p.t}:` : "";
+    $("proposal-text").textContent = text;
+    $("headline").classList.toggle("long", text.length > 34);
+    $("headline").title = text;
     $("reward-estimate").textContent = p && typeof p.reward_estimate === "number" ? `R̂φ ${p.reward_estimate.toFixed(2)}` : "R̂φ —";
     this.padButtons.forEach((row, b) => {
       row.forEach((button, c) => {
@@ -566,7 +575,10 @@ class FlightView {
         button.querySelector(".p").textContent = typeof prob === "number" ? formatProb(prob) : "—";
         button.querySelector(".bar").style.width = typeof prob === "number" ? `${(prob * 100).toFixed(0)}%` : "0";
         button.classList.toggle("proposed", Boolean(p) && p.action[b] === c);
-        button.classList.toggle("chosen", Boolean(this.composed) && this.composed[b] === c);
+        const chosen = Boolean(this.composed) && this.composed[b] === c;
+        button.classList.toggle("chosen", chosen);
+        button.classList.toggle("default-hold", chosen && c === 1 && !this.keyed.has(b));
+        button.setAttribute("aria-pressed", chosen ? "true" : "false");
         button.disabled = this.link !== "open";
       });
     });
