@@ -1,0 +1,127 @@
+"""One real `spar serve` and one headless Chromium for the whole browser suite; each test
+opens its own browser contexts (own cookies) and its own sorties."""
+
+from __future__ import annotations
+
+import secrets
+import time
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import pytest
+from playwright.sync_api import Browser, Page, sync_playwright
+
+from tests.web.console_pages import CHROMIUM, CHROMIUM_ARGS, log_in, open_page, shoot
+from tests.web.live_console import LiveConsole, start_console, stop_console
+
+# username -> role; the admin exists from the first start (SPAR_ADMIN_PASSWORD).
+ROLES = {"olga": "overseer", "oscar": "overseer", "anna": "annotator", "admin": "admin"}
+
+OpenPage = Callable[..., Page]
+
+
+@pytest.fixture(scope="session")
+def passwords() -> dict[str, str]:
+    return {name: secrets.token_urlsafe(12) for name in ROLES}
+
+
+@pytest.fixture(scope="session")
+def console(
+    tmp_path_factory: pytest.TempPathFactory, passwords: dict[str, str]
+) -> Iterator[LiveConsole]:
+    data_dir = tmp_path_factory.mktemp("spar-data")
+    live = start_console(data_dir, passwords["admin"], data_dir.parent / "spar-serve.log")
+    try:
+        live.login("admin", passwords["admin"])
+        for name, role in ROLES.items():
+            if name == "admin":
+                continue
+            res = live.call(
+                "admin",
+                "POST",
+                "/api/users",
+                json={"username": name, "role": role, "password": passwords[name]},
+            )
+            assert res.status_code == 201, res.text
+            live.login(name, passwords[name])
+        yield live
+    finally:
+        stop_console(live)
+
+
+@pytest.fixture(scope="session")
+def browser() -> Iterator[Browser]:
+    if not CHROMIUM.exists():
+        pytest.fail(f"{CHROMIUM} is missing: `make system-deps` installs Debian's chromium")
+    with sync_playwright() as pw:
+        launched = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
+        yield launched
+        launched.close()
+
+
+@pytest.fixture
+def pages(
+    browser: Browser,
+    console: LiveConsole,
+    passwords: dict[str, str],
+    request: pytest.FixtureRequest,
+) -> Iterator[OpenPage]:
+    """open_as(username=None, next_path=None): a new logged-in page (or anonymous one).
+
+    At the end every page is photographed, and the test fails if any page threw an
+    uncaught script error."""
+    opened: list[Page] = []
+    errors: list[str] = []
+
+    def open_as(username: str | None = None, next_path: str | None = None) -> Page:
+        page = open_page(browser, console.base_url, errors)
+        opened.append(page)
+        if username is not None:
+            log_in(page, username, passwords[username], next_path=next_path)
+        return page
+
+    yield open_as
+    for i, page in enumerate(opened):
+        if not page.is_closed():
+            shoot(page, f"{request.node.name}-{i}-end")
+    for page in opened:
+        page.context.close()
+    assert not errors, f"uncaught script errors: {errors}"
+
+
+def create_sortie(console: LiveConsole, username: str, **fields: Any) -> dict[str, Any]:
+    """POST /api/sorties as ``username`` (gate mode on the medium river unless told)."""
+    body = {"preset": "medium", "river_seed": 7, "ic_seed": 0, "mode": "gate", **fields}
+    res = console.call(username, "POST", "/api/sorties", json=body)
+    assert res.status_code == 201, res.text
+    return dict(res.json())
+
+
+def steps_of(console: LiveConsole, username: str, sortie_id: int, **query: Any) -> dict[str, Any]:
+    """GET /api/sorties/{id}/steps as ``username`` (all pages)."""
+    items: list[dict[str, Any]] = []
+    offset = 0
+    while True:
+        res = console.call(
+            username,
+            "GET",
+            f"/api/sorties/{sortie_id}/steps",
+            params={**query, "offset": offset, "limit": 100},
+        )
+        assert res.status_code == 200, res.text
+        page = res.json()
+        items += page["items"]
+        offset += len(page["items"])
+        if not page["items"] or offset >= page["total"]:
+            return {"items": items, "total": page["total"]}
+
+
+def wait_for(predicate: Callable[[], Any], timeout_s: float = 15.0, what: str = "condition") -> Any:
+    """Poll ``predicate`` until it returns something truthy; fail saying what was awaited."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.1)
+    pytest.fail(f"timed out after {timeout_s:.0f} s waiting for {what}")

@@ -1,0 +1,112 @@
+"""An overseer flies a gate-mode sortie from the browser: creates it with the form,
+starts it, approves 10 steps with the space bar and overrides 3 with the pad's buttons;
+the store then holds exactly those 3 interventions, and the map drew the trajectory."""
+
+from __future__ import annotations
+
+from playwright.sync_api import expect
+
+from tests.web.conftest import OpenPage, create_sortie, steps_of, wait_for
+from tests.web.console_pages import (
+    override_with_pad,
+    proposed_action,
+    shoot,
+    wait_executed,
+    wait_open_step,
+)
+from tests.web.live_console import LiveConsole
+
+# (t, action) for the three overrides; every other step of the first 13 is approved.
+OVERRIDES = {
+    3: [1, 0, 1, 1],
+    7: [1, 1, 1, 0],
+    11: [1, 2, 1, 1],
+}  # yaw left, lateral left, yaw right
+N_STEPS = 13
+
+
+def test_fly_a_gate_sortie_with_the_keyboard_and_the_pad(
+    pages: OpenPage, console: LiveConsole
+) -> None:
+    page = pages("olga")
+    page.goto("/overseer.html")
+    page.select_option("#c-preset", "medium")
+    page.fill("#c-river", "7")
+    page.fill("#c-ic", "0")
+    page.select_option("#c-mode", "gate")
+    page.click("#create-form button[type=submit]")
+    page.wait_for_url("**/overseer.html?sortie=*")
+    sortie_id = int(page.url.rsplit("=", 1)[1])
+    expect(page.get_by_test_id("link")).to_have_text("link ok")
+    expect(page.locator("#control-state")).to_contain_text("you control")
+    expect(page.get_by_test_id("state")).to_have_text("READY")
+    page.click("#btn-start")
+
+    approved: dict[int, list[int]] = {}
+    for t in range(N_STEPS):
+        wait_open_step(page, t)
+        if t in OVERRIDES:
+            override_with_pad(page, OVERRIDES[t])
+        else:
+            approved[t] = proposed_action(page)
+            page.keyboard.press("Space")
+        wait_executed(page, t)
+        if t == 3:
+            shoot(page, "flight-after-first-override")
+    expect(page.locator("#f-last")).to_contain_text(f"t={N_STEPS - 1} override")
+    shoot(page, "flight-13-steps")
+
+    recorded = steps_of(console, "olga", sortie_id)["items"][:N_STEPS]
+    assert [s["t"] for s in recorded] == list(range(N_STEPS))
+    interventions = steps_of(console, "olga", sortie_id, intervened="true")["items"]
+    assert {s["t"]: s["human_action"] for s in interventions} == OVERRIDES
+    assert all(s["decided_by"] == "olga" and s["decision_source"] == "browser" for s in recorded)
+    for step in recorded:
+        if step["t"] in approved:
+            assert step["intervened"] is False
+            assert step["agent_action"] == approved[step["t"]]
+    sortie = console.call("olga", "GET", f"/api/sorties/{sortie_id}").json()
+    assert sortie["interventions"] == len(OVERRIDES)
+
+    # The chart plots what the server computed: 3 overrides in 13 steps, the same reward.
+    last_point = page.evaluate("window.sparFlight.chart.points.at(-1)")
+    assert last_point["t"] == N_STEPS - 1
+    assert abs(last_point["rate"] - len(OVERRIDES) / N_STEPS) < 1e-9
+    assert abs(last_point["reward"] - sortie["episode_reward"]) < 1e-9
+    page.click("#btn-stop")
+    expect(page.get_by_test_id("state")).to_contain_text("ENDED")
+    wait_for(
+        lambda: console.call("olga", "GET", f"/api/sorties/{sortie_id}").json()["state"] == "ended",
+        what="the sortie to end",
+    )
+
+
+def test_the_override_keys_compose_and_enter_sends(pages: OpenPage, console: LiveConsole) -> None:
+    sortie = create_sortie(console, "olga", river_seed=3)
+    page = pages("olga")
+    page.goto(f"/overseer.html?sortie={sortie['id']}")
+    page.click("#btn-start")
+    wait_open_step(page, 0)
+    page.keyboard.press("a")  # yaw left
+    page.keyboard.press("j")  # lateral left
+    page.keyboard.press("j")  # again: lateral back to hold
+    expect(page.locator("#composed")).to_contain_text("override: yaw left")
+    page.keyboard.press("Backspace")
+    expect(page.locator("#composed")).to_have_text("")
+    page.keyboard.press("w")
+    page.keyboard.press("Enter")
+    wait_executed(page, 0)
+    step = console.call("olga", "GET", f"/api/sorties/{sortie['id']}/steps/0").json()
+    assert step["intervened"] is True
+    assert step["human_action"] == [0, 1, 1, 1]
+    # m toggles the water mask overlay and says so.
+    page.keyboard.press("m")
+    expect(page.locator("#fpv-note")).to_contain_text("mask off")
+    # Escape is the e-stop: the vehicle holds, the sortie pauses, the bar turns amber.
+    page.keyboard.press("Escape")
+    expect(page.get_by_test_id("state")).to_contain_text("E-STOP")
+    expect(page.locator("#topbar")).to_have_attribute("data-tone", "hold")
+    expect(page.locator("#approve")).to_be_disabled()
+    shoot(page, "flight-estop")
+    page.click("#btn-resume")
+    wait_open_step(page, 1)
