@@ -7,6 +7,7 @@ PY := $(VENV)/bin/python
 PIP := $(PY) -m pip
 STAMP := $(VENV)/.installed-stamp
 PG_BIN := /usr/lib/postgresql/15/bin
+CHROMIUM := /usr/bin/chromium
 
 .PHONY: setup run test lint format typecheck pytest bench system-deps clean
 
@@ -19,11 +20,16 @@ $(STAMP): pyproject.toml
 
 setup: $(STAMP)
 
-# System packages the tests drive for real (PostgreSQL server binaries).
+# System packages the tests drive for real: PostgreSQL server binaries, and Debian's
+# Chromium for the browser tests (Playwright drives it; never `playwright install`).
 system-deps:
 	@if [ ! -x $(PG_BIN)/initdb ]; then \
 	  echo "installing PostgreSQL 15 server binaries"; \
 	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq postgresql-15 >/dev/null; \
+	fi
+	@if [ ! -x $(CHROMIUM) ]; then \
+	  echo "installing Debian's chromium for the browser tests"; \
+	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; \
 	fi
 
 run: setup
