@@ -508,6 +508,7 @@ class FlightView {
   say(text, warn = false) {
     const status = $("decide-status");
     status.textContent = text;
+    status.dataset.timer = "";
     status.classList.toggle("warn", warn);
   }
 
@@ -588,7 +589,16 @@ class FlightView {
     $("composed").textContent = composedText;
     $("approve").disabled = Boolean(why);
     $("send-override").disabled = Boolean(why) || !this.composed;
-    if (why && !$("decide-status").textContent) this.say(why, true);
+    // Say why deciding is off; once the reason is gone, so is its message.
+    const status = $("decide-status");
+    if (why && (!status.textContent || status.textContent === this.shownWhy)) {
+      this.say(why, true);
+      this.shownWhy = why;
+    } else if (!why && this.shownWhy && status.textContent === this.shownWhy) {
+      this.say("");
+      this.shownWhy = "";
+    }
+    document.querySelector(".proposal").classList.toggle("off", this.link !== "open");
     this.renderTimers();
   }
 
