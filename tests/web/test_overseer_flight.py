@@ -60,7 +60,7 @@ def test_fly_a_gate_sortie_with_the_keyboard_and_the_pad(
     assert [s["t"] for s in recorded] == list(range(N_STEPS))
     interventions = steps_of(console, "olga", sortie_id, intervened="true")["items"]
     assert {s["t"]: s["human_action"] for s in interventions} == OVERRIDES
-    assert all(s["decided_by"] == "olga" and s["decision_source"] == "browser" for s in recorded)
+    assert all(s["decided_by"] == "olga" and s["decision_source"] == "human" for s in recorded)
     for step in recorded:
         if step["t"] in approved:
             assert step["intervened"] is False

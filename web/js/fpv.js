@@ -1,9 +1,11 @@
 // The first-person view on a canvas: the RGB frame with the water mask laid over it
-// (a translucent blue where the segmenter sees water). Shared by the overseer's live
+// (a cyan fill and outline where the segmenter sees water). Shared by the overseer's live
 // view and the annotator's scrubber.
 
-const MASK_RGB = [40, 150, 255];
-const MASK_ALPHA = 110; // of 255: the river stays readable under the tint
+// Water is usually blue already, so a blue tint would vanish: the mask is drawn as a
+// light cyan fill with an opaque outline at its edge, visible on any background.
+const FILL_RGBA = [0, 230, 255, 80];
+const EDGE_RGBA = [0, 255, 255, 255];
 
 /** Decode image bytes (JPEG / PNG) into something drawImage accepts. */
 export async function decodeImage(bytes, type) {
@@ -34,12 +36,22 @@ export class FpvView {
     octx.drawImage(image, 0, 0);
     const data = octx.getImageData(0, 0, off.width, off.height);
     const px = data.data;
-    for (let i = 0; i < px.length; i += 4) {
-      const water = px[i] >= 128;
-      px[i] = MASK_RGB[0];
-      px[i + 1] = MASK_RGB[1];
-      px[i + 2] = MASK_RGB[2];
-      px[i + 3] = water ? MASK_ALPHA : 0;
+    const w = off.width;
+    const h = off.height;
+    const water = new Uint8Array(w * h);
+    for (let i = 0; i < w * h; i += 1) water[i] = px[i * 4] >= 128 ? 1 : 0;
+    for (let y = 0; y < h; y += 1) {
+      for (let x = 0; x < w; x += 1) {
+        const i = y * w + x;
+        let rgba = [0, 0, 0, 0];
+        if (water[i]) {
+          const edge =
+            (x > 0 && !water[i - 1]) || (x < w - 1 && !water[i + 1]) ||
+            (y > 0 && !water[i - w]) || (y < h - 1 && !water[i + w]);
+          rgba = edge ? EDGE_RGBA : FILL_RGBA;
+        }
+        px.set(rgba, i * 4);
+      }
     }
     octx.putImageData(data, 0, 0);
     this.mask = off;
