@@ -7,11 +7,20 @@ import secrets
 import time
 from collections.abc import Callable, Iterator
 from typing import Any
+from urllib.parse import unquote
 
 import pytest
-from playwright.sync_api import Browser, Page, sync_playwright
+from playwright.sync_api import Browser, Page, StorageState, sync_playwright
 
-from tests.web.console_pages import CHROMIUM, CHROMIUM_ARGS, log_in, open_page, shoot
+from tests.web.console_pages import (
+    CHROMIUM,
+    CHROMIUM_ARGS,
+    HOME,
+    log_in,
+    open_page,
+    resume_session,
+    shoot,
+)
 from tests.web.live_console import LiveConsole, start_console, stop_console
 
 # username -> role; the admin exists from the first start (SPAR_ADMIN_PASSWORD).
@@ -59,25 +68,46 @@ def browser() -> Iterator[Browser]:
         launched.close()
 
 
+@pytest.fixture(scope="session")
+def sessions() -> dict[str, StorageState]:
+    """Cookies of a login through the form, per user, reused by later pages (a login
+    costs a deliberately slow password hash; the form itself is tested in test_login)."""
+    return {}
+
+
 @pytest.fixture
 def pages(
     browser: Browser,
     console: LiveConsole,
     passwords: dict[str, str],
+    sessions: dict[str, StorageState],
     request: pytest.FixtureRequest,
 ) -> Iterator[OpenPage]:
-    """open_as(username=None, next_path=None): a new logged-in page (or anonymous one).
+    """open_as(username=None, next_path=None, fresh=False): a new page logged in as
+    ``username`` (through the form when ``fresh`` or the first time), or anonymous.
 
     At the end every page is photographed, and the test fails if any page threw an
     uncaught script error."""
     opened: list[Page] = []
     errors: list[str] = []
 
-    def open_as(username: str | None = None, next_path: str | None = None) -> Page:
-        page = open_page(browser, console.base_url, errors)
+    def open_as(
+        username: str | None = None, next_path: str | None = None, fresh: bool = False
+    ) -> Page:
+        reuse = username is not None and not fresh and username in sessions
+        state = sessions[username] if reuse and username is not None else None
+        page = open_page(browser, console.base_url, errors, storage_state=state)
         opened.append(page)
-        if username is not None:
-            log_in(page, username, passwords[username], next_path=next_path)
+        if username is None:
+            return page
+        if reuse:
+            resume_session(
+                page, username, unquote(next_path) if next_path else HOME[ROLES[username]]
+            )
+            return page
+        log_in(page, username, passwords[username], next_path=next_path)
+        if not fresh:
+            sessions[username] = page.context.storage_state()
         return page
 
     yield open_as

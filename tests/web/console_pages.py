@@ -8,7 +8,7 @@ import re
 from collections.abc import Sequence
 from pathlib import Path
 
-from playwright.sync_api import Browser, Page, ViewportSize, expect
+from playwright.sync_api import Browser, Page, StorageState, ViewportSize, expect
 
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_ARGS = [
@@ -28,18 +28,24 @@ WAIT_MS = 15_000
 def shoot(page: Page, name: str) -> Path:
     """Save a screenshot of what the page shows now (a test artefact, not committed)."""
     ARTIFACTS.mkdir(parents=True, exist_ok=True)
-    path = ARTIFACTS / f"{name}.png"
+    path = ARTIFACTS / f"{re.sub(r'[^A-Za-z0-9_.-]+', '_', name)}.png"  # test ids hold '/'
+
     page.screenshot(path=str(path))
     return path
 
 
-def open_page(browser: Browser, base_url: str, errors: list[str]) -> Page:
-    """A fresh browser context (its own cookies) at the console's design size; uncaught
-    script errors are appended to ``errors``."""
-    context = browser.new_context(viewport=VIEWPORT, base_url=base_url)
+def open_page(
+    browser: Browser, base_url: str, errors: list[str], storage_state: StorageState | None = None
+) -> Page:
+    """A new browser context (its own cookies, or those of ``storage_state``) at the
+    console's design size; uncaught script errors are appended to ``errors``."""
+    context = browser.new_context(viewport=VIEWPORT, base_url=base_url, storage_state=storage_state)
     page = context.new_page()
     page.on("pageerror", lambda exc: errors.append(f"{page.url}: {exc}"))
     return page
+
+
+HOME = {"overseer": "/overseer.html", "annotator": "/annotator.html", "admin": "/admin.html"}
 
 
 def log_in(page: Page, username: str, password: str, *, next_path: str | None = None) -> None:
@@ -49,6 +55,12 @@ def log_in(page: Page, username: str, password: str, *, next_path: str | None = 
     page.fill("#password", password)
     page.click("#login-form button[type=submit]")
     page.wait_for_url(re.compile(r".*/(overseer|annotator|admin)\.html.*"), timeout=WAIT_MS)
+    expect(page.get_by_test_id("who")).to_have_text(username, timeout=WAIT_MS)
+
+
+def resume_session(page: Page, username: str, path: str) -> None:
+    """Open ``path`` in a context that already holds ``username``'s session cookies."""
+    page.goto(path)
     expect(page.get_by_test_id("who")).to_have_text(username, timeout=WAIT_MS)
 
 

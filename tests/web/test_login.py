@@ -6,13 +6,12 @@ import pytest
 from playwright.sync_api import expect
 
 from tests.web.conftest import ROLES, OpenPage
-
-HOME = {"overseer": "/overseer.html", "annotator": "/annotator.html", "admin": "/admin.html"}
+from tests.web.console_pages import HOME
 
 
 @pytest.mark.parametrize("username", sorted(ROLES))
 def test_each_role_logs_in_and_lands_on_its_page(pages: OpenPage, username: str) -> None:
-    page = pages(username)
+    page = pages(username, fresh=True)
     assert page.url.endswith(HOME[ROLES[username]])
     expect(page.get_by_test_id("refused")).to_have_count(0)
     nav = page.locator(".topbar nav a")
@@ -47,7 +46,7 @@ def test_a_deep_link_survives_the_login(pages: OpenPage, passwords: dict[str, st
 
 
 def test_log_out_ends_the_session(pages: OpenPage) -> None:
-    page = pages("anna")
+    page = pages("anna", fresh=True)  # logging out revokes this login's token only
     page.get_by_role("button", name="log out").click()
     page.wait_for_url("**/")
     page.goto("/annotator.html")

@@ -53,7 +53,7 @@ def test_fly_a_gate_sortie_with_the_keyboard_and_the_pad(
         wait_executed(page, t)
         if t == 3:
             shoot(page, "flight-after-first-override")
-    expect(page.locator("#f-last")).to_contain_text(f"t={N_STEPS - 1} override")
+    expect(page.locator("#f-last")).to_contain_text(f"t={N_STEPS - 1} agent")
     shoot(page, "flight-13-steps")
 
     recorded = steps_of(console, "olga", sortie_id)["items"][:N_STEPS]

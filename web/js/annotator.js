@@ -338,7 +338,7 @@ class Annotator {
         el("li", { dataset: { revision: String(r.revision) } },
           el("strong", { text: r.revision === 0 ? "original" : `rev ${r.revision}` }),
           ` · ${what} · label ${fmt(r.label)}${r.excluded ? " · excluded" : ""} · `,
-          el("span", { class: "muted", text: `${r.author ?? "?"}, ${formatTime(r.created_at)}` }),
+          el("span", { class: "muted", text: `${r.author ?? (r.revision === 0 ? step.decided_by ?? step.decision_source : null) ?? "?"}, ${formatTime(r.created_at)}` }),
           r.reason ? el("div", { class: "muted", text: `“${r.reason}”` }) : null),
       );
     }

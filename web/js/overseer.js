@@ -210,8 +210,12 @@ class FlightView {
         this.onStep(m);
         break;
       case "hold":
-        this.state = "holding";
-        this.stateReason = m.reason ?? "hold";
+        // A hold also follows an e-stop or a pause; those states say more, keep them.
+        if (!["estop", "paused", "ended"].includes(this.state)) {
+          this.state = "holding";
+          this.stateReason = m.reason ?? "hold";
+          this.say(`vehicle holding (${this.stateReason}): the step stays open, approve or override to fly it`, true);
+        }
         this.stopCountdownLocally();
         break;
       case "checkpoint":
@@ -528,7 +532,9 @@ class FlightView {
     $("f-mode").textContent = this.mode.toUpperCase();
     const stateWord = STATE_WORDS[this.state] ?? this.state;
     const tone = { holding: "hold", estop: "hold", ended: "end" }[this.state] ?? "";
-    const reason = this.stateReason && ["holding", "estop", "ended", "paused"].includes(this.state) ? `: ${this.stateReason}` : "";
+    const said = (text) => String(text).toLowerCase().replace(/[^a-z]/g, "");
+    const showReason = this.stateReason && ["holding", "estop", "ended", "paused"].includes(this.state) && said(this.stateReason) !== said(stateWord);
+    const reason = showReason ? `: ${this.stateReason}` : "";
     $("f-state").replaceChildren(el("span", { class: `badge ${tone}`, dataset: { testid: "state" }, text: `${stateWord}${reason}` }));
     const last = this.lastStep;
     if (last) {
