@@ -247,7 +247,8 @@ class FlightView {
       this.say("");
     }
     if (m.mode) this.mode = m.mode;
-    if (this.state === "holding" || this.state === "ready") this.state = "running";
+    // The state comes only from the server's state messages: a held step is offered again
+    // while the sortie is still holding.
     if (m.countdown_ms !== null && m.countdown_ms !== undefined && m.countdown_ms > 0) {
       this.countdown = { t: m.t, endsAt: performance.now() + m.countdown_ms, total: m.countdown_ms };
     } else {
