@@ -9,7 +9,7 @@ STAMP := $(VENV)/.installed-stamp
 PG_BIN := /usr/lib/postgresql/15/bin
 CHROMIUM := /usr/bin/chromium
 
-.PHONY: setup run test lint format typecheck pytest bench system-deps clean
+.PHONY: setup run demo test lint format typecheck pytest bench system-deps clean
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || python3 -m venv $(VENV)
@@ -32,7 +32,13 @@ system-deps:
 	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; \
 	fi
 
+# The console on the embedded defaults: SQLite under data/, the simulated river, the
+# shipped novice, http://127.0.0.1:8000 (map on :8080). Ctrl-C stops it cleanly.
 run: setup
+	$(VENV)/bin/spar serve
+
+# The simulator alone: one scripted flight to runs/demo (MP4 + top-down PNG).
+demo: setup
 	$(VENV)/bin/spar sim --preset medium --seed 0 --policy scripted --out runs/demo
 
 lint: setup

@@ -207,12 +207,14 @@ class DecisionGate:
             open_step = self._open
             if open_step is None or open_step.t != t or self._decision is not None:
                 raise DecisionConflictError(self._conflict_reason(t))
+            now = self._clock()
             self._decision = Decision(
                 origin=DecisionOrigin.HUMAN,
                 human_action=action,
                 label=float(label),
                 decided_by=user_id,
-                latency_ms=(self._clock() - open_step.offered_at) * 1e3,
+                latency_ms=(now - open_step.offered_at) * 1e3,
+                taken_at=now,
             )
             self._cond.notify_all()
             return self._decision

@@ -18,7 +18,16 @@ from core.perception.patchify import patchify_mask
 from core.runner.interfaces import Decider, FrameSource, Previewing, Segmenter, StepSink, Vehicle
 from core.runner.observers import LoopObserver
 from core.runner.policy_slot import PolicySlot
-from core.runner.types import Decision, Execution, Frame, Hold, LoopStep, Proposal, hitl_step
+from core.runner.types import (
+    Decision,
+    Execution,
+    Frame,
+    Hold,
+    LoopStep,
+    Proposal,
+    StepTiming,
+    hitl_step,
+)
 
 
 class LoopStateError(RuntimeError):
@@ -129,12 +138,13 @@ class StepLoop:
             self._t, pending.obs, pending.proposal, self.history, pending.frame, pending.offered_at
         )
         outcome = self.decider.decide(request)
+        decided_at = time.monotonic()
         if isinstance(outcome, Hold):
             self.vehicle.hold(outcome.reason)
             for o in self.observers:
                 o.on_hold(self._t, outcome.reason)
             return Held(self._t, outcome.reason)
-        return self._settle(pending, outcome)
+        return self._settle(pending, outcome, decided_at)
 
     def run(self, max_steps: int | None = None) -> list[HitlStep]:
         """Step until the episode ends (every hold is retried at once: for deciders that
@@ -148,6 +158,7 @@ class StepLoop:
     # ------------------------------------------------------------------ stages
     def _observe(self, frame: Frame) -> tuple[np.ndarray, np.ndarray]:
         mask = self.segmenter.segment(frame)
+        frame.segmentation = mask
         obs = patchify_mask(np.asarray(mask)).reshape(-1).astype(np.uint8)  # (256,)
         return mask, obs
 
@@ -165,7 +176,7 @@ class StepLoop:
             o.on_proposal(self._t, frame, proposal)
         return pending
 
-    def _settle(self, pending: _Pending, decision: Decision) -> Stepped:
+    def _settle(self, pending: _Pending, decision: Decision, decided_at: float) -> Stepped:
         executed = decision.executed(pending.proposal)
         # Only a record needs the outcome before the command; a loop without one (the
         # benchmarks) skips the preview's snapshot and restore.
@@ -181,9 +192,12 @@ class StepLoop:
             executed=executed,
             outcome=predicted,
             hitl=hitl_step(pending.obs, pending.proposal, decision, predicted),
+            timing=StepTiming(pending.offered_at, decision.taken_at or decided_at),
         )
         if self.sink is not None:
             self.sink.record(record)  # durable before the command
+        record.timing.recorded_at = time.monotonic()
+        record.timing.commanded_at = time.monotonic()
         execution = self.vehicle.execute(executed)
         if predicted is None:
             hitl = hitl_step(pending.obs, pending.proposal, decision, execution)

@@ -57,6 +57,7 @@ class SimVehicle:
             t=int(self._info.get("step", 0)),
             truth_mask=env.observed_mask(),
             render=lambda: env.render_rgb(size, pose=pose),
+            render_at=lambda w: env.render_rgb((w, round(w * size[1] / size[0])), pose=pose),
             pose=_vehicle_pose(pose),
             telemetry={
                 "segment": self._info.get("segment"),

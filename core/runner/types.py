@@ -32,7 +32,16 @@ class Frame:
     so that loops nobody watches never pay for it.
     """
 
-    __slots__ = ("_render", "_rgb", "pose", "t", "telemetry", "truth_mask")
+    __slots__ = (
+        "_render",
+        "_render_at",
+        "_rgb",
+        "pose",
+        "segmentation",
+        "t",
+        "telemetry",
+        "truth_mask",
+    )
 
     def __init__(
         self,
@@ -41,6 +50,7 @@ class Frame:
         truth_mask: np.ndarray | None = None,
         rgb: np.ndarray | None = None,
         render: Callable[[], np.ndarray] | None = None,
+        render_at: Callable[[int], np.ndarray] | None = None,
         pose: VehiclePose | None = None,
         telemetry: dict[str, Any] | None = None,
     ) -> None:
@@ -50,13 +60,28 @@ class Frame:
         self.truth_mask = truth_mask
         self._rgb = rgb
         self._render = render
+        self._render_at = render_at
         self.pose = pose
         self.telemetry = telemetry or {}
+        # The mask the policy saw, set by the loop once it has segmented this frame.
+        self.segmentation: np.ndarray | None = None
 
     @property
     def has_image(self) -> bool:
         """Whether ``rgb()`` can give an image."""
         return self._rgb is not None or self._render is not None
+
+    def rgb_at(self, width: int) -> np.ndarray:
+        """The image ``width`` pixels wide (same aspect): rendered at that size when the
+        source can (cheaper than rendering big and shrinking), else the image resized."""
+        if self._rgb is None and self._render_at is not None:
+            return self._render_at(width)
+        import cv2
+
+        image = self.rgb()
+        h, w = image.shape[:2]
+        size = (width, max(1, round(h * width / w)))
+        return cv2.resize(image, size, interpolation=cv2.INTER_AREA)
 
     def rgb(self) -> np.ndarray:
         """The (H, W, 3) uint8 RGB image of this frame."""
@@ -99,6 +124,7 @@ class Decision:
     latency_ms: float | None = None  # proposal offered -> decision taken
     reason: str | None = None  # why it was overridden (the scripted overseer says)
     detail: Any = None  # the decider's own record (e.g. an ``OverseerDecision``)
+    taken_at: float | None = None  # time.monotonic() when it was taken (a person's click)
 
     def __post_init__(self) -> None:
         if self.human_action is not None:
@@ -138,6 +164,17 @@ class Execution:
         return self.terminated or self.truncated
 
 
+@dataclass
+class StepTiming:
+    """When each stage of a step happened (``time.monotonic()`` seconds), for latency
+    figures: proposal ready, decision taken, record durable, command issued."""
+
+    proposed_at: float
+    decided_at: float = float("nan")
+    recorded_at: float = float("nan")
+    commanded_at: float = float("nan")
+
+
 @dataclass(frozen=True)
 class LoopStep:
     """Everything known about a decided step; handed to the recorder before the command.
@@ -156,6 +193,7 @@ class LoopStep:
     executed: Action
     outcome: Execution | None
     hitl: HitlStep
+    timing: StepTiming = field(default_factory=lambda: StepTiming(float("nan")))
 
 
 def hitl_step(

@@ -7,6 +7,7 @@ import contextlib
 import logging
 import threading
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +44,7 @@ from storage.recorder import SortieRecorder
 log = logging.getLogger(__name__)
 
 SIM_VEHICLE_NAME = "sim"
+MEDIA_WORKERS = 4
 ObserverFactory = Callable[[int, RiverEnv], Sequence[LoopObserver]]
 
 
@@ -76,6 +78,8 @@ class SortieManager:
         self.max_live = max_live
         self.frame_width = frame_width
         self.observer_factory = observer_factory
+        # Frame encoding and writing, off the loops' threads (see StoreSink, _Publisher).
+        self.media = ThreadPoolExecutor(max_workers=MEDIA_WORKERS, thread_name_prefix="media")
         self._runs: dict[int, SortieRun] = {}
         self._nets: dict[int, RiverNet] = {}
         self._lock = threading.Lock()
@@ -141,14 +145,23 @@ class SortieManager:
             decider = (
                 gate if gate is not None else ScriptedDecider(ScriptedOverseer(seed=sortie_id), env)
             )
-            observers = list(self.observer_factory(sortie_id, env)) if self.observer_factory else []
+            sink = StoreSink(
+                self.recorder,
+                self.frames,
+                sortie_id,
+                frame_width=self.frame_width,
+                executor=self.media,
+            )
+            observers: list[LoopObserver] = [sink]
+            if self.observer_factory is not None:
+                observers.extend(self.observer_factory(sortie_id, env))
             loop = StepLoop(
                 frames=sim,
                 segmenter=GroundTruthSegmenter(),
                 policy=PolicySlot(net, ckpt_id),
                 decider=decider,
                 vehicle=sim,
-                sink=StoreSink(self.recorder, self.frames, sortie_id, frame_width=self.frame_width),
+                sink=sink,
                 observers=observers,
                 seed=sortie_id,
             )
@@ -159,6 +172,7 @@ class SortieManager:
                 first_frame=first,
                 gate=gate,
                 hub=SortieHub(self.event_loop),
+                media=self.media,
                 controller=creator,
                 record_event=lambda kind, t, detail: self._event(sortie_id, kind, t, detail),
                 record_end=lambda reason, obs, note: self._end(sortie_id, reason, obs, note),
@@ -207,6 +221,7 @@ class SortieManager:
                 run.stop(reason)
             except Exception:
                 log.exception("sortie %s did not stop cleanly", run.sortie_id)
+        self.media.shutdown(wait=True)
 
 
 def close_orphaned_sorties(session: Session, recorder: SortieRecorder) -> list[int]:

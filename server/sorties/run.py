@@ -13,6 +13,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
+from concurrent.futures import Executor
 from dataclasses import dataclass
 from enum import StrEnum
 from typing import Any
@@ -134,12 +135,14 @@ class SortieRun:
         controller: tuple[int, str] | None,
         record_event: EventSink,
         record_end: EndSink,
+        media: Executor,
     ) -> None:
         self.sortie_id = sortie_id
         self.spec = spec
         self.loop = loop
         self.gate = gate
         self.hub = hub
+        self.media = media
         self.stats = SortieStats()
         self.stop_reason: str | None = None
         self.end_reason: EndReason | None = None
@@ -207,10 +210,10 @@ class SortieRun:
         if not self._last_frames and frame is not None and frame.has_image:
             # Nobody watched when it was proposed: encode it now for the newcomer.
             t = self._last_proposal["t"] if self._last_proposal else self.loop.t
-            self._last_frames = [
-                (FRAME_RGB_JPEG, t, encode_jpeg(frame.rgb())),
-                (FRAME_MASK_PNG, t, encode_mask_png(self.loop.segmenter.segment(frame))),
-            ]
+            mask = frame.segmentation if frame.segmentation is not None else frame.truth_mask
+            self._last_frames = [(FRAME_RGB_JPEG, t, encode_jpeg(frame.rgb()))]
+            if mask is not None:
+                self._last_frames.append((FRAME_MASK_PNG, t, encode_mask_png(mask)))
         return [f for f in self._last_frames if f[1] == self.loop.t]
 
     # ----------------------------------------------------------- transitions
@@ -436,13 +439,21 @@ class _Publisher(LoopObserver):
         run._last_proposal = message
         run._last_frames = []
         run._last_frame = frame
-        if run.hub.n_viewers and frame.has_image:
-            run._last_frames = [
-                (FRAME_RGB_JPEG, t, encode_jpeg(frame.rgb())),
-                (FRAME_MASK_PNG, t, encode_mask_png(run.loop.segmenter.segment(frame))),
-            ]
         if run.gate is None:  # auto mode: nobody decides, show it at once
-            self._publish(message)
+            run.hub.publish_json(message)
+        if run.hub.n_viewers and frame.has_image:
+            run.media.submit(self._encode_and_publish, t, frame)
+
+    def _encode_and_publish(self, t: int, frame: Frame) -> None:
+        """JPEG + mask PNG of step ``t`` (media thread), then offered to the viewers."""
+        run = self.run
+        mask = frame.segmentation if frame.segmentation is not None else frame.truth_mask
+        frames = [(FRAME_RGB_JPEG, t, encode_jpeg(frame.rgb()))]
+        if mask is not None:
+            frames.append((FRAME_MASK_PNG, t, encode_mask_png(mask)))
+        run._last_frames = frames
+        for kind, ft, payload in frames:
+            run.hub.publish_frame(kind, ft, payload)
 
     def step_opened(self, open_step: OpenStep) -> None:
         """The gate takes decisions for this step from now on: show its proposal."""
@@ -459,13 +470,7 @@ class _Publisher(LoopObserver):
             "timeout_ms": round((open_step.decision_deadline - open_step.offered_at) * 1e3),
         }
         run._last_proposal = message
-        self._publish(message)
-
-    def _publish(self, message: dict[str, Any]) -> None:
-        run = self.run
         run.hub.publish_json(message)
-        for kind, ft, payload in run._last_frames:
-            run.hub.publish_frame(kind, ft, payload)
 
     def on_step(self, step: LoopStep, execution: Execution) -> None:
         run = self.run

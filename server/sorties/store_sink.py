@@ -1,41 +1,69 @@
-"""The loop's recorder in the server: each decided step committed to the store, frames too."""
+"""The loop's recorder in the server: each decided step committed to the store, frames too.
+
+Frames are known at proposal time, the decision only later; so the frame files are
+encoded and written (durably) in the background while the overseer looks at the
+proposal, and ``record`` then only commits the step row that points at them. The time
+between a decision and its command is one database commit.
+"""
 
 from __future__ import annotations
 
-import cv2
+from concurrent.futures import Executor, Future
+
 import numpy as np
 
-from core.runner import LoopStep
+from core.runner import Frame, LoopObserver, LoopStep, Proposal
 from storage.frames import FrameStore
 from storage.models import DecisionSource
 from storage.recorder import Pose, SortieRecorder, StepRecord
 
+FrameRefs = tuple[str | None, str | None]  # (rgb sha256, mask sha256)
 
-class StoreSink:
+
+class StoreSink(LoopObserver):
     """``core.runner.interfaces.StepSink`` writing to a ``SortieRecorder``.
 
-    RGB frames are stored downscaled (``frame_width`` wide) to keep the frame store and
-    the per-step cost small; the mask is stored whole (128x128), as the policy saw it.
+    Add it to the loop's observers too (it prepares each step's frames on
+    ``on_proposal``). RGB frames are stored ``frame_width`` wide, the mask whole
+    (128x128), as the policy saw it.
     """
 
     def __init__(
-        self, recorder: SortieRecorder, frames: FrameStore, sortie_id: int, *, frame_width: int
+        self,
+        recorder: SortieRecorder,
+        frames: FrameStore,
+        sortie_id: int,
+        *,
+        frame_width: int,
+        executor: Executor,
     ) -> None:
         self.recorder = recorder
         self.frames = frames
         self.sortie_id = sortie_id
         self.frame_width = frame_width
+        self.executor = executor
         self.last_step_id: int | None = None
+        self._prepared: dict[int, Future[FrameRefs]] = {}
+
+    def on_proposal(self, t: int, frame: Frame, proposal: Proposal) -> None:
+        """Start writing step ``t``'s frames while it waits for its decision."""
+        previous = self._prepared.get(t)
+        if previous is None:  # a held step is offered again: its frames are on their way
+            self._prepared[t] = self.executor.submit(self._store_frames, frame, frame.segmentation)
+
+    def _store_frames(self, frame: Frame, mask: np.ndarray | None) -> FrameRefs:
+        rgb = self.frames.put_rgb(frame.rgb_at(self.frame_width)) if frame.has_image else None
+        stored_mask = None
+        if mask is not None:
+            stored_mask = self.frames.put_mask((np.asarray(mask) >= 0.5).astype(np.float32))
+        return rgb, stored_mask
 
     def record(self, step: LoopStep) -> None:
-        """Commit ``step``; returns once it is durable."""
-        rgb = None
-        if step.frame.has_image:
-            image = step.frame.rgb()
-            h, w = image.shape[:2]
-            size = (self.frame_width, max(1, round(h * self.frame_width / w)))
-            rgb = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
-        mask = (np.asarray(step.mask) >= 0.5).astype(np.float32)  # stored as 0/255
+        """Commit ``step`` (its frames first); returns once it is durable."""
+        prepared = self._prepared.pop(step.t, None)
+        rgb_ref, mask_ref = (
+            prepared.result() if prepared is not None else self._store_frames(step.frame, step.mask)
+        )
         pose = step.frame.pose
         hitl, decision, proposal = step.hitl, step.decision, step.proposal
         record = StepRecord(
@@ -51,6 +79,8 @@ class StoreSink:
             true_reward=hitl.true_reward,
             estimated_reward=proposal.reward_estimate,
             pose=Pose(pose.x_m, pose.y_m, pose.z_m, pose.yaw_rad) if pose else None,
+            rgb_frame=rgb_ref,
+            mask_frame=mask_ref,
             checkpoint_id=proposal.checkpoint_id,
             decided_by_id=decision.decided_by,
             decision_source=DecisionSource(decision.origin.value),
@@ -59,4 +89,4 @@ class StoreSink:
             end_reason=hitl.end_reason,
             excluded=hitl.excluded,
         )
-        self.last_step_id = self.recorder.record_step(self.sortie_id, record, rgb=rgb, mask=mask)
+        self.last_step_id = self.recorder.record_step(self.sortie_id, record)

@@ -9,8 +9,9 @@ from dataclasses import dataclass
 import pytest
 from websockets.sync.client import ClientConnection, connect
 
-from tests.server.live import ADMIN_PASSWORD, LiveServer, live_server
+from server.embedded import LiveServer, live_server
 
+ADMIN_PASSWORD = "admin-pass-1"
 PASSWORDS = {
     "admin": ADMIN_PASSWORD,
     "olga": "overseer-1",
@@ -29,7 +30,7 @@ class Tokens:
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
-    with live_server(tmp_path_factory.mktemp("console")) as live:
+    with live_server(tmp_path_factory.mktemp("console"), admin_password=ADMIN_PASSWORD) as live:
         yield live
 
 

@@ -97,9 +97,10 @@ def test_late_duplicate_and_racing_decisions(server, tokens, open_socket):
 
 
 def test_a_decision_timeout_holds_and_records_the_event(tmp_path, open_socket):
-    from tests.server.live import ADMIN_PASSWORD, live_server
+    from server.embedded import live_server
+    from tests.server.conftest import ADMIN_PASSWORD
 
-    with live_server(tmp_path, decision_timeout_s=1.0) as live:
+    with live_server(tmp_path, admin_password=ADMIN_PASSWORD, decision_timeout_s=1.0) as live:
         token = live.login("admin", ADMIN_PASSWORD)
         with live.client(token) as c:
             sid = c.post(

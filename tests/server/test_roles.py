@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import pytest
 
-from tests.server.live import ADMIN_PASSWORD
+from tests.server.conftest import ADMIN_PASSWORD
 
 ADMIN, OVERSEER, ANNOTATOR = "admin", "overseer", "annotator"
 ALL = {ADMIN, OVERSEER, ANNOTATOR}
@@ -179,9 +179,10 @@ def test_logout_and_revocation_stop_a_token_at_once(server, tokens):
 
 
 def test_failed_logins_are_rate_limited_and_audited(tmp_path):
-    from tests.server.live import ADMIN_PASSWORD, live_server
+    from server.embedded import live_server
+    from tests.server.conftest import ADMIN_PASSWORD
 
-    with live_server(tmp_path, login_max_failures=3) as live:
+    with live_server(tmp_path, admin_password=ADMIN_PASSWORD, login_max_failures=3) as live:
         with live.client() as c:
             codes = [
                 c.post(

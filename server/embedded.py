@@ -1,7 +1,9 @@
-"""A real console server (uvicorn on loopback, in a thread) for HTTP and WebSocket tests."""
+"""The console served from a background thread on loopback: for tests, benchmarks and
+embedding (a notebook, a simulator harness) where ``spar serve`` would be a subprocess."""
 
 from __future__ import annotations
 
+import secrets
 import socket
 import threading
 import time
@@ -15,8 +17,8 @@ import uvicorn
 
 from server.app import create_app
 from server.settings import ServerSettings
-
-ADMIN_PASSWORD = "admin-pass-1"
+from server.state import AppState
+from server.sorties.manager import ObserverFactory
 
 
 def free_port() -> int:
@@ -31,6 +33,7 @@ class LiveServer:
     ws_url: str
     settings: ServerSettings
     app: object
+    admin_password: str
 
     def client(self, token: str | None = None) -> httpx.Client:
         headers = {"Authorization": f"Bearer {token}"} if token else {}
@@ -43,25 +46,36 @@ class LiveServer:
             return str(r.json()["token"])
 
     @property
-    def state(self):  # the running AppState, for checks against the store
-        return self.app.state.spar  # type: ignore[attr-defined]
+    def state(self) -> AppState:
+        """The running server's state (its store, sorties), for checks and tools."""
+        state: AppState = self.app.state.spar  # type: ignore[attr-defined]
+        return state
 
 
 @contextmanager
-def live_server(data_dir: Path, **overrides: object) -> Iterator[LiveServer]:
-    """Serve the console on a free loopback port until the block ends."""
+def live_server(
+    data_dir: Path,
+    *,
+    admin_password: str | None = None,
+    observer_factory: ObserverFactory | None = None,
+    **overrides: object,
+) -> Iterator[LiveServer]:
+    """Serve the console on a free loopback port until the block ends (no map unless
+    ``map_enabled=True`` is given). A new store's admin gets ``admin_password`` (random
+    when not given; ``LiveServer.admin_password`` says which)."""
     port = free_port()
+    password = admin_password or secrets.token_urlsafe(12)
     values: dict[str, object] = {
         "data_dir": data_dir,
         "port": port,
         "map_enabled": False,
-        "admin_password": ADMIN_PASSWORD,
+        "admin_password": password,
         "decision_timeout_s": 30.0,
         "sqlite_synchronous": "NORMAL",
     }
     values.update(overrides)
     settings = ServerSettings(**values)  # type: ignore[arg-type]
-    app = create_app(settings, announce=False)
+    app = create_app(settings, announce=False, observer_factory=observer_factory)
     server = uvicorn.Server(
         uvicorn.Config(
             app, host="127.0.0.1", port=port, log_level="warning", ws="websockets-sansio"
@@ -75,7 +89,9 @@ def live_server(data_dir: Path, **overrides: object) -> Iterator[LiveServer]:
             raise RuntimeError("the console server did not start")
         time.sleep(0.02)
     try:
-        yield LiveServer(f"http://127.0.0.1:{port}", f"ws://127.0.0.1:{port}", settings, app)
+        yield LiveServer(
+            f"http://127.0.0.1:{port}", f"ws://127.0.0.1:{port}", settings, app, password
+        )
     finally:
         server.should_exit = True
         thread.join(30)
