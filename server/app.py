@@ -16,9 +16,12 @@ from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 from starlette.concurrency import run_in_threadpool
 
+from core.runner import LoopObserver
+from core.sim import RiverEnv
 from server.api import ws
 from server.api.routes import auth, checkpoints, console, frames, health, relabels, sorties, users
 from server.bootstrap import ADMIN_USERNAME, open_store
+from server.map import MapServer, map_observer_factory
 from server.security import LoginLimiter
 from server.settings import ServerSettings
 from server.sorties.manager import ObserverFactory, SortieManager
@@ -61,6 +64,7 @@ def create_app(
                 file=sys.stderr,
                 flush=True,
             )
+        map_server = await run_in_threadpool(_start_map, settings) if settings.map_enabled else None
         manager = SortieManager(
             engine=store.engine,
             sessions=store.sessions,
@@ -68,7 +72,9 @@ def create_app(
             event_loop=asyncio.get_running_loop(),
             max_live=settings.max_live_sorties,
             frame_width=settings.stored_frame_width,
-            observer_factory=observer_factory,
+            observer_factory=_combined(
+                observer_factory, map_observer_factory(map_server) if map_server else None
+            ),
         )
         app.state.spar = AppState(
             settings=settings,
@@ -76,11 +82,14 @@ def create_app(
             manager=manager,
             limiter=LoginLimiter(settings.login_max_failures, settings.login_window_s),
             event_loop=asyncio.get_running_loop(),
+            map_server=map_server,
         )
         try:
             yield
         finally:
             await run_in_threadpool(manager.stop_all, SHUTDOWN_REASON)
+            if map_server is not None:
+                await run_in_threadpool(map_server.stop)
             store.engine.dispose()
 
     app = FastAPI(
@@ -109,6 +118,25 @@ def create_app(
     if WEB_DIR.is_dir():
         app.mount("/", StaticFiles(directory=WEB_DIR, html=True), name="web")
     return app
+
+
+def _start_map(settings: ServerSettings) -> MapServer:
+    map_server = MapServer(host=settings.map_host, port=settings.map_port)
+    map_server.start()
+    log.info("3-D map on %s", settings.map_url)
+    return map_server
+
+
+def _combined(*factories: ObserverFactory | None) -> ObserverFactory | None:
+    """One observer factory calling each of ``factories`` in turn."""
+    present = [f for f in factories if f is not None]
+    if not present:
+        return None
+
+    def observers(sortie_id: int, env: RiverEnv) -> list[LoopObserver]:
+        return [o for factory in present for o in factory(sortie_id, env)]
+
+    return observers
 
 
 def _jsonable(errors: object) -> object:

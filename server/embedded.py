@@ -17,8 +17,8 @@ import uvicorn
 
 from server.app import create_app
 from server.settings import ServerSettings
-from server.state import AppState
 from server.sorties.manager import ObserverFactory
+from server.state import AppState
 
 
 def free_port() -> int:

@@ -44,18 +44,45 @@ def serve_command(
     if settings.port == settings.map_port:
         typer.echo("error: --port and --map-port must differ", err=True)
         raise typer.Exit(2)
+    busy = [
+        f"{what} port {p} on {h}"
+        for what, h, p, wanted in (
+            ("console", settings.host, settings.port, True),
+            ("map", settings.map_host, settings.map_port, settings.map_enabled),
+        )
+        if wanted and not _port_free(h, p)
+    ]
+    if busy:
+        typer.echo(
+            f"error: {' and '.join(busy)} already in use: stop what holds it or choose"
+            " another with --port / --map-port",
+            err=True,
+        )
+        raise typer.Exit(2)
     level = log_level.upper()
     if level not in ("DEBUG", "INFO", "WARNING", "ERROR"):
         typer.echo(f"error: unknown log level {log_level!r}", err=True)
         raise typer.Exit(2)
     logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     from server.app import create_app
-    from server.console_app import console_observers
 
-    app = create_app(settings, observer_factory=console_observers(settings))
+    app = create_app(settings)
     typer.echo(f"SPAR console: {settings.console_url}   (Ctrl-C to stop)", err=True)
     try:
         uvicorn.run(app, host=settings.host, port=settings.port, log_level=log_level.lower())
     except OSError as exc:
         typer.echo(f"error: cannot serve on {settings.host}:{settings.port}: {exc}", err=True)
         raise typer.Exit(2) from exc
+
+
+def _port_free(host: str, port: int) -> bool:
+    """Whether ``host:port`` can be bound now (the server binds it a moment later)."""
+    import socket
+
+    with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET) as sock:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            sock.bind((host, port))
+        except OSError:
+            return False
+    return True
