@@ -156,12 +156,12 @@ class MapServer:
 
     def stop(self) -> None:
         """Stop serving and free the port (idempotent); every sortie is forgotten."""
-        with self._lock:
+        with self._lock:  # held while stopping: no update runs on a half-stopped server
             server, self._server = self._server, None
             self._sorties.clear()
             self._slots.clear()
-        if server is not None:
-            server.stop()
+            if server is not None:
+                server.stop()
 
     def __enter__(self) -> MapServer:
         return self.start()

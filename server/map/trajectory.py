@@ -1,6 +1,7 @@
 """A sortie's flown trajectory, coloured as in the paper's field figure.
 
-Executed agent steps are green dots, overrides red, the trajectory's end orange; a line
+Executed agent steps are green dots, overrides red, the trajectory's end orange (its
+dot, and a sphere at ``.../trajectory/end`` that stays visible under the drone); a line
 joins consecutive positions in the colour of the step that flew it. Points live in
 chunks of ``CHUNK_POINTS`` nodes (``.../trajectory/{k}/dots`` and ``.../lines``) so an
 update resends at most one chunk however long the sortie runs.
@@ -19,6 +20,7 @@ OVERRIDE_RGB = (214, 39, 40)
 END_RGB = (255, 127, 14)
 CHUNK_POINTS = 32  # small: a step resends its chunk (~1 KB at most)
 DOT_SIZE_M = 0.6
+END_MARKER_M = 1.6  # radius of the sphere marking the end: seen even under the drone
 LINE_PX = 3.0  # lines keep their pixel width at any distance
 
 
@@ -75,7 +77,6 @@ class TrajectoryTrack:
             chunk.segments.append((self._last, xyz))
         self._last = xyz
         self.n_points += 1
-        self.ended = self.ended or done
         # Fresh arrays each time: viser may keep (and later mutate) what it is given.
         chunk.dots.points = np.asarray(chunk.points, dtype=np.float32)
         chunk.dots.colors = np.asarray(chunk.colors, dtype=np.uint8)
@@ -83,6 +84,8 @@ class TrajectoryTrack:
             seg_rgb = np.repeat(np.asarray(chunk.colors[-len(chunk.segments) :]), 2, axis=0)
             chunk.lines.points = np.asarray(chunk.segments, dtype=np.float32)
             chunk.lines.colors = seg_rgb.reshape(-1, 2, 3).astype(np.uint8)
+        if done:
+            self._end_at(xyz)
 
     def mark_end(self) -> None:
         """Colour the last point orange (a sortie stopped without a final step saying so)."""
@@ -92,7 +95,15 @@ class TrajectoryTrack:
         chunk = self._chunks[-1]
         chunk.colors[-1] = END_RGB
         chunk.dots.colors = np.asarray(chunk.colors, dtype=np.uint8)
+        self._end_at(chunk.points[-1])
+
+    def _end_at(self, xyz: tuple[float, float, float]) -> None:
+        if self.ended:
+            return
         self.ended = True
+        self._scene.add_icosphere(
+            f"{self._root}/end", radius=END_MARKER_M, color=END_RGB, position=xyz, subdivisions=2
+        )
 
     def _new_chunk(self, xyz: tuple[float, float, float], rgb: tuple[int, int, int]) -> _Chunk:
         name = f"{self._root}/{len(self._chunks)}"

@@ -125,6 +125,9 @@ def test_trajectory_colours_agent_override_end(map_server: MapServer, easy_river
         END_RGB,
     ]
     np.testing.assert_allclose(dots.points[:, 0], [1, 2, 3, 4, 5])
+    end = node(map_server, "/sorties/3/trajectory/end")
+    assert tuple(end.color) == END_RGB
+    np.testing.assert_allclose(end.position, (5.0, 0.0, 5.0))
     lines = node(map_server, "/sorties/3/trajectory/0/lines")
     # The first line starts at the drone's start pose; each is coloured by its step.
     np.testing.assert_allclose(lines.points[0], [[0, 0, 5], [1, 0, 5]])
@@ -139,6 +142,7 @@ def test_end_sortie_marks_the_last_point(map_server: MapServer, easy_river: Rive
     map_server.end_sortie("a")  # idempotent
     dots = node(map_server, "/sorties/a/trajectory/0/dots")
     assert [tuple(c) for c in dots.colors] == [AGENT_RGB, END_RGB]
+    np.testing.assert_allclose(node(map_server, "/sorties/a/trajectory/end").position, (2, 0, 5))
     assert "ended" in node(map_server, "/sorties/a/drone/label").text
 
 

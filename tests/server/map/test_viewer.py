@@ -5,7 +5,7 @@ from __future__ import annotations
 from core.sim.river import River
 from server.map import MapServer
 from tests.server.map.scene_state import free_port
-from tests.server.map.viewer import MapViewer, created_nodes
+from tests.server.map.viewer import MapViewer, created_nodes, replay_done
 
 # viser's GUI elements a viewer could act with (viser._messages, 1.1).
 INPUT_MESSAGES = {
@@ -30,28 +30,31 @@ def test_a_viewer_receives_the_sortie_live(easy_river: River) -> None:
     server = MapServer(port=free_port()).start()
     viewer = MapViewer(server.url)
     try:
-        viewer.drain()
+        viewer.until(replay_done)
         server.add_sortie(4, easy_river)
         server.update_drone(4, (0.0, 0.0, 5.0, 0.0))
-        created = created_nodes(viewer.drain())
-        assert {
+        river = {
             "/sorties/4/river/main/water",
             "/sorties/4/river/corridor/left_wall",
             "/sorties/4/river/bridges/0/deck",
             "/sorties/4/drone/fpv",
-        } <= created
+        }
+        viewer.until(lambda new: river <= created_nodes(new))
         server.add_step(4, (1.0, 0.0, 5.0, 0.0), True, False)
         server.add_step(4, (2.0, 0.0, 5.0, 0.0), False, False)
-        later = viewer.drain()
-        # The second step updates the dots through their handle; nothing is re-added.
-        updates = [
-            m["updates"]
-            for m in later
-            if m.get("name") == "/sorties/4/trajectory/0/dots"
-            and m["type"] == "SceneNodeUpdateMessage"
-        ]
-        assert any("colors" in u for u in updates) and any("points" in u for u in updates)
-        assert "/sorties/4/river/main/water" not in created_nodes(later)
+
+        def dots_updated(new: list[dict]) -> bool:
+            # The second step reaches the dots through their handle: an update message.
+            updates = [
+                m["updates"]
+                for m in new
+                if m.get("name") == "/sorties/4/trajectory/0/dots"
+                and m["type"] == "SceneNodeUpdateMessage"
+            ]
+            return any("colors" in u for u in updates) and any("points" in u for u in updates)
+
+        later = viewer.until(dots_updated)
+        assert not created_nodes(later) & river  # nothing of the river was sent again
         # Viewing only: the viewer was offered nothing to press, type or drag.
         types = {m["type"] for m in viewer.messages}
         assert "GuiMarkdownMessage" in types  # the legend: GUI messages do reach the viewer
@@ -66,7 +69,7 @@ def test_restart_on_the_same_port_after_a_viewer(easy_river: River) -> None:
     port = free_port()
     server = MapServer(port=port).start()
     viewer = MapViewer(server.url)
-    viewer.drain()
+    viewer.until(replay_done)
     server.stop()  # the viewer's connection leaves the port in TIME_WAIT
     viewer.close()
     again = MapServer(port=port).start()

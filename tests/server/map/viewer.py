@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from typing import Any
 
 import msgspec
@@ -26,27 +27,38 @@ class MapViewer:
         )
         self.messages: list[dict[str, Any]] = []
 
-    def drain(self, quiet_s: float = 0.3, limit_s: float = 5.0) -> list[dict[str, Any]]:
-        """Receive until nothing arrives for ``quiet_s``; returns the new messages."""
+    def until(
+        self, done: Callable[[list[dict[str, Any]]], bool], limit_s: float = 10.0
+    ) -> list[dict[str, Any]]:
+        """Receive until ``done(new messages)`` holds (``AssertionError`` after ``limit_s``)."""
         new: list[dict[str, Any]] = []
         deadline = time.monotonic() + limit_s
-        while time.monotonic() < deadline:
+        while not done(new):
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise AssertionError(f"the viewer did not get what it waited for in {limit_s} s")
             try:
-                data = self._ws.recv(timeout=quiet_s)
+                data = self._ws.recv(timeout=left)
             except TimeoutError:
-                break
+                continue
             assert isinstance(data, bytes)
             size = int.from_bytes(data[:8], "little")
             packed = int.from_bytes(data[8:16], "little")
             inner = zstandard.ZstdDecompressor().decompress(
                 data[16 : 16 + packed], max_output_size=size
             )
-            new += msgspec.msgpack.decode(inner)["messages"]
-        self.messages += new
+            messages = msgspec.msgpack.decode(inner)["messages"]
+            new += messages
+            self.messages += messages
         return new
 
     def close(self) -> None:
         self._ws.close()
+
+
+def replay_done(messages: list[dict[str, Any]]) -> bool:
+    """The initial replay of the scene to a new viewer is over."""
+    return any(m["type"] == "ReplayDoneMessage" for m in messages)
 
 
 def created_nodes(messages: list[dict[str, Any]]) -> set[str]:
