@@ -39,7 +39,7 @@ def console(
     tmp_path_factory: pytest.TempPathFactory, passwords: dict[str, str]
 ) -> Iterator[LiveConsole]:
     data_dir = tmp_path_factory.mktemp("spar-data")
-    live = start_console(data_dir, passwords["admin"], data_dir.parent / "spar-serve.log")
+    live = start_console(data_dir, passwords["admin"])
     try:
         live.login("admin", passwords["admin"])
         for name, role in ROLES.items():

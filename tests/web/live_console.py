@@ -1,25 +1,31 @@
-"""The real console server for the browser tests: `spar serve` on private ports against
-a temporary SQLite data directory, plus HTTP helpers that speak its API as a script would."""
+"""The real console server for the browser tests: the app `spar serve` builds, served by
+uvicorn in a thread of the test process on private ports against a temporary SQLite
+data directory (in-process, so a test can also look at what the 3-D map holds), plus
+HTTP helpers that speak its API as a script would."""
 
 from __future__ import annotations
 
-import os
-import signal
 import socket
-import subprocess
-import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import httpx
+import uvicorn
+from fastapi import FastAPI
+from pydantic import SecretStr
+
+from server.app import create_app
+from server.console_app import console_observers
+from server.settings import ServerSettings
+from server.state import AppState
 
 HTTP_PORTS = range(55501, 55520)  # 55500 is left for a person running the console by hand
 MAP_PORTS = range(55521, 55540)
-REPO_ROOT = Path(__file__).resolve().parents[2]
 START_TIMEOUT_S = 60.0
-STOP_TIMEOUT_S = 20.0
+STOP_TIMEOUT_S = 30.0
 
 
 def port_is_free(port: int) -> bool:
@@ -42,15 +48,22 @@ def free_port(ports: range) -> int:
 
 @dataclass
 class LiveConsole:
-    """A running `spar serve` and what the tests need to reach it."""
+    """A running console and what the tests need to reach it."""
 
     base_url: str
+    port: int
     map_port: int
     data_dir: Path
-    admin_password: str
-    process: subprocess.Popen[bytes]
-    log_path: Path
+    app: FastAPI
+    server: uvicorn.Server
+    thread: threading.Thread
     tokens: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def state(self) -> AppState:
+        """What the running app holds (store, sorties, the map)."""
+        state: AppState = self.app.state.spar
+        return state
 
     def client(self, username: str | None = None) -> httpx.Client:
         """An HTTP client, authenticated with a bearer token when ``username`` is given."""
@@ -73,41 +86,39 @@ class LiveConsole:
         with self.client(username) as http:
             return http.request(method, path, **kwargs)
 
-    def log_tail(self, lines: int = 40) -> str:
-        """The end of the server's log, for failure messages."""
-        text = self.log_path.read_text(errors="replace") if self.log_path.exists() else ""
-        return "\n".join(text.splitlines()[-lines:])
 
-
-def start_console(data_dir: Path, admin_password: str, log_path: Path) -> LiveConsole:
-    """Start `spar serve` on free private ports and wait until /api/ready says ready."""
+def start_console(data_dir: Path, admin_password: str) -> LiveConsole:
+    """Build the app as `spar serve` does, serve it on free private ports, wait until
+    /api/ready says ready."""
     port = free_port(HTTP_PORTS)
     map_port = free_port(MAP_PORTS)
-    env = {
-        **os.environ,
-        "PYTHONPATH": str(REPO_ROOT),
-        "SPAR_DATA_DIR": str(data_dir),
-        "SPAR_ADMIN_PASSWORD": admin_password,
-    }
-    env.pop("SPAR_DATABASE_URL", None)
-    log = log_path.open("wb")
-    cmd = [sys.executable, "-m", "server.cli.main", "serve", "--port", str(port)]
-    cmd += ["--map-port", str(map_port)]
-    process = subprocess.Popen(cmd, cwd=REPO_ROOT, env=env, stdout=log, stderr=subprocess.STDOUT)
-    console = LiveConsole(
-        base_url=f"http://127.0.0.1:{port}",
+    settings = ServerSettings(
+        host="127.0.0.1",
+        port=port,
         map_port=map_port,
         data_dir=data_dir,
-        admin_password=admin_password,
-        process=process,
-        log_path=log_path,
+        database_url=None,
+        admin_password=SecretStr(admin_password),
+        _env_file=None,  # type: ignore[call-arg]  # a developer's .env must not leak in
+    )
+    app = create_app(settings, observer_factory=console_observers(settings), announce=False)
+    config = uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning", lifespan="on")
+    server = uvicorn.Server(config)
+    thread = threading.Thread(target=server.run, name="spar-console", daemon=True)
+    thread.start()
+    console = LiveConsole(
+        base_url=f"http://127.0.0.1:{port}",
+        port=port,
+        map_port=map_port,
+        data_dir=data_dir,
+        app=app,
+        server=server,
+        thread=thread,
     )
     deadline = time.monotonic() + START_TIMEOUT_S
     while time.monotonic() < deadline:
-        if process.poll() is not None:
-            raise RuntimeError(
-                f"spar serve exited with {process.returncode}:\n{console.log_tail()}"
-            )
+        if not thread.is_alive():
+            raise RuntimeError("the console server stopped during start-up (see the log above)")
         try:
             res = httpx.get(f"{console.base_url}/api/ready", timeout=2.0)
             if res.status_code == 200 and res.json().get("ready"):
@@ -116,17 +127,12 @@ def start_console(data_dir: Path, admin_password: str, log_path: Path) -> LiveCo
             pass
         time.sleep(0.25)
     stop_console(console)
-    raise RuntimeError(f"spar serve not ready after {START_TIMEOUT_S:.0f} s:\n{console.log_tail()}")
+    raise RuntimeError(f"the console was not ready after {START_TIMEOUT_S:.0f} s")
 
 
-def stop_console(console: LiveConsole) -> int:
-    """Ctrl-C, as a person would; kill only if it does not stop in time. The exit code."""
-    process = console.process
-    if process.poll() is None:
-        process.send_signal(signal.SIGINT)
-        try:
-            process.wait(timeout=STOP_TIMEOUT_S)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait(timeout=5)
-    return process.returncode
+def stop_console(console: LiveConsole) -> None:
+    """Ask uvicorn to exit (the lifespan ends open sorties) and wait for its thread."""
+    console.server.should_exit = True
+    console.thread.join(timeout=STOP_TIMEOUT_S)
+    if console.thread.is_alive():
+        raise RuntimeError(f"the console server did not stop within {STOP_TIMEOUT_S:.0f} s")

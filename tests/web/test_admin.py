@@ -4,11 +4,14 @@ shown once and revoke it (it stops working at once); the active checkpoint is ma
 from __future__ import annotations
 
 import httpx
+import pytest
 from playwright.sync_api import expect
 
 from tests.web.conftest import OpenPage
 from tests.web.console_pages import shoot
 from tests.web.live_console import LiveConsole
+
+pytestmark = pytest.mark.slow  # a real browser against a real server: seconds per test
 
 
 def test_users_and_tokens_from_the_admin_page(pages: OpenPage, console: LiveConsole) -> None:

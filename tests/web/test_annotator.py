@@ -3,6 +3,7 @@ relabels one step; the original stays visible, and the dataset builder sees the 
 
 from __future__ import annotations
 
+import pytest
 from playwright.sync_api import expect
 
 from storage.dataset import build_buffer
@@ -11,6 +12,8 @@ from storage.settings import StoreSettings
 from tests.web.conftest import OpenPage, create_sortie, steps_of, wait_for
 from tests.web.console_pages import shoot
 from tests.web.live_console import LiveConsole
+
+pytestmark = pytest.mark.slow  # a real browser against a real server: seconds per test
 
 RELABEL_T = 4
 RELABEL_ACTION = [1, 0, 1, 1]  # yaw left: the missed intervention

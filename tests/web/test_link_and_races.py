@@ -6,11 +6,14 @@ from __future__ import annotations
 
 import re
 
+import pytest
 from playwright.sync_api import WebSocketRoute, expect
 
 from tests.web.conftest import OpenPage, create_sortie, steps_of, wait_for
 from tests.web.console_pages import shoot, wait_executed, wait_open_step
 from tests.web.live_console import LiveConsole
+
+pytestmark = pytest.mark.slow  # a real browser against a real server: seconds per test
 
 
 def test_two_overseer_tabs_racing_on_one_step_one_wins(

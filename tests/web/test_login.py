@@ -8,6 +8,8 @@ from playwright.sync_api import expect
 from tests.web.conftest import ROLES, OpenPage
 from tests.web.console_pages import HOME
 
+pytestmark = pytest.mark.slow  # a real browser against a real server: seconds per test
+
 
 @pytest.mark.parametrize("username", sorted(ROLES))
 def test_each_role_logs_in_and_lands_on_its_page(pages: OpenPage, username: str) -> None:

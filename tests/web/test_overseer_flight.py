@@ -4,6 +4,7 @@ the store then holds exactly those 3 interventions, and the map drew the traject
 
 from __future__ import annotations
 
+import pytest
 from playwright.sync_api import expect
 
 from tests.web.conftest import OpenPage, create_sortie, steps_of, wait_for
@@ -15,6 +16,8 @@ from tests.web.console_pages import (
     wait_open_step,
 )
 from tests.web.live_console import LiveConsole
+
+pytestmark = pytest.mark.slow  # a real browser against a real server: seconds per test
 
 # (t, action) for the three overrides; every other step of the first 13 is approved.
 OVERRIDES = {

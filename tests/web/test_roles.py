@@ -10,6 +10,8 @@ from tests.web.conftest import OpenPage, create_sortie
 from tests.web.console_pages import fetch_status
 from tests.web.live_console import LiveConsole
 
+pytestmark = pytest.mark.slow  # a real browser against a real server: seconds per test
+
 PAGES_REFUSED = [
     ("anna", "/overseer.html"),
     ("anna", "/admin.html"),
