@@ -1,0 +1,160 @@
+"""Hot-swap: a promoted checkpoint reaches every running sortie between two of its steps.
+
+``CheckpointSwapper.deliver`` loads the file off the loop threads (``load_checkpoint``
+verifies the file's seal and the architecture), checks it is the file the registry
+names (sha256), and offers a copy to each live ``PolicySlot``; each loop swaps it in
+before its next proposal, keeping the GRU state. A corrupt or mismatched file is
+refused and the slots keep the weights they fly.
+
+``ActiveCheckpointWatcher`` is how promotions reach the server, wherever they happen
+(a REST promote, a rollback, a worker's online auto-promotion, another server on the
+same store): it polls the registry's active checkpoint and delivers each change.
+"""
+
+from __future__ import annotations
+
+import copy
+import logging
+import threading
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from sqlalchemy.exc import SQLAlchemyError
+from sqlalchemy.orm import Session, sessionmaker
+
+from core.model import RiverNet
+from core.model.checkpoint import CheckpointError, load_checkpoint
+from core.runner import PolicySlot, SwapRefusedError
+from storage.checkpoints import active_checkpoint
+
+log = logging.getLogger(__name__)
+
+SlotsProvider = Callable[[], Iterable[PolicySlot]]
+
+
+@dataclass
+class SwapResult:
+    """What one delivery did: slots offered the weights, refused, or the whole file refused."""
+
+    checkpoint_id: int
+    offered: int = 0
+    unchanged: int = 0  # slots already flying this checkpoint
+    refused: list[str] = field(default_factory=list)  # per-slot refusals (architecture)
+    error: str | None = None  # the file itself was refused: nothing was offered
+
+    @property
+    def ok(self) -> bool:
+        """The weights were loaded and no slot refused them."""
+        return self.error is None and not self.refused
+
+
+class CheckpointSwapper:
+    """Loads checkpoints and offers them to the slots ``slots()`` returns at that moment."""
+
+    def __init__(self, slots: SlotsProvider) -> None:
+        self._slots = slots
+        self._lock = threading.Lock()  # one delivery at a time, in the order asked
+        self.history: list[SwapResult] = []
+
+    def deliver(self, *, checkpoint_id: int, path: str | Path, sha256: str) -> SwapResult:
+        """Load, verify and offer (blocking: call it from a background thread)."""
+        with self._lock:
+            result = SwapResult(checkpoint_id)
+            try:
+                net, meta = load_checkpoint(path)
+            except CheckpointError as exc:
+                result.error = str(exc)
+            else:
+                if meta.sha256 != sha256:
+                    result.error = (
+                        f"checkpoint {checkpoint_id}: {path} hashes to {meta.sha256},"
+                        f" the registry holds {sha256}"
+                    )
+                else:
+                    self._offer(net.eval(), result)
+            if result.error is not None:
+                log.error("hot-swap refused, sorties keep their weights: %s", result.error)
+            self.history.append(result)
+            return result
+
+    def deliver_in_background(
+        self, *, checkpoint_id: int, path: str | Path, sha256: str
+    ) -> threading.Thread:
+        """``deliver`` on a thread of its own; returns the started thread."""
+        thread = threading.Thread(
+            target=self.deliver,
+            kwargs={"checkpoint_id": checkpoint_id, "path": path, "sha256": sha256},
+            name=f"swap-{checkpoint_id}",
+            daemon=True,
+        )
+        thread.start()
+        return thread
+
+    def _offer(self, net: RiverNet, result: SwapResult) -> None:
+        for slot in list(self._slots()):
+            if slot.checkpoint_id == result.checkpoint_id and not slot.has_pending:
+                result.unchanged += 1
+                continue
+            try:
+                # A copy per sortie: each loop owns the net it flies (and its numpy snapshot).
+                slot.offer(copy.deepcopy(net), result.checkpoint_id)
+            except SwapRefusedError as exc:
+                result.refused.append(str(exc))
+                continue
+            result.offered += 1
+
+
+class ActiveCheckpointWatcher:
+    """Polls the active checkpoint every ``interval_s`` and delivers each change."""
+
+    def __init__(
+        self,
+        sessions: sessionmaker[Session],
+        swapper: CheckpointSwapper,
+        *,
+        interval_s: float = 0.1,
+    ) -> None:
+        self._sessions, self.swapper, self.interval_s = sessions, swapper, interval_s
+        self._stop = threading.Event()
+        self._wake = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="checkpoint-watcher", daemon=True)
+        self._seen: int | None = None
+
+    def start(self) -> None:
+        """Note the active checkpoint (sorties already fly it), then watch for changes."""
+        active = self._active()
+        self._seen = active[0] if active is not None else None
+        self._thread.start()
+
+    def poke(self) -> None:
+        """Look now (a promote route calls this so its own change goes out at once)."""
+        self._wake.set()
+
+    def stop(self) -> None:
+        """End the thread (the server's shutdown)."""
+        self._stop.set()
+        self._wake.set()
+        self._thread.join(timeout=10)
+
+    def _active(self) -> tuple[int, str, str] | None:
+        with self._sessions() as session:
+            row = active_checkpoint(session)
+            return (row.id, row.path, row.sha256) if row is not None else None
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            self._wake.wait(self.interval_s)
+            self._wake.clear()
+            if self._stop.is_set():
+                return
+            try:
+                active = self._active()
+            except SQLAlchemyError as exc:  # the store away for a moment: look again later
+                log.warning("cannot read the active checkpoint: %s", exc)
+                continue
+            if active is None or active[0] == self._seen:
+                continue
+            self._seen = active[0]
+            checkpoint_id, path, sha256 = active
+            self.swapper.deliver(checkpoint_id=checkpoint_id, path=path, sha256=sha256)
