@@ -19,13 +19,25 @@ from starlette.concurrency import run_in_threadpool
 from core.runner import LoopObserver
 from core.sim import RiverEnv
 from server.api import ws
-from server.api.routes import auth, checkpoints, console, frames, health, relabels, sorties, users
+from server.api.routes import (
+    auth,
+    checkpoints,
+    console,
+    frames,
+    health,
+    jobs,
+    promotion,
+    relabels,
+    sorties,
+    users,
+)
 from server.bootstrap import ADMIN_USERNAME, open_store
 from server.map import MapServer, map_observer_factory
 from server.security import LoginLimiter
 from server.settings import ServerSettings
 from server.sorties.manager import ObserverFactory, SortieManager
 from server.state import AppState
+from server.swap import start_hot_swap
 from storage.errors import StorageError
 
 log = logging.getLogger("spar.serve")
@@ -38,6 +50,8 @@ def api_router() -> APIRouter:
     """Every REST route and the WebSocket, under ``/api``."""
     router = APIRouter(prefix="/api")
     for module in (health, auth, console, sorties, relabels, frames, checkpoints, users):
+        router.include_router(module.router)
+    for module in (jobs, promotion):  # retraining (issue 11)
         router.include_router(module.router)
     router.include_router(ws.router)
     return router
@@ -84,9 +98,12 @@ def create_app(
             event_loop=asyncio.get_running_loop(),
             map_server=map_server,
         )
+        # Promotions (REST, rollback, a worker's online mode) hot-swap into live sorties.
+        app.state.checkpoint_watcher = start_hot_swap(store.sessions, manager)
         try:
             yield
         finally:
+            app.state.checkpoint_watcher.stop()
             await run_in_threadpool(manager.stop_all, SHUTDOWN_REASON)
             if map_server is not None:
                 await run_in_threadpool(map_server.stop)

@@ -16,9 +16,10 @@ from __future__ import annotations
 import copy
 import logging
 import threading
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any, Protocol
 
 from sqlalchemy.exc import SQLAlchemyError
 from sqlalchemy.orm import Session, sessionmaker
@@ -158,3 +159,21 @@ class ActiveCheckpointWatcher:
             self._seen = active[0]
             checkpoint_id, path, sha256 = active
             self.swapper.deliver(checkpoint_id=checkpoint_id, path=path, sha256=sha256)
+
+
+class LiveSorties(Protocol):
+    """What the hot-swap needs of the server's sortie registry (``SortieManager``)."""
+
+    def live_runs(self) -> Sequence[Any]:
+        """Runs in flight; each has ``.loop.policy``, its ``PolicySlot``."""
+        ...
+
+
+def start_hot_swap(
+    sessions: sessionmaker[Session], sorties: LiveSorties, *, interval_s: float = 0.1
+) -> ActiveCheckpointWatcher:
+    """A started watcher delivering every new active checkpoint to the live sorties."""
+    swapper = CheckpointSwapper(lambda: [run.loop.policy for run in sorties.live_runs()])
+    watcher = ActiveCheckpointWatcher(sessions, swapper, interval_s=interval_s)
+    watcher.start()
+    return watcher

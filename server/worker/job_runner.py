@@ -141,7 +141,8 @@ class JobRunner:
         candidate, stats = retrain(
             parent, buffer, spec.method, spec.config, on_epoch=progress.epoch
         )
-        progress.check()
+        # A retrain with nothing to learn (e.g. no intervention for SPAR-HA) says so.
+        progress.stage("retrained", TRAINED, noop_reason=stats.noop_reason)
         path = self.checkpoint_dir / f"job-{job.id}-attempt-{job.attempts}.pt"
         path.parent.mkdir(parents=True, exist_ok=True)
         sha = save_checkpoint(path, candidate.net, candidate.meta)

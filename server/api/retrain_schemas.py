@@ -1,0 +1,60 @@
+"""Request and response bodies of the retraining routes (jobs, promote, roll back)."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Annotated, Any
+
+from pydantic import BaseModel, Field, StringConstraints
+
+from server.api.schemas import CheckpointPublic, Strict
+
+Reason = Annotated[str, StringConstraints(strip_whitespace=True, min_length=1, max_length=2000)]
+
+
+class RetrainCreate(Strict):
+    """Start a retrain: ``method`` None runs the product default (SPAR-HA)."""
+
+    sortie_ids: Annotated[list[Annotated[int, Field(ge=1)]], Field(min_length=1, max_length=1000)]
+    method: Annotated[str, StringConstraints(max_length=32)] | None = None
+    hyperparams: dict[str, Any] = Field(default_factory=dict)
+    parent_id: Annotated[int, Field(ge=1)] | None = None
+
+
+class JobPublic(BaseModel):
+    id: int
+    status: str
+    method: str
+    sortie_ids: list[int]
+    config: dict[str, Any]
+    base_checkpoint_id: int | None
+    result_checkpoint_id: int | None
+    progress: float
+    detail: dict[str, Any] | None
+    error: str | None
+    worker: str | None
+    attempts: int
+    requested_by_id: int | None
+    created_at: datetime
+    started_at: datetime | None
+    finished_at: datetime | None
+
+
+class PromoteIn(Strict):
+    """A reason is needed only to promote past a failed (or missing) validation gate."""
+
+    reason: Reason | None = None
+
+
+class RollbackIn(Strict):
+    """Roll back to ``to`` (any checkpoint that was active before), or to the parent."""
+
+    to: Annotated[int, Field(ge=1)] | None = None
+
+
+class CheckpointDetail(CheckpointPublic):
+    config: dict[str, Any]
+    gate_report: dict[str, Any] | None
+    gate_passed: bool | None
+    lineage: list[int]  # ids, root first, ending with this one
+    trained_on: list[int]

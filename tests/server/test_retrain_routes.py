@@ -1,0 +1,149 @@
+"""Retraining over HTTP: start a job, follow it, promote the candidate into a live sortie,
+roll back; bad input and the wrong roles refused."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from server.worker import Worker, WorkerSettings
+from tests.server.worker.conftest import SMALL_GATE
+
+pytestmark = pytest.mark.timeout(180)
+
+ROUTES = [
+    ("POST", "/api/jobs", {"sortie_ids": [1]}),
+    ("GET", "/api/jobs", None),
+    ("GET", "/api/jobs/1", None),
+    ("POST", "/api/jobs/1/cancel", None),
+    ("GET", "/api/checkpoints/1", None),
+    ("GET", "/api/checkpoints/1/gate", None),
+    ("GET", "/api/checkpoints/1/lineage", None),
+    ("POST", "/api/checkpoints/1/promote", {}),
+    ("POST", "/api/checkpoints/rollback", {}),
+]
+
+
+def call(server, token, method, path, body=None):
+    with server.client(token) as c:
+        return c.request(method, path, json=body)
+
+
+def fly_auto(server, token, steps: int = 25) -> int:
+    with server.client(token) as c:
+        r = c.post(
+            "/api/sorties",
+            json={"preset": "easy", "river_seed": 5, "ic_seed": 2, "mode": "auto", "step_hz": 50},
+        )
+        assert r.status_code == 201, r.text
+        sid = int(r.json()["id"])
+        c.post(f"/api/sorties/{sid}/start")
+        deadline = time.monotonic() + 60
+        while c.get(f"/api/sorties/{sid}").json()["steps"] < steps:
+            if c.get(f"/api/sorties/{sid}").json()["state"] == "ended":
+                break
+            assert time.monotonic() < deadline
+            time.sleep(0.05)
+        c.post(f"/api/sorties/{sid}/stop")
+    return sid
+
+
+def wait_delivered(server, checkpoint_id: int) -> None:
+    swapper = server.app.state.checkpoint_watcher.swapper
+    deadline = time.monotonic() + 10
+    while checkpoint_id not in [r.checkpoint_id for r in swapper.history]:
+        assert time.monotonic() < deadline, "the promotion never reached the live sorties"
+        time.sleep(0.01)
+
+
+@pytest.mark.parametrize(("method", "path", "body"), ROUTES)
+def test_retraining_routes_are_for_admins_only(server, tokens, method, path, body):
+    assert call(server, None, method, path, body).status_code == 401
+    for token in (tokens.overseer, tokens.annotator):
+        r = call(server, token, method, path, body)
+        assert r.status_code == 403, (path, r.text)
+
+
+def test_bad_retrain_requests_get_422_with_the_reason_and_queue_nothing(server, tokens):
+    sid = fly_auto(server, tokens.admin, steps=5)
+    before = call(server, tokens.admin, "GET", "/api/jobs").json()
+    bad = [
+        ({"sortie_ids": [sid], "method": "SPAR-X"}, "unknown method"),
+        ({"sortie_ids": [424242]}, "sorties [424242] do not exist"),
+        ({"sortie_ids": [sid], "parent_id": 424242}, "checkpoint 424242 does not exist"),
+        ({"sortie_ids": [sid], "hyperparams": {"eta": -1}}, "eta must be > 0"),
+        ({"sortie_ids": [sid], "hyperparams": {"epochs": "many"}}, "epochs must be a int"),
+        ({"sortie_ids": []}, "sortie_ids"),
+        ({"sortie_ids": [sid], "colour": "red"}, "colour"),
+    ]
+    for body, reason in bad:
+        r = call(server, tokens.admin, "POST", "/api/jobs", body)
+        assert r.status_code == 422 and reason in r.json()["detail"], (body, r.text)
+    assert call(server, tokens.admin, "GET", "/api/jobs").json() == before
+    queued = call(server, tokens.admin, "POST", "/api/jobs", {"sortie_ids": [sid]}).json()
+    cancelled = call(server, tokens.admin, "POST", f"/api/jobs/{queued['id']}/cancel")
+    assert cancelled.status_code == 200 and cancelled.json()["status"] == "cancelled"
+    again = call(server, tokens.admin, "POST", f"/api/jobs/{queued['id']}/cancel")
+    assert again.status_code == 409 and "cancelled" in again.json()["detail"]
+    assert call(server, tokens.admin, "GET", "/api/jobs/424242").status_code == 404
+
+
+def test_a_retrained_candidate_is_promoted_into_a_live_sortie_and_rolled_back(
+    server, tokens, open_socket
+):
+    admin = tokens.admin
+    trained = fly_auto(server, admin)
+    body = {"sortie_ids": [trained], "method": "SPAR-H", "hyperparams": {"epochs": 3}}
+    r = call(server, admin, "POST", "/api/jobs", body)
+    assert r.status_code == 201, r.text
+    job = r.json()
+    assert job["status"] == "queued" and job["method"] == "SPAR-H"
+    store = server.state.store
+    worker = Worker(store.engine, store.data_dir, WorkerSettings(name="w-http", gate=SMALL_GATE))
+    assert worker.run(exit_when_idle=True) == 1
+    job = call(server, admin, "GET", f"/api/jobs/{job['id']}").json()
+    assert job["status"] == "succeeded" and job["progress"] == 1.0, job
+    assert [e["epoch"] for e in job["detail"]["epochs"]] == [1, 2, 3]
+    cand_id = job["result_checkpoint_id"]
+    cand = call(server, admin, "GET", f"/api/checkpoints/{cand_id}").json()
+    active_id = call(server, admin, "GET", "/api/checkpoints/active").json()["id"]
+    assert cand["lineage"] == [active_id, cand_id] and cand["trained_on"] == [trained]
+    gate = call(server, admin, "GET", f"/api/checkpoints/{cand_id}/gate").json()
+    assert gate == cand["gate_report"] and cand["gate_passed"] is gate["passed"]
+    lineage = call(server, admin, "GET", f"/api/checkpoints/{cand_id}/lineage").json()
+    assert [c["id"] for c in lineage] == [active_id, cand_id]
+
+    with server.client(admin) as c:
+        live = c.post(
+            "/api/sorties", json={"preset": "easy", "river_seed": 3, "ic_seed": 1, "mode": "gate"}
+        ).json()
+    ws = open_socket(live["id"], admin)
+    call(server, admin, "POST", f"/api/sorties/{live['id']}/start")
+    assert ws.next("proposal", where=lambda m: m["t"] == 0)["checkpoint_id"] == active_id
+
+    promote = f"/api/checkpoints/{cand_id}/promote"
+    if not gate["passed"]:  # the computed verdict decides which path this run checks
+        refused = call(server, admin, "POST", promote, {})
+        assert refused.status_code == 409 and "failed the validation gate" in refused.text
+        promoted = call(server, admin, "POST", promote, {"reason": "checked by hand"})
+    else:
+        promoted = call(server, admin, "POST", promote, {})
+    assert promoted.status_code == 200 and promoted.json()["status"] == "active", promoted.text
+    wait_delivered(server, cand_id)
+    ws.send(type="decide", t=0, action=None)
+    notice = ws.next("checkpoint")  # the overseer page's notice, sent as the swap happens
+    assert notice["checkpoint_id"] == cand_id and notice["t"] == 1
+    assert ws.next("proposal", where=lambda m: m["t"] == 1)["checkpoint_id"] == cand_id
+
+    back = call(server, admin, "POST", "/api/checkpoints/rollback", {})
+    assert back.status_code == 200 and back.json()["id"] == active_id
+    wait_delivered(server, active_id)
+    ws.send(type="decide", t=1, action=None)
+    assert ws.next("proposal", where=lambda m: m["t"] == 2)["checkpoint_id"] == active_id
+    again = call(server, admin, "POST", "/api/checkpoints/rollback", {"to": active_id})
+    assert again.status_code == 409 and "already active" in again.text
+    call(server, admin, "POST", f"/api/sorties/{live['id']}/stop")
+    with server.client(admin) as c:
+        steps = c.get(f"/api/sorties/{live['id']}/steps").json()["items"]
+    assert [s["checkpoint_id"] for s in steps[:2]] == [active_id, cand_id]
