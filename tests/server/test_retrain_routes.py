@@ -1,5 +1,5 @@
 """Retraining over HTTP: start a job, follow it, promote the candidate into a live sortie,
-roll back; bad input and the wrong roles refused."""
+roll back; bad input refused (the roles are in test_roles.py's matrix)."""
 
 from __future__ import annotations
 
@@ -11,18 +11,6 @@ from server.worker import Worker, WorkerSettings
 from tests.server.worker.conftest import SMALL_GATE
 
 pytestmark = pytest.mark.timeout(180)
-
-ROUTES = [
-    ("POST", "/api/jobs", {"sortie_ids": [1]}),
-    ("GET", "/api/jobs", None),
-    ("GET", "/api/jobs/1", None),
-    ("POST", "/api/jobs/1/cancel", None),
-    ("GET", "/api/checkpoints/1", None),
-    ("GET", "/api/checkpoints/1/gate", None),
-    ("GET", "/api/checkpoints/1/lineage", None),
-    ("POST", "/api/checkpoints/1/promote", {}),
-    ("POST", "/api/checkpoints/rollback", {}),
-]
 
 
 def call(server, token, method, path, body=None):
@@ -55,14 +43,6 @@ def wait_delivered(server, checkpoint_id: int) -> None:
     while checkpoint_id not in [r.checkpoint_id for r in swapper.history]:
         assert time.monotonic() < deadline, "the promotion never reached the live sorties"
         time.sleep(0.01)
-
-
-@pytest.mark.parametrize(("method", "path", "body"), ROUTES)
-def test_retraining_routes_are_for_admins_only(server, tokens, method, path, body):
-    assert call(server, None, method, path, body).status_code == 401
-    for token in (tokens.overseer, tokens.annotator):
-        r = call(server, token, method, path, body)
-        assert r.status_code == 403, (path, r.text)
 
 
 def test_bad_retrain_requests_get_422_with_the_reason_and_queue_nothing(server, tokens):

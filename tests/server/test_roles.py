@@ -50,6 +50,16 @@ MATRIX: dict[tuple[str, str], set[str] | None] = {
     ("POST", "/api/users/{user_id}/tokens"): {ADMIN},
     ("DELETE", "/api/tokens/{token_id}"): {ADMIN},
     ("GET", "/api/audit"): {ADMIN},
+    # Retraining (issue 11): admin only.
+    ("POST", "/api/jobs"): {ADMIN},
+    ("GET", "/api/jobs"): {ADMIN},
+    ("GET", "/api/jobs/{job_id}"): {ADMIN},
+    ("POST", "/api/jobs/{job_id}/cancel"): {ADMIN},
+    ("GET", "/api/checkpoints/{checkpoint_id}"): {ADMIN},
+    ("GET", "/api/checkpoints/{checkpoint_id}/gate"): {ADMIN},
+    ("GET", "/api/checkpoints/{checkpoint_id}/lineage"): {ADMIN},
+    ("POST", "/api/checkpoints/{checkpoint_id}/promote"): {ADMIN},
+    ("POST", "/api/checkpoints/rollback"): {ADMIN},
 }
 
 # Bodies that pass validation where one is needed (so an allowed role is not refused
@@ -63,6 +73,9 @@ BODIES = {
     ("POST", "/api/users"): {"username": "x", "role": "bogus", "password": "12345678"},
     ("PATCH", "/api/users/{user_id}"): {},
     ("POST", "/api/users/{user_id}/tokens"): {"name": "x"},
+    ("POST", "/api/jobs"): {"sortie_ids": [999999]},
+    ("POST", "/api/checkpoints/{checkpoint_id}/promote"): {},
+    ("POST", "/api/checkpoints/rollback"): {"to": 999999},
 }
 FILL = {
     "{sortie_id}": "999999",
@@ -71,6 +84,8 @@ FILL = {
     "{user_id}": "999999",
     "{token_id}": "999999",
     "{sha256}": "0" * 64,
+    "{job_id}": "999999",
+    "{checkpoint_id}": "999999",
 }
 
 
