@@ -114,7 +114,9 @@ class MapServer:
     @property
     def url(self) -> str:
         """The map page's address (what the console embeds in its iframe)."""
-        host = f"[{self.host}]" if ":" in self.host else self.host
+        # A wildcard bind is reached through the loopback address in a browser.
+        host = {"0.0.0.0": "127.0.0.1", "::": "::1", "": "127.0.0.1"}.get(self.host, self.host)
+        host = f"[{host}]" if ":" in host else host
         return f"http://{host}:{self.port}/"
 
     @property

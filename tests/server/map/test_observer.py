@@ -30,6 +30,7 @@ from server.map import (
     MapServer,
     map_observer_factory,
 )
+from server.map.demo import fly_onto_map
 from tests.server.map.scene_state import node, trajectory
 
 _AUTO = Decision(origin=DecisionOrigin.AUTO)
@@ -148,3 +149,10 @@ def test_the_factory_draws_each_new_sortie(map_server: MapServer) -> None:
     map_server.add_step(21, (1.0, 0.0, 5.0, 0.0), True, False)
     factory(21, env)  # the same id again (a store restarted from scratch): drawn anew
     assert map_server.sortie_scene(21).trajectory.n_points == 0
+
+
+def test_the_demo_flies_onto_the_map(map_server: MapServer) -> None:
+    loop, observer = fly_onto_map(map_server, "demo", preset="easy", river_seed=3, max_steps=6)
+    points, colors = trajectory(map_server, "demo")
+    assert len(points) == len(loop.history) == 6 and observer.failures == 0
+    assert colors == [OVERRIDE_RGB if s.intervened else AGENT_RGB for s in loop.history]

@@ -246,6 +246,8 @@ def test_old_ended_sorties_leave_the_map(easy_river: River) -> None:
         MapServer(max_ended=-1)
     with pytest.raises(ValueError, match="port"):
         MapServer(port=0)
+    assert MapServer("0.0.0.0", 8080).url == "http://127.0.0.1:8080/"
+    assert MapServer("::1", 8080).url == "http://[::1]:8080/"
 
 
 def test_a_surveyed_site_is_drawn_by_the_same_code(map_server: MapServer) -> None:
