@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
@@ -101,19 +102,23 @@ def test_a_promote_during_a_step_swaps_at_the_next_step_with_no_step_lost_or_dou
     decider = PromoteDuringStep(
         ScriptedDecider(ScriptedOverseer(seed=0), env), at=3, promote_now=promote_now, slot=slot
     )
+    media = ThreadPoolExecutor(max_workers=1)
+    sink = StoreSink(recorder, frames, sortie_id, frame_width=64, executor=media)
     loop = StepLoop(
         frames=vehicle,
         segmenter=GroundTruthSegmenter(),
         policy=slot,
         decider=decider,
         vehicle=vehicle,
-        sink=StoreSink(recorder, frames, sortie_id, frame_width=64),
+        sink=sink,
+        observers=[sink],
     )
     loop.start(frame)
     try:
         loop.run(max_steps=8)
     finally:
         watcher.stop()
+        media.shutdown()
     assert loop.t >= 5, "the episode ended before the swap could be seen"
     with store.sessions() as s:
         assert count_steps(s, sortie_id) == loop.t  # none lost, none doubled
