@@ -36,6 +36,7 @@ from server.map import MapServer, map_observer_factory
 from server.security import LoginLimiter
 from server.settings import ServerSettings
 from server.sorties.manager import ObserverFactory, SortieManager
+from server.sorties.vehicles import mavlink_settings
 from server.state import AppState
 from server.swap import start_hot_swap
 from storage.errors import StorageError
@@ -89,6 +90,7 @@ def create_app(
             observer_factory=_combined(
                 observer_factory, map_observer_factory(map_server) if map_server else None
             ),
+            vehicle=mavlink_settings(settings),
         )
         app.state.spar = AppState(
             settings=settings,

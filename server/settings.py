@@ -43,6 +43,14 @@ class ServerSettings(BaseSettings):
     max_live_sorties: Annotated[int, Field(ge=1, le=256)] = 16
     # Stored RGB frames are downscaled to this width (height keeps the 4:3 aspect).
     stored_frame_width: Annotated[int, Field(ge=64, le=640)] = 320
+    # The vehicle sorties fly: the built-in simulator, a MAVLink autopilot at vehicle_url
+    # (camera at video, corridor from an imported site), or the MAVLink vehicle simulator
+    # started in this process (the whole MAVLink path without hardware).
+    vehicle: Literal["sim", "mavlink", "mavlink-sim"] = "sim"
+    vehicle_url: str | None = None  # e.g. udpin://0.0.0.0:14540, serial:///dev/ttyACM0:57600
+    video: str | None = None  # e.g. rtsp://192.168.1.10:8554/fpv, or a device index
+    site: str | None = None  # an imported site (spar sites import): scenario and geofence
+    takeoff_altitude_m: Annotated[float, Field(gt=0, le=120)] = 8.0
 
     def store(self) -> StoreSettings:
         """The store's settings: the URL, else SQLite in the data directory."""

@@ -20,6 +20,19 @@ def serve_command(
     ] = None,
     no_map: Annotated[bool, typer.Option("--no-map", help="Run without the 3-D map.")] = False,
     log_level: Annotated[str, typer.Option(help="debug, info, warning, error.")] = "info",
+    vehicle: Annotated[
+        str | None,
+        typer.Option(help="sim (default), mavlink (a real autopilot) or mavlink-sim."),
+    ] = None,
+    url: Annotated[
+        str | None, typer.Option(help="mavlink: the autopilot, e.g. udpin://0.0.0.0:14540.")
+    ] = None,
+    video: Annotated[
+        str | None, typer.Option(help="mavlink: the camera stream (rtsp://...) or device index.")
+    ] = None,
+    site: Annotated[
+        str | None, typer.Option(help="mavlink: an imported site (its corridor is the fence).")
+    ] = None,
 ) -> None:
     """Serve the console until Ctrl-C; open sorties are ended cleanly on the way out."""
     import uvicorn
@@ -36,6 +49,14 @@ def serve_command(
         overrides["data_dir"] = data_dir
     if no_map:
         overrides["map_enabled"] = False
+    for key, value in (
+        ("vehicle", vehicle),
+        ("vehicle_url", url),
+        ("video", video),
+        ("site", site),
+    ):
+        if value is not None:
+            overrides[key] = value
     try:
         settings = ServerSettings(**overrides)  # type: ignore[arg-type]
     except ValidationError as exc:
@@ -59,6 +80,13 @@ def serve_command(
             err=True,
         )
         raise typer.Exit(2)
+    try:  # a wrong vehicle setup is said now, not when the first sortie starts
+        from server.sorties.vehicles import mavlink_settings
+
+        mavlink_settings(settings)
+    except ValueError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from exc
     level = log_level.upper()
     if level not in ("DEBUG", "INFO", "WARNING", "ERROR"):
         typer.echo(f"error: unknown log level {log_level!r}", err=True)

@@ -18,6 +18,9 @@ import typer
 
 from core.vehicle.sites import SiteFormatError, SiteGeometry, load_site_file
 from server.cli.db_command import DataDirOption, UrlOption, _engine, _fail, _settings
+from server.sites import SITES_DIR, geometry_path, load_site
+
+__all__ = ["geometry_path", "import_site", "list_sites", "load_site", "sites_app"]
 
 sites_app = typer.Typer(
     name="sites",
@@ -26,17 +29,6 @@ sites_app = typer.Typer(
 )
 
 EXIT_BAD_FILE = 2
-SITES_DIR = "sites"
-
-
-def geometry_path(data_dir: Path, name: str) -> Path:
-    """Where a site's projected geometry lives."""
-    return data_dir / SITES_DIR / f"{name.replace(' ', '_')}.json"
-
-
-def load_site(data_dir: Path, name: str) -> SiteGeometry:
-    """An imported site's geometry (for the server: fence and map)."""
-    return SiteGeometry.from_json(json.loads(geometry_path(data_dir, name).read_text()))
 
 
 @sites_app.command("import")

@@ -8,6 +8,7 @@ import logging
 import threading
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -29,14 +30,20 @@ from core.runner import (
     SimVehicle,
     StepLoop,
 )
+from core.runner.interfaces import FrameSource, Segmenter, Vehicle
 from core.sim import RiverConfig, RiverEnv
 from server.sorties.hub import SortieHub
-from server.sorties.run import SortieRun, SortieSpec
+from server.sorties.run import SortieRun, SortieSpec, SortieStateError
 from server.sorties.store_sink import StoreSink
+from server.sorties.vehicles import MavlinkFlight, MavlinkSettings, open_flight
 from storage.audit import record_audit, record_failsafe
 from storage.checkpoints import active_checkpoint, get_checkpoint
 from storage.errors import NotFoundError
-from storage.fleet import get_or_create_sim_scenario, get_or_create_vehicle
+from storage.fleet import (
+    get_or_create_sim_scenario,
+    get_or_create_site_scenario,
+    get_or_create_vehicle,
+)
 from storage.frames import FrameStore
 from storage.models import Sortie
 from storage.recorder import SortieRecorder
@@ -69,6 +76,7 @@ class SortieManager:
         max_live: int,
         frame_width: int,
         observer_factory: ObserverFactory | None = None,
+        vehicle: MavlinkSettings | None = None,
     ) -> None:
         self.engine = engine
         self.sessions = sessions
@@ -80,6 +88,8 @@ class SortieManager:
         self.observer_factory = observer_factory
         # Frame encoding and writing, off the loops' threads (see StoreSink, _Publisher).
         self.media = ThreadPoolExecutor(max_workers=MEDIA_WORKERS, thread_name_prefix="media")
+        self.vehicle = vehicle  # None: every sortie flies the built-in simulator
+        self._flights: dict[int, MavlinkFlight] = {}
         self._runs: dict[int, SortieRun] = {}
         self._nets: dict[int, RiverNet] = {}
         self._lock = threading.Lock()
@@ -88,6 +98,10 @@ class SortieManager:
     def get(self, sortie_id: int) -> SortieRun | None:
         """The live (or recently ended, this process) run of a sortie."""
         return self._runs.get(sortie_id)
+
+    def flight(self, sortie_id: int) -> MavlinkFlight | None:
+        """The MAVLink link of a sortie (None on the built-in simulator)."""
+        return self._flights.get(sortie_id)
 
     def live_runs(self) -> list[SortieRun]:
         """Runs that have not ended."""
@@ -116,23 +130,18 @@ class SortieManager:
                 if checkpoint is None:
                     raise NoCheckpointError("no checkpoint is active: promote one or name one")
                 ckpt_id, ckpt_path = checkpoint.id, checkpoint.path
-                vehicle = get_or_create_vehicle(session, name=SIM_VEHICLE_NAME, kind="sim")
-                scenario = get_or_create_sim_scenario(
-                    session, preset=spec.preset, river_seed=spec.river_seed
-                )
+                kind = self.vehicle.kind if self.vehicle is not None else SIM_VEHICLE_NAME
+                vehicle = get_or_create_vehicle(session, name=kind, kind=kind)
+                if self.vehicle is not None and self.vehicle.kind == "mavlink":
+                    site = self.vehicle.site or "unnamed site"
+                    scenario = get_or_create_site_scenario(session, site_name=site)
+                else:
+                    scenario = get_or_create_sim_scenario(
+                        session, preset=spec.preset, river_seed=spec.river_seed
+                    )
                 vehicle_id, scenario_id = vehicle.id, scenario.id
+            spec = replace(spec, vehicle=kind)
             net = self._net(ckpt_id, ckpt_path)
-            env = RiverEnv(RiverConfig(preset=spec.preset, river_seed=spec.river_seed))
-            sim = SimVehicle(env)
-            first = sim.start(ic_seed=spec.ic_seed)
-            sortie_id = self.recorder.start_sortie(
-                vehicle_id=vehicle_id,
-                scenario_id=scenario_id,
-                start_checkpoint_id=ckpt_id,
-                overseer_id=creator[0],
-                ic_seed=spec.ic_seed,
-                config=spec.to_config(),
-            )
             gate = (
                 None
                 if spec.mode == GateMode.AUTO
@@ -142,9 +151,45 @@ class SortieManager:
                     veto_window_s=spec.veto_window_s,
                 )
             )
-            decider = (
-                gate if gate is not None else ScriptedDecider(ScriptedOverseer(seed=sortie_id), env)
-            )
+            flight: MavlinkFlight | None = None
+            box: dict[str, int] = {}  # the sortie id, once the store has given it
+            if self.vehicle is None:
+                env: RiverEnv | None = RiverEnv(
+                    RiverConfig(preset=spec.preset, river_seed=spec.river_seed)
+                )
+                assert env is not None
+                sim = SimVehicle(env)
+                first = sim.start(ic_seed=spec.ic_seed)
+                frames: FrameSource = sim
+                moved: Vehicle = sim
+                segmenter: Segmenter = GroundTruthSegmenter()
+            else:
+                flight = self._open_flight(spec, gate, box)
+                env = flight.link.sim.env if flight.link.sim is not None else None
+                first, frames, moved = flight.first_frame, flight.link.frames, flight.link.vehicle
+                segmenter = flight.segmenter
+            try:
+                sortie_id = self.recorder.start_sortie(
+                    vehicle_id=vehicle_id,
+                    scenario_id=scenario_id,
+                    start_checkpoint_id=ckpt_id,
+                    overseer_id=creator[0],
+                    ic_seed=spec.ic_seed,
+                    config=spec.to_config(),
+                )
+            except BaseException:
+                if flight is not None:  # airborne for nothing: bring it down
+                    flight.close()
+                raise
+            box["id"] = sortie_id
+            decider: Any
+            if flight is not None:
+                decider = flight.guard
+            elif gate is not None:
+                decider = gate
+            else:
+                assert env is not None
+                decider = ScriptedDecider(ScriptedOverseer(seed=sortie_id), env)
             sink = StoreSink(
                 self.recorder,
                 self.frames,
@@ -153,14 +198,14 @@ class SortieManager:
                 executor=self.media,
             )
             observers: list[LoopObserver] = [sink]
-            if self.observer_factory is not None:
+            if self.observer_factory is not None and env is not None:
                 observers.extend(self.observer_factory(sortie_id, env))
             loop = StepLoop(
-                frames=sim,
-                segmenter=GroundTruthSegmenter(),
+                frames=frames,
+                segmenter=segmenter,
                 policy=PolicySlot(net, ckpt_id),
                 decider=decider,
-                vehicle=sim,
+                vehicle=moved,
                 sink=sink,
                 observers=observers,
                 seed=sortie_id,
@@ -178,7 +223,51 @@ class SortieManager:
                 record_end=lambda reason, obs, note: self._end(sortie_id, reason, obs, note),
             )
             self._runs[sortie_id] = run
+            if flight is not None:
+                self._flights[sortie_id] = flight
+                flight.watch(lambda: run.loop.t)
             return run
+
+    # ------------------------------------------------------- MAVLink vehicles
+    def _open_flight(
+        self, spec: SortieSpec, gate: DecisionGate | None, box: dict[str, int]
+    ) -> MavlinkFlight:
+        assert self.vehicle is not None
+        if gate is None:
+            raise ValueError(
+                "auto mode needs the built-in simulator (the scripted overseer plans on its"
+                " state); fly a MAVLink vehicle in gate or veto mode"
+            )
+        if any(self._runs[i].live for i in self._flights):
+            raise TooManySortiesError("the MAVLink vehicle is flying another sortie; stop it first")
+        return open_flight(
+            self.vehicle,
+            gate=gate,
+            preset=spec.preset,
+            river_seed=spec.river_seed,
+            ic_seed=spec.ic_seed,
+            on_event=lambda event: self._failsafe(box.get("id"), event),
+        )
+
+    def _failsafe(self, sortie_id: int | None, event: Any) -> None:
+        """A failsafe tripped: stored, shown, and the sortie paused when it must be."""
+        record = event.record()
+        if sortie_id is None:  # before the sortie exists (take-off): the log must say it
+            log.warning("failsafe before the sortie started: %s", record)
+            return
+        self._event(sortie_id, record["kind"], record["t"], record["detail"])
+        run = self._runs.get(sortie_id)
+        if run is None:
+            return
+        message = {"type": "failsafe", "kind": record["kind"], "t": record["t"]}
+        run.hub.publish_json({**message, "reason": event.reason, "response": event.response})
+        if event.pause:
+            with contextlib.suppress(SortieStateError):
+                run.pause(f"failsafe: {record['kind']}")
+            # The sortie's pause is now the latch: resuming it is the acknowledgement.
+            flight = self._flights.get(sortie_id)
+            if flight is not None:
+                flight.guard.resume()
 
     def _net(self, checkpoint_id: int, path: str) -> RiverNet:
         # Each sortie gets its own copy: a hot-swap replaces one sortie's net object, and
@@ -211,7 +300,12 @@ class SortieManager:
         final_obs: np.ndarray | None,
         note: str | None,
     ) -> None:
-        self.recorder.end_sortie(sortie_id, end_reason=reason, final_obs=final_obs, notes=note)
+        try:
+            self.recorder.end_sortie(sortie_id, end_reason=reason, final_obs=final_obs, notes=note)
+        finally:
+            flight = self._flights.get(sortie_id)
+            if flight is not None:
+                flight.close()  # lands the drone, then lets go of the link
 
     # -------------------------------------------------------------- shutdown
     def stop_all(self, reason: str) -> None:
