@@ -15,8 +15,9 @@ from sqlalchemy import select
 
 from core.actions import effective_action
 from core.sim.kinematics import Pose, apply_action
+from server.embedded import LiveServer, live_server
 from storage.models import FailsafeEvent, Step, Vehicle
-from tests.server.live import LiveServer, live_server
+from tests.server.conftest import ADMIN_PASSWORD
 
 pytestmark = pytest.mark.timeout(120)
 SIM_PORT = 55465
@@ -25,7 +26,10 @@ SIM_PORT = 55465
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
     with live_server(
-        tmp_path_factory.mktemp("mavlink-console"), vehicle="mavlink-sim", vehicle_url=str(SIM_PORT)
+        tmp_path_factory.mktemp("mavlink-console"),
+        admin_password=ADMIN_PASSWORD,
+        vehicle="mavlink-sim",
+        vehicle_url=str(SIM_PORT),
     ) as live:
         yield live
 
