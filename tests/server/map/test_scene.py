@@ -263,3 +263,22 @@ def test_a_surveyed_site_is_drawn_by_the_same_code(map_server: MapServer) -> Non
     assert not any(n.startswith("/sorties/field1/river/main") for n in names)
     wall = node(map_server, "/sorties/field1/river/corridor/0_wall")
     assert set(np.unique(wall.vertices[:, 2])) == set(site.altitude_band_m)
+
+
+def test_updates_replace_each_other_in_the_replay_buffer(
+    map_server: MapServer, easy_river: River
+) -> None:
+    # viser replays its buffer to every new viewer: updates through handles must
+    # coalesce there, or a long sortie would grow memory and replay time per step.
+    map_server.add_sortie(1, easy_river)
+    buffer = map_server.viser_server._websock_server._broadcast_buffer
+    rgb = np.zeros((120, 160, 3), dtype=np.uint8)
+
+    def fly(steps: range) -> int:
+        for i in steps:
+            map_server.add_step(1, (float(i), 0.0, 5.0, 0.0), i % 3 == 0, False)
+            map_server.update_drone(1, (float(i), 0.0, 5.0, 0.0), rgb)
+        return len(buffer.message_from_id)
+
+    after_5 = fly(range(5))
+    assert fly(range(5, CHUNK_POINTS)) == after_5  # same chunk: nothing new kept
