@@ -4,11 +4,14 @@ Measures on the ``medium`` river (seed 7), with one viewer connected over the ma
 WebSocket (a raw client that reads everything viser broadcasts, so messages really
 get serialised and sent):
 
-- ``step_ms``: one ``add_step`` + ``update_drone`` (pose only), p50 / p95 / mean;
-- ``step_with_fpv_ms``: the same with a 640x480 FPV frame given to ``update_drone``
-  (downscaled to 160x120 and JPEG-encoded for the frustum);
-- ``fpv_render_ms``: rendering that 640x480 frame in the simulator, which the map pays
-  only when nobody else (the console's video stream) has rendered it already;
+- ``step_ms``: one ``add_step`` + ``update_drone`` (pose only), p50 / p95 / mean, wall
+  clock; ``step_cpu_ms`` the calling thread's CPU time for it, which a loaded machine
+  inflates far less than the wall clock (waits for a core or the GIL are not in it);
+- ``step_with_fpv_ms`` / ``step_with_fpv_cpu_ms``: the same with a 640x480 FPV frame
+  given to ``update_drone`` (downscaled to 160x120 and JPEG-encoded for the frustum);
+- ``fpv_render_ms`` (and ``fpv_render_cpu_ms``): rendering that 640x480 frame in the
+  simulator, which the map pays only when nobody else (the console's video stream) has
+  rendered it already;
 - ``viewer_bytes_per_step``: what the viewer received per step, both ways;
 - ``add_sortie_ms``: drawing the river (geometry + meshes), once.
 
@@ -99,22 +102,23 @@ def time_steps(
     frames: list[np.ndarray] | None,
     period_s: float,
     viewer: ByteCountingViewer,
-) -> tuple[np.ndarray, float]:
-    """Milliseconds per add_step + update_drone, and viewer bytes received per step."""
-    times = []
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """Wall and CPU milliseconds per add_step + update_drone, viewer bytes per step."""
+    times, cpu = [], []
     time.sleep(0.5)  # let the river's messages drain before counting
     start_bytes = viewer.bytes
     next_tick = time.perf_counter()
     for i, pose in enumerate(poses):
         fpv = frames[i % len(frames)] if frames is not None else None
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         map_server.add_step(sortie, pose, i % 10 == 0, i == len(poses) - 1)
         map_server.update_drone(sortie, pose, fpv)
         times.append((time.perf_counter() - t0) * 1000)
+        cpu.append((time.thread_time() - c0) * 1000)
         next_tick += period_s
         time.sleep(max(0.0, next_tick - time.perf_counter()))
     time.sleep(0.5)  # viser sends in windows: wait for the last ones
-    return np.array(times), (viewer.bytes - start_bytes) / len(poses)
+    return np.array(times), np.array(cpu), (viewer.bytes - start_bytes) / len(poses)
 
 
 def _stats(ms: np.ndarray) -> dict[str, float]:
@@ -140,28 +144,33 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     env = RiverEnv(RiverConfig(preset="medium", river_seed=7))
     poses = flight_poses(env, args.steps)
     env.reset(seed=0)
-    render_ms = []
+    render_ms, render_cpu = [], []
     frames = []
     for pose in poses[:30]:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         frames.append(env.render_rgb((640, 480), pose=pose))
         render_ms.append((time.perf_counter() - t0) * 1000)
+        render_cpu.append((time.thread_time() - c0) * 1000)
 
     with MapServer(port=args.port) as map_server, ByteCountingViewer(map_server.url) as viewer:
         t0 = time.perf_counter()
         map_server.add_sortie(1, env.river)
         add_sortie_ms = (time.perf_counter() - t0) * 1000
         map_server.add_sortie(2, env.river)
-        plain, plain_bytes = time_steps(map_server, 1, poses, None, 1 / args.hz, viewer)
-        fpv, fpv_bytes = time_steps(map_server, 2, poses, frames, 1 / args.hz, viewer)
+        plain, plain_cpu, plain_bytes = time_steps(map_server, 1, poses, None, 1 / args.hz, viewer)
+        fpv, fpv_cpu, fpv_bytes = time_steps(map_server, 2, poses, frames, 1 / args.hz, viewer)
         viewer_messages = viewer.messages
 
     step, step_fpv = _stats(plain), _stats(fpv)
+    step_cpu, step_fpv_cpu = _stats(plain_cpu), _stats(fpv_cpu)
     render = _stats(np.array(render_ms[1:]))  # the first frame also built the camera
     results = {
         "step_ms": step,
+        "step_cpu_ms": step_cpu,
         "step_with_fpv_ms": step_fpv,
+        "step_with_fpv_cpu_ms": step_fpv_cpu,
         "fpv_render_ms": render,
+        "fpv_render_cpu_ms": _stats(np.array(render_cpu[1:])),
         "viewer_bytes_per_step": {
             "pose_only": round(plain_bytes),
             "with_fpv": round(fpv_bytes),
@@ -181,7 +190,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     print(
         f"add_step + update_drone: p50 {step['p50']} ms, p95 {step['p95']} ms; with FPV: "
         f"p50 {step_fpv['p50']} ms, p95 {step_fpv['p95']} ms (+ render {render['p50']} ms "
-        f"if not yet rendered); viewer gets "
+        f"if not yet rendered); CPU p50 {step_cpu['p50']} / {step_fpv_cpu['p50']} ms; viewer gets "
         f"{plain_bytes:.0f} / {fpv_bytes:.0f} B per step; add_sortie {add_sortie_ms:.1f} ms"
     )
     write_results(args.out, results)
