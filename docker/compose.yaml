@@ -56,11 +56,22 @@ services:
       migrate:
         condition: service_completed_successfully
 
-  # The MAVLink vehicle simulator, sending to the server's MAVLink port (udpin://0.0.0.0:14540).
+  # The MAVLink vehicle simulator, sending to the server's MAVLink port and streaming its
+  # FPV; the server flies it when docker/.env sets SPAR_VEHICLE=mavlink,
+  # SPAR_VEHICLE_URL=udpin://0.0.0.0:14540, SPAR_VIDEO=http://vehicle-sim:8554/fpv.mjpg.
   vehicle-sim:
     <<: *spar
     profiles: ["sim"]
-    command: ["vehicle-sim", "--url", "udpout:server:14540", "--preset", "medium"]
+    command:
+      - vehicle-sim
+      - --url
+      - udpout:server:14540
+      - --preset
+      - medium
+      - --video-port
+      - "8554"
+      - --video-host
+      - 0.0.0.0
     stdin_open: true  # faults are typed on stdin: docker attach, then e.g. "drop-link 5"
     depends_on:
       server:

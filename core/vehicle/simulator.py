@@ -579,6 +579,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--river-seed", type=int, default=0)
     parser.add_argument("--ic-seed", type=int, default=0)
     parser.add_argument("--speed", type=float, default=12.0, help="max horizontal speed, m/s")
+    parser.add_argument(
+        "--video-port", type=int, default=0, help="serve the FPV as MJPEG on this port (0: off)"
+    )
+    parser.add_argument("--video-host", default="127.0.0.1", help="address of the FPV stream")
     args = parser.parse_args(argv)
     settings = SimSettings(
         preset=args.preset,
@@ -589,6 +593,14 @@ def main(argv: list[str] | None = None) -> int:
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     with MavlinkVehicleSim(args.url, settings) as sim:
+        stream = None
+        if args.video_port:
+            from core.vehicle.fpv_stream import FpvStreamServer
+
+            stream = FpvStreamServer(
+                lambda: sim.frame().rgb(), host=args.video_host, port=args.video_port
+            ).start()
+            print(f"FPV stream on {stream.url}", flush=True)
         print(
             f"vehicle simulator on {args.url}; faults on stdin (drop-link S, drain-battery PCT,"
             " lose-gps, refuse CMD, ...); Ctrl-C stops it",
@@ -606,6 +618,9 @@ def main(argv: list[str] | None = None) -> int:
                 pass
         except KeyboardInterrupt:
             pass
+        finally:
+            if stream is not None:
+                stream.stop()
     return 0
 
 

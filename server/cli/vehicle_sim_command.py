@@ -15,6 +15,12 @@ def vehicle_sim_command(
     river_seed: Annotated[int, typer.Option("--river-seed", min=0)] = 0,
     ic_seed: Annotated[int, typer.Option("--ic-seed", min=0)] = 0,
     speed: Annotated[float, typer.Option("--speed", min=0.1, max=100.0, help="m/s")] = 12.0,
+    video_port: Annotated[
+        int, typer.Option("--video-port", min=0, max=65535, help="FPV as MJPEG here (0: off).")
+    ] = 0,
+    video_host: Annotated[str, typer.Option("--video-host", help="FPV stream address.")] = (
+        "127.0.0.1"
+    ),
 ) -> None:
     """A PX4-speaking autopilot flying the simulator's river; connect with udpin://."""
     from core.sim.errors import SimConfigError
@@ -22,6 +28,7 @@ def vehicle_sim_command(
 
     argv = ["--url", url, "--preset", preset, "--river-seed", str(river_seed)]
     argv += ["--ic-seed", str(ic_seed), "--speed", str(speed)]
+    argv += ["--video-port", str(video_port), "--video-host", video_host]
     try:
         raise typer.Exit(main(argv))
     except SimConfigError as exc:
