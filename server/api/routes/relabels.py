@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 from fastapi import APIRouter, HTTPException, status
+from sqlalchemy import select
+from sqlalchemy.orm import Session
 
 from server.api.schemas import RelabelIn, RevisionPublic
 from server.deps import AnyRole, Labeller, SessionDep
@@ -13,8 +15,12 @@ from storage.relabels import decision_history, relabel_step
 router = APIRouter(prefix="/steps", tags=["relabels"])
 
 
-def _history(session: SessionDep, step_id: int) -> list[RevisionPublic]:
-    names = {u.id: u.username for u in session.query(User).all()}
+def revisions_public(
+    session: Session, step_id: int, names: dict[int, str] | None = None
+) -> list[RevisionPublic]:
+    """A step's decision history for the API: revision 0 (as recorded), then relabels."""
+    if names is None:
+        names = {u.id: u.username for u in session.scalars(select(User))}
     return [
         RevisionPublic(
             revision=r.revision,
@@ -60,13 +66,13 @@ def relabel(
         raise HTTPException(status.HTTP_403_FORBIDDEN, str(exc)) from exc
     except InvalidRecordError as exc:
         raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, str(exc)) from exc
-    return next(r for r in _history(session, step_id) if r.revision == row.revision)
+    return next(r for r in revisions_public(session, step_id) if r.revision == row.revision)
 
 
 @router.get("/{step_id}/relabels", response_model=list[RevisionPublic])
 def history(step_id: int, principal: AnyRole, session: SessionDep) -> list[RevisionPublic]:
     """Revision 0 (as recorded) and every relabel, oldest first."""
     try:
-        return _history(session, step_id)
+        return revisions_public(session, step_id)
     except MissingStepError as exc:
         raise HTTPException(status.HTTP_404_NOT_FOUND, str(exc)) from exc

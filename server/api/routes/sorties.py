@@ -10,6 +10,7 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from core.runner import DecisionConflictError
+from server.api.routes.relabels import revisions_public
 from server.api.schemas import (
     DecisionIn,
     DecisionOut,
@@ -36,7 +37,7 @@ from storage.audit import record_audit
 from storage.codec import decode_action, decode_optional_action
 from storage.errors import NotFoundError
 from storage.models import Relabel, Role, Sortie, Step, User
-from storage.relabels import decision_history, recorded_decision, relabel_decision
+from storage.relabels import recorded_decision, relabel_decision
 from storage.sortie_queries import SortieFilter, SortieSummary, search_sorties, summaries
 
 router = APIRouter(prefix="/sorties", tags=["sorties"])
@@ -398,18 +399,6 @@ def get_step(sortie_id: int, t: int, principal: AnyRole, session: SessionDep) ->
     if step is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"sortie {sortie_id} has no step {t}")
     names = _usernames(session)
-    history = [
-        RevisionPublic(
-            revision=r.revision,
-            author=names.get(r.author_id) if r.author_id else None,
-            created_at=r.created_at,
-            reason=r.reason,
-            human_action=list(r.decision.human_action) if r.decision.human_action else None,
-            intervened=r.decision.intervened,
-            label=r.decision.label,
-            excluded=r.decision.excluded,
-        )
-        for r in decision_history(session, step.id)
-    ]
+    history = revisions_public(session, step.id, names)
     latest = _latest_relabels(session, [step.id]).get(step.id)
     return step_public(step, latest, names, history)
