@@ -179,6 +179,7 @@ class FailsafeGuard:
         self._alert: str | None = None
         self._returning = False
         self._lock = threading.Lock()
+        self._check_lock = threading.RLock()  # the loop and a watchdog both check
 
     # --------------------------------------------------------------- events
     def notify(self, event: FailsafeEvent) -> None:
@@ -203,6 +204,10 @@ class FailsafeGuard:
 
         Also usable from a watchdog thread while the loop waits for a decision.
         """
+        with self._check_lock:
+            return self._check(t)
+
+    def _check(self, t: int | None) -> str | None:
         snap = self.vehicle.telemetry.get()
         age = snap.heartbeat_age_s()
         if self._trip(

@@ -101,6 +101,7 @@ class MavsdkVehicle:
         self._direct = MavlinkDirect(system)
         self._target: VehiclePose | None = None  # last setpoint (None: not in offboard)
         self._t = 0
+        self._holds = 0  # hold() calls so far: a hold ends the wait for a setpoint
         self._lock = threading.Lock()  # one command at a time (loop vs. failsafes)
         self._subscribe()
 
@@ -323,17 +324,21 @@ class MavsdkVehicle:
             )
             return self._outcome(t, reached=False, info={"refused": why, "failsafe": kind.value})
         target = self.plan(action)
-        started = time.monotonic()
+        started, holds = time.monotonic(), self._holds
         try:
             with self._lock:
                 if self._target is None:  # after a hold or an RTL: offboard again
                     self._start_offboard(self.pose or target)
                 self._send_setpoint(target)
             sent = time.monotonic()
-            reached = self._wait_reached(target, self.config.reach_timeout_s)
+            reached = self._wait_reached(target, self.config.reach_timeout_s, holds)
         except CommandFailedError as exc:
             self._fail(t, FailsafeKind.COMMAND_REJECTED, str(exc))
             return self._outcome(t, reached=False, info={"command_failed": str(exc)})
+        if self._holds != holds:  # a failsafe or an e-stop held it mid-step: not a failure
+            return self._outcome(
+                t, reached=False, info={"held": True, "target": _pose_dict(target)}
+            )
         if not reached:
             why = f"setpoint not reached within {self.config.reach_timeout_s:g} s"
             self._fail(t, FailsafeKind.COMMAND_TIMEOUT, why)
@@ -345,13 +350,15 @@ class MavsdkVehicle:
         }
         return self._outcome(t, reached=True, info=info)
 
-    def _wait_reached(self, target: VehiclePose, timeout_s: float) -> bool:
+    def _wait_reached(self, target: VehiclePose, timeout_s: float, holds: int) -> bool:
         tol_m, tol_yaw = (
             self.config.position_tolerance_m,
             math.radians(self.config.yaw_tolerance_deg),
         )
 
         def at_target(s: Telemetry) -> bool:
+            if self._holds != holds:
+                return True  # stop waiting: the vehicle was told to hold
             p = s.pose
             if p is None:
                 return False
@@ -387,6 +394,7 @@ class MavsdkVehicle:
         """Hover in place (PX4 HOLD); a no-op while already holding; never raises."""
         from mavsdk.plugins.action import ActionError
 
+        self._holds += 1
         if self._target is None and self.telemetry.get().flight_mode == "HOLD":
             return
         with self._lock:

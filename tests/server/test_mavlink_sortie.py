@@ -93,6 +93,9 @@ def test_a_gate_sortie_flies_over_mavlink_and_every_setpoint_is_a_decision(
     steps = stored(server, Step, sortie["id"])
     assert len(steps) == 8 and [s.t for s in steps if s.intervened] == sorted(overrides)
     assert all(s.rgb_frame and s.mask_frame for s in steps)
+    # The link's telemetry is stored with each step: local pose and WGS-84 position.
+    assert all(s.lat_deg is not None and abs(s.lat_deg - 47.3977) < 0.01 for s in steps)
+    assert all(s.z_m is not None and s.z_m > 5.0 for s in steps)
 
     # Link loss: the watchdog sees it while the overseer thinks; the sortie pauses.
     sim.drop_link(4.5)

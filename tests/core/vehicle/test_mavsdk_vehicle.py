@@ -274,3 +274,23 @@ def test_the_simulator_runs_as_its_own_process_and_stops_on_sigterm():
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+def test_a_hold_mid_step_ends_the_wait_without_a_failure():
+    import threading
+
+    slow = replace(FAST, max_speed_m_s=1.0)
+    with airborne(settings=slow, config=replace(CONFIG, reach_timeout_s=10.0), altitude_m=3.0) as (
+        sim,
+        vehicle,
+    ):
+        result = {}
+        worker = threading.Thread(target=lambda: result.update(e=vehicle.execute((1, 1, 0, 1))))
+        started = time.monotonic()
+        worker.start()
+        time.sleep(0.4)
+        vehicle.hold("e-stop")
+        worker.join(timeout=5.0)
+        assert time.monotonic() - started < 3.0
+        assert result["e"].info["held"] and not result["e"].info["reached"]
+        assert vehicle.events == [] and sim.mode == "HOLD"
