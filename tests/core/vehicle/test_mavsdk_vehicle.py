@@ -284,7 +284,7 @@ def test_a_hold_mid_step_ends_the_wait_without_a_failure():
         sim,
         vehicle,
     ):
-        result = {}
+        result: dict = {}
         worker = threading.Thread(target=lambda: result.update(e=vehicle.execute((1, 1, 0, 1))))
         started = time.monotonic()
         worker.start()
