@@ -279,11 +279,9 @@ def issue_token(
     return IssuedToken(token_id=row.id, token=token, expires_at=row.expires_at)
 
 
-def user_for_token(session: Session, token: str) -> User:
-    """The enabled user owning a live (known, unexpired, unrevoked) token, or ``AuthError``.
-
-    Notes the use on the token (at most once per ``LAST_USED_RESOLUTION``).
-    """
+def live_token(session: Session, token: str) -> ApiToken:
+    """The row of a live token (known, unrevoked, unexpired, of an enabled user), or
+    ``AuthError``. Notes the use (at most once per ``LAST_USED_RESOLUTION``)."""
     row = session.scalar(select(ApiToken).where(ApiToken.token_sha256 == hash_token(token)))
     now = utcnow()
     if row is None:
@@ -298,7 +296,12 @@ def user_for_token(session: Session, token: str) -> User:
     if row.last_used_at is None or now - row.last_used_at >= LAST_USED_RESOLUTION:
         row.last_used_at = now
         session.commit()
-    return user
+    return row
+
+
+def user_for_token(session: Session, token: str) -> User:
+    """The enabled user owning a live token, or ``AuthError`` (see ``live_token``)."""
+    return get_user(session, live_token(session, token).user_id)
 
 
 def list_tokens(session: Session, *, user_id: int | None = None) -> Sequence[ApiToken]:

@@ -24,6 +24,7 @@ from storage.users import (
     issue_token,
     list_tokens,
     list_users,
+    live_token,
     revoke_token,
     set_password,
     set_role,
@@ -126,6 +127,7 @@ def test_tokens_are_stored_as_hashes_and_revocation_is_immediate(session, world,
     assert issued.token not in stored and len(stored[0]) == 64
     assert issued.token.startswith("spar_") and len(issued.token) > 40
     assert user_for_token(session, issued.token).id == world.admin.id
+    assert live_token(session, issued.token).id == issued.token_id  # e.g. to log out
     other = make_engine(db_url)  # another process, e.g. the admin's request: its own pool
     try:
         with make_sessionmaker(other)() as admin_session:
