@@ -7,11 +7,18 @@ import hashlib
 import pytest
 
 from core.learn.pretrain import METHOD, NOVICE_TABLE_KEYS
-from core.learn.rollout import evaluate_policy, make_env_factory
+from core.learn.rollout import (
+    EvalResult,
+    evaluate_overseer_alone,
+    evaluate_policy,
+    evaluate_random,
+    make_env_factory,
+)
 from core.learn.seeds import EVAL_RIVER_SEEDS, TRAIN_RIVER_SEEDS, EpisodeSpec, novice_eval_specs
 from core.model import RiverNetConfig
 from core.model.checkpoint import load_checkpoint
 from core.model.novice import load_manifest, load_novice, manifest_path, novice_path
+from core.overseer.scripted import ScriptedOverseer
 
 
 def test_manifest_matches_the_shipped_checkpoint() -> None:
@@ -59,19 +66,28 @@ def test_manifest_metrics_show_a_real_novice() -> None:
     assert hitl["mean_coverage"] > novice["mean_coverage"]
 
 
+def _fly(controller: str, specs: list[EpisodeSpec], seed: int) -> EvalResult:
+    """The manifest's controllers, flown as ``core.learn.pretrain.evaluate_novice`` does."""
+    factory = make_env_factory("medium")
+    net = load_novice().net
+    if controller == "novice_sampled":
+        return evaluate_policy(factory, net, specs, greedy=False, seed=seed)
+    if controller == "novice_greedy":
+        return evaluate_policy(factory, net, specs, greedy=True, seed=seed)
+    if controller == "random":
+        return evaluate_random(factory, specs, seed=seed)
+    if controller == "overseer_alone":
+        return evaluate_overseer_alone(factory, specs, seed=seed)
+    overseer = ScriptedOverseer(seed=seed)
+    return evaluate_policy(factory, net, specs, greedy=False, seed=seed, overseer=overseer)
+
+
 @pytest.mark.timeout(120)
-def test_novice_reproduces_its_first_manifest_episodes() -> None:
-    metrics = load_manifest()["metrics"]
-    stored = metrics["novice_sampled"]["episodes"][:2]
-    specs = novice_eval_specs()[:2]
-    again = evaluate_policy(
-        make_env_factory("medium"),
-        load_novice().net,
-        specs,
-        greedy=False,
-        seed=load_manifest()["seed"],
-    )
-    for old, new in zip(stored, again.episodes, strict=True):
-        # Same seeds, same weights: the same flight, up to float rounding across machines.
-        assert abs(new.total_reward - old["total_reward"]) <= 0.1 * new.n_segments
-        assert (new.river_seed, new.ic_seed) == (old["river_seed"], old["ic_seed"])
+@pytest.mark.parametrize("controller", list(NOVICE_TABLE_KEYS))
+def test_the_manifest_episodes_are_what_the_code_flies(controller: str) -> None:
+    # Same seeds, same weights, same pinned torch on CPU: the same flights, exactly (steps,
+    # segments, reward, interventions, end reason), not a count within some tolerance.
+    manifest = load_manifest()
+    stored = manifest["metrics"][controller]["episodes"][:2]
+    again = _fly(controller, novice_eval_specs()[:2], manifest["seed"])
+    assert [e.to_dict() for e in again.episodes] == stored
