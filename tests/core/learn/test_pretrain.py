@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +31,7 @@ from core.learn.seeds import (
     novice_eval_specs,
     train_river_seed,
 )
-from core.model import RiverNetConfig
+from core.model import RiverNet, RiverNetConfig
 from core.model.checkpoint import load_checkpoint
 from server.cli.pretrain_command import pretrain_command
 
@@ -74,7 +75,7 @@ def _tiny(seed: int = 0) -> PretrainConfig:
     )
 
 
-def test_pretrain_is_seeded_and_trains_the_reward_head() -> None:
+def test_pretrain_is_seeded_and_leaves_the_callers_torch_state() -> None:
     factory = make_env_factory("medium", max_steps=30)
     torch.manual_seed(123)
     before = torch.random.get_rng_state()
@@ -94,6 +95,26 @@ def test_pretrain_is_seeded_and_trains_the_reward_head() -> None:
     assert all(torch.equal(sa[k], sb[k]) for k in sa)
     assert not all(torch.equal(sa[k], sc[k]) for k in sa)
     assert a.stop_reason == "iterations (1)" and a.net.cfg == RiverNetConfig()
+
+
+def _reward_head(net: RiverNet) -> list[torch.Tensor]:
+    return [p.detach().clone() for p in net.reward_head.parameters()]
+
+
+def test_pretrain_trains_the_reward_head_only_through_its_loss() -> None:
+    # Only the reward loss reaches R_phi: without it (reward_coef=0) the head keeps its
+    # initial weights, with it the head has moved. The initial weights are those of a net
+    # built right after seeding torch with the run's seed, as pretrain() does.
+    factory = make_env_factory("medium", max_steps=30)
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(0)
+        initial = _reward_head(RiverNet(RiverNetConfig()))
+    trained = pretrain(_tiny(), progress=False, env_factory=factory)
+    without = pretrain(replace(_tiny(), reward_coef=0.0), progress=False, env_factory=factory)
+    assert all(torch.equal(w, i) for w, i in zip(_reward_head(without.net), initial, strict=True))
+    moved = [not torch.equal(t, i) for t, i in zip(_reward_head(trained.net), initial, strict=True)]
+    assert all(moved)
+    assert trained.history[0].reward_loss > 0.0
 
 
 @pytest.mark.parametrize(
@@ -132,7 +153,13 @@ def test_spar_pretrain_one_iteration_writes_checkpoint_and_manifest(tmp_path: Pa
     assert manifest["wall_seconds"] >= manifest["train_seconds"] > 0
     rows = {r["controller"]: r for r in manifest["metrics"]["table"]}
     assert set(rows) == set(NOVICE_TABLE_KEYS.values())
-    assert rows["random"]["intervention_rate"] == 0.0
+    # The overseer really supervised the HITL row: its rate is the stored episodes' own and
+    # a one-iteration novice gets overridden; the other controllers fly alone.
+    hitl = manifest["metrics"]["novice_with_overseer"]["episodes"]
+    overrides, steps = sum(e["interventions"] for e in hitl), sum(e["steps"] for e in hitl)
+    assert rows["novice + overseer"]["intervention_rate"] == pytest.approx(overrides / steps)
+    assert overrides > 0
+    assert [rows[name]["intervention_rate"] for name in ("random", "novice (sampled)")] == [0, 0]
     assert manifest["metrics"]["overseer_alone"]["n_episodes"] == 2
 
 

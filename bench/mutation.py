@@ -1,0 +1,248 @@
+"""Mutation testing of the modules where a silent bug costs most: `make mutation`.
+
+Each listed module is mutated by mutmut (3.x) in a scratch directory of its own,
+``build/mutation/<module>/`` (symlinks to the sources and tests, and a pyproject.toml
+whose ``[tool.mutmut]`` table mutates that module only and runs only that module's own
+test files), so a mutant is judged by the tests written for its module, and a run costs
+minutes rather than the whole suite per mutant. Storage tests run on SQLite only: a
+throwaway PostgreSQL cluster per mutant would dominate the time, and the SQL under test
+is the same (the PostgreSQL side is covered by the normal suite).
+
+Not in CI: about half an hour on 2 cores. Run it niced (the Makefile does: ``nice -n 19``).
+
+    python bench/mutation.py                      # every module
+    python bench/mutation.py storage/users.py     # one module (the others keep their results)
+    python bench/mutation.py --jobs 2
+
+Writes ``bench/results/mutation.json`` (every mutant's status) and
+``bench/results/mutation.md`` (score per module, each survivor with its diff and, for an
+equivalent mutant, the one-line reason from ``EQUIVALENT``). A survivor that is not
+listed there is reported as a gap in the tests, and the module's score counts it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import subprocess
+import sys
+import time
+import tomllib
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+if __package__ in (None, ""):  # run as a script: make the repo root importable
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from bench.mutation_equivalents import EQUIVALENT
+from bench.reporting import machine_context, write_results
+
+REPO = Path(__file__).resolve().parent.parent
+SCRATCH = REPO / "build" / "mutation"
+RESULTS_JSON = REPO / "bench" / "results" / "mutation.json"
+RESULTS_MD = REPO / "bench" / "results" / "mutation.md"
+TARGET_KILLED = 0.90
+LINKED = ("core", "storage", "server", "bench", "tests")
+
+# module -> the test files that are its own (they mirror the package).
+MODULES: dict[str, tuple[str, ...]] = {
+    "core/actions.py": ("tests/core/test_actions.py",),
+    "core/learn/losses.py": ("tests/core/learn/test_losses.py",),
+    "core/learn/retrain.py": ("tests/core/learn/test_retrain.py",),
+    "core/buffer.py": ("tests/core/test_buffer.py",),
+    "storage/recorder.py": ("tests/storage/test_recorder.py",),
+    "storage/relabels.py": ("tests/storage/test_relabels.py",),
+    "storage/checkpoints.py": ("tests/storage/test_checkpoints.py",),
+    "storage/users.py": ("tests/storage/test_users.py",),
+    "storage/dataset.py": ("tests/storage/test_dataset.py",),
+}
+# mutmut's exit codes -> what they mean for a mutant (its stats.status_by_exit_code).
+DETECTED = {"killed", "timeout", "caught by type check", "segfault"}
+
+
+@dataclass(frozen=True)
+class ModuleResult:
+    """One module's mutants by status, and its survivors."""
+
+    module: str
+    statuses: dict[str, str]  # mutant name -> status
+    seconds: float
+
+    @property
+    def survivors(self) -> list[str]:
+        return sorted(k for k, s in self.statuses.items() if s not in DETECTED)
+
+    @property
+    def equivalent(self) -> list[str]:
+        return [k for k in self.survivors if k in EQUIVALENT]
+
+    @property
+    def killed_fraction(self) -> float:
+        """Detected mutants over all mutants that can change behaviour."""
+        judged = len(self.statuses) - len(self.equivalent)
+        detected = sum(s in DETECTED for s in self.statuses.values())
+        return detected / judged if judged else 1.0
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "module": self.module,
+            "tests": list(MODULES[self.module]),
+            "mutants": len(self.statuses),
+            "by_status": dict(sorted(Counter(self.statuses.values()).items())),
+            "equivalent": len(self.equivalent),
+            "killed_fraction": round(self.killed_fraction, 4),
+            "meets_target": self.killed_fraction >= TARGET_KILLED,
+            "seconds": round(self.seconds, 1),
+            "survivors": {k: EQUIVALENT.get(k) for k in self.survivors},
+        }
+
+
+def _scratch_name(module: str) -> str:
+    return module.removesuffix(".py").replace("/", ".")
+
+
+def _pyproject(module: str) -> str:
+    """The project's pytest settings plus a [tool.mutmut] table for this module alone."""
+    project = tomllib.loads((REPO / "pyproject.toml").read_text())
+    pytest_options = project["tool"]["pytest"]["ini_options"]
+    lines = ["[tool.pytest.ini_options]"]
+    lines += [f"{key} = {json.dumps(value)}" for key, value in pytest_options.items()]
+    mutmut = {
+        "source_paths": ["core", "storage"],
+        "only_mutate": [module],
+        "also_copy": ["server", "bench"],
+        "pytest_add_cli_args": ["-p", "no:cacheprovider", "-m", "not postgres", "-q"],
+        "pytest_add_cli_args_test_selection": list(MODULES[module]),
+    }
+    lines += ["", "[tool.mutmut]"]
+    lines += [f"{key} = {json.dumps(value)}" for key, value in mutmut.items()]
+    return "\n".join(lines) + "\n"
+
+
+def _prepare(module: str) -> Path:
+    work = SCRATCH / _scratch_name(module)
+    work.mkdir(parents=True, exist_ok=True)
+    for name in LINKED:
+        link = work / name
+        if not link.is_symlink():
+            link.symlink_to(REPO / name, target_is_directory=True)
+    (work / "pyproject.toml").write_text(_pyproject(module))
+    return work
+
+
+def run_module(module: str, *, jobs: int, fresh: bool) -> ModuleResult:
+    """mutmut over one module in its scratch directory; its statuses from mutmut's files."""
+    work = _prepare(module)
+    if fresh:
+        shutil.rmtree(work / "mutants", ignore_errors=True)
+    mutmut = Path(sys.executable).with_name("mutmut")
+    start = time.perf_counter()
+    # stdout is mutmut's progress spinner: kept in a log beside the mutants.
+    with (work / "mutmut.log").open("w") as log:
+        proc = subprocess.run(
+            [str(mutmut), "run", "--max-children", str(jobs)],
+            cwd=work,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+        )
+    seconds = time.perf_counter() - start
+    if proc.returncode != 0:
+        tail = (work / "mutmut.log").read_text()[-3000:]
+        raise SystemExit(f"mutmut failed on {module} ({proc.returncode}):\n{tail}")
+    meta = json.loads((work / "mutants" / f"{module}.meta").read_text())
+    from mutmut.stats import status_by_exit_code
+
+    statuses = {k: status_by_exit_code[v] for k, v in meta["exit_code_by_key"].items()}
+    return ModuleResult(module, statuses, seconds)
+
+
+def _diff(module: str, mutant: str) -> str:
+    """mutmut's diff of one mutant (the changed lines only)."""
+    mutmut = Path(sys.executable).with_name("mutmut")
+    out = subprocess.run(
+        [str(mutmut), "show", mutant],
+        cwd=SCRATCH / _scratch_name(module),
+        capture_output=True,
+        text=True,
+    ).stdout
+    changed = [
+        line
+        for line in out.splitlines()
+        if line[:1] in "+-" and not line.startswith(("+++", "---"))
+    ]
+    return " / ".join(line.strip() for line in changed)[:300]
+
+
+def write_markdown(results: dict[str, dict[str, Any]]) -> None:
+    """The per-module scores and every survivor (with its reason when equivalent)."""
+    lines = [
+        "# Mutation testing",
+        "",
+        "Computed by `bench/mutation.py` (`make mutation`); mutmut over each module with that",
+        "module's own tests (SQLite for the store). Score = detected (killed, timed out or",
+        "caught by the type checker) over all mutants except those listed as equivalent.",
+        f"Target: at least {TARGET_KILLED:.0%} per module.",
+        "",
+        "| module | tests | mutants | detected | equivalent | not detected | score | target |",
+        "|---|---|---:|---:|---:|---:|---:|---|",
+    ]
+    for module, r in results.items():
+        detected = sum(n for s, n in r["by_status"].items() if s in DETECTED)
+        gaps = len(r["survivors"]) - r["equivalent"]
+        lines.append(
+            f"| `{module}` | {', '.join(f'`{t}`' for t in r['tests'])} | {r['mutants']} |"
+            f" {detected} | {r['equivalent']} | {gaps} | {r['killed_fraction']:.1%} |"
+            f" {'met' if r['meets_target'] else 'NOT met'} |"
+        )
+    for module, r in results.items():
+        if not r["survivors"]:
+            continue
+        lines += ["", f"## Survivors in `{module}`", ""]
+        for mutant, reason in r["survivors"].items():
+            verdict = f"equivalent: {reason}" if reason else "**not detected** (a test gap)"
+            lines.append(f"- `{mutant}` ({verdict}): `{r['diffs'].get(mutant, '')}`")
+    RESULTS_MD.write_text("\n".join(lines) + "\n")
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    """Run the modules asked for (default: all), merge into the results, write JSON + MD."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("modules", nargs="*", help=f"subset of: {', '.join(MODULES)}")
+    parser.add_argument("--jobs", type=int, default=1, help="mutants tested at once")
+    parser.add_argument("--fresh", action="store_true", help="forget mutmut's cached results")
+    args = parser.parse_args(argv)
+    unknown = [m for m in args.modules if m not in MODULES]
+    if unknown:
+        parser.error(f"not a listed module: {unknown}; choose from {list(MODULES)}")
+    previous = json.loads(RESULTS_JSON.read_text()) if RESULTS_JSON.exists() else {}
+    results: dict[str, dict[str, Any]] = dict(previous.get("modules", {}))
+    for module in args.modules or list(MODULES):
+        print(f"mutating {module} ...", flush=True)
+        r = run_module(module, jobs=args.jobs, fresh=args.fresh)
+        entry = r.to_dict()
+        entry["diffs"] = {k: _diff(module, k) for k in r.survivors}
+        results[module] = entry
+        print(
+            f"  {len(r.statuses)} mutants, {r.killed_fraction:.1%} detected"
+            f" ({len(r.equivalent)} equivalent, {len(r.survivors) - len(r.equivalent)} gaps)"
+            f" in {r.seconds:.0f} s",
+            flush=True,
+        )
+    ordered = {m: results[m] for m in MODULES if m in results}
+    out = {
+        "target_killed_fraction": TARGET_KILLED,
+        "all_meet_target": all(r["meets_target"] for r in ordered.values())
+        and len(ordered) == len(MODULES),
+        "modules": ordered,
+        "machine": machine_context(),
+    }
+    write_results(RESULTS_JSON, out)
+    write_markdown(ordered)
+    return out
+
+
+if __name__ == "__main__":
+    main()
