@@ -52,7 +52,8 @@ class HitlStep:
             raise BufferError(f"obs must have shape ({OBS_BITS},), got {obs.shape}")
         if obs.size and (obs.min() < 0 or obs.max() > 1):
             raise BufferError("obs must hold 0/1 patch bits")
-        object.__setattr__(self, "obs", obs.astype(np.uint8, copy=False))
+        # Always a copy: a runner may reuse its observation array for the next step.
+        object.__setattr__(self, "obs", obs.astype(np.uint8))
         object.__setattr__(self, "agent_action", validate_action(self.agent_action))
         object.__setattr__(self, "executed_action", validate_action(self.executed_action))
         if self.human_action is not None:

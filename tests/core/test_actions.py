@@ -17,6 +17,7 @@ from core.actions import (
     index_to_action,
     validate_action,
 )
+from tests.exact import raises_exactly
 
 BOTH_ON = ActionSwitches()
 BOTH_OFF = ActionSwitches(block_backward=False, first_branch_wins=False)
@@ -89,3 +90,31 @@ def test_joint_index_round_trips_over_all_81_actions() -> None:
 def test_describe_names_the_moving_branches() -> None:
     assert describe_action(NOOP) == "hold"
     assert describe_action((0, 1, 1, 2)) == "vertical up, lateral right"
+
+
+@pytest.mark.parametrize(
+    ("action", "message"),
+    [
+        (("a", "b", "c", "d"), "action branches must be integers, got ('a', 'b', 'c', 'd')"),
+        (
+            (1, 1, 1),
+            "an action has 4 branches ('vertical', 'yaw', 'longitudinal', 'lateral'),"
+            " got shape (3,)",
+        ),
+        ((1.5, 1, 1, 1), "action branches must be integers, got [1.5, 1.0, 1.0, 1.0]"),
+        ((1, 1, 1, 3), "branch 'lateral' must be 0, 1 or 2, got 3"),
+        ((-1, 1, 1, 1), "branch 'vertical' must be 0, 1 or 2, got -1"),
+    ],
+)
+def test_a_refused_action_says_exactly_what_is_wrong(action, message) -> None:
+    with raises_exactly(InvalidActionError, message):
+        validate_action(action)
+
+
+def test_ragged_input_and_bad_indices_say_what_an_action_is() -> None:
+    with pytest.raises(InvalidActionError, match=r"^an action must be 4 integers in \{0, 1, 2\}: "):
+        validate_action([[1, 1], [1]])  # type: ignore[list-item]
+    with raises_exactly(InvalidActionError, "joint action index must be in [0, 81), got 81"):
+        index_to_action(81)
+    with raises_exactly(InvalidActionError, "joint action index must be in [0, 81), got -1"):
+        index_to_action(-1)

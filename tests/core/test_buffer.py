@@ -8,6 +8,7 @@ import pytest
 from core.actions import NOOP, InvalidActionError
 from core.buffer import BufferError, HitlBuffer, HitlStep
 from core.end_reasons import EndReason
+from tests.exact import raises_exactly
 
 OBS = np.zeros(256, dtype=np.uint8)
 LEFT = (1, 0, 1, 1)
@@ -69,3 +70,47 @@ def test_buffer_totals_and_prefix() -> None:
     with pytest.raises(BufferError):
         buf.append_episode([])
     assert HitlBuffer().intervention_rate == 0.0
+
+
+@pytest.mark.parametrize(
+    ("obs", "message"),
+    [
+        (np.zeros(255), "obs must have shape (256,), got (255,)"),
+        (np.zeros((16, 16)), "obs must have shape (256,), got (16, 16)"),
+        (np.full(256, 2), "obs must hold 0/1 patch bits"),
+        (np.full(256, -1), "obs must hold 0/1 patch bits"),
+    ],
+)
+def test_bad_observations_say_what_is_wrong(obs, message) -> None:
+    with raises_exactly(BufferError, message):
+        HitlStep(obs, NOOP, None, NOOP, False)
+
+
+def test_refusals_say_which_rule_was_broken() -> None:
+    with raises_exactly(BufferError, "on an intervened step the executed action is the human's"):
+        HitlStep(OBS, FORWARD, LEFT, FORWARD, True)
+    with raises_exactly(BufferError, "on an approved step the executed action is the agent's"):
+        HitlStep(OBS, FORWARD, None, LEFT, False)
+    with raises_exactly(BufferError, "an intervened step needs the human action"):
+        HitlStep(OBS, FORWARD, None, FORWARD, True)
+    with raises_exactly(BufferError, "an episode needs at least one step"):
+        HitlBuffer().append_episode([])
+
+
+def test_a_step_holds_uint8_bits_and_action_tuples_whatever_it_was_given() -> None:
+    bits = np.zeros(256, dtype=np.int64)
+    bits[::3] = 1  # both values present: the 0/1 check must let a 1 through
+    step = HitlStep(bits, [1, 1, 0, 1], [1, 0, 1, 1], [1, 0, 1, 1], True)
+    assert step.obs.dtype == np.uint8
+    np.testing.assert_array_equal(step.obs, bits)
+    assert step.agent_action == FORWARD and isinstance(step.agent_action, tuple)
+    assert step.human_action == LEFT and isinstance(step.human_action, tuple)
+    assert step.executed_action == LEFT and isinstance(step.executed_action, tuple)
+    assert HitlStep(np.ones(256, dtype=bool), NOOP, None, NOOP, False).obs.sum() == 256
+
+
+def test_a_step_keeps_its_observation_when_the_caller_reuses_the_array() -> None:
+    frame = np.zeros(256, dtype=np.uint8)
+    step = HitlStep(frame, FORWARD, None, FORWARD, False)
+    frame[:] = 1  # the next observation, written into the same array
+    assert step.obs.sum() == 0
