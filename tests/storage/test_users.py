@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from datetime import timedelta
 
 import pytest
 from sqlalchemy import select, update
+from sqlalchemy.orm import Session
 
 from storage.db import make_engine, make_sessionmaker
 from storage.errors import AuthError, NotFoundError
@@ -21,20 +24,36 @@ from storage.users import (
     create_user,
     disable_user,
     enable_user,
+    get_user,
+    hash_password,
     issue_token,
     list_tokens,
     list_users,
     live_token,
+    password_matches,
     revoke_token,
     set_password,
     set_role,
     user_for_token,
+    verify_password,
 )
+from tests.exact import raises_exactly
 
 
-def _stored_hash(session, username: str) -> str | None:
-    session.expire_all()
-    return session.scalar(select(User.password_hash).where(User.username == username))
+@contextmanager
+def _elsewhere(db_url: str) -> Iterator[Session]:
+    """A session on its own engine: it sees only what was committed."""
+    engine = make_engine(db_url)
+    try:
+        with make_sessionmaker(engine)() as other:
+            yield other
+    finally:
+        engine.dispose()
+
+
+def _stored_hash(db_url: str, username: str) -> str | None:
+    with _elsewhere(db_url) as other:
+        return other.scalar(select(User.password_hash).where(User.username == username))
 
 
 def test_passwords_are_stored_as_salted_argon2id_and_verified(session):
@@ -75,20 +94,20 @@ def test_an_account_without_a_password_cannot_log_in(session):
         authenticate(session, username="ghost", password="plain text")
 
 
-def test_a_scrypt_hash_is_upgraded_to_argon2id_at_the_next_successful_login(session):
+def test_a_scrypt_hash_is_upgraded_to_argon2id_at_the_next_successful_login(session, db_url):
     legacy = LegacyScryptHasher().hash("old but good")
     user = create_user(session, username="vera", role=Role.ADMIN, password=None)
     session.execute(update(User).where(User.id == user.id).values(password_hash=legacy))
     session.commit()
     with pytest.raises(AuthError, match="wrong username or password"):
         authenticate(session, username="vera", password="old but bad!")
-    assert _stored_hash(session, "vera") == legacy  # a failed login changes nothing
+    assert _stored_hash(db_url, "vera") == legacy  # a failed login changes nothing
     assert authenticate(session, username="vera", password="old but good").id == user.id
-    upgraded = _stored_hash(session, "vera")
+    upgraded = _stored_hash(db_url, "vera")
     assert upgraded is not None and upgraded.startswith("$argon2id$")
     assert not ARGON2.check_needs_rehash(upgraded)
     assert authenticate(session, username="vera", password="old but good").id == user.id
-    assert _stored_hash(session, "vera") == upgraded  # an up-to-date hash is kept
+    assert _stored_hash(db_url, "vera") == upgraded  # an up-to-date hash is kept
 
 
 def test_every_refusal_costs_one_argon2id_verification(session, monkeypatch):
@@ -172,12 +191,12 @@ def test_tokens_expire(session, world, monkeypatch):
         issue_token(session, user_id=4242, name="x")
 
 
-def test_last_use_is_noted_at_most_once_a_minute(session, world, monkeypatch):
+def test_last_use_is_noted_at_most_once_a_minute(session, world, monkeypatch, db_url):
     issued = issue_token(session, user_id=world.annotator.id, name="laptop")
 
     def last_used():
-        session.expire_all()
-        return session.get(ApiToken, issued.token_id).last_used_at
+        with _elsewhere(db_url) as other:
+            return other.get(ApiToken, issued.token_id).last_used_at
 
     assert last_used() is None
     t0 = utcnow()
@@ -228,3 +247,128 @@ def test_roles_can_be_changed_and_unknown_roles_are_refused(session, world):
         set_role(session, user_id=world.overseer.id, role="pilot")
     with pytest.raises(NotFoundError):
         set_role(session, user_id=4242, role=Role.ADMIN)
+
+
+def test_refusals_say_exactly_why(session, world, monkeypatch):
+    admin, annotator = world.admin.id, world.annotator.id
+    roles = "['overseer', 'annotator', 'admin']"
+    cases = [
+        (lambda: hash_password(12345678), "a password is a string"),  # type: ignore[arg-type]
+        (
+            lambda: hash_password("seven77"),
+            "a password needs at least 8 characters (and at most 1024)",
+        ),
+        (
+            lambda: create_user(session, username="x" * 65, role="admin", password=None),
+            "a username is 1 to 64 characters",
+        ),
+        (
+            lambda: create_user(session, username="ada", role="admin", password=None),
+            "username 'ada' is taken",
+        ),
+        (
+            lambda: set_role(session, user_id=annotator, role="pilot"),
+            f"unknown role 'pilot': one of {roles}",
+        ),
+        (
+            lambda: issue_token(session, user_id=admin, name="x", expires_in=timedelta(0)),
+            "a token lives more than 0 s and at most 365 days",
+        ),
+        (
+            lambda: issue_token(session, user_id=admin, name="n" * 65),
+            "a token name is 1 to 64 characters",
+        ),
+        (lambda: user_for_token(session, "spar_nope"), "invalid API token"),
+    ]
+    for call, message in cases:
+        with raises_exactly(AuthError, message):
+            call()
+    for call, message in [
+        (lambda: get_user(session, 4242), "user 4242 does not exist"),
+        (lambda: revoke_token(session, token_id=4242), "API token 4242 does not exist"),
+    ]:
+        with raises_exactly(NotFoundError, message):
+            call()
+    revoked = issue_token(session, user_id=world.admin.id, name="r")
+    revoke_token(session, token_id=revoked.token_id)
+    with raises_exactly(AuthError, "API token revoked"):
+        user_for_token(session, revoked.token)
+    expiring = issue_token(
+        session, user_id=world.admin.id, name="e", expires_in=timedelta(days=365)
+    )
+    monkeypatch.setattr("storage.users.utcnow", lambda: expiring.expires_at)
+    with raises_exactly(AuthError, f"API token expired at {expiring.expires_at.isoformat()}"):
+        user_for_token(session, expiring.token)
+    monkeypatch.setattr(
+        "storage.users.utcnow", lambda: expiring.expires_at - timedelta(microseconds=1)
+    )
+    assert user_for_token(session, expiring.token).id == world.admin.id
+    monkeypatch.undo()
+    held = issue_token(session, user_id=world.annotator.id, name="h")
+    session.execute(update(User).where(User.id == world.annotator.id).values(disabled=True))
+    session.commit()
+    with raises_exactly(AuthError, "API token of a disabled user"):
+        user_for_token(session, held.token)
+    with raises_exactly(AuthError, "user 'ann' is disabled: no token is issued"):
+        issue_token(session, user_id=world.annotator.id, name="h2")
+
+
+def test_the_limits_themselves_are_allowed(session, world):
+    assert create_user(session, username="u" * 64, role="admin", password=None).id
+    hash_password("8 chars!")
+    assert issue_token(
+        session, user_id=world.admin.id, name="n" * 64, expires_in=timedelta(days=365)
+    )
+
+
+def test_the_scrypt_hasher_reads_the_hashes_the_store_used_to_write():
+    legacy = LegacyScryptHasher()
+    salt = bytes(range(16))
+    stored = legacy.hash("old but good", salt=salt)
+    assert stored.startswith("scrypt$16384$8$1$000102030405060708090a0b0c0d0e0f$")
+    assert len(stored.rsplit("$", 1)[1]) == 64  # 32-byte digest
+    assert stored == legacy.hash(b"old but good", salt=salt)  # deterministic for a salt
+    assert legacy.hash("old but good") != stored  # a fresh salt otherwise
+    assert LegacyScryptHasher.identify(stored) and LegacyScryptHasher.identify(stored.encode())
+    assert not LegacyScryptHasher.identify("scrypt") and not LegacyScryptHasher.identify(DUMMY_HASH)
+    assert legacy.verify("old but good", stored) and legacy.verify(b"old but good", stored.encode())
+    assert not legacy.verify("old but bad!", stored)
+    for broken in ("scrypt$1$2", "scrypt$x$8$1$00$00", stored.replace("$8$", "$0$")):
+        assert not legacy.verify("old but good", broken)
+    assert legacy.check_needs_rehash(stored)
+    assert verify_password("old but good", stored)[0] is True
+    replacement = verify_password("old but good", stored)[1]
+    assert replacement is not None and replacement.startswith("$argon2id$v=19$m=65536,t=3,p=4$")
+    assert verify_password("old but good", replacement) == (True, None)
+    assert verify_password("old but bad!", replacement) == (False, None)
+    assert password_matches("old but good", stored) and not password_matches("x" * 8, None)
+    assert ARGON2.identify(replacement) and not ARGON2.identify(stored)
+
+
+def test_disabling_revokes_only_live_tokens_and_role_changes_are_audited(session, world, db_url):
+    old = issue_token(session, user_id=world.overseer.id, name="old")
+    revoke_token(session, token_id=old.token_id)
+    with _elsewhere(db_url) as other:
+        first_revocation = other.get(ApiToken, old.token_id).revoked_at
+    live = issue_token(session, user_id=world.overseer.id, name="live")
+    other_user = issue_token(session, user_id=world.admin.id, name="admin's")
+    disable_user(session, user_id=world.overseer.id, actor_id=world.admin.id)
+    set_role(session, user_id=world.annotator.id, role=Role.ADMIN, actor_id=world.admin.id)
+    with _elsewhere(db_url) as other:
+        assert other.get(User, world.overseer.id).disabled is True
+        assert other.get(User, world.annotator.id).role is Role.ADMIN
+        assert other.get(ApiToken, old.token_id).revoked_at == first_revocation
+        assert other.get(ApiToken, live.token_id).revoked_at is not None
+        assert other.get(ApiToken, other_user.token_id).revoked_at is None
+        events = other.scalars(select(AuditEvent).order_by(AuditEvent.id)).all()
+        assert [(e.action, e.actor_id, e.target) for e in events] == [
+            ("token.revoke", None, f"token:{old.token_id}"),
+            ("user.disable", world.admin.id, f"user:{world.overseer.id}"),
+            ("user.role", world.admin.id, f"user:{world.annotator.id}"),
+        ]
+        assert events[-1].detail == {"from": "annotator", "to": "admin"}
+    enable_user(session, user_id=world.overseer.id)
+    with _elsewhere(db_url) as other:
+        assert other.get(User, world.overseer.id).disabled is False
+    with _elsewhere(db_url) as other:
+        assert other.scalar(select(ApiToken.name).where(ApiToken.id == live.token_id)) == "live"
