@@ -16,17 +16,21 @@ from storage.checkpoints import (
     set_gate_report,
     trained_on,
 )
+from storage.db import make_engine, make_sessionmaker
 from storage.errors import (
     CheckpointStateError,
     DeletionRefusedError,
     GateNotPassedError,
     InvalidRecordError,
+    NotFoundError,
     UnknownSortieError,
 )
 from storage.jobs import enqueue_retrain
-from storage.models import CheckpointStatus, Sortie, Step
+from storage.models import AuditEvent, Checkpoint, CheckpointStatus, Sortie, Step
+from storage.models.base import utcnow
 from storage.recorder import SortieRecorder
 from storage.sorties import delete_sortie
+from tests.exact import raises_exactly
 from tests.storage.rollouts import record_rollout, synthetic_rollout
 
 
@@ -146,3 +150,103 @@ def test_a_sortie_a_checkpoint_was_trained_on_cannot_be_deleted(engine, session,
     delete_sortie(session, lone, actor_id=world.admin.id)
     assert session.get(Sortie, lone) is None
     assert session.scalar(select(func.count()).select_from(Step).where(Step.sortie_id == lone)) == 0
+
+
+def test_registry_refusals_say_exactly_why(session):
+    with raises_exactly(
+        InvalidRecordError, f"sha256 must be 64 lowercase hex digits, got {'AB' * 32!r}"
+    ):
+        register_candidate(session, method="x", config={}, sha256="AB" * 32, path="p")
+    with raises_exactly(NotFoundError, "parent checkpoint 999 does not exist"):
+        _candidate(session, 1, parent_id=999)
+    with raises_exactly(UnknownSortieError, "sorties [424242, 424243] do not exist"):
+        _candidate(session, 1, trained_on=[424243, 424242])
+    with raises_exactly(NotFoundError, "checkpoint 999 does not exist"):
+        get_checkpoint(session, 999)
+    with raises_exactly(NotFoundError, "checkpoint 999 does not exist"):
+        trained_on(session, 999)
+    with raises_exactly(CheckpointStateError, "no active checkpoint to roll back"):
+        rollback(session)
+    root = _candidate(session, 1)
+    promote(session, root.id)
+    with raises_exactly(CheckpointStateError, f"checkpoint {root.id} is already active"):
+        promote(session, root.id)
+    with raises_exactly(
+        CheckpointStateError, f"checkpoint {root.id} has no parent: nothing to roll back to"
+    ):
+        rollback(session)
+    retire(session, root.id)
+    with raises_exactly(CheckpointStateError, f"checkpoint {root.id} is already retired"):
+        retire(session, root.id)
+    with pytest.raises(
+        InvalidRecordError, match=r"^checkpoint refused: .*(unique|UNIQUE|duplicate)"
+    ):
+        _candidate(session, 1)
+
+
+def test_the_registry_records_what_it_was_given_and_audits_every_change(
+    engine, session, world, db_url
+):
+    recorder = SortieRecorder(engine)
+    a, b = (
+        record_rollout(recorder, synthetic_rollout(seed=s, n_steps=2), vehicle_id=world.vehicle_id)
+        for s in (1, 2)
+    )
+    actor = world.admin.id
+    root = _candidate(session, 1, actor_id=actor)
+    child = register_candidate(
+        session,
+        method="spar-h",
+        config={"eta": 0.05, "K": 5},
+        sha256=_sha(2),
+        path="ckpt/2.pt",
+        metrics={"return": 3.0},
+        parent_id=root.id,
+        trained_on=[b, a, b],
+        actor_id=actor,
+    )
+    assert root.metrics == {} and root.status is CheckpointStatus.CANDIDATE
+    assert list(trained_on(session, child.id)) == sorted([a, b])
+    assert [c.id for c in lineage(session, root.id)] == [root.id]
+    before = utcnow()
+    promoted = promote(session, root.id, actor_id=actor)
+    assert promoted.status is CheckpointStatus.ACTIVE
+    assert promoted.promoted_at is not None and promoted.promoted_at >= before
+    promote(session, child.id, actor_id=actor)
+    rollback(session, actor_id=actor)
+    retire(session, root.id, actor_id=actor)
+    other_engine = make_engine(db_url)  # only what was committed
+    try:
+        with make_sessionmaker(other_engine)() as other:
+            stored = other.get(Checkpoint, child.id)
+            assert stored is not None
+            assert (stored.method, stored.config, stored.path, stored.metrics) == (
+                "spar-h",
+                {"eta": 0.05, "K": 5},
+                "ckpt/2.pt",
+                {"return": 3.0},
+            )
+            assert stored.parent_id == root.id and stored.status is CheckpointStatus.RETIRED
+            assert other.get(Checkpoint, root.id).status is CheckpointStatus.RETIRED
+            events = other.scalars(select(AuditEvent).order_by(AuditEvent.id)).all()
+            assert [(e.action, e.actor_id, e.target) for e in events] == [
+                ("checkpoint.register", actor, f"checkpoint:{root.id}"),
+                ("checkpoint.register", actor, f"checkpoint:{child.id}"),
+                ("checkpoint.promote", actor, f"checkpoint:{root.id}"),
+                ("checkpoint.promote", actor, f"checkpoint:{child.id}"),
+                ("checkpoint.promote", actor, f"checkpoint:{root.id}"),
+                ("checkpoint.rollback", actor, f"checkpoint:{child.id}"),
+                ("checkpoint.retire", actor, f"checkpoint:{root.id}"),
+            ]
+            assert events[1].detail == {
+                "method": "spar-h",
+                "sha256": _sha(2),
+                "trained_on": sorted([a, b]),
+            }
+            assert [e.detail for e in events[2:5]] == [
+                {"retired": None},
+                {"retired": root.id},
+                {"retired": child.id},
+            ]
+    finally:
+        other_engine.dispose()
