@@ -2,11 +2,15 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from sqlalchemy import select
 
 from core.buffer import HitlBuffer
 from storage.dataset import build_buffer, build_preferences
 from storage.errors import DatasetError, UnknownSortieError
+from storage.models import Step
 from storage.recorder import SortieRecorder
+from storage.relabels import relabel_step
+from tests.exact import raises_exactly
 from tests.storage.rollouts import record_rollout, synthetic_rollout
 
 
@@ -76,3 +80,63 @@ def test_unknown_or_repeated_sorties_and_gaps_are_refused(engine, session, world
     empty = recorder.start_sortie(vehicle_id=world.vehicle_id)
     with pytest.raises(DatasetError, match="no recorded steps"):
         build_buffer(session, [empty])
+
+
+def test_dataset_refusals_say_exactly_why(engine, session, world):
+    recorder = SortieRecorder(engine)
+    rollout = synthetic_rollout(seed=5, n_steps=5)
+    sortie = recorder.start_sortie(vehicle_id=world.vehicle_id)
+    for rec in rollout.records[:2] + rollout.records[3:]:
+        recorder.record_step(sortie, rec)
+    with raises_exactly(DatasetError, f"sortie {sortie} has no step t=2 (gap in record)"):
+        build_buffer(session, [sortie])
+    with raises_exactly(UnknownSortieError, "sorties [77, 78] do not exist"):
+        build_buffer(session, [77, sortie, 78])
+    with raises_exactly(DatasetError, f"sortie ids must not repeat: [{sortie}, {sortie}]"):
+        build_buffer(session, [sortie, sortie])
+    empty = recorder.start_sortie(vehicle_id=world.vehicle_id)
+    with raises_exactly(DatasetError, f"sortie {empty} has no recorded steps"):
+        build_buffer(session, [empty])
+
+
+def test_only_each_steps_latest_revision_applies_and_only_to_its_own_sortie(engine, session, world):
+    recorder = SortieRecorder(engine)
+    rollouts = [synthetic_rollout(seed=s, n_steps=6) for s in (21, 22)]
+    ids = [record_rollout(recorder, r, vehicle_id=world.vehicle_id) for r in rollouts]
+    steps = session.scalars(select(Step).where(Step.sortie_id == ids[1]).order_by(Step.t)).all()
+    target = steps[2]
+    for label, excluded in ((0.5, False), (-1.0, True)):
+        relabel_step(
+            session,
+            step_id=target.id,
+            author_id=world.annotator.id,
+            reason="x",
+            label=label,
+            excluded=excluded,
+        )
+    buffer = build_buffer(session, ids)
+    untouched = HitlBuffer()
+    untouched.append_episode(rollouts[0].steps)
+    assert_same_buffer(HitlBuffer([buffer.episodes[0]]), untouched)  # sortie 1 unaffected
+    got = buffer.episodes[1][2]
+    assert (got.label, got.excluded, got.relabelled) == (-1.0, True, True)
+    assert [s.relabelled for s in buffer.episodes[1]] == [t == 2 for t in range(6)]
+    single = build_buffer(session, [ids[1]])
+    assert single.episodes[0][2].excluded and len(single.episodes) == 1
+
+
+def test_preference_pairs_name_their_episode_step_and_observation(engine, session, world):
+    recorder = SortieRecorder(engine)
+    rollouts = [synthetic_rollout(seed=s, n_steps=20) for s in (4, 6)]
+    ids = [record_rollout(recorder, r, vehicle_id=world.vehicle_id) for r in rollouts]
+    pairs = build_preferences(build_buffer(session, ids))
+    want = [
+        (e, t, s.human_action, s.agent_action)
+        for e, r in enumerate(rollouts)
+        for t, s in enumerate(r.steps)
+        if s.intervened and s.human_action != s.agent_action
+    ]
+    assert [(p.episode, p.t, p.preferred, p.rejected) for p in pairs] == want
+    assert {p.episode for p in pairs} == {0, 1}
+    for p in pairs:
+        np.testing.assert_array_equal(p.obs, rollouts[p.episode].steps[p.t].obs)

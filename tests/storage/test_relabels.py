@@ -11,11 +11,19 @@ from sqlalchemy.sql import Executable
 from core.buffer import BufferError, HitlStep
 from storage.checkpoints import register_candidate
 from storage.dataset import build_buffer, build_preferences
-from storage.errors import AuthError, DeletionRefusedError, InvalidRecordError, MissingStepError
-from storage.models import Relabel, SortieDeletionPermit, Step
+from storage.db import make_engine, make_sessionmaker
+from storage.errors import (
+    AuthError,
+    DeletionRefusedError,
+    InvalidRecordError,
+    MissingStepError,
+    NotFoundError,
+)
+from storage.models import Relabel, SortieDeletionPermit, Step, User
 from storage.recorder import SortieRecorder
-from storage.relabels import decision_history, relabel_step
+from storage.relabels import Decision, decision_history, latest_relabel, relabel_step
 from storage.sorties import delete_sortie
+from tests.exact import raises_exactly
 from tests.storage.rollouts import record_rollout, synthetic_rollout
 
 
@@ -197,3 +205,96 @@ def test_a_permit_does_not_free_the_steps_of_a_sortie_a_checkpoint_learnt_from(
     with pytest.raises(DeletionRefusedError, match="were trained on it"):
         delete_sortie(session, sortie)
     assert session.scalar(select(func.count()).select_from(Step)) == len(steps)
+
+
+def test_relabel_refusals_say_exactly_why(session, world, recorded):
+    _, _, steps = recorded
+    step = steps[0].id
+    session.execute(update(User).where(User.id == world.admin.id).values(disabled=True))
+    session.commit()
+    cases = [
+        (
+            MissingStepError,
+            dict(step_id=10_000, author_id=world.annotator.id, reason="x"),
+            "step 10000 does not exist; nothing was relabelled",
+        ),
+        (NotFoundError, dict(step_id=step, author_id=4242, reason="x"), "user 4242 does not exist"),
+        (
+            AuthError,
+            dict(step_id=step, author_id=world.overseer.id, reason="x"),
+            "user 'otto' (overseer) may not relabel steps",
+        ),
+        (
+            AuthError,
+            dict(step_id=step, author_id=world.admin.id, reason="x"),
+            "user 'ada' (admin) may not relabel steps",  # disabled
+        ),
+        (
+            InvalidRecordError,
+            dict(step_id=step, author_id=world.annotator.id, reason=""),
+            "a relabel needs a reason",
+        ),
+        (
+            InvalidRecordError,
+            dict(
+                step_id=step,
+                author_id=world.annotator.id,
+                reason="x",
+                intervened=True,
+                human_action=None,
+            ),
+            "an intervened decision needs the human action",
+        ),
+    ]
+    for error, kwargs, message in cases:
+        with raises_exactly(error, message):
+            relabel_step(session, **kwargs)
+    with pytest.raises(InvalidRecordError, match="finite"):
+        relabel_step(
+            session, step_id=step, author_id=world.annotator.id, reason="x", label=float("nan")
+        )
+    with raises_exactly(MissingStepError, "step 10000 does not exist"):
+        decision_history(session, 10_000)
+    assert session.scalar(select(func.count()).select_from(Relabel)) == 0
+
+
+def test_each_revision_keeps_what_it_does_not_change(engine, session, world, recorded, db_url):
+    _, _, steps = recorded
+    step = next(s for s in steps if s.intervened and s.human_action != s.agent_action)
+    recorded_human = decision_history(session, step.id)[0].decision.human_action
+    assert recorded_human is not None
+    first = relabel_step(
+        session, step_id=step.id, author_id=world.annotator.id, reason="  glare  ", label=-1.0
+    )
+    second = relabel_step(
+        session, step_id=step.id, author_id=world.admin.id, reason="skip", excluded=True
+    )
+    third = relabel_step(
+        session,
+        step_id=step.id,
+        author_id=world.annotator.id,
+        reason="no override",
+        intervened=False,
+        human_action=None,
+    )
+    assert [first.revision, second.revision, third.revision] == [1, 2, 3]
+    other = make_engine(db_url)  # what was committed
+    try:
+        with make_sessionmaker(other)() as fresh:
+            history = decision_history(fresh, step.id)
+            got_latest = latest_relabel(fresh, step.id)
+    finally:
+        other.dispose()
+    assert got_latest is not None and got_latest.revision == 3
+    assert [(h.revision, h.author_id, h.reason) for h in history] == [
+        (0, step.decided_by_id, None),
+        (1, world.annotator.id, "glare"),
+        (2, world.admin.id, "skip"),
+        (3, world.annotator.id, "no override"),
+    ]
+    assert history[0].created_at == step.recorded_at
+    decisions = [h.decision for h in history]
+    assert decisions[1] == Decision(recorded_human, True, -1.0, False)
+    assert decisions[2] == Decision(recorded_human, True, -1.0, True)
+    assert decisions[3] == Decision(None, False, -1.0, True)
+    assert latest_relabel(session, next(s.id for s in steps if s.id != step.id)) is None
