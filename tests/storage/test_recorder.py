@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+from datetime import UTC, datetime
 from typing import Any
 
 import numpy as np
@@ -9,11 +10,14 @@ from sqlalchemy.exc import IntegrityError
 
 from core.actions import action_to_index
 from core.end_reasons import EndReason
-from storage.db import make_engine
+from storage.checkpoints import register_candidate
+from storage.db import make_engine, make_sessionmaker
 from storage.errors import InvalidRecordError, SortieClosedError, UnknownSortieError
 from storage.frames import FrameStore
-from storage.models import Sortie, Step
-from storage.recorder import SortieRecorder, StepRecord, step_row
+from storage.models import DecisionSource, Sortie, Step
+from storage.models.base import utcnow
+from storage.recorder import GeoPosition, Pose, SortieRecorder, StepRecord, step_row
+from tests.exact import raises_exactly
 from tests.storage.rollouts import synthetic_rollout
 
 
@@ -166,3 +170,174 @@ def test_the_database_enforces_foreign_keys_itself(engine, world):
     with pytest.raises(IntegrityError), engine.begin() as conn:
         conn.execute(insert(Step).values(**row))
     assert _count_steps(engine) == 0
+
+
+def test_every_field_of_a_step_and_a_sortie_is_stored_as_given(engine, session, world, db_url):
+    # Read back through another engine: only what was committed counts.
+    ckpt = register_candidate(session, method="spar-h", config={}, sha256="e" * 64, path="e.pt")
+    recorder = SortieRecorder(engine)
+    started = datetime(2026, 12, 1, 9, 30, tzinfo=UTC)
+    sortie = recorder.start_sortie(
+        vehicle_id=world.vehicle_id,
+        scenario_id=world.scenario_id,
+        start_checkpoint_id=ckpt.id,
+        overseer_id=world.overseer.id,
+        ic_seed=11,
+        config={"gate": "veto"},
+        started_at=started,
+        notes="windy",
+    )
+    obs = (np.arange(256) % 3 == 0).astype(np.uint8)
+    probs = [0.2, 0.3, 0.5] * 4
+    record = _step(
+        5,
+        obs=obs,
+        agent_action=(0, 1, 2, 1),
+        human_action=(2, 1, 0, 1),
+        executed_action=(2, 1, 0, 1),
+        intervened=True,
+        branch_probs=probs,
+        agent_logp=-1.25,
+        label=-1.0,
+        true_reward=1.0,
+        estimated_reward=0.75,
+        pose=Pose(1.0, 2.0, 3.0, 0.5),
+        geo=GeoPosition(45.5, 7.25, 310.0),
+        checkpoint_id=ckpt.id,
+        decided_by_id=world.overseer.id,
+        decision_source="human",
+        decision_latency_ms=120.0,
+        done=True,
+        end_reason="Collision",
+        excluded=True,
+    )
+    before = utcnow()
+    step_id = recorder.record_step(sortie, record)
+    ended = datetime(2026, 12, 1, 9, 45, tzinfo=UTC)
+    final = np.ones(256, dtype=np.uint8)
+    recorder.end_sortie(sortie, end_reason=EndReason.COLLISION, final_obs=final, ended_at=ended)
+    other = make_engine(db_url)
+    try:
+        with make_sessionmaker(other)() as fresh:
+            row = fresh.get(Step, step_id)
+            s = fresh.get(Sortie, sortie)
+    finally:
+        other.dispose()
+    assert row is not None and s is not None
+    got = {c: getattr(row, c) for c in Step.__table__.columns.keys()}  # noqa: SIM118
+    assert got.pop("recorded_at") >= before
+    assert got == {
+        "id": step_id,
+        "sortie_id": sortie,
+        "t": 5,
+        "obs_bits": np.packbits(obs).tobytes(),
+        "rgb_frame": None,
+        "mask_frame": None,
+        "x_m": 1.0,
+        "y_m": 2.0,
+        "z_m": 3.0,
+        "yaw_rad": 0.5,
+        "lat_deg": 45.5,
+        "lon_deg": 7.25,
+        "alt_m": 310.0,
+        "agent_action": action_to_index((0, 1, 2, 1)),
+        "human_action": action_to_index((2, 1, 0, 1)),
+        "executed_action": action_to_index((2, 1, 0, 1)),
+        "branch_probs": pytest.approx(probs),
+        "agent_logp": -1.25,
+        "intervened": True,
+        "label": -1.0,
+        "true_reward": 1.0,
+        "estimated_reward": 0.75,
+        "checkpoint_id": ckpt.id,
+        "decided_by_id": world.overseer.id,
+        "decision_source": DecisionSource.HUMAN,
+        "decision_latency_ms": 120.0,
+        "done": True,
+        "end_reason": EndReason.COLLISION,
+        "excluded": True,
+    }
+    assert (s.vehicle_id, s.scenario_id, s.start_checkpoint_id, s.overseer_id) == (
+        world.vehicle_id,
+        world.scenario_id,
+        ckpt.id,
+        world.overseer.id,
+    )
+    assert (s.ic_seed, s.config, s.started_at, s.notes) == (11, {"gate": "veto"}, started, "windy")
+    assert (s.ended_at, s.end_reason, s.final_obs_bits) == (
+        ended,
+        EndReason.COLLISION,
+        np.packbits(final).tobytes(),
+    )
+
+
+def test_recorder_refusals_say_exactly_why(engine, world, tmp_path):
+    recorder = SortieRecorder(engine)
+    sortie = recorder.start_sortie(vehicle_id=world.vehicle_id)
+    cases = [
+        (_step(-1), "step index t must be >= 0, got -1"),
+        (_step(2, intervened=True), "step t=2: an intervened step needs the human action"),
+        (
+            _step(2, executed_action=(0, 1, 1, 1)),
+            "step t=2: the executed action must be the agent's (a^e = a^h if m else a^a)",
+        ),
+        (
+            _step(2, intervened=True, human_action=(0, 1, 1, 1)),
+            "step t=2: the executed action must be the human's (a^e = a^h if m else a^a)",
+        ),
+    ]
+    for record, message in cases:
+        with raises_exactly(InvalidRecordError, message):
+            recorder.record_step(sortie, record)
+        with raises_exactly(InvalidRecordError, message):
+            recorder.record_steps(sortie, [_step(0), record])
+    recorder.record_step(sortie, _step(0))
+    duplicate = f"step refused for sortie {sortie}: a step with this t is already recorded"
+    with raises_exactly(InvalidRecordError, duplicate):
+        recorder.record_step(sortie, _step(0))
+    with raises_exactly(InvalidRecordError, duplicate):
+        recorder.record_steps(sortie, [_step(1), _step(0)])
+    with raises_exactly(
+        InvalidRecordError,
+        f"step refused for sortie {sortie}: it references a checkpoint or user that does not exist",
+    ):
+        recorder.record_step(sortie, _step(1, checkpoint_id=999))
+    with raises_exactly(
+        InvalidRecordError, "frames were given but this recorder has no frame store"
+    ):
+        recorder.record_step(sortie, _step(1), mask=np.zeros((4, 4), dtype=np.float32))
+    with raises_exactly(InvalidRecordError, "1 steps but 2 rgbs"):
+        recorder.record_steps(sortie, [_step(1)], rgbs=[None, None])
+    with raises_exactly(UnknownSortieError, "sortie 999 does not exist"):
+        recorder.record_steps(999, [_step(0)])
+    with raises_exactly(UnknownSortieError, "sortie 999 does not exist"):
+        recorder.end_sortie(999, end_reason=None)
+    with pytest.raises(
+        InvalidRecordError,
+        match=r"^sortie refused: vehicle, scenario, checkpoint or overseer does not exist \(.+\)$",
+    ):
+        recorder.start_sortie(vehicle_id=world.vehicle_id, overseer_id=4242)
+    recorder.end_sortie(sortie, end_reason=None)
+    closed = f"sortie {sortie} has ended; it takes no more steps"
+    with raises_exactly(SortieClosedError, closed):
+        recorder.record_step(sortie, _step(1))
+    with raises_exactly(SortieClosedError, closed):
+        recorder.record_steps(sortie, [_step(1)])
+    assert _count_steps(engine) == 1
+
+
+def test_batched_steps_get_their_frames_and_ids_in_order(engine, session, world, tmp_path):
+    frames = FrameStore(tmp_path / "frames")
+    recorder = SortieRecorder(engine, frames)
+    sortie = recorder.start_sortie(vehicle_id=world.vehicle_id)
+    rng = np.random.default_rng(3)
+    rgbs = [rng.integers(0, 256, (8, 8, 3), dtype=np.uint8), None]
+    masks = [None, (rng.random((8, 8)) > 0.5).astype(np.float32)]
+    ids = recorder.record_steps(sortie, [_step(0), _step(1)], rgbs=rgbs, masks=masks)
+    rows = [session.get(Step, i) for i in ids]
+    assert [r.t for r in rows] == [0, 1]
+    assert rows[0].mask_frame is None and rows[1].rgb_frame is None
+    np.testing.assert_array_equal(frames.get_rgb(rows[0].rgb_frame), rgbs[0])
+    np.testing.assert_array_equal(frames.get_mask(rows[1].mask_frame), masks[1])
+    only_rgb = recorder.record_step(sortie, _step(2), rgb=rgbs[0])
+    assert session.get(Step, only_rgb).rgb_frame == rows[0].rgb_frame
