@@ -181,3 +181,36 @@ def test_focops_far_off_shut_state_stays_finite() -> None:
     assert loss.item() == pytest.approx(-0.5)  # only the open state: (0 - 1 * 1) / 2
     loss.backward()
     assert logp.grad is not None and torch.isfinite(logp.grad).all()
+
+
+def test_standardise_each_episode_alone_with_eps_added_to_the_std() -> None:
+    # Two episodes of different spread, one step long, and a near-constant one: each is
+    # standardised over its own masked steps, padding is 0, and eps is added to the std.
+    G = t([0.0, 2e-8, 9.0, 9.0], [4.0, 8.0, 0.0, 0.0], [5.0, 1.0, 1.0, 1.0])
+    mask = b([1, 1, 0, 0], [1, 1, 0, 0], [1, 0, 0, 0])
+    A = L.standardise_per_episode(G, mask, eps=1e-8)
+    assert torch.isfinite(A).all()
+    torch.testing.assert_close(A[0], torch.tensor([-0.5, 0.5, 0.0, 0.0]))  # std 1e-8 + eps
+    torch.testing.assert_close(A[1], torch.tensor([-1.0, 1.0, 0.0, 0.0]), atol=1e-6, rtol=0)
+    assert A[2].tolist() == [0.0, 0.0, 0.0, 0.0]  # one step: A = 0, the rest is padding
+    doubled = L.standardise_per_episode(G.double(), mask, eps=1e-8)
+    assert doubled.dtype == torch.float64
+
+
+def test_iwr_weights_are_the_approved_to_intervened_ratio() -> None:
+    m, valid = b([1, 1, 0, 0, 0, 0, 0, 0]), b([1, 1, 1, 1, 1, 1, 1, 1])
+    assert L.iwr_weights(m, valid).tolist() == [[3.0, 3.0, 1, 1, 1, 1, 1, 1]]  # 6 / 2
+    assert L.iwr_weights(b([0, 0]), b([1, 1])).tolist() == [[1.0, 1.0]]  # none intervened
+
+
+def test_spar_ha_is_the_anchor_plus_spar_p_plus_weighted_focops() -> None:
+    logp_e = t([-1.0, -2.0, -3.0, -4.0]).requires_grad_()
+    m, valid = b([1, 0, 0, 0]), b([1, 1, 1, 0])
+    # IWR weights over the 3 valid steps: 2 approved / 1 intervened = 2 on the intervened one
+    anchor = L.anchor_loss(logp_e, m, valid)
+    assert anchor.item() == pytest.approx((2 * 1 + 2 + 3) / 3)
+    anchor.backward()
+    assert logp_e.grad is not None
+    assert logp_e.grad[0].tolist() == pytest.approx([-2 / 3, -1 / 3, -1 / 3, 0.0])
+    total = L.spar_ha_loss(torch.tensor(1.5), torch.tensor(0.25), torch.tensor(-2.0), 0.5)
+    assert total.item() == pytest.approx(1.5 + 0.25 + 0.5 * -2.0)
