@@ -29,6 +29,7 @@ from core.model.checkpoint import (
     load_checkpoint,
     save_checkpoint,
 )
+from tests.exact import raises_exactly
 
 from .buffers import make_buffer
 
@@ -271,3 +272,50 @@ def test_divergence_is_a_clear_error(net: RiverNet) -> None:
         cast(torch.nn.Linear, net.policy_head[2]).bias.fill_(float("nan"))
     with pytest.raises(RetrainDivergedError, match="SPAR-P policy loss is nan at epoch 1"):
         retrain((net, CheckpointMeta()), make_buffer(), Method.SPAR_P, FAST)
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        ({"holdout_fraction": 1.0}, "holdout_fraction must be in [0, 1), got 1.0"),
+        ({"holdout_fraction": -0.1}, "holdout_fraction must be in [0, 1), got -0.1"),
+        ({"epochs": 0}, "epochs must be an int >= 1, got 0"),
+        ({"k": True}, "k must be an int >= 1, got True"),
+        ({"steps_per_epoch": 1.5}, "steps_per_epoch must be an int >= 1, got 1.5"),
+        ({"patience": -2}, "patience must be an int >= 1, got -2"),
+        ({"beta": 0.0}, "beta must be > 0, got 0.0"),
+        ({"eta": -1e-3}, "eta must be > 0, got -0.001"),
+        ({"lam": 0}, "lam must be > 0, got 0"),
+        ({"lr": 0.0}, "lr must be > 0, got 0.0"),
+        ({"eps": 0.0}, "eps must be > 0, got 0.0"),
+        ({"gamma": 1.01}, "gamma must be in [0, 1], got 1.01"),
+        ({"gamma": -0.5}, "gamma must be in [0, 1], got -0.5"),
+        ({"alpha": -1.0}, "alpha must be >= 0, got -1.0"),
+    ],
+)
+def test_a_bad_retrain_setting_says_exactly_which_and_why(overrides, message) -> None:
+    with raises_exactly(RetrainConfigError, message):
+        RetrainConfig(**overrides)
+
+
+def test_the_edges_of_each_retrain_setting_are_allowed() -> None:
+    edges = RetrainConfig(holdout_fraction=0.0, epochs=1, k=1, gamma=0.0, alpha=0.0, patience=1)
+    assert edges.to_dict()["holdout_fraction"] == 0.0
+    assert RetrainConfig(gamma=1.0).to_dict() == {**RetrainConfig().to_dict(), "gamma": 1.0}
+    assert RetrainConfig().to_dict() == {
+        "alpha": 1.0,
+        "beta": 1.0,
+        "gamma": 0.99,
+        "eta": 0.05,
+        "lam": 1.5,
+        "epochs": 10,
+        "k": 5,
+        "lr": 3e-4,
+        "zeta": 0.1,
+        "batch_mean_gate": False,
+        "steps_per_epoch": 1,
+        "eps": 1e-8,
+        "coach_use_labels": True,
+        "holdout_fraction": 0.2,
+        "patience": 3,
+    }
