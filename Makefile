@@ -9,7 +9,7 @@ STAMP := $(VENV)/.installed-stamp
 PG_BIN := /usr/lib/postgresql/15/bin
 CHROMIUM := /usr/bin/chromium
 
-.PHONY: setup run demo test lint format typecheck pytest bench system-deps clean
+.PHONY: setup run demo test lint format typecheck pytest bench mutation system-deps clean
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || python3 -m venv $(VENV)
@@ -60,5 +60,11 @@ test: lint typecheck pytest
 bench: setup
 	$(PY) bench/sim.py
 
+# Mutation testing of the modules where a silent bug costs most (bench/mutation.py).
+# Not part of `make test` or CI: it takes tens of minutes. Niced so it only takes idle CPU.
+MUTATION_JOBS ?= 2
+mutation: setup
+	nice -n 19 $(PY) bench/mutation.py --jobs $(MUTATION_JOBS) $(MODULES)
+
 clean:
-	rm -rf $(VENV) build *.egg-info .mypy_cache .ruff_cache .pytest_cache
+	rm -rf $(VENV) build mutants *.egg-info .mypy_cache .ruff_cache .pytest_cache
