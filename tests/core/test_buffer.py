@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 
@@ -100,7 +102,9 @@ def test_refusals_say_which_rule_was_broken() -> None:
 def test_a_step_holds_uint8_bits_and_action_tuples_whatever_it_was_given() -> None:
     bits = np.zeros(256, dtype=np.int64)
     bits[::3] = 1  # both values present: the 0/1 check must let a 1 through
-    step = HitlStep(bits, [1, 1, 0, 1], [1, 0, 1, 1], [1, 0, 1, 1], True)
+    forward: Any = [1, 1, 0, 1]  # callers may pass lists
+    left: Any = [1, 0, 1, 1]
+    step = HitlStep(bits, forward, left, left, True)
     assert step.obs.dtype == np.uint8
     np.testing.assert_array_equal(step.obs, bits)
     assert step.agent_action == FORWARD and isinstance(step.agent_action, tuple)

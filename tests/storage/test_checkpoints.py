@@ -1,7 +1,10 @@
 from __future__ import annotations
 
+from typing import TypeVar
+
 import pytest
 from sqlalchemy import func, select
+from sqlalchemy.orm import Session
 
 from storage.audit import list_audit
 from storage.checkpoints import (
@@ -32,6 +35,15 @@ from storage.recorder import SortieRecorder
 from storage.sorties import delete_sortie
 from tests.exact import raises_exactly
 from tests.storage.rollouts import record_rollout, synthetic_rollout
+
+T = TypeVar("T")
+
+
+def _row(session: Session, model: type[T], key: int) -> T:
+    """The row with this key (the test fails if there is none)."""
+    row = session.get(model, key)
+    assert row is not None, f"no {model.__name__} {key}"
+    return row
 
 
 def _sha(i: int) -> str:
@@ -227,7 +239,7 @@ def test_the_registry_records_what_it_was_given_and_audits_every_change(
                 {"return": 3.0},
             )
             assert stored.parent_id == root.id and stored.status is CheckpointStatus.RETIRED
-            assert other.get(Checkpoint, root.id).status is CheckpointStatus.RETIRED
+            assert _row(other, Checkpoint, root.id).status is CheckpointStatus.RETIRED
             events = other.scalars(select(AuditEvent).order_by(AuditEvent.id)).all()
             assert [(e.action, e.actor_id, e.target) for e in events] == [
                 ("checkpoint.register", actor, f"checkpoint:{root.id}"),

@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 from contextlib import contextmanager
 from datetime import timedelta
+from typing import TypeVar
 
 import pytest
 from sqlalchemy import select, update
@@ -38,6 +39,15 @@ from storage.users import (
     verify_password,
 )
 from tests.exact import raises_exactly
+
+T = TypeVar("T")
+
+
+def _row(session: Session, model: type[T], key: int) -> T:
+    """The row with this key (the test fails if there is none)."""
+    row = session.get(model, key)
+    assert row is not None, f"no {model.__name__} {key}"
+    return row
 
 
 @contextmanager
@@ -171,7 +181,7 @@ def test_tokens_expire(session, world, monkeypatch):
     hour = timedelta(hours=1)
     short = issue_token(session, user_id=world.overseer.id, name="pad", expires_in=hour)
     session.expire_all()
-    assert session.get(ApiToken, short.token_id).expires_at == short.expires_at
+    assert _row(session, ApiToken, short.token_id).expires_at == short.expires_at
     start = utcnow()
     monkeypatch.setattr("storage.users.utcnow", lambda: start + timedelta(minutes=59))
     assert user_for_token(session, short.token).id == world.overseer.id
@@ -196,7 +206,7 @@ def test_last_use_is_noted_at_most_once_a_minute(session, world, monkeypatch, db
 
     def last_used():
         with _elsewhere(db_url) as other:
-            return other.get(ApiToken, issued.token_id).last_used_at
+            return _row(other, ApiToken, issued.token_id).last_used_at
 
     assert last_used() is None
     t0 = utcnow()
@@ -242,7 +252,7 @@ def test_a_disabled_users_tokens_are_refused(session, world):
 def test_roles_can_be_changed_and_unknown_roles_are_refused(session, world):
     assert set_role(session, user_id=world.overseer.id, role="annotator").role is Role.ANNOTATOR
     session.expire_all()
-    assert session.get(User, world.overseer.id).role is Role.ANNOTATOR
+    assert _row(session, User, world.overseer.id).role is Role.ANNOTATOR
     with pytest.raises(AuthError, match="unknown role 'pilot'"):
         set_role(session, user_id=world.overseer.id, role="pilot")
     with pytest.raises(NotFoundError):
@@ -349,17 +359,17 @@ def test_disabling_revokes_only_live_tokens_and_role_changes_are_audited(session
     old = issue_token(session, user_id=world.overseer.id, name="old")
     revoke_token(session, token_id=old.token_id)
     with _elsewhere(db_url) as other:
-        first_revocation = other.get(ApiToken, old.token_id).revoked_at
+        first_revocation = _row(other, ApiToken, old.token_id).revoked_at
     live = issue_token(session, user_id=world.overseer.id, name="live")
     other_user = issue_token(session, user_id=world.admin.id, name="admin's")
     disable_user(session, user_id=world.overseer.id, actor_id=world.admin.id)
     set_role(session, user_id=world.annotator.id, role=Role.ADMIN, actor_id=world.admin.id)
     with _elsewhere(db_url) as other:
-        assert other.get(User, world.overseer.id).disabled is True
-        assert other.get(User, world.annotator.id).role is Role.ADMIN
-        assert other.get(ApiToken, old.token_id).revoked_at == first_revocation
-        assert other.get(ApiToken, live.token_id).revoked_at is not None
-        assert other.get(ApiToken, other_user.token_id).revoked_at is None
+        assert _row(other, User, world.overseer.id).disabled is True
+        assert _row(other, User, world.annotator.id).role is Role.ADMIN
+        assert _row(other, ApiToken, old.token_id).revoked_at == first_revocation
+        assert _row(other, ApiToken, live.token_id).revoked_at is not None
+        assert _row(other, ApiToken, other_user.token_id).revoked_at is None
         events = other.scalars(select(AuditEvent).order_by(AuditEvent.id)).all()
         assert [(e.action, e.actor_id, e.target) for e in events] == [
             ("token.revoke", None, f"token:{old.token_id}"),
@@ -369,6 +379,6 @@ def test_disabling_revokes_only_live_tokens_and_role_changes_are_audited(session
         assert events[-1].detail == {"from": "annotator", "to": "admin"}
     enable_user(session, user_id=world.overseer.id)
     with _elsewhere(db_url) as other:
-        assert other.get(User, world.overseer.id).disabled is False
+        assert _row(other, User, world.overseer.id).disabled is False
     with _elsewhere(db_url) as other:
         assert other.scalar(select(ApiToken.name).where(ApiToken.id == live.token_id)) == "live"
