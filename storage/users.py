@@ -200,15 +200,14 @@ def set_role(
     except ValueError as exc:
         raise AuthError(f"unknown role {role!r}: one of {[r.value for r in Role]}") from exc
     previous, user.role = user.role, new_role
+    # record_audit commits the session: the change and its audit row in one transaction.
     record_audit(
         session,
         action="user.role",
         actor_id=actor_id,
         target=f"user:{user_id}",
         detail={"from": str(previous), "to": str(new_role)},
-        commit=False,
     )
-    session.commit()
     return user
 
 
@@ -222,10 +221,7 @@ def disable_user(session: Session, *, user_id: int, actor_id: int | None = None)
         .where(ApiToken.user_id == user_id, ApiToken.revoked_at.is_(None))
         .values(revoked_at=now)
     )
-    record_audit(
-        session, action="user.disable", actor_id=actor_id, target=f"user:{user_id}", commit=False
-    )
-    session.commit()
+    record_audit(session, action="user.disable", actor_id=actor_id, target=f"user:{user_id}")
     return user
 
 
@@ -233,10 +229,7 @@ def enable_user(session: Session, *, user_id: int, actor_id: int | None = None) 
     """Let a disabled user log in again (their old tokens stay revoked; audited)."""
     user = get_user(session, user_id)
     user.disabled = False
-    record_audit(
-        session, action="user.enable", actor_id=actor_id, target=f"user:{user_id}", commit=False
-    )
-    session.commit()
+    record_audit(session, action="user.enable", actor_id=actor_id, target=f"user:{user_id}")
     return user
 
 
@@ -318,11 +311,4 @@ def revoke_token(session: Session, *, token_id: int, actor_id: int | None = None
     if row is None:
         raise NotFoundError(f"API token {token_id} does not exist")
     row.revoked_at = row.revoked_at or utcnow()
-    record_audit(
-        session,
-        action="token.revoke",
-        actor_id=actor_id,
-        target=f"token:{token_id}",
-        commit=False,
-    )
-    session.commit()
+    record_audit(session, action="token.revoke", actor_id=actor_id, target=f"token:{token_id}")

@@ -357,7 +357,7 @@ def test_the_scrypt_hasher_reads_the_hashes_the_store_used_to_write():
 
 def test_disabling_revokes_only_live_tokens_and_role_changes_are_audited(session, world, db_url):
     old = issue_token(session, user_id=world.overseer.id, name="old")
-    revoke_token(session, token_id=old.token_id)
+    revoke_token(session, token_id=old.token_id, actor_id=world.overseer.id)
     with _elsewhere(db_url) as other:
         first_revocation = _row(other, ApiToken, old.token_id).revoked_at
     live = issue_token(session, user_id=world.overseer.id, name="live")
@@ -372,13 +372,20 @@ def test_disabling_revokes_only_live_tokens_and_role_changes_are_audited(session
         assert _row(other, ApiToken, other_user.token_id).revoked_at is None
         events = other.scalars(select(AuditEvent).order_by(AuditEvent.id)).all()
         assert [(e.action, e.actor_id, e.target) for e in events] == [
-            ("token.revoke", None, f"token:{old.token_id}"),
+            ("token.revoke", world.overseer.id, f"token:{old.token_id}"),
             ("user.disable", world.admin.id, f"user:{world.overseer.id}"),
             ("user.role", world.admin.id, f"user:{world.annotator.id}"),
         ]
         assert events[-1].detail == {"from": "annotator", "to": "admin"}
-    enable_user(session, user_id=world.overseer.id)
+    enable_user(session, user_id=world.overseer.id, actor_id=world.annotator.id)
     with _elsewhere(db_url) as other:
         assert _row(other, User, world.overseer.id).disabled is False
+        last = other.scalars(select(AuditEvent).order_by(AuditEvent.id.desc())).first()
+        assert last is not None
+        assert (last.action, last.actor_id, last.target) == (
+            "user.enable",
+            world.annotator.id,
+            f"user:{world.overseer.id}",
+        )
     with _elsewhere(db_url) as other:
         assert other.scalar(select(ApiToken.name).where(ApiToken.id == live.token_id)) == "live"
