@@ -77,9 +77,7 @@ def register_candidate(
             actor_id=actor_id,
             target=f"checkpoint:{checkpoint.id}",
             detail={"method": method, "sha256": sha256, "trained_on": sortie_ids},
-            commit=False,
-        )
-        session.commit()
+        )  # commits the checkpoint, its sorties and the audit row together
     except IntegrityError as exc:
         session.rollback()
         raise InvalidRecordError(f"checkpoint refused: {exc.orig}") from exc
@@ -170,9 +168,7 @@ def promote(
             actor_id=actor_id,
             target=f"checkpoint:{checkpoint_id}",
             detail={"retired": previous.id if previous is not None else None},
-            commit=False,
-        )
-        session.commit()
+        )  # commits both status changes and the audit row together
     except IntegrityError as exc:
         session.rollback()
         raise CheckpointStateError(
@@ -230,9 +226,7 @@ def retire(session: Session, checkpoint_id: int, *, actor_id: int | None = None)
         action="checkpoint.retire",
         actor_id=actor_id,
         target=f"checkpoint:{checkpoint_id}",
-        commit=False,
-    )
-    session.commit()
+    )  # commits the status change with its audit row
     return checkpoint
 
 
