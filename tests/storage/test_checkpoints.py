@@ -217,6 +217,7 @@ def test_the_registry_records_what_it_was_given_and_audits_every_change(
         trained_on=[b, a, b],
         actor_id=actor,
     )
+    set_gate_report(session, child.id, {"passed": True, "failures": []})
     assert root.metrics == {} and root.status is CheckpointStatus.CANDIDATE
     assert list(trained_on(session, child.id)) == sorted([a, b])
     assert [c.id for c in lineage(session, root.id)] == [root.id]
