@@ -13,6 +13,7 @@ Not in CI: about half an hour on 2 cores. Run it niced (the Makefile does: ``nic
     python bench/mutation.py                      # every module
     python bench/mutation.py storage/users.py     # one module (the others keep their results)
     python bench/mutation.py --jobs 2
+    python bench/mutation.py --report             # rewrite the results from the last runs
 
 Writes ``bench/results/mutation.json`` (every mutant's status) and
 ``bench/results/mutation.md`` (score per module, each survivor with its diff and, for an
@@ -152,10 +153,22 @@ def run_module(module: str, *, jobs: int, fresh: bool) -> ModuleResult:
     if proc.returncode != 0:
         tail = (work / "mutmut.log").read_text()[-3000:]
         raise SystemExit(f"mutmut failed on {module} ({proc.returncode}):\n{tail}")
-    meta = json.loads((work / "mutants" / f"{module}.meta").read_text())
+    (work / "seconds").write_text(f"{seconds:.1f}\n")
+    return read_module(module)
+
+
+def read_module(module: str) -> ModuleResult:
+    """A module's statuses as its last mutmut run left them in the scratch directory."""
     from mutmut.stats import status_by_exit_code
 
+    work = SCRATCH / _scratch_name(module)
+    meta_path = work / "mutants" / f"{module}.meta"
+    if not meta_path.exists():
+        raise SystemExit(f"{module} has not been mutated yet: run `make mutation MODULES={module}`")
+    meta = json.loads(meta_path.read_text())
     statuses = {k: status_by_exit_code[v] for k, v in meta["exit_code_by_key"].items()}
+    seconds_file = work / "seconds"
+    seconds = float(seconds_file.read_text()) if seconds_file.exists() else float("nan")
     return ModuleResult(module, statuses, seconds)
 
 
@@ -213,15 +226,19 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("modules", nargs="*", help=f"subset of: {', '.join(MODULES)}")
     parser.add_argument("--jobs", type=int, default=1, help="mutants tested at once")
     parser.add_argument("--fresh", action="store_true", help="forget mutmut's cached results")
+    parser.add_argument(
+        "--report", action="store_true", help="only rewrite the results from the last runs"
+    )
     args = parser.parse_args(argv)
     unknown = [m for m in args.modules if m not in MODULES]
     if unknown:
         parser.error(f"not a listed module: {unknown}; choose from {list(MODULES)}")
-    previous = json.loads(RESULTS_JSON.read_text()) if RESULTS_JSON.exists() else {}
-    results: dict[str, dict[str, Any]] = dict(previous.get("modules", {}))
+    results: dict[str, dict[str, Any]] = {}
     for module in args.modules or list(MODULES):
-        print(f"mutating {module} ...", flush=True)
-        r = run_module(module, jobs=args.jobs, fresh=args.fresh)
+        if not args.report:
+            print(f"mutating {module} ...", flush=True)
+            run_module(module, jobs=args.jobs, fresh=args.fresh)
+        r = read_module(module)
         entry = r.to_dict()
         entry["diffs"] = {k: _diff(module, k) for k in r.survivors}
         results[module] = entry
@@ -231,6 +248,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             f" in {r.seconds:.0f} s",
             flush=True,
         )
+    # Modules not run this time keep the result they had (several runs may share the file).
+    previous = json.loads(RESULTS_JSON.read_text()) if RESULTS_JSON.exists() else {}
+    results = {**previous.get("modules", {}), **results}
     ordered = {m: results[m] for m in MODULES if m in results}
     out = {
         "target_killed_fraction": TARGET_KILLED,

@@ -6,6 +6,10 @@ mutant that no test could ever tell apart belongs here: anything else is a test 
 
 _ZIP_STRICT = "the shape check just above guarantees 4 values for 4 branches"
 
+_BOOL_MASK = (
+    "a bool mask in arithmetic is promoted to the other operand's dtype: the same values"
+)
+
 EQUIVALENT: dict[str, str] = {
     # core/actions.py
     "core.actions.x_validate_action__mutmut_17": (
@@ -15,4 +19,11 @@ EQUIVALENT: dict[str, str] = {
     "core.actions.x_validate_action__mutmut_39": _ZIP_STRICT,
     "core.actions.x_validate_action__mutmut_42": _ZIP_STRICT,
     "core.actions.x_validate_action__mutmut_43": _ZIP_STRICT,
+    # core/learn/losses.py
+    "core.learn.losses.x_reward_to_go__mutmut_3": _BOOL_MASK,
+    "core.learn.losses.x_reward_to_go__mutmut_12": (
+        "the windows [j, j + T) for j < K never reach past T + K - 1: extra zero padding is"
+        " never read"
+    ),
+    "core.learn.losses.x_standardise_per_episode__mutmut_3": _BOOL_MASK,
 }

@@ -214,3 +214,14 @@ def test_spar_ha_is_the_anchor_plus_spar_p_plus_weighted_focops() -> None:
     assert logp_e.grad[0].tolist() == pytest.approx([-2 / 3, -1 / 3, -1 / 3, 0.0])
     total = L.spar_ha_loss(torch.tensor(1.5), torch.tensor(0.25), torch.tensor(-2.0), 0.5)
     assert total.item() == pytest.approx(1.5 + 0.25 + 0.5 * -2.0)
+
+
+def test_the_focops_gate_is_a_float_mask_open_at_exactly_eta() -> None:
+    kl = t([0.25, 0.5, 0.75]).requires_grad_()
+    mask = b([1, 1, 1])
+    per_state = L.focops_gate(kl, mask, eta=0.5)
+    assert per_state.dtype == torch.float32 and not per_state.requires_grad
+    assert per_state.tolist() == [[1.0, 1.0, 0.0]]  # KL == eta still passes
+    batch = L.focops_gate(kl, mask, eta=0.5, batch_mean=True)  # mean KL is exactly 0.5
+    assert batch.dtype == torch.float32 and batch.tolist() == [[1.0, 1.0, 1.0]]
+    assert L.focops_gate(kl.double(), mask, eta=0.5).dtype == torch.float64
