@@ -117,6 +117,9 @@ def _pyproject(module: str) -> str:
         "also_copy": ["server", "bench"],
         "pytest_add_cli_args": ["-p", "no:cacheprovider", "-m", "not postgres", "-q"],
         "pytest_add_cli_args_test_selection": list(MODULES[module]),
+        # mutmut's wall-clock limit is this multiple of the clean run's time: generous,
+        # so that a niced run on a busy machine does not call a slow mutant a hang.
+        "timeout_multiplier": 60.0,
     }
     lines += ["", "[tool.mutmut]"]
     lines += [f"{key} = {json.dumps(value)}" for key, value in mutmut.items()]
