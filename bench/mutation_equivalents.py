@@ -6,9 +6,7 @@ mutant that no test could ever tell apart belongs here: anything else is a test 
 
 _ZIP_STRICT = "the shape check just above guarantees 4 values for 4 branches"
 
-_BOOL_MASK = (
-    "a bool mask in arithmetic is promoted to the other operand's dtype: the same values"
-)
+_BOOL_MASK = "a bool mask in arithmetic is promoted to the other operand's dtype: the same values"
 
 EQUIVALENT: dict[str, str] = {
     # core/actions.py
