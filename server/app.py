@@ -26,6 +26,7 @@ from server.api.routes import (
     frames,
     health,
     jobs,
+    online,
     promotion,
     relabels,
     sorties,
@@ -52,7 +53,7 @@ def api_router() -> APIRouter:
     router = APIRouter(prefix="/api")
     for module in (health, auth, console, sorties, relabels, frames, checkpoints, users):
         router.include_router(module.router)
-    for module in (jobs, promotion):  # retraining (issue 11)
+    for module in (jobs, promotion, online):  # retraining (issue 11)
         router.include_router(module.router)
     router.include_router(ws.router)
     return router

@@ -251,11 +251,14 @@ class _Progress:
 
     def __init__(self, session: Session, job_id: int, cancelled: Any) -> None:
         self.session, self.job_id, self.cancelled = session, job_id, cancelled
-        self.detail: dict[str, Any] = {"stage": "claimed", "epochs": []}
+        self.detail: dict[str, Any] = {"stage": "claimed", "epochs": [], "stage_s": {}}
         self.fraction = 0.0
+        self.t0 = time.monotonic()
 
     def stage(self, name: str, fraction: float, **facts: Any) -> None:
-        self.detail = {**self.detail, "stage": name, **facts}
+        # Seconds since the run began at which each stage started: where a job's time goes.
+        stage_s = {**self.detail["stage_s"], name: round(time.monotonic() - self.t0, 4)}
+        self.detail = {**self.detail, "stage": name, "stage_s": stage_s, **facts}
         self.fraction = fraction
         self._write()
 

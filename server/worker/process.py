@@ -57,6 +57,16 @@ class WorkerSettings:
             raise ValueError(f"poll interval must be > 0, got {self.poll_s}")
 
 
+def warm_up() -> None:
+    """Pay torch's one-time costs before the first job, not inside it.
+
+    The first optimiser built in a process imports torch's compiler stack (seconds on a
+    busy machine): an online retrain must not wait for that.
+    """
+    param = torch.nn.Parameter(torch.zeros(1))
+    torch.optim.Adam([param], lr=1e-3).step()
+
+
 class Worker:
     """Runs jobs one at a time until ``stop()`` (which lets the current job finish)."""
 
@@ -71,6 +81,7 @@ class Worker:
             fast_gate=settings.fast_gate,
         )
         self._stop = threading.Event()
+        self.ready = threading.Event()  # set once warmed up, just before the first claim
         self.outcomes: list[tuple[int, JobOutcome]] = []
 
     def stop(self) -> None:
@@ -81,6 +92,8 @@ class Worker:
         """Loop until stopped (or ``max_jobs`` ran, or the queue is empty with
         ``exit_when_idle``); returns the number of jobs run."""
         torch.set_num_threads(1)
+        warm_up()
+        self.ready.set()
         done = 0
         while not self._stop.is_set() and (max_jobs is None or done < max_jobs):
             job_id = self._next_job()

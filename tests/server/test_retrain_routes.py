@@ -127,3 +127,29 @@ def test_a_retrained_candidate_is_promoted_into_a_live_sortie_and_rolled_back(
     with server.client(admin) as c:
         steps = c.get(f"/api/sorties/{live['id']}/steps").json()["items"]
     assert [s["checkpoint_id"] for s in steps[:2]] == [active_id, cand_id]
+
+
+def test_online_mode_is_switched_per_live_sortie(server, tokens):
+    with server.client(tokens.overseer) as c:
+        sid = c.post(
+            "/api/sorties", json={"preset": "easy", "river_seed": 3, "ic_seed": 1, "mode": "gate"}
+        ).json()["id"]
+        c.post(f"/api/sorties/{sid}/start")
+        on = c.post(f"/api/sorties/{sid}/online", json={"enabled": True, "every": 5})
+        assert on.status_code == 200 and on.json() == {
+            "sortie_id": sid,
+            "enabled": True,
+            "every": 5,
+            "jobs": [],
+        }
+        run = server.state.manager.get(sid)
+        retrainer = server.app.state.online_retrainers[sid]
+        assert retrainer in run.loop.observers and retrainer.every == 5
+        bad = c.post(f"/api/sorties/{sid}/online", json={"enabled": True, "every": 0})
+        assert bad.status_code == 422
+        off = c.post(f"/api/sorties/{sid}/online", json={"enabled": False})
+        assert off.status_code == 200 and off.json()["enabled"] is False
+        assert retrainer not in run.loop.observers
+        c.post(f"/api/sorties/{sid}/stop")
+        ended = c.post(f"/api/sorties/{sid}/online", json={"enabled": True})
+        assert ended.status_code == 404 and "not flying" in ended.json()["detail"]

@@ -60,6 +60,7 @@ MATRIX: dict[tuple[str, str], set[str] | None] = {
     ("GET", "/api/checkpoints/{checkpoint_id}/lineage"): {ADMIN},
     ("POST", "/api/checkpoints/{checkpoint_id}/promote"): {ADMIN},
     ("POST", "/api/checkpoints/rollback"): {ADMIN},
+    ("POST", "/api/sorties/{sortie_id}/online"): FLY,
 }
 
 # Bodies that pass validation where one is needed (so an allowed role is not refused
@@ -76,6 +77,7 @@ BODIES = {
     ("POST", "/api/jobs"): {"sortie_ids": [999999]},
     ("POST", "/api/checkpoints/{checkpoint_id}/promote"): {},
     ("POST", "/api/checkpoints/rollback"): {"to": 999999},
+    ("POST", "/api/sorties/{sortie_id}/online"): {"enabled": True},
 }
 FILL = {
     "{sortie_id}": "999999",
