@@ -3,6 +3,7 @@ opens its own browser contexts (own cookies) and its own sorties."""
 
 from __future__ import annotations
 
+import re
 import secrets
 import time
 from collections.abc import Callable, Iterator
@@ -21,7 +22,7 @@ from tests.web.console_pages import (
     resume_session,
     shoot,
 )
-from tests.web.live_console import LiveConsole, start_console, stop_console
+from tests.web.live_console import LiveConsole, running_console
 
 # username -> role; the admin exists from the first start (SPAR_ADMIN_PASSWORD).
 ROLES = {"olga": "overseer", "oscar": "overseer", "anna": "annotator", "admin": "admin"}
@@ -39,23 +40,16 @@ def console(
     tmp_path_factory: pytest.TempPathFactory, passwords: dict[str, str]
 ) -> Iterator[LiveConsole]:
     data_dir = tmp_path_factory.mktemp("spar-data")
-    live = start_console(data_dir, passwords["admin"])
-    try:
+    with running_console(data_dir, passwords["admin"]) as live:
         live.login("admin", passwords["admin"])
         for name, role in ROLES.items():
             if name == "admin":
                 continue
-            res = live.call(
-                "admin",
-                "POST",
-                "/api/users",
-                json={"username": name, "role": role, "password": passwords[name]},
-            )
+            body = {"username": name, "role": role, "password": passwords[name]}
+            res = live.call("admin", "POST", "/api/users", json=body)
             assert res.status_code == 201, res.text
             live.login(name, passwords[name])
         yield live
-    finally:
-        stop_console(live)
 
 
 @pytest.fixture(scope="session")
@@ -83,20 +77,29 @@ def pages(
     sessions: dict[str, StorageState],
     request: pytest.FixtureRequest,
 ) -> Iterator[OpenPage]:
-    """open_as(username=None, next_path=None, fresh=False): a new page logged in as
-    ``username`` (through the form when ``fresh`` or the first time), or anonymous.
+    """open_as(username=None, next_path=None, fresh=False, with_map=False): a new page
+    logged in as ``username`` (through the form when ``fresh`` or the first time), or
+    anonymous; the 3-D map's iframe stays empty unless ``with_map``.
 
     At the end every page is photographed, and the test fails if any page threw an
     uncaught script error."""
     opened: list[Page] = []
     errors: list[str] = []
+    map_pattern = re.compile(rf"^https?://[^/]+:{console.map_port}/")
 
     def open_as(
-        username: str | None = None, next_path: str | None = None, fresh: bool = False
+        username: str | None = None,
+        next_path: str | None = None,
+        fresh: bool = False,
+        with_map: bool = False,
     ) -> Page:
         reuse = username is not None and not fresh and username in sessions
         state = sessions[username] if reuse and username is not None else None
         page = open_page(browser, console.base_url, errors, storage_state=state)
+        if not with_map:
+            # viser renders WebGL in software here, a core's worth of CPU per page: only
+            # the test that checks the map loads it.
+            page.context.route(map_pattern, lambda route: route.abort())
         opened.append(page)
         if username is None:
             return page

@@ -13,6 +13,8 @@ from tests.web.conftest import OpenPage, create_sortie, steps_of, wait_for
 from tests.web.console_pages import shoot, wait_executed, wait_open_step
 from tests.web.live_console import LiveConsole
 
+WS_PATTERN = re.compile(r".*/api/sorties/\d+/ws.*")
+
 pytestmark = pytest.mark.slow  # a real browser against a real server: seconds per test
 
 
@@ -21,16 +23,38 @@ def test_two_overseer_tabs_racing_on_one_step_one_wins(
 ) -> None:
     sortie = create_sortie(console, "olga", river_seed=11)
     first, second = pages("olga"), pages("olga")
+    # Each tab's decision is held at its socket until both are in, then both go at once:
+    # a real race on t=0, whatever the machine's load does to the two key presses.
+    held: list[tuple[WebSocketRoute, str | bytes]] = []
+
+    def route(ws: WebSocketRoute) -> None:
+        server = ws.connect_to_server()
+
+        def from_page(message: str | bytes) -> None:
+            if isinstance(message, str) and '"decide"' in message:
+                held.append((server, message))
+            else:
+                server.send(message)
+
+        ws.on_message(from_page)
+
     for page in (first, second):
+        page.route_web_socket(WS_PATTERN, route)
         page.goto(f"/overseer.html?sortie={sortie['id']}")
         expect(page.get_by_test_id("link")).to_have_text("link ok")
     first.click("#btn-start")
     for page in (first, second):
         wait_open_step(page, 0)
-    # Both decide t=0 at once: the first approves, the second overrides.
+    first.keyboard.press("Space")  # approve
     second.keyboard.press("a")
-    first.keyboard.press("Space")
-    second.keyboard.press("Enter")
+    second.keyboard.press("Enter")  # override: yaw left
+    for _ in range(200):
+        if len(held) == 2:
+            break
+        first.wait_for_timeout(50)  # lets Playwright deliver the socket callbacks
+    assert len(held) == 2, f"{len(held)} decisions reached the sockets"
+    for server, message in held:
+        server.send(message)
     for page in (first, second):
         wait_executed(page, 0)
     step = console.call("olga", "GET", f"/api/sorties/{sortie['id']}/steps/0").json()
@@ -101,7 +125,7 @@ def test_a_dropped_link_disables_decisions_and_resumes_on_the_current_step(
         ws.connect_to_server()
         sockets.append(ws)
 
-    page.route_web_socket(re.compile(r".*/api/sorties/\d+/ws.*"), route)
+    page.route_web_socket(WS_PATTERN, route)
     page.goto(f"/overseer.html?sortie={sortie['id']}")
     page.click("#btn-start")
     wait_open_step(page, 0)

@@ -1,12 +1,17 @@
 """An overseer flies a gate-mode sortie from the browser: creates it with the form,
 starts it, approves 10 steps with the space bar and overrides 3 with the pad's buttons;
-the store then holds exactly those 3 interventions, and the map drew the trajectory."""
+the store then holds exactly those 3 interventions, and the 3-D map beside the video
+drew the trajectory with the overrides in red."""
 
 from __future__ import annotations
 
+import re
+
+import numpy as np
 import pytest
 from playwright.sync_api import expect
 
+from server.map import AGENT_RGB, OVERRIDE_RGB
 from tests.web.conftest import OpenPage, create_sortie, steps_of, wait_for
 from tests.web.console_pages import (
     override_with_pad,
@@ -31,7 +36,7 @@ N_STEPS = 13
 def test_fly_a_gate_sortie_with_the_keyboard_and_the_pad(
     pages: OpenPage, console: LiveConsole
 ) -> None:
-    page = pages("olga")
+    page = pages("olga", with_map=True)
     page.goto("/overseer.html")
     page.select_option("#c-preset", "medium")
     page.fill("#c-river", "7")
@@ -70,6 +75,18 @@ def test_fly_a_gate_sortie_with_the_keyboard_and_the_pad(
             assert step["agent_action"] == approved[step["t"]]
     sortie = console.call("olga", "GET", f"/api/sorties/{sortie_id}").json()
     assert sortie["interventions"] == len(OVERRIDES)
+
+    # The map beside the video drew the same flight: 13 points, red exactly where overridden.
+    expect(page.locator("#map")).to_have_attribute("src", re.compile(rf":{console.map_port}/?$"))
+    expect(page.locator("#map-note")).to_be_hidden()  # the viser page loaded in the iframe
+    map_server = console.state.map_server
+    assert map_server is not None, "the console started without its 3-D map"
+    track = map_server.sortie_scene(sortie_id).trajectory
+    wait_for(lambda: track.n_points == N_STEPS, what=f"{N_STEPS} points on the map")
+    colours = np.concatenate([track.colors_of(k) for k in range(len(track.chunk_names))])
+    overridden = np.flatnonzero((colours == OVERRIDE_RGB).all(axis=1))
+    assert overridden.tolist() == sorted(OVERRIDES)
+    assert (colours == AGENT_RGB).all(axis=1).sum() == N_STEPS - len(OVERRIDES)
 
     # The chart plots what the server computed: 3 overrides in 13 steps, the same reward.
     last_point = page.evaluate("window.sparFlight.chart.points.at(-1)")
