@@ -51,6 +51,9 @@ class ServerSettings(BaseSettings):
     video: str | None = None  # e.g. rtsp://192.168.1.10:8554/fpv, or a device index
     site: str | None = None  # an imported site (spar sites import): scenario and geofence
     takeoff_altitude_m: Annotated[float, Field(gt=0, le=120)] = 8.0
+    # The OpenCV water segmenter's parameters on real video (WaterSegmenterParams fields,
+    # JSON in SPAR_SEGMENTER_PARAMS); stored with each MAVLink sortie.
+    segmenter_params: dict[str, int | float] = Field(default_factory=dict)
 
     def store(self) -> StoreSettings:
         """The store's settings: the URL, else SQLite in the data directory."""

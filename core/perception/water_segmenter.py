@@ -40,6 +40,10 @@ class WaterSegmenterParams:
     open_size: int = 0  # morphological open kernel (removes specks); 0 = off
 
     def __post_init__(self) -> None:
+        for name in _INT_FIELDS:
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise SegmenterParamsError(f"{name} must be an integer, got {value!r}")
         _bounded("hue_min", self.hue_min, 0, 179)
         _bounded("hue_max", self.hue_max, self.hue_min, 179)
         _bounded("saturation_min", self.saturation_min, 0, 255)
@@ -62,6 +66,18 @@ class WaterSegmenterParams:
         if unknown:
             raise SegmenterParamsError(f"unknown segmenter parameter(s): {', '.join(unknown)}")
         return cls(**values)
+
+
+_INT_FIELDS = (
+    "hue_min",
+    "hue_max",
+    "saturation_min",
+    "value_min",
+    "value_max",
+    "texture_window",
+    "close_size",
+    "open_size",
+)
 
 
 class OpenCvWaterSegmenter:

@@ -175,7 +175,7 @@ class SortieManager:
                     start_checkpoint_id=ckpt_id,
                     overseer_id=creator[0],
                     ic_seed=spec.ic_seed,
-                    config=spec.to_config(),
+                    config=self._config(spec, segmenter),
                 )
             except BaseException:
                 if flight is not None:  # airborne for nothing: bring it down
@@ -227,6 +227,17 @@ class SortieManager:
                 self._flights[sortie_id] = flight
                 flight.watch(lambda: run.loop.t)
             return run
+
+    def _config(self, spec: SortieSpec, segmenter: Segmenter) -> dict[str, Any]:
+        """The sortie's stored config: the spec, and on video the segmenter's parameters."""
+        config = spec.to_config()
+        if self.vehicle is not None:
+            params = getattr(segmenter, "params", None)
+            config["segmenter"] = {
+                "name": segmenter.name,
+                "params": params.as_dict() if params is not None else None,
+            }
+        return config
 
     # ------------------------------------------------------- MAVLink vehicles
     def _open_flight(

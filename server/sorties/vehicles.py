@@ -19,7 +19,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from core.perception.water_segmenter import OpenCvWaterSegmenter
+from core.perception.water_segmenter import OpenCvWaterSegmenter, WaterSegmenterParams
 from core.runner import DecisionGate, GroundTruthSegmenter
 from core.runner.interfaces import Segmenter
 from core.runner.types import Frame
@@ -52,6 +52,7 @@ class MavlinkSettings:
     takeoff_altitude_m: float = 8.0
     fence: PoseFence | None = None  # mavlink: the site's corridor (``spar sites import``)
     site: str | None = None  # mavlink: the imported site's name (the sortie's scenario)
+    segmenter: WaterSegmenterParams = field(default_factory=WaterSegmenterParams)
 
 
 @dataclass
@@ -127,7 +128,9 @@ def open_flight(
         link.vehicle.arm_and_takeoff()
         first = link.frames.read()
         segmenter: Segmenter = (
-            GroundTruthSegmenter() if first.truth_mask is not None else OpenCvWaterSegmenter()
+            GroundTruthSegmenter()
+            if first.truth_mask is not None
+            else OpenCvWaterSegmenter(settings.segmenter)
         )
     except Exception:
         link.close()
@@ -154,6 +157,7 @@ def mavlink_settings(settings: ServerSettings) -> MavlinkSettings | None:
         takeoff_altitude_m=settings.takeoff_altitude_m,
         fence=site_fence(settings.data_dir, settings.site),
         site=settings.site,
+        segmenter=WaterSegmenterParams.from_dict(dict(settings.segmenter_params)),
     )
 
 

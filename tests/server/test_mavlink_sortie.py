@@ -16,7 +16,7 @@ from sqlalchemy import select
 from core.actions import effective_action
 from core.sim.kinematics import Pose, apply_action
 from server.embedded import LiveServer, live_server
-from storage.models import FailsafeEvent, Step, Vehicle
+from storage.models import FailsafeEvent, Sortie, Step, Vehicle
 from tests.server.conftest import ADMIN_PASSWORD
 
 pytestmark = pytest.mark.timeout(120)
@@ -102,7 +102,12 @@ def test_a_gate_sortie_flies_over_mavlink_and_every_setpoint_is_a_decision(
     failsafe = ws.next("failsafe", timeout=10)
     assert failsafe["kind"] == "link_loss" and failsafe["response"] == "hold"
     ws.next("state", where=lambda m: m["state"] == "paused", timeout=5)
-    kinds = [e.kind for e in stored(server, FailsafeEvent, sortie["id"])]
+    deadline = time.monotonic() + 5.0  # the pause is stored just after it is announced
+    while time.monotonic() < deadline:
+        kinds = [e.kind for e in stored(server, FailsafeEvent, sortie["id"])]
+        if "pause" in kinds:
+            break
+        time.sleep(0.05)
     assert "link_loss" in kinds and "pause" in kinds
     sim.restore_link()
     assert vehicle.telemetry.wait_for(lambda s: s.heartbeat_age_s() < 1.5, 5.0) is not None
@@ -117,3 +122,5 @@ def test_a_gate_sortie_flies_over_mavlink_and_every_setpoint_is_a_decision(
     assert not sim.armed and sim.pose.z_m == 0.0  # landed on the way out
     with server.state.store.sessions() as s:
         assert s.scalar(select(Vehicle.kind).where(Vehicle.name == "mavlink-sim")) == "mavlink-sim"
+        config = s.scalar(select(Sortie.config).where(Sortie.id == sortie["id"]))
+        assert config is not None and config["segmenter"]["name"] == "ground-truth"

@@ -51,6 +51,7 @@ def test_a_textured_blue_surface_is_not_water_when_the_texture_cue_is_on():
         ({"texture_window": 4}, "odd"),
         ({"value_max": float("nan")}, "value_max"),
         ({"colour": 3}, "unknown segmenter parameter"),
+        ({"close_size": 3.5}, "integer"),
     ],
 )
 def test_bad_parameters_are_refused(values, message):

@@ -294,3 +294,17 @@ def test_a_hold_mid_step_ends_the_wait_without_a_failure():
         assert time.monotonic() - started < 3.0
         assert result["e"].info["held"] and not result["e"].info["reached"]
         assert vehicle.events == [] and sim.mode == "HOLD"
+
+
+def test_the_link_also_runs_over_tcp():
+    from core.vehicle import MavlinkVehicleSim
+
+    port = next_port()
+    sim = MavlinkVehicleSim(f"tcpin:127.0.0.1:{port}", FAST).start()
+    try:
+        with MavsdkVehicle.connect(f"tcpout://127.0.0.1:{port}", CONFIG) as vehicle:
+            vehicle.arm_and_takeoff(3.0)
+            assert vehicle.execute((1, 1, 0, 1)).info["reached"]
+            assert [e.detail["name"] for e in sim.events("command")][:2] == ["arm", "takeoff"]
+    finally:
+        sim.stop()
