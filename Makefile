@@ -9,7 +9,7 @@ STAMP := $(VENV)/.installed-stamp
 PG_BIN := /usr/lib/postgresql/15/bin
 CHROMIUM := /usr/bin/chromium
 
-.PHONY: setup run demo test lint format typecheck pytest bench mutation system-deps clean
+.PHONY: setup run run-mavlink demo test lint format typecheck pytest bench mutation system-deps clean
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || python3 -m venv $(VENV)
@@ -36,6 +36,10 @@ system-deps:
 # shipped novice, http://127.0.0.1:8000 (map on :8080). Ctrl-C stops it cleanly.
 run: setup
 	$(VENV)/bin/spar serve
+
+# The console flying the whole MAVLink path (MAVSDK <-> the MAVLink vehicle simulator).
+run-mavlink: setup
+	$(VENV)/bin/spar serve --vehicle mavlink-sim
 
 # The simulator alone: one scripted flight to runs/demo (MP4 + top-down PNG).
 demo: setup
