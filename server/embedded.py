@@ -74,7 +74,7 @@ def live_server(
         "sqlite_synchronous": "NORMAL",
     }
     values.update(overrides)
-    settings = ServerSettings(**values)  # type: ignore[arg-type]
+    settings = ServerSettings.model_validate(values)
     app = create_app(settings, announce=False, observer_factory=observer_factory)
     server = uvicorn.Server(
         uvicorn.Config(

@@ -58,7 +58,7 @@ def serve_command(
         if value is not None:
             overrides[key] = value
     try:
-        settings = ServerSettings(**overrides)  # type: ignore[arg-type]
+        settings = ServerSettings.model_validate(overrides)
     except ValidationError as exc:
         typer.echo(f"error: {exc.errors()[0]['loc'][0]}: {exc.errors()[0]['msg']}", err=True)
         raise typer.Exit(2) from exc

@@ -149,7 +149,7 @@ def test_the_healthcheck_probes_a_route_the_server_serves():
     assert path is not None
     from server.api.routes import health
 
-    routes = {"/api" + r.path for r in health.router.routes}  # type: ignore[attr-defined]
+    routes = {"/api" + str(getattr(r, "path", "")) for r in health.router.routes}
     assert path.group(1) in routes
     exposed = dict(dockerfile_instructions())["EXPOSE"].split()
     assert {"8000", "8080"} <= set(exposed)
