@@ -27,3 +27,6 @@ class LoopObserver:
 
     def on_swap(self, t: int, checkpoint_id: int | None) -> None:
         """New weights propose from step ``t`` on."""
+
+    def on_end(self, reason: str | None) -> None:
+        """Whoever runs the loop ended it (the episode's end reason, or why it was stopped)."""

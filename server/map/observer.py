@@ -77,6 +77,10 @@ class MapObserver(LoopObserver):
 
         self._safely(draw)
 
+    def on_end(self, reason: str | None) -> None:
+        """Stopped, e-stopped for good or shut down: the map says it ended too."""
+        self._safely(lambda: self.map.end_sortie(self.sortie_id))
+
     # ------------------------------------------------------------------ helpers
     def _show(self, frame: Frame) -> None:
         pose = frame.pose

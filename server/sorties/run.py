@@ -409,6 +409,11 @@ class SortieRun:
         try:
             self._record_end(end_reason, final_obs, self.stop_reason)
         finally:
+            for observer in self.loop.observers:
+                try:
+                    observer.on_end(str(end_reason) if end_reason else self.stop_reason)
+                except Exception:  # an observer's failure must not keep the sortie open
+                    log.exception("sortie %s: observer failed at the end", self.sortie_id)
             with self._cond:
                 self._set_state(
                     SortieState.ENDED, str(end_reason) if end_reason else self.stop_reason

@@ -102,6 +102,15 @@ def test_the_last_step_ends_the_sortie(map_server: MapServer, easy_river) -> Non
     np.testing.assert_allclose(node(map_server, "/sorties/2/drone").position, (2.0, 0.0, 5.0))
 
 
+def test_a_stopped_sortie_is_marked_ended(map_server: MapServer, easy_river) -> None:
+    map_server.add_sortie(3, easy_river)
+    observer = MapObserver(map_server, 3)
+    observer.on_step(_StepStub(_AUTO), _execution(VehiclePose(0.0, 0.0, 5.0, 0.0), False))  # type: ignore[arg-type]
+    assert "ended" not in node(map_server, "/sorties/3/drone/label").text
+    observer.on_end("stopped by olga")
+    assert "ended" in node(map_server, "/sorties/3/drone/label").text
+
+
 def test_a_held_step_shows_its_own_view(map_server: MapServer, easy_river) -> None:
     map_server.add_sortie(1, easy_river)
     now = [0.0]
