@@ -130,3 +130,28 @@ def test_the_override_keys_compose_and_enter_sends(pages: OpenPage, console: Liv
     shoot(page, "flight-estop")
     page.click("#btn-resume")
     wait_open_step(page, 1)
+
+
+def test_veto_mode_counts_down_and_any_key_stops_it(pages: OpenPage, console: LiveConsole) -> None:
+    sortie = create_sortie(console, "olga", river_seed=5, mode="veto", veto_window_s=3)
+    page = pages("olga")
+    page.goto(f"/overseer.html?sortie={sortie['id']}")
+    expect(page.get_by_test_id("link")).to_have_text("link ok")
+    page.click("#btn-start")
+    # t=0: nobody acts, the countdown runs out and the proposal flies.
+    wait_open_step(page, 0)
+    expect(page.locator("#decide-status")).to_contain_text("any key stops the countdown")
+    shoot(page, "veto-countdown")
+    wait_executed(page, 0, timeout_ms=20_000)
+    first = console.call("olga", "GET", f"/api/sorties/{sortie['id']}/steps/0").json()
+    assert first["intervened"] is False
+    # t=1: a key (here the mask toggle) stops the countdown; the step then waits.
+    wait_open_step(page, 1)
+    page.keyboard.press("m")
+    expect(page.locator("#decide-status")).to_contain_text("countdown stopped at t=1")
+    page.wait_for_timeout(4_000)  # longer than the veto window
+    assert steps_of(console, "olga", sortie["id"])["total"] == 1  # t=1 did not fly by itself
+    expect(page.locator("#proposal-what")).to_have_text("space flies t=1:")
+    page.keyboard.press("Space")
+    wait_executed(page, 1)
+    assert steps_of(console, "olga", sortie["id"])["total"] == 2

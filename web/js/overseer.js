@@ -104,6 +104,7 @@ class FlightView {
     this.keyed = new Set(); // branches the overseer set while composing
     this.countdown = null; // {t, endsAt, total} while the veto countdown runs
     this.checkpoints = new Map();
+    this.failsafe = null; // the last failsafe event until the sortie runs again
     this.lastRgbT = -1;
     this.lastMaskT = -1;
     this.stepTimes = [];
@@ -197,6 +198,7 @@ class FlightView {
         this.youControlFlag = Boolean(m.you_control);
         break;
       case "state":
+        if (m.state === "running") this.failsafe = null;
         this.state = m.state;
         this.stateReason = m.reason ?? "";
         this.controller = m.controller ?? null;
@@ -217,6 +219,14 @@ class FlightView {
           this.say(`vehicle holding (${this.stateReason}): the step stays open, approve or override to fly it`, true);
         }
         this.stopCountdownLocally();
+        break;
+      case "failsafe":
+        // MAVLink vehicles: the vehicle's own safety response; the state message follows.
+        this.failsafe = m;
+        this.say(`FAILSAFE ${m.kind} at t=${m.t}: ${m.reason} — vehicle: ${m.response}`, true);
+        break;
+      case "retrain":
+        this.say(`retraining from the flown steps (job ${m.job_id}, after t=${m.t}); new weights arrive between two steps`);
         break;
       case "checkpoint":
         if (this.sortie) this.sortie.checkpoint_id = m.checkpoint_id;
@@ -454,8 +464,7 @@ class FlightView {
         event.preventDefault();
         this.clearComposed();
       } else if (key === "m") {
-        const on = this.fpv.toggleMask();
-        this.say(`water mask ${on ? "shown" : "hidden"}`);
+        this.fpv.toggleMask(); // the FPV's own note says on / off
         this.renderFpvNote();
       } else if (OVERRIDE_KEYS[key]) {
         event.preventDefault();
@@ -532,11 +541,14 @@ class FlightView {
     if (s) $("f-vehicle").textContent = `${s.vehicle} ${s.preset}/${s.river_seed}`;
     $("f-mode").textContent = this.mode.toUpperCase();
     const stateWord = STATE_WORDS[this.state] ?? this.state;
-    const tone = { holding: "hold", estop: "hold", ended: "end" }[this.state] ?? "";
+    const tone = this.failsafe ? "hold" : ({ holding: "hold", estop: "hold", ended: "end" }[this.state] ?? "");
     const said = (text) => String(text).toLowerCase().replace(/[^a-z]/g, "");
     const showReason = this.stateReason && ["holding", "estop", "ended", "paused"].includes(this.state) && said(this.stateReason) !== said(stateWord);
     const reason = showReason ? `: ${this.stateReason}` : "";
-    $("f-state").replaceChildren(el("span", { class: `badge ${tone}`, dataset: { testid: "state" }, text: `${stateWord}${reason}` }));
+    $("f-state").replaceChildren(
+      el("span", { class: `badge ${tone}`, dataset: { testid: "state" }, text: `${stateWord}${reason}` }),
+      this.failsafe ? el("span", { class: "badge hold", text: ` FAILSAFE ${this.failsafe.kind}: ${this.failsafe.response}` }) : "",
+    );
     const last = this.lastStep;
     if (last) {
       const kind = last.done ? "end" : last.intervened ? "override" : "agent";
