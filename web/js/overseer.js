@@ -586,7 +586,7 @@ class FlightView {
     const text = p ? p.describe || describeAction(p.action) : this.state === "ended" ? "sortie ended" : "no open step";
     $("proposal-what").textContent = p ? `space flies t=${p.t}:` : "";
     $("proposal-text").textContent = text;
-    $("headline").classList.toggle("long", text.length > 34);
+    $("headline").classList.toggle("long", text.length > 28); // ~ what fits at 24px beside the prefix
     $("headline").title = text;
     $("reward-estimate").textContent = p && typeof p.reward_estimate === "number" ? `R̂φ ${p.reward_estimate.toFixed(2)}` : "R̂φ —";
     this.padButtons.forEach((row, b) => {
