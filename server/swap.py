@@ -21,9 +21,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
+import numpy as np
 from sqlalchemy.exc import SQLAlchemyError
 from sqlalchemy.orm import Session, sessionmaker
 
+from core.actions import NOOP
 from core.model import RiverNet
 from core.model.checkpoint import CheckpointError, load_checkpoint
 from core.runner import PolicySlot, SwapRefusedError
@@ -97,9 +99,12 @@ class CheckpointSwapper:
             if slot.checkpoint_id == result.checkpoint_id and not slot.has_pending:
                 result.unchanged += 1
                 continue
+            # A copy per sortie: each loop owns the net it flies. One forward here builds
+            # the copy's numpy snapshot, so the loop's first step on it pays nothing extra.
+            own = copy.deepcopy(net)
+            own.act(np.zeros(own.cfg.obs_dim, dtype=np.float32), NOOP, greedy=True)
             try:
-                # A copy per sortie: each loop owns the net it flies (and its numpy snapshot).
-                slot.offer(copy.deepcopy(net), result.checkpoint_id)
+                slot.offer(own, result.checkpoint_id)
             except SwapRefusedError as exc:
                 result.refused.append(str(exc))
                 continue

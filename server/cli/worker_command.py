@@ -53,7 +53,7 @@ def worker_command(
 
     from core.learn.validation_gate import FULL_GATE
     from server.worker import Worker, WorkerSettings
-    from server.worker.process import default_worker_name
+    from server.worker.process import default_worker_name, warm_up
     from storage.errors import DatabaseNotMigratedError, DatabaseUnreachableError
     from storage.migrate import open_migrated_engine
     from storage.settings import StoreSettings
@@ -88,6 +88,7 @@ def worker_command(
 
     signal.signal(signal.SIGINT, _stop)
     signal.signal(signal.SIGTERM, _stop)
+    warm_up()  # torch's one-time costs before the start line (and before the first job)
     where = engine.url.render_as_string(hide_password=True)
     typer.echo(f"worker {settings.name} on {where}, data in {store.data_dir}")
     try:

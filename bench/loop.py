@@ -1,0 +1,343 @@
+"""The learning loop's timings: `python bench/loop.py` -> bench/results/loop.json.
+
+Everything runs as deployed, on a throwaway PostgreSQL cluster: `spar worker` processes
+take the jobs, the sortie flies through the one step loop (sim vehicle, scripted
+overseer paced at the console's 10 Hz, every step recorded before its command), online
+mode queues a product-default retrain every N = 10 steps with new interventions (fast
+gate, auto-promote), and the hot-swap watcher offers each promotion to the loop.
+
+- ``step_to_new_weights_s``: from the N-th step (the trigger) to the first proposal by the
+  weights it produced: queue + claim + dataset + retrain + candidate + gate + promote +
+  swap (budget <= 2 s on 2 cores); median and max over the swaps seen.
+- ``swap_pause_ms``: the longest extra pause a swap adds between two steps: the time from
+  one step's end to the next proposal on swap steps, minus the median on the others
+  (budget <= 5 ms).
+- ``jobs_per_min_2_workers``: small jobs (product default, 2 epochs, fast gate) through
+  two worker processes, over the window from the first claim to the last finish.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+if __package__ in (None, ""):  # run as a script: make the repo root importable
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from bench.reporting import machine_context, write_results
+from core.model.checkpoint import load_checkpoint
+from core.overseer.scripted import ScriptedOverseer
+from core.runner import (
+    GroundTruthSegmenter,
+    LoopObserver,
+    PolicySlot,
+    ScriptedDecider,
+    SimVehicle,
+    StepLoop,
+)
+from core.runner.interfaces import DecisionRequest
+from core.runner.types import Decision, Execution, Frame, LoopStep, Proposal
+from core.sim import RiverConfig, RiverEnv
+from server.online import OnlineRetrainer
+from server.sorties.store_sink import StoreSink
+from server.swap import ActiveCheckpointWatcher, CheckpointSwapper
+from server.worker.requests import queue_retrain
+from storage.checkpoints import active_checkpoint, promote, register_candidate
+from storage.db import make_engine, make_sessionmaker
+from storage.fleet import get_or_create_sim_scenario, get_or_create_vehicle
+from storage.frames import FrameStore
+from storage.jobs import get_job
+from storage.migrate import upgrade
+from storage.recorder import SortieRecorder
+from storage.sorties import list_sorties
+from storage.testing.pg_cluster import PostgresCluster
+
+REPO = Path(__file__).resolve().parent.parent
+RESULTS = REPO / "bench" / "results" / "loop.json"
+NOVICE = REPO / "core" / "model" / "novice" / "novice.pt"
+STEP_HZ = 10.0  # the console's auto-mode pace
+EVERY = 10  # online mode's N
+BUDGETS = {"step_to_new_weights_s": 2.0, "swap_pause_ms": 5.0}
+
+
+class PacedDecider:
+    """The scripted overseer, one decision per 1/STEP_HZ (the console's auto mode)."""
+
+    def __init__(self, inner: ScriptedDecider) -> None:
+        self.inner = inner
+        self.next_at = time.monotonic()
+
+    def decide(self, request: DecisionRequest) -> Decision:
+        self.next_at = max(self.next_at + 1.0 / STEP_HZ, time.monotonic())
+        time.sleep(max(0.0, self.next_at - time.monotonic()))
+        return self.inner.decide(request)
+
+
+@dataclass
+class Timeline(LoopObserver):
+    """When each step ended, each proposal was ready, and which steps swapped weights."""
+
+    step_end: dict[int, float] = field(default_factory=dict)
+    proposed: dict[int, tuple[float, int | None]] = field(default_factory=dict)
+    swapped: set[int] = field(default_factory=set)
+
+    def on_step(self, step: LoopStep, execution: Execution) -> None:
+        self.step_end[step.t] = time.perf_counter()
+
+    def on_swap(self, t: int, checkpoint_id: int | None) -> None:
+        self.swapped.add(t)
+
+    def on_proposal(self, t: int, frame: Frame, proposal: Proposal) -> None:
+        self.proposed.setdefault(t, (time.perf_counter(), proposal.checkpoint_id))
+
+    def gaps_ms(self) -> tuple[list[float], list[float]]:
+        """(step end -> next proposal) in ms, for swap steps and for the others."""
+        swap: list[float] = []
+        plain: list[float] = []
+        for t, (at, _) in self.proposed.items():
+            if t - 1 in self.step_end:
+                gap = (at - self.step_end[t - 1]) * 1e3
+                (swap if t in self.swapped else plain).append(gap)
+        return swap, plain
+
+
+@dataclass
+class TriggerTimes:
+    """Job id -> when the N-th step that queued it ended (the online notice)."""
+
+    timeline: Timeline
+    at: dict[int, float] = field(default_factory=dict)
+
+    def note(self, job_id: int, t: int) -> None:
+        self.at[job_id] = self.timeline.step_end[t]
+
+
+def spawn_worker(url: str, data_dir: Path, name: str, *extra: str) -> subprocess.Popen[bytes]:
+    """`spar worker` as its own process (one torch thread, the fast gate's small IC set)."""
+    env = {**os.environ, "PYTHONPATH": str(REPO), "SPAR_DATA_DIR": str(data_dir)}
+    argv = [sys.executable, "-m", "server.cli.main", "worker", "--url", url, "--name", name]
+    argv += ["--poll", "0.02", "--gate-rivers", "1", "--gate-ics", "2", *extra]
+    return subprocess.Popen(argv, env=env, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+
+
+def wait_started(proc: subprocess.Popen[bytes], timeout: float = 120) -> None:
+    """Until the worker printed its start line (torch imported and warmed up)."""
+    assert proc.stdout is not None
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline().decode()
+        if line.startswith("worker "):
+            return
+        if proc.poll() is not None:
+            raise RuntimeError(
+                f"worker exited: {proc.stderr.read().decode() if proc.stderr else ''}"
+            )
+    raise RuntimeError("worker did not start")
+
+
+def fly_online(
+    sessions: Any, engine: Any, data_dir: Path, sorties: int, max_steps: int
+) -> dict[str, Any]:
+    """Fly online sorties until ``sorties`` have ended; measure triggers and swaps."""
+    frames = FrameStore(data_dir / "frames")
+    recorder = SortieRecorder(engine, frames)
+    with sessions() as s:
+        vehicle_id = get_or_create_vehicle(s, name="bench-sim", kind="sim").id
+    latencies: list[float] = []
+    swap_gaps: list[float] = []
+    plain_gaps: list[float] = []
+    triggers = 0
+    outcomes: list[dict[str, Any]] = []
+    media = ThreadPoolExecutor(max_workers=1)
+    for k in range(sorties):
+        river_seed, ic_seed = 3 + k, k
+        with sessions() as s:
+            scenario_id = get_or_create_sim_scenario(s, preset="medium", river_seed=river_seed).id
+            active = active_checkpoint(s)
+            assert active is not None
+            start_id, start_path = active.id, active.path
+        net, _ = load_checkpoint(start_path)
+        env = RiverEnv(RiverConfig(preset="medium", river_seed=river_seed))
+        vehicle = SimVehicle(env)
+        frame = vehicle.start(ic_seed=ic_seed)
+        sortie_id = recorder.start_sortie(
+            vehicle_id=vehicle_id, scenario_id=scenario_id, start_checkpoint_id=start_id
+        )
+        slot = PolicySlot(net, start_id)
+        watcher = ActiveCheckpointWatcher(sessions, CheckpointSwapper([slot].copy), interval_s=0.02)
+        timeline = Timeline()
+        trigger_at = TriggerTimes(timeline)
+        online = OnlineRetrainer(sessions, sortie_id, every=EVERY, notice=trigger_at.note)
+        sink = StoreSink(recorder, frames, sortie_id, frame_width=160, executor=media)
+        loop = StepLoop(
+            frames=vehicle,
+            segmenter=GroundTruthSegmenter(),
+            policy=slot,
+            decider=PacedDecider(ScriptedDecider(ScriptedOverseer(seed=k), env)),
+            vehicle=vehicle,
+            sink=sink,
+            observers=[timeline, sink, online],
+            seed=k,
+        )
+        watcher.start()
+        try:
+            loop.start(frame)
+            loop.run(max_steps=max_steps)
+        finally:
+            online.close()
+            watcher.stop()
+        end = vehicle.info.get("end_reason")
+        recorder.end_sortie(sortie_id, end_reason=end if loop.done else None)
+        triggers += len(online.jobs)
+        with sessions() as s:
+            for job_id, at in trigger_at.at.items():
+                job = get_job(s, job_id)
+                detail = job.detail or {}
+                outcomes.append(
+                    {
+                        "job": job_id,
+                        "status": str(job.status),
+                        "error": job.error,
+                        "gate_passed": detail.get("gate_passed"),
+                        "gate_failures": detail.get("gate_failures"),
+                        "noop_reason": detail.get("noop_reason"),
+                        "stage_s": detail.get("stage_s"),
+                    }
+                )
+                result = job.result_checkpoint_id
+                first = [p for t, p in sorted(timeline.proposed.items()) if p[1] == result]
+                if result is not None and first:
+                    latencies.append(first[0][0] - at)
+        swap, plain = timeline.gaps_ms()
+        swap_gaps += swap
+        plain_gaps += plain
+        print(
+            f"  sortie {sortie_id}: {loop.t} steps, {len(online.jobs)} online retrains,"
+            f" {len(swap)} swaps, latencies so far {[round(x, 2) for x in latencies]}",
+            flush=True,
+        )
+    media.shutdown()
+    plain_median = statistics.median(plain_gaps) if plain_gaps else 0.0
+    return {
+        "online_triggers": triggers,
+        "online_jobs": outcomes,
+        "swaps_seen": len(swap_gaps),
+        "step_to_new_weights_s": round(max(latencies), 3) if latencies else None,
+        "step_to_new_weights_median_s": round(statistics.median(latencies), 3)
+        if latencies
+        else None,
+        "step_to_new_weights_all_s": [round(x, 3) for x in latencies],
+        "swap_pause_ms": round(max(swap_gaps) - plain_median, 3) if swap_gaps else None,
+        "step_gap_median_ms": round(plain_median, 3),
+        "step_gap_max_no_swap_ms": round(max(plain_gaps), 3) if plain_gaps else None,
+    }
+
+
+def jobs_through_two_workers(
+    url: str, sessions: Any, data_dir: Path, sortie_ids: list[int], n_jobs: int
+) -> dict[str, Any]:
+    """Queue ``n_jobs`` small jobs, run two `spar worker --once`, time the window."""
+    with sessions() as s:
+        jobs = [
+            queue_retrain(
+                s,
+                sortie_ids=[sortie_ids[i % len(sortie_ids)]],
+                hyperparams={"epochs": 2},
+                fast_gate=True,
+            ).id
+            for i in range(n_jobs)
+        ]
+    t0 = time.perf_counter()
+    procs = [spawn_worker(url, data_dir, f"bench-{i}", "--once") for i in range(2)]
+    for proc in procs:
+        _, err = proc.communicate(timeout=1800)
+        if proc.returncode != 0:
+            raise RuntimeError(err.decode()[-2000:])
+    wall = time.perf_counter() - t0
+    with sessions() as s:
+        rows = [get_job(s, j) for j in jobs]
+    assert all(r.status == "succeeded" for r in rows), [(r.id, r.status, r.error) for r in rows]
+    assert all(r.attempts == 1 for r in rows)
+    started = min(r.started_at for r in rows if r.started_at is not None)
+    finished = max(r.finished_at for r in rows if r.finished_at is not None)
+    window = (finished - started).total_seconds()
+    per_worker: dict[str, int] = {}
+    for r in rows:
+        per_worker[str(r.worker)] = per_worker.get(str(r.worker), 0) + 1
+    return {
+        "jobs": n_jobs,
+        "jobs_per_min_2_workers": round(n_jobs / window * 60, 1),
+        "jobs_window_s": round(window, 2),
+        "jobs_wall_with_process_start_s": round(wall, 2),
+        "jobs_per_worker": per_worker,
+    }
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    """Run the three measurements, print them and write the results."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sorties", type=int, default=3, help="online sorties to fly")
+    parser.add_argument("--max-steps", type=int, default=80, help="steps per online sortie")
+    parser.add_argument("--jobs", type=int, default=20, help="small jobs for the 2 workers")
+    parser.add_argument("--out", type=Path, default=RESULTS)
+    args = parser.parse_args(argv)
+    data_dir = Path(tempfile.mkdtemp(prefix="spar-bench-loop-"))
+    results: dict[str, Any] = {"context": machine_context(), "settings": vars(args) | {}}
+    results["settings"]["out"] = str(args.out)
+    results["settings"] |= {"step_hz": STEP_HZ, "every": EVERY, "backend": "postgresql"}
+    try:
+        with PostgresCluster() as cluster:
+            url = cluster.create_database("bench_loop")
+            engine = make_engine(url)
+            upgrade(engine)
+            sessions = make_sessionmaker(engine)
+            (data_dir / "checkpoints").mkdir(parents=True)
+            novice_copy = data_dir / "checkpoints" / "novice.pt"
+            shutil.copyfile(NOVICE, novice_copy)
+            _, meta = load_checkpoint(novice_copy)
+            assert meta.sha256 is not None
+            with sessions() as s:
+                novice = register_candidate(
+                    s, method="novice", config={}, sha256=meta.sha256, path=str(novice_copy)
+                )
+                promote(s, novice.id)
+            print("online mode: one worker process, sorties at 10 Hz", flush=True)
+            worker = spawn_worker(url, data_dir, "bench-online")
+            try:
+                wait_started(worker)
+                online = fly_online(sessions, engine, data_dir, args.sorties, args.max_steps)
+            finally:
+                worker.terminate()
+                worker.wait(timeout=60)
+            results |= online
+            with sessions() as s:
+                flown = [x.id for x in list_sorties(s)]
+            print(f"{args.jobs} small jobs through two worker processes", flush=True)
+            results |= jobs_through_two_workers(url, sessions, data_dir, flown, args.jobs)
+            engine.dispose()
+    finally:
+        shutil.rmtree(data_dir, ignore_errors=True)
+    verdicts = {
+        k: (results.get(k) is not None and results[k] <= budget) for k, budget in BUDGETS.items()
+    }
+    results["within_budget"] = verdicts
+    for key in ("step_to_new_weights_s", "swap_pause_ms", "jobs_per_min_2_workers"):
+        print(f"{key}: {results.get(key)}")
+    for key, ok in verdicts.items():
+        print(f"  {key} within budget {BUDGETS[key]}: {ok}")
+    write_results(args.out, results)
+    return results
+
+
+if __name__ == "__main__":
+    main()
