@@ -7,7 +7,7 @@ import httpx
 import pytest
 from playwright.sync_api import expect
 
-from tests.web.conftest import OpenPage
+from tests.web.conftest import OpenPage, create_sortie, wait_for
 from tests.web.console_pages import shoot
 from tests.web.live_console import LiveConsole
 
@@ -63,3 +63,35 @@ def test_checkpoints_show_which_is_active(pages: OpenPage, console: LiveConsole)
     expect(row).to_contain_text("ACTIVE")
     expect(row).to_contain_text(active["method"])
     expect(page.locator("#ckpt-table tbody tr", has_text="ACTIVE")).to_have_count(1)
+
+
+def test_queue_a_retrain_follow_it_and_cancel_it(pages: OpenPage, console: LiveConsole) -> None:
+    sortie = create_sortie(console, "olga", river_seed=31, mode="auto", step_hz=20)
+    assert console.call("olga", "POST", f"/api/sorties/{sortie['id']}/start").status_code == 200
+    wait_for(
+        lambda: console.call("olga", "GET", f"/api/sorties/{sortie['id']}").json()["steps"] >= 3,
+        what="3 auto steps",
+    )
+    console.call("olga", "POST", f"/api/sorties/{sortie['id']}/stop")
+    page = pages("admin")
+    page.fill("#nj-sorties", f"{sortie['id']}")
+    page.select_option("#nj-method", "SPAR-H")
+    page.click("#job-form button[type=submit]")
+    jobs = console.call("admin", "GET", "/api/jobs").json()
+    job = next(j for j in jobs if j["sortie_ids"] == [sortie["id"]])
+    row = page.locator(f"#jobs-table tbody tr[data-id='{job['id']}']")
+    expect(row).to_contain_text("queued")  # no worker runs in this test: it waits
+    expect(row).to_contain_text("SPAR-H")
+    shoot(page, "admin-job-queued")
+    row.get_by_role("button", name="Cancel").click()
+    expect(row).to_contain_text("cancelled")
+    assert console.call("admin", "GET", f"/api/jobs/{job['id']}").json()["status"] == "cancelled"
+
+
+def test_a_refused_rollback_shows_the_servers_reason(pages: OpenPage, console: LiveConsole) -> None:
+    active = console.call("admin", "GET", "/api/checkpoints/active").json()
+    page = pages("admin")
+    expect(page.locator("#ckpt-table tbody tr", has_text="ACTIVE")).to_have_count(1)
+    page.click("#rollback")  # the shipped novice has no parent to go back to
+    expect(page.locator("#error-bar")).to_contain_text("409")
+    assert console.call("admin", "GET", "/api/checkpoints/active").json()["id"] == active["id"]

@@ -1,5 +1,6 @@
 // The admin page: users (create, change role, disable), their API tokens (issue, shown
-// once; revoke, immediate) and the checkpoints with the active one marked.
+// once; revoke, immediate), the checkpoints with the active one marked (promote, roll
+// back) and retrain jobs with their live progress (queue, cancel).
 import { api, el, formatTime, requireRole, showError } from "./api.js";
 
 const $ = (id) => document.getElementById(id);
@@ -9,12 +10,97 @@ class AdminPage {
   constructor(user) {
     this.user = user;
     this.tokensUser = null;
+    this.jobsBusy = false;
   }
 
   async start() {
     $("user-form").addEventListener("submit", (e) => this.createUser(e));
     $("token-form").addEventListener("submit", (e) => this.issueToken(e));
-    await Promise.all([this.loadUsers(), this.loadCheckpoints()]);
+    $("job-form").addEventListener("submit", (e) => this.queueJob(e));
+    $("rollback").addEventListener("click", () => this.rollback());
+    await Promise.all([this.loadUsers(), this.loadCheckpoints(), this.loadJobs()]);
+    // Live progress: poll while a job is queued or running (jobs run in another process).
+    setInterval(() => {
+      if (this.jobsBusy) this.loadJobs();
+    }, 2000);
+  }
+
+  // ---- retrain jobs
+
+  async loadJobs() {
+    let jobs;
+    try {
+      jobs = await api("/api/jobs", { query: { limit: 20 } });
+    } catch (err) {
+      showError(err, "jobs");
+      return;
+    }
+    const wasBusy = this.jobsBusy;
+    this.jobsBusy = jobs.some((j) => j.status === "queued" || j.status === "running");
+    $("jobs-table").querySelector("tbody").replaceChildren(...jobs.map((j) => this.jobRow(j)));
+    if (wasBusy && !this.jobsBusy) this.loadCheckpoints(); // a finished job may have made one
+  }
+
+  jobRow(j) {
+    const pct = Math.round((j.progress ?? 0) * 100);
+    const tone = { failed: "hold", cancelled: "hold", succeeded: "ok" }[j.status] ?? "";
+    const stage = j.detail?.stage ? `${j.detail.stage}${j.detail.epoch ? ` ${j.detail.epoch}/${j.detail.of}` : ""}` : "";
+    const active = j.status === "queued" || j.status === "running";
+    return el("tr", { dataset: { id: String(j.id) } },
+      el("td", { class: "num", text: j.id }),
+      el("td", {}, el("span", { class: `badge ${tone}`, text: j.status })),
+      el("td", { text: j.method ?? "default" }),
+      el("td", { text: (j.sortie_ids ?? []).join(", ") }),
+      el("td", {}, el("progress", { max: "100", value: String(pct), "aria-label": `job ${j.id} progress` }), ` ${pct} %`),
+      el("td", { text: j.error ?? j.detail?.noop_reason ?? stage }),
+      el("td", { class: "num", text: j.result_checkpoint_id ?? "—" }),
+      el("td", { text: formatTime(j.created_at) }),
+      el("td", {}, active ? el("button", { type: "button", text: "Cancel", onclick: () => this.cancelJob(j) }) : ""));
+  }
+
+  async queueJob(event) {
+    event.preventDefault();
+    const form = event.currentTarget;
+    const ids = String($("nj-sorties").value).split(/[\s,]+/).filter(Boolean).map(Number);
+    if (!ids.length || ids.some((n) => !Number.isInteger(n) || n < 1)) {
+      showError("sortie ids are whole numbers, separated by commas", "retrain");
+      return;
+    }
+    try {
+      await api("/api/jobs", { method: "POST", body: { sortie_ids: ids, method: $("nj-method").value || null } });
+      form.reset();
+      await this.loadJobs();
+    } catch (err) {
+      showError(err, "retrain");
+    }
+  }
+
+  async cancelJob(j) {
+    try {
+      await api(`/api/jobs/${j.id}/cancel`, { method: "POST" });
+    } catch (err) {
+      showError(err, `cancel job ${j.id}`);
+    }
+    await this.loadJobs();
+  }
+
+  async promote(c) {
+    try {
+      await api(`/api/checkpoints/${c.id}/promote`, { method: "POST", body: { reason: null } });
+    } catch (err) {
+      showError(err, `promote checkpoint ${c.id}`);
+    }
+    await this.loadCheckpoints();
+  }
+
+  async rollback() {
+    try {
+      const back = await api("/api/checkpoints/rollback", { method: "POST", body: { to: null } });
+      $("f-where").textContent = `checkpoint ${back.id} is active again`;
+    } catch (err) {
+      showError(err, "roll back");
+    }
+    await this.loadCheckpoints();
   }
 
   // ---- users
@@ -168,20 +254,18 @@ class AdminPage {
           el("td", { class: "mono", title: c.sha256, text: (c.sha256 ?? "").slice(0, 12) }),
           el("td", { text: formatTime(c.created_at) }),
           el("td", { text: formatTime(c.promoted_at) || "—" }),
-          el("td", { class: "mono", text: metricsText(c.metrics) }));
+          el("td", { text: gateText(c) }),
+          el("td", {}, isActive ? "" : el("button", { type: "button", text: "Promote", onclick: () => this.promote(c) })));
       }),
     );
   }
 }
 
-/** A short one-line view of a checkpoint's metrics object (numbers rounded). */
-function metricsText(metrics) {
-  if (!metrics || typeof metrics !== "object") return "—";
-  const parts = Object.entries(metrics)
-    .filter(([, v]) => typeof v === "number" || typeof v === "string")
-    .slice(0, 5)
-    .map(([k, v]) => `${k}=${typeof v === "number" ? +v.toFixed(3) : v}`);
-  return parts.length ? parts.join(" ") : "—";
+/** The validation gate's verdict in words, when the list carries it. */
+function gateText(c) {
+  if (c.gate_passed === true) return "passed";
+  if (c.gate_passed === false) return "failed";
+  return c.status === "candidate" ? "not gated yet" : "—";
 }
 
 async function main() {
