@@ -9,7 +9,8 @@ MAVLink vehicle simulator, ``open_vehicle("mavlink-sim:PORT")``):
   each change the setpoint (yaw and altitude steps, so the flight stays in the corridor);
 - ``telemetry_hz``: local-position reports per second received by the vehicle;
 - per segmenter (``segmenters``): ``segment_ms_640x480`` (segment + patchify one 640x480
-  frame, median; p95 beside it) and ``iou_vs_truth`` (mean IoU against the simulator's
+  frame, wall-clock median; p95 beside it, and the thread's CPU time, which leaves out
+  the preemption a shared machine adds) and ``iou_vs_truth`` (mean IoU against the simulator's
   truth mask) on the report river seeds; the OpenCV segmenter's parameters were chosen on
   the tuning seeds, whose IoU is listed as well. SAM2 is measured when its package and a
   checkpoint (``--sam2-checkpoint``) are present, else listed as skipped with the reason.
@@ -125,22 +126,27 @@ def measure_link(steps: int, port: int) -> dict[str, Any]:
 
 def measure_segmenter(segmenter: Any, frames: list[Any], *, rounds: int = 3) -> dict[str, Any]:
     """Median / p95 of segment + patchify per frame, and the mean IoU against truth."""
-    times, ious = [], []
+    times, cpu, ious = [], [], []
     for f in frames[:3]:  # warm-up (allocations, OpenCV's first calls)
         patchify_mask(np.asarray(segmenter.segment(Frame(t=0, rgb=f.rgb, truth_mask=f.truth))))
     for r in range(rounds):
         for f in frames:
             frame = Frame(t=0, rgb=f.rgb, truth_mask=f.truth)
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.thread_time()
             mask = segmenter.segment(frame)
             patchify_mask(np.asarray(mask))
             times.append(time.perf_counter() - t0)
+            cpu.append(time.thread_time() - c0)
             if r == 0:
                 ious.append(mask_iou(np.asarray(mask, dtype=np.float32), f.truth))
-    ms = np.array(times) * 1e3
+    ms, cpu_ms = np.array(times) * 1e3, np.array(cpu) * 1e3
     return {
         "segment_ms_640x480": round(float(np.median(ms)), 4),
         "segment_ms_640x480_p95": round(float(np.percentile(ms, 95)), 4),
+        # CPU time of this thread: what the code costs, without the shared machine's
+        # preemption that the wall-clock p95 above includes.
+        "segment_cpu_ms_640x480": round(float(np.median(cpu_ms)), 4),
+        "segment_cpu_ms_640x480_p95": round(float(np.percentile(cpu_ms, 95)), 4),
         "iou_vs_truth": round(float(np.mean(ious)), 4),
         "iou_vs_truth_p10": round(float(np.percentile(ious, 10)), 4),
         "frames": len(frames),

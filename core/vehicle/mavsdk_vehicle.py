@@ -256,15 +256,18 @@ class MavsdkVehicle:
                 self._action.takeoff()
             except ActionError as exc:
                 raise CommandFailedError(f"takeoff refused by the autopilot: {exc}") from exc
-            reached = self.telemetry.wait_for(
-                lambda s: (
-                    s.pose is not None
-                    and abs(s.pose.z_m - altitude) <= self.config.position_tolerance_m
-                ),
-                self.config.reach_timeout_s + altitude / 1.0,
-            )
-            if reached is None or reached.pose is None:
-                raise CommandFailedError(f"takeoff to {altitude:g} m not reached in time")
+        # Unlocked while climbing, so that a hold (e-stop) is not kept waiting; the climb
+        # gets a second of allowance per metre on top of one step's timeout.
+        reached = self.telemetry.wait_for(
+            lambda s: (
+                s.pose is not None
+                and abs(s.pose.z_m - altitude) <= self.config.position_tolerance_m
+            ),
+            self.config.reach_timeout_s + altitude,
+        )
+        if reached is None or reached.pose is None:
+            raise CommandFailedError(f"takeoff to {altitude:g} m not reached in time")
+        with self._lock:
             self._start_offboard(reached.pose)
         return reached.pose
 
