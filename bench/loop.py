@@ -11,7 +11,9 @@ gate, auto-promote), and the hot-swap watcher offers each promotion to the loop.
   swap (budget <= 2 s on 2 cores); median and max over the swaps seen.
 - ``swap_pause_ms``: the longest extra pause a swap adds between two steps: the time from
   one step's end to the next proposal on swap steps, minus the median on the others
-  (budget <= 5 ms).
+  (budget <= 5 ms; negative when no swap step was slower than a median step). Beside it,
+  ``swap_cost_isolated_median_ms``: the same difference in a tight loop, free of the
+  sorties' scheduling noise.
 - ``jobs_per_min_2_workers``: small jobs (product default, 2 epochs, fast gate) through
   two worker processes, over the window from the first claim to the last finish.
 """
@@ -238,8 +240,46 @@ def fly_online(
         else None,
         "step_to_new_weights_all_s": [round(x, 3) for x in latencies],
         "swap_pause_ms": round(max(swap_gaps) - plain_median, 3) if swap_gaps else None,
+        "swap_step_gaps_ms": [round(x, 3) for x in swap_gaps],
         "step_gap_median_ms": round(plain_median, 3),
         "step_gap_max_no_swap_ms": round(max(plain_gaps), 3) if plain_gaps else None,
+    }
+
+
+def isolated_swap_cost(repeats: int = 2_000) -> dict[str, Any]:
+    """The swap's own cost between two steps, away from the sorties' scheduling noise:
+    swap_pending + the first proposal of the new net, minus a proposal without a swap."""
+    import copy
+
+    import numpy as np
+    import torch
+
+    from core.actions import NOOP
+
+    net, _ = load_checkpoint(NOVICE)
+    slot = PolicySlot(net, 1)
+    rng = np.random.default_rng(0)
+    obs = rng.integers(0, 2, (64, 256)).astype(np.uint8)
+    gen = torch.Generator().manual_seed(0)
+    warm = [copy.deepcopy(net) for _ in range(8)]
+    for w in warm:  # as CheckpointSwapper does before offering
+        w.act(np.zeros(256, dtype=np.float32), NOOP, greedy=True)
+    plain: list[float] = []
+    swapped: list[float] = []
+    h = None
+    for i in range(repeats):
+        if i % 2:
+            slot.offer(warm[i % len(warm)], 2 + i % len(warm))
+        t0 = time.perf_counter()
+        did = slot.swap_pending()
+        _, h = slot.propose(obs[i % 64], NOOP, h, greedy=False, generator=gen)
+        (swapped if did else plain).append((time.perf_counter() - t0) * 1e3)
+    return {
+        "swap_cost_isolated_median_ms": round(
+            statistics.median(swapped) - statistics.median(plain), 4
+        ),
+        "swap_step_isolated_p99_ms": round(float(np.percentile(swapped, 99)), 4),
+        "plain_step_isolated_p99_ms": round(float(np.percentile(plain, 99)), 4),
     }
 
 
@@ -322,6 +362,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             results |= online
             with sessions() as s:
                 flown = [x.id for x in list_sorties(s)]
+            results |= isolated_swap_cost()
             print(f"{args.jobs} small jobs through two worker processes", flush=True)
             results |= jobs_through_two_workers(url, sessions, data_dir, flown, args.jobs)
             engine.dispose()
@@ -331,7 +372,13 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         k: (results.get(k) is not None and results[k] <= budget) for k, budget in BUDGETS.items()
     }
     results["within_budget"] = verdicts
-    for key in ("step_to_new_weights_s", "swap_pause_ms", "jobs_per_min_2_workers"):
+    for key in (
+        "step_to_new_weights_s",
+        "step_to_new_weights_median_s",
+        "swap_pause_ms",
+        "swap_cost_isolated_median_ms",
+        "jobs_per_min_2_workers",
+    ):
         print(f"{key}: {results.get(key)}")
     for key, ok in verdicts.items():
         print(f"  {key} within budget {BUDGETS[key]}: {ok}")
