@@ -98,7 +98,7 @@ def test_a_gate_sortie_flies_over_mavlink_and_every_setpoint_is_a_decision(
     assert all(s.z_m is not None and s.z_m > 5.0 for s in steps)
 
     # Link loss: the watchdog sees it while the overseer thinks; the sortie pauses.
-    sim.drop_link(4.5)
+    sim.drop_link(60.0)  # until restore_link below
     failsafe = ws.next("failsafe", timeout=10)
     assert failsafe["kind"] == "link_loss" and failsafe["response"] == "hold"
     ws.next("state", where=lambda m: m["state"] == "paused", timeout=5)

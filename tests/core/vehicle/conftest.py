@@ -27,7 +27,9 @@ FAST = SimSettings(
     max_yaw_rate_deg_s=360.0,
     heartbeat_hz=5.0,
 )
-CONFIG = VehicleConfig(connect_timeout_s=5.0, reach_timeout_s=3.0, link_timeout_s=0.6)
+# The link timeout is 7 heartbeat periods: a loaded CI machine can starve the simulator
+# for a few hundred milliseconds, and that must not read as a lost link.
+CONFIG = VehicleConfig(connect_timeout_s=5.0, reach_timeout_s=3.0, link_timeout_s=1.4)
 
 
 def next_port() -> int:

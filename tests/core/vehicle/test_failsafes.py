@@ -89,8 +89,8 @@ def test_link_loss_holds_pauses_once_and_recovers():
     with airborne() as (sim, vehicle):
         guard, events = guard_for(vehicle)
         assert guard.check(0) is None
-        sim.drop_link(2.0)
-        time.sleep(CONFIG.link_timeout_s + 0.4)
+        sim.drop_link(60.0)  # until restore_link: holding blocks while its command times out
+        time.sleep(CONFIG.link_timeout_s + 0.5)
         inner = guard.inner
         held = guard.decide(Request(0))
         assert isinstance(held, Hold) and held.reason.startswith("link lost")
