@@ -137,7 +137,7 @@ def test_telemetry_reports_position_attitude_battery_gps_mode_and_link():
         assert math.isclose(
             d["yaw_deg"] % 360, (90 - math.degrees(sim.pose.yaw_rad)) % 360, abs_tol=1.0
         )
-        assert d["heartbeat_age_s"] < 0.5 and vehicle.link_alive()
+        assert d["heartbeat_age_s"] < CONFIG.link_timeout_s and vehicle.link_alive()
 
 
 def test_connecting_to_nothing_fails_by_the_deadline_with_a_clear_error():

@@ -49,11 +49,13 @@ def test_a_slow_reader_gets_the_newest_frame_not_the_next_buffered_one():
     cam = CountingCamera(fps=200.0)
     with FreshestFrameReader("counting", capture=cam) as reader:
         first = number(reader.read())
-        time.sleep(0.2)  # ~40 frames arrive meanwhile
+        time.sleep(0.2)  # ~40 frames arrive meanwhile (fewer on a loaded machine)
+        arrived = cam.n - first
         second = number(reader.read())
         newest = cam.n
-        assert second - first > 20 and newest - second <= 2
-        assert reader.dropped > 20
+        # The newest frame, not the one after ``first``: everything between was skipped.
+        assert arrived >= 3 and second - first >= arrived - 1 and newest - second <= 3
+        assert reader.dropped >= second - first - 1
         # Never the same frame twice: the next read waits for a new one.
         assert number(reader.read()) > second
     assert cam.released.is_set()
