@@ -11,12 +11,13 @@ from typing import Any
 from urllib.parse import unquote
 
 import pytest
-from playwright.sync_api import Browser, Page, StorageState, sync_playwright
+from playwright.sync_api import Browser, Page, StorageState, expect, sync_playwright
 
 from tests.web.console_pages import (
     CHROMIUM,
     CHROMIUM_ARGS,
     HOME,
+    WAIT_MS,
     log_in,
     open_page,
     resume_session,
@@ -56,6 +57,8 @@ def console(
 def browser() -> Iterator[Browser]:
     if not CHROMIUM.exists():
         pytest.fail(f"{CHROMIUM} is missing: `make system-deps` installs Debian's chromium")
+    # A busy 2-core machine can take more than Playwright's default 5 s to show a change.
+    expect.set_options(timeout=WAIT_MS)
     with sync_playwright() as pw:
         launched = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
         yield launched

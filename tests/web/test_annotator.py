@@ -83,48 +83,75 @@ def test_relabel_a_step_and_the_dataset_builder_sees_it(
     assert sum(s.relabelled for s in buffer.steps()) == 1
 
 
+def fly_by_rest(console: LiveConsole, n_steps: int, overrides: dict[int, list[int]]) -> int:
+    """A gate sortie that olga decides over REST: ``overrides`` at their t, else approved."""
+    sortie = create_sortie(console, "olga", river_seed=22)
+    assert console.call("olga", "POST", f"/api/sorties/{sortie['id']}/start").status_code == 200
+    for t in range(n_steps):
+        body = {"t": t, "action": overrides.get(t)}
+
+        def decided(body: dict = body) -> bool:
+            res = console.call("olga", "POST", f"/api/sorties/{sortie['id']}/decisions", json=body)
+            return res.status_code == 200  # 409 until step t is open
+
+        wait_for(decided, what=f"step {body['t']} to open and take the decision")
+    console.call("olga", "POST", f"/api/sorties/{sortie['id']}/stop")
+    return int(sortie["id"])
+
+
 def test_scrub_with_keys_and_timeline_marks_interventions(
     pages: OpenPage, console: LiveConsole
 ) -> None:
-    sortie = flown_sortie(console, 12)
+    sortie_id = fly_by_rest(console, 12, {6: [1, 0, 1, 1], 9: [1, 2, 1, 1]})
     page = pages("anna")
-    page.goto(f"/annotator.html?sortie={sortie['id']}&t=0")
-    expect(page.locator("#f-where")).to_have_text(f"sortie {sortie['id']} · t=0")
+    page.goto(f"/annotator.html?sortie={sortie_id}&t=0")
+    where = page.locator("#f-where")
+    expect(where).to_have_text(f"sortie {sortie_id} · t=0")
     page.keyboard.press("Shift+ArrowRight")
-    expect(page.locator("#f-where")).to_have_text(f"sortie {sortie['id']} · t=10")
+    expect(where).to_have_text(f"sortie {sortie_id} · t=10")
     page.keyboard.press("ArrowLeft")
-    expect(page.locator("#f-where")).to_have_text(f"sortie {sortie['id']} · t=9")
+    expect(where).to_have_text(f"sortie {sortie_id} · t=9")
     page.keyboard.press("Home")
-    expect(page.locator("#f-where")).to_have_text(f"sortie {sortie['id']} · t=0")
-    steps = steps_of(console, "anna", sortie["id"])["items"]
-    last_t = steps[-1]["t"]
+    expect(where).to_have_text(f"sortie {sortie_id} · t=0")
     page.keyboard.press("End")
-    expect(page.locator("#f-where")).to_have_text(f"sortie {sortie['id']} · t={last_t}")
-    first_override = next((s["t"] for s in steps if s["intervened"]), None)
-    if first_override is not None:
-        page.keyboard.press("Home")
-        page.keyboard.press("n")
-        expect(page.locator("#f-where")).to_have_text(f"sortie {sortie['id']} · t={first_override}")
-        expect(page.locator("#decision-tag")).to_contain_text("OVERRIDE")
-    # The FPV and mask of the step come from /api/frames.
-    expect(page.locator("#step-mask")).to_have_attribute(
-        "src", f"/api/frames/{steps[-1]['mask_frame']}"
+    expect(where).to_have_text(f"sortie {sortie_id} · t=11")
+    page.keyboard.press("Home")
+    page.keyboard.press("n")  # the next intervention
+    expect(where).to_have_text(f"sortie {sortie_id} · t=6")
+    expect(page.locator("#decision-tag")).to_contain_text("OVERRIDE")
+    expect(page.locator("#decision-facts")).to_contain_text("override: yaw left")
+    page.keyboard.press("n")
+    expect(where).to_have_text(f"sortie {sortie_id} · t=9")
+    page.keyboard.press("p")
+    expect(where).to_have_text(f"sortie {sortie_id} · t=6")
+    # The timeline marks exactly the two interventions.
+    ticks = page.evaluate(
+        "window.sparAnnotator.steps.filter((s) => (s.effective ?? s).intervened).map((s) => s.t)"
     )
-    loaded = page.evaluate("document.getElementById('step-mask').naturalWidth")
-    assert loaded == 128
+    assert ticks == [6, 9]
+    # The FPV and mask of the step come from /api/frames.
+    step = console.call("anna", "GET", f"/api/sorties/{sortie_id}/steps/6").json()
+    expect(page.locator("#step-mask")).to_have_attribute("src", f"/api/frames/{step['mask_frame']}")
+    page.wait_for_function(
+        "document.getElementById('step-mask').complete"
+        " && document.getElementById('step-mask').naturalWidth === 128"
+    )
 
 
 def test_the_sortie_list_filters_by_interventions(pages: OpenPage, console: LiveConsole) -> None:
-    flown_sortie(console, 3)
+    clean = fly_by_rest(console, 2, {})
+    overridden = fly_by_rest(console, 2, {1: [1, 0, 1, 1]})
     page = pages("anna")
     page.goto("/annotator.html")
     page.select_option("#flt-interv", "false")
     page.click("#filters button[type=submit]")
     page.wait_for_url("**has_interventions=false**")
-    expected = console.call(
-        "anna", "GET", "/api/sorties", params={"has_interventions": "false", "limit": 50}
-    ).json()
-    rows = page.locator("#sortie-table tbody tr")
-    expect(rows).to_have_count(len(expected["items"]))
-    for item in expected["items"]:
-        assert item["interventions"] == 0
+    expect(page.get_by_test_id(f"sortie-row-{clean}")).to_have_count(1)
+    expect(page.get_by_test_id(f"sortie-row-{overridden}")).to_have_count(0)
+    page.select_option("#flt-interv", "true")
+    page.click("#filters button[type=submit]")
+    page.wait_for_url("**has_interventions=true**")
+    expect(page.get_by_test_id(f"sortie-row-{overridden}")).to_have_count(1)
+    expect(page.get_by_test_id(f"sortie-row-{clean}")).to_have_count(0)
+    expected = console.call("anna", "GET", "/api/sorties", params={"has_interventions": "true"})
+    expect(page.locator("#sortie-table tbody tr")).to_have_count(len(expected.json()["items"]))

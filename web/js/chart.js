@@ -33,9 +33,11 @@ export class StatsChart {
     this.draw();
   }
 
-  /** Replace the history (e.g. from GET /steps when the page opens). */
-  reset(points) {
-    this.points = points.slice();
+  /** Put the history (GET /steps when the page opens) before the points the live link
+   * brought meanwhile; where both have a step, the live one stays. */
+  prepend(points) {
+    const firstLive = this.points.length ? this.points[0].t : Infinity;
+    this.points = points.filter((p) => p.t < firstLive).concat(this.points);
     this.draw();
   }
 

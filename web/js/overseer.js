@@ -132,14 +132,16 @@ class FlightView {
       return;
     }
     this.applySortie(this.sortie);
-    await Promise.all([this.loadCheckpoints(), this.loadHistory()]);
     this.render();
+    // The link first: deciding must not wait for the chart's history.
     this.socket = new ReconnectingSocket(wsUrl(`/api/sorties/${this.id}/ws`), {
       onJson: (m) => this.onMessage(m),
       onFrame: (f) => this.onFrame(f),
       onStatus: (status, detail) => this.onLink(status, detail),
     }).start();
     setInterval(() => this.renderTimers(), 200);
+    await Promise.all([this.loadCheckpoints(), this.loadHistory()]);
+    this.render();
   }
 
   // ---- data in
@@ -181,7 +183,7 @@ class FlightView {
       return;
     }
     const rates = movingRate(flags);
-    this.chart.reset(ts.map((t, i) => ({ t, rate: rates[i], reward: rewards[i] })));
+    this.chart.prepend(ts.map((t, i) => ({ t, rate: rates[i], reward: rewards[i] })));
   }
 
   onLink(status, detail) {
