@@ -56,6 +56,9 @@ log = logging.getLogger(__name__)
 
 # Share of the progress bar each stage ends at (the retrain fills the part before TRAINED).
 LOADED, TRAINED, STORED, GATED = 0.05, 0.75, 0.8, 0.99
+# Epoch records kept in the job for the loss curve: the latest ones, so that a long job's
+# progress row (rewritten every epoch) stays small.
+MAX_EPOCH_RECORDS = 500
 
 
 class JobOutcome(StrEnum):
@@ -268,7 +271,7 @@ class _Progress:
             **self.detail,
             **{k: record[k] for k in ("epoch", "loss", "kl", "gate_acceptance")},
             "of": report.epochs,
-            "epochs": [*self.detail["epochs"], record],
+            "epochs": [*self.detail["epochs"], record][-MAX_EPOCH_RECORDS:],
         }
         self.fraction = LOADED + (TRAINED - LOADED) * report.epoch / report.epochs
         self._write()

@@ -171,3 +171,19 @@ def test_a_bad_request_is_refused_with_the_reason_and_nothing_is_queued(store, r
         from storage.jobs import list_jobs
 
         assert list(list_jobs(s)) == []
+
+
+def test_a_long_job_keeps_the_latest_epochs_for_its_loss_curve(store):
+    from core.learn import EpochReport
+    from server.worker.job_runner import MAX_EPOCH_RECORDS, _Progress
+    from storage.jobs import claim_next_job
+
+    with store.sessions() as s:
+        job = queue_retrain(s, sortie_ids=store.trained)
+        assert claim_next_job(s, worker="w") is not None
+        progress = _Progress(s, job.id, None)
+        n = MAX_EPOCH_RECORDS + 100
+        for e in range(1, n + 1):
+            progress.epoch(EpochReport(e, n, 1.0, 0.5, 0.5, 0.01, 0.9))
+        kept = _detail(get_job(s, job.id))["epochs"]
+    assert len(kept) == MAX_EPOCH_RECORDS and kept[-1]["epoch"] == n and kept[0]["epoch"] == 101
