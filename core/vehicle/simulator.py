@@ -10,7 +10,7 @@ the link, drain the battery, lose GPS, refuse a command. Every command and every
 setpoint it receives is logged with its arrival time (``log``), for tests and the link
 benchmark.
 
-Run on its own: ``python -m core.vehicle.simulator --url udpout:127.0.0.1:14540`` (the
+Run on its own: ``python -m core.vehicle --url udpout:127.0.0.1:14540`` (the
 vehicle then connects with ``udpin://127.0.0.1:14540``); faults are typed on stdin.
 """
 
@@ -567,12 +567,20 @@ def _apply_fault(sim: MavlinkVehicleSim, line: str) -> str:
     return f"ok {verb}; pose {where} mode={sim.mode} armed={sim.armed}"
 
 
+class _TerminatedError(Exception):
+    """SIGTERM arrived."""
+
+
+def _terminate(*_: object) -> None:
+    raise _TerminatedError
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Run the simulator in the foreground until stdin closes or Ctrl-C."""
+    """Run the simulator in the foreground until stdin closes, SIGTERM or Ctrl-C."""
     import argparse
 
     parser = argparse.ArgumentParser(
-        prog="python -m core.vehicle.simulator", description=__doc__.split("\n\n")[0]
+        prog="python -m core.vehicle", description=__doc__.split("\n\n")[0]
     )
     parser.add_argument("--url", default="udpout:127.0.0.1:14540", help="pymavlink endpoint")
     parser.add_argument("--preset", default="medium")
@@ -583,6 +591,9 @@ def main(argv: list[str] | None = None) -> int:
         "--video-port", type=int, default=0, help="serve the FPV as MJPEG on this port (0: off)"
     )
     parser.add_argument("--video-host", default="127.0.0.1", help="address of the FPV stream")
+    parser.add_argument(
+        "--no-stdin", action="store_true", help="no faults on stdin: run until SIGTERM / Ctrl-C"
+    )
     args = parser.parse_args(argv)
     settings = SimSettings(
         preset=args.preset,
@@ -590,8 +601,7 @@ def main(argv: list[str] | None = None) -> int:
         ic_seed=args.ic_seed,
         max_speed_m_s=args.speed,
     )
-    stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGTERM, _terminate)  # interrupts a blocking stdin read too
     with MavlinkVehicleSim(args.url, settings) as sim:
         stream = None
         if args.video_port:
@@ -607,22 +617,18 @@ def main(argv: list[str] | None = None) -> int:
             flush=True,
         )
         try:
+            if args.no_stdin:
+                while True:
+                    time.sleep(3600)
             for line in sys.stdin:
                 reply = _apply_fault(sim, line)
                 if reply:
                     print(reply, flush=True)
-                if stop.is_set():
-                    break
-            # stdin closed (run in the background): keep flying until told to stop.
-            while not stop.wait(0.5):
-                pass
-        except KeyboardInterrupt:
+            # stdin closed: whoever drove it (a terminal, a test) is gone; stop with it
+            # rather than fly on as an orphan.
+        except (KeyboardInterrupt, _TerminatedError):
             pass
         finally:
             if stream is not None:
                 stream.stop()
     return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -21,6 +21,9 @@ def vehicle_sim_command(
     video_host: Annotated[str, typer.Option("--video-host", help="FPV stream address.")] = (
         "127.0.0.1"
     ),
+    no_stdin: Annotated[
+        bool, typer.Option("--no-stdin", help="No faults on stdin: run until SIGTERM / Ctrl-C.")
+    ] = False,
 ) -> None:
     """A PX4-speaking autopilot flying the simulator's river; connect with udpin://."""
     from core.sim.errors import SimConfigError
@@ -29,6 +32,7 @@ def vehicle_sim_command(
     argv = ["--url", url, "--preset", preset, "--river-seed", str(river_seed)]
     argv += ["--ic-seed", str(ic_seed), "--speed", str(speed)]
     argv += ["--video-port", str(video_port), "--video-host", video_host]
+    argv += ["--no-stdin"] if no_stdin else []
     try:
         raise typer.Exit(main(argv))
     except SimConfigError as exc:

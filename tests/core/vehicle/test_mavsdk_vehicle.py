@@ -239,7 +239,7 @@ def test_the_simulator_runs_as_its_own_process_and_stops_on_sigterm():
         [
             sys.executable,
             "-m",
-            "core.vehicle.simulator",
+            "core.vehicle",
             "--url",
             f"udpout:127.0.0.1:{port}",
             "--preset",
@@ -266,9 +266,7 @@ def test_the_simulator_runs_as_its_own_process_and_stops_on_sigterm():
             assert "unknown fault 'explode'" in proc.stdout.readline()
         finally:
             vehicle.close()
-        proc.send_signal(signal.SIGTERM)
-        proc.stdin.write("pose\n")  # the stdin loop notices the stop on its next line
-        proc.stdin.flush()
+        proc.send_signal(signal.SIGTERM)  # interrupts the blocking read of stdin
         assert proc.wait(timeout=10) == 0
     finally:
         if proc.poll() is None:
