@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from core.actions import Action, describe_action
+from core.actions import Action, describe_action, effective_action
 from core.end_reasons import EndReason
 from core.perception.patchify import patchify_mask
 from core.runner import (
@@ -428,11 +428,16 @@ class _Publisher(LoopObserver):
 
     def on_proposal(self, t: int, frame: Frame, proposal: Proposal) -> None:
         run = self.run
+        flies = effective_action(proposal.action, run.loop.policy.net.cfg.switches)
         message = {
             "type": "proposal",
             "t": t,
             "action": list(proposal.action),
-            "describe": describe_action(proposal.action),
+            # What the vehicle will do if approved: the switches (first branch wins,
+            # no backward motion) turn the proposed action into the motion flown.
+            "flies": list(flies),
+            "describe": describe_action(flies),
+            "describe_proposed": describe_action(proposal.action),
             "probs": np.round(proposal.probs, 4).tolist(),
             "logp": proposal.logp,
             "reward_estimate": proposal.reward_estimate,

@@ -8,6 +8,7 @@ import time
 import pytest
 from sqlalchemy import func, select
 
+from core.actions import ActionSwitches, effective_action
 from storage.models import FailsafeEvent, Step
 
 pytestmark = pytest.mark.timeout(120)
@@ -40,6 +41,8 @@ def test_gate_mode_executes_exactly_what_the_overseer_decided(server, tokens, op
     for t in range(10):
         proposal = ws.next("proposal", where=lambda m, t=t: m["t"] == t)
         assert len(proposal["probs"]) == 4 and proposal["mode"] == "gate"
+        # What approving flies: the novice's switches (first branch wins, no back).
+        assert proposal["flies"] == list(effective_action(proposal["action"], ActionSwitches()))
         ws.send(type="decide", t=t, action=overrides.get(t))
         decided = ws.next("decided")
         assert decided["t"] == t and decided["intervened"] == (t in overrides)
