@@ -2,11 +2,13 @@
 
 Five battery-limited sorties fly consecutive stretches of one river (sortie k starts at
 the k-th of five evenly spaced points along its first 85 %, on the centre line, heading
-downstream). With learning, SPAR-H retrains every ``retrain_every`` steps on the steps
+downstream). With learning, a method retrains every ``retrain_every`` steps on the steps
 of that window when the window holds at least one intervention (no intervention, no
 retrain), and the new weights fly from the next step on; weights carry over to the next
-sortie. The baseline flies the novice without learning from the same starts, with the
-same overseer and the same sampling streams.
+sortie. Three arms fly the same starts with the same overseer and sampling streams:
+SPAR-H with the retrain config the bench was given, the product default
+(``core.learn.product_default``) with its own config, and the novice without learning.
+Each overseer model of the run (conservative, attentive) flies all three arms.
 """
 
 from __future__ import annotations
@@ -20,15 +22,21 @@ from typing import Any
 import numpy as np
 import torch
 
-from bench.paper.protocol import ProtocolSettings
+from bench.paper.protocol import ProtocolSettings, make_overseer, method_config
 from bench.paper.seeding import online_river_seed, stream_seed
 from core.buffer import HitlBuffer, HitlStep
-from core.learn import Method, RetrainConfig, retrain
+from core.learn import Method, RetrainConfig, product_default, retrain
 from core.learn.rollout import run_hitl_episode
 from core.model.checkpoint import Checkpoint, load_checkpoint
 from core.overseer import OverseerDecision, ScriptedOverseer
 from core.sim import InitialCondition, River, RiverConfig, RiverEnv
 
+# Arm name -> the method it retrains with (None: the novice, no learning).
+ONLINE_ARMS: dict[str, str | None] = {
+    "spar_h": Method.SPAR_H.value,
+    "default": product_default()[0].value,
+    "novice": None,
+}
 SPAWN_ALTITUDE_M = 8.0
 BRIDGE_CLEARANCE_M = 15.0
 BANK_STRIDE = 8  # keep every 8th centre-line sample (4 m) of the banks for the map
@@ -144,28 +152,32 @@ def fly_sorties(
     novice: Checkpoint,
     starts: list[InitialCondition],
     *,
-    learn: bool,
+    method: str | None,
     settings: ProtocolSettings,
     retrain_config: RetrainConfig,
+    overseer_model: str = "conservative",
 ) -> dict[str, Any]:
-    """Fly every sortie in order with the scripted overseer; SPAR-H online when ``learn``."""
+    """Fly every sortie in order with the overseer model; retrain online with ``method``
+    (None: the novice, no learning)."""
     assert settings.online is not None
+    learn = method is not None
 
     def retrain_on_window(window: list[HitlStep], current: Checkpoint) -> Checkpoint | None:
         # Field protocol: a window without an intervention triggers no retrain.
-        if not any(s.intervened and not s.excluded for s in window):
+        if method is None or not any(s.intervened and not s.excluded for s in window):
             return None
-        new, _ = retrain(current, HitlBuffer([list(window)]), Method.SPAR_H, retrain_config)
+        new, _ = retrain(current, HitlBuffer([list(window)]), method, retrain_config)
         new.net.eval()
         return new
 
-    # Retraining loads weights in place into the flown net: the learning arm flies a copy.
+    # Retraining loads weights in place into the flown net: a learning arm flies a copy.
     checkpoint = Checkpoint(copy.deepcopy(novice.net), novice.meta) if learn else novice
     sorties: list[dict[str, Any]] = []
-    overseer_config = settings.overseer_config()
     for k, ic in enumerate(starts):
-        # Both arms meet the same overseer stream and the same sampling stream per sortie.
-        overseer = ScriptedOverseer(overseer_config, seed=stream_seed(seed, "online-overseer", k))
+        # Every arm meets the same overseer stream and the same sampling stream per sortie.
+        overseer: ScriptedOverseer = make_overseer(
+            overseer_model, settings, stream_seed(seed, "online-overseer", k)
+        )
         episode, checkpoint = fly_hitl(
             env,
             checkpoint,
@@ -193,7 +205,10 @@ def fly_sorties(
         )
     steps = sum(s["steps"] for s in sorties)
     interventions = sum(s["interventions"] for s in sorties)
+    last_two = sorties[-2:]
     return {
+        "last_two_sorties_rate": sum(s["interventions"] for s in last_two)
+        / sum(s["steps"] for s in last_two),
         "sorties": sorties,
         "steps": steps,
         "interventions": interventions,
@@ -203,8 +218,13 @@ def fly_sorties(
     }
 
 
-def run_online(seed: int, novice_path: Path, settings: ProtocolSettings) -> dict[str, Any]:
-    """The online scenario of run seed ``seed``: SPAR-H online and the novice baseline."""
+def run_online(
+    seed: int, novice_path: Path, settings: ProtocolSettings, retrain_config: RetrainConfig
+) -> dict[str, Any]:
+    """The online scenario of run seed ``seed``: every arm under every overseer model.
+
+    SPAR-H retrains with ``retrain_config`` (the bench's), the product default with its own.
+    """
     if settings.online is None:
         raise ValueError("run_online needs settings.online")
     torch.manual_seed(stream_seed(seed, "online"))
@@ -216,24 +236,26 @@ def run_online(seed: int, novice_path: Path, settings: ProtocolSettings) -> dict
     starts = sortie_starts(env.river, o.n_sorties)
     novice = load_checkpoint(novice_path)
     novice.net.eval()
-    retrain_config = RetrainConfig()
-    arms = {
-        arm: fly_sorties(
-            seed,
-            env,
-            novice,
-            starts,
-            learn=learn,
-            settings=settings,
-            retrain_config=retrain_config,
-        )
-        for arm, learn in (("spar_h", True), ("novice", False))
-    }
+    models: dict[str, Any] = {}
+    for model in settings.overseer_models:
+        models[model] = {
+            arm: fly_sorties(
+                seed,
+                env,
+                novice,
+                starts,
+                method=method,
+                settings=settings,
+                retrain_config=method_config(method, retrain_config) if method else retrain_config,
+                overseer_model=model,
+            )
+            for arm, method in ONLINE_ARMS.items()
+        }
     return {
         "seed": seed,
         "river_seed": river_seed,
         "settings": asdict(o),
         "starts": [{"x": s.x, "y": s.y, "z": s.z, "yaw": s.yaw} for s in starts],
         "river": _banks(env.river),
-        **arms,
+        "overseers": models,
     }

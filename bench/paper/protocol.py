@@ -6,7 +6,16 @@
    episode 0, Cp_i from Cp_{i-1} on episodes 0..i (``run_method``).
 3. Evaluation 1: Cp_i on IC i; evaluation 2: Cp4 on all five ICs; the novice on every IC
    is the baseline of both (``evaluate_novice``).
-4. For SPAR-H, R_phi of the novice and of Cp4 along the recorded episodes 0 and 4.
+4. For SPAR-H, R_phi of the novice and of Cp4 along the recorded episodes 0 and 4, and
+   along one more HITL episode on a held-out river that no reward head was fitted on.
+5. Beyond the paper: Cp4 also flies five held-out ICs of a river no checkpoint saw;
+   every method is rerun on the buffer cut after its first n interventions (sample
+   efficiency); ceilings and floors on the same ICs (``run_ceilings``): the scripted
+   overseer alone and behaviour cloning of the overseer on every step of the same
+   rollouts, GRU frozen and unfrozen.
+
+Two overseer models decide the HITL data: ``conservative`` (the scripted overseer of
+the paper's protocol) and ``attentive`` (``core.overseer.AttentiveOverseer``).
 
 Evaluation flies the plain policy, no overseer, ``eval_episodes`` sampled episodes per
 (checkpoint, IC). Policy sampling is seeded per (seed, IC, repeat), identical for every
@@ -16,6 +25,7 @@ actions fly the same episodes.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal, get_args
@@ -23,20 +33,24 @@ from typing import Any, Literal, get_args
 import numpy as np
 import torch
 
-from bench.paper.seeding import protocol_river_seed, stream_seed
-from core.actions import NOOP
+from bench.paper.seeding import heldout_river_seed, protocol_river_seed, stream_seed
+from core.actions import NOOP, Action
 from core.buffer import HitlBuffer, HitlStep
-from core.learn import Method, RetrainConfig, retrain
+from core.learn import Method, RetrainConfig, product_default, retrain
+from core.learn.behaviour_cloning import clone_overseer
 from core.learn.retrain import RetrainDivergedError
-from core.learn.rollout import run_hitl_episode
+from core.learn.rollout import fly_episode, run_hitl_episode
 from core.model import RiverNet
-from core.model.checkpoint import load_checkpoint
-from core.overseer import OverseerConfig, ScriptedOverseer
+from core.model.checkpoint import Checkpoint, load_checkpoint
+from core.overseer import AttentiveOverseer, OverseerConfig, ScriptedOverseer
 from core.sim import InitialCondition, RiverConfig, RiverEnv
 
 MistakeKind = Literal["miss", "random", "either"]
 MISTAKE_KINDS: tuple[str, ...] = get_args(MistakeKind)
 DEFAULT_MISTAKE_KIND: MistakeKind = OverseerConfig.mistake_kind
+OverseerModel = Literal["conservative", "attentive"]
+OVERSEER_MODELS: tuple[OverseerModel, ...] = get_args(OverseerModel)
+PRODUCT_DEFAULT = product_default()[0].value
 
 
 @dataclass(frozen=True)
@@ -66,6 +80,13 @@ class ProtocolSettings:
     # scripted overseer's own near-perfect behaviour.
     overseer_mistake_rate: float = 0.0
     overseer_mistake_kind: MistakeKind = DEFAULT_MISTAKE_KIND
+    overseer_models: tuple[OverseerModel, ...] = OVERSEER_MODELS
+    # Sample efficiency: each method again on the buffer cut after its first n
+    # interventions (budgets at or above the buffer's count are the full run).
+    intervention_budgets: tuple[int, ...] = (25, 50, 100, 150)
+    # Behaviour cloning of the overseer (a ceiling, fixed a priori): full-batch Adam steps.
+    bc_steps: int = 100
+    bc_lr: float = 3e-3
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready record."""
@@ -84,7 +105,28 @@ def quick_settings() -> ProtocolSettings:
         max_steps=40,
         eval_episodes=1,
         online=OnlineSettings(n_sorties=2, sortie_steps=30, retrain_every=10, window=10),
+        intervention_budgets=(2, 4),
+        bc_steps=5,
     )
+
+
+def make_overseer(
+    model: str, settings: ProtocolSettings, seed: int, *, record_labels: bool = False
+) -> ScriptedOverseer:
+    """The overseer model ``model`` with the run's mistake settings, seeded ``seed``."""
+    config = settings.overseer_config()
+    if model == "attentive":
+        return AttentiveOverseer(config, seed=seed, record_labels=record_labels)
+    if model == "conservative":
+        return ScriptedOverseer(config, seed=seed, record_labels=record_labels)
+    raise ValueError(f"overseer model must be one of {', '.join(OVERSEER_MODELS)}, got {model!r}")
+
+
+def method_config(method: str, retrain_config: RetrainConfig) -> RetrainConfig:
+    """The product default keeps its own config; the paper's methods share the bench's."""
+    if method == PRODUCT_DEFAULT:
+        return product_default()[1]
+    return retrain_config
 
 
 @dataclass
@@ -97,6 +139,11 @@ class HitlData:
     ics: list[InitialCondition]
     buffer: HitlBuffer
     table: list[dict[str, Any]]
+    overseer_model: str = "conservative"
+    labels: list[list[Action]] | None = None  # the overseer's best action at every step
+    heldout_river_seed: int = 0
+    heldout_ic_seeds: list[int] = field(default_factory=list)
+    unfitted: list[HitlStep] = field(default_factory=list)  # a HITL episode on the held-out river
 
 
 def load_net(path: Path) -> RiverNet:
@@ -114,10 +161,10 @@ def make_env(river_seed: int, settings: ProtocolSettings) -> RiverEnv:
 
 
 def draw_initial_conditions(
-    env: RiverEnv, seed: int, n: int
+    env: RiverEnv, seed: int, n: int, stream: str = "ics"
 ) -> tuple[list[int], list[InitialCondition]]:
     """``n`` random ICs of the env's river: the reset seeds and the ICs they draw."""
-    rng = np.random.default_rng(stream_seed(seed, "ics"))
+    rng = np.random.default_rng(stream_seed(seed, stream))
     ic_seeds = [int(s) for s in rng.integers(0, 2**31 - 1, size=n)]
     ics = []
     for s in ic_seeds:
@@ -126,8 +173,18 @@ def draw_initial_conditions(
     return ic_seeds, ics
 
 
-def collect_hitl(seed: int, novice_path: Path, settings: ProtocolSettings) -> HitlData:
-    """The seed's five HITL episodes: the novice proposes, the scripted overseer decides."""
+def collect_hitl(
+    seed: int,
+    novice_path: Path,
+    settings: ProtocolSettings,
+    overseer_model: str = "conservative",
+    record_labels: bool = True,
+) -> HitlData:
+    """The seed's five HITL episodes: the novice proposes, the overseer model decides.
+
+    With ``record_labels`` the overseer's own best action is kept at every step (for
+    behaviour cloning); it changes no decision and draws nothing from any stream.
+    """
     torch.manual_seed(stream_seed(seed, "hitl"))
     river_seed = protocol_river_seed(seed)
     env = make_env(river_seed, settings)
@@ -136,9 +193,14 @@ def collect_hitl(seed: int, novice_path: Path, settings: ProtocolSettings) -> Hi
     novice.net.eval()
     buffer = HitlBuffer()
     table = []
-    overseer_config = settings.overseer_config()
+    labels: list[list[Action]] = []
     for i in range(len(ics)):
-        overseer = ScriptedOverseer(overseer_config, seed=stream_seed(seed, "overseer", i))
+        overseer = make_overseer(
+            overseer_model,
+            settings,
+            stream_seed(seed, "overseer", i),
+            record_labels=record_labels,
+        )
         steps, summary = run_hitl_episode(
             env,
             novice.net,
@@ -147,6 +209,8 @@ def collect_hitl(seed: int, novice_path: Path, settings: ProtocolSettings) -> Hi
             seed=stream_seed(seed, "hitl", i),
         )
         buffer.append_episode(steps)
+        if overseer.labels is not None:
+            labels.append(list(overseer.labels))
         table.append(
             {
                 "episode": i,
@@ -159,7 +223,30 @@ def collect_hitl(seed: int, novice_path: Path, settings: ProtocolSettings) -> Hi
                 "terminal_excluded": steps[-1].excluded,
             }
         )
-    return HitlData(seed, river_seed, ic_seeds, ics, buffer, table)
+    heldout = heldout_river_seed(seed)
+    env_h = make_env(heldout, settings)
+    heldout_ic_seeds, _ = draw_initial_conditions(env_h, seed, settings.n_episodes, "heldout-ics")
+    overseer = make_overseer(overseer_model, settings, stream_seed(seed, "unfitted-overseer"))
+    unfitted, _ = run_hitl_episode(
+        env_h,
+        novice.net,
+        overseer,
+        ic_seed=heldout_ic_seeds[0],
+        seed=stream_seed(seed, "unfitted"),
+    )
+    return HitlData(
+        seed,
+        river_seed,
+        ic_seeds,
+        ics,
+        buffer,
+        table,
+        overseer_model=overseer_model,
+        labels=labels if record_labels else None,
+        heldout_river_seed=heldout,
+        heldout_ic_seeds=heldout_ic_seeds,
+        unfitted=unfitted,
+    )
 
 
 def evaluate_on_ic(
@@ -185,11 +272,55 @@ def evaluate_on_ic(
     return total / settings.eval_episodes
 
 
-def evaluate_novice(hitl: HitlData, novice_path: Path, settings: ProtocolSettings) -> list[float]:
-    """The baseline: the novice on each of the seed's ICs."""
+def evaluate_heldout(net: RiverNet, hitl: HitlData, settings: ProtocolSettings) -> list[float]:
+    """Mean episodic reward of ``net`` alone on each held-out IC (a river no one trained on).
+
+    Sampling streams depend on (seed, held-out IC, repeat) only, as in ``evaluate_on_ic``.
+    """
+    env = make_env(hitl.heldout_river_seed, settings)
+    out = []
+    for i, ic_seed in enumerate(hitl.heldout_ic_seeds):
+        total = 0.0
+        for r in range(settings.eval_episodes):
+            _, summary = run_hitl_episode(
+                env,
+                net,
+                None,
+                ic_seed=ic_seed,
+                seed=stream_seed(hitl.seed, "heldout-eval", i, r),
+                greedy=settings.eval_greedy,
+            )
+            total += summary.total_reward
+        out.append(total / settings.eval_episodes)
+    return out
+
+
+def evaluate_novice(
+    hitl: HitlData, novice_path: Path, settings: ProtocolSettings
+) -> dict[str, list[float]]:
+    """The baseline: the novice on each of the seed's ICs and on the held-out ICs."""
     net = load_net(novice_path)
     env = make_env(hitl.river_seed, settings)
-    return [evaluate_on_ic(env, net, hitl, i, settings) for i in range(len(hitl.ics))]
+    return {
+        "ics": [evaluate_on_ic(env, net, hitl, i, settings) for i in range(len(hitl.ics))],
+        "heldout": evaluate_heldout(net, hitl, settings),
+    }
+
+
+def truncate_after_interventions(buffer: HitlBuffer, n: int) -> HitlBuffer:
+    """The buffer as it stood right after its ``n``-th intervention (the step included)."""
+    out = HitlBuffer()
+    seen = 0
+    for episode in buffer.episodes:
+        kept: list[HitlStep] = []
+        for step in episode:
+            kept.append(step)
+            seen += step.intervened
+            if seen >= n:
+                out.append_episode(kept)
+                return out
+        out.append_episode(kept)
+    return out
 
 
 def reward_series(net: RiverNet, episode: list[HitlStep], which: str) -> list[float]:
@@ -213,13 +344,26 @@ def reward_series(net: RiverNet, episode: list[HitlStep], which: str) -> list[fl
 
 
 def reward_estimates(
-    seed: int, novice: RiverNet, final: RiverNet, buffer: HitlBuffer
+    seed: int,
+    novice: RiverNet,
+    final: RiverNet,
+    buffer: HitlBuffer,
+    unfitted: list[HitlStep] | None = None,
 ) -> dict[str, Any]:
-    """The two reward-estimate series of the paper: episode 0 (a^a) and the last (a^e)."""
+    """The two reward-estimate series of the paper: episode 0 (a^a) and the last (a^e);
+    with ``unfitted``, the same two series along an episode no reward head was fitted on."""
     out: dict[str, Any] = {"seed": seed}
     last = len(buffer.episodes) - 1
-    for key, ep, which in (("episode0_agent", 0, "agent"), ("episode4_executed", last, "executed")):
-        episode = buffer.episodes[ep]
+    series: list[tuple[str, list[HitlStep], int, str]] = [
+        ("episode0_agent", buffer.episodes[0], 0, "agent"),
+        ("episode4_executed", buffer.episodes[last], last, "executed"),
+    ]
+    if unfitted:
+        series += [
+            ("unfitted_agent", unfitted, -1, "agent"),
+            ("unfitted_executed", unfitted, -1, "executed"),
+        ]
+    for key, episode, ep, which in series:
         out[key] = {
             "episode": ep,
             "novice": reward_series(novice, episode, which),
@@ -243,7 +387,41 @@ _STATS_FIELDS = (
     "policy_pref_acc_after",
     "noop_reason",
     "skipped_terms",
+    "holdout_steps",
+    "kept_epoch",
 )
+
+
+def retrain_chain(
+    novice: Checkpoint,
+    buffer: HitlBuffer,
+    method: str,
+    config: RetrainConfig,
+    on_checkpoint: Callable[[int, Checkpoint], None] | None = None,
+) -> tuple[Checkpoint, list[dict[str, Any]], float]:
+    """Cp0..Cp_{n-1} by sequential retraining on the cumulative prefixes of ``buffer``.
+
+    ``on_checkpoint(i, checkpoint)`` (optional) sees each Cp_i. A diverged retrain keeps
+    the incoming weights, as the product's validation gate would.
+    """
+    checkpoint = novice
+    records: list[dict[str, Any]] = []
+    seconds = 0.0
+    for i in range(len(buffer.episodes)):
+        try:
+            checkpoint, stats = retrain(checkpoint, buffer.prefix(i + 1), method, config)
+        except RetrainDivergedError as e:
+            records.append({"diverged": str(e)})
+        else:
+            checkpoint.net.eval()
+            seconds += stats.seconds
+            record: dict[str, Any] = {k: getattr(stats, k) for k in _STATS_FIELDS}
+            record["final_loss"] = stats.loss_per_epoch[-1] if stats.loss_per_epoch else None
+            record["diverged"] = None
+            records.append(record)
+        if on_checkpoint is not None:
+            on_checkpoint(i, checkpoint)
+    return checkpoint, records, seconds
 
 
 def run_method(
@@ -253,45 +431,122 @@ def run_method(
     settings: ProtocolSettings,
     retrain_config: RetrainConfig,
 ) -> dict[str, Any]:
-    """Cp0..Cp4 of ``method`` by sequential retraining, then evaluations 1 and 2."""
+    """Cp0..Cp4 of ``method`` by sequential retraining, evaluations 1 and 2, the held-out
+    ICs, and the sample-efficiency reruns on the buffer cut after n interventions."""
     torch.manual_seed(stream_seed(hitl.seed, "method", method))
     novice = load_checkpoint(novice_path)
     novice.net.eval()
     env = make_env(hitl.river_seed, settings)
-    n = len(hitl.buffer.episodes)
-    checkpoint = novice
+    config = method_config(method, retrain_config)
     per_checkpoint: list[float] = []
-    retrain_records: list[dict[str, Any]] = []
-    seconds = 0.0
-    for i in range(n):
-        # Cp_i: from Cp_{i-1} (the novice for Cp0) on the cumulative buffer of episodes 0..i.
-        try:
-            checkpoint, stats = retrain(
-                checkpoint, hitl.buffer.prefix(i + 1), method, retrain_config
-            )
-        except RetrainDivergedError as e:
-            # As the product's validation gate would, keep the incoming weights: Cp_i is
-            # Cp_{i-1}, and the report counts the failure against the method.
-            retrain_records.append({"diverged": str(e)})
-        else:
-            checkpoint.net.eval()
-            seconds += stats.seconds
-            record: dict[str, Any] = {k: getattr(stats, k) for k in _STATS_FIELDS}
-            record["final_loss"] = stats.loss_per_epoch[-1] if stats.loss_per_epoch else None
-            record["diverged"] = None
-            retrain_records.append(record)
+
+    def evaluate_1(i: int, checkpoint: Checkpoint) -> None:
         per_checkpoint.append(evaluate_on_ic(env, checkpoint.net, hitl, i, settings))
+
+    checkpoint, records, seconds = retrain_chain(novice, hitl.buffer, method, config, evaluate_1)
+    n = len(hitl.buffer.episodes)
     # Evaluation 2 reuses evaluation 1's last entry: Cp4 on IC 4 with the same streams.
     final = [evaluate_on_ic(env, checkpoint.net, hitl, j, settings) for j in range(n - 1)]
     final.append(per_checkpoint[-1])
     out: dict[str, Any] = {
         "per_checkpoint": per_checkpoint,
         "final": final,
-        "retrain": retrain_records,
+        "heldout": evaluate_heldout(checkpoint.net, hitl, settings),
+        "retrain": records,
         "retrain_seconds": seconds,
+        "sample_efficiency": sample_efficiency(hitl, method, novice, env, settings, config),
     }
     if method == Method.SPAR_H.value:
         out["reward_estimates"] = reward_estimates(
-            hitl.seed, novice.net, checkpoint.net, hitl.buffer
+            hitl.seed, novice.net, checkpoint.net, hitl.buffer, hitl.unfitted
         )
     return out
+
+
+def sample_efficiency(
+    hitl: HitlData,
+    method: str,
+    novice: Checkpoint,
+    env: RiverEnv,
+    settings: ProtocolSettings,
+    config: RetrainConfig,
+) -> dict[str, Any]:
+    """Cp of the buffer cut after its first n interventions, on all five ICs, per budget n
+    below the buffer's count (the full buffer is the main run's Cp4)."""
+    total = hitl.buffer.n_interventions
+    out: dict[str, Any] = {}
+    for budget in settings.intervention_budgets:
+        if budget >= total:
+            continue
+        cut = truncate_after_interventions(hitl.buffer, budget)
+        checkpoint, _, _ = retrain_chain(novice, cut, method, config)
+        out[str(budget)] = [
+            evaluate_on_ic(env, checkpoint.net, hitl, j, settings) for j in range(len(hitl.ics))
+        ]
+    return out
+
+
+def run_ceilings(hitl: HitlData, novice_path: Path, settings: ProtocolSettings) -> dict[str, Any]:
+    """Ceilings on the same ICs: the overseer flying alone; behaviour cloning of the
+    overseer on every step of the same rollouts, GRU frozen and (ablation) unfrozen."""
+    if hitl.labels is None:
+        raise ValueError("run_ceilings needs HITL data collected with record_labels=True")
+    torch.manual_seed(stream_seed(hitl.seed, "ceilings"))
+    env = make_env(hitl.river_seed, settings)
+    env_h = make_env(hitl.heldout_river_seed, settings)
+    overseer = make_overseer(hitl.overseer_model, settings, stream_seed(hitl.seed, "alone"))
+
+    def choose(e: RiverEnv, _obs: np.ndarray, _prev: Any) -> Action:
+        return overseer.best_action(e)
+
+    # The overseer's search is deterministic: one episode per IC says all.
+    out: dict[str, Any] = {
+        "overseer_alone": {
+            "final": [fly_episode(env, choose, ic_seed=s).total_reward for s in hitl.ic_seeds],
+            "heldout": [
+                fly_episode(env_h, choose, ic_seed=s).total_reward for s in hitl.heldout_ic_seeds
+            ],
+        }
+    }
+    novice = load_net(novice_path)
+    for key, freeze in (("bc_frozen", True), ("bc_unfrozen", False)):
+        net, loss = clone_overseer(
+            novice,
+            hitl.buffer,
+            hitl.labels,
+            steps=settings.bc_steps,
+            lr=settings.bc_lr,
+            freeze_encoder=freeze,
+        )
+        out[key] = {
+            "final": [evaluate_on_ic(env, net, hitl, j, settings) for j in range(len(hitl.ics))],
+            "heldout": evaluate_heldout(net, hitl, settings),
+            "final_loss": loss,
+            "labels": sum(len(e) for e in hitl.labels),
+        }
+    return out
+
+
+def run_sweep_point(
+    hitl: HitlData,
+    method: str,
+    novice_path: Path,
+    settings: ProtocolSettings,
+    config: RetrainConfig,
+) -> dict[str, Any]:
+    """One point of the update-budget sweep: Cp4 of ``method`` under ``config`` on the five
+    ICs, with the last retrain's policy preference accuracy and KL."""
+    torch.manual_seed(stream_seed(hitl.seed, "sweep", method))
+    novice = load_checkpoint(novice_path)
+    novice.net.eval()
+    env = make_env(hitl.river_seed, settings)
+    checkpoint, records, _ = retrain_chain(novice, hitl.buffer, method, config)
+    last = records[-1]
+    return {
+        "final": [
+            evaluate_on_ic(env, checkpoint.net, hitl, j, settings) for j in range(len(hitl.ics))
+        ],
+        "policy_pref_acc": last.get("policy_pref_acc_after"),
+        "kl": last.get("kl"),
+        "diverged": sum(r.get("diverged") is not None for r in records),
+    }

@@ -17,7 +17,7 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -25,22 +25,26 @@ import torch
 from tqdm import tqdm
 
 from bench.paper.analysis import build_results
-from bench.paper.figures import write_figures
+from bench.paper.figures import write_figures, write_sweep_figure
 from bench.paper.online import run_online
 from bench.paper.protocol import (
     DEFAULT_MISTAKE_KIND,
     MISTAKE_KINDS,
+    PRODUCT_DEFAULT,
     HitlData,
     MistakeKind,
     ProtocolSettings,
     collect_hitl,
     evaluate_novice,
     quick_settings,
+    run_ceilings,
     run_method,
 )
 from bench.paper.report import render_report
-from bench.paper.seeding import MAX_SEEDS
-from core.learn import Method, RetrainConfig, UnknownMethodError
+from bench.paper.seeding import MAX_SEEDS, RESERVED_SEEDS
+from bench.paper.stats import DEFAULT_RESAMPLES
+from bench.paper.sweep import SWEEP_FILE, analyse_sweep, run_sweep, sweep_grid
+from core.learn import Method, RetrainConfig, UnknownMethodError, product_default_record
 from core.model.checkpoint import CheckpointError, load_checkpoint
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -58,8 +62,8 @@ NOTES = [
     "on the disjoint training range); its five ICs, HITL sampling and evaluation streams "
     "are derived from s by a stable hash. The online scenario flies river 600 + s.",
     "Cp_i is retrained from Cp_{i-1} (the novice for Cp0) on the cumulative buffer of "
-    "episodes 0..i with the shared defaults (alpha=1, beta=1, gamma=0.99, eta=0.05, "
-    "lambda=1.5, E=10, K=5); the same hyperparameters for every method.",
+    "episodes 0..i; the paper's seven methods share the `retrain` config of the setup "
+    "table, the product default keeps its own (`product_default`).",
     "Episode and sortie limits are the environment's (MaxStepReached at `max_steps`, "
     "Idle after 40 steps without a new segment).",
     "The online scenario's 'long river' is a 600 m medium-preset river, more than one "
@@ -69,6 +73,14 @@ NOTES = [
     "A retrain whose loss turns non-finite keeps the incoming weights (the product's "
     "validation gate would refuse the candidate); the report counts such retrains.",
 ]
+
+
+# Numbers of the paper that the report compares against, with where they come from.
+PAPER_REFERENCE: dict[str, Any] = {
+    "field_second_half_rate_below": 0.23,
+    "field_second_half_rate_source": "paper, Results, field experiment: the moving-average "
+    "intervention rate stays below 0.23 in the second half of the flight",
+}
 
 
 class UsageError(Exception):
@@ -90,6 +102,8 @@ class RunArgs:
     online: bool
     overseer_mistake_rate: float = 0.0
     overseer_mistake_kind: MistakeKind = DEFAULT_MISTAKE_KIND
+    further_seeds: list[int] = field(default_factory=list)
+    sweep: bool = False
 
 
 def default_novice_path() -> Path:
@@ -117,7 +131,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--methods",
         default=",".join(m.value for m in Method),
-        help="comma-separated methods (default: all seven)",
+        help="comma-separated methods; 'default' is the product default "
+        f"({PRODUCT_DEFAULT}) (default: the paper's seven and the product default)",
+    )
+    p.add_argument(
+        "--further-seeds",
+        type=int,
+        default=None,
+        help="seeds after the reported ones on which only the novice and the product "
+        "default run, a check that no choice used (default 5; 1 with --quick)",
+    )
+    p.add_argument(
+        "--sweep",
+        action="store_true",
+        help="instead of the protocol: the update-budget sweep of every method on the "
+        f"seeds reserved for choosing ({RESERVED_SEEDS.start}..{RESERVED_SEEDS.stop - 1}); "
+        f"writes {SWEEP_FILE} and sweep.png into --out",
     )
     p.add_argument("--novice", type=Path, default=None, help="novice checkpoint (default: shipped)")
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output directory")
@@ -162,6 +191,8 @@ def parse_methods(text: str) -> list[str]:
     for part in text.split(","):
         if not part.strip():
             continue
+        if part.strip().lower() == "default":
+            part = PRODUCT_DEFAULT
         try:
             name = Method.parse(part).value
         except UnknownMethodError as e:
@@ -185,8 +216,29 @@ def validate(ns: argparse.Namespace) -> RunArgs:
     if ns.seeds < 1:
         raise UsageError(f"--seeds must be >= 1, got {ns.seeds}")
     n_seeds = 1 if ns.quick else ns.seeds  # --quick is one seed by definition
-    if ns.first_seed < 0 or ns.first_seed + n_seeds > MAX_SEEDS:
-        raise UsageError(f"seeds must lie in [0, {MAX_SEEDS}), got first seed {ns.first_seed}")
+    first = RESERVED_SEEDS.start if ns.sweep and ns.first_seed == 0 else ns.first_seed
+    n_further = 0 if ns.sweep else (ns.further_seeds if ns.further_seeds is not None else 5)
+    if ns.quick and ns.further_seeds is None and not ns.sweep:
+        n_further = 1
+    if n_further < 0:
+        raise UsageError(f"--further-seeds must be >= 0, got {n_further}")
+    if first < 0 or first + n_seeds + n_further > MAX_SEEDS:
+        raise UsageError(
+            f"seeds must lie in [0, {MAX_SEEDS}), got {first}..{first + n_seeds + n_further - 1}"
+        )
+    all_seeds = range(first, first + n_seeds + n_further)
+    if ns.sweep:
+        if any(s not in RESERVED_SEEDS for s in all_seeds):
+            raise UsageError(
+                f"--sweep runs on the reserved seeds {RESERVED_SEEDS.start}.."
+                f"{RESERVED_SEEDS.stop - 1} only, got {all_seeds.start}..{all_seeds.stop - 1}"
+            )
+    elif any(s in RESERVED_SEEDS for s in all_seeds):
+        raise UsageError(
+            f"seeds {RESERVED_SEEDS.start}..{RESERVED_SEEDS.stop - 1} are reserved for choosing "
+            f"(--sweep); a reported run cannot use them, got {all_seeds.start}.."
+            f"{all_seeds.stop - 1}"
+        )
     if ns.eval_episodes is not None and ns.eval_episodes < 1:
         raise UsageError(f"--eval-episodes must be >= 1, got {ns.eval_episodes}")
     if ns.workers < 1:
@@ -211,7 +263,9 @@ def validate(ns: argparse.Namespace) -> RunArgs:
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out} exists and is not a directory")
     return RunArgs(
-        seeds=list(range(ns.first_seed, ns.first_seed + n_seeds)),
+        seeds=list(range(first, first + n_seeds)),
+        further_seeds=list(range(first + n_seeds, first + n_seeds + n_further)),
+        sweep=ns.sweep,
         methods=methods,
         novice=novice,
         out=out,
@@ -258,11 +312,21 @@ def _novice_record(path: Path) -> dict[str, Any]:
     return {"path": shown, "sha256": digest}
 
 
+Records = dict[str, list[dict[str, Any]]]  # overseer model -> per-seed flat records
+
+
 def run_protocol(
     args: RunArgs, settings: ProtocolSettings, retrain_config: RetrainConfig
-) -> tuple[list[dict[str, Any]], dict[str, float]]:
-    """Every seed's raw record (ordered by seed) and the wall time of each phase."""
-    n_tasks = len(args.seeds) * (2 + len(args.methods) + (1 if args.online else 0))
+) -> tuple[
+    dict[str, list[dict[str, Any]]], dict[str, list[dict[str, Any]]], list[Any], dict[str, float]
+]:
+    """Per overseer model, every reported seed's and every further seed's flat record
+    (ordered by seed); the online records; the wall time of each phase."""
+    models = settings.overseer_models
+    further_methods = [PRODUCT_DEFAULT]
+    n_tasks = len(models) * (
+        len(args.seeds) * (3 + len(args.methods)) + len(args.further_seeds) * 3
+    ) + (len(args.seeds) if args.online else 0)
     timing: dict[str, float] = {}
     ctx = multiprocessing.get_context("spawn")  # no forked torch state in the workers
     pool: Any = (
@@ -270,55 +334,73 @@ def run_protocol(
         if args.workers == 1
         else ProcessPoolExecutor(args.workers, mp_context=ctx, initializer=_init_worker)
     )
+    jobs = [(s, m, True) for s in args.seeds for m in models]
+    jobs += [(s, m, False) for s in args.further_seeds for m in models]
     try:
         with tqdm(total=n_tasks, desc="paper protocol", unit="task", file=sys.stderr) as bar:
             t0 = time.perf_counter()
+            hitl_futs = [
+                pool.submit(collect_hitl, s, args.novice, settings, m, main) for s, m, main in jobs
+            ]
             online_futs = (
-                [pool.submit(run_online, s, args.novice, settings) for s in args.seeds]
+                [
+                    pool.submit(run_online, s, args.novice, settings, retrain_config)
+                    for s in args.seeds
+                ]
                 if args.online and settings.online is not None
                 else []
             )
-            hitl_futs = [pool.submit(collect_hitl, s, args.novice, settings) for s in args.seeds]
             hitl: list[HitlData] = _wait(hitl_futs, bar)
             timing["hitl_s"] = time.perf_counter() - t0
             novice_futs = [pool.submit(evaluate_novice, h, args.novice, settings) for h in hitl]
             method_futs = [
                 [
                     pool.submit(run_method, h, m, args.novice, settings, retrain_config)
-                    for m in args.methods
+                    for m in (args.methods if main else further_methods)
                 ]
-                for h in hitl
+                for h, (_, _, main) in zip(hitl, jobs, strict=True)
+            ]
+            ceiling_futs = [
+                pool.submit(run_ceilings, h, args.novice, settings) if main else None
+                for h, (_, _, main) in zip(hitl, jobs, strict=True)
             ]
             novice = _wait(novice_futs, bar)
             methods = [_wait(futs, bar) for futs in method_futs]
+            ceilings = [_wait([f], bar)[0] if f is not None else None for f in ceiling_futs]
             online = _wait(online_futs, bar)
             timing["total_protocol_s"] = time.perf_counter() - t0
     finally:
         if isinstance(pool, ProcessPoolExecutor):
             pool.shutdown(cancel_futures=True)
-    records = []
-    retrain_seconds: dict[str, float] = {m: 0.0 for m in args.methods}
-    for k, h in enumerate(hitl):
+    main_records: dict[str, list[dict[str, Any]]] = {m: [] for m in models}
+    further_records: dict[str, list[dict[str, Any]]] = {m: [] for m in models}
+    retrain_seconds: dict[str, float] = {}
+    for k, (h, (seed, model, main)) in enumerate(zip(hitl, jobs, strict=True)):
+        names = args.methods if main else further_methods
         per_method = {}
-        for m, res in zip(args.methods, methods[k], strict=True):
-            retrain_seconds[m] += res.pop("retrain_seconds")
+        for m, res in zip(names, methods[k], strict=True):
+            key = f"retrain_{m}_s"
+            retrain_seconds[key] = retrain_seconds.get(key, 0.0) + res.pop("retrain_seconds")
             per_method[m] = res
         est = per_method.get(Method.SPAR_H.value, {}).pop("reward_estimates", None)
-        records.append(
-            {
-                "seed": h.seed,
-                "river_seed": h.river_seed,
-                "ic_seeds": h.ic_seeds,
-                "ics": [{"x": ic.x, "y": ic.y, "z": ic.z, "yaw": ic.yaw} for ic in h.ics],
-                "hitl": {"episodes": h.table, "overall": _overall(h)},
-                "novice": novice[k],
-                "methods": per_method,
-                "reward_estimates": est,
-                "online": online[k] if online else None,
-            }
-        )
-    timing.update({f"retrain_{m}_s": v for m, v in retrain_seconds.items()})
-    return records, timing
+        record = {
+            "seed": seed,
+            "overseer_model": model,
+            "river_seed": h.river_seed,
+            "ic_seeds": h.ic_seeds,
+            "ics": [{"x": ic.x, "y": ic.y, "z": ic.z, "yaw": ic.yaw} for ic in h.ics],
+            "heldout_river_seed": h.heldout_river_seed,
+            "heldout_ic_seeds": h.heldout_ic_seeds,
+            "hitl": {"episodes": h.table, "overall": _overall(h)},
+            "novice": novice[k]["ics"],
+            "novice_heldout": novice[k]["heldout"],
+            "methods": per_method,
+            "ceilings": ceilings[k],
+            "reward_estimates": est,
+        }
+        (main_records if main else further_records)[model].append(record)
+    timing.update(retrain_seconds)
+    return main_records, further_records, online, timing
 
 
 def _overall(h: HitlData) -> dict[str, Any]:
@@ -363,19 +445,28 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     retrain_config = RetrainConfig()
     t0 = time.perf_counter()
-    records, timing = run_protocol(args, settings, retrain_config)
+    if args.sweep:
+        return _main_sweep(args, settings, t0)
+    records, further, online, timing = run_protocol(args, settings, retrain_config)
     config = {
         "seeds": args.seeds,
+        "further_seeds": args.further_seeds,
+        "reserved_seeds": [RESERVED_SEEDS.start, RESERVED_SEEDS.stop - 1],
         "methods": args.methods,
         "quick": args.quick,
         "novice": _novice_record(args.novice),
         "settings": settings.to_dict(),
         "retrain": retrain_config.to_dict(),
+        "product_default": product_default_record(),
         "eval_policy": "greedy" if args.eval_greedy else "sample",
         "online_window": settings.online.window if settings.online else 0,
+        "bootstrap_resamples": DEFAULT_RESAMPLES,
+        "paper_reference": PAPER_REFERENCE,
         "notes": NOTES,
     }
-    results = build_results(records, args.methods, config)
+    sweep_path = args.out / SWEEP_FILE
+    sweep = json.loads(sweep_path.read_text()) if sweep_path.is_file() else None
+    results = build_results(records, args.methods, config, further, online, sweep)
     write_outputs(results, args.out)
     timing["wall_s"] = time.perf_counter() - t0
     timing["workers"] = float(args.workers)
@@ -384,20 +475,38 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
+def _main_sweep(args: RunArgs, settings: ProtocolSettings, t0: float) -> int:
+    grid = sweep_grid(args.quick)
+    raw = run_sweep(args.seeds, args.methods, args.novice, settings, grid, args.workers)
+    sweep = analyse_sweep(raw, args.methods, grid, args.seeds)
+    sweep["wall_s"] = time.perf_counter() - t0
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / SWEEP_FILE).write_text(json.dumps(sweep, sort_keys=True, indent=1) + "\n")
+    write_sweep_figure(sweep, args.out)
+    for m in args.methods:
+        best = sweep["best"][m]
+        print(f"  {m:10s} best {best['label']}: {best['mean']:.2f}")
+    print(f"product default choice: {sweep['choice']}; wall time {sweep['wall_s']:.1f} s")
+    return 0
+
+
 def _print_summary(results: dict[str, Any], timing: dict[str, float], out: Path) -> None:
-    t1 = results["table1"]["first_seed"]["overall"]
-    print(
-        f"HITL data (seed {results['table1']['first_seed']['seed']}): {t1['steps']} steps, "
-        f"{t1['interventions']} interventions, {100 * t1['intervention_rate']:.2f} %"
-    )
-    print("final checkpoint (mean, std over ICs, CI95 over seeds):")
-    for m in results["ranking"]:
-        f = results["final"][m]
-        lo, hi = f["ci95"]
-        print(f"  {m:10s} {f['mean']:8.2f} {f['std']:8.2f}  [{lo:.2f}, {hi:.2f}]")
-    for c in results["claims"]:
-        verdict = {True: "yes", False: "no", None: "not tested"}[c["holds"]]
-        print(f"  claim: {c['claim']}: {verdict} ({c['evidence']})")
+    for model, group in results["by_overseer"].items():
+        t1 = group["table1"]["first_seed"]["overall"]
+        print(
+            f"[{model}] HITL data (seed {group['table1']['first_seed']['seed']}): "
+            f"{t1['steps']} steps, {t1['interventions']} interventions, "
+            f"{100 * t1['intervention_rate']:.2f} %"
+        )
+        print("  final checkpoint (mean, std over ICs, CI95 over seeds):")
+        for m in [*group["ranking"], "novice"]:
+            f = group["final"][m]
+            lo, hi = f["ci95"]
+            print(f"    {m:10s} {f['mean']:8.2f} {f['std']:8.2f}  [{lo:.2f}, {hi:.2f}]")
+        for c in group["claims"]:
+            print(f"    claim: {c['claim']}: {c['verdict']} ({c['evidence']})")
+    for a in results["acceptance"]:
+        print(f"  acceptance: {a['criterion']}: {a['verdict']} ({a['evidence']})")
     print(f"wall time {timing['wall_s']:.1f} s; wrote {out}")
 
 

@@ -16,8 +16,12 @@ from core.learn.seeds import check_eval_seeds
 # on the disjoint training range, and its own manifest scores rivers 0-3, so the protocol
 # starts further up to fly rivers nothing else reports on.
 PROTOCOL_RIVER_BASE = 100
+HELDOUT_RIVER_BASE = 400  # rivers no checkpoint saw: the generalisation evaluation
 ONLINE_RIVER_BASE = 600
-MAX_SEEDS = 300  # keeps both river ranges inside the evaluation seeds, disjoint
+MAX_SEEDS = 200  # keeps the three river ranges inside the evaluation seeds, disjoint
+# Protocol seeds reserved for choosing (the update-budget sweep, the product default's
+# settings): a reported run refuses them, so nothing is chosen on what is reported.
+RESERVED_SEEDS = range(190, 200)
 
 
 def stream_seed(seed: int, *parts: object) -> int:
@@ -34,6 +38,13 @@ def torch_generator(seed: int, *parts: object) -> torch.Generator:
 def protocol_river_seed(seed: int) -> int:
     """The river of run seed ``seed`` for the offline protocol (HITL data + evaluations)."""
     river = PROTOCOL_RIVER_BASE + seed
+    check_eval_seeds([river])
+    return river
+
+
+def heldout_river_seed(seed: int) -> int:
+    """The river of run seed ``seed`` that no checkpoint was trained on (held-out ICs)."""
+    river = HELDOUT_RIVER_BASE + seed
     check_eval_seeds([river])
     return river
 

@@ -91,3 +91,41 @@ def moving_average(flags: Sequence[float] | np.ndarray, window: int) -> list[flo
     ends = np.arange(1, x.size + 1)
     starts = np.maximum(0, ends - window)
     return ((csum[ends] - csum[starts]) / (ends - starts)).tolist()
+
+
+Verdict = str  # "holds" | "does not hold" | "inconclusive" | "not tested"
+HOLDS, FAILS, INCONCLUSIVE, NOT_TESTED = "holds", "does not hold", "inconclusive", "not tested"
+
+
+def paired_difference(
+    a: Sequence[float] | np.ndarray,
+    b: Sequence[float] | np.ndarray,
+    *,
+    seed: int,
+    resamples: int = DEFAULT_RESAMPLES,
+) -> Summary:
+    """Mean and bootstrap CI95 of the per-seed difference a - b (same seeds, same ICs).
+
+    Resampling the paired differences keeps what the two share (river, ICs, sampling
+    streams) out of the interval, unlike comparing two independent intervals.
+    """
+    x, y = _as_sample(a), _as_sample(b)
+    if x.shape != y.shape:
+        raise StatsError(f"paired samples differ in size: {x.size} vs {y.size}")
+    return summarise(x - y, seed=seed, resamples=resamples)
+
+
+def direction_verdict(diff: Summary, sign: int = 1) -> Verdict:
+    """Three-valued verdict on "sign * difference > 0" from its CI95.
+
+    holds: the whole interval lies on the claimed side of zero; does not hold: the whole
+    interval lies on the other side; inconclusive: it spans zero, or one seed (no spread).
+    """
+    if diff.n < 2:
+        return INCONCLUSIVE
+    lo, hi = sorted((sign * diff.ci95[0], sign * diff.ci95[1]))
+    if lo > 0:
+        return HOLDS
+    if hi < 0:
+        return FAILS
+    return INCONCLUSIVE

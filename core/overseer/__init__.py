@@ -1,5 +1,6 @@
 """Scripted overseers: stand-ins for a human in benchmarks and tests."""
 
+from core.overseer.attentive import DEFAULT_ATTENTIVE_MARGIN, AttentiveOverseer
 from core.overseer.lookahead import EnvLookahead, KinematicLookahead, Outcome, safety_margin
 from core.overseer.scripted import (
     OverseerConfig,
@@ -10,6 +11,8 @@ from core.overseer.scripted import (
 )
 
 __all__ = [
+    "DEFAULT_ATTENTIVE_MARGIN",
+    "AttentiveOverseer",
     "EnvLookahead",
     "KinematicLookahead",
     "Outcome",

@@ -129,10 +129,16 @@ def canonical_candidates(switches: ActionSwitches) -> list[Action]:
 class ScriptedOverseer:
     """Conservative scripted overseer; deterministic given its ``seed``."""
 
-    def __init__(self, config: OverseerConfig | None = None, seed: int = 0) -> None:
+    def __init__(
+        self, config: OverseerConfig | None = None, seed: int = 0, *, record_labels: bool = False
+    ) -> None:
         if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
             raise OverseerConfigError(f"seed must be a non-negative int, got {seed!r}")
         self.config = config or OverseerConfig()
+        # With ``record_labels``, ``decide`` also keeps the overseer's own best action at
+        # every decided state (``best_action``, no random draw): the targets of behaviour
+        # cloning of the overseer. It never changes a decision.
+        self.labels: list[Action] | None = [] if record_labels else None
         self.seed = int(seed)
         self._rng = np.random.default_rng(self.seed)
         self._candidates: dict[ActionSwitches, list[Action]] = {}
@@ -156,6 +162,8 @@ class ScriptedOverseer:
         """
         proposal = validate_action(agent_action)
         cfg = self.config
+        if self.labels is not None:
+            self.labels.append(self.best_action(env))
         # Three draws on every call keep the stream aligned with the step count, so the
         # same episode always meets the same mistakes.
         u_mistake, u_kind = self._rng.random(2)
