@@ -223,6 +223,11 @@ def _within_budget(rec: Mapping[str, Any], method: str, budget: int) -> tuple[li
     res = rec["methods"][method]
     if budget >= total:
         return res["final"], total
+    if str(budget) not in res["sample_efficiency"]:
+        raise AnalysisError(
+            f"seed {rec['seed']}: {method} has {total} interventions and no run cut at "
+            f"{budget}; add {budget} to the settings' intervention_budgets"
+        )
     return res["sample_efficiency"][str(budget)], budget
 
 

@@ -26,7 +26,7 @@ actions fly the same episodes.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal, get_args
 
@@ -72,8 +72,9 @@ class ProtocolSettings:
     max_steps: int = 500  # the environment's MaxStepReached limit (HITL and evaluation)
     eval_greedy: bool = False
     # Sampled evaluation episodes per (checkpoint, IC), averaged: the paper flies one; a
-    # few more make the comparison less a matter of one sampling draw.
-    eval_episodes: int = 5
+    # few more make the comparison less a matter of one sampling draw (3, as the issue's
+    # diagnosis table, to fit the benchmark's time budget on two shared cores).
+    eval_episodes: int = 3
     online: OnlineSettings | None = field(default_factory=OnlineSettings)
     # The scripted overseer's imperfection (HITL collection and the online scenario): on
     # a needed intervention, with this probability, a mistake of this kind. 0 = the
@@ -84,6 +85,9 @@ class ProtocolSettings:
     # Sample efficiency: each method again on the buffer cut after its first n
     # interventions (budgets at or above the buffer's count are the full run).
     intervention_budgets: tuple[int, ...] = (25, 50, 100, 150)
+    # Sampled episodes per IC for the evaluations beyond the paper's two (held-out ICs,
+    # sample efficiency, behaviour cloning): fewer than ``eval_episodes`` to fit the budget.
+    extra_eval_episodes: int = 1
     # Behaviour cloning of the overseer (a ceiling, fixed a priori): full-batch Adam steps.
     bc_steps: int = 100
     bc_lr: float = 3e-3
@@ -107,6 +111,14 @@ def quick_settings() -> ProtocolSettings:
         online=OnlineSettings(n_sorties=2, sortie_steps=30, retrain_every=10, window=10),
         intervention_budgets=(2, 4),
         bc_steps=5,
+        extra_eval_episodes=1,
+    )
+
+
+def extra_eval(settings: ProtocolSettings) -> ProtocolSettings:
+    """The settings of the evaluations beyond the paper's two (``extra_eval_episodes``)."""
+    return replace(
+        settings, eval_episodes=min(settings.eval_episodes, settings.extra_eval_episodes)
     )
 
 
@@ -303,7 +315,7 @@ def evaluate_novice(
     env = make_env(hitl.river_seed, settings)
     return {
         "ics": [evaluate_on_ic(env, net, hitl, i, settings) for i in range(len(hitl.ics))],
-        "heldout": evaluate_heldout(net, hitl, settings),
+        "heldout": evaluate_heldout(net, hitl, extra_eval(settings)),
     }
 
 
@@ -451,7 +463,7 @@ def run_method(
     out: dict[str, Any] = {
         "per_checkpoint": per_checkpoint,
         "final": final,
-        "heldout": evaluate_heldout(checkpoint.net, hitl, settings),
+        "heldout": evaluate_heldout(checkpoint.net, hitl, extra_eval(settings)),
         "retrain": records,
         "retrain_seconds": seconds,
         "sample_efficiency": sample_efficiency(hitl, method, novice, env, settings, config),
@@ -481,7 +493,8 @@ def sample_efficiency(
         cut = truncate_after_interventions(hitl.buffer, budget)
         checkpoint, _, _ = retrain_chain(novice, cut, method, config)
         out[str(budget)] = [
-            evaluate_on_ic(env, checkpoint.net, hitl, j, settings) for j in range(len(hitl.ics))
+            evaluate_on_ic(env, checkpoint.net, hitl, j, extra_eval(settings))
+            for j in range(len(hitl.ics))
         ]
     return out
 
@@ -518,9 +531,10 @@ def run_ceilings(hitl: HitlData, novice_path: Path, settings: ProtocolSettings) 
             lr=settings.bc_lr,
             freeze_encoder=freeze,
         )
+        extra = extra_eval(settings)
         out[key] = {
-            "final": [evaluate_on_ic(env, net, hitl, j, settings) for j in range(len(hitl.ics))],
-            "heldout": evaluate_heldout(net, hitl, settings),
+            "final": [evaluate_on_ic(env, net, hitl, j, extra) for j in range(len(hitl.ics))],
+            "heldout": evaluate_heldout(net, hitl, extra),
             "final_loss": loss,
             "labels": sum(len(e) for e in hitl.labels),
         }

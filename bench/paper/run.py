@@ -70,6 +70,13 @@ NOTES = [
     "battery-limited sortie (`sortie_steps` steps of at most 1 m) can cover; the sorties "
     "start at five evenly spaced points along its first 85 %, so consecutive sorties fly "
     "consecutive stretches, as the field sorties flew consecutive stretches of the Wabash.",
+    "Beyond the paper's two evaluations, the held-out ICs, the sample-efficiency cuts "
+    "and the behaviour-cloning ceilings average `extra_eval_episodes` sampled episodes per "
+    "IC (see settings), the first of the same seeded streams; the overseer alone is "
+    "deterministic and flies one episode per IC.",
+    "The attentive overseer model overrides a safe proposal whose search score is more "
+    "than one segment's worth below its best action (`core/overseer/attentive.py`); the "
+    "margin was fixed before any run, not tuned.",
     "A retrain whose loss turns non-finite keeps the incoming weights (the product's "
     "validation gate would refuse the candidate); the report counts such retrains.",
 ]
@@ -164,7 +171,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--eval-episodes",
         type=int,
         default=None,
-        help="sampled episodes per (checkpoint, IC), averaged (default 5; 1 with --quick)",
+        help="sampled episodes per (checkpoint, IC), averaged (default 3; 1 with --quick)",
     )
     p.add_argument("--no-online", action="store_true", help="skip the online scenario")
     p.add_argument(

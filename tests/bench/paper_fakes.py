@@ -6,7 +6,8 @@ from typing import Any
 
 import numpy as np
 
-ALL_METHODS = ["SPAR-H", "SPAR-P", "SPAR-R", "SPAR-D", "IWR", "HG-DAgger", "COACH"]
+ALL_METHODS = ["SPAR-H", "SPAR-P", "SPAR-R", "SPAR-D", "IWR", "HG-DAgger", "COACH", "SPAR-HA"]
+BUDGETS = [25, 150]
 
 
 def _episode_table(rng: np.random.Generator) -> list[dict[str, Any]]:
@@ -50,6 +51,7 @@ def _online(seed: int, rng: np.random.Generator) -> dict[str, Any]:
         steps = sum(s["steps"] for s in sorties)
         inter = sum(s["interventions"] for s in sorties)
         return {
+            "last_two_sorties_rate": inter / steps,
             "sorties": sorties,
             "steps": steps,
             "interventions": inter,
@@ -68,8 +70,9 @@ def _online(seed: int, rng: np.random.Generator) -> dict[str, Any]:
             "left_bank": np.stack([t, np.full_like(t, 5.0)], 1).tolist(),
             "right_bank": np.stack([t, np.full_like(t, -5.0)], 1).tolist(),
         },
-        "spar_h": arm(0.1),
-        "novice": arm(0.4),
+        "overseers": {
+            "conservative": {"spar_h": arm(0.1), "default": arm(0.05), "novice": arm(0.4)}
+        },
     }
 
 
@@ -93,11 +96,13 @@ def fake_record(
         per_method[m] = {
             "per_checkpoint": [float(v + rng.normal()) for v in novice],
             "final": final,
+            "heldout": [float(v + 1.0) for v in final],
+            "sample_efficiency": {str(b): [float(v - 1.0) for v in final] for b in BUDGETS},
             "retrain": [],
         }
     n0 = table[0]["steps"]
     n4 = table[4]["steps"]
-    est = {
+    est: dict[str, Any] = {
         "seed": seed,
         "episode0_agent": {
             "episode": 0,
@@ -112,8 +117,21 @@ def fake_record(
             "intervened": [bool(v) for v in rng.random(n4) < 0.3],
         },
     }
+    est["unfitted_agent"] = {**est["episode0_agent"], "episode": -1}
+    est["unfitted_executed"] = {**est["episode4_executed"], "episode": -1}
+    ceilings = {
+        name: {
+            "final": [float(v + bonus) for v in novice],
+            "heldout": [float(v + bonus) for v in novice],
+            "labels": steps,
+        }
+        for name, bonus in (("overseer_alone", 30.0), ("bc_frozen", 10.0), ("bc_unfrozen", 12.0))
+    }
     return {
         "seed": seed,
+        "overseer_model": "conservative",
+        "novice_heldout": list(novice),
+        "ceilings": ceilings,
         "river_seed": 100 + seed,
         "ic_seeds": [1, 2, 3, 4, 5],
         "ics": [],
@@ -136,4 +154,19 @@ def fake_record(
 
 def fake_config() -> dict[str, Any]:
     """A config block like run.py's."""
-    return {"seeds": [0, 1, 2], "quick": True, "online_window": 10, "notes": ["a note"]}
+    return {
+        "seeds": [0, 1, 2],
+        "further_seeds": [3],
+        "reserved_seeds": [190, 199],
+        "quick": True,
+        "online_window": 10,
+        "bootstrap_resamples": 10_000,
+        "paper_reference": {
+            "field_second_half_rate_below": 0.23,
+            "field_second_half_rate_source": "x",
+        },
+        "product_default": {"method": "SPAR-HA", "retrain": {"steps_per_epoch": 5, "lr": 3e-3}},
+        "retrain": {"steps_per_epoch": 1, "lr": 3e-4},
+        "settings": {"intervention_budgets": BUDGETS, "bc_steps": 5, "bc_lr": 3e-3},
+        "notes": ["a note"],
+    }

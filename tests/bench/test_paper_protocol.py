@@ -20,16 +20,18 @@ from bench.paper.protocol import (
     make_env,
     quick_settings,
     reward_series,
+    run_ceilings,
     run_method,
+    truncate_after_interventions,
 )
 from bench.paper.seeding import protocol_river_seed, stream_seed
 from core.buffer import HitlBuffer
-from core.learn import RetrainConfig
+from core.learn import RetrainConfig, product_default_config
 from core.model import RiverNet
 from core.model.checkpoint import Checkpoint, CheckpointMeta, load_checkpoint, save_checkpoint
 from core.overseer import OverseerConfig, ScriptedOverseer
 
-pytestmark = pytest.mark.timeout(120)
+pytestmark = pytest.mark.timeout(240)
 
 
 @pytest.fixture(scope="module")
@@ -100,8 +102,9 @@ def test_evaluations_use_common_random_numbers(hitl, checkpoint, settings):
     )
     res = run_method(replace(hitl, buffer=approved), "IWR", checkpoint, settings, RetrainConfig())
     assert all(r["noop_reason"] for r in res["retrain"])
-    assert res["final"] == novice
-    assert res["per_checkpoint"] == novice
+    assert res["final"] == novice["ics"]
+    assert res["heldout"] == novice["heldout"]
+    assert res["per_checkpoint"] == novice["ics"]
 
 
 def test_reward_series_agent_and_executed_differ_only_at_overrides(hitl, checkpoint):
@@ -199,7 +202,7 @@ def test_the_learning_arm_leaves_the_novice_untouched(checkpoint, settings):
     env = make_env(600, settings)
     starts = sortie_starts(env.river, 1)
     rec = fly_sorties(
-        0, env, novice, starts, learn=True, settings=settings, retrain_config=RetrainConfig()
+        0, env, novice, starts, method="SPAR-H", settings=settings, retrain_config=RetrainConfig()
     )
     assert rec["retrains"] > 0
     assert all(torch.equal(v, novice.net.state_dict()[k]) for k, v in before.items())
@@ -215,30 +218,51 @@ def test_sortie_starts_are_ordered_along_the_river_and_clear_of_bridges(settings
         env.reset(options={"ic": ic})  # a valid start
 
 
-def test_online_retrains_only_on_windows_with_interventions(checkpoint, settings):
-    rec = run_online(0, checkpoint, settings)
+def test_online_retrains_only_on_windows_with_interventions(checkpoint, settings, monkeypatch):
+    configs: list[tuple[str, RetrainConfig]] = []
+    real = bench.paper.online.retrain
+
+    def spy(ckpt, buf, method, config):
+        configs.append((str(method), config))
+        return real(ckpt, buf, method, config)
+
+    monkeypatch.setattr(bench.paper.online, "retrain", spy)
+    given = RetrainConfig(lr=1e-3)
+    settings = replace(settings, overseer_models=("conservative",))  # one model: fast enough
+    out = run_online(0, checkpoint, settings, given)
+    assert list(out["overseers"]) == list(settings.overseer_models)
     every = settings.online.retrain_every
-    for sortie in rec["spar_h"]["sorties"]:
-        flags = sortie["intervened"]
-        windows = [flags[i : i + every] for i in range(0, len(flags), every)]
-        assert sortie["retrains"] == sum(any(w) for w in windows)
-    assert rec["novice"]["retrains"] == 0
-    assert rec["spar_h"]["retrains"] > 0
-    # Same starts, same first proposals: the arms only diverge after the first retrain.
-    a, b = rec["spar_h"]["sorties"][0], rec["novice"]["sorties"][0]
-    assert a["xy"][:every] == b["xy"][:every]
+    for rec in out["overseers"].values():
+        for arm in ("spar_h", "default"):
+            for sortie in rec[arm]["sorties"]:
+                flags = sortie["intervened"]
+                windows = [flags[i : i + every] for i in range(0, len(flags), every)]
+                assert sortie["retrains"] == sum(any(w) for w in windows)
+        assert rec["novice"]["retrains"] == 0
+        assert rec["spar_h"]["retrains"] > 0
+        # Same starts, same first proposals: the arms only diverge after the first retrain.
+        a, b = rec["spar_h"]["sorties"][0], rec["novice"]["sorties"][0]
+        assert a["xy"][:every] == b["xy"][:every]
+        last = rec["novice"]["sorties"][-2:]
+        assert rec["novice"]["last_two_sorties_rate"] == sum(
+            s["interventions"] for s in last
+        ) / sum(s["steps"] for s in last)
+    # SPAR-H retrains with the config the bench was given, the product default with its own.
+    assert {c for m, c in configs if m == "SPAR-H"} == {given}
+    assert {c for m, c in configs if m == "SPAR-HA"} == {product_default_config()}
 
 
 def _record_overseers(monkeypatch, module) -> list[OverseerConfig]:
-    """Every OverseerConfig the module's ScriptedOverseer constructions receive."""
+    """Every OverseerConfig of the overseers the module builds (through make_overseer)."""
     configs: list[OverseerConfig] = []
+    real = bench.paper.protocol.make_overseer
 
-    class Recording(ScriptedOverseer):
-        def __init__(self, config: OverseerConfig | None = None, seed: int = 0) -> None:
-            super().__init__(config, seed)
-            configs.append(self.config)
+    def recording(*args, **kwargs):
+        overseer = real(*args, **kwargs)
+        configs.append(overseer.config)
+        return overseer
 
-    monkeypatch.setattr(module, "ScriptedOverseer", Recording)
+    monkeypatch.setattr(module, "make_overseer", recording)
     return configs
 
 
@@ -252,7 +276,7 @@ def test_mistake_rate_reaches_every_hitl_overseer(checkpoint, settings, hitl, mo
     configs = _record_overseers(monkeypatch, bench.paper.protocol)
     imperfect = replace(settings, overseer_mistake_rate=1.0, overseer_mistake_kind="miss")
     data = collect_hitl(0, checkpoint, imperfect)
-    assert len(configs) == len(data.ics) == 5
+    assert len(configs) == len(data.ics) + 1 == 6  # five episodes and the unfitted one
     assert all(c.mistake_rate == 1.0 and c.mistake_kind == "miss" for c in configs)
     # An overseer that misses every needed intervention never steps in; the perfect one
     # does on the same seed.
@@ -263,9 +287,53 @@ def test_mistake_rate_reaches_every_hitl_overseer(checkpoint, settings, hitl, mo
 def test_mistake_rate_reaches_every_online_overseer(checkpoint, settings, monkeypatch):
     configs = _record_overseers(monkeypatch, bench.paper.online)
     imperfect = replace(settings, overseer_mistake_rate=1.0, overseer_mistake_kind="miss")
-    rec = run_online(0, checkpoint, imperfect)
+    out = run_online(0, checkpoint, imperfect, RetrainConfig())
+    assert list(out["overseers"]) == ["conservative", "attentive"]
     assert settings.online is not None
-    assert len(configs) == 2 * settings.online.n_sorties  # both arms, every sortie
+    # every arm, every sortie, every overseer model
+    assert len(configs) == 3 * settings.online.n_sorties * len(settings.overseer_models)
     assert all(c.mistake_rate == 1.0 and c.mistake_kind == "miss" for c in configs)
-    for arm in ("spar_h", "novice"):
-        assert rec[arm]["interventions"] == 0 and rec[arm]["retrains"] == 0
+    for rec in out["overseers"].values():
+        for arm in ("spar_h", "default", "novice"):
+            assert rec[arm]["interventions"] == 0 and rec[arm]["retrains"] == 0
+
+
+def test_attentive_overseer_corrects_more_and_labels_every_step(checkpoint, settings, hitl):
+    attentive = collect_hitl(0, checkpoint, settings, "attentive")
+    assert attentive.overseer_model == "attentive"
+    # Same novice, same streams: the attentive model adds its "clearly worse" overrides.
+    assert attentive.buffer.n_interventions > hitl.buffer.n_interventions
+    assert attentive.labels is not None
+    assert [len(lab) for lab in attentive.labels] == [len(e) for e in attentive.buffer.episodes]
+    # An override is the overseer's best action, which is also the step's label.
+    for ep, lab in zip(attentive.buffer.episodes, attentive.labels, strict=True):
+        for step, best in zip(ep, lab, strict=True):
+            if step.intervened:
+                assert step.human_action == best
+    unlabelled = collect_hitl(0, checkpoint, settings, "conservative", record_labels=False)
+    assert unlabelled.labels is None and unlabelled.table == hitl.table
+
+
+def test_truncation_keeps_the_steps_up_to_the_nth_intervention(hitl):
+    total = hitl.buffer.n_interventions
+    cut = truncate_after_interventions(hitl.buffer, 2)
+    assert cut.n_interventions == 2 and cut.episodes[-1][-1].intervened
+    flat, kept = list(hitl.buffer.steps()), list(cut.steps())
+    assert kept == flat[: len(kept)]
+    assert truncate_after_interventions(hitl.buffer, total + 5).n_steps == hitl.buffer.n_steps
+
+
+def test_sample_efficiency_and_ceilings_fly_the_same_ics(hitl, checkpoint, settings):
+    res = run_method(hitl, "IWR", checkpoint, settings, RetrainConfig())
+    total = hitl.buffer.n_interventions
+    assert set(res["sample_efficiency"]) == {
+        str(b) for b in settings.intervention_budgets if b < total
+    }
+    assert all(len(v) == 5 for v in res["sample_efficiency"].values())
+    ceil = run_ceilings(hitl, checkpoint, settings)
+    assert set(ceil) == {"overseer_alone", "bc_frozen", "bc_unfrozen"}
+    for v in ceil.values():
+        assert len(v["final"]) == 5 and len(v["heldout"]) == 5
+    assert ceil["bc_frozen"]["labels"] == hitl.buffer.n_steps
+    with pytest.raises(ValueError, match="record_labels"):
+        run_ceilings(replace(hitl, labels=None), checkpoint, settings)
