@@ -13,6 +13,7 @@ import json
 import math
 import multiprocessing
 import os
+import resource
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -477,6 +478,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     write_outputs(results, args.out)
     timing["wall_s"] = time.perf_counter() - t0
     timing["workers"] = float(args.workers)
+    # CPU seconds of this process and its finished workers: on a shared machine the wall
+    # time says little; cpu_s / workers is the wall time on that many idle cores.
+    own, kids = (
+        resource.getrusage(resource.RUSAGE_SELF),
+        resource.getrusage(resource.RUSAGE_CHILDREN),
+    )
+    timing["cpu_s"] = own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
     (args.out / "timing.json").write_text(json.dumps(timing, sort_keys=True, indent=1) + "\n")
     _print_summary(results, timing, args.out)
     return 0

@@ -19,8 +19,8 @@ from core.learn.retrain import RetrainConfig
 PRODUCT_DEFAULT_METHOD: Final = Method.SPAR_HA
 # The sweep's choice (see the module docstring): E x steps_per_epoch gradient steps at lr.
 PRODUCT_DEFAULT_EPOCHS: Final = 10
-PRODUCT_DEFAULT_STEPS_PER_EPOCH: Final = 10
-PRODUCT_DEFAULT_LR: Final = 3e-3
+PRODUCT_DEFAULT_STEPS_PER_EPOCH: Final = 20
+PRODUCT_DEFAULT_LR: Final = 3e-4
 
 
 def product_default_config() -> RetrainConfig:
