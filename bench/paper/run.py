@@ -13,6 +13,7 @@ import json
 import math
 import multiprocessing
 import os
+import pickle
 import resource
 import sys
 import time
@@ -112,6 +113,8 @@ class RunArgs:
     overseer_mistake_kind: MistakeKind = DEFAULT_MISTAKE_KIND
     further_seeds: list[int] = field(default_factory=list)
     sweep: bool = False
+    save_raw: Path | None = None
+    from_raw: Path | None = None
 
 
 def default_novice_path() -> Path:
@@ -148,6 +151,20 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="seeds after the reported ones on which only the novice and the product "
         "default run, a check that no choice used (default 5; 1 with --quick)",
+    )
+    p.add_argument(
+        "--save-raw",
+        type=Path,
+        default=None,
+        metavar="PATH",
+        help="also pickle the raw per-seed records to PATH (to re-render with --from-raw)",
+    )
+    p.add_argument(
+        "--from-raw",
+        type=Path,
+        default=None,
+        metavar="PATH",
+        help="skip the protocol: analyse and render the records saved by --save-raw",
     )
     p.add_argument(
         "--sweep",
@@ -270,10 +287,14 @@ def validate(ns: argparse.Namespace) -> RunArgs:
         raise UsageError(f"novice checkpoint unusable: {e}") from None
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out} exists and is not a directory")
+    if ns.from_raw is not None and not _caller_path(ns.from_raw).is_file():
+        raise UsageError(f"--from-raw {ns.from_raw} is not a file")
     return RunArgs(
         seeds=list(range(first, first + n_seeds)),
         further_seeds=list(range(first + n_seeds, first + n_seeds + n_further)),
         sweep=ns.sweep,
+        save_raw=_caller_path(ns.save_raw) if ns.save_raw else None,
+        from_raw=_caller_path(ns.from_raw) if ns.from_raw else None,
         methods=methods,
         novice=novice,
         out=out,
@@ -455,7 +476,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     t0 = time.perf_counter()
     if args.sweep:
         return _main_sweep(args, settings, t0)
-    records, further, online, timing = run_protocol(args, settings, retrain_config)
+    if args.from_raw is not None:
+        records, further, online, timing = pickle.loads(args.from_raw.read_bytes())
+    else:
+        records, further, online, timing = run_protocol(args, settings, retrain_config)
+    if args.save_raw is not None:
+        timing["wall_s"] = time.perf_counter() - t0
+        args.save_raw.write_bytes(pickle.dumps((records, further, online, timing)))
     config = {
         "seeds": args.seeds,
         "further_seeds": args.further_seeds,
@@ -476,6 +503,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     sweep = json.loads(sweep_path.read_text()) if sweep_path.is_file() else None
     results = build_results(records, args.methods, config, further, online, sweep)
     write_outputs(results, args.out)
+    if args.from_raw is not None:  # a re-render: the timing is the saved run's
+        (args.out / "timing.json").write_text(json.dumps(timing, sort_keys=True, indent=1) + "\n")
+        _print_summary(results, timing, args.out)
+        return 0
     timing["wall_s"] = time.perf_counter() - t0
     timing["workers"] = float(args.workers)
     # CPU seconds of this process and its finished workers: on a shared machine the wall
