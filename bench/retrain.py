@@ -5,7 +5,11 @@ Builds a synthetic cumulative buffer of the paper's size (846 steps over 5 episo
 per method at E = 10 (median of several runs after a warm-up) and the batch-1 policy
 forward used by runners (``RiverNet.act``: GRU step + policy head + R_phi estimate),
 then prints the figures and writes ``bench/results/retrain.json``.
-Budgets (ARCHITECTURE.md): spar_h_retrain_s <= 1.0 on 2 cores, policy_forward_ms <= 0.1.
+The product default (``core.learn.product_default``: SPAR-HA with its own update budget)
+is timed the same way on the same buffer as ``default_retrain_s``, with its CPU seconds
+beside the wall time (on shared cores the wall time includes waiting for a core).
+Budgets (ARCHITECTURE.md, issue 9): spar_h_retrain_s <= 1.0 on 2 cores,
+default_retrain_s <= 1.0 on one thread, policy_forward_ms <= 0.1.
 """
 
 from __future__ import annotations
@@ -26,7 +30,7 @@ if __package__ in (None, ""):  # run as a script: make the repo root importable
 from bench.reporting import machine_context, write_results
 from core.actions import Action
 from core.buffer import HitlBuffer, HitlStep
-from core.learn import Method, RetrainConfig, build_batch, retrain
+from core.learn import Method, RetrainConfig, build_batch, product_default, retrain
 from core.model import RiverNet, RiverNetConfig
 from core.model.checkpoint import CheckpointMeta
 
@@ -70,16 +74,34 @@ def synthetic_buffer(seed: int = 0) -> HitlBuffer:
     return buf
 
 
-def time_retrain(net: RiverNet, buf: HitlBuffer, method: Method, repeats: int) -> float:
+def time_retrain(
+    net: RiverNet,
+    buf: HitlBuffer,
+    method: Method,
+    repeats: int,
+    cfg: RetrainConfig | None = None,
+) -> float:
     """Median wall time of ``retrain`` (buffer -> checkpoint, batch building included)."""
-    cfg = RetrainConfig(epochs=10)
+    return time_retrain_wall_and_cpu(net, buf, method, repeats, cfg)[0]
+
+
+def time_retrain_wall_and_cpu(
+    net: RiverNet,
+    buf: HitlBuffer,
+    method: Method,
+    repeats: int,
+    cfg: RetrainConfig | None = None,
+) -> tuple[float, float]:
+    """Median wall and median CPU seconds of ``retrain`` (default config: E = 10)."""
+    cfg = cfg or RetrainConfig(epochs=10)
     retrain((net, CheckpointMeta()), buf, method, cfg)  # warm-up
-    times = []
+    walls, cpus = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         retrain((net, CheckpointMeta()), buf, method, cfg)
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+        walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+    return statistics.median(walls), statistics.median(cpus)
 
 
 def time_policy_forward(net: RiverNet, n: int = 20_000) -> tuple[float, float, float, float]:
@@ -136,6 +158,14 @@ def main() -> dict[str, Any]:
         key = f"{method.name.lower()}_retrain_s"
         results[key] = round(time_retrain(net, buf, method, repeats=5), 4)
         print(f"{method.value:>10} retrain (E=10, {N_STEPS} steps): {results[key]:.3f} s")
+    method, config = product_default()
+    wall, cpu = time_retrain_wall_and_cpu(net, buf, method, 5, config)
+    results["default_retrain_s"] = round(wall, 4)
+    results["default_retrain_cpu_s"] = round(cpu, 4)
+    print(
+        f"product default {method.value} retrain ({config.epochs} x {config.steps_per_epoch} "
+        f"steps, {N_STEPS} steps): {wall:.3f} s wall, {cpu:.3f} s CPU"
+    )
     torch.set_num_threads(min(2, os.cpu_count() or 1))
     results["spar_h_retrain_s_2_threads"] = round(
         time_retrain(net, buf, Method.SPAR_H, repeats=5), 4
@@ -152,9 +182,14 @@ def main() -> dict[str, Any]:
         f" {fwd_min:.4f} ms min"
     )
     print(f"policy forward (torch GRU + head, inference_mode): {fwd_torch:.4f} ms")
-    results["budgets"] = {"spar_h_retrain_s": 1.0, "policy_forward_ms": 0.1}
+    results["budgets"] = {
+        "spar_h_retrain_s": 1.0,
+        "default_retrain_s": 1.0,
+        "policy_forward_ms": 0.1,
+    }
     results["within_budget"] = {
         "spar_h_retrain_s": results["spar_h_retrain_s"] <= 1.0,
+        "default_retrain_s": results["default_retrain_s"] <= 1.0,
         "policy_forward_ms": results["policy_forward_ms"] <= 0.1,
     }
     results["context"] = {
@@ -171,6 +206,7 @@ def main() -> dict[str, Any]:
         },
         "epochs": 10,
         "retrain_repeats": 5,
+        "product_default": {"method": method.value, "retrain": config.to_dict()},
         "timed": "retrain() from a HitlBuffer: batch building, frozen-GRU encoding, E epochs",
         "policy_forward": "RiverNet.act: numpy GRU step + policy head + sampling + R_phi",
     }

@@ -237,7 +237,7 @@ def run_online(
     novice = load_checkpoint(novice_path)
     novice.net.eval()
     models: dict[str, Any] = {}
-    for model in settings.overseer_models:
+    for model in o.overseer_models:
         models[model] = {
             arm: fly_sorties(
                 seed,

@@ -61,6 +61,8 @@ class OnlineSettings:
     sortie_steps: int = 120  # battery limit per sortie
     retrain_every: int = 10
     window: int = 50  # moving-average window of the intervention rate
+    # Overseer models that fly the online scenario (the conservative one is the paper's).
+    overseer_models: tuple[str, ...] = ("conservative",)
 
 
 @dataclass(frozen=True)
@@ -72,9 +74,9 @@ class ProtocolSettings:
     max_steps: int = 500  # the environment's MaxStepReached limit (HITL and evaluation)
     eval_greedy: bool = False
     # Sampled evaluation episodes per (checkpoint, IC), averaged: the paper flies one; a
-    # few more make the comparison less a matter of one sampling draw (3, as the issue's
-    # diagnosis table, to fit the benchmark's time budget on two shared cores).
-    eval_episodes: int = 3
+    # few more make the comparison less a matter of one sampling draw (2, to fit the
+    # benchmark's time budget on two shared cores).
+    eval_episodes: int = 2
     online: OnlineSettings | None = field(default_factory=OnlineSettings)
     # The scripted overseer's imperfection (HITL collection and the online scenario): on
     # a needed intervention, with this probability, a mistake of this kind. 0 = the
@@ -82,6 +84,8 @@ class ProtocolSettings:
     overseer_mistake_rate: float = 0.0
     overseer_mistake_kind: MistakeKind = DEFAULT_MISTAKE_KIND
     overseer_models: tuple[OverseerModel, ...] = OVERSEER_MODELS
+    # Overseer models of the further seeds (only the novice and the product default fly).
+    further_overseer_models: tuple[OverseerModel, ...] = ("conservative",)
     # Sample efficiency: each method again on the buffer cut after its first n
     # interventions (budgets at or above the buffer's count are the full run).
     intervention_budgets: tuple[int, ...] = (25, 50, 100, 150)
@@ -108,7 +112,14 @@ def quick_settings() -> ProtocolSettings:
     return ProtocolSettings(
         max_steps=40,
         eval_episodes=1,
-        online=OnlineSettings(n_sorties=2, sortie_steps=30, retrain_every=10, window=10),
+        online=OnlineSettings(
+            n_sorties=2,
+            sortie_steps=30,
+            retrain_every=10,
+            window=10,
+            overseer_models=("conservative", "attentive"),
+        ),
+        further_overseer_models=OVERSEER_MODELS,
         intervention_budgets=(2, 4),
         bc_steps=5,
         extra_eval_episodes=1,

@@ -189,7 +189,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--eval-episodes",
         type=int,
         default=None,
-        help="sampled episodes per (checkpoint, IC), averaged (default 3; 1 with --quick)",
+        help="sampled episodes per (checkpoint, IC), averaged (default 2; 1 with --quick)",
     )
     p.add_argument("--no-online", action="store_true", help="skip the online scenario")
     p.add_argument(
@@ -353,9 +353,11 @@ def run_protocol(
     (ordered by seed); the online records; the wall time of each phase."""
     models = settings.overseer_models
     further_methods = [PRODUCT_DEFAULT]
-    n_tasks = len(models) * (
-        len(args.seeds) * (3 + len(args.methods)) + len(args.further_seeds) * 3
-    ) + (len(args.seeds) if args.online else 0)
+    n_tasks = (
+        len(models) * len(args.seeds) * (3 + len(args.methods))
+        + len(settings.further_overseer_models) * len(args.further_seeds) * 3
+        + (len(args.seeds) if args.online else 0)
+    )
     timing: dict[str, float] = {}
     ctx = multiprocessing.get_context("spawn")  # no forked torch state in the workers
     pool: Any = (
@@ -364,7 +366,7 @@ def run_protocol(
         else ProcessPoolExecutor(args.workers, mp_context=ctx, initializer=_init_worker)
     )
     jobs = [(s, m, True) for s in args.seeds for m in models]
-    jobs += [(s, m, False) for s in args.further_seeds for m in models]
+    jobs += [(s, m, False) for s in args.further_seeds for m in settings.further_overseer_models]
     try:
         with tqdm(total=n_tasks, desc="paper protocol", unit="task", file=sys.stderr) as bar:
             t0 = time.perf_counter()
@@ -402,7 +404,9 @@ def run_protocol(
         if isinstance(pool, ProcessPoolExecutor):
             pool.shutdown(cancel_futures=True)
     main_records: dict[str, list[dict[str, Any]]] = {m: [] for m in models}
-    further_records: dict[str, list[dict[str, Any]]] = {m: [] for m in models}
+    further_records: dict[str, list[dict[str, Any]]] = {
+        m: [] for m in settings.further_overseer_models
+    }
     retrain_seconds: dict[str, float] = {}
     for k, (h, (seed, model, main)) in enumerate(zip(hitl, jobs, strict=True)):
         names = args.methods if main else further_methods

@@ -139,6 +139,7 @@ class ScriptedOverseer:
         # every decided state (``best_action``, no random draw): the targets of behaviour
         # cloning of the overseer. It never changes a decision.
         self.labels: list[Action] | None = [] if record_labels else None
+        self._searched: Action | None = None  # best action of the last search in ``decide``
         self.seed = int(seed)
         self._rng = np.random.default_rng(self.seed)
         self._candidates: dict[ActionSwitches, list[Action]] = {}
@@ -162,8 +163,7 @@ class ScriptedOverseer:
         """
         proposal = validate_action(agent_action)
         cfg = self.config
-        if self.labels is not None:
-            self.labels.append(self.best_action(env))
+        self._searched = None
         # Three draws on every call keep the stream aligned with the step count, so the
         # same episode always meets the same mistakes.
         u_mistake, u_kind = self._rng.random(2)
@@ -172,6 +172,12 @@ class ScriptedOverseer:
         try:
             model = self._model(env, snapshot)
             need, reason, best = self._assess(env, model, proposal, history, snapshot.idle_steps)
+            if self.labels is not None:
+                # The assessment's own search, when it ran, is the label's (same state).
+                label = (
+                    self._searched if self._searched is not None else self._search(env, model)[0]
+                )
+                self.labels.append(label)
         finally:
             env.restore(snapshot)
         if not need or best is None:
@@ -278,6 +284,7 @@ class ScriptedOverseer:
             scores[first] = best
             safe[first] = not self._safety_check(model, first).unsafe
         ranked = sorted(cands, key=lambda a: (not safe[a], -scores[a], action_to_index(a)))
+        self._searched = ranked[0]
         return ranked[0], scores
 
     def _score(self, out: Outcome, segment_length_m: float) -> float:
