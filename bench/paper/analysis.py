@@ -722,12 +722,16 @@ def build_results(
         raise AnalysisError("no seed records to analyse")
     budgets = list(config.get("settings", {}).get("intervention_budgets", []))
     default = str((config.get("product_default") or {}).get("method", ""))
-    by = {model: analyse_group(recs, methods, budgets) for model, recs in records.items() if recs}
-    for model, g in by.items():
-        g["default_at_budget"] = (
-            default_at_budget(records[model], default, TARGET_INTERVENTIONS)
-            if default in methods
-            else None
+    by: dict[str, Any] = {}
+    for k, (model, recs) in enumerate(records.items()):
+        if not recs:
+            continue
+        # The first model runs every method; a later one may run a subset
+        # (ProtocolSettings.model_methods), the same on every seed.
+        names = list(methods) if k == 0 else [m for m in methods if m in recs[0]["methods"]]
+        by[model] = {"methods": names, **analyse_group(recs, names, budgets)}
+        by[model]["default_at_budget"] = (
+            default_at_budget(recs, default, TARGET_INTERVENTIONS) if default in names else None
         )
     further_out: dict[str, Any] = {}
     for model, recs in (further or {}).items():

@@ -245,7 +245,7 @@ def write_figures(results: Mapping[str, Any], out_dir: Path) -> dict[str, str]:
     out_dir.mkdir(parents=True, exist_ok=True)
     figs: dict[str, tuple[str, Figure]] = {}
     for model, group in results["by_overseer"].items():
-        view = {**group, "methods": results["methods"]}
+        view = {"methods": results["methods"], **group}
         figs[figure_key("per_checkpoint", model)] = (
             figure_file("per_checkpoint", model),
             make_per_checkpoint(view),

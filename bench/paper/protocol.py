@@ -84,6 +84,11 @@ class ProtocolSettings:
     overseer_mistake_rate: float = 0.0
     overseer_mistake_kind: MistakeKind = DEFAULT_MISTAKE_KIND
     overseer_models: tuple[OverseerModel, ...] = OVERSEER_MODELS
+    # Methods per overseer model beyond the first, as a subset of the run's methods (the
+    # first model runs them all); to fit the time budget on two shared cores.
+    model_methods: tuple[tuple[str, tuple[str, ...]], ...] = (
+        ("attentive", ("SPAR-H", "IWR", "HG-DAgger", "SPAR-HA")),
+    )
     # Overseer models of the further seeds (only the novice and the product default fly).
     further_overseer_models: tuple[OverseerModel, ...] = ("conservative",)
     # Sample efficiency: each method again on the buffer cut after its first n
@@ -120,6 +125,7 @@ def quick_settings() -> ProtocolSettings:
             overseer_models=("conservative", "attentive"),
         ),
         further_overseer_models=OVERSEER_MODELS,
+        model_methods=(),
         intervention_budgets=(2, 4),
         bc_steps=5,
         extra_eval_episodes=1,
@@ -131,6 +137,12 @@ def extra_eval(settings: ProtocolSettings) -> ProtocolSettings:
     return replace(
         settings, eval_episodes=min(settings.eval_episodes, settings.extra_eval_episodes)
     )
+
+
+def methods_for(model: str, methods: list[str], settings: ProtocolSettings) -> list[str]:
+    """The run's methods that the overseer model ``model`` runs (in the run's order)."""
+    subset = dict(settings.model_methods).get(model)
+    return list(methods) if subset is None else [m for m in methods if m in subset]
 
 
 def make_overseer(
@@ -510,28 +522,39 @@ def sample_efficiency(
     return out
 
 
-def run_ceilings(hitl: HitlData, novice_path: Path, settings: ProtocolSettings) -> dict[str, Any]:
-    """Ceilings on the same ICs: the overseer flying alone; behaviour cloning of the
-    overseer on every step of the same rollouts, GRU frozen and (ablation) unfrozen."""
-    if hitl.labels is None:
-        raise ValueError("run_ceilings needs HITL data collected with record_labels=True")
-    torch.manual_seed(stream_seed(hitl.seed, "ceilings"))
+def run_overseer_alone(hitl: HitlData, settings: ProtocolSettings) -> dict[str, Any]:
+    """The ceiling of the overseer flying alone (its search's best action at every step)
+    on the seed's ICs and held-out ICs. Every overseer model shares this search, so one
+    run per seed serves them all; it is deterministic, one episode per IC."""
     env = make_env(hitl.river_seed, settings)
     env_h = make_env(hitl.heldout_river_seed, settings)
-    overseer = make_overseer(hitl.overseer_model, settings, stream_seed(hitl.seed, "alone"))
+    overseer = ScriptedOverseer(settings.overseer_config(), seed=stream_seed(hitl.seed, "alone"))
 
     def choose(e: RiverEnv, _obs: np.ndarray, _prev: Any) -> Action:
         return overseer.best_action(e)
 
-    # The overseer's search is deterministic: one episode per IC says all.
-    out: dict[str, Any] = {
-        "overseer_alone": {
-            "final": [fly_episode(env, choose, ic_seed=s).total_reward for s in hitl.ic_seeds],
-            "heldout": [
-                fly_episode(env_h, choose, ic_seed=s).total_reward for s in hitl.heldout_ic_seeds
-            ],
-        }
+    return {
+        "final": [fly_episode(env, choose, ic_seed=s).total_reward for s in hitl.ic_seeds],
+        "heldout": [
+            fly_episode(env_h, choose, ic_seed=s).total_reward for s in hitl.heldout_ic_seeds
+        ],
     }
+
+
+def run_ceilings(
+    hitl: HitlData,
+    novice_path: Path,
+    settings: ProtocolSettings,
+    overseer_alone: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Ceilings on the same ICs: the overseer flying alone (``overseer_alone`` if already
+    flown for this seed); behaviour cloning of the overseer on every step of the same
+    rollouts, GRU frozen and (ablation) unfrozen."""
+    if hitl.labels is None:
+        raise ValueError("run_ceilings needs HITL data collected with record_labels=True")
+    torch.manual_seed(stream_seed(hitl.seed, "ceilings"))
+    env = make_env(hitl.river_seed, settings)
+    out: dict[str, Any] = {"overseer_alone": overseer_alone or run_overseer_alone(hitl, settings)}
     novice = load_net(novice_path)
     for key, freeze in (("bc_frozen", True), ("bc_unfrozen", False)):
         net, loss = clone_overseer(

@@ -625,12 +625,7 @@ def _section_what_worked(results: Mapping[str, Any]) -> list[str]:
 
 
 def _group_view(results: Mapping[str, Any], model: str) -> dict[str, Any]:
-    return {
-        **results["by_overseer"][model],
-        "model": model,
-        "config": results["config"],
-        "methods": results["methods"],
-    }
+    return {**results["by_overseer"][model], "model": model, "config": results["config"]}
 
 
 def render_report(results: Mapping[str, Any], figures: Mapping[str, str]) -> str:

@@ -38,9 +38,11 @@ from bench.paper.protocol import (
     ProtocolSettings,
     collect_hitl,
     evaluate_novice,
+    methods_for,
     quick_settings,
     run_ceilings,
     run_method,
+    run_overseer_alone,
 )
 from bench.paper.report import render_report
 from bench.paper.seeding import MAX_SEEDS, RESERVED_SEEDS
@@ -354,7 +356,8 @@ def run_protocol(
     models = settings.overseer_models
     further_methods = [PRODUCT_DEFAULT]
     n_tasks = (
-        len(models) * len(args.seeds) * (3 + len(args.methods))
+        sum(len(methods_for(m, args.methods, settings)) + 3 for m in models) * len(args.seeds)
+        + len(args.seeds)
         + len(settings.further_overseer_models) * len(args.further_seeds) * 3
         + (len(args.seeds) if args.online else 0)
     )
@@ -387,13 +390,22 @@ def run_protocol(
             method_futs = [
                 [
                     pool.submit(run_method, h, m, args.novice, settings, retrain_config)
-                    for m in (args.methods if main else further_methods)
+                    for m in (
+                        methods_for(model, args.methods, settings) if main else further_methods
+                    )
                 ]
-                for h, (_, _, main) in zip(hitl, jobs, strict=True)
+                for h, (_, model, main) in zip(hitl, jobs, strict=True)
             ]
+            # The overseer alone is the same search for every model: once per seed.
+            first_of_seed = {s: h for h, (s, _, main) in zip(hitl, jobs, strict=True) if main}
+            alone_futs = {
+                s: pool.submit(run_overseer_alone, h, settings)
+                for s, h in reversed(list(first_of_seed.items()))
+            }
+            alone = {s: _wait([f], bar)[0] for s, f in sorted(alone_futs.items())}
             ceiling_futs = [
-                pool.submit(run_ceilings, h, args.novice, settings) if main else None
-                for h, (_, _, main) in zip(hitl, jobs, strict=True)
+                pool.submit(run_ceilings, h, args.novice, settings, alone[s]) if main else None
+                for h, (s, _, main) in zip(hitl, jobs, strict=True)
             ]
             novice = _wait(novice_futs, bar)
             methods = [_wait(futs, bar) for futs in method_futs]
@@ -409,7 +421,7 @@ def run_protocol(
     }
     retrain_seconds: dict[str, float] = {}
     for k, (h, (seed, model, main)) in enumerate(zip(hitl, jobs, strict=True)):
-        names = args.methods if main else further_methods
+        names = methods_for(model, args.methods, settings) if main else further_methods
         per_method = {}
         for m, res in zip(names, methods[k], strict=True):
             key = f"retrain_{m}_s"

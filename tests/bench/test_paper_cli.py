@@ -44,6 +44,10 @@ def _spar(*args: str) -> subprocess.CompletedProcess[str]:
         (["--overseer-mistake-rate", "1.5"], "--overseer-mistake-rate must be in [0, 1]"),
         (["--overseer-mistake-rate", "-0.1"], "--overseer-mistake-rate must be in [0, 1]"),
         (["--overseer-mistake-rate", "nan"], "--overseer-mistake-rate must be in [0, 1]"),
+        (["--first-seed", "188"], "reserved for choosing"),
+        (["--further-seeds", "-1"], "--further-seeds must be >= 0"),
+        (["--sweep", "--first-seed", "3"], "reserved seeds 190..199 only"),
+        (["--first-seed", "198", "--further-seeds", "0"], "seeds must lie in [0, 200)"),
     ],
 )
 def test_bad_arguments_exit_2_with_a_message(args, message, checkpoint, tmp_path, capsys):
@@ -140,3 +144,20 @@ def test_mistake_options_reach_the_recorded_settings(checkpoint, tmp_path, monke
     assert imperfect["overseer_mistake_kind"] == "random"
     cfg = seen[1].overseer_config()
     assert (cfg.mistake_rate, cfg.mistake_kind) == (0.25, "random")
+
+
+def test_default_names_the_product_default_and_reported_seeds_avoid_the_reserved(checkpoint):
+    from bench.paper.run import build_parser, validate
+    from bench.paper.seeding import RESERVED_SEEDS
+
+    ns = build_parser().parse_args(
+        ["--methods", "IWR,default,SPAR-HA", "--novice", str(checkpoint)]
+    )
+    args = validate(ns)
+    assert args.methods == ["IWR", "SPAR-HA"]
+    assert args.seeds == [0, 1, 2, 3, 4] and args.further_seeds == [5, 6, 7, 8, 9]
+    assert not set(args.seeds + args.further_seeds) & set(RESERVED_SEEDS)
+    sweep = validate(
+        build_parser().parse_args(["--sweep", "--seeds", "3", "--novice", str(checkpoint)])
+    )
+    assert sweep.seeds == [190, 191, 192] and sweep.further_seeds == []
