@@ -32,6 +32,7 @@ from bench.paper.online import run_online
 from bench.paper.protocol import (
     DEFAULT_MISTAKE_KIND,
     MISTAKE_KINDS,
+    OVERSEER_MODELS,
     PRODUCT_DEFAULT,
     HitlData,
     MistakeKind,
@@ -117,6 +118,7 @@ class RunArgs:
     sweep: bool = False
     save_raw: Path | None = None
     from_raw: Path | None = None
+    overseer_models: tuple[str, ...] = OVERSEER_MODELS
 
 
 def default_novice_path() -> Path:
@@ -153,6 +155,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="seeds after the reported ones on which only the novice and the product "
         "default run, a check that no choice used (default 5; 1 with --quick)",
+    )
+    p.add_argument(
+        "--overseer-models",
+        default=",".join(OVERSEER_MODELS),
+        help="comma-separated overseer models that decide the HITL data "
+        f"(default: {','.join(OVERSEER_MODELS)})",
     )
     p.add_argument(
         "--save-raw",
@@ -279,6 +287,13 @@ def validate(ns: argparse.Namespace) -> RunArgs:
             f"got {ns.overseer_mistake_kind!r}"
         )
     methods = parse_methods(ns.methods)
+    models = tuple(dict.fromkeys(m.strip() for m in ns.overseer_models.split(",") if m.strip()))
+    bad = [m for m in models if m not in OVERSEER_MODELS]
+    if bad or not models:
+        raise UsageError(
+            f"--overseer-models must name some of {', '.join(OVERSEER_MODELS)}, got "
+            f"{ns.overseer_models!r}"
+        )
     novice = _caller_path(ns.novice) if ns.novice is not None else default_novice_path()
     out = _caller_path(ns.out)
     if not novice.is_file():
@@ -297,6 +312,7 @@ def validate(ns: argparse.Namespace) -> RunArgs:
         sweep=ns.sweep,
         save_raw=_caller_path(ns.save_raw) if ns.save_raw else None,
         from_raw=_caller_path(ns.from_raw) if ns.from_raw else None,
+        overseer_models=models,
         methods=methods,
         novice=novice,
         out=out,
@@ -488,6 +504,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         overseer_mistake_rate=args.overseer_mistake_rate,
         overseer_mistake_kind=args.overseer_mistake_kind,
     )
+    if args.overseer_models != OVERSEER_MODELS:
+        keep = args.overseer_models
+        settings = replace(
+            settings,
+            overseer_models=keep,  # type: ignore[arg-type]
+            further_overseer_models=tuple(m for m in settings.further_overseer_models if m in keep),
+            online=replace(
+                settings.online,
+                overseer_models=tuple(m for m in settings.online.overseer_models if m in keep),
+            )
+            if settings.online
+            else None,
+        )
     retrain_config = RetrainConfig()
     t0 = time.perf_counter()
     if args.sweep:
