@@ -460,6 +460,13 @@ def _section_notes(results: Mapping[str, Any]) -> list[str]:
 
 def _section_summary(results: Mapping[str, Any]) -> list[str]:
     out = ["## Summary", ""]
+    ran = list(results["by_overseer"])
+    known = ("conservative", "attentive")
+    skipped = [m for m in known if m not in ran]
+    out.append(
+        f"- Overseer models in this run: {', '.join(ran)}"
+        + (f"; not run here: {', '.join(skipped)} (`--overseer-models`)." if skipped else ".")
+    )
     default = results["config"]["product_default"]["method"]
     for model, g in results["by_overseer"].items():
         t1 = g["table1"]

@@ -45,6 +45,7 @@ def _spar(*args: str) -> subprocess.CompletedProcess[str]:
         (["--overseer-mistake-rate", "-0.1"], "--overseer-mistake-rate must be in [0, 1]"),
         (["--overseer-mistake-rate", "nan"], "--overseer-mistake-rate must be in [0, 1]"),
         (["--first-seed", "188"], "reserved for choosing"),
+        (["--overseer-models", "lazy"], "--overseer-models must name some of"),
         (["--further-seeds", "-1"], "--further-seeds must be >= 0"),
         (["--sweep", "--first-seed", "3"], "reserved seeds 190..199 only"),
         (["--first-seed", "198", "--further-seeds", "0"], "seeds must lie in [0, 200)"),
@@ -161,3 +162,12 @@ def test_default_names_the_product_default_and_reported_seeds_avoid_the_reserved
         build_parser().parse_args(["--sweep", "--seeds", "3", "--novice", str(checkpoint)])
     )
     assert sweep.seeds == [190, 191, 192] and sweep.further_seeds == []
+
+
+def test_methods_per_overseer_model_follow_the_settings():
+    from bench.paper.protocol import ProtocolSettings, methods_for
+
+    run = ["SPAR-H", "SPAR-P", "IWR", "SPAR-HA"]
+    settings = ProtocolSettings(model_methods=(("attentive", ("IWR", "SPAR-HA", "COACH")),))
+    assert methods_for("conservative", run, settings) == run
+    assert methods_for("attentive", run, settings) == ["IWR", "SPAR-HA"]
