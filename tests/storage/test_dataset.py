@@ -5,10 +5,17 @@ import pytest
 from sqlalchemy import select
 
 from core.buffer import HitlBuffer
-from storage.dataset import build_buffer, build_preferences
+from storage.dataset import (
+    build_buffer,
+    build_preferences,
+    build_shadow_episodes,
+    recent_sorties,
+    sortie_river_seeds,
+)
 from storage.errors import DatasetError, UnknownSortieError
-from storage.models import Step
-from storage.recorder import SortieRecorder
+from storage.fleet import get_or_create_sim_scenario
+from storage.models import DecisionSource, Step
+from storage.recorder import SortieRecorder, StepRecord
 from storage.relabels import relabel_step
 from tests.exact import raises_exactly
 from tests.storage.rollouts import record_rollout, synthetic_rollout
@@ -140,3 +147,63 @@ def test_preference_pairs_name_their_episode_step_and_observation(engine, sessio
     assert {p.episode for p in pairs} == {0, 1}
     for p in pairs:
         np.testing.assert_array_equal(p.obs, rollouts[p.episode].steps[p.t].obs)
+
+
+def test_river_seeds_of_the_sorties_asked_for_and_only_simulated_ones(engine, session, world):
+    recorder = SortieRecorder(engine)
+    other_river = get_or_create_sim_scenario(session, preset="hard", river_seed=7)
+    on_0 = recorder.start_sortie(vehicle_id=world.vehicle_id, scenario_id=world.scenario_id)
+    on_7 = recorder.start_sortie(vehicle_id=world.vehicle_id, scenario_id=other_river.id)
+    nowhere = recorder.start_sortie(vehicle_id=world.vehicle_id)
+    assert sortie_river_seeds(session, [on_0, on_7, nowhere]) == {0, 7}
+    assert sortie_river_seeds(session, [on_7]) == {7}
+    assert sortie_river_seeds(session, [nowhere]) == set()
+
+
+def test_recent_sorties_are_the_latest_with_steps(engine, session, world):
+    recorder = SortieRecorder(engine)
+    flown = [
+        record_rollout(recorder, synthetic_rollout(seed=s, n_steps=2), vehicle_id=world.vehicle_id)
+        for s in range(4)
+    ]
+    recorder.start_sortie(vehicle_id=world.vehicle_id)  # newest, but no step recorded
+    assert recent_sorties(session, limit=2) == [flown[3], flown[2]]
+    assert recent_sorties(session, exclude=[flown[3], flown[1]], limit=2) == [flown[2], flown[0]]
+    assert recent_sorties(session) == flown[::-1]  # default limit 5, only 4 have steps
+    assert recent_sorties(session, limit=0) == [] and recent_sorties(session, limit=-1) == []
+
+
+def test_shadow_episodes_say_which_steps_someone_decided(engine, session, world):
+    recorder = SortieRecorder(engine)
+    sortie = recorder.start_sortie(vehicle_id=world.vehicle_id)
+    sources = [
+        DecisionSource.HUMAN,
+        DecisionSource.AUTO,
+        DecisionSource.TIMEOUT,
+        DecisionSource.SCRIPTED,
+        None,
+        DecisionSource.AUTO,
+    ]
+    ids = [
+        recorder.record_step(
+            sortie,
+            StepRecord(
+                t=t,
+                obs=np.zeros(256, dtype=np.uint8),
+                agent_action=(1, 1, 0, 1),
+                executed_action=(1, 1, 0, 1),
+                intervened=False,
+                decision_source=source,
+            ),
+        )
+        for t, source in enumerate(sources)
+    ]
+    relabel_step(session, step_id=ids[5], author_id=world.annotator.id, reason="seen later")
+    other = record_rollout(
+        recorder, synthetic_rollout(seed=8, n_steps=3), vehicle_id=world.vehicle_id
+    )
+    shadow = build_shadow_episodes(session, [other, sortie])
+    assert shadow.sortie_ids == (other, sortie)
+    assert shadow.reviewed[1] == (True, False, False, True, True, True)
+    assert shadow.reviewed[0] == (True, True, True)  # no decision source recorded
+    assert_same_buffer(shadow.buffer, build_buffer(session, [other, sortie]))
