@@ -263,3 +263,33 @@ def test_the_registry_records_what_it_was_given_and_audits_every_change(
             ]
     finally:
         other_engine.dispose()
+
+
+def test_rollback_to_an_earlier_checkpoint_is_audited_with_what_it_replaced(session, world):
+    actor = world.admin.id
+    root = _candidate(session, 31, gate_passed=None)
+    promote(session, root.id, actor_id=actor)
+    child = _candidate(session, 32, parent_id=root.id)
+    promote(session, child.id, actor_id=actor)
+    never = _candidate(session, 33, parent_id=child.id)
+    with raises_exactly(
+        CheckpointStateError,
+        f"checkpoint {never.id} was never active: promote it instead (the gate applies)",
+    ):
+        rollback_to(session, never.id)
+    with raises_exactly(CheckpointStateError, f"checkpoint {child.id} is already active"):
+        rollback_to(session, child.id)
+    assert rollback_to(session, root.id, actor_id=actor).status is CheckpointStatus.ACTIVE
+    retire(session, root.id)
+    assert rollback_to(session, child.id, actor_id=actor).id == child.id  # nothing was active
+    events = session.scalars(
+        select(AuditEvent)
+        .where(AuditEvent.action.in_(["checkpoint.rollback", "checkpoint.promote"]))
+        .order_by(AuditEvent.id)
+    ).all()
+    assert [(e.action, e.actor_id, e.target, e.detail) for e in events[2:]] == [
+        ("checkpoint.promote", actor, f"checkpoint:{root.id}", {"retired": child.id}),
+        ("checkpoint.rollback", actor, f"checkpoint:{child.id}", {"to": root.id}),
+        ("checkpoint.promote", actor, f"checkpoint:{child.id}", {"retired": None}),
+        ("checkpoint.rollback", actor, "checkpoint:None", {"to": child.id}),
+    ]
