@@ -73,8 +73,13 @@ class ModuleResult:
     seconds: float
 
     @property
+    def checked(self) -> dict[str, str]:
+        """The mutants a run has judged (an interrupted run leaves some 'not checked')."""
+        return {k: s for k, s in self.statuses.items() if s != "not checked"}
+
+    @property
     def survivors(self) -> list[str]:
-        return sorted(k for k, s in self.statuses.items() if s not in DETECTED)
+        return sorted(k for k, s in self.checked.items() if s not in DETECTED)
 
     @property
     def equivalent(self) -> list[str]:
@@ -82,20 +87,35 @@ class ModuleResult:
 
     @property
     def killed_fraction(self) -> float:
-        """Detected mutants over all mutants that can change behaviour."""
-        judged = len(self.statuses) - len(self.equivalent)
-        detected = sum(s in DETECTED for s in self.statuses.values())
+        """Detected over the checked mutants that can change behaviour."""
+        judged = len(self.checked) - len(self.equivalent)
+        detected = sum(s in DETECTED for s in self.checked.values())
         return detected / judged if judged else 1.0
+
+    @property
+    def killed_without_timeouts(self) -> float:
+        """As ``killed_fraction`` but a timeout counts as not detected (the strict view:
+        on a loaded machine a slow mutant can hit the wall-clock limit)."""
+        judged = len(self.checked) - len(self.equivalent)
+        detected = sum(s in DETECTED - {"timeout"} for s in self.checked.values())
+        return detected / judged if judged else 1.0
+
+    @property
+    def complete(self) -> bool:
+        return len(self.checked) == len(self.statuses)
 
     def to_dict(self) -> dict[str, Any]:
         return {
             "module": self.module,
             "tests": list(MODULES[self.module]),
             "mutants": len(self.statuses),
+            "checked": len(self.checked),
+            "complete": self.complete,
             "by_status": dict(sorted(Counter(self.statuses.values()).items())),
             "equivalent": len(self.equivalent),
             "killed_fraction": round(self.killed_fraction, 4),
-            "meets_target": self.killed_fraction >= TARGET_KILLED,
+            "killed_without_timeouts": round(self.killed_without_timeouts, 4),
+            "meets_target": self.complete and self.killed_fraction >= TARGET_KILLED,
             "seconds": round(self.seconds, 1),
             "survivors": {k: EQUIVALENT.get(k) for k in self.survivors},
         }
@@ -199,20 +219,29 @@ def write_markdown(results: dict[str, dict[str, Any]]) -> None:
         "",
         "Computed by `bench/mutation.py` (`make mutation`); mutmut over each module with that",
         "module's own tests (SQLite for the store). Score = detected (killed, timed out or",
-        "caught by the type checker) over all mutants except those listed as equivalent.",
+        "caught by the type checker) over the checked mutants, leaving out those listed as",
+        "equivalent; the strict score counts a timeout as not detected. A module whose run",
+        "was cut short shows how many of its mutants were checked and cannot meet the target.",
         f"Target: at least {TARGET_KILLED:.0%} per module.",
         "",
-        "| module | tests | mutants | detected | equivalent | not detected | score | target |",
-        "|---|---|---:|---:|---:|---:|---:|---|",
+        "| module | tests | mutants | checked | detected | timeouts | equivalent |"
+        " not detected | score | strict | target |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---|",
     ]
     for module, r in results.items():
-        detected = sum(n for s, n in r["by_status"].items() if s in DETECTED)
+        by = r["by_status"]
+        detected = sum(n for s, n in by.items() if s in DETECTED)
         gaps = len(r["survivors"]) - r["equivalent"]
+        target = "met" if r["meets_target"] else ("NOT met" if r["complete"] else "run incomplete")
         lines.append(
             f"| `{module}` | {', '.join(f'`{t}`' for t in r['tests'])} | {r['mutants']} |"
-            f" {detected} | {r['equivalent']} | {gaps} | {r['killed_fraction']:.1%} |"
-            f" {'met' if r['meets_target'] else 'NOT met'} |"
+            f" {r['checked']} | {detected} | {by.get('timeout', 0)} | {r['equivalent']} |"
+            f" {gaps} | {r['killed_fraction']:.1%} | {r['killed_without_timeouts']:.1%} |"
+            f" {target} |"
         )
+    missing = [m for m in MODULES if m not in results]
+    if missing:
+        lines += ["", f"Not run yet: {', '.join(f'`{m}`' for m in missing)}."]
     for module, r in results.items():
         if not r["survivors"]:
             continue
@@ -246,7 +275,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         entry["diffs"] = {k: _diff(module, k) for k in r.survivors}
         results[module] = entry
         print(
-            f"  {len(r.statuses)} mutants, {r.killed_fraction:.1%} detected"
+            f"  {len(r.checked)}/{len(r.statuses)} mutants checked,"
+            f" {r.killed_fraction:.1%} detected"
             f" ({len(r.equivalent)} equivalent, {len(r.survivors) - len(r.equivalent)} gaps)"
             f" in {r.seconds:.0f} s",
             flush=True,
@@ -259,6 +289,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "target_killed_fraction": TARGET_KILLED,
         "all_meet_target": all(r["meets_target"] for r in ordered.values())
         and len(ordered) == len(MODULES),
+        "not_run": [m for m in MODULES if m not in ordered],
         "modules": ordered,
         "machine": machine_context(),
     }
