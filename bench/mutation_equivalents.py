@@ -24,4 +24,8 @@ EQUIVALENT: dict[str, str] = {
         " never read"
     ),
     "core.learn.losses.x_standardise_per_episode__mutmut_3": _BOOL_MASK,
+    # storage/users.py
+    "storage.users.x_issue_token__mutmut_23": (
+        "secrets.token_urlsafe(None) draws the default 32 bytes: the same token length"
+    ),
 }

@@ -154,7 +154,8 @@ def test_tokens_are_stored_as_hashes_and_revocation_is_immediate(session, world,
     issued = issue_token(session, user_id=world.admin.id, name="ci")
     stored = session.scalars(select(ApiToken.token_sha256)).all()
     assert issued.token not in stored and len(stored[0]) == 64
-    assert issued.token.startswith("spar_") and len(issued.token) > 40
+    # 32 random bytes, URL-safe base64 (43 characters) after the prefix
+    assert issued.token.startswith("spar_") and len(issued.token) == len("spar_") + 43
     assert user_for_token(session, issued.token).id == world.admin.id
     assert live_token(session, issued.token).id == issued.token_id  # e.g. to log out
     other = make_engine(db_url)  # another process, e.g. the admin's request: its own pool
@@ -182,6 +183,8 @@ def test_tokens_expire(session, world, monkeypatch):
     short = issue_token(session, user_id=world.overseer.id, name="pad", expires_in=hour)
     session.expire_all()
     assert _row(session, ApiToken, short.token_id).expires_at == short.expires_at
+    stored = _row(session, ApiToken, short.token_id)
+    assert stored.expires_at - stored.created_at == hour  # counted from its creation
     start = utcnow()
     monkeypatch.setattr("storage.users.utcnow", lambda: start + timedelta(minutes=59))
     assert user_for_token(session, short.token).id == world.overseer.id
