@@ -24,6 +24,23 @@ EQUIVALENT: dict[str, str] = {
         " never read"
     ),
     "core.learn.losses.x_standardise_per_episode__mutmut_3": _BOOL_MASK,
+    # storage/recorder.py
+    "storage.recorder.x__integrity_reason__mutmut_8": (
+        "both backends' unique-violation messages also say 'unique' (SQLite 'UNIQUE"
+        " constraint failed', PostgreSQL 'duplicate key value violates unique constraint')"
+    ),
+    "storage.recorder.x__integrity_reason__mutmut_9": (
+        "both backends' unique-violation messages also say 'unique': the 'duplicate' test"
+        " never decides"
+    ),
+    "storage.recorder.x__first_line__mutmut_5": (
+        "an IntegrityError raised by the driver always carries .orig: the else branch is"
+        " not reachable"
+    ),
+    # storage/checkpoints.py
+    "storage.checkpoints.x_lineage__mutmut_15": (
+        "session.get(Checkpoint, None) returns None, which is what the else branch gives"
+    ),
     # storage/users.py
     "storage.users.x_issue_token__mutmut_23": (
         "secrets.token_urlsafe(None) draws the default 32 bytes: the same token length"

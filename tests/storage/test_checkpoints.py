@@ -3,7 +3,7 @@ from __future__ import annotations
 from typing import TypeVar
 
 import pytest
-from sqlalchemy import func, select
+from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session
 
 from storage.audit import list_audit
@@ -293,3 +293,12 @@ def test_rollback_to_an_earlier_checkpoint_is_audited_with_what_it_replaced(sess
         ("checkpoint.promote", actor, f"checkpoint:{child.id}", {"retired": None}),
         ("checkpoint.rollback", actor, "checkpoint:None", {"to": child.id}),
     ]
+
+
+def test_lineage_stops_at_a_parent_cycle_written_around_the_registry(session):
+    a = _candidate(session, 41)
+    b = _candidate(session, 42, parent_id=a.id)
+    session.execute(update(Checkpoint).where(Checkpoint.id == a.id).values(parent_id=b.id))
+    session.commit()
+    session.expire_all()
+    assert [c.id for c in lineage(session, b.id)] == [a.id, b.id]

@@ -341,3 +341,21 @@ def test_batched_steps_get_their_frames_and_ids_in_order(engine, session, world,
     np.testing.assert_array_equal(frames.get_mask(rows[1].mask_frame), masks[1])
     only_rgb = recorder.record_step(sortie, _step(2), rgb=rgbs[0])
     assert session.get(Step, only_rgb).rgb_frame == rows[0].rgb_frame
+
+
+def test_a_row_that_slips_past_validation_is_refused_by_the_database_with_its_reason(
+    engine, world, monkeypatch
+):
+    recorder = SortieRecorder(engine)
+    sortie = recorder.start_sortie(vehicle_id=world.vehicle_id)
+    real_step_row = step_row
+
+    def unchecked(sortie_id, step):
+        return {**real_step_row(sortie_id, step), "t": -1}  # as if validation had a hole
+
+    monkeypatch.setattr("storage.recorder.step_row", unchecked)
+    with pytest.raises(
+        InvalidRecordError, match=rf"^step refused for sortie {sortie}: .*t_non_negative"
+    ):
+        recorder.record_step(sortie, _step(0))
+    assert _count_steps(engine) == 0

@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+from datetime import UTC, datetime, timedelta
 from typing import Any
 
 import numpy as np
@@ -20,7 +21,7 @@ from storage.errors import (
     NotFoundError,
 )
 from storage.models import Relabel, SortieDeletionPermit, Step, User
-from storage.recorder import SortieRecorder
+from storage.recorder import SortieRecorder, StepRecord
 from storage.relabels import Decision, decision_history, latest_relabel, relabel_step
 from storage.sorties import delete_sortie
 from tests.exact import raises_exactly
@@ -298,3 +299,47 @@ def test_each_revision_keeps_what_it_does_not_change(engine, session, world, rec
     assert decisions[2] == Decision(recorded_human, True, -1.0, True)
     assert decisions[3] == Decision(None, False, -1.0, True)
     assert latest_relabel(session, next(s.id for s in steps if s.id != step.id)) is None
+
+
+def test_the_history_is_in_revision_order_with_who_and_when(engine, session, world):
+    recorder = SortieRecorder(engine)
+    sortie = recorder.start_sortie(vehicle_id=world.vehicle_id)
+    decided = datetime(2026, 12, 2, 10, 0, tzinfo=UTC)
+    step_id = recorder.record_step(
+        sortie,
+        StepRecord(
+            t=0,
+            obs=np.zeros(256, dtype=np.uint8),
+            agent_action=(1, 1, 0, 1),
+            executed_action=(1, 1, 0, 1),
+            intervened=False,
+            decided_by_id=world.overseer.id,
+        ),
+    )
+    # Revisions written out of order (an import, a repair): the history still sorts them.
+    for revision, author in ((2, world.admin.id), (1, world.annotator.id)):
+        session.add(
+            Relabel(
+                step_id=step_id,
+                revision=revision,
+                author_id=author,
+                created_at=decided + timedelta(minutes=revision),
+                reason=f"r{revision}",
+                human_action=None,
+                intervened=False,
+                label=float(revision),
+                excluded=False,
+            )
+        )
+        session.commit()
+    history = decision_history(session, step_id)
+    assert [(h.revision, h.author_id, h.reason) for h in history] == [
+        (0, world.overseer.id, None),
+        (1, world.annotator.id, "r1"),
+        (2, world.admin.id, "r2"),
+    ]
+    assert [h.created_at for h in history[1:]] == [
+        decided + timedelta(minutes=1),
+        decided + timedelta(minutes=2),
+    ]
+    assert history[0].created_at is not None
