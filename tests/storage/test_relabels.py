@@ -313,6 +313,8 @@ def test_the_history_is_in_revision_order_with_who_and_when(engine, session, wor
             agent_action=(1, 1, 0, 1),
             executed_action=(1, 1, 0, 1),
             intervened=False,
+            label=0.5,
+            excluded=True,
             decided_by_id=world.overseer.id,
         ),
     )
@@ -343,3 +345,4 @@ def test_the_history_is_in_revision_order_with_who_and_when(engine, session, wor
         decided + timedelta(minutes=2),
     ]
     assert history[0].created_at is not None
+    assert history[0].decision == Decision(None, False, 0.5, True)  # as recorded
