@@ -41,6 +41,10 @@ EQUIVALENT: dict[str, str] = {
     "storage.checkpoints.x_lineage__mutmut_15": (
         "session.get(Checkpoint, None) returns None, which is what the else branch gives"
     ),
+    # storage/dataset.py
+    "storage.dataset.x_build_buffer__mutmut_18": (
+        "steps are grouped per sortie in a dict, so only the order by t within a sortie matters"
+    ),
     # storage/users.py
     "storage.users.x_issue_token__mutmut_23": (
         "secrets.token_urlsafe(None) draws the default 32 bytes: the same token length"

@@ -207,3 +207,13 @@ def test_shadow_episodes_say_which_steps_someone_decided(engine, session, world)
     assert shadow.reviewed[1] == (True, False, False, True, True, True)
     assert shadow.reviewed[0] == (True, True, True)  # no decision source recorded
     assert_same_buffer(shadow.buffer, build_buffer(session, [other, sortie]))
+
+
+def test_steps_recorded_out_of_order_come_back_in_time_order(engine, session, world):
+    recorder = SortieRecorder(engine)
+    rollout = synthetic_rollout(seed=12, n_steps=4)
+    sortie = recorder.start_sortie(vehicle_id=world.vehicle_id)
+    recorder.record_steps(sortie, rollout.records[::-1])  # t = 3, 2, 1, 0
+    want = HitlBuffer()
+    want.append_episode(rollout.steps)
+    assert_same_buffer(build_buffer(session, [sortie]), want)
