@@ -329,6 +329,7 @@ def test_refusals_say_exactly_why(session, world, monkeypatch):
 def test_the_limits_themselves_are_allowed(session, world):
     assert create_user(session, username="u" * 64, role="admin", password=None).id
     hash_password("8 chars!")
+    hash_password("x" * 1024)
     assert issue_token(
         session, user_id=world.admin.id, name="n" * 64, expires_in=timedelta(days=365)
     )
@@ -341,7 +342,8 @@ def test_the_scrypt_hasher_reads_the_hashes_the_store_used_to_write():
     assert stored.startswith("scrypt$16384$8$1$000102030405060708090a0b0c0d0e0f$")
     assert len(stored.rsplit("$", 1)[1]) == 64  # 32-byte digest
     assert stored == legacy.hash(b"old but good", salt=salt)  # deterministic for a salt
-    assert legacy.hash("old but good") != stored  # a fresh salt otherwise
+    fresh = legacy.hash("old but good")
+    assert fresh != stored and len(fresh.split("$")[4]) == 32  # a fresh 16-byte salt
     assert LegacyScryptHasher.identify(stored) and LegacyScryptHasher.identify(stored.encode())
     assert not LegacyScryptHasher.identify("scrypt") and not LegacyScryptHasher.identify(DUMMY_HASH)
     assert legacy.verify("old but good", stored) and legacy.verify(b"old but good", stored.encode())
@@ -354,7 +356,8 @@ def test_the_scrypt_hasher_reads_the_hashes_the_store_used_to_write():
     assert replacement is not None and replacement.startswith("$argon2id$v=19$m=65536,t=3,p=4$")
     assert verify_password("old but good", replacement) == (True, None)
     assert verify_password("old but bad!", replacement) == (False, None)
-    assert password_matches("old but good", stored) and not password_matches("x" * 8, None)
+    assert password_matches("old but good", stored) is True
+    assert password_matches("x" * 8, None) is False
     assert ARGON2.identify(replacement) and not ARGON2.identify(stored)
 
 
