@@ -250,9 +250,18 @@ def test_relabel_refusals_say_exactly_why(session, world, recorded):
     for error, kwargs, message in cases:
         with raises_exactly(error, message):
             relabel_step(session, **kwargs)
-    with pytest.raises(InvalidRecordError, match="finite"):
+    with raises_exactly(InvalidRecordError, "label must be finite, got nan"):
         relabel_step(
             session, step_id=step, author_id=world.annotator.id, reason="x", label=float("nan")
+        )
+    with pytest.raises(InvalidRecordError, match=r"^human action is outside the action space: "):
+        relabel_step(
+            session,
+            step_id=step,
+            author_id=world.annotator.id,
+            reason="x",
+            intervened=True,
+            human_action=(1, 1, 1, 5),
         )
     with raises_exactly(MissingStepError, "step 10000 does not exist"):
         decision_history(session, 10_000)
