@@ -266,13 +266,16 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     if unknown:
         parser.error(f"not a listed module: {unknown}; choose from {list(MODULES)}")
     results: dict[str, dict[str, Any]] = {}
+    before = json.loads(RESULTS_JSON.read_text()) if RESULTS_JSON.exists() else {}
     for module in args.modules or list(MODULES):
         if not args.report:
             print(f"mutating {module} ...", flush=True)
             run_module(module, jobs=args.jobs, fresh=args.fresh)
         r = read_module(module)
         entry = r.to_dict()
-        entry["diffs"] = {k: _diff(module, k) for k in r.survivors}
+        # A mutant's diff does not change between runs: reuse the ones already written.
+        known = before.get("modules", {}).get(module, {}).get("diffs", {})
+        entry["diffs"] = {k: known.get(k) or _diff(module, k) for k in r.survivors}
         results[module] = entry
         print(
             f"  {len(r.checked)}/{len(r.statuses)} mutants checked,"
