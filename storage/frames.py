@@ -55,23 +55,11 @@ class FrameStore:
 
     def put_rgb(self, rgb: np.ndarray) -> str:
         """Store an (H, W, 3) uint8 RGB image; returns its sha256 address."""
-        arr = np.asarray(rgb)
-        if arr.ndim != 3 or arr.shape[2] != 3 or arr.dtype != np.uint8:
-            raise InvalidRecordError(
-                f"an RGB frame is (H, W, 3) uint8, got {arr.shape} {arr.dtype}"
-            )
-        return self.put_png(_encode_png(cv2.cvtColor(arr, cv2.COLOR_RGB2BGR)))
+        return self.put_png(encode_rgb_png(rgb))
 
     def put_mask(self, mask: np.ndarray) -> str:
         """Store an (H, W) mask with values in [0, 1] (float) or a uint8 0..255 mask."""
-        arr = np.asarray(mask)
-        if arr.ndim != 2:
-            raise InvalidRecordError(f"a mask is (H, W), got {arr.shape}")
-        if arr.dtype != np.uint8:
-            if not np.all(np.isfinite(arr)) or arr.min() < 0.0 or arr.max() > 1.0:
-                raise InvalidRecordError("a float mask must hold values in [0, 1]")
-            arr = np.rint(arr * 255.0).astype(np.uint8)
-        return self.put_png(_encode_png(arr))
+        return self.put_png(encode_mask_png(mask))
 
     def put_png(self, png: bytes) -> str:
         """Store already-encoded PNG bytes (used by imports); returns the sha256 address.
@@ -147,6 +135,31 @@ def _fsync_dir(directory: Path) -> None:
         os.fsync(fd)
     finally:
         os.close(fd)
+
+
+def frame_address(png: bytes) -> str:
+    """The address ``put_png`` stores these PNG bytes under (their sha256)."""
+    return hashlib.sha256(png).hexdigest()
+
+
+def encode_rgb_png(rgb: np.ndarray) -> bytes:
+    """The PNG bytes ``put_rgb`` stores for an (H, W, 3) uint8 RGB image."""
+    arr = np.asarray(rgb)
+    if arr.ndim != 3 or arr.shape[2] != 3 or arr.dtype != np.uint8:
+        raise InvalidRecordError(f"an RGB frame is (H, W, 3) uint8, got {arr.shape} {arr.dtype}")
+    return _encode_png(cv2.cvtColor(arr, cv2.COLOR_RGB2BGR))
+
+
+def encode_mask_png(mask: np.ndarray) -> bytes:
+    """The PNG bytes ``put_mask`` stores: [0, 1] floats scaled to 0..255, uint8 as is."""
+    arr = np.asarray(mask)
+    if arr.ndim != 2:
+        raise InvalidRecordError(f"a mask is (H, W), got {arr.shape}")
+    if arr.dtype != np.uint8:
+        if not np.all(np.isfinite(arr)) or arr.min() < 0.0 or arr.max() > 1.0:
+            raise InvalidRecordError("a float mask must hold values in [0, 1]")
+        arr = np.rint(arr * 255.0).astype(np.uint8)
+    return _encode_png(arr)
 
 
 def _encode_png(image: np.ndarray) -> bytes:

@@ -51,7 +51,8 @@ from storage.recorder import SortieRecorder
 log = logging.getLogger(__name__)
 
 SIM_VEHICLE_NAME = "sim"
-MEDIA_WORKERS = 4
+MEDIA_WORKERS = 2  # encoding (CPU): JPEG for viewers, PNG for the frame store
+WRITER_WORKERS = 4  # frame files (I/O: write, fsync, rename)
 ObserverFactory = Callable[[int, RiverEnv], Sequence[LoopObserver]]
 
 
@@ -88,6 +89,9 @@ class SortieManager:
         self.observer_factory = observer_factory
         # Frame encoding and writing, off the loops' threads (see StoreSink, _Publisher).
         self.media = ThreadPoolExecutor(max_workers=MEDIA_WORKERS, thread_name_prefix="media")
+        self.frame_writer = ThreadPoolExecutor(
+            max_workers=WRITER_WORKERS, thread_name_prefix="frame-writer"
+        )
         self.vehicle = vehicle  # None: every sortie flies the built-in simulator
         self._flights: dict[int, MavlinkFlight] = {}
         self._runs: dict[int, SortieRun] = {}
@@ -196,6 +200,7 @@ class SortieManager:
                 sortie_id,
                 frame_width=self.frame_width,
                 executor=self.media,
+                writer=self.frame_writer,
             )
             observers: list[LoopObserver] = [sink]
             if self.observer_factory is not None and env is not None:
@@ -327,6 +332,7 @@ class SortieManager:
             except Exception:
                 log.exception("sortie %s did not stop cleanly", run.sortie_id)
         self.media.shutdown(wait=True)
+        self.frame_writer.shutdown(wait=True)
 
 
 def close_orphaned_sorties(session: Session, recorder: SortieRecorder) -> list[int]:

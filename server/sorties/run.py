@@ -406,14 +406,15 @@ class SortieRun:
             except Exception:  # the final observation is a nicety; the end is not
                 log.exception("sortie %s: no final observation", self.sortie_id)
         self.end_reason = end_reason
+        # Observers first (frame files flushed, the map told), then the store closes it.
+        for observer in self.loop.observers:
+            try:
+                observer.on_end(str(end_reason) if end_reason else self.stop_reason)
+            except Exception:  # an observer's failure must not keep the sortie open
+                log.exception("sortie %s: observer failed at the end", self.sortie_id)
         try:
             self._record_end(end_reason, final_obs, self.stop_reason)
         finally:
-            for observer in self.loop.observers:
-                try:
-                    observer.on_end(str(end_reason) if end_reason else self.stop_reason)
-                except Exception:  # an observer's failure must not keep the sortie open
-                    log.exception("sortie %s: observer failed at the end", self.sortie_id)
             with self._cond:
                 self._set_state(
                     SortieState.ENDED, str(end_reason) if end_reason else self.stop_reason

@@ -1,29 +1,52 @@
 """The loop's recorder in the server: each decided step committed to the store, frames too.
 
-Frames are known at proposal time, the decision only later; so the frame files are
-encoded and written (durably) in the background while the overseer looks at the
-proposal, and ``record`` then only commits the step row that points at them. The time
-between a decision and its command is one database commit.
+What must be durable before the vehicle moves is the decision record (observation,
+proposal, decision, who, when). Its frames are evidence for annotators; they are known
+at proposal time, so they are encoded in the background while the overseer looks at
+the proposal, and their addresses (the sha256 of the PNG bytes) go into the step row.
+The files themselves are written, fsynced and renamed into place right behind the
+commit, off the path between decision and command. The cost of that choice: a power
+cut in the few milliseconds after a commit can leave a step whose frame file is
+missing (the API then answers 404 for that frame); the step and everything the
+learning needs stay. ``flush`` waits for every pending file (at a sortie's end).
 """
 
 from __future__ import annotations
 
+import logging
+import threading
 from concurrent.futures import Executor, Future
+from dataclasses import dataclass
 
 import numpy as np
 
-from core.runner import Frame, LoopObserver, LoopStep, Proposal, VehiclePose
-from storage.frames import FrameStore
+from core.runner import Frame, LoopObserver, LoopStep, Proposal
+from storage.frames import FrameStore, encode_mask_png, encode_rgb_png, frame_address
 from storage.models import DecisionSource
-from storage.recorder import GeoPosition, Pose, SortieRecorder, StepRecord
+from storage.recorder import Pose, SortieRecorder, StepRecord
 
-FrameRefs = tuple[str | None, str | None]  # (rgb sha256, mask sha256)
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class EncodedFrames:
+    """A step's frames as PNG bytes, not yet on disk."""
+
+    rgb: bytes | None
+    mask: bytes | None
+
+    @property
+    def refs(self) -> tuple[str | None, str | None]:
+        return (
+            frame_address(self.rgb) if self.rgb is not None else None,
+            frame_address(self.mask) if self.mask is not None else None,
+        )
 
 
 class StoreSink(LoopObserver):
     """``core.runner.interfaces.StepSink`` writing to a ``SortieRecorder``.
 
-    Add it to the loop's observers too (it prepares each step's frames on
+    Add it to the loop's observers too (it encodes each step's frames on
     ``on_proposal``). RGB frames are stored ``frame_width`` wide, the mask whole
     (128x128), as the policy saw it.
     """
@@ -36,45 +59,40 @@ class StoreSink(LoopObserver):
         *,
         frame_width: int,
         executor: Executor,
+        writer: Executor | None = None,
     ) -> None:
         self.recorder = recorder
         self.frames = frames
         self.sortie_id = sortie_id
         self.frame_width = frame_width
         self.executor = executor
+        # Files go through their own pool: a thread blocked in fsync must never delay
+        # the encoding that a decision waits for.
+        self.writer = writer or executor
         self.last_step_id: int | None = None
-        self._prepared: dict[int, Future[FrameRefs]] = {}
+        self.failed_writes = 0
+        self._encoded: dict[int, Future[EncodedFrames]] = {}
+        self._writes: set[Future[str]] = set()
+        self._lock = threading.Lock()
 
     def on_proposal(self, t: int, frame: Frame, proposal: Proposal) -> None:
-        """Start writing step ``t``'s frames while it waits for its decision."""
-        previous = self._prepared.get(t)
-        if previous is None:  # a held step is offered again: its frames are on their way
-            self._prepared[t] = self.executor.submit(self._store_frames, frame, frame.segmentation)
+        """Start encoding step ``t``'s frames while it waits for its decision."""
+        if t not in self._encoded:  # a held step offered again: already on its way
+            self._encoded[t] = self.executor.submit(self._encode, frame, frame.segmentation)
 
-    def _store_frames(self, frame: Frame, mask: np.ndarray | None) -> FrameRefs:
-        rgb = self.frames.put_rgb(frame.rgb_at(self.frame_width)) if frame.has_image else None
-        stored_mask = None
+    def _encode(self, frame: Frame, mask: np.ndarray | None) -> EncodedFrames:
+        rgb = encode_rgb_png(frame.rgb_at(self.frame_width)) if frame.has_image else None
+        png_mask = None
         if mask is not None:
-            stored_mask = self.frames.put_mask((np.asarray(mask) >= 0.5).astype(np.float32))
-        return rgb, stored_mask
+            png_mask = encode_mask_png((np.asarray(mask) >= 0.5).astype(np.float32))
+        return EncodedFrames(rgb, png_mask)
 
     def record(self, step: LoopStep) -> None:
-        """Commit ``step`` (its frames first); returns once it is durable."""
-        prepared = self._prepared.pop(step.t, None)
-        rgb_ref, mask_ref = (
-            prepared.result() if prepared is not None else self._store_frames(step.frame, step.mask)
-        )
+        """Commit ``step``; returns once it is durable (its frame files follow at once)."""
+        pending = self._encoded.pop(step.t, None)
+        encoded = pending.result() if pending is not None else self._encode(step.frame, step.mask)
+        rgb_ref, mask_ref = encoded.refs
         pose = step.frame.pose
-        telemetry = step.frame.telemetry  # a MAVLink vehicle's (core.vehicle.telemetry)
-        if pose is None and isinstance(telemetry.get("pose"), dict):
-            p = telemetry["pose"]
-            pose = VehiclePose(p["x"], p["y"], p["z"], p["yaw"])
-        geo = None
-        if telemetry.get("lat_deg") is not None and telemetry.get("lon_deg") is not None:
-            alt = telemetry.get("abs_alt_m")
-            geo = GeoPosition(
-                telemetry["lat_deg"], telemetry["lon_deg"], alt if alt is not None else 0.0
-            )
         hitl, decision, proposal = step.hitl, step.decision, step.proposal
         record = StepRecord(
             t=step.t,
@@ -89,7 +107,6 @@ class StoreSink(LoopObserver):
             true_reward=hitl.true_reward,
             estimated_reward=proposal.reward_estimate,
             pose=Pose(pose.x_m, pose.y_m, pose.z_m, pose.yaw_rad) if pose else None,
-            geo=geo,
             rgb_frame=rgb_ref,
             mask_frame=mask_ref,
             checkpoint_id=proposal.checkpoint_id,
@@ -101,3 +118,32 @@ class StoreSink(LoopObserver):
             excluded=hitl.excluded,
         )
         self.last_step_id = self.recorder.record_step(self.sortie_id, record)
+        for png in (encoded.rgb, encoded.mask):
+            if png is not None:
+                self._write_later(png)
+
+    def _write_later(self, png: bytes) -> None:
+        future = self.writer.submit(self.frames.put_png, png)
+        with self._lock:
+            self._writes.add(future)
+        future.add_done_callback(self._written)
+
+    def _written(self, future: Future[str]) -> None:
+        with self._lock:
+            self._writes.discard(future)
+        if future.exception() is not None:
+            self.failed_writes += 1
+            log.error(
+                "sortie %s: a frame file was not written: %s", self.sortie_id, future.exception()
+            )
+
+    def flush(self, timeout_s: float = 30.0) -> None:
+        """Wait until every frame file of a recorded step is on disk."""
+        with self._lock:
+            pending = list(self._writes)
+        for future in pending:
+            future.exception(timeout=timeout_s)
+
+    def on_end(self, reason: str | None) -> None:
+        """The sortie ended: its frame files are all written before it is reported closed."""
+        self.flush()

@@ -57,6 +57,14 @@ def test_gate_mode_executes_exactly_what_the_overseer_decided(server, tokens, op
     assert all(s.rgb_frame and s.mask_frame and s.checkpoint_id == 1 for s in steps)
     r = post(server, tokens.overseer, f"/api/sorties/{sortie['id']}/stop")
     assert r.json()["state"] == "ended" and r.json()["stop_reason"] == "stopped by olga"
+    # Every recorded frame is on disk once the sortie has ended, and decodes.
+    with server.client(tokens.annotator) as c:
+        for s in steps:
+            for sha in (s.rgb_frame, s.mask_frame):
+                png = c.get(f"/api/frames/{sha}")
+                assert png.status_code == 200 and png.content.startswith(b"\x89PNG")
+    assert server.state.store.frames.get_rgb(steps[0].rgb_frame).shape == (240, 320, 3)
+    assert server.state.store.frames.get_mask(steps[0].mask_frame).shape == (128, 128)
 
 
 def test_late_duplicate_and_racing_decisions(server, tokens, open_socket):
