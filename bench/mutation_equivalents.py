@@ -4,6 +4,7 @@ Keyed by mutmut's mutant name; a name that no longer survives is simply not used
 mutant that no test could ever tell apart belongs here: anything else is a test gap.
 """
 
+_CAST = "typing.cast does nothing at run time: cast(None, x) is x"
 _ZIP_STRICT = "the shape check just above guarantees 4 values for 4 branches"
 
 _BOOL_MASK = "a bool mask in arithmetic is promoted to the other operand's dtype: the same values"
@@ -33,6 +34,9 @@ EQUIVALENT: dict[str, str] = {
         "both backends' unique-violation messages also say 'unique': the 'duplicate' test"
         " never decides"
     ),
+    "storage.recorder.x__insert_if_sortie_open__mutmut_2": _CAST,
+    "storage.recorder.x__require_open_sortie__mutmut_2": _CAST,
+    "storage.recorder.xǁSortieRecorderǁ__init____mutmut_4": _CAST,
     "storage.recorder.x__first_line__mutmut_5": (
         "an IntegrityError raised by the driver always carries .orig: the else branch is"
         " not reachable"

@@ -359,3 +359,32 @@ def test_a_row_that_slips_past_validation_is_refused_by_the_database_with_its_re
     ):
         recorder.record_step(sortie, _step(0))
     assert _count_steps(engine) == 0
+
+
+@pytest.mark.parametrize(
+    ("overrides", "field"),
+    [
+        ({"pose": Pose(float("nan"), 0.0, 0.0, 0.0)}, "x_m"),
+        ({"pose": Pose(0.0, float("nan"), 0.0, 0.0)}, "y_m"),
+        ({"pose": Pose(0.0, 0.0, float("nan"), 0.0)}, "z_m"),
+        ({"pose": Pose(0.0, 0.0, 0.0, float("nan"))}, "yaw_rad"),
+        ({"geo": GeoPosition(float("nan"), 0.0, 0.0)}, "lat_deg"),
+        ({"geo": GeoPosition(0.0, float("nan"), 0.0)}, "lon_deg"),
+        ({"geo": GeoPosition(0.0, 0.0, float("nan"))}, "alt_m"),
+        ({"agent_logp": float("nan")}, "agent_logp"),
+        ({"label": float("nan")}, "label"),
+        ({"true_reward": float("nan")}, "true_reward"),
+        ({"estimated_reward": float("nan")}, "estimated_reward"),
+        ({"decision_latency_ms": float("nan")}, "decision_latency_ms"),
+    ],
+)
+def test_a_non_finite_number_is_refused_naming_its_field(engine, world, overrides, field):
+    recorder = SortieRecorder(engine)
+    sortie = recorder.start_sortie(vehicle_id=world.vehicle_id)
+    with raises_exactly(InvalidRecordError, f"{field} must be finite, got nan"):
+        recorder.record_step(sortie, _step(0, **overrides))
+    with pytest.raises(InvalidRecordError, match=r"^executed action is outside the action space: "):
+        recorder.record_step(sortie, _step(0, executed_action=(1, 1, 1, 7)))
+    with raises_exactly(UnknownSortieError, "sortie 4242 does not exist"):
+        recorder.record_step(4242, _step(0))
+    assert _count_steps(engine) == 0
