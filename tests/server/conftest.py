@@ -74,6 +74,26 @@ class SortieSocket:
             if message["type"] == kind and (where is None or where(message)):
                 return message
 
+    def next_each(self, *kinds: str, t: int, timeout: float = 10.0) -> dict[str, dict]:
+        """The first message of each kind for step ``t``, in whatever order they come
+        (a decision's reply and the step it executed race each other)."""
+        import time
+
+        deadline = time.monotonic() + timeout
+        found: dict[str, dict] = {}
+        while len(found) < len(kinds):
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise TimeoutError(f"missing {set(kinds) - set(found)} for t={t}")
+            raw = self.conn.recv(timeout=left)
+            if isinstance(raw, bytes):
+                self.frames.append(raw)
+                continue
+            message = json.loads(raw)
+            if message["type"] in kinds and message.get("t") == t:
+                found.setdefault(message["type"], message)
+        return found
+
     def send(self, **message) -> None:
         self.conn.send(json.dumps(message))
 

@@ -44,9 +44,9 @@ def test_gate_mode_executes_exactly_what_the_overseer_decided(server, tokens, op
         # What approving flies: the novice's switches (first branch wins, no back).
         assert proposal["flies"] == list(effective_action(proposal["action"], ActionSwitches()))
         ws.send(type="decide", t=t, action=overrides.get(t))
-        decided = ws.next("decided")
-        assert decided["t"] == t and decided["intervened"] == (t in overrides)
-        step = ws.next("step", where=lambda m, t=t: m["t"] == t)
+        got = ws.next_each("decided", "step", t=t)
+        decided, step = got["decided"], got["step"]
+        assert decided["intervened"] == (t in overrides)
         expected = overrides.get(t, proposal["action"])
         assert step["executed"] == expected
     assert any(f[0] == 1 for f in ws.frames) and any(f[0] == 2 for f in ws.frames)
