@@ -703,7 +703,8 @@ def sweep_view(sweep: Mapping[str, Any] | None, config: Mapping[str, Any]) -> di
     )
     used = set(config.get("seeds", [])) | set(config.get("further_seeds", []))
     return {
-        **sweep,
+        # Timing stays in timing.json: results.json is the same bytes on every machine.
+        **{k: v for k, v in sweep.items() if k != "wall_s"},
         "product_default_is_choice": matches,
         "seeds_disjoint": not (used & set(sweep["seeds"])),
     }

@@ -55,7 +55,7 @@ def test_quick_run_writes_report_and_is_deterministic(tmp_path):
     assert results["methods"] == METHODS
     assert results["config"]["product_default"]["method"] == "SPAR-HA"
     assert results["sweep"]["seeds_disjoint"] and results["further"]
-    assert list(results["by_overseer"]) == ["conservative", "attentive"]
+    assert sorted(results["by_overseer"]) == ["attentive", "conservative"]  # keys are sorted
     for g in results["by_overseer"].values():
         for key in ("table1", "per_checkpoint", "final", "claims", "reward_estimates"):
             assert g[key], key

@@ -228,9 +228,10 @@ def test_online_retrains_only_on_windows_with_interventions(checkpoint, settings
 
     monkeypatch.setattr(bench.paper.online, "retrain", spy)
     given = RetrainConfig(lr=1e-3)
-    settings = replace(settings, overseer_models=("conservative",))  # one model: fast enough
+    # One overseer model is enough here (and fast): the online scenario's own list.
+    settings = replace(settings, online=replace(settings.online, overseer_models=("conservative",)))
     out = run_online(0, checkpoint, settings, given)
-    assert list(out["overseers"]) == list(settings.overseer_models)
+    assert list(out["overseers"]) == list(settings.online.overseer_models)
     every = settings.online.retrain_every
     for rec in out["overseers"].values():
         for arm in ("spar_h", "default"):
