@@ -20,10 +20,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from core.runner import Frame, LoopObserver, LoopStep, Proposal
+from core.runner import Frame, LoopObserver, LoopStep, Proposal, VehiclePose
 from storage.frames import FrameStore, encode_mask_png, encode_rgb_png, frame_address
 from storage.models import DecisionSource
-from storage.recorder import Pose, SortieRecorder, StepRecord
+from storage.recorder import GeoPosition, Pose, SortieRecorder, StepRecord
 
 log = logging.getLogger(__name__)
 
@@ -93,6 +93,16 @@ class StoreSink(LoopObserver):
         encoded = pending.result() if pending is not None else self._encode(step.frame, step.mask)
         rgb_ref, mask_ref = encoded.refs
         pose = step.frame.pose
+        telemetry = step.frame.telemetry  # a MAVLink vehicle's (core.vehicle.telemetry)
+        if pose is None and isinstance(telemetry.get("pose"), dict):
+            p = telemetry["pose"]
+            pose = VehiclePose(p["x"], p["y"], p["z"], p["yaw"])
+        geo = None
+        if telemetry.get("lat_deg") is not None and telemetry.get("lon_deg") is not None:
+            alt = telemetry.get("abs_alt_m")
+            geo = GeoPosition(
+                telemetry["lat_deg"], telemetry["lon_deg"], alt if alt is not None else 0.0
+            )
         hitl, decision, proposal = step.hitl, step.decision, step.proposal
         record = StepRecord(
             t=step.t,
@@ -107,6 +117,7 @@ class StoreSink(LoopObserver):
             true_reward=hitl.true_reward,
             estimated_reward=proposal.reward_estimate,
             pose=Pose(pose.x_m, pose.y_m, pose.z_m, pose.yaw_rad) if pose else None,
+            geo=geo,
             rgb_frame=rgb_ref,
             mask_frame=mask_ref,
             checkpoint_id=proposal.checkpoint_id,
