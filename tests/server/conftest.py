@@ -57,6 +57,18 @@ class SortieSocket:
     def __init__(self, conn) -> None:
         self.conn = conn
         self.frames: list[bytes] = []
+        # Messages ``next_each`` read past but did not want; ``next`` reads them first,
+        # so a proposal that overtakes the previous step's "decided" is not lost.
+        self._skipped: list[dict] = []
+
+    def _recv(self, left: float) -> dict | None:
+        if self._skipped:
+            return self._skipped.pop(0)
+        raw = self.conn.recv(timeout=left)
+        if isinstance(raw, bytes):
+            self.frames.append(raw)
+            return None
+        return json.loads(raw)
 
     def next(self, kind: str, *, timeout: float = 10.0, where=None) -> dict:
         import time
@@ -66,12 +78,10 @@ class SortieSocket:
             left = deadline - time.monotonic()
             if left <= 0:
                 raise TimeoutError(f"no {kind!r} message")
-            raw = self.conn.recv(timeout=left)
-            if isinstance(raw, bytes):
-                self.frames.append(raw)
+            message = self._recv(left)
+            if message is None or message["type"] != kind:
                 continue
-            message = json.loads(raw)
-            if message["type"] == kind and (where is None or where(message)):
+            if where is None or where(message):
                 return message
 
     def next_each(self, *kinds: str, t: int, timeout: float = 10.0) -> dict[str, dict]:
@@ -81,17 +91,19 @@ class SortieSocket:
 
         deadline = time.monotonic() + timeout
         found: dict[str, dict] = {}
+        passed: list[dict] = []
         while len(found) < len(kinds):
             left = deadline - time.monotonic()
             if left <= 0:
                 raise TimeoutError(f"missing {set(kinds) - set(found)} for t={t}")
-            raw = self.conn.recv(timeout=left)
-            if isinstance(raw, bytes):
-                self.frames.append(raw)
+            message = self._recv(left)
+            if message is None:
                 continue
-            message = json.loads(raw)
-            if message["type"] in kinds and message.get("t") == t:
-                found.setdefault(message["type"], message)
+            if message["type"] in kinds and message.get("t") == t and message["type"] not in found:
+                found[message["type"]] = message
+            else:
+                passed.append(message)
+        self._skipped[:0] = passed
         return found
 
     def send(self, **message) -> None:
