@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from collections import deque
 from collections.abc import Iterator
 from dataclasses import dataclass
 
@@ -60,15 +61,24 @@ class SortieSocket:
         # Messages ``next_each`` read past but did not want; ``next`` reads them first,
         # so a proposal that overtakes the previous step's "decided" is not lost.
         self._skipped: list[dict] = []
+        # The last texts received, so that a timeout says what came instead.
+        self.recent: deque[str] = deque(maxlen=12)
 
     def _recv(self, left: float) -> dict | None:
         if self._skipped:
             return self._skipped.pop(0)
-        raw = self.conn.recv(timeout=left)
+        try:
+            raw = self.conn.recv(timeout=left)
+        except TimeoutError:
+            return None
         if isinstance(raw, bytes):
             self.frames.append(raw)
             return None
+        self.recent.append(raw[:300])
         return json.loads(raw)
+
+    def _timeout(self, what: str) -> TimeoutError:
+        return TimeoutError(f"{what}; the last messages were: {list(self.recent)}")
 
     def next(self, kind: str, *, timeout: float = 10.0, where=None) -> dict:
         import time
@@ -77,7 +87,7 @@ class SortieSocket:
         while True:
             left = deadline - time.monotonic()
             if left <= 0:
-                raise TimeoutError(f"no {kind!r} message")
+                raise self._timeout(f"no {kind!r} message")
             message = self._recv(left)
             if message is None or message["type"] != kind:
                 continue
@@ -95,7 +105,7 @@ class SortieSocket:
         while len(found) < len(kinds):
             left = deadline - time.monotonic()
             if left <= 0:
-                raise TimeoutError(f"missing {set(kinds) - set(found)} for t={t}")
+                raise self._timeout(f"missing {set(kinds) - set(found)} for t={t}")
             message = self._recv(left)
             if message is None:
                 continue
