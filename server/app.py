@@ -30,6 +30,7 @@ from server.api.routes import (
     promotion,
     relabels,
     sorties,
+    stats,
     users,
 )
 from server.bootstrap import ADMIN_USERNAME, open_store
@@ -53,7 +54,7 @@ def api_router() -> APIRouter:
     router = APIRouter(prefix="/api")
     for module in (health, auth, console, sorties, relabels, frames, checkpoints, users):
         router.include_router(module.router)
-    for module in (jobs, promotion, online):  # retraining (issue 11)
+    for module in (jobs, promotion, online, stats):  # retraining (issue 11)
         router.include_router(module.router)
     router.include_router(ws.router)
     return router

@@ -55,6 +55,42 @@ class RollbackIn(Strict):
 class CheckpointDetail(CheckpointPublic):
     config: dict[str, Any]
     gate_report: dict[str, Any] | None
-    gate_passed: bool | None
     lineage: list[int]  # ids, root first, ending with this one
     trained_on: list[int]
+
+
+class RatePublic(BaseModel):
+    """Steps of one checkpoint within a sortie."""
+
+    checkpoint_id: int | None
+    steps: int
+    reviewed_steps: int
+    interventions: int
+    rate: float | None  # interventions / reviewed_steps
+
+
+class SortieRatePublic(BaseModel):
+    sortie_id: int
+    started_at: datetime | None
+    ended: bool
+    steps: int
+    reviewed_steps: int
+    interventions: int
+    rate: float | None
+    by_checkpoint: list[RatePublic]
+
+
+class CheckpointRatePublic(BaseModel):
+    checkpoint_id: int | None
+    method: str | None
+    sorties: int
+    steps: int
+    reviewed_steps: int
+    interventions: int
+    rate: float | None
+
+
+class InterventionRatesPublic(BaseModel):
+    reviewed_sources: list[str]  # decision sources counted as reviewed
+    sorties: list[SortieRatePublic]  # oldest first
+    checkpoints: list[CheckpointRatePublic]  # by id; null: steps with no checkpoint

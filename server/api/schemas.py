@@ -197,6 +197,7 @@ class CheckpointPublic(BaseModel):
     created_at: datetime
     promoted_at: datetime | None
     metrics: dict[str, Any]
+    gate_passed: bool | None = None  # the validation gate's verdict; None: not gated
 
 
 class UserCreate(Strict):

@@ -61,6 +61,7 @@ MATRIX: dict[tuple[str, str], set[str] | None] = {
     ("POST", "/api/checkpoints/{checkpoint_id}/promote"): {ADMIN},
     ("POST", "/api/checkpoints/rollback"): {ADMIN},
     ("POST", "/api/sorties/{sortie_id}/online"): FLY,
+    ("GET", "/api/stats/interventions"): {ADMIN},
 }
 
 # Bodies that pass validation where one is needed (so an allowed role is not refused

@@ -23,6 +23,7 @@ def checkpoint_public(c: Checkpoint) -> CheckpointPublic:
         created_at=c.created_at,
         promoted_at=c.promoted_at,
         metrics=c.metrics or {},
+        gate_passed=bool(c.gate_report["passed"]) if c.gate_report is not None else None,
     )
 
 

@@ -33,7 +33,6 @@ def _detail(session: SessionDep, c: Checkpoint) -> CheckpointDetail:
         **checkpoint_public(c).model_dump(),
         config=c.config or {},
         gate_report=report,
-        gate_passed=bool(report["passed"]) if report is not None else None,
         lineage=[x.id for x in lineage(session, c.id)],
         trained_on=list(trained_on(session, c.id)),
     )
