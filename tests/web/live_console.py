@@ -5,6 +5,7 @@ map holds; plus HTTP helpers that speak its API as a script would."""
 
 from __future__ import annotations
 
+import os
 import socket
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -17,8 +18,19 @@ import httpx
 from server.embedded import LiveServer, live_server
 from server.state import AppState
 
-HTTP_PORTS = range(55501, 55520)  # 55500 is left for a person running the console by hand
-MAP_PORTS = range(55521, 55540)
+
+def _ports(variable: str, default: range) -> range:
+    """A port range from ``variable`` ("first-last", for several people sharing a machine)."""
+    value = os.environ.get(variable)
+    if not value:
+        return default
+    first, _, last = value.partition("-")
+    return range(int(first), int(last) + 1)
+
+
+# 55500 is left for a person running the console by hand.
+HTTP_PORTS = _ports("SPAR_TEST_HTTP_PORTS", range(55501, 55520))
+MAP_PORTS = _ports("SPAR_TEST_MAP_PORTS", range(55521, 55540))
 
 
 def port_is_free(port: int) -> bool:

@@ -9,6 +9,7 @@ import { FpvView, decodeImage } from "./fpv.js";
 import { FRAME_MASK, FRAME_RGB, ReconnectingSocket, wsUrl } from "./ws.js";
 
 const $ = (id) => document.getElementById(id);
+const CKPT_NOTICE_STEPS = 20; // how long the top bar announces new weights
 
 const STATE_WORDS = {
   ready: "READY",
@@ -104,6 +105,7 @@ class FlightView {
     this.keyed = new Set(); // branches the overseer set while composing
     this.countdown = null; // {t, endsAt, total} while the veto countdown runs
     this.checkpoints = new Map();
+    this.ckptChange = null; // {from, to, t}: the last hot-swap, shown in the top bar for a while
     this.failsafe = null; // the last failsafe event until the sortie runs again
     this.lastRgbT = -1;
     this.lastMaskT = -1;
@@ -231,7 +233,10 @@ class FlightView {
         this.say(`retraining from the flown steps (job ${m.job_id}, after t=${m.t}); new weights arrive between two steps`);
         break;
       case "checkpoint":
-        if (this.sortie) this.sortie.checkpoint_id = m.checkpoint_id;
+        if (this.sortie) {
+          this.ckptChange = { from: this.sortie.checkpoint_id, to: m.checkpoint_id, t: m.t };
+          this.sortie.checkpoint_id = m.checkpoint_id;
+        }
         this.loadCheckpoints().then(() => this.render());
         break;
       case "decided":
@@ -561,6 +566,15 @@ class FlightView {
     const ckptId = s?.checkpoint_id;
     const ckpt = this.checkpoints.get(ckptId);
     $("f-ckpt").textContent = ckptId === null || ckptId === undefined ? "ckpt —" : `ckpt ${ckptId}${ckpt ? ` (${ckpt.method})` : ""}`;
+    // A swap is announced beside the id for the next CKPT_NOTICE_STEPS steps.
+    const change = this.ckptChange;
+    if (change && change.to === ckptId && (!last || last.t < change.t + CKPT_NOTICE_STEPS)) {
+      $("f-ckpt").append(" ", el("span", {
+        class: "badge hold",
+        dataset: { testid: "ckpt-notice" },
+        text: `NEW since t=${change.t} (was ckpt ${change.from ?? "—"})`,
+      }));
+    }
     const linkWords = {
       open: ["link ok", "ok"],
       connecting: ["connecting…", "hold"],
