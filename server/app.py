@@ -29,13 +29,15 @@ from server.api.routes import (
     online,
     promotion,
     relabels,
+    segmenter,
     sorties,
     stats,
     users,
 )
 from server.bootstrap import ADMIN_USERNAME, open_store
-from server.map import MapServer, map_observer_factory
+from server.map import MapServer, map_observer_factory, site_map_observer_factory
 from server.security import LoginLimiter
+from server.segmenter_settings import SegmenterSettings
 from server.settings import ServerSettings
 from server.sorties.manager import ObserverFactory, SortieManager
 from server.sorties.vehicles import mavlink_settings
@@ -54,6 +56,7 @@ def api_router() -> APIRouter:
     router = APIRouter(prefix="/api")
     for module in (health, auth, console, sorties, relabels, frames, checkpoints, users):
         router.include_router(module.router)
+    router.include_router(segmenter.router)  # the drone's video (issue 12)
     for module in (jobs, promotion, online, stats):  # retraining (issue 11)
         router.include_router(module.router)
     router.include_router(ws.router)
@@ -93,6 +96,10 @@ def create_app(
                 observer_factory, map_observer_factory(map_server) if map_server else None
             ),
             vehicle=mavlink_settings(settings),
+            segmenter_settings=SegmenterSettings(
+                settings.data_dir, dict(settings.segmenter_params)
+            ),
+            site_observer_factory=site_map_observer_factory(map_server) if map_server else None,
         )
         app.state.spar = AppState(
             settings=settings,

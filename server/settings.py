@@ -51,8 +51,11 @@ class ServerSettings(BaseSettings):
     video: str | None = None  # e.g. rtsp://192.168.1.10:8554/fpv, or a device index
     site: str | None = None  # an imported site (spar sites import): scenario and geofence
     takeoff_altitude_m: Annotated[float, Field(gt=0, le=120)] = 8.0
+    # Pre-flight: no take-off (and no step) with fewer satellites (the authors' drone: 9).
+    min_satellites: Annotated[int, Field(ge=0, le=64)] = 9
     # The OpenCV water segmenter's parameters on real video (WaterSegmenterParams fields,
-    # JSON in SPAR_SEGMENTER_PARAMS); stored with each MAVLink sortie.
+    # JSON in SPAR_SEGMENTER_PARAMS): the starting values; the admin page tunes them
+    # (server.segmenter_settings) and each sortie stores the values it flew with.
     segmenter_params: dict[str, int | float] = Field(default_factory=dict)
 
     def store(self) -> StoreSettings:

@@ -18,6 +18,7 @@ from collections.abc import Callable
 from typing import Any, Protocol
 
 from core.actions import Action, effective_action
+from core.runner.gate import HOLD_ESTOP
 from core.runner.types import Execution, VehiclePose
 from core.sim.kinematics import Pose, apply_action, wrap_angle
 from core.vehicle.config import VehicleConfig
@@ -101,8 +102,9 @@ class MavsdkVehicle:
         self._direct = MavlinkDirect(system)
         self._target: VehiclePose | None = None  # last setpoint (None: not in offboard)
         self._t = 0
-        self._holds = 0  # hold() calls so far: a hold ends the wait for a setpoint
+        self._holds = 0  # hold, land and RTL commands so far: each ends the wait for a setpoint
         self._lock = threading.Lock()  # one command at a time (loop vs. failsafes)
+        self._descending = False  # landing or returning home (commanded here)
         self._subscribe()
 
     # --------------------------------------------------------------- connecting
@@ -267,13 +269,16 @@ class MavsdkVehicle:
         )
         if reached is None or reached.pose is None:
             raise CommandFailedError(f"takeoff to {altitude:g} m not reached in time")
+        p = reached.pose
         with self._lock:
-            self._start_offboard(reached.pose)
-        return reached.pose
+            # Hover at the commanded altitude, not wherever the tolerance let the climb stop.
+            self._start_offboard(VehiclePose(p.x_m, p.y_m, altitude, p.yaw_rad))
+        return p
 
     def _start_offboard(self, at: VehiclePose) -> None:
         from mavsdk.plugins.offboard import OffboardError
 
+        self._descending = False
         # PX4 only enters offboard while setpoints stream: send one first.
         self._send_setpoint(at)
         try:
@@ -394,14 +399,23 @@ class MavsdkVehicle:
 
     # ------------------------------------------------------- hold, land, RTL
     def hold(self, reason: str) -> None:
-        """Hover in place (PX4 HOLD); a no-op while already holding; never raises."""
+        """Hover in place (PX4 HOLD); a no-op while already holding; never raises.
+
+        While landing or returning home only an e-stop holds: the sortie pausing for the
+        landing (or a failsafe) must not stop the descent it asked for.
+        """
         from mavsdk.plugins.action import ActionError
 
         self._holds += 1
+        if self._descending and reason != HOLD_ESTOP:
+            return
         if self._target is None and self.telemetry.get().flight_mode == "HOLD":
             return
         with self._lock:
+            if self._descending and reason != HOLD_ESTOP:
+                return  # a landing was commanded while this hold waited for the lock
             self._target = None
+            self._descending = False
             # Unreachable: the link-loss failsafe reports it, and PX4 holds on its own.
             with contextlib.suppress(ActionError, RuntimeError):
                 self._action.hold()
@@ -417,10 +431,12 @@ class MavsdkVehicle:
     def _mode_command(self, name: str, command: Callable[[], Any]) -> None:
         from mavsdk.plugins.action import ActionError
 
+        self._holds += 1  # like a hold, it ends a step's wait for its setpoint
         with self._lock:
             self._target = None
             try:
                 command()
+                self._descending = True
             except ActionError as exc:
                 raise CommandFailedError(f"{name} refused by the autopilot: {exc}") from exc
 

@@ -104,6 +104,7 @@ class MavlinkVehicleSim:
         )
         self._lock = threading.Lock()
         self.log: list[SimEvent] = []
+        self.on_event: Callable[[SimEvent], None] | None = None  # each logged event, as it comes
         self.armed = False
         self.mode = FlightMode.HOLD
         self.battery_pct = 100.0
@@ -254,8 +255,11 @@ class MavlinkVehicleSim:
                 self._param_value(msg.param_id.rstrip("\x00"))
 
     def _record(self, kind: str, now: float, **detail: Any) -> None:
+        event = SimEvent(kind, now, detail)
         with self._lock:
-            self.log.append(SimEvent(kind, now, detail))
+            self.log.append(event)
+        if self.on_event is not None:
+            self.on_event(event)
 
     # ----------------------------------------------------------------- commands
     def _command(self, msg: Any, now: float) -> None:
@@ -594,6 +598,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--no-stdin", action="store_true", help="no faults on stdin: run until SIGTERM / Ctrl-C"
     )
+    parser.add_argument(
+        "--log",
+        default=None,
+        help="append every command, mode change and new setpoint received to this file"
+        " (JSON lines: kind, received_at, detail)",
+    )
     args = parser.parse_args(argv)
     settings = SimSettings(
         preset=args.preset,
@@ -602,7 +612,14 @@ def main(argv: list[str] | None = None) -> int:
         max_speed_m_s=args.speed,
     )
     signal.signal(signal.SIGTERM, _terminate)  # interrupts a blocking stdin read too
-    with MavlinkVehicleSim(args.url, settings) as sim:
+    try:
+        log_file = open(args.log, "a", buffering=1) if args.log else None  # noqa: SIM115
+    except OSError as exc:
+        parser.error(f"--log: cannot write {args.log}: {exc.strerror}")
+    sim = MavlinkVehicleSim(args.url, settings)
+    if log_file is not None:
+        sim.on_event = lambda e: _log_line(log_file, e)
+    with sim:
         stream = None
         if args.video_port:
             from core.vehicle.fpv_stream import FpvStreamServer
@@ -631,4 +648,14 @@ def main(argv: list[str] | None = None) -> int:
         finally:
             if stream is not None:
                 stream.stop()
+            if log_file is not None:
+                log_file.close()
     return 0
+
+
+def _log_line(out: Any, event: SimEvent) -> None:
+    """One received event as a JSON line, flushed at once (a reader follows the file)."""
+    import json
+
+    record = {"kind": event.kind, "received_at": event.received_at, "detail": event.detail}
+    out.write(json.dumps(record) + "\n")

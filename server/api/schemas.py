@@ -5,7 +5,15 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, StringConstraints, field_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    StrictFloat,
+    StrictInt,
+    StringConstraints,
+    field_validator,
+)
 
 from core.actions import InvalidActionError, validate_action
 from core.runner import GateMode
@@ -65,6 +73,68 @@ class SortieCreate(Strict):
         return v
 
 
+class SegmenterParamsIn(Strict):
+    """Some fields of ``WaterSegmenterParams`` (the rest keep their values); strict types,
+    so ``"90"`` or ``90.5`` for a hue is refused rather than guessed at."""
+
+    hue_min: StrictInt | None = None
+    hue_max: StrictInt | None = None
+    saturation_min: StrictInt | None = None
+    value_min: StrictInt | None = None
+    value_max: StrictInt | None = None
+    texture_max: StrictInt | StrictFloat | None = None
+    texture_window: StrictInt | None = None
+    close_size: StrictInt | None = None
+    open_size: StrictInt | None = None
+
+
+class SegmenterParamsOut(BaseModel):
+    name: str
+    params: dict[str, int | float]
+    source: Literal["admin", "environment"]  # admin: set on the admin page (persisted)
+    defaults: dict[str, int | float]  # the environment's values (what reset goes back to)
+    fields: dict[str, dict[str, Any]]  # per field: min, max, integer, help
+
+
+class SegmenterUsed(BaseModel):
+    name: str
+    params: dict[str, int | float] | None
+
+
+class PoseTelemetry(BaseModel):
+    x: float
+    y: float
+    z: float
+    yaw: float
+
+
+class VehicleStatus(BaseModel):
+    """A MAVLink vehicle's telemetry (``core.vehicle.telemetry``) and flight readiness."""
+
+    pose: PoseTelemetry | None
+    lat_deg: float | None
+    lon_deg: float | None
+    abs_alt_m: float | None
+    rel_alt_m: float | None
+    roll_deg: float | None
+    pitch_deg: float | None
+    yaw_deg: float | None
+    battery_pct: float | None
+    battery_v: float | None
+    gps_fix: str
+    satellites: int
+    gps_reported: bool
+    flight_mode: str
+    armed: bool
+    in_air: bool
+    heartbeat_age_s: float | None
+    link_alive: bool
+    airborne: bool
+    busy: bool  # a take-off or landing is in progress
+    preflight: list[str]  # why a take-off would be refused now (empty: clear)
+    min_satellites: int
+
+
 class SortiePublic(BaseModel):
     id: int
     state: str
@@ -85,6 +155,8 @@ class SortiePublic(BaseModel):
     end_reason: str | None
     stop_reason: str | None
     live: bool
+    # The segmenter the sortie flies with and its parameters (None: ground truth).
+    segmenter: SegmenterUsed | None = None
 
 
 class SortieList(BaseModel):

@@ -81,9 +81,11 @@ def serve_command(
         )
         raise typer.Exit(2)
     try:  # a wrong vehicle setup is said now, not when the first sortie starts
+        from core.perception.water_segmenter import WaterSegmenterParams
         from server.sorties.vehicles import mavlink_settings
 
         mavlink_settings(settings)
+        WaterSegmenterParams.from_dict(dict(settings.segmenter_params))
     except ValueError as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from exc

@@ -24,6 +24,10 @@ def vehicle_sim_command(
     no_stdin: Annotated[
         bool, typer.Option("--no-stdin", help="No faults on stdin: run until SIGTERM / Ctrl-C.")
     ] = False,
+    log: Annotated[
+        str | None,
+        typer.Option("--log", help="Append each command and setpoint received (JSON lines)."),
+    ] = None,
 ) -> None:
     """A PX4-speaking autopilot flying the simulator's river; connect with udpin://."""
     from core.sim.errors import SimConfigError
@@ -33,6 +37,7 @@ def vehicle_sim_command(
     argv += ["--ic-seed", str(ic_seed), "--speed", str(speed)]
     argv += ["--video-port", str(video_port), "--video-host", video_host]
     argv += ["--no-stdin"] if no_stdin else []
+    argv += ["--log", log] if log else []
     try:
         raise typer.Exit(main(argv))
     except SimConfigError as exc:

@@ -5,7 +5,7 @@
   (``scene.py``; the nodes of one sortie in ``sortie_scene.py``).
 - ``MapObserver(map_server, sortie_id)``: a ``LoopObserver`` that feeds the map from a
   sortie's step loop; ``map_observer_factory(map_server)`` makes one per new sortie
-  (``observer.py``).
+  (``site_map_observer_factory``: one flown at an imported site) (``observer.py``).
 - ``river_geometry(river)`` / ``site_geometry(site)`` / ``RiverGeometry.from_polylines``:
   what is drawn of a simulated river, a surveyed site or any other, as polylines and
   boxes in local metres (``geometry.py``).
@@ -21,7 +21,7 @@ from server.map.geometry import (
     river_geometry,
     site_geometry,
 )
-from server.map.observer import MapObserver, map_observer_factory
+from server.map.observer import MapObserver, map_observer_factory, site_map_observer_factory
 from server.map.scene import (
     DuplicateSortieError,
     MapError,
@@ -54,4 +54,5 @@ __all__ = [
     "map_observer_factory",
     "river_geometry",
     "site_geometry",
+    "site_map_observer_factory",
 ]

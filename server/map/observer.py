@@ -12,6 +12,8 @@ from core.runner.observers import LoopObserver
 from core.runner.types import Execution, Frame, LoopStep, Proposal
 from core.sim import RiverEnv
 from core.sim.corridor import limits_from_degrees
+from core.vehicle.sites import SiteGeometry
+from server.map.geometry import site_geometry
 from server.map.scene import MapServer
 from server.map.sortie_scene import FpvCamera
 
@@ -126,6 +128,21 @@ def map_observer_factory(
         map_server.add_sortie(
             sortie_id, env.river, limits=limits, camera=FpvCamera.from_config(cfg)
         )
+        return [MapObserver(map_server, sortie_id, fpv_max_hz=fpv_max_hz)]
+
+    return observers
+
+
+def site_map_observer_factory(
+    map_server: MapServer, *, fpv_max_hz: float = FPV_MAX_HZ
+) -> Callable[[int, SiteGeometry], list[LoopObserver]]:
+    """For sorties flown at an imported site (a real vehicle, ``spar sites import``):
+    ``(sortie_id, site) -> [MapObserver]``, the site's river and geofence drawn first."""
+
+    def observers(sortie_id: int, site: SiteGeometry) -> list[LoopObserver]:
+        if str(sortie_id) in map_server.sortie_ids():
+            map_server.remove_sortie(sortie_id)
+        map_server.add_sortie(sortie_id, site_geometry(site))
         return [MapObserver(map_server, sortie_id, fpv_max_hz=fpv_max_hz)]
 
     return observers

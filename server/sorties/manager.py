@@ -20,6 +20,7 @@ from core.end_reasons import EndReason
 from core.model import RiverNet
 from core.model.checkpoint import load_checkpoint
 from core.overseer.scripted import ScriptedOverseer
+from core.perception.water_segmenter import WaterSegmenterParams
 from core.runner import (
     DecisionGate,
     GateMode,
@@ -32,10 +33,17 @@ from core.runner import (
 )
 from core.runner.interfaces import FrameSource, Segmenter, Vehicle
 from core.sim import RiverConfig, RiverEnv
+from core.vehicle.sites import SiteGeometry
+from server.segmenter_settings import SegmenterSettings
 from server.sorties.hub import SortieHub
 from server.sorties.run import SortieRun, SortieSpec, SortieStateError
 from server.sorties.store_sink import StoreSink
-from server.sorties.vehicles import MavlinkFlight, MavlinkSettings, open_flight
+from server.sorties.vehicles import (
+    FlightCommandError,
+    MavlinkFlight,
+    MavlinkSettings,
+    open_flight,
+)
 from storage.audit import record_audit, record_failsafe
 from storage.checkpoints import active_checkpoint, get_checkpoint
 from storage.errors import NotFoundError
@@ -54,6 +62,7 @@ SIM_VEHICLE_NAME = "sim"
 MEDIA_WORKERS = 2  # encoding (CPU): JPEG for viewers, PNG for the frame store
 WRITER_WORKERS = 4  # frame files (I/O: write, fsync, rename)
 ObserverFactory = Callable[[int, RiverEnv], Sequence[LoopObserver]]
+SiteObserverFactory = Callable[[int, SiteGeometry], Sequence[LoopObserver]]
 
 
 class TooManySortiesError(Exception):
@@ -78,6 +87,8 @@ class SortieManager:
         frame_width: int,
         observer_factory: ObserverFactory | None = None,
         vehicle: MavlinkSettings | None = None,
+        segmenter_settings: SegmenterSettings | None = None,
+        site_observer_factory: SiteObserverFactory | None = None,
     ) -> None:
         self.engine = engine
         self.sessions = sessions
@@ -87,12 +98,15 @@ class SortieManager:
         self.max_live = max_live
         self.frame_width = frame_width
         self.observer_factory = observer_factory
+        self.site_observer_factory = site_observer_factory  # sorties at an imported site
         # Frame encoding and writing, off the loops' threads (see StoreSink, _Publisher).
         self.media = ThreadPoolExecutor(max_workers=MEDIA_WORKERS, thread_name_prefix="media")
         self.frame_writer = ThreadPoolExecutor(
             max_workers=WRITER_WORKERS, thread_name_prefix="frame-writer"
         )
         self.vehicle = vehicle  # None: every sortie flies the built-in simulator
+        # The OpenCV segmenter's values for new sorties on real video (the admin tunes them).
+        self.segmenter_settings = segmenter_settings
         self._flights: dict[int, MavlinkFlight] = {}
         self._runs: dict[int, SortieRun] = {}
         self._nets: dict[int, RiverNet] = {}
@@ -170,7 +184,8 @@ class SortieManager:
             else:
                 flight = self._open_flight(spec, gate, box)
                 env = flight.link.sim.env if flight.link.sim is not None else None
-                first, frames, moved = flight.first_frame, flight.link.frames, flight.link.vehicle
+                # No first frame yet: the loop reads it once the sortie starts, in the air.
+                first, frames, moved = None, flight.link.frames, flight.link.vehicle
                 segmenter = flight.segmenter
             try:
                 sortie_id = self.recorder.start_sortie(
@@ -203,8 +218,11 @@ class SortieManager:
                 writer=self.frame_writer,
             )
             observers: list[LoopObserver] = [sink]
+            at_site = self.vehicle.site_geometry if self.vehicle is not None else None
             if self.observer_factory is not None and env is not None:
                 observers.extend(self.observer_factory(sortie_id, env))
+            elif self.site_observer_factory is not None and env is None and at_site is not None:
+                observers.extend(self.site_observer_factory(sortie_id, at_site))
             loop = StepLoop(
                 frames=frames,
                 segmenter=segmenter,
@@ -230,18 +248,17 @@ class SortieManager:
             self._runs[sortie_id] = run
             if flight is not None:
                 self._flights[sortie_id] = flight
-                flight.watch(lambda: run.loop.t)
+                flight.watch(lambda: run.loop.t, run.hub.publish_json)
             return run
 
     def _config(self, spec: SortieSpec, segmenter: Segmenter) -> dict[str, Any]:
-        """The sortie's stored config: the spec, and on video the segmenter's parameters."""
+        """The sortie's stored config: the spec and the segmenter with its parameters."""
         config = spec.to_config()
-        if self.vehicle is not None:
-            params = getattr(segmenter, "params", None)
-            config["segmenter"] = {
-                "name": segmenter.name,
-                "params": params.as_dict() if params is not None else None,
-            }
+        params = getattr(segmenter, "params", None)
+        config["segmenter"] = {
+            "name": segmenter.name,
+            "params": params.as_dict() if params is not None else None,
+        }
         return config
 
     # ------------------------------------------------------- MAVLink vehicles
@@ -256,14 +273,58 @@ class SortieManager:
             )
         if any(self._runs[i].live for i in self._flights):
             raise TooManySortiesError("the MAVLink vehicle is flying another sortie; stop it first")
+        params = (
+            self.segmenter_settings.get()
+            if self.segmenter_settings is not None
+            else WaterSegmenterParams()
+        )
         return open_flight(
             self.vehicle,
             gate=gate,
             preset=spec.preset,
             river_seed=spec.river_seed,
             ic_seed=spec.ic_seed,
+            segmenter_params=params,
             on_event=lambda event: self._failsafe(box.get("id"), event),
         )
+
+    def take_off(self, sortie_id: int, actor: tuple[int, str]) -> dict[str, Any]:
+        """Arm and climb the sortie's vehicle after the pre-flight checks (stored as an
+        event); the vehicle's status after it. Raises with the reason when refused."""
+        flight = self._live_flight(sortie_id)
+        try:
+            pose = flight.take_off()
+        except Exception as exc:
+            self._event(sortie_id, "takeoff_refused", None, {"by": actor[1], "reason": str(exc)})
+            raise
+        where = {"x": pose.x_m, "y": pose.y_m, "z": pose.z_m, "yaw": pose.yaw_rad}
+        self._event(sortie_id, "takeoff", None, {"by": actor[1], "pose": where})
+        status = flight.status()
+        self._runs[sortie_id].hub.publish_json(status)
+        return status
+
+    def land(self, sortie_id: int, actor: tuple[int, str]) -> dict[str, Any]:
+        """Pause the sortie (no new step) and land its vehicle where it is (stored)."""
+        flight = self._live_flight(sortie_id)
+        run = self._runs[sortie_id]
+        with contextlib.suppress(SortieStateError):  # ready, paused or e-stopped already
+            run.pause(f"landing: {actor[1]}")
+        flight.land()
+        self._event(sortie_id, "land", run.loop.t, {"by": actor[1]})
+        status = flight.status()
+        run.hub.publish_json(status)
+        return status
+
+    def _live_flight(self, sortie_id: int) -> MavlinkFlight:
+        flight, run = self._flights.get(sortie_id), self._runs.get(sortie_id)
+        if flight is None or run is None:
+            raise FlightCommandError(
+                f"sortie {sortie_id} flies no MAVLink vehicle on this server"
+                " (the built-in simulator needs no take-off)"
+            )
+        if not run.live:
+            raise FlightCommandError(f"sortie {sortie_id} has ended")
+        return flight
 
     def _failsafe(self, sortie_id: int | None, event: Any) -> None:
         """A failsafe tripped: stored, shown, and the sortie paused when it must be."""

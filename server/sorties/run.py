@@ -129,7 +129,7 @@ class SortieRun:
         sortie_id: int,
         spec: SortieSpec,
         loop: StepLoop,
-        first_frame: Frame,
+        first_frame: Frame | None,
         gate: DecisionGate | None,
         hub: SortieHub,
         controller: tuple[int, str] | None,
@@ -351,7 +351,10 @@ class SortieRun:
     def _run(self) -> None:
         end_reason: EndReason | None = None
         try:
-            self.loop.start(self._first_frame)
+            # No first frame (a MAVLink vehicle on the ground): read it once started.
+            started = self._first_frame is not None
+            if started:
+                self.loop.start(self._first_frame)
             period = 1.0 / self.spec.step_hz
             next_at = time.monotonic()
             while True:
@@ -364,6 +367,9 @@ class SortieRun:
                         self._cond.wait()
                     if self._stop:
                         break
+                if not started:
+                    self.loop.start()
+                    started = True
                 if self.gate is None:  # auto mode flies at its own pace
                     delay = next_at - time.monotonic()
                     if delay > 0:

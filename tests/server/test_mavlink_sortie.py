@@ -58,7 +58,19 @@ def test_a_gate_sortie_flies_over_mavlink_and_every_setpoint_is_a_decision(
     flight = server.state.manager.flight(sortie["id"])
     assert flight is not None and flight.link.sim is not None
     sim, vehicle = flight.link.sim, flight.link.vehicle
+    # Connected, on the ground: nothing flies before the take-off command.
+    assert not sim.armed and sim.pose.z_m == 0.0 and not flight.airborne
+    on_ground = post(server, tokens.overseer, f"/api/sorties/{sortie['id']}/start")
+    assert on_ground.status_code == 409 and "take off first" in on_ground.json()["detail"]
+    # Only an admin or the overseer in control commands the take-off.
+    other = post(server, tokens.overseer2, f"/api/sorties/{sortie['id']}/takeoff")
+    assert other.status_code == 409 and "in control" in other.json()["detail"]
+    r = post(server, tokens.overseer, f"/api/sorties/{sortie['id']}/takeoff")
+    assert r.status_code == 200, r.text
+    assert r.json()["airborne"] and r.json()["armed"] and r.json()["preflight"] == []
     assert sim.armed and sim.pose.z_m > 7.0  # took off after the pre-flight checks
+    again = post(server, tokens.overseer, f"/api/sorties/{sortie['id']}/takeoff")
+    assert again.status_code == 409 and "already airborne" in again.json()["detail"]
     # Auto mode needs the built-in simulator; one MAVLink sortie at a time.
     refused = create(server, tokens.overseer, mode="auto")
     assert refused.status_code == 422 and "built-in simulator" in refused.json()["detail"]
@@ -124,3 +136,91 @@ def test_a_gate_sortie_flies_over_mavlink_and_every_setpoint_is_a_decision(
         assert s.scalar(select(Vehicle.kind).where(Vehicle.name == "mavlink-sim")) == "mavlink-sim"
         config = s.scalar(select(Sortie.config).where(Sortie.id == sortie["id"]))
         assert config is not None and config["segmenter"]["name"] == "ground-truth"
+
+
+def wait_until(predicate, timeout_s: float, what: str):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.05)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def test_take_off_waits_for_gps_and_landing_grounds_the_sortie_until_the_next_take_off(
+    server, tokens, open_socket
+):
+    r = create(server, tokens.overseer, mode="gate")
+    assert r.status_code == 201, r.text
+    sid = r.json()["id"]
+    flight = server.state.manager.flight(sid)
+    sim = flight.link.sim
+    ws = open_socket(sid, tokens.overseer)
+    ws.next("hello")
+    # The watchdog streams the telemetry from the start, on the ground.
+    tel = ws.next("telemetry", timeout=5)
+    assert tel["armed"] is False and tel["airborne"] is False and tel["gps_fix"] == "3d"
+    assert tel["satellites"] == 14 and tel["min_satellites"] == 9 and tel["preflight"] == []
+
+    sim.lose_gps()
+    with server.client(tokens.overseer) as c:
+        wait_until(lambda: c.get(f"/api/sorties/{sid}/vehicle").json()["preflight"], 5, "GPS lost")
+    refused = post(server, tokens.overseer, f"/api/sorties/{sid}/takeoff")
+    assert refused.status_code == 409
+    assert "no 3-D GPS fix" in refused.json()["detail"]
+    assert "satellites < 9 required" in refused.json()["detail"]
+    assert not sim.armed and sim.pose.z_m == 0.0
+    sim.lose_gps(False)
+    with server.client(tokens.overseer) as c:
+        wait_until(
+            lambda: c.get(f"/api/sorties/{sid}/vehicle").json()["preflight"] == [], 5, "GPS back"
+        )
+    # An admin may take off a sortie somebody else controls.
+    r = post(server, tokens.admin, f"/api/sorties/{sid}/takeoff")
+    assert r.status_code == 200, r.text
+    assert post(server, tokens.overseer, f"/api/sorties/{sid}/start").status_code == 200
+    ws.next("proposal", where=lambda m: m["t"] == 0, timeout=10)
+    ws.send(type="decide", t=0, action=None)
+    ws.next("step", where=lambda m: m["t"] == 0, timeout=20)
+
+    landed = post(server, tokens.overseer, f"/api/sorties/{sid}/land")
+    assert landed.status_code == 200, landed.text
+    ws.next("state", where=lambda m: m["state"] == "paused", timeout=5)
+    # The loop's hold for the pause (it may come after the land command) keeps descending.
+    flight.link.vehicle.hold("paused")
+    assert flight.link.vehicle.wait_landed(30.0)
+    modes = [(e.detail["mode"], round(e.received_at, 2)) for e in sim.events("mode")]
+    assert modes[-1][0] == "LAND", (
+        modes,
+        [(c.detail["name"], round(c.received_at, 2)) for c in sim.events("command")],
+    )
+    assert not sim.armed and sim.pose.z_m == 0.0
+    grounded = post(server, tokens.overseer, f"/api/sorties/{sid}/resume")
+    assert grounded.status_code == 409 and "take off first" in grounded.json()["detail"]
+    twice = post(server, tokens.overseer, f"/api/sorties/{sid}/land")
+    assert twice.status_code == 409 and "not taken off" in twice.json()["detail"]
+
+    # A second take-off continues the same sortie.
+    assert post(server, tokens.overseer, f"/api/sorties/{sid}/takeoff").status_code == 200
+    assert post(server, tokens.overseer, f"/api/sorties/{sid}/resume").status_code == 200
+    ws.next("proposal", where=lambda m: m["t"] == 1, timeout=10)
+    ws.send(type="decide", t=1, action=None)
+    ws.next("step", where=lambda m: m["t"] == 1, timeout=20)
+    assert post(server, tokens.overseer, f"/api/sorties/{sid}/stop").json()["state"] == "ended"
+    names = [e.detail["name"] for e in sim.events("command") if e.detail["result"] == 0]
+    assert names.count("takeoff") == 2 and names.count("land") >= 1
+    kinds = [e.kind for e in stored(server, FailsafeEvent, sid)]
+    assert kinds.count("takeoff") == 2 and "takeoff_refused" in kinds and "land" in kinds
+    assert len(stored(server, Step, sid)) == 2
+
+
+def test_the_built_in_simulator_needs_no_take_off(tmp_path):
+    with live_server(tmp_path, admin_password=ADMIN_PASSWORD) as sim_server:
+        token = sim_server.login("admin", ADMIN_PASSWORD)
+        r = post(sim_server, token, "/api/sorties", preset="easy", river_seed=1, ic_seed=1)
+        sid = r.json()["id"]
+        refused = post(sim_server, token, f"/api/sorties/{sid}/takeoff")
+        assert refused.status_code == 409 and "built-in simulator" in refused.json()["detail"]
+        assert post(sim_server, token, f"/api/sorties/{sid}/start").status_code == 200
+        assert post(sim_server, token, f"/api/sorties/{sid}/stop").status_code == 200

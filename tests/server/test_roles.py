@@ -62,6 +62,13 @@ MATRIX: dict[tuple[str, str], set[str] | None] = {
     ("POST", "/api/checkpoints/rollback"): {ADMIN},
     ("POST", "/api/sorties/{sortie_id}/online"): FLY,
     ("GET", "/api/stats/interventions"): {ADMIN},
+    # The drone (issue 12): take-off and landing fly; the segmenter's tuning is admin's.
+    ("GET", "/api/sorties/{sortie_id}/vehicle"): ALL,
+    ("POST", "/api/sorties/{sortie_id}/takeoff"): FLY,
+    ("POST", "/api/sorties/{sortie_id}/land"): FLY,
+    ("GET", "/api/segmenter"): {ADMIN},
+    ("PUT", "/api/segmenter"): {ADMIN},
+    ("POST", "/api/segmenter/reset"): {ADMIN},
 }
 
 # Bodies that pass validation where one is needed (so an allowed role is not refused
@@ -79,6 +86,7 @@ BODIES = {
     ("POST", "/api/checkpoints/{checkpoint_id}/promote"): {},
     ("POST", "/api/checkpoints/rollback"): {"to": 999999},
     ("POST", "/api/sorties/{sortie_id}/online"): {"enabled": True},
+    ("PUT", "/api/segmenter"): {"hue_min": 500},  # allowed role: 422 (out of range)
 }
 FILL = {
     "{sortie_id}": "999999",

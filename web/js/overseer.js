@@ -1,11 +1,13 @@
 // The overseer's page. Without ?sortie= it lists sorties and creates one; with
 // ?sortie=ID it flies that sortie: live FPV + mask, the proposal per branch, the
 // override pad (compose with keys, Enter sends), approve (space), e-stop (Escape),
-// the veto countdown, stats chart, link state, and the 3-D map beside it.
+// the veto countdown, stats chart, link state, and the 3-D map beside it; on a MAVLink
+// vehicle also its telemetry and the take-off / land commands (vehicle_panel.js).
 import { BRANCH_LABELS, CHOICE_NAMES, NOOP, OVERRIDE_KEYS, describeAction, keyFor, sameAction } from "./actions.js";
 import { ApiError, api, el, formatTime, requireRole, showError } from "./api.js";
 import { StatsChart, movingRate } from "./chart.js";
 import { FpvView, decodeImage } from "./fpv.js";
+import { VehiclePanel } from "./vehicle_panel.js";
 import { FRAME_MASK, FRAME_RGB, ReconnectingSocket, wsUrl } from "./ws.js";
 
 const $ = (id) => document.getElementById(id);
@@ -113,6 +115,7 @@ class FlightView {
     this.fpv = new FpvView($("fpv"));
     this.chart = new StatsChart($("chart"));
     this.socket = null;
+    this.vehicle = null; // VehiclePanel on a MAVLink vehicle
   }
 
   async open() {
@@ -134,6 +137,14 @@ class FlightView {
       return;
     }
     this.applySortie(this.sortie);
+    if (this.sortie.vehicle && this.sortie.vehicle !== "sim") {
+      this.vehicle = new VehiclePanel(this.id, {
+        canCommand: () => this.user.role === "admin" || this.youControl(),
+        say: (text, warn) => this.say(text, warn),
+        onChange: () => this.render(),
+      });
+      this.vehicle.open();
+    }
     this.render();
     // The link first: deciding must not wait for the chart's history.
     this.socket = new ReconnectingSocket(wsUrl(`/api/sorties/${this.id}/ws`), {
@@ -229,6 +240,13 @@ class FlightView {
         this.failsafe = m;
         this.say(`FAILSAFE ${m.kind} at t=${m.t}: ${m.reason} — vehicle: ${m.response}`, true);
         break;
+      case "telemetry": {
+        // Four times a second: the panel, and the controls only when airborne flips.
+        const was = this.vehicle?.airborne;
+        this.vehicle?.update(m);
+        if (this.vehicle && was !== this.vehicle.airborne) this.renderControls();
+        return;
+      }
       case "retrain":
         this.say(`retraining from the flown steps (job ${m.job_id}, after t=${m.t}); new weights arrive between two steps`);
         break;
@@ -671,15 +689,23 @@ class FlightView {
   renderControls() {
     const st = this.state;
     const up = this.link === "open" || this.link === "connecting";
-    $("btn-start").disabled = st !== "ready";
+    // A MAVLink vehicle flies steps only once airborne (take off first).
+    const grounded = Boolean(this.vehicle) && !this.vehicle.airborne;
+    $("btn-start").disabled = st !== "ready" || grounded;
     $("btn-pause").disabled = !["running", "holding"].includes(st);
-    $("btn-resume").disabled = !["paused", "estop"].includes(st);
+    $("btn-resume").disabled = !["paused", "estop"].includes(st) || grounded;
     $("btn-stop").disabled = st === "ended";
     $("estop").disabled = st === "ended";
     const you = this.youControl();
     $("btn-take").hidden = you;
     $("btn-release").hidden = !you;
     $("btn-take").disabled = st === "ended" || !up;
+    if (this.vehicle) {
+      this.vehicle.render(st);
+      const seg = this.sortie?.segmenter;
+      const params = seg?.params ? Object.entries(seg.params).map(([k, v]) => `${k} ${v}`).join(", ") : "";
+      $("segmenter-used").textContent = seg ? `segmenter: ${seg.name}${params ? ` (${params})` : ""}` : "";
+    }
     $("control-state").replaceChildren(
       you
         ? el("span", { class: "badge ok", text: "you control" })

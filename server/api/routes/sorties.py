@@ -10,6 +10,7 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from core.runner import DecisionConflictError
+from core.vehicle import CommandFailedError, PreflightError
 from server.api.routes.relabels import revisions_public
 from server.api.schemas import (
     DecisionIn,
@@ -23,6 +24,7 @@ from server.api.schemas import (
     SortiePublic,
     StepList,
     StepPublic,
+    VehicleStatus,
 )
 from server.deps import AnyRole, Flier, SessionDep, StateDep
 from server.sorties.manager import NoCheckpointError, TooManySortiesError
@@ -32,6 +34,7 @@ from server.sorties.run import (
     SortieSpec,
     SortieStateError,
 )
+from server.sorties.vehicles import FlightCommandError
 from storage.accounts import user_by_name
 from storage.audit import record_audit
 from storage.codec import decode_action, decode_optional_action
@@ -76,6 +79,7 @@ def sortie_public(summary: SortieSummary, run: SortieRun | None) -> SortiePublic
         else (str(run.end_reason) if run is not None and run.end_reason else None),
         stop_reason=s.notes if s.ended_at else (run.stop_reason if run is not None else None),
         live=bool(run is not None and run.live),
+        segmenter=config.get("segmenter"),
     )
 
 
@@ -171,6 +175,12 @@ def _transition(
     sortie_id: int, action: str, principal: Flier, session: Session, state: StateDep
 ) -> SortiePublic:
     run = _live(state, session, sortie_id)
+    flight = state.manager.flight(sortie_id)
+    if action in ("start", "resume") and flight is not None and not flight.airborne:
+        raise HTTPException(
+            status.HTTP_409_CONFLICT,
+            f"sortie {sortie_id}: the vehicle is on the ground; take off first",
+        )
     try:
         if action == "start":
             run.start()
@@ -222,6 +232,63 @@ def estop(sortie_id: int, principal: Flier, session: SessionDep, state: StateDep
 def stop(sortie_id: int, principal: Flier, session: SessionDep, state: StateDep) -> SortiePublic:
     """End the sortie (the step in progress finishes first)."""
     return _transition(sortie_id, "stop", principal, session, state)
+
+
+# ----------------------------------------------------------- MAVLink vehicle
+def _flight_commander(run: SortieRun, principal: Flier) -> None:
+    """Take-off and landing: an admin, or the overseer in control."""
+    if principal.role != Role.ADMIN and not run.is_controller(principal.user_id):
+        raise HTTPException(
+            status.HTTP_409_CONFLICT,
+            "only an admin or the overseer in control may take off or land (take control first)",
+        )
+
+
+@router.get("/{sortie_id}/vehicle", response_model=VehicleStatus)
+def vehicle_status(
+    sortie_id: int, principal: AnyRole, session: SessionDep, state: StateDep
+) -> VehicleStatus:
+    """The MAVLink vehicle's telemetry, whether it is airborne, what forbids a take-off."""
+    _live(state, session, sortie_id)
+    flight = state.manager.flight(sortie_id)
+    if flight is None:
+        raise HTTPException(
+            status.HTTP_409_CONFLICT, f"sortie {sortie_id} flies the built-in simulator"
+        )
+    return VehicleStatus.model_validate(flight.status())
+
+
+@router.post("/{sortie_id}/takeoff", response_model=VehicleStatus)
+def take_off(
+    sortie_id: int, principal: Flier, session: SessionDep, state: StateDep
+) -> VehicleStatus:
+    """Pre-flight checks, arm, climb to the take-off altitude and hover (409 with the
+    reason when a check fails or the autopilot refuses)."""
+    run = _live(state, session, sortie_id)
+    _flight_commander(run, principal)
+    try:
+        status_now = state.manager.take_off(sortie_id, (principal.user_id, principal.username))
+    except (PreflightError, CommandFailedError, FlightCommandError) as exc:
+        raise HTTPException(status.HTTP_409_CONFLICT, str(exc)) from exc
+    record_audit(
+        session, action="sortie.takeoff", actor_id=principal.user_id, target=f"sortie:{sortie_id}"
+    )
+    return VehicleStatus.model_validate(status_now)
+
+
+@router.post("/{sortie_id}/land", response_model=VehicleStatus)
+def land(sortie_id: int, principal: Flier, session: SessionDep, state: StateDep) -> VehicleStatus:
+    """Pause the sortie and land where the vehicle is; a new take-off may follow."""
+    run = _live(state, session, sortie_id)
+    _flight_commander(run, principal)
+    try:
+        status_now = state.manager.land(sortie_id, (principal.user_id, principal.username))
+    except (CommandFailedError, FlightCommandError) as exc:
+        raise HTTPException(status.HTTP_409_CONFLICT, str(exc)) from exc
+    record_audit(
+        session, action="sortie.land", actor_id=principal.user_id, target=f"sortie:{sortie_id}"
+    )
+    return VehicleStatus.model_validate(status_now)
 
 
 @router.post("/{sortie_id}/control/take", response_model=SortiePublic)
