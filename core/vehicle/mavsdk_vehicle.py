@@ -244,7 +244,8 @@ class MavsdkVehicle:
 
     # ------------------------------------------------------------- flying
     def arm_and_takeoff(self, altitude_m: float | None = None) -> VehiclePose:
-        """Pre-flight checks, arm, climb to ``altitude_m`` and enter offboard hover there."""
+        """Pre-flight checks, arm, climb to ``altitude_m`` and enter offboard hover there;
+        the hover setpoint."""
         problems = self.preflight()
         if problems:
             raise PreflightError(problems)
@@ -270,10 +271,12 @@ class MavsdkVehicle:
         if reached is None or reached.pose is None:
             raise CommandFailedError(f"takeoff to {altitude:g} m not reached in time")
         p = reached.pose
+        # Hover at the commanded altitude, not wherever the tolerance let the climb stop;
+        # the hover setpoint is what the first step's waypoint is planned from.
+        hover = VehiclePose(p.x_m, p.y_m, altitude, p.yaw_rad)
         with self._lock:
-            # Hover at the commanded altitude, not wherever the tolerance let the climb stop.
-            self._start_offboard(VehiclePose(p.x_m, p.y_m, altitude, p.yaw_rad))
-        return p
+            self._start_offboard(hover)
+        return hover
 
     def _start_offboard(self, at: VehiclePose) -> None:
         from mavsdk.plugins.offboard import OffboardError

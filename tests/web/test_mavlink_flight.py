@@ -192,6 +192,9 @@ def test_take_off_fly_20_steps_and_land_from_the_browser(
     browser: Browser, drone: tuple[LiveConsole, Path, str]
 ) -> None:
     console, log_path, password = drone
+    # The admin tuned the segmenter: the new sortie flies (and stores) the tuned values.
+    tuned = console.call("admin", "PUT", "/api/segmenter", json={"hue_min": 84})
+    assert tuned.status_code == 200, tuned.text
     errors: list[str] = []
     page = open_page(browser, console.base_url, errors)
     # viser renders WebGL in software: a core's worth of CPU; the map is checked below.
@@ -214,7 +217,7 @@ def test_take_off_fly_20_steps_and_land_from_the_browser(
         "pre-flight checks pass: ready to take off"
     )
     expect(page.locator("#btn-start")).to_be_disabled()
-    expect(page.locator("#segmenter-used")).to_contain_text("segmenter: opencv-water (hue_min")
+    expect(page.locator("#segmenter-used")).to_contain_text("segmenter: opencv-water (hue_min 84,")
     shoot(page, "mavlink-on-the-ground")
     assert logged(log_path, "setpoint") == []  # nothing was sent before the take-off
 
@@ -281,7 +284,10 @@ def test_take_off_fly_20_steps_and_land_from_the_browser(
     # The sortie stored the segmenter it flew with; the map drew the imported site.
     sortie = console.call("olga", "GET", f"/api/sorties/{sortie_id}").json()
     assert sortie["segmenter"]["name"] == "opencv-water"
-    assert sortie["segmenter"]["params"]["hue_min"] == 86
+    assert sortie["segmenter"]["params"]["hue_min"] == 84
+    assert console.call("admin", "PUT", "/api/segmenter", json={"hue_min": 88}).status_code == 200
+    again = console.call("olga", "GET", f"/api/sorties/{sortie_id}").json()
+    assert again["segmenter"]["params"]["hue_min"] == 84  # what it flew with, for good
     map_server = console.state.map_server
     names = set(map_server.viser_server.scene._handle_from_node_name)
     assert f"/sorties/{sortie_id}/river/main/centerline" in names
