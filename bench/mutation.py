@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -60,6 +61,12 @@ MODULES: dict[str, tuple[str, ...]] = {
     "storage/users.py": ("tests/storage/test_users.py",),
     "storage/dataset.py": ("tests/storage/test_dataset.py",),
 }
+# mutmut runs the clean tests in its own process and then forks one child per mutant.
+# Once torch has used an OpenMP thread team, a forked child that enters a parallel
+# kernel (log_softmax, ...) waits forever at the team's barrier for threads it does not
+# have: every mutant reached that way "timed out". One thread has no team to wait for,
+# and on tensors this small it is also the faster setting (see core/learn/retrain.py).
+SINGLE_THREADED = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 # mutmut's exit codes -> what they mean for a mutant (its stats.status_by_exit_code).
 DETECTED = {"killed", "timeout", "caught by type check", "segfault"}
 
@@ -137,9 +144,10 @@ def _pyproject(module: str) -> str:
         "also_copy": ["server", "bench"],
         "pytest_add_cli_args": ["-p", "no:cacheprovider", "-m", "not postgres", "-q"],
         "pytest_add_cli_args_test_selection": list(MODULES[module]),
-        # mutmut's wall-clock limit is this multiple of the clean run's time: generous,
-        # so that a niced run on a busy machine does not call a slow mutant a hang.
-        "timeout_multiplier": 60.0,
+        # mutmut's wall-clock limit is (the covering tests' clean time + 1 s) times this:
+        # generous, because a nice -n 19 run on shared cores can be starved for a while,
+        # yet a mutant that really hangs costs minutes, not an hour.
+        "timeout_multiplier": 20.0,
     }
     lines += ["", "[tool.mutmut]"]
     lines += [f"{key} = {json.dumps(value)}" for key, value in mutmut.items()]
@@ -171,6 +179,7 @@ def run_module(module: str, *, jobs: int, fresh: bool) -> ModuleResult:
             cwd=work,
             stdout=log,
             stderr=subprocess.STDOUT,
+            env={**os.environ, **SINGLE_THREADED},
         )
     seconds = time.perf_counter() - start
     if proc.returncode != 0:

@@ -19,6 +19,10 @@ EQUIVALENT: dict[str, str] = {
     "core.actions.x_validate_action__mutmut_42": _ZIP_STRICT,
     "core.actions.x_validate_action__mutmut_43": _ZIP_STRICT,
     # core/learn/losses.py
+    "core.learn.losses.x_masked_mean__mutmut_2": (
+        "mask.to(None) keeps the bool mask: x * m promotes it to x's dtype and m.sum() is"
+        " the exact integer count, so the same mean (and 0 for an empty mask)"
+    ),
     "core.learn.losses.x_reward_to_go__mutmut_3": _BOOL_MASK,
     "core.learn.losses.x_reward_to_go__mutmut_12": (
         "the windows [j, j + T) for j < K never reach past T + K - 1: extra zero padding is"

@@ -86,6 +86,19 @@ def test_categorical_kl_sums_branches() -> None:
     assert L.categorical_kl(ref, ref).item() == pytest.approx(0.0, abs=1e-7)
 
 
+def test_categorical_kl_is_per_step_over_any_leading_shape() -> None:
+    # (N, T, 4, 3) -> (N, T): one KL per step, never summed across steps
+    ref = torch.zeros(2, 3, 4, 3)
+    ref[1, 2, 0] = torch.tensor([math.log(2.0), 0.0, 0.0])
+    one = (math.log(2 / 3) + 2 * math.log(4 / 3)) / 3  # KL(uniform || (1/2, 1/4, 1/4))
+    kl = L.categorical_kl(torch.zeros(2, 3, 4, 3), ref)
+    assert kl.shape == (2, 3)
+    torch.testing.assert_close(kl, torch.tensor([[0.0, 0.0, 0.0], [0.0, 0.0, one]]))
+    # a single state (4, 3): the branches' sum, a scalar
+    single = L.categorical_kl(torch.zeros(4, 3), ref[1, 2])
+    assert single.shape == () and single.item() == pytest.approx(one, abs=1e-6)
+
+
 def _focops_inputs() -> tuple[torch.Tensor, ...]:
     logp = t([-1.0, -1.0 + math.log(2.0), -1.0])  # rho = 1, 2, 1
     ref = t([-1.0, -1.0, -1.0])
