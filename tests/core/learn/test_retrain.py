@@ -3,14 +3,16 @@
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import replace
 from pathlib import Path
 from typing import cast
 
+import numpy as np
 import pytest
 import torch
 
-from core.buffer import HitlBuffer
+from core.buffer import HitlBuffer, HitlStep
 from core.learn import (
     EmptyBufferError,
     Method,
@@ -319,3 +321,182 @@ def test_the_edges_of_each_retrain_setting_are_allowed() -> None:
         "holdout_fraction": 0.2,
         "patience": 3,
     }
+
+
+# --- what one retrain reports, and the paths mutation testing found untested ----------
+
+
+def _step(rng: np.random.Generator, kind: str, done: bool = False) -> HitlStep:
+    """'a' approved, 'p' an override with another action (in D_pref), 's' an override
+    that repeats the agent's action (intervened, not in D_pref); 'x' after it: excluded."""
+    agent = (int(rng.integers(0, 3)), int(rng.integers(0, 3)), 0, int(rng.integers(0, 3)))
+    human = None
+    if kind[0] == "p":
+        human = (agent[0], agent[1], 1, agent[3])
+    elif kind[0] == "s":
+        human = agent
+    return HitlStep(
+        obs=rng.integers(0, 2, 256).astype(np.uint8),
+        agent_action=agent,
+        human_action=human,
+        executed_action=human or agent,
+        intervened=human is not None,
+        excluded=kind.endswith("x"),
+        done=done,
+    )
+
+
+def _buffer_of(*episodes: str, seed: int = 1) -> HitlBuffer:
+    """A buffer from step kinds, one string of space-separated kinds per episode."""
+    rng = np.random.default_rng(seed)
+    buf = HitlBuffer()
+    for ep in episodes:
+        kinds = ep.split()
+        buf.append_episode([_step(rng, k, i == len(kinds) - 1) for i, k in enumerate(kinds)])
+    return buf
+
+
+def test_stats_and_meta_count_the_batch_and_keep_every_scalar(net: RiverNet) -> None:
+    buf = make_buffer()
+    bt = build_batch(buf, net.cfg)
+    start = time.perf_counter()
+    (_, meta), stats = retrain((net, CheckpointMeta()), buf, "spar-h", RetrainConfig(epochs=2))
+    elapsed = time.perf_counter() - start
+    assert (stats.method, stats.n_episodes, stats.n_steps) == ("SPAR-H", 3, 18)
+    assert (stats.n_interventions, stats.n_preferences) == (6, 6)
+    assert meta.data == {
+        "n_episodes": 3,
+        "n_steps": 18,
+        "n_interventions": 6,
+        "n_preferences": 6,
+        "fingerprint": bt.fingerprint,
+    }
+    per_epoch = {"loss_per_epoch", "policy_loss_per_epoch", "reward_loss_per_epoch"}
+    assert meta.metrics == {k: v for k, v in stats.to_dict().items() if k not in per_epoch}
+    assert 0 < stats.seconds <= elapsed
+
+
+def test_a_prebuilt_batch_trains_like_its_buffer(net: RiverNet) -> None:
+    buf = make_buffer()
+    (a, _), _ = retrain((net, CheckpointMeta()), buf, Method.SPAR_H, FAST)
+    (b, _), _ = retrain((net, CheckpointMeta()), build_batch(buf, net.cfg), Method.SPAR_H, FAST)
+    assert _same(_params(a), _params(b))
+
+
+def test_a_bad_checkpoint_pair_says_what_is_expected(net: RiverNet) -> None:
+    message = "checkpoint must be a path or a (RiverNet, CheckpointMeta) pair"
+    with raises_exactly(TypeError, message):
+        retrain((net, {"method": "x"}), make_buffer(), Method.SPAR_H)  # type: ignore[arg-type]
+
+
+def test_a_diverged_reward_loss_names_itself_and_the_epoch(net: RiverNet) -> None:
+    with torch.no_grad():
+        cast(torch.nn.Linear, net.reward_head[2]).bias.fill_(float("inf"))
+    with raises_exactly(
+        RetrainDivergedError,
+        "SPAR-R reward BT is nan at epoch 1; lower lr or check the data",
+    ):
+        retrain((net, CheckpointMeta()), make_buffer(), Method.SPAR_R, FAST)
+
+
+_NO_SPAR_P = "SPAR-P: empty D_pref"
+
+
+@pytest.mark.parametrize(
+    ("method", "episodes", "skipped"),
+    [
+        (Method.SPAR_H, ("a a p", "a p a"), []),
+        (Method.SPAR_P, ("a a p", "a p a"), []),
+        (Method.COACH, ("a a a", "a a"), []),
+        (Method.SPAR_H, ("a a s", "a s"), ["SPAR-R reward BT: empty D_pref", _NO_SPAR_P]),
+        (Method.SPAR_R, ("a a s", "a s"), ["SPAR-R reward BT: empty D_pref"]),
+        (Method.SPAR_H, ("p p", "p s"), ["FOCOPS: no approved (m=0) step"]),
+        (Method.SPAR_R, ("p ax", "s p"), ["FOCOPS: no approved (m=0) step"]),
+    ],
+)
+def test_skipped_terms_name_exactly_what_had_no_data(
+    net: RiverNet, method: Method, episodes: tuple[str, ...], skipped: list[str]
+) -> None:
+    _, stats = retrain((net, CheckpointMeta()), _buffer_of(*episodes), method, FAST)
+    assert stats.noop_reason is None and stats.skipped_terms == skipped
+
+
+@pytest.mark.parametrize(
+    ("episodes", "noop"),
+    [
+        (("s s", "s"), True),  # neither a preference pair nor an approved step
+        (("s ax", "s ax"), True),  # the approved steps are excluded
+        (("s p", "s"), False),  # one preference pair: the reward BT runs
+        (("s a", "s"), False),  # one approved step: FOCOPS runs
+    ],
+)
+def test_spar_r_has_nothing_to_learn_only_without_pairs_and_approved_steps(
+    net: RiverNet, episodes: tuple[str, ...], noop: bool
+) -> None:
+    (new, _), stats = retrain((net, CheckpointMeta()), _buffer_of(*episodes), Method.SPAR_R, FAST)
+    assert (stats.noop_reason is not None) == noop
+    if noop:
+        assert stats.noop_reason == "SPAR-R: neither a preference pair nor an approved (m=0) step"
+    assert _same(_params(net), _params(new)) == noop
+
+
+def test_a_single_preference_pair_trains_the_reward(net: RiverNet) -> None:
+    (new, _), stats = retrain((net, CheckpointMeta()), _buffer_of("a a p", "a a"), "SPAR-R", FAST)
+    assert stats.n_preferences == 1 and stats.skipped_terms == []
+    assert not _same(_params(net.reward_head), _params(new.reward_head))
+
+
+def test_spar_h_without_approved_steps_updates_the_policy_as_spar_p(net: RiverNet) -> None:
+    buf = make_buffer(intervene_every=1)
+    (h, _), _ = retrain((net, CheckpointMeta()), buf, Method.SPAR_H, FAST)
+    (p, _), _ = retrain((net, CheckpointMeta()), buf, Method.SPAR_P, FAST)
+    assert _same(_params(h.policy_head), _params(p.policy_head))
+
+
+def test_hg_dagger_first_loss_is_the_nll_of_valid_takeovers_only(net: RiverNet) -> None:
+    buf = _buffer_of("a p s a", "px a p", "a a s")
+    _, stats = retrain((net, CheckpointMeta()), buf, Method.HG_DAGGER, FAST)
+    bt = build_batch(buf, net.cfg)
+    with torch.no_grad():
+        z, _ = net.encode(bt.obs, bt.prev_actions)
+        nll = -net.log_prob(net.policy_logits(z), bt.human)
+    takeovers = bt.intervened & bt.valid
+    assert int(takeovers.sum()) == 4
+    assert stats.policy_loss_per_epoch[0] == pytest.approx(float(nll[takeovers].mean()), 1e-6)
+
+
+@pytest.mark.parametrize("head", ["policy_head", "reward_head"])
+def test_the_first_adam_step_of_each_head_is_the_configured_lr(net: RiverNet, head: str) -> None:
+    # Adam's first step moves every weight with a gradient by lr (to within its eps)
+    lr = 1e-4
+    cfg = RetrainConfig(lr=lr, epochs=1)
+    (new, _), _ = retrain((net, CheckpointMeta()), make_buffer(), Method.SPAR_H, cfg)
+    before, after = _params(getattr(net, head)), _params(getattr(new, head))
+    step = max(float((a - b).abs().max()) for a, b in zip(after, before, strict=True))
+    assert step == pytest.approx(lr, rel=1e-2)
+
+
+def test_an_epoch_is_steps_per_epoch_full_batch_steps(net: RiverNet) -> None:
+    # SPAR-R has no per-epoch refresh: 1 epoch of 2 steps = 2 epochs of 1 step, and the
+    # epoch's losses are the mean of its steps'
+    buf = make_buffer()
+    (two_steps, _), one = retrain(
+        (net, CheckpointMeta()), buf, Method.SPAR_R, replace(FAST, epochs=1, steps_per_epoch=2)
+    )
+    (two_epochs, _), per_step = retrain(
+        (net, CheckpointMeta()), buf, Method.SPAR_R, replace(FAST, epochs=2)
+    )
+    assert _same(_params(two_steps), _params(two_epochs))
+    assert one.reward_loss_per_epoch == pytest.approx([sum(per_step.reward_loss_per_epoch) / 2])
+    assert one.policy_loss_per_epoch == pytest.approx([sum(per_step.policy_loss_per_epoch) / 2])
+    assert one.loss_per_epoch == pytest.approx(
+        [one.policy_loss_per_epoch[0] + one.reward_loss_per_epoch[0]]
+    )
+    assert per_step.loss_per_epoch == pytest.approx(
+        [
+            p + r
+            for p, r in zip(
+                per_step.policy_loss_per_epoch, per_step.reward_loss_per_epoch, strict=True
+            )
+        ]
+    )
