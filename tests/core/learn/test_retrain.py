@@ -24,6 +24,7 @@ from core.learn import (
     retrain,
 )
 from core.learn import losses as L
+from core.learn.retrain import EpochReport, holdout_mask
 from core.model import RiverNet, RiverNetConfig
 from core.model.checkpoint import (
     CheckpointError,
@@ -500,3 +501,159 @@ def test_an_epoch_is_steps_per_epoch_full_batch_steps(net: RiverNet) -> None:
             )
         ]
     )
+
+
+# eta between the states' KLs after a few steps: the per-state gate shuts some, not all
+GATED = RetrainConfig(lr=1e-2, epochs=6, eta=0.1)
+
+
+def test_on_epoch_hears_every_epoch_as_the_stats_record_it(net: RiverNet) -> None:
+    reports: list[EpochReport] = []
+    _, stats = retrain(
+        (net, CheckpointMeta()), make_buffer(), Method.SPAR_R, GATED, on_epoch=reports.append
+    )
+    assert [r.epoch for r in reports] == [1, 2, 3, 4, 5, 6]
+    assert {r.epochs for r in reports} == {6}
+    assert [r.loss for r in reports] == stats.loss_per_epoch
+    assert [r.policy_loss for r in reports] == stats.policy_loss_per_epoch
+    assert [r.reward_loss for r in reports] == stats.reward_loss_per_epoch
+    assert reports[0].kl > 0 and reports[-1].kl == pytest.approx(stats.kl)
+    # each epoch's own gate share (KL = 0 before the first step: all open), and their
+    # mean is the whole retrain's
+    gates = [r.gate_acceptance for r in reports]
+    assert gates[0] == 1.0 and all(g is not None and g < 1.0 for g in gates[3:])
+    assert sum(g for g in gates if g is not None) / 6 == pytest.approx(stats.gate_acceptance)
+    assert reports[0].to_dict() == {
+        "epoch": 1,
+        "epochs": 6,
+        "loss": stats.loss_per_epoch[0],
+        "policy_loss": stats.policy_loss_per_epoch[0],
+        "reward_loss": stats.reward_loss_per_epoch[0],
+        "kl": reports[0].kl,
+        "gate_acceptance": 1.0,
+    }
+
+
+def test_on_epoch_without_focops_has_no_gate_and_its_exception_stops_the_retrain(
+    net: RiverNet,
+) -> None:
+    heard: list[EpochReport] = []
+
+    def cancel(report: EpochReport) -> None:
+        heard.append(report)
+        if report.epoch == 2:
+            raise RuntimeError("job cancelled")
+
+    with pytest.raises(RuntimeError, match="job cancelled"):
+        retrain((net, CheckpointMeta()), make_buffer(), Method.SPAR_P, FAST, on_epoch=cancel)
+    assert [(r.epoch, r.gate_acceptance, r.reward_loss) for r in heard] == [
+        (1, None, 0.0),
+        (2, None, 0.0),
+    ]
+
+
+def test_the_batch_mean_gate_opens_or_shuts_a_step_whole(net: RiverNet) -> None:
+    reports: list[EpochReport] = []
+    batch_cfg = replace(GATED, batch_mean_gate=True)
+    (batch, _), _ = retrain(
+        (net, CheckpointMeta()), make_buffer(), Method.SPAR_R, batch_cfg, on_epoch=reports.append
+    )
+    assert [r.gate_acceptance for r in reports] == [1.0, 1.0, 1.0, 1.0, 0.0, 0.0]
+    (per_state, _), _ = retrain((net, CheckpointMeta()), make_buffer(), Method.SPAR_R, GATED)
+    assert not _same(_params(batch.policy_head), _params(per_state.policy_head))
+
+
+def test_eps_is_the_standardisation_eps(net: RiverNet) -> None:
+    # a huge eps shrinks every advantage towards 0: the FOCOPS update changes
+    (plain, _), _ = retrain((net, CheckpointMeta()), make_buffer(), Method.SPAR_R, GATED)
+    (flat, _), _ = retrain(
+        (net, CheckpointMeta()), make_buffer(), Method.SPAR_R, replace(GATED, eps=1e3)
+    )
+    assert not _same(_params(plain.policy_head), _params(flat.policy_head))
+
+
+def test_holdout_mask_picks_every_kth_valid_intervened_step_in_buffer_order() -> None:
+    # candidates (intervened and not excluded), in order: (0,0) (0,2) (0,3) (1,1) (1,2) (2,1)
+    bt = build_batch(_buffer_of("p a s p", "px p s", "a p"), RiverNetConfig())
+
+    def at(*cells: tuple[int, int]) -> torch.Tensor:
+        mask = torch.zeros(3, 4, dtype=torch.bool)
+        for i, t in cells:
+            mask[i, t] = True
+        return mask
+
+    assert torch.equal(holdout_mask(bt, 0.5), at((0, 2), (1, 1), (2, 1)))  # ranks 1, 3, 5
+    assert torch.equal(holdout_mask(bt, 1 / 3), at((0, 3), (2, 1)))  # ranks 2, 5
+    assert torch.equal(holdout_mask(bt, 0.0), at())
+    assert torch.equal(holdout_mask(bt, 0.9), at((0, 2), (0, 3), (1, 1), (1, 2), (2, 1)))
+
+
+HOLD = RetrainConfig(lr=5e-2, epochs=12, patience=2)  # improves, then stops early
+
+
+def _holdout_nll(net: RiverNet, buf: HitlBuffer, fraction: float) -> tuple[int, float]:
+    bt = build_batch(buf, net.cfg)
+    hold = holdout_mask(bt, fraction)
+    with torch.no_grad():
+        z, _ = net.encode(bt.obs, bt.prev_actions)
+        nll = -net.log_prob(net.policy_logits(z), bt.human)
+    return int(hold.sum()), float(nll[hold].mean())
+
+
+def test_spar_ha_holds_out_steps_and_scores_the_incoming_weights_on_them(net: RiverNet) -> None:
+    buf = make_buffer(lengths=(6, 5, 7, 6, 6))  # 10 interventions: 2 held out
+    _, stats = retrain((net, CheckpointMeta()), buf, Method.SPAR_HA, HOLD)
+    n, nll = _holdout_nll(net, buf, HOLD.holdout_fraction)
+    assert stats.holdout_steps == n == 2
+    assert stats.holdout_nll_before == pytest.approx(nll, rel=1e-6)
+    assert stats.gate_acceptance is not None
+
+
+def test_spar_ha_stops_patience_epochs_after_its_best_and_returns_that_epoch(
+    net: RiverNet,
+) -> None:
+    buf = make_buffer()
+    (new, _), stats = retrain((net, CheckpointMeta()), buf, Method.SPAR_HA, HOLD)
+    kept = stats.kept_epoch
+    assert isinstance(kept, int) and kept >= 1
+    assert len(stats.loss_per_epoch) == kept + HOLD.patience < HOLD.epochs
+    assert stats.holdout_nll_kept == pytest.approx(_holdout_nll(new, buf, 0.2)[1], rel=1e-6)
+    assert (
+        stats.holdout_nll_before is not None and stats.holdout_nll_kept < stats.holdout_nll_before
+    )
+    # the same retrain cut at the kept epoch ends with the very heads returned
+    (cut, _), cut_stats = retrain(
+        (net, CheckpointMeta()), buf, Method.SPAR_HA, replace(HOLD, epochs=kept)
+    )
+    assert cut_stats.kept_epoch == kept
+    assert _same(_params(cut), _params(new))
+
+
+def test_spar_ha_without_improvement_keeps_the_incoming_heads(net: RiverNet) -> None:
+    # a step far below float32 resolution: every epoch scores exactly the incoming score
+    cfg = RetrainConfig(lr=1e-30, epochs=10, patience=3)
+    (new, _), stats = retrain((net, CheckpointMeta()), make_buffer(), Method.SPAR_HA, cfg)
+    assert stats.kept_epoch == 0 and len(stats.loss_per_epoch) == 3
+    assert stats.holdout_nll_kept == stats.holdout_nll_before
+    assert _same(_params(net), _params(new))
+
+
+def test_spar_ha_held_out_steps_leave_every_loss(net: RiverNet) -> None:
+    # training with a hold-out = training without one on a buffer where those steps are
+    # excluded, epoch for epoch until early stopping ends the first
+    buf = make_buffer()
+    _, held = retrain((net, CheckpointMeta()), buf, Method.SPAR_HA, HOLD)
+    hold = holdout_mask(build_batch(buf, net.cfg), HOLD.holdout_fraction)
+    excluded = HitlBuffer(
+        [
+            [replace(s, excluded=bool(hold[i, t])) for t, s in enumerate(ep)]
+            for i, ep in enumerate(buf.episodes)
+        ]
+    )
+    _, plain = retrain(
+        (net, CheckpointMeta()), excluded, Method.SPAR_HA, replace(HOLD, holdout_fraction=0.0)
+    )
+    assert plain.holdout_steps == 0 and plain.kept_epoch is None
+    n = len(held.loss_per_epoch)
+    assert 0 < n < len(plain.loss_per_epoch)
+    assert held.loss_per_epoch == pytest.approx(plain.loss_per_epoch[:n], rel=1e-6)
