@@ -618,9 +618,8 @@ def test_spar_ha_stops_patience_epochs_after_its_best_and_returns_that_epoch(
     assert isinstance(kept, int) and kept >= 1
     assert len(stats.loss_per_epoch) == kept + HOLD.patience < HOLD.epochs
     assert stats.holdout_nll_kept == pytest.approx(_holdout_nll(new, buf, 0.2)[1], rel=1e-6)
-    assert (
-        stats.holdout_nll_before is not None and stats.holdout_nll_kept < stats.holdout_nll_before
-    )
+    before, kept_nll = stats.holdout_nll_before, stats.holdout_nll_kept
+    assert before is not None and kept_nll is not None and kept_nll < before
     # the same retrain cut at the kept epoch ends with the very heads returned
     (cut, _), cut_stats = retrain(
         (net, CheckpointMeta()), buf, Method.SPAR_HA, replace(HOLD, epochs=kept)
