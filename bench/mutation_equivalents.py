@@ -7,6 +7,10 @@ mutant that no test could ever tell apart belongs here: anything else is a test 
 _CAST = "typing.cast does nothing at run time: cast(None, x) is x"
 _ZIP_STRICT = "the shape check just above guarantees 4 values for 4 branches"
 
+_SET_TO_NONE = (
+    "each head's loss is built from the whole head, so every backward writes every one of"
+    " its gradients: zeroing the old gradient instead of freeing it gives Adam the same one"
+)
 _BOOL_MASK = "a bool mask in arithmetic is promoted to the other operand's dtype: the same values"
 
 EQUIVALENT: dict[str, str] = {
@@ -29,6 +33,15 @@ EQUIVALENT: dict[str, str] = {
         " never read"
     ),
     "core.learn.losses.x_standardise_per_episode__mutmut_3": _BOOL_MASK,
+    # core/learn/retrain.py
+    "core.learn.retrain.x__inner_loop__mutmut_140": _SET_TO_NONE,
+    "core.learn.retrain.x__inner_loop__mutmut_141": _SET_TO_NONE,
+    "core.learn.retrain.x__inner_loop__mutmut_321": _SET_TO_NONE,
+    "core.learn.retrain.x__inner_loop__mutmut_322": _SET_TO_NONE,
+    "core.learn.retrain.x_retrain__mutmut_30": (
+        "z is computed under no_grad and only the heads have optimisers, so the encoder gets"
+        " neither a gradient nor a step either way; retrain sets requires_grad back at the end"
+    ),
     # storage/recorder.py
     "storage.recorder.x__integrity_reason__mutmut_8": (
         "both backends' unique-violation messages also say 'unique' (SQLite 'UNIQUE"

@@ -478,15 +478,16 @@ def test_the_first_adam_step_of_each_head_is_the_configured_lr(net: RiverNet, he
 
 
 def test_an_epoch_is_steps_per_epoch_full_batch_steps(net: RiverNet) -> None:
-    # SPAR-R has no per-epoch refresh: 1 epoch of 2 steps = 2 epochs of 1 step, and the
-    # epoch's losses are the mean of its steps'
+    # SPAR-H has no per-epoch refresh: 1 epoch of 2 steps = 2 epochs of 1 step, and the
+    # epoch's losses are the mean of its steps' (both terms nonzero from the first step)
     buf = make_buffer()
     (two_steps, _), one = retrain(
-        (net, CheckpointMeta()), buf, Method.SPAR_R, replace(FAST, epochs=1, steps_per_epoch=2)
+        (net, CheckpointMeta()), buf, Method.SPAR_H, replace(FAST, epochs=1, steps_per_epoch=2)
     )
     (two_epochs, _), per_step = retrain(
-        (net, CheckpointMeta()), buf, Method.SPAR_R, replace(FAST, epochs=2)
+        (net, CheckpointMeta()), buf, Method.SPAR_H, replace(FAST, epochs=2)
     )
+    assert min(per_step.policy_loss_per_epoch + per_step.reward_loss_per_epoch) > 0.1
     assert _same(_params(two_steps), _params(two_epochs))
     assert one.reward_loss_per_epoch == pytest.approx([sum(per_step.reward_loss_per_epoch) / 2])
     assert one.policy_loss_per_epoch == pytest.approx([sum(per_step.policy_loss_per_epoch) / 2])
