@@ -22,6 +22,7 @@ import socket
 import subprocess
 import sys
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -97,8 +98,8 @@ def spar(command: typer.Typer, *args: str) -> None:
 
 
 @pytest.fixture(scope="module")
-def drone(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[LiveConsole, Path, str]]:
-    """(the console on a MAVLink vehicle, the vehicle's received-command log, password)."""
+def drone(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Drone]:
+    """The console on a MAVLink vehicle, the vehicle's process and its command log."""
     # Free TCP ports (a previous run's may linger in TIME_WAIT), and a free UDP one.
     fpv_port, http_port, map_port = [p for p in TCP_PORTS if port_is_free(p)][:3]
     mavlink_port = next(p for p in UDP_PORTS if udp_port_is_free(p))
@@ -156,7 +157,7 @@ def drone(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[LiveConsol
             body = {"username": "olga", "role": "overseer", "password": password}
             assert console.call("admin", "POST", "/api/users", json=body).status_code == 201
             console.login("olga", password)
-            yield console, log_path, password
+            yield Drone(console, sim, log_path, password)
     finally:
         assert sim.stdin is not None
         sim.stdin.close()  # the simulator stops with its stdin
@@ -165,6 +166,19 @@ def drone(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[LiveConsol
         except subprocess.TimeoutExpired:
             sim.kill()
             sim.wait()
+
+
+@dataclass
+class Drone:
+    console: LiveConsole
+    sim: subprocess.Popen[str]  # faults on its stdin (lose-gps, regain-gps, ...)
+    log_path: Path
+    password: str
+
+    def fault(self, line: str) -> None:
+        assert self.sim.stdin is not None
+        self.sim.stdin.write(line + "\n")
+        self.sim.stdin.flush()
 
 
 def udp_port_is_free(port: int) -> bool:
@@ -188,10 +202,8 @@ def override_with_keys(page: Page, key: str) -> None:
     page.keyboard.press("Enter")
 
 
-def test_take_off_fly_20_steps_and_land_from_the_browser(
-    browser: Browser, drone: tuple[LiveConsole, Path, str]
-) -> None:
-    console, log_path, password = drone
+def test_take_off_fly_20_steps_and_land_from_the_browser(browser: Browser, drone: Drone) -> None:
+    console, log_path, password = drone.console, drone.log_path, drone.password
     # The admin tuned the segmenter: the new sortie flies (and stores) the tuned values.
     tuned = console.call("admin", "PUT", "/api/segmenter", json={"hue_min": 84})
     assert tuned.status_code == 200, tuned.text
@@ -218,6 +230,16 @@ def test_take_off_fly_20_steps_and_land_from_the_browser(
     )
     expect(page.locator("#btn-start")).to_be_disabled()
     expect(page.locator("#segmenter-used")).to_contain_text("segmenter: opencv-water (hue_min 84,")
+    # No GPS: the take-off is refused before it is asked, and the page says why.
+    drone.fault("lose-gps")
+    expect(page.locator("#preflight-note")).to_contain_text(
+        "take-off refused until: no 3-D GPS fix (fix: no_fix); 3 satellites < 9 required"
+    )
+    expect(page.locator("#btn-takeoff")).to_be_disabled()
+    expect(page.get_by_test_id("gps")).to_have_text("no_fix · 3 sats (min 9)")
+    shoot(page, "mavlink-no-gps")
+    drone.fault("regain-gps")
+    expect(page.locator("#btn-takeoff")).to_be_enabled()
     shoot(page, "mavlink-on-the-ground")
     assert logged(log_path, "setpoint") == []  # nothing was sent before the take-off
 

@@ -22,6 +22,8 @@ from core.runner import (
     VehiclePose,
 )
 from core.sim import RiverConfig, RiverEnv
+from core.vehicle.geo import GeoOrigin
+from core.vehicle.sites import SiteGeometry, buffer_polyline
 from server.map import (
     AGENT_RGB,
     END_RGB,
@@ -29,6 +31,7 @@ from server.map import (
     MapObserver,
     MapServer,
     map_observer_factory,
+    site_map_observer_factory,
 )
 from server.map.demo import fly_onto_map
 from tests.server.map.scene_state import node, trajectory
@@ -158,6 +161,29 @@ def test_the_factory_draws_each_new_sortie(map_server: MapServer) -> None:
     map_server.add_step(21, (1.0, 0.0, 5.0, 0.0), True, False)
     factory(21, env)  # the same id again (a store restarted from scratch): drawn anew
     assert map_server.sortie_scene(21).trajectory.n_points == 0
+
+
+def test_a_sortie_at_an_imported_site_draws_the_site_as_its_river(map_server: MapServer) -> None:
+    line = np.array([[0.0, -10.0], [0.0, 200.0], [150.0, 400.0]])
+    site = SiteGeometry(
+        "reach",
+        GeoOrigin(47.37, 8.54, 400.0),
+        "centreline",
+        buffer_polyline(line, 10.0),
+        line,
+        20.0,
+    )
+    (observer,) = site_map_observer_factory(map_server)(31, site)
+    geometry = map_server.sortie_scene(31).geometry
+    assert geometry.label == "reach" and geometry.main is not None
+    np.testing.assert_allclose(geometry.main.centerline, line)  # the surveyed centre line
+    assert geometry.corridor is not None
+    np.testing.assert_allclose(geometry.corridor.fences[0][:-1], site.corridor_m)  # the fence
+    # The loop's poses land on it: the drone and its trajectory.
+    observer.on_step(_StepStub(_AUTO), _execution(VehiclePose(0.0, 50.0, 8.0, 1.57), False))  # type: ignore[arg-type]
+    points, colors = trajectory(map_server, 31)
+    np.testing.assert_allclose(points, [[0.0, 50.0, 8.0]])
+    assert colors == [AGENT_RGB]
 
 
 def test_the_demo_flies_onto_the_map(map_server: MapServer) -> None:
