@@ -235,6 +235,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seconds", type=float, default=5.0, help="measuring window per trial")
     parser.add_argument("--max-sorties", type=int, default=16)
     parser.add_argument("--out", type=Path, default=RESULTS)
+    parser.add_argument("--port", type=int, default=None, help="loopback port (default: free)")
     args = parser.parse_args(argv)
     timings = Timings()
     with (
@@ -244,6 +245,7 @@ def main(argv: list[str] | None = None) -> int:
             observer_factory=timings.for_sortie,
             sqlite_synchronous="FULL",
             max_live_sorties=64,
+            port=args.port,
         ) as live,
     ):
         token = live.login("admin", live.admin_password)

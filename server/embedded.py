@@ -58,12 +58,13 @@ def live_server(
     *,
     admin_password: str | None = None,
     observer_factory: ObserverFactory | None = None,
+    port: int | None = None,
     **overrides: object,
 ) -> Iterator[LiveServer]:
-    """Serve the console on a free loopback port until the block ends (no map unless
-    ``map_enabled=True`` is given). A new store's admin gets ``admin_password`` (random
-    when not given; ``LiveServer.admin_password`` says which)."""
-    port = free_port()
+    """Serve the console on loopback ``port`` (a free one when not given) until the block
+    ends (no map unless ``map_enabled=True`` is given). A new store's admin gets
+    ``admin_password`` (random when not given; ``LiveServer.admin_password`` says which)."""
+    port = port if port is not None else free_port()
     password = admin_password or secrets.token_urlsafe(12)
     values: dict[str, object] = {
         "data_dir": data_dir,
