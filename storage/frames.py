@@ -11,9 +11,10 @@ Masks are stored as 8-bit greyscale (value x 255): a 0/1 mask round-trips exactl
 from __future__ import annotations
 
 import hashlib
+import itertools
 import os
 import re
-import tempfile
+from collections.abc import Sequence
 from pathlib import Path
 
 import cv2
@@ -42,6 +43,7 @@ class FrameStore:
 
     def __init__(self, root: Path | str) -> None:
         self.root = Path(root)
+        self._shards: set[Path] = set()  # shard directories known to exist (and synced)
 
     def path_of(self, sha256: str) -> Path:
         """Where the frame with this address lives (whether or not it exists)."""
@@ -67,32 +69,42 @@ class FrameStore:
         A file already at that address is kept if its bytes are right and replaced if
         they are not (a corrupt frame is repaired by putting its content again).
         """
-        if not isinstance(png, bytes | bytearray | memoryview):
-            raise InvalidRecordError(f"PNG bytes expected, got {type(png).__name__}")
-        png = bytes(png)
-        if not png.startswith(PNG_SIGNATURE):
-            raise InvalidRecordError("not a PNG (the frame store keeps PNG files only)")
-        sha = hashlib.sha256(png).hexdigest()
-        target = self.path_of(sha)
-        if _holds(target, png):
-            return sha
-        new_dir = not target.parent.is_dir()
-        target.parent.mkdir(parents=True, exist_ok=True)
-        if new_dir:
-            _fsync_dir(target.parent.parent)  # the new shard directory's own entry
-        fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=".tmp-", suffix=".png")
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                fh.write(png)
-                fh.flush()
-                os.fsync(fh.fileno())
-            os.replace(tmp, target)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-        # The rename lives in the directory: without this a power cut may forget it.
-        _fsync_dir(target.parent)
-        return sha
+        return self.put_pngs([png])[0]
+
+    def put_pngs(self, pngs: Sequence[bytes]) -> list[str]:
+        """Store several PNGs (a step's frames) as ``put_png`` does each; their addresses.
+
+        Every file is synced before its rename, and each directory once after all the
+        renames in it: as durable as one ``put_png`` each, with fewer syncs.
+        """
+        checked = [_checked_png(png) for png in pngs]  # refuse anything before writing
+        renamed_in: dict[Path, None] = {}
+        shas = []
+        for png, sha in checked:
+            shas.append(sha)
+            target = self.path_of(sha)
+            if _holds(target, png):
+                continue
+            self._make_shard(target.parent)
+            try:
+                _write_synced(target, png)
+            except FileNotFoundError:  # the shard was removed behind this store's back
+                self._shards.discard(target.parent)
+                self._make_shard(target.parent)
+                _write_synced(target, png)
+            renamed_in[target.parent] = None
+        # The renames live in the directories: without this a power cut may forget them.
+        for directory in renamed_in:
+            _fsync_dir(directory)
+        return shas
+
+    def _make_shard(self, shard: Path) -> None:
+        if shard in self._shards:
+            return
+        if not shard.is_dir():
+            shard.mkdir(parents=True, exist_ok=True)
+            _fsync_dir(shard.parent)  # the new shard directory's own entry
+        self._shards.add(shard)
 
     def get_png(self, sha256: str) -> bytes:
         """The PNG bytes of a stored frame, checked against their address."""
@@ -127,6 +139,42 @@ def _holds(path: Path, content: bytes) -> bool:
         return path.read_bytes() == content
     except FileNotFoundError:
         return False
+
+
+def _checked_png(png: object) -> tuple[bytes, str]:
+    """``png`` as bytes with its address; ``InvalidRecordError`` unless it is PNG bytes."""
+    if not isinstance(png, bytes | bytearray | memoryview):
+        raise InvalidRecordError(f"PNG bytes expected, got {type(png).__name__}")
+    data = bytes(png)
+    if not data.startswith(PNG_SIGNATURE):
+        raise InvalidRecordError("not a PNG (the frame store keeps PNG files only)")
+    return data, hashlib.sha256(data).hexdigest()
+
+
+_tmp_names = itertools.count()
+
+
+def _write_synced(target: Path, data: bytes) -> None:
+    """Write ``data`` to a temporary file beside ``target``, sync it, rename it into place."""
+    while True:  # a name no other writer (thread, process, earlier crash) holds
+        tmp = target.parent / f".tmp-{os.getpid()}-{next(_tmp_names)}-{target.name}"
+        try:
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+            break
+        except FileExistsError:
+            continue
+    try:
+        try:
+            view = memoryview(data)
+            while view:
+                view = view[os.write(fd, view) :]
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        os.replace(tmp, target)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def _fsync_dir(directory: Path) -> None:

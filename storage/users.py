@@ -292,6 +292,31 @@ def live_token(session: Session, token: str) -> ApiToken:
     return row
 
 
+def require_live_token(session: Session, token: str) -> None:
+    """Raise ``AuthError`` unless ``token`` is live: what ``live_token`` checks, in one
+    statement when the token is fine and its use was noted recently (an open WebSocket
+    re-checks its token on every message, so this is on the path of each decision).
+    Anything else (unknown, revoked, expired, disabled, use to note) goes through
+    ``live_token``, for its exact refusal and its write."""
+    tokens, users = ApiToken.__table__, User.__table__
+    row = session.execute(
+        select(tokens.c.revoked_at, tokens.c.expires_at, tokens.c.last_used_at, users.c.disabled)
+        .join_from(tokens, users, users.c.id == tokens.c.user_id)
+        .where(tokens.c.token_sha256 == hash_token(token))
+    ).first()
+    now = utcnow()
+    if (
+        row is not None
+        and row.revoked_at is None
+        and row.expires_at > now
+        and not row.disabled
+        and row.last_used_at is not None
+        and now - row.last_used_at < LAST_USED_RESOLUTION
+    ):
+        return
+    live_token(session, token)
+
+
 def user_for_token(session: Session, token: str) -> User:
     """The enabled user owning a live token, or ``AuthError`` (see ``live_token``)."""
     return get_user(session, live_token(session, token).user_id)

@@ -22,6 +22,7 @@ import numpy as np
 
 from core.actions import (
     LONGITUDINAL,
+    N_JOINT_ACTIONS,
     NOOP,
     NOOP_INDEX,
     Action,
@@ -167,7 +168,7 @@ class ScriptedOverseer:
         # Three draws on every call keep the stream aligned with the step count, so the
         # same episode always meets the same mistakes.
         u_mistake, u_kind = self._rng.random(2)
-        random_index = int(self._rng.integers(len(all_actions())))
+        random_index = int(self._rng.integers(N_JOINT_ACTIONS))
         snapshot = env.snapshot()
         try:
             model = self._model(env, snapshot)

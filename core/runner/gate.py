@@ -196,9 +196,13 @@ class DecisionGate:
         human_action: Sequence[int] | None,
         label: float = 0.0,
         user_id: int | None = None,
+        received_at: float | None = None,
     ) -> Decision:
         """Approve (``human_action`` None) or override step ``t``; the winning decision.
 
+        ``received_at`` (the gate's clock) is when the decision reached the server, if
+        known: it is when the decision counts as taken (latency, and the start of the
+        decision -> command budget), not when this call got to it.
         Raises ``DecisionConflictError`` when step ``t`` is not the one awaiting a decision
         (late, early, duplicate, or lost to a racing overseer); nothing changes then.
         """
@@ -208,6 +212,9 @@ class DecisionGate:
             if open_step is None or open_step.t != t or self._decision is not None:
                 raise DecisionConflictError(self._conflict_reason(t))
             now = self._clock()
+            if received_at is not None:
+                # Never before the step opened (a client cannot decide what it has not seen).
+                now = max(min(received_at, now), open_step.offered_at)
             self._decision = Decision(
                 origin=DecisionOrigin.HUMAN,
                 human_action=action,

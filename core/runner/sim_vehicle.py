@@ -20,7 +20,8 @@ class SimVehicle:
 
     ``hold`` changes nothing: a simulated drone does not drift, and simulated time only
     moves with an executed step. ``preview`` steps a copy of the state and keeps the
-    result, so recording before the command costs no second simulation step.
+    result, so recording before the command costs no second simulation step; neither
+    renders the camera (the next ``read`` does).
     """
 
     def __init__(self, env: RiverEnv, *, display_size: tuple[int, int] | None = None) -> None:
@@ -91,7 +92,9 @@ class SimVehicle:
         self.holds += 1
 
     def _step(self, action: Action) -> Execution:
-        _, reward, terminated, truncated, info = self.env.step(action)
+        # The camera renders when the next frame is read, after the command: the outcome
+        # does not depend on it.
+        reward, terminated, truncated, info = self.env.advance(action)
         self._info = info
         reason = info["end_reason"]
         return Execution(

@@ -117,6 +117,7 @@ class RiverEnv(gym.Env[np.ndarray, np.ndarray]):
         self._observed = self._mask
         self._deck = np.zeros(self._mask.shape, dtype=bool)
         self._obs = np.zeros(OBS_BITS, dtype=np.int8)
+        self._stale = False  # the renders lag the pose (after ``advance``)
 
     # ----------------------------------------------------------------- episode
     def reset(
@@ -160,6 +161,24 @@ class RiverEnv(gym.Env[np.ndarray, np.ndarray]):
         self, action: Sequence[int] | np.ndarray
     ) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
         """Execute one action; see the class docstring for reward and endings."""
+        reward, terminated, truncated = self._advance(action)
+        self._render_observation()
+        return self._obs.copy(), reward, terminated, truncated, self._info()
+
+    def advance(
+        self, action: Sequence[int] | np.ndarray
+    ) -> tuple[float, bool, bool, dict[str, Any]]:
+        """``step`` without the observation: reward, terminated, truncated, info.
+
+        The camera is rendered only when the observation is next asked for (the masks,
+        ``current_observation``), so a runner that must know an action's outcome before
+        sending it (``SimVehicle.preview``) does not wait for the render.
+        """
+        reward, terminated, truncated = self._advance(action)
+        self._stale = True
+        return reward, terminated, truncated, self._info()
+
+    def _advance(self, action: Sequence[int] | np.ndarray) -> tuple[float, bool, bool]:
         if self._pose is None:
             raise EpisodeStateError("call reset() before step()")
         if self._done:
@@ -193,8 +212,7 @@ class RiverEnv(gym.Env[np.ndarray, np.ndarray]):
             truncated = True
         self._end_reason = reason
         self._done = terminated or truncated
-        self._render_observation()
-        return self._obs.copy(), reward, terminated, truncated, self._info()
+        return reward, terminated, truncated
 
     # -------------------------------------------------------------- rendering
     def render(self) -> np.ndarray:
@@ -227,16 +245,19 @@ class RiverEnv(gym.Env[np.ndarray, np.ndarray]):
     def render_mask(self) -> np.ndarray:
         """Ground-truth (128, 128) float32 water mask of the current view."""
         self._require_pose()
+        self._fresh()
         return self._mask.astype(np.float32)
 
     def observed_mask(self) -> np.ndarray:
         """The mask the policy sees (the truth, or its corrupted version with noise on)."""
         self._require_pose()
+        self._fresh()
         return self._observed.astype(np.float32)
 
     def deck_mask(self) -> np.ndarray:
         """(128, 128) bool pixels of the current view covered by a bridge deck."""
         self._require_pose()
+        self._fresh()
         return self._deck.copy()
 
     # -------------------------------------------------------- snapshot/restore
@@ -263,6 +284,7 @@ class RiverEnv(gym.Env[np.ndarray, np.ndarray]):
             obs=self._obs,
             last_effective_action=self._last_eff,
             where=self._where,
+            stale=self._stale,
         )
 
     def restore(self, snapshot: SimSnapshot) -> None:
@@ -291,6 +313,7 @@ class RiverEnv(gym.Env[np.ndarray, np.ndarray]):
         self._obs = snapshot.obs
         self._last_eff = snapshot.last_effective_action
         self._where = snapshot.where
+        self._stale = snapshot.stale
 
     # ------------------------------------------------------------- accessors
     @property
@@ -301,6 +324,7 @@ class RiverEnv(gym.Env[np.ndarray, np.ndarray]):
     def current_observation(self) -> np.ndarray:
         """The observation of the current state (as returned by the last reset/step)."""
         self._require_pose()
+        self._fresh()
         return self._obs.copy()
 
     def current_info(self) -> dict[str, Any]:
@@ -350,8 +374,13 @@ class RiverEnv(gym.Env[np.ndarray, np.ndarray]):
             max_yaw_offset_deg=self.config.spawn_yaw_deg,
         )
 
+    def _fresh(self) -> None:
+        if self._stale:  # moved by ``advance``: render what the camera sees now
+            self._render_observation()
+
     def _render_observation(self) -> None:
         assert self._pose is not None
+        self._stale = False
         self._mask, self._deck = render_water_mask(self._mask_camera, self.river, self._pose)
         severity = self.config.perception_noise
         if severity > 0.0:

@@ -40,3 +40,4 @@ class SimSnapshot:
     obs: np.ndarray
     last_effective_action: tuple[int, int, int, int]
     where: RiverLocation | None
+    stale: bool = False  # the renders are of the pose before the last ``advance``

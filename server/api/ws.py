@@ -12,6 +12,7 @@ import asyncio
 import contextlib
 import json
 import logging
+import time
 from typing import Any
 from urllib.parse import urlsplit
 
@@ -26,8 +27,10 @@ from server.security import SESSION_COOKIE, bearer_token
 from server.sorties.hub import Viewer
 from server.sorties.run import NotInControlError, SortieRun, SortieStateError
 from server.state import AppState
+from storage.errors import AuthError
 from storage.models import Role
 from storage.sortie_queries import summaries
+from storage.users import require_live_token
 
 log = logging.getLogger(__name__)
 router = APIRouter()
@@ -162,6 +165,7 @@ async def _receive_loop(
 ) -> None:
     while True:
         raw = await ws.receive()
+        received_at = time.monotonic()  # a decision counts from here (its latency budget)
         if raw["type"] == "websocket.disconnect":
             return
         data = raw.get("text")
@@ -181,16 +185,32 @@ async def _receive_loop(
             await ws.close(code=CLOSE_NOT_JSON, reason="not JSON")
             return
         try:
-            await asyncio.to_thread(_principal, state, principal.token)
+            # One trip to a worker thread: the token check, then the message.
+            reply = await asyncio.to_thread(
+                _handle_checked, state, run, principal, message, received_at
+            )
         except PermissionError as exc:
             await ws.close(code=CLOSE_UNAUTHENTICATED, reason=str(exc))
             return
-        reply = await asyncio.to_thread(_handle, run, principal, message)
         if reply is not None:
             viewer.push_text(json.dumps(reply))
 
 
-def _handle(run: SortieRun, principal: Principal, message: Any) -> dict[str, Any] | None:
+def _handle_checked(
+    state: AppState, run: SortieRun, principal: Principal, message: Any, received_at: float
+) -> dict[str, Any] | None:
+    """``_handle`` once the token is still good (``PermissionError`` if it is not)."""
+    with state.store.sessions() as session:
+        try:
+            require_live_token(session, principal.token)
+        except AuthError as exc:
+            raise PermissionError(str(exc)) from exc
+    return _handle(run, principal, message, received_at)
+
+
+def _handle(
+    run: SortieRun, principal: Principal, message: Any, received_at: float
+) -> dict[str, Any] | None:
     if not isinstance(message, dict) or not isinstance(message.get("type"), str):
         return {"type": "error", "code": 422, "detail": "a message is an object with a 'type'"}
     kind = message["type"]
@@ -200,7 +220,9 @@ def _handle(run: SortieRun, principal: Principal, message: Any) -> dict[str, Any
             return {"type": "pong"}
         if kind == "decide":
             body = DecisionIn.model_validate({k: v for k, v in message.items() if k != "type"})
-            decision, executed = run.decide(principal.user_id, body.t, body.action, body.label)
+            decision, executed = run.decide(
+                principal.user_id, body.t, body.action, body.label, received_at=received_at
+            )
             return {
                 "type": "decided",
                 "t": body.t,

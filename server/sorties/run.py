@@ -299,10 +299,17 @@ class SortieRun:
         return self._controller is not None and self._controller[0] == user_id
 
     def decide(
-        self, user_id: int, t: int, action: Sequence[int] | None, label: float = 0.0
+        self,
+        user_id: int,
+        t: int,
+        action: Sequence[int] | None,
+        label: float = 0.0,
+        *,
+        received_at: float | None = None,
     ) -> tuple[Decision, Action]:
         """Approve (``action`` None) or override step ``t`` as the controlling overseer;
-        the winning decision and the action it executes."""
+        the winning decision and the action it executes. ``received_at``: when the
+        decision reached the server (``time.monotonic()``)."""
         if self.gate is None:
             raise SortieStateError(
                 f"sortie {self.sortie_id} is in {self.spec.mode} mode:"
@@ -312,7 +319,9 @@ class SortieRun:
             raise NotInControlError("you do not control this sortie (take control first)")
         # Read before submitting: once the decision wins, the loop may move on at once.
         proposal = self.loop.pending_proposal
-        decision = self.gate.submit(t, human_action=action, label=label, user_id=user_id)
+        decision = self.gate.submit(
+            t, human_action=action, label=label, user_id=user_id, received_at=received_at
+        )
         assert proposal is not None  # an open step always has its proposal pending
         return decision, decision.executed(proposal)
 

@@ -72,7 +72,7 @@ class StoreSink(LoopObserver):
         self.last_step_id: int | None = None
         self.failed_writes = 0
         self._encoded: dict[int, Future[EncodedFrames]] = {}
-        self._writes: set[Future[str]] = set()
+        self._writes: set[Future[list[str]]] = set()
         self._lock = threading.Lock()
 
     def on_proposal(self, t: int, frame: Frame, proposal: Proposal) -> None:
@@ -129,17 +129,17 @@ class StoreSink(LoopObserver):
             excluded=hitl.excluded,
         )
         self.last_step_id = self.recorder.record_step(self.sortie_id, record)
-        for png in (encoded.rgb, encoded.mask):
-            if png is not None:
-                self._write_later(png)
+        pngs = [png for png in (encoded.rgb, encoded.mask) if png is not None]
+        if pngs:
+            self._write_later(pngs)
 
-    def _write_later(self, png: bytes) -> None:
-        future = self.writer.submit(self.frames.put_png, png)
+    def _write_later(self, pngs: list[bytes]) -> None:
+        future = self.writer.submit(self.frames.put_pngs, pngs)  # one job: fewer syncs
         with self._lock:
             self._writes.add(future)
         future.add_done_callback(self._written)
 
-    def _written(self, future: Future[str]) -> None:
+    def _written(self, future: Future[list[str]]) -> None:
         with self._lock:
             self._writes.discard(future)
         if future.exception() is not None:

@@ -79,3 +79,25 @@ def test_snapshot_of_another_river_is_refused(make_env) -> None:
     other.reset(seed=0)
     with pytest.raises(EpisodeStateError, match="cannot restore"):
         env.restore(other.snapshot())
+
+
+@pytest.mark.parametrize("noise", [0.0, 0.8])
+def test_advance_renders_on_demand_exactly_as_step_does(make_env, noise: float) -> None:
+    # advance() leaves the camera for later; whatever reads it later (a mask, the
+    # observation, a snapshot restored later) sees exactly what step() would have shown.
+    stepped, advanced = make_env(perception_noise=noise), make_env(perception_noise=noise)
+    stepped.reset(seed=4)
+    advanced.reset(seed=4)
+    for i, a in enumerate(_actions(30, 3)):
+        obs, r, te, tr, info = stepped.step(a)
+        r2, te2, tr2, info2 = advanced.advance(a)
+        assert (r, te, tr) == (r2, te2, tr2) and info == info2
+        if i % 3 == 0 and not (te or tr):  # the unrendered state, restored after a detour
+            snap = advanced.snapshot()
+            advanced.advance((1, 1, 0, 1))
+            advanced.restore(snap)
+        np.testing.assert_array_equal(advanced.observed_mask(), stepped.observed_mask())
+        np.testing.assert_array_equal(advanced.current_observation(), obs)
+        np.testing.assert_array_equal(advanced.deck_mask(), stepped.deck_mask())
+        if te or tr:
+            break
