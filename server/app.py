@@ -10,6 +10,7 @@ from contextlib import asynccontextmanager
 from importlib.metadata import version
 from pathlib import Path
 
+import cv2
 from fastapi import APIRouter, FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
@@ -85,6 +86,9 @@ def create_app(
                 flush=True,
             )
         map_server = await run_in_threadpool(_start_map, settings) if settings.map_enabled else None
+        # Sorties fly side by side, one thread each: OpenCV's own worker threads (to share
+        # one small remap or encode) only add hand-offs and wake-ups under that load.
+        cv2.setNumThreads(1)
         manager = SortieManager(
             engine=store.engine,
             sessions=store.sessions,

@@ -6,7 +6,9 @@ command it records afterwards: a crash between the two loses a command, never a 
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Sequence
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass
 from datetime import datetime
 from typing import Any, cast
@@ -132,6 +134,13 @@ class SortieRecorder:
     def __init__(self, engine: Engine, frames: FrameStore | None = None) -> None:
         self.engine = engine
         self.frames = frames
+        # SQLite has one writer at a time, and a writer that finds the lock taken sleeps
+        # in growing steps (1, 2, 5, 10 ms...) before it looks again. Sorties recording
+        # through this recorder queue here instead, each going as soon as the one before
+        # has committed. PostgreSQL inserts do not wait for each other: no queue there.
+        self._write_turn: AbstractContextManager[object] = (
+            threading.Lock() if engine.dialect.name == "sqlite" else nullcontext()
+        )
         steps = cast(Table, Step.__table__)
         self._insert_steps = insert(steps).returning(steps.c.id, sort_by_parameter_order=True)
         self._insert_step_if_open = _insert_if_sortie_open(steps)
@@ -186,7 +195,7 @@ class SortieRecorder:
         if rgb is not None or mask is not None:
             row.update(self._store_frames(rgb, mask))
         try:
-            with self.engine.begin() as conn:
+            with self._write_turn, self.engine.begin() as conn:
                 step_id = conn.execute(self._insert_step_if_open, row).scalar()
                 if step_id is None:
                     _require_open_sortie(conn, sortie_id)  # raises, saying which

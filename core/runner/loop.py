@@ -121,6 +121,8 @@ class StepLoop:
     def start(self, frame: Frame | None = None) -> Frame:
         """Begin with ``frame`` (a vehicle that was just reset) or the source's next frame."""
         self._frame = frame if frame is not None else self.frames.read()
+        for o in self.observers:
+            o.on_frame(self._t, self._frame)
         obs = self._observe(self._frame)[1]
         for o in self.observers:
             o.on_start(self._frame, obs)
@@ -210,6 +212,8 @@ class StepLoop:
         self._done = execution.done
         if not self._done:
             self._frame = self.frames.read()
+            for o in self.observers:
+                o.on_frame(self._t, self._frame)
         for o in self.observers:
             o.on_step(record, execution)
         return Stepped(record, execution)

@@ -16,6 +16,10 @@ class LoopObserver:
     def on_start(self, frame: Frame, obs: object) -> None:
         """The episode has started on ``frame`` (``obs`` its patch grid)."""
 
+    def on_frame(self, t: int, frame: Frame) -> None:
+        """Step ``t`` will be proposed on ``frame``, just read (at the start, and right
+        after each command): work on the image can begin before the proposal."""
+
     def on_proposal(self, t: int, frame: Frame, proposal: Proposal) -> None:
         """Step ``t`` has been proposed and waits for its decision."""
 

@@ -1,9 +1,11 @@
 """The loop's recorder in the server: each decided step committed to the store, frames too.
 
 What must be durable before the vehicle moves is the decision record (observation,
-proposal, decision, who, when). Its frames are evidence for annotators; they are known
-at proposal time, so they are encoded in the background while the overseer looks at
-the proposal, and their addresses (the sha256 of the PNG bytes) go into the step row.
+proposal, decision, who, when). Its frames are evidence for annotators; the RGB frame is
+known as soon as the loop reads it (right after the previous command), so it is encoded
+in the background from then on, through the proposal and while the overseer looks at
+it; the mask, small, is encoded with the proposal. Their addresses (the sha256 of the
+PNG bytes) go into the step row.
 The files themselves are written, fsynced and renamed into place right behind the
 commit, off the path between decision and command. The cost of that choice: a power
 cut in the few milliseconds after a commit can leave a step whose frame file is
@@ -43,11 +45,16 @@ class EncodedFrames:
         )
 
 
+def _mask_png(mask: np.ndarray) -> bytes:
+    """The stored mask: water (>= 0.5) as 255, as the policy's patch rule reads it."""
+    return encode_mask_png(((np.asarray(mask) >= 0.5) * 255).astype(np.uint8))
+
+
 class StoreSink(LoopObserver):
     """``core.runner.interfaces.StepSink`` writing to a ``SortieRecorder``.
 
-    Add it to the loop's observers too (it encodes each step's frames on
-    ``on_proposal``). RGB frames are stored ``frame_width`` wide, the mask whole
+    Add it to the loop's observers too (it encodes each step's frames from
+    ``on_frame`` and ``on_proposal`` on). RGB frames are stored ``frame_width`` wide, the mask whole
     (128x128), as the policy saw it.
     """
 
@@ -71,26 +78,40 @@ class StoreSink(LoopObserver):
         self.writer = writer or executor
         self.last_step_id: int | None = None
         self.failed_writes = 0
-        self._encoded: dict[int, Future[EncodedFrames]] = {}
+        self._rgb: dict[int, Future[bytes]] = {}  # by step index, encoding ahead
+        self._masks: dict[int, bytes | None] = {}
         self._writes: set[Future[list[str]]] = set()
         self._lock = threading.Lock()
 
-    def on_proposal(self, t: int, frame: Frame, proposal: Proposal) -> None:
-        """Start encoding step ``t``'s frames while it waits for its decision."""
-        if t not in self._encoded:  # a held step offered again: already on its way
-            self._encoded[t] = self.executor.submit(self._encode, frame, frame.segmentation)
+    def on_frame(self, t: int, frame: Frame) -> None:
+        """Start encoding step ``t``'s RGB frame as soon as the loop has read it."""
+        if frame.has_image and t not in self._rgb:
+            self._rgb[t] = self.executor.submit(self._encode_rgb, frame)
 
-    def _encode(self, frame: Frame, mask: np.ndarray | None) -> EncodedFrames:
-        rgb = encode_rgb_png(frame.rgb_at(self.frame_width)) if frame.has_image else None
-        png_mask = None
-        if mask is not None:
-            png_mask = encode_mask_png((np.asarray(mask) >= 0.5).astype(np.float32))
-        return EncodedFrames(rgb, png_mask)
+    def on_proposal(self, t: int, frame: Frame, proposal: Proposal) -> None:
+        """Step ``t`` waits for its decision: its mask is known now (a held step offered
+        again is already encoded)."""
+        self.on_frame(t, frame)  # a loop driven without on_frame: start it here
+        if t not in self._masks:
+            mask = frame.segmentation
+            self._masks[t] = _mask_png(mask) if mask is not None else None
+
+    def _encode_rgb(self, frame: Frame) -> bytes:
+        return encode_rgb_png(frame.rgb_at(self.frame_width))
+
+    def _encoded(self, step: LoopStep) -> EncodedFrames:
+        """Step ``step.t``'s frames: those encoded ahead, or encoded now."""
+        pending = self._rgb.pop(step.t, None)
+        if pending is not None:
+            rgb: bytes | None = pending.result()
+        else:
+            rgb = self._encode_rgb(step.frame) if step.frame.has_image else None
+        mask = self._masks.pop(step.t) if step.t in self._masks else _mask_png(step.mask)
+        return EncodedFrames(rgb, mask)
 
     def record(self, step: LoopStep) -> None:
         """Commit ``step``; returns once it is durable (its frame files follow at once)."""
-        pending = self._encoded.pop(step.t, None)
-        encoded = pending.result() if pending is not None else self._encode(step.frame, step.mask)
+        encoded = self._encoded(step)
         rgb_ref, mask_ref = encoded.refs
         pose = step.frame.pose
         telemetry = step.frame.telemetry  # a MAVLink vehicle's (core.vehicle.telemetry)
