@@ -3,10 +3,12 @@
 Runs the real console (``server.embedded``: FastAPI + uvicorn on loopback, SQLite with
 ``synchronous=FULL``) in this process and drives it over HTTP and WebSocket:
 
-- ``proposal_to_client_p95_ms``: proposal ready in the loop -> its message received by a
-  WebSocket client on loopback (gate mode; the client approves at once). Budget <= 30.
-- ``decision_to_command_p95_ms``: decision received by the server -> vehicle command
-  issued (the step is recorded, durably, in between). Budget <= 5.
+- ``proposal_to_client_p95_ms``: proposal ready in the loop (``StepTiming.proposed_at``)
+  -> its message received by a WebSocket client on loopback (gate mode; the client
+  approves at once). Budget <= 30.
+- ``decision_to_command_p95_ms``: decision received by the server (the WebSocket message
+  read, before its token is checked) -> vehicle command issued (the step is recorded,
+  durably, in between). Budget <= 5.
 - ``fps_per_viewer_4``: frames per second each of 4 concurrent viewers of one sortie
   receives when its hub is fed 640x480 JPEG frames at 30 fps. Budget >= 29.
 - ``sorties_at_10hz``: the most auto-mode sorties (scripted overseer, every step
@@ -36,7 +38,7 @@ if __package__ in (None, ""):  # run as a script: make the repo root importable
 from websockets.sync.client import connect
 
 from bench.reporting import machine_context, write_results
-from core.runner import Execution, Frame, LoopObserver, LoopStep, Proposal
+from core.runner import Execution, LoopObserver, LoopStep
 from core.sim import RiverEnv
 from server.embedded import LiveServer, live_server
 
@@ -50,10 +52,10 @@ BUDGETS = {
 
 
 class Timings(LoopObserver):
-    """Per sortie: when each proposal was ready and each step's stage times."""
+    """Per sortie, each step's stage times (``LoopStep.timing``: proposal ready, decision
+    received, record durable, command issued)."""
 
     def __init__(self) -> None:
-        self.proposed: dict[tuple[int, int], float] = {}
         self.steps: dict[int, list[LoopStep]] = defaultdict(list)
         self.lock = threading.Lock()
 
@@ -61,9 +63,6 @@ class Timings(LoopObserver):
         timings = self
 
         class Watch(LoopObserver):
-            def on_proposal(self, t: int, frame: Frame, proposal: Proposal) -> None:
-                timings.proposed[(sortie_id, t)] = time.monotonic()
-
             def on_step(self, step: LoopStep, execution: Execution) -> None:
                 with timings.lock:
                     timings.steps[sortie_id].append(step)
@@ -112,11 +111,8 @@ def measure_latency(live: LiveServer, token: str, timings: Timings, steps: int) 
             if message["type"] == "state" and message["state"] == "ended":
                 break
     _stop(live, token, sid)
-    to_client = [
-        (at - timings.proposed[(sid, t)]) * 1e3
-        for t, at in received.items()
-        if (sid, t) in timings.proposed
-    ]
+    proposed = {s.t: s.timing.proposed_at for s in timings.steps[sid]}
+    to_client = [(at - proposed[t]) * 1e3 for t, at in received.items() if t in proposed]
     to_command = [(s.timing.commanded_at - s.timing.decided_at) * 1e3 for s in timings.steps[sid]]
     return {
         "proposal_to_client_p95_ms": p95(to_client),

@@ -174,6 +174,9 @@ class StepLoop:
             obs, self._prev, self._h, greedy=self.greedy, generator=self._gen
         )
         pending = _Pending(frame, mask, obs, proposal, h, time.monotonic(), swapped)
+        if self.sink is not None and isinstance(self.vehicle, Previewing):
+            # An approval is the common answer: its outcome is ready before it comes.
+            self.vehicle.preview(proposal.action)
         for o in self.observers:
             o.on_proposal(self._t, frame, proposal)
         return pending

@@ -67,7 +67,13 @@ class SimVehicle:
         )
 
     def preview(self, action: Action) -> Execution:
-        """What ``execute(action)`` will return (the state is put back until then)."""
+        """What ``execute(action)`` will return (the state is put back until then).
+
+        The same action previewed again before anything executes is answered from the
+        first preview (the loop previews the proposal before the decision comes).
+        """
+        if self._preview is not None and self._preview[0] == tuple(action):
+            return self._preview[1]
         before = self.env.snapshot()
         execution = self._step(action)
         after = (self.env.snapshot(), self._info)

@@ -18,7 +18,6 @@ from __future__ import annotations
 import logging
 import threading
 from concurrent.futures import Executor, Future
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -30,24 +29,16 @@ from storage.recorder import GeoPosition, Pose, SortieRecorder, StepRecord
 log = logging.getLogger(__name__)
 
 
-@dataclass(frozen=True)
-class EncodedFrames:
-    """A step's frames as PNG bytes, not yet on disk."""
-
-    rgb: bytes | None
-    mask: bytes | None
-
-    @property
-    def refs(self) -> tuple[str | None, str | None]:
-        return (
-            frame_address(self.rgb) if self.rgb is not None else None,
-            frame_address(self.mask) if self.mask is not None else None,
-        )
+Png = tuple[bytes, str]  # PNG bytes and their address (sha256), computed off the loop
 
 
-def _mask_png(mask: np.ndarray) -> bytes:
+def _png(data: bytes) -> Png:
+    return data, frame_address(data)
+
+
+def _mask_png(mask: np.ndarray) -> Png:
     """The stored mask: water (>= 0.5) as 255, as the policy's patch rule reads it."""
-    return encode_mask_png(((np.asarray(mask) >= 0.5) * 255).astype(np.uint8))
+    return _png(encode_mask_png(((np.asarray(mask) >= 0.5) * 255).astype(np.uint8)))
 
 
 class StoreSink(LoopObserver):
@@ -78,8 +69,8 @@ class StoreSink(LoopObserver):
         self.writer = writer or executor
         self.last_step_id: int | None = None
         self.failed_writes = 0
-        self._rgb: dict[int, Future[bytes]] = {}  # by step index, encoding ahead
-        self._masks: dict[int, bytes | None] = {}
+        self._rgb: dict[int, Future[Png]] = {}  # by step index, encoding ahead
+        self._masks: dict[int, Png | None] = {}
         self._writes: set[Future[list[str]]] = set()
         self._lock = threading.Lock()
 
@@ -96,23 +87,22 @@ class StoreSink(LoopObserver):
             mask = frame.segmentation
             self._masks[t] = _mask_png(mask) if mask is not None else None
 
-    def _encode_rgb(self, frame: Frame) -> bytes:
-        return encode_rgb_png(frame.rgb_at(self.frame_width))
+    def _encode_rgb(self, frame: Frame) -> Png:
+        return _png(encode_rgb_png(frame.rgb_at(self.frame_width)))
 
-    def _encoded(self, step: LoopStep) -> EncodedFrames:
-        """Step ``step.t``'s frames: those encoded ahead, or encoded now."""
+    def _encoded(self, step: LoopStep) -> tuple[Png | None, Png | None]:
+        """Step ``step.t``'s RGB and mask PNGs: those encoded ahead, or encoded now."""
         pending = self._rgb.pop(step.t, None)
         if pending is not None:
-            rgb: bytes | None = pending.result()
+            rgb: Png | None = pending.result()
         else:
             rgb = self._encode_rgb(step.frame) if step.frame.has_image else None
         mask = self._masks.pop(step.t) if step.t in self._masks else _mask_png(step.mask)
-        return EncodedFrames(rgb, mask)
+        return rgb, mask
 
     def record(self, step: LoopStep) -> None:
         """Commit ``step``; returns once it is durable (its frame files follow at once)."""
-        encoded = self._encoded(step)
-        rgb_ref, mask_ref = encoded.refs
+        rgb, mask = self._encoded(step)
         pose = step.frame.pose
         telemetry = step.frame.telemetry  # a MAVLink vehicle's (core.vehicle.telemetry)
         if pose is None and isinstance(telemetry.get("pose"), dict):
@@ -139,8 +129,8 @@ class StoreSink(LoopObserver):
             estimated_reward=proposal.reward_estimate,
             pose=Pose(pose.x_m, pose.y_m, pose.z_m, pose.yaw_rad) if pose else None,
             geo=geo,
-            rgb_frame=rgb_ref,
-            mask_frame=mask_ref,
+            rgb_frame=rgb[1] if rgb is not None else None,
+            mask_frame=mask[1] if mask is not None else None,
             checkpoint_id=proposal.checkpoint_id,
             decided_by_id=decision.decided_by,
             decision_source=DecisionSource(decision.origin.value),
@@ -150,7 +140,7 @@ class StoreSink(LoopObserver):
             excluded=hitl.excluded,
         )
         self.last_step_id = self.recorder.record_step(self.sortie_id, record)
-        pngs = [png for png in (encoded.rgb, encoded.mask) if png is not None]
+        pngs = [png[0] for png in (rgb, mask) if png is not None]
         if pngs:
             self._write_later(pngs)
 

@@ -182,3 +182,34 @@ def test_a_frame_renders_the_pose_it_was_taken_at(env):
     expected = env.render_rgb((64, 48))
     vehicle.execute((1, 2, 0, 1))
     assert np.array_equal(frame.rgb(), expected)
+
+
+class Overrides:
+    """Overrides every proposal with an action other than the proposed one."""
+
+    def decide(self, request):
+        other = (1, 1, 0, 1) if tuple(request.proposal.action) != (1, 1, 0, 1) else NOOP
+        return Decision(origin=DecisionOrigin.HUMAN, human_action=other)
+
+
+@pytest.mark.parametrize("override", [False, True])
+def test_a_step_is_simulated_once_more_only_when_overridden(env, novice, override):
+    # The loop previews each proposal before asking for the decision: an approval reuses
+    # that preview (one simulation per step), an override simulates its own action.
+    moves: list[tuple[int, ...]] = []
+    real_advance = env.advance
+
+    def advance(action):
+        moves.append(tuple(action))
+        return real_advance(action)
+
+    env.advance = advance
+    loop, vehicle = make_loop(env, novice, decider=Overrides() if override else None)
+    loop.sink = Journal(vehicle)
+    loop.run(max_steps=5)
+    expected = []
+    for step in loop.history:
+        expected.append(tuple(step.agent_action))
+        if override:
+            expected.append(tuple(step.executed_action))
+    assert moves == expected
