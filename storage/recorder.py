@@ -6,9 +6,7 @@ command it records afterwards: a crash between the two loses a command, never a 
 
 from __future__ import annotations
 
-import threading
 from collections.abc import Sequence
-from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass
 from datetime import datetime
 from typing import Any, cast
@@ -28,6 +26,7 @@ from storage.codec import (
 )
 from storage.errors import InvalidRecordError, SortieClosedError, UnknownSortieError
 from storage.frames import FrameStore
+from storage.group_commit import GroupCommit
 from storage.models import DecisionSource, Sortie, Step
 from storage.models.base import utcnow
 
@@ -134,13 +133,9 @@ class SortieRecorder:
     def __init__(self, engine: Engine, frames: FrameStore | None = None) -> None:
         self.engine = engine
         self.frames = frames
-        # SQLite has one writer at a time, and a writer that finds the lock taken sleeps
-        # in growing steps (1, 2, 5, 10 ms...) before it looks again. Sorties recording
-        # through this recorder queue here instead, each going as soon as the one before
-        # has committed. PostgreSQL inserts do not wait for each other: no queue there.
-        self._write_turn: AbstractContextManager[object] = (
-            threading.Lock() if engine.dialect.name == "sqlite" else nullcontext()
-        )
+        # SQLite has one writer: steps recorded at the same time (several sorties) share
+        # a commit. PostgreSQL inserts do not wait for each other: one commit each.
+        self._group = GroupCommit(engine) if engine.dialect.name == "sqlite" else None
         steps = cast(Table, Step.__table__)
         self._insert_steps = insert(steps).returning(steps.c.id, sort_by_parameter_order=True)
         self._insert_step_if_open = _insert_if_sortie_open(steps)
@@ -189,18 +184,25 @@ class SortieRecorder:
         """Commit one step (frames written first when given); returns the step id.
 
         The runner's hot path: one statement that inserts only if the sortie exists and is
-        open, so a step costs a single round trip and a single commit.
+        open, so a step costs a single round trip and a single commit (on SQLite, shared
+        with the steps other threads record at the same time: ``GroupCommit``).
         """
         row = step_row(sortie_id, step)
         if rgb is not None or mask is not None:
             row.update(self._store_frames(rgb, mask))
+
+        def insert(conn: Connection) -> int:
+            step_id = conn.execute(self._insert_step_if_open, row).scalar()
+            if step_id is None:
+                _require_open_sortie(conn, sortie_id)  # raises, saying which
+                raise UnknownSortieError(f"sortie {sortie_id} does not exist")
+            return int(step_id)
+
         try:
-            with self._write_turn, self.engine.begin() as conn:
-                step_id = conn.execute(self._insert_step_if_open, row).scalar()
-                if step_id is None:
-                    _require_open_sortie(conn, sortie_id)  # raises, saying which
-                    raise UnknownSortieError(f"sortie {sortie_id} does not exist")
-                return int(step_id)
+            if self._group is not None:
+                return self._group.run(insert)
+            with self.engine.begin() as conn:
+                return insert(conn)
         except IntegrityError as exc:
             raise InvalidRecordError(
                 f"step refused for sortie {sortie_id}: {_integrity_reason(exc)}"
