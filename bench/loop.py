@@ -16,6 +16,13 @@ gate, auto-promote), and the hot-swap watcher offers each promotion to the loop.
   sorties' scheduling noise.
 - ``jobs_per_min_2_workers``: small jobs (product default, 2 epochs, fast gate) through
   two worker processes, over the window from the first claim to the last finish.
+
+Beside the figures: ``breakdown_s`` per online job (queue, claim, each stage of the job,
+promotion -> first proposal), and ``profile``: the components of the online path run in
+this process on one torch thread with the last online job's data (dataset, the product
+default's retrain, the fast gate with and without the active's flights cached, load +
+swap offer), as wall and CPU seconds (CPU time moves less with other load on the machine)
+with the functions that take the most own time.
 """
 
 from __future__ import annotations
@@ -92,6 +99,8 @@ class Timeline(LoopObserver):
     step_end: dict[int, float] = field(default_factory=dict)
     proposed: dict[int, tuple[float, int | None]] = field(default_factory=dict)
     swapped: set[int] = field(default_factory=set)
+    # perf_counter - wall clock: the store's timestamps are wall-clock ones.
+    wall_offset: float = field(default_factory=lambda: time.perf_counter() - time.time())
 
     def on_step(self, step: LoopStep, execution: Execution) -> None:
         self.step_end[step.t] = time.perf_counter()
@@ -125,10 +134,11 @@ class TriggerTimes:
 
 
 def spawn_worker(url: str, data_dir: Path, name: str, *extra: str) -> subprocess.Popen[bytes]:
-    """`spar worker` as its own process (one torch thread, the fast gate's small IC set)."""
+    """`spar worker` as its own process with its defaults (one torch thread, idle poll),
+    the full gate cut to the fast gate's size for the small jobs."""
     env = {**os.environ, "PYTHONPATH": str(REPO), "SPAR_DATA_DIR": str(data_dir)}
     argv = [sys.executable, "-m", "server.cli.main", "worker", "--url", url, "--name", name]
-    argv += ["--poll", "0.02", "--gate-rivers", "1", "--gate-ics", "2", *extra]
+    argv += ["--gate-rivers", "1", "--gate-ics", "2", *extra]  # the default idle poll
     return subprocess.Popen(argv, env=env, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
 
 
@@ -176,7 +186,8 @@ def fly_online(
             vehicle_id=vehicle_id, scenario_id=scenario_id, start_checkpoint_id=start_id
         )
         slot = PolicySlot(net, start_id)
-        watcher = ActiveCheckpointWatcher(sessions, CheckpointSwapper([slot].copy), interval_s=0.02)
+        # The server's own watcher settings (WATCH_INTERVAL_S), as `spar serve` runs it.
+        watcher = ActiveCheckpointWatcher(sessions, CheckpointSwapper([slot].copy))
         timeline = Timeline()
         trigger_at = TriggerTimes(timeline)
         online = OnlineRetrainer(sessions, sortie_id, every=EVERY, notice=trigger_at.note)
@@ -220,6 +231,7 @@ def fly_online(
                 first = [p for t, p in sorted(timeline.proposed.items()) if p[1] == result]
                 if result is not None and first:
                     latencies.append(first[0][0] - at)
+                    outcomes[-1]["breakdown_s"] = breakdown(job, at, first[0][0], timeline)
         swap, plain = timeline.gaps_ms()
         swap_gaps += swap
         plain_gaps += plain
@@ -244,6 +256,158 @@ def fly_online(
         "step_gap_median_ms": round(plain_median, 3),
         "step_gap_max_no_swap_ms": round(max(plain_gaps), 3) if plain_gaps else None,
     }
+
+
+def breakdown(
+    job: Any, trigger: float, first_proposal: float, timeline: Timeline
+) -> dict[str, Any]:
+    """Where one trigger's seconds went: queueing (trigger -> job row), waiting for a
+    worker's claim, the job's stages (``job_<stage>_s``: from that stage's start to the
+    next one's: dataset, retrain, retrained = candidate file + registry, gate, gated =
+    report stored + promotion, promoted = the job's own end), and from the promotion's
+    commit to the first proposal by its weights (the server's watcher poll, the load, and
+    the wait for the next step boundary at 10 Hz), which overlaps the job's end."""
+
+    def perf(at: Any) -> float:
+        return float(at.timestamp()) + timeline.wall_offset
+
+    stages = dict(job.detail.get("stage_s") or {})
+    order = ["dataset", "retrain", "retrained", "gate", "gated", "promoted"]
+    marks = [(k, float(stages[k])) for k in order if k in stages]
+    run = perf(job.finished_at) - perf(job.started_at)
+    spans = {
+        f"job_{name}_s": round(nxt - at, 3)
+        for (name, at), (_, nxt) in zip(marks, [*marks[1:], ("end", run)], strict=True)
+    }
+    return {
+        "queue_s": round(perf(job.created_at) - trigger, 3),
+        "claim_wait_s": round(perf(job.started_at) - perf(job.created_at), 3),
+        "job_run_s": round(run, 3),
+        **spans,
+        "promoted_to_first_proposal_s": round(
+            first_proposal - perf(job.started_at) - float(stages["promoted"]), 3
+        )
+        if "promoted" in stages
+        else None,
+    }
+
+
+def _timed(fn: Any, repeats: int) -> tuple[dict[str, float], Any]:
+    """Median wall and CPU seconds of ``fn()`` over ``repeats`` calls, and its last value.
+    CPU time is what this process itself spent: less moved by other load than wall time."""
+    walls: list[float] = []
+    cpus: list[float] = []
+    value = None
+    for _ in range(repeats):
+        w0, c0 = time.perf_counter(), time.process_time()
+        value = fn()
+        walls.append(time.perf_counter() - w0)
+        cpus.append(time.process_time() - c0)
+    return {
+        "wall_median_s": round(statistics.median(walls), 4),
+        "cpu_median_s": round(statistics.median(cpus), 4),
+        "wall_min_s": round(min(walls), 4),
+    }, value
+
+
+def _top(fn: Any, n: int = 8) -> list[str]:
+    """The ``n`` functions with the most own time in one profiled call of ``fn``."""
+    import cProfile
+    import pstats
+
+    profiler = cProfile.Profile()
+    profiler.runcall(fn)
+    stats = pstats.Stats(profiler)
+    rows = sorted(stats.stats.items(), key=lambda kv: kv[1][2], reverse=True)[:n]  # type: ignore[attr-defined]
+    return [
+        f"{tt * 1e3:.1f} ms own, {calls} calls: {Path(file).name}:{line}({name})"
+        for (file, line, name), (_, calls, tt, _, _) in rows
+    ]
+
+
+def profile_components(
+    sessions: Any, data_dir: Path, job_id: int, repeats: int = 5
+) -> dict[str, Any]:
+    """The online path's components in this process, on one torch thread, on the data of
+    online job ``job_id``: the product-default retrain, the gate's fast path (first job of
+    a worker: active flown too; later jobs: active cached), load + swap."""
+    import torch
+
+    from core.learn.product_default import product_default
+    from core.learn.retrain import retrain
+    from core.learn.rollout import make_env_factory
+    from core.learn.validation_gate import FAST_GATE, run_gate
+    from core.model.checkpoint import save_checkpoint
+    from storage.checkpoints import get_checkpoint
+    from storage.dataset import build_buffer, build_shadow_episodes, recent_sorties
+
+    torch.set_num_threads(1)
+    with sessions() as s:
+        job = get_job(s, job_id)
+        buffer = build_buffer(s, job.sortie_ids)
+        detail = job.detail or {}
+        parent_row = get_checkpoint(s, job.base_checkpoint_id or detail["parent_id"])
+        parent_path = parent_row.path
+    parent = load_checkpoint(parent_path)
+    method, config = product_default()
+    dataset_t, _ = _timed(lambda: _build(sessions, job.sortie_ids), repeats)
+    retrain_t, (candidate, stats) = _timed(lambda: retrain(parent, buffer, method, config), repeats)
+    path = data_dir / "checkpoints" / "profile-candidate.pt"
+    sha = save_checkpoint(path, candidate.net, candidate.meta)
+    factory = make_env_factory(FAST_GATE.preset)
+
+    def shadow_set() -> Any:
+        with sessions() as s:
+            ids = recent_sorties(s, exclude=job.sortie_ids, limit=FAST_GATE.shadow_sorties)
+            return build_shadow_episodes(s, ids) if ids else None
+
+    shadow_t, shadow = _timed(shadow_set, repeats)
+
+    def gate(cache: dict[Any, Any] | None) -> Any:
+        return run_gate(
+            candidate_path=path,
+            candidate_sha256=sha,
+            loss_per_epoch=stats.loss_per_epoch,
+            active=parent.net,
+            active_sha256=str(parent.meta.sha256),
+            env_factory=factory,
+            settings=FAST_GATE,
+            shadow=shadow,
+            cache=cache,
+        )
+
+    gate(None)  # the river is built once per worker (JobRunner.prepare)
+    gate_cold_t, report = _timed(lambda: gate(None), repeats)
+    warm: dict[Any, Any] = {}
+    gate(warm)
+    key = next(k for k in warm if k[0] == parent.meta.sha256)
+    only_active = {key: warm[key]}
+    gate_warm_t, _ = _timed(lambda: gate(dict(only_active)), repeats)
+    slot = PolicySlot(parent.net, 1)
+    swapper = CheckpointSwapper(lambda: [slot])
+    swap_t, _ = _timed(lambda: swapper.deliver(checkpoint_id=2, path=path, sha256=sha), repeats)
+    return {
+        "buffer_steps": buffer.n_steps,
+        "buffer_interventions": buffer.n_interventions,
+        "gradient_steps": config.epochs * config.steps_per_epoch,
+        "epochs_run": len(stats.loss_per_epoch),
+        "dataset_build": dataset_t,
+        "retrain_product_default": retrain_t,
+        "retrain_top": _top(lambda: retrain(parent, buffer, method, config)),
+        "gate_shadow_set_build": shadow_t,
+        "gate_fast_active_and_candidate_flown": gate_cold_t,
+        "gate_fast_active_cached": gate_warm_t,
+        "gate_flown_episode_steps": report.simulated["candidate"]["mean_steps"],
+        "gate_top": _top(lambda: gate(dict(only_active))),
+        "load_and_offer_swap": swap_t,
+    }
+
+
+def _build(sessions: Any, sortie_ids: list[int]) -> Any:
+    from storage.dataset import build_buffer
+
+    with sessions() as s:
+        return build_buffer(s, sortie_ids)
 
 
 def isolated_swap_cost(repeats: int = 2_000) -> dict[str, Any]:
@@ -360,6 +524,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                 worker.terminate()
                 worker.wait(timeout=60)
             results |= online
+            started = [j["job"] for j in online["online_jobs"] if "dataset" in (j["stage_s"] or {})]
+            if started:  # the data and parent of the last online job, whether it finished or not
+                print("component profile (this process, one torch thread)", flush=True)
+                results["profile"] = profile_components(sessions, data_dir, started[-1])
             with sessions() as s:
                 flown = [x.id for x in list_sorties(s)]
             results |= isolated_swap_cost()

@@ -34,6 +34,9 @@ from storage.checkpoints import active_checkpoint
 log = logging.getLogger(__name__)
 
 SlotsProvider = Callable[[], Iterable[PolicySlot]]
+# How often the server looks at the registry's active checkpoint: a worker's online
+# auto-promotion waits for the next look before the sorties start loading the weights.
+WATCH_INTERVAL_S = 0.05
 
 
 @dataclass
@@ -119,7 +122,7 @@ class ActiveCheckpointWatcher:
         sessions: sessionmaker[Session],
         swapper: CheckpointSwapper,
         *,
-        interval_s: float = 0.1,
+        interval_s: float = WATCH_INTERVAL_S,
     ) -> None:
         self._sessions, self.swapper, self.interval_s = sessions, swapper, interval_s
         self._stop = threading.Event()
@@ -175,7 +178,10 @@ class LiveSorties(Protocol):
 
 
 def start_hot_swap(
-    sessions: sessionmaker[Session], sorties: LiveSorties, *, interval_s: float = 0.1
+    sessions: sessionmaker[Session],
+    sorties: LiveSorties,
+    *,
+    interval_s: float = WATCH_INTERVAL_S,
 ) -> ActiveCheckpointWatcher:
     """A started watcher delivering every new active checkpoint to the live sorties."""
     swapper = CheckpointSwapper(lambda: [run.loop.policy for run in sorties.live_runs()])

@@ -259,9 +259,11 @@ def _inner_loop(
     stats: RetrainStats,
     on_epoch: EpochCallback | None = None,
 ) -> None:
-    # One optimiser per head: each loss can only ever move its own head.
-    pi_opt = torch.optim.Adam(net.policy_head.parameters(), lr=cfg.lr)
-    r_opt = torch.optim.Adam(net.reward_head.parameters(), lr=cfg.lr)
+    # One optimiser per head: each loss can only ever move its own head. Fused: the heads
+    # are a few small tensors, so the per-tensor Python loop of the default Adam costs
+    # more than the arithmetic (bench/loop.py's profile: ~0.6 ms per step per optimiser).
+    pi_opt = torch.optim.Adam(net.policy_head.parameters(), lr=cfg.lr, fused=True)
+    r_opt = torch.optim.Adam(net.reward_head.parameters(), lr=cfg.lr, fused=True)
     holdout = holdout_mask(b, cfg.holdout_fraction) if m is Method.SPAR_HA else None
     stopper: _EarlyStop | None = None
     if holdout is not None and bool(holdout.any()):
@@ -279,6 +281,9 @@ def _inner_loop(
     if m.uses_focops and not run_focops:
         stats.skipped_terms.append("FOCOPS: no approved (m=0) step")
     ref_logp_e = RiverNet.log_prob(ref_logits, b.executed)  # (N, T)
+    # z and the recorded actions are fixed for the whole retrain: the reward head's inputs
+    # are built once here, not at every gradient step.
+    r_in_h, r_in_a, r_in_e = (net.reward_input(z, a) for a in (b.human, b.agent, b.executed))
     takeover = b.intervened & b.valid
     f = L.coach_feedback(b.intervened, cfg.zeta)
     if cfg.coach_use_labels:
@@ -294,7 +299,7 @@ def _inner_loop(
         epoch_gates = len(gates)
         for _ in range(cfg.steps_per_epoch):
             if run_bt:
-                r_loss = L.spar_r_loss(net.reward(z, b.human), net.reward(z, b.agent), b.pref)
+                r_loss = L.spar_r_loss(net.reward_of(r_in_h), net.reward_of(r_in_a), b.pref)
                 _check_finite(r_loss, "SPAR-R reward BT", epoch)
                 r_opt.zero_grad(set_to_none=True)
                 r_loss.backward()
@@ -302,13 +307,17 @@ def _inner_loop(
                 epoch_r += float(r_loss.detach()) / cfg.steps_per_epoch
 
             logits = net.policy_logits(z)  # (N, T, 4, 3)
+            # One log_softmax per step, shared by every action scored under these logits.
+            branch_logp = torch.log_softmax(logits, dim=-1)
+            logp_h = RiverNet.joint_log_prob(branch_logp, b.human)
+            logp_a = RiverNet.joint_log_prob(branch_logp, b.agent)
+            logp_e = RiverNet.joint_log_prob(branch_logp, b.executed)
             if run_focops:
                 with torch.no_grad():  # advantages under the current R_phi, a constant here
-                    r_hat = net.reward(z, b.executed)  # (N, T)
+                    r_hat = net.reward_of(r_in_e)  # (N, T)
                     G = L.reward_to_go(r_hat, b.valid, cfg.gamma, cfg.k)
                     A = L.standardise_per_episode(G, focops_mask, cfg.eps)
                 kl = L.categorical_kl(logits, ref_logits)
-                logp_e = net.log_prob(logits, b.executed)
                 focops = L.focops_loss(
                     logp_e, ref_logp_e, kl, A, focops_mask, cfg.eta, cfg.lam, cfg.batch_mean_gate
                 )
@@ -318,9 +327,7 @@ def _inner_loop(
                 focops = logits.sum() * 0.0
 
             if m in (Method.SPAR_H, Method.SPAR_P, Method.SPAR_HA):
-                spar_p = L.spar_p_loss(
-                    net.log_prob(logits, b.human), net.log_prob(logits, b.agent), b.pref
-                )
+                spar_p = L.spar_p_loss(logp_h, logp_a, b.pref)
             if m is Method.SPAR_H:
                 pi_loss = L.spar_h_loss(spar_p, focops, cfg.alpha)
             elif m is Method.SPAR_R:
@@ -329,22 +336,22 @@ def _inner_loop(
                 pi_loss = spar_p
             elif m is Method.SPAR_D:
                 pi_loss = L.spar_d_loss(
-                    net.log_prob(logits, b.human),
-                    net.log_prob(logits, b.agent),
+                    logp_h,
+                    logp_a,
                     dpo_ref_h,
                     dpo_ref_a,
                     b.pref,
                     cfg.beta,
                 )
             elif m is Method.IWR:
-                pi_loss = L.iwr_loss(net.log_prob(logits, b.executed), b.intervened, b.valid)
+                pi_loss = L.iwr_loss(logp_e, b.intervened, b.valid)
             elif m is Method.HG_DAGGER:
-                pi_loss = L.hg_dagger_loss(net.log_prob(logits, b.human), takeover)
+                pi_loss = L.hg_dagger_loss(logp_h, takeover)
             elif m is Method.SPAR_HA:
-                anchor = L.anchor_loss(net.log_prob(logits, b.executed), b.intervened, b.valid)
+                anchor = L.anchor_loss(logp_e, b.intervened, b.valid)
                 pi_loss = L.spar_ha_loss(anchor, spar_p, focops, cfg.alpha)
             else:
-                pi_loss = L.coach_loss(net.log_prob(logits, b.agent), f, b.valid)
+                pi_loss = L.coach_loss(logp_a, f, b.valid)
 
             _check_finite(pi_loss, f"{m.value} policy loss", epoch)
             if pi_loss.requires_grad:

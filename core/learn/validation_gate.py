@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, Final
 
@@ -253,8 +253,9 @@ def shadow_record(
     }
 
 
-# Flights of the active checkpoint are deterministic (greedy, fixed specs): a worker keys
-# them by (active sha256, specs) and flies them once, not for every candidate.
+# Gate flights are deterministic (greedy, fixed specs): a worker keys them by (sha256,
+# specs) and flies each checkpoint once, not for every candidate. The candidate's own
+# flights are kept too: in online mode it is promoted and becomes the next job's active.
 ActiveEvalCache = dict[tuple[str, tuple[EpisodeSpec, ...]], EvalResult]
 
 
@@ -289,6 +290,8 @@ def run_gate(
         if cache is not None:
             cache[key] = active_result
     cand = evaluate_on_specs(env_factory, net, specs, settings.eval_seed, "candidate")
+    if cache is not None:
+        cache[(candidate_sha256, specs)] = replace(cand, name="active")
     check, report.simulated = simulated_check(cand, active_result, settings.margin)
     report.checks.append(check)
     report.shadow = shadow_record(net, active, shadow)

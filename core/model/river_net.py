@@ -91,13 +91,27 @@ class RiverNet(nn.Module):
     @staticmethod
     def log_prob(logits: Tensor, actions: Tensor) -> Tensor:
         """Joint log-prob (...) of (..., 4) long actions: the sum of the 4 branch log-probs."""
-        logp = F.log_softmax(logits, dim=-1)  # (B, T, 4, 3)
-        return logp.gather(-1, actions.unsqueeze(-1)).squeeze(-1).sum(-1)  # (B, T)
+        return RiverNet.joint_log_prob(F.log_softmax(logits, dim=-1), actions)
+
+    @staticmethod
+    def joint_log_prob(branch_logp: Tensor, actions: Tensor) -> Tensor:
+        """``log_prob`` from the branch log-probs (..., 4, 3) (``log_softmax`` of the logits),
+        for a caller scoring several actions under the same logits."""
+        return branch_logp.gather(-1, actions.unsqueeze(-1)).squeeze(-1).sum(-1)  # (B, T)
 
     def reward(self, z: Tensor, actions: Tensor) -> Tensor:
         """R_phi(z, a) (...) with the action one-hot encoded (..., 12)."""
+        return self.reward_of(self.reward_input(z, actions))
+
+    def reward_input(self, z: Tensor, actions: Tensor) -> Tensor:
+        """The reward head's input (..., 64 + 12): z and the one-hot action. Fixed while
+        the encoder is frozen, so a retrain builds it once, not at every gradient step."""
         a = F.one_hot(actions, self.cfg.n_choices).flatten(-2).to(z.dtype)  # (B, T, 12)
-        return self.reward_head(torch.cat([z, a], dim=-1)).squeeze(-1)  # (B, T)
+        return torch.cat([z, a], dim=-1)
+
+    def reward_of(self, reward_input: Tensor) -> Tensor:
+        """R_phi (...) of a ``reward_input``."""
+        return self.reward_head(reward_input).squeeze(-1)  # (B, T)
 
     def act(
         self,

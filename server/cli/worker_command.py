@@ -27,7 +27,7 @@ def worker_command(
     ] = 30.0,
     poll: Annotated[
         float, typer.Option("--poll", min=0.01, help="Seconds between looks at an empty queue.")
-    ] = 0.2,
+    ] = 0.05,  # server.worker.process.DEFAULT_POLL_S (not imported here: it loads torch)
     margin: Annotated[
         float,
         typer.Option(

@@ -28,6 +28,7 @@ from core.learn.validation_gate import (
     ActiveEvalCache,
     GateReport,
     GateSettings,
+    gate_specs,
     run_gate,
 )
 from core.model import RiverNet
@@ -93,6 +94,18 @@ class JobRunner:
     def checkpoint_dir(self) -> Path:
         """Where candidate files are written."""
         return self.data_dir / "checkpoints"
+
+    def prepare(self) -> None:
+        """Build the fast gate's rivers before the first job (a river's raster takes a few
+        hundred ms to bake): an online retrain must not wait for that. The full gate's
+        rivers are built by its first job."""
+        settings = self.fast_gate
+        factory = self._factory(settings.preset)
+        for river in sorted({spec.river_seed for spec in gate_specs(settings)}):
+            factory(river)
+
+    def _factory(self, preset: str) -> EnvFactory:
+        return self._env_factories.setdefault(preset, make_env_factory(preset))
 
     def run(self, job_id: int, *, cancelled: Any = None) -> JobOutcome:
         """Run the job; ``cancelled`` (a ``threading.Event``) is checked at every epoch."""
@@ -213,7 +226,7 @@ class JobRunner:
             session, exclude=sorted(lineage_sorties), limit=settings.shadow_sorties
         )
         shadow = build_shadow_episodes(session, shadow_ids) if shadow_ids else None
-        factory = self._env_factories.setdefault(settings.preset, make_env_factory(settings.preset))
+        factory = self._factory(settings.preset)
         started = time.perf_counter()
         report = run_gate(
             candidate_path=resolve_path(candidate.path, self.data_dir),

@@ -28,6 +28,10 @@ from storage.jobs import DEFAULT_LEASE_S, claim_next_job, requeue_expired
 
 log = logging.getLogger(__name__)
 
+# Idle wait between two looks at an empty queue. An online retrain waits for it before
+# anything starts; a look is one indexed SELECT ... SKIP LOCKED, cheap at 20 per second.
+DEFAULT_POLL_S = 0.05
+
 
 def default_worker_name() -> str:
     """host:pid, unique among the workers of one store."""
@@ -41,7 +45,7 @@ class WorkerSettings:
     name: str
     lease_s: float = DEFAULT_LEASE_S
     heartbeat_s: float = DEFAULT_LEASE_S / 6
-    poll_s: float = 0.2  # idle wait between two looks at the queue
+    poll_s: float = DEFAULT_POLL_S
     gate: GateSettings = FULL_GATE
     fast_gate: GateSettings = FAST_GATE
 
@@ -93,6 +97,7 @@ class Worker:
         ``exit_when_idle``); returns the number of jobs run."""
         torch.set_num_threads(1)
         warm_up()
+        self.runner.prepare()
         self.ready.set()
         done = 0
         while not self._stop.is_set() and (max_jobs is None or done < max_jobs):

@@ -62,6 +62,20 @@ def test_joint_log_prob_is_sum_of_branches(net: RiverNet) -> None:
     assert net.log_prob(logits, a).item() == pytest.approx(by_hand, abs=1e-6)
 
 
+def test_scoring_from_shared_pieces_equals_the_one_call_forms(net: RiverNet) -> None:
+    """A retrain builds log_softmax once per step and the reward inputs once per retrain."""
+    obs, prev = _batch(2, 6, seed=3)
+    z, _ = net.encode(obs, prev)
+    logits = net.policy_logits(z)
+    actions = torch.randint(0, 3, (2, 6, 4), generator=torch.Generator().manual_seed(4))
+    branch_logp = torch.log_softmax(logits, -1)
+    assert torch.equal(RiverNet.joint_log_prob(branch_logp, actions), net.log_prob(logits, actions))
+    x = net.reward_input(z, actions)
+    assert x.shape == (2, 6, 64 + 12)
+    assert torch.equal(x[..., 64:].reshape(2, 6, 4, 3).argmax(-1), actions)  # one-hot per branch
+    assert torch.equal(net.reward_of(x), net.reward(z, actions))
+
+
 def test_block_backward_masks_back_logit(net: RiverNet) -> None:
     obs, prev = _batch()
     z, _ = net.encode(obs, prev)

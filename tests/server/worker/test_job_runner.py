@@ -187,3 +187,61 @@ def test_a_long_job_keeps_the_latest_epochs_for_its_loss_curve(store):
             progress.epoch(EpochReport(e, n, 1.0, 0.5, 0.5, 0.01, 0.9))
         kept = _detail(get_job(s, job.id))["epochs"]
     assert len(kept) == MAX_EPOCH_RECORDS and kept[-1]["epoch"] == n and kept[0]["epoch"] == 101
+
+
+def test_online_jobs_fly_each_checkpoint_once_and_build_no_river_in_a_job(store, monkeypatch):
+    """Fast-gate jobs promoted one after the other (online mode): the second job's active
+    is the first job's candidate, whose flights the first gate already made; the gate's
+    river was built before the first claim."""
+    from dataclasses import replace
+
+    from core.learn import rollout, validation_gate
+    from server.worker import Worker, WorkerSettings
+    from tests.server.worker.conftest import SMALL_GATE
+
+    fast = replace(SMALL_GATE, margin=1.0)  # promoted whatever the flights show
+    settings = WorkerSettings(name="w-online", poll_s=0.05, gate=SMALL_GATE, fast_gate=fast)
+    worker = Worker(store.engine, store.data_dir, settings)
+    worker.runner.prepare()  # as run() does before its first claim
+    built: list[int] = []
+    real_env = rollout.RiverEnv
+
+    def counting_env(config, **kw):
+        built.append(config.river_seed)
+        return real_env(config, **kw)
+
+    flown: list[str] = []
+    real_eval = validation_gate.evaluate_on_specs
+
+    def counting_eval(factory, net, specs, seed, name):
+        flown.append(name)
+        return real_eval(factory, net, specs, seed, name)
+
+    monkeypatch.setattr(rollout, "RiverEnv", counting_env)
+    monkeypatch.setattr(validation_gate, "evaluate_on_specs", counting_eval)
+    results = []
+    for _ in range(2):
+        with store.sessions() as s:
+            job = queue_retrain(
+                s,
+                sortie_ids=store.others,  # no gate river among them: the gate flies river 900
+                hyperparams={"epochs": 2},
+                fast_gate=True,
+                auto_promote=True,
+            )
+        assert worker.run(exit_when_idle=True) == 1
+        with store.sessions() as s:
+            results.append(_result(s, get_job(s, job.id)))
+    assert flown == ["active", "candidate", "candidate"]
+    assert built == []
+    first, second = results
+    assert second.parent_id == first.id
+    with store.sessions() as s:
+        assert _active_id(s) == second.id
+    # What the cache holds for the first candidate is what flying it as the active gives.
+    specs = tuple(validation_gate.gate_specs(fast))
+    cached = worker.runner._active_evals[(first.sha256, specs)]
+    net, _ = load_checkpoint(first.path)
+    factory = rollout.make_env_factory(fast.preset)
+    monkeypatch.setattr(rollout, "RiverEnv", real_env)
+    assert real_eval(factory, net, specs, fast.eval_seed, "active") == cached
