@@ -135,6 +135,8 @@ def test_online_mode_is_switched_per_live_sortie(server, tokens):
             "/api/sorties", json={"preset": "easy", "river_seed": 3, "ic_seed": 1, "mode": "gate"}
         ).json()["id"]
         c.post(f"/api/sorties/{sid}/start")
+        before = c.get(f"/api/sorties/{sid}/online").json()
+        assert before == {"sortie_id": sid, "enabled": False, "every": None, "jobs": []}
         on = c.post(f"/api/sorties/{sid}/online", json={"enabled": True, "every": 5})
         assert on.status_code == 200 and on.json() == {
             "sortie_id": sid,
@@ -145,6 +147,7 @@ def test_online_mode_is_switched_per_live_sortie(server, tokens):
         run = server.state.manager.get(sid)
         retrainer = server.app.state.online_retrainers[sid]
         assert retrainer in run.loop.observers and retrainer.every == 5
+        assert c.get(f"/api/sorties/{sid}/online").json() == on.json()
         bad = c.post(f"/api/sorties/{sid}/online", json={"enabled": True, "every": 0})
         assert bad.status_code == 422
         off = c.post(f"/api/sorties/{sid}/online", json={"enabled": False})
@@ -153,3 +156,5 @@ def test_online_mode_is_switched_per_live_sortie(server, tokens):
         c.post(f"/api/sorties/{sid}/stop")
         ended = c.post(f"/api/sorties/{sid}/online", json={"enabled": True})
         assert ended.status_code == 404 and "not flying" in ended.json()["detail"]
+        gone = c.get(f"/api/sorties/{sid}/online")
+        assert gone.status_code == 404 and "not flying" in gone.json()["detail"]

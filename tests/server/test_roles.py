@@ -61,6 +61,7 @@ MATRIX: dict[tuple[str, str], set[str] | None] = {
     ("POST", "/api/checkpoints/{checkpoint_id}/promote"): {ADMIN},
     ("POST", "/api/checkpoints/rollback"): {ADMIN},
     ("POST", "/api/sorties/{sortie_id}/online"): FLY,
+    ("GET", "/api/sorties/{sortie_id}/online"): FLY,
     ("GET", "/api/stats/interventions"): {ADMIN},
     # The drone (issue 12): take-off and landing fly; the segmenter's tuning is admin's.
     ("GET", "/api/sorties/{sortie_id}/vehicle"): ALL,

@@ -34,6 +34,21 @@ def _retrainers(request: Request) -> dict[int, OnlineRetrainer]:
     return retrainers
 
 
+@router.get("/sorties/{sortie_id}/online", response_model=OnlinePublic)
+def get_online(sortie_id: int, principal: Flier, state: StateDep, request: Request) -> OnlinePublic:
+    """Whether online mode is on for this live sortie, every how many steps, and the jobs
+    it queued so far. 404 unless the sortie is live."""
+    run = state.manager.get(sortie_id)
+    if run is None or not run.live:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"sortie {sortie_id} is not flying")
+    current = _retrainers(request).get(sortie_id)
+    if current is None:
+        return OnlinePublic(sortie_id=sortie_id, enabled=False, every=None, jobs=[])
+    return OnlinePublic(
+        sortie_id=sortie_id, enabled=True, every=current.every, jobs=list(current.jobs)
+    )
+
+
 @router.post("/sorties/{sortie_id}/online", response_model=OnlinePublic)
 def set_online(
     sortie_id: int, body: OnlineIn, principal: Flier, state: StateDep, request: Request
