@@ -525,9 +525,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         records, further, online, timing = pickle.loads(args.from_raw.read_bytes())
     else:
         records, further, online, timing = run_protocol(args, settings, retrain_config)
-    if args.save_raw is not None:
-        timing["wall_s"] = time.perf_counter() - t0
-        args.save_raw.write_bytes(pickle.dumps((records, further, online, timing)))
     config = {
         "seeds": args.seeds,
         "further_seeds": args.further_seeds,
@@ -562,6 +559,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     timing["cpu_s"] = own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
     (args.out / "timing.json").write_text(json.dumps(timing, sort_keys=True, indent=1) + "\n")
+    if args.save_raw is not None:  # saved with the finished timing, which a re-render keeps
+        args.save_raw.write_bytes(pickle.dumps((records, further, online, timing)))
     _print_summary(results, timing, args.out)
     return 0
 
