@@ -102,6 +102,14 @@ class MavlinkFlight:
             "min_satellites": vehicle.config.min_satellites,
         }
 
+    def grounded_reason(self) -> str | None:
+        """Why steps cannot fly now (start / resume refused), or None when airborne."""
+        if self.airborne:
+            return None
+        if self.link.vehicle.telemetry.get().in_air:
+            return "the vehicle is landing (or hovering after an e-stop stopped its landing)"
+        return "the vehicle is on the ground; take off first"
+
     def take_off(self) -> VehiclePose:
         """Pre-flight checks, arm, climb and hover in offboard (``PreflightError``,
         ``CommandFailedError`` or ``FlightCommandError`` with the reason otherwise)."""
@@ -111,7 +119,10 @@ class MavlinkFlight:
             if self.airborne:
                 raise FlightCommandError("the vehicle is already airborne")
             if self.link.vehicle.telemetry.get().in_air:
-                raise FlightCommandError("the vehicle is still in the air (landing)")
+                raise FlightCommandError(
+                    "the vehicle is still in the air after a landing was commanded: land it"
+                    " (or wait for the touchdown), then take off"
+                )
             vehicle = self.link.vehicle
             pose = vehicle.arm_and_takeoff()
             # At altitude; the armed and landed-state reports (1 and 4 Hz) may lag behind
@@ -127,8 +138,10 @@ class MavlinkFlight:
         if not self._busy.acquire(blocking=False):
             raise FlightCommandError("a take-off or landing is in progress")
         try:
-            if not self._took_off:
-                raise FlightCommandError("the vehicle has not taken off")
+            # In the air without a take-off of ours: a landing stopped by an e-stop (it
+            # hovers) must be resumable; on the ground there is nothing to land.
+            if not self._took_off and not self.link.vehicle.telemetry.get().in_air:
+                raise FlightCommandError("the vehicle is on the ground: nothing to land")
             self.link.vehicle.land()
             self._took_off = False  # the failsafes stop watching: a landing is no hazard
         finally:

@@ -199,9 +199,24 @@ def test_take_off_waits_for_gps_and_landing_grounds_the_sortie_until_the_next_ta
     grounded = post(server, tokens.overseer, f"/api/sorties/{sid}/resume")
     assert grounded.status_code == 409 and "take off first" in grounded.json()["detail"]
     twice = post(server, tokens.overseer, f"/api/sorties/{sid}/land")
-    assert twice.status_code == 409 and "not taken off" in twice.json()["detail"]
+    assert twice.status_code == 409 and "nothing to land" in twice.json()["detail"]
 
-    # A second take-off continues the same sortie.
+    # A second take-off continues the same sortie; an e-stop stops its landing mid-air
+    # (it hovers, nothing flies), and Land then lands it.
+    assert post(server, tokens.overseer, f"/api/sorties/{sid}/takeoff").status_code == 200
+    assert post(server, tokens.overseer, f"/api/sorties/{sid}/resume").status_code == 200
+    assert post(server, tokens.overseer, f"/api/sorties/{sid}/land").status_code == 200
+    assert post(server, tokens.overseer, f"/api/sorties/{sid}/estop").status_code == 200
+    hovering = flight.link.vehicle.telemetry.wait_for(
+        lambda s: s.flight_mode == "HOLD" and s.in_air, 10.0
+    )
+    assert hovering is not None and sim.pose.z_m > 0.5
+    stuck = post(server, tokens.overseer, f"/api/sorties/{sid}/resume")
+    assert stuck.status_code == 409 and "hovering after an e-stop" in stuck.json()["detail"]
+    up = post(server, tokens.overseer, f"/api/sorties/{sid}/takeoff")
+    assert up.status_code == 409 and "land it" in up.json()["detail"]
+    assert post(server, tokens.overseer, f"/api/sorties/{sid}/land").status_code == 200
+    assert flight.link.vehicle.wait_landed(30.0) and sim.pose.z_m == 0.0
     assert post(server, tokens.overseer, f"/api/sorties/{sid}/takeoff").status_code == 200
     assert post(server, tokens.overseer, f"/api/sorties/{sid}/resume").status_code == 200
     ws.next("proposal", where=lambda m: m["t"] == 1, timeout=10)
@@ -209,9 +224,9 @@ def test_take_off_waits_for_gps_and_landing_grounds_the_sortie_until_the_next_ta
     ws.next("step", where=lambda m: m["t"] == 1, timeout=20)
     assert post(server, tokens.overseer, f"/api/sorties/{sid}/stop").json()["state"] == "ended"
     names = [e.detail["name"] for e in sim.events("command") if e.detail["result"] == 0]
-    assert names.count("takeoff") == 2 and names.count("land") >= 1
+    assert names.count("takeoff") == 3 and names.count("land") == 4  # 3 asked, 1 at stop
     kinds = [e.kind for e in stored(server, FailsafeEvent, sid)]
-    assert kinds.count("takeoff") == 2 and "takeoff_refused" in kinds and "land" in kinds
+    assert kinds.count("takeoff") == 3 and "takeoff_refused" in kinds and kinds.count("land") == 3
     assert len(stored(server, Step, sid)) == 2
 
 

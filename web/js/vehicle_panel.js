@@ -79,7 +79,7 @@ export class VehiclePanel {
     const may = this.canCommand() && !ended && !this.pending && !s?.busy;
     const problems = s?.preflight ?? [];
     $("btn-takeoff").disabled = !may || !s || s.airborne || s.in_air || problems.length > 0;
-    $("btn-land").disabled = !may || !s || !s.airborne;
+    $("btn-land").disabled = !may || !s || !(s.airborne || s.in_air); // also a landing an e-stop stopped
     $("btn-takeoff").textContent = this.pending === "takeoff" ? "Taking off…" : "Take off";
     $("btn-land").textContent = this.pending === "land" ? "Landing…" : "Land";
     const stale = s && performance.now() - this.receivedAt > STALE_MS;

@@ -176,11 +176,9 @@ def _transition(
 ) -> SortiePublic:
     run = _live(state, session, sortie_id)
     flight = state.manager.flight(sortie_id)
-    if action in ("start", "resume") and flight is not None and not flight.airborne:
-        raise HTTPException(
-            status.HTTP_409_CONFLICT,
-            f"sortie {sortie_id}: the vehicle is on the ground; take off first",
-        )
+    grounded = flight.grounded_reason() if flight is not None else None
+    if action in ("start", "resume") and grounded is not None:
+        raise HTTPException(status.HTTP_409_CONFLICT, f"sortie {sortie_id}: {grounded}")
     try:
         if action == "start":
             run.start()
