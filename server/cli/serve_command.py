@@ -33,6 +33,10 @@ def serve_command(
     site: Annotated[
         str | None, typer.Option(help="mavlink: an imported site (its corridor is the fence).")
     ] = None,
+    min_satellites: Annotated[
+        int | None,
+        typer.Option(help="mavlink: no take-off with fewer GPS satellites (default 9)."),
+    ] = None,
 ) -> None:
     """Serve the console until Ctrl-C; open sorties are ended cleanly on the way out."""
     import uvicorn
@@ -54,6 +58,7 @@ def serve_command(
         ("vehicle_url", url),
         ("video", video),
         ("site", site),
+        ("min_satellites", min_satellites),
     ):
         if value is not None:
             overrides[key] = value

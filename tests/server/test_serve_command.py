@@ -132,3 +132,23 @@ def test_busy_ports_and_bad_options_are_refused_with_a_message(tmp_path):
         timeout=60,
     )
     assert proc.returncode == 2 and "error:" in proc.stderr
+
+
+def test_the_pre_flight_satellite_minimum_is_an_option_checked_at_start(tmp_path):
+    import typer
+    from typer.testing import CliRunner
+
+    from server.cli.serve_command import serve_command
+    from server.settings import ServerSettings
+    from server.sorties.vehicles import mavlink_settings
+
+    app = typer.Typer()
+    app.command()(serve_command)
+    result = CliRunner().invoke(
+        app, ["--data-dir", str(tmp_path), "--no-map", "--min-satellites", "65"]
+    )
+    assert result.exit_code == 2
+    assert "min_satellites: Input should be less than or equal to 64" in result.output
+    settings = ServerSettings(vehicle="mavlink-sim", min_satellites=12, data_dir=tmp_path)
+    flight = mavlink_settings(settings)
+    assert flight is not None and flight.min_satellites == 12
