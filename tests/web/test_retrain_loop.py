@@ -241,3 +241,31 @@ def _shadow(*, agree_intervened: float, agree_approved: float) -> dict[str, obje
         "approved_steps": 4,
         "agree_approved": agree_approved,
     }
+
+
+def test_online_mode_is_switched_per_live_sortie_from_the_admin_page(
+    pages: OpenPage, console: LiveConsole
+) -> None:
+    sortie = create_sortie(console, "olga", river_seed=13, decision_timeout_s=600)
+    sid = sortie["id"]
+    assert console.call("olga", "POST", f"/api/sorties/{sid}/start").status_code == 200
+    page = pages("admin")
+    state = page.get_by_test_id(f"online-state-{sid}")
+    expect(state).to_have_text("off")
+    page.get_by_test_id(f"online-every-{sid}").fill("0")
+    page.get_by_test_id(f"online-toggle-{sid}").click()
+    expect(page.locator("#error-bar")).to_contain_text("N is a whole number of steps")
+    assert console.call("admin", "GET", f"/api/sorties/{sid}/online").json()["enabled"] is False
+    page.get_by_test_id(f"online-every-{sid}").fill("3")
+    page.get_by_test_id(f"online-toggle-{sid}").click()
+    expect(state).to_have_text("ON every 3")
+    online = console.call("admin", "GET", f"/api/sorties/{sid}/online").json()
+    assert online == {"sortie_id": sid, "enabled": True, "every": 3, "jobs": []}
+    page.locator("#online-table").scroll_into_view_if_needed()
+    shoot(page, "online-mode-on")
+    page.get_by_test_id(f"online-toggle-{sid}").click()
+    expect(state).to_have_text("off")
+    assert console.call("admin", "GET", f"/api/sorties/{sid}/online").json()["enabled"] is False
+    console.call("olga", "POST", f"/api/sorties/{sid}/stop")
+    page.reload()
+    expect(page.locator(f"#online-table tbody tr[data-id='{sid}']")).to_have_count(0)

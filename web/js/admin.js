@@ -5,6 +5,7 @@
 import { api, el, formatTime, requireRole, showError } from "./api.js";
 import { lossCurve, rateCharts } from "./admin_charts.js";
 import { gateReport, gateWord, lineageTree } from "./admin_checkpoints.js";
+import { OnlinePanel } from "./admin_online.js";
 
 const $ = (id) => document.getElementById(id);
 const ROLES = ["overseer", "annotator", "admin"];
@@ -33,7 +34,8 @@ class AdminPage {
     $("token-form").addEventListener("submit", (e) => this.issueToken(e));
     $("job-form").addEventListener("submit", (e) => this.queueJob(e));
     $("rollback").addEventListener("click", () => this.rollback());
-    await Promise.all([this.loadUsers(), this.loadCheckpoints(), this.loadJobs(), this.loadRates()]);
+    this.online = new OnlinePanel($("online-table").querySelector("tbody"), $("online-empty"));
+    await Promise.all([this.loadUsers(), this.loadCheckpoints(), this.loadJobs(), this.loadRates(), this.online.load()]);
     this.poll();
   }
 
@@ -41,6 +43,7 @@ class AdminPage {
     setTimeout(async () => {
       await this.loadJobs();
       if (tick % 5 === 4) await this.loadRates(); // sorties fly on while the page is open
+      if (tick % 3 === 2) await this.online.load(); // sorties start and end meanwhile
       this.poll(tick + 1);
     }, this.jobsBusy ? BUSY_POLL_MS : IDLE_POLL_MS);
   }
