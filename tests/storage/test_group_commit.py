@@ -8,15 +8,17 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
-from sqlalchemy import Connection, func, select
+from sqlalchemy import Connection, create_engine, func, select
+from sqlalchemy.exc import OperationalError
 
 from storage.errors import InvalidRecordError, SortieClosedError
 from storage.group_commit import GroupCommit
 from storage.models import Step
 from storage.recorder import SortieRecorder, StepRecord
 
+pytestmark = pytest.mark.timeout(60)
 # PostgreSQL commits each step alone: the SQLite store is the one under test.
-pytestmark = [pytest.mark.timeout(60), pytest.mark.parametrize("backend", ["sqlite"])]
+sqlite_only = pytest.mark.parametrize("backend", ["sqlite"])
 
 
 def _step(t: int) -> StepRecord:
@@ -36,6 +38,7 @@ def _queued(group: GroupCommit, n: int) -> None:
         time.sleep(0.001)
 
 
+@sqlite_only
 def test_steps_written_during_a_commit_share_the_next_one(engine, session, world):
     recorder = SortieRecorder(engine)
     group = recorder._group
@@ -63,6 +66,7 @@ def test_steps_written_during_a_commit_share_the_next_one(engine, session, world
     assert count == 5
 
 
+@sqlite_only
 def test_a_refused_step_fails_alone_in_a_shared_commit(engine, session, world):
     recorder = SortieRecorder(engine)
     group = recorder._group
@@ -91,3 +95,13 @@ def test_a_refused_step_fails_alone_in_a_shared_commit(engine, session, world):
         assert fine.result() > 0
     rows = session.execute(select(Step.sortie_id, Step.t).order_by(Step.t)).all()
     assert rows == [(sortie, 0), (sortie, 1)]
+
+
+def test_a_commit_that_fails_fails_its_writers_and_the_next_commit_still_runs(tmp_path):
+    broken = create_engine(f"sqlite:///{tmp_path / 'missing' / 'spar.db'}")  # no such dir
+    group = GroupCommit(broken)
+    for _ in range(2):  # the failure does not leave the queue stuck "committing"
+        with pytest.raises(OperationalError):
+            group.run(lambda conn: 1)
+    assert group.commits == 0
+    broken.dispose()
