@@ -143,6 +143,8 @@ class SortiePublic(BaseModel):
     preset: str | None
     river_seed: int | None
     ic_seed: int | None
+    # The imported site a real vehicle flies (None: a simulated river, preset/river_seed).
+    site: str | None = None
     checkpoint_id: int | None
     controller: str | None
     t: int

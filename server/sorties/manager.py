@@ -254,6 +254,10 @@ class SortieManager:
     def _config(self, spec: SortieSpec, segmenter: Segmenter) -> dict[str, Any]:
         """The sortie's stored config: the spec and the segmenter with its parameters."""
         config = spec.to_config()
+        if self.vehicle is not None and self.vehicle.kind == "mavlink":
+            # A real vehicle flies a place, not a seeded river: the preset and seeds of
+            # the request only shape nothing it flies, so the sortie names its site.
+            config["site"] = self.vehicle.site or "unnamed site"
         params = getattr(segmenter, "params", None)
         config["segmenter"] = {
             "name": segmenter.name,

@@ -55,6 +55,7 @@ def test_a_gate_sortie_flies_over_mavlink_and_every_setpoint_is_a_decision(
     assert r.status_code == 201, r.text
     sortie = r.json()
     assert sortie["vehicle"] == "mavlink-sim"
+    assert sortie["site"] is None  # the simulator's river, named by its preset and seed
     flight = server.state.manager.flight(sortie["id"])
     assert flight is not None and flight.link.sim is not None
     sim, vehicle = flight.link.sim, flight.link.vehicle

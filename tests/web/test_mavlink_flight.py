@@ -218,6 +218,8 @@ def test_take_off_fly_20_steps_and_land_from_the_browser(browser: Browser, drone
     page.wait_for_url("**/overseer.html?sortie=*")
     sortie_id = int(page.url.rsplit("=", 1)[1])
     expect(page.get_by_test_id("link")).to_have_text("link ok")
+    # A real vehicle flies its site, not a seeded river: the top bar names the site.
+    expect(page.locator("#f-vehicle")).to_have_text(f"mavlink at {SITE}")
 
     # Connected and on the ground: the panel shows the telemetry, Start waits.
     expect(page.locator("#vehicle-panel")).to_be_visible()
@@ -305,6 +307,7 @@ def test_take_off_fly_20_steps_and_land_from_the_browser(browser: Browser, drone
 
     # The sortie stored the segmenter it flew with; the map drew the imported site.
     sortie = console.call("olga", "GET", f"/api/sorties/{sortie_id}").json()
+    assert sortie["site"] == SITE
     assert sortie["segmenter"]["name"] == "opencv-water"
     assert sortie["segmenter"]["params"]["hue_min"] == 84
     assert console.call("admin", "PUT", "/api/segmenter", json={"hue_min": 88}).status_code == 200

@@ -3,7 +3,7 @@
 // every revision stay visible; the address always names the view
 // (/annotator.html?sortie=12&t=40 plus the list's filters), so it can be pasted.
 import { BRANCHES, BRANCH_LABELS, CHOICE_NAMES, describeAction } from "./actions.js";
-import { api, el, formatTime, requireRole, showError } from "./api.js";
+import { api, el, formatTime, requireRole, showError, sortiePlace } from "./api.js";
 import { FpvView, decodeImage } from "./fpv.js";
 
 const $ = (id) => document.getElementById(id);
@@ -116,7 +116,7 @@ class Annotator {
       },
       el("td", { class: "num", text: s.id }),
       el("td", { title: formatTime(s.started_at), text: shortTime(s.started_at) || "not started" }),
-      el("td", { text: `${s.vehicle} ${s.preset}/${s.river_seed}` }),
+      el("td", { text: `${s.vehicle} ${sortiePlace(s)}` }),
       el("td", { class: "num", text: s.checkpoint_id ?? "—" }),
       el("td", { class: "num", text: s.steps }),
       el("td", { class: "num", text: s.interventions }),
@@ -164,7 +164,7 @@ class Annotator {
     scrubber.max = String(steps[steps.length - 1].t);
     $("scrub-title").textContent = `sortie ${id}`;
     $("scrub-summary").textContent =
-      `${sortie.vehicle} ${sortie.preset}/${sortie.river_seed} · IC ${sortie.ic_seed} · ${sortie.mode} · ${steps.length} steps · ${sortie.interventions} interventions · ${sortie.end_reason ?? sortie.state}`;
+      `${sortie.vehicle} ${sortiePlace(sortie)} · IC ${sortie.ic_seed} · ${sortie.mode} · ${steps.length} steps · ${sortie.interventions} interventions · ${sortie.end_reason ?? sortie.state}`;
     await this.goTo(Math.min(t, steps.length - 1), push);
   }
 

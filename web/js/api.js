@@ -186,6 +186,11 @@ export async function requireRole(roles, pageName) {
 }
 
 /** A compact local time for tables ("2026-12-15 12:04:05"). */
+/** Where a sortie flies: its imported site, or the simulated river's preset and seed. */
+export function sortiePlace(s) {
+  return s.site ? `at ${s.site}` : `${s.preset}/${s.river_seed}`;
+}
+
 export function formatTime(iso) {
   if (!iso) return "";
   const d = new Date(iso);

@@ -4,7 +4,7 @@
 // the veto countdown, stats chart, link state, and the 3-D map beside it; on a MAVLink
 // vehicle also its telemetry and the take-off / land commands (vehicle_panel.js).
 import { BRANCH_LABELS, CHOICE_NAMES, NOOP, OVERRIDE_KEYS, describeAction, keyFor, sameAction } from "./actions.js";
-import { ApiError, api, el, formatTime, requireRole, showError } from "./api.js";
+import { ApiError, api, el, formatTime, requireRole, showError, sortiePlace } from "./api.js";
 import { StatsChart, movingRate } from "./chart.js";
 import { FpvView, decodeImage } from "./fpv.js";
 import { VehiclePanel } from "./vehicle_panel.js";
@@ -52,7 +52,7 @@ async function loadSortieList() {
           el("td", {}, link),
           el("td", { text: STATE_WORDS[s.state] ?? s.state }),
           el("td", { text: s.mode }),
-          el("td", { text: `${s.vehicle} ${s.preset}/${s.river_seed}` }),
+          el("td", { text: `${s.vehicle} ${sortiePlace(s)}` }),
           el("td", { class: "num", text: s.steps }),
           el("td", { class: "num", text: s.interventions }),
           el("td", { text: s.controller ?? "—" }),
@@ -563,7 +563,7 @@ class FlightView {
     const s = this.sortie;
     const bar = $("topbar");
     $("f-sortie").textContent = `sortie ${this.id}`;
-    if (s) $("f-vehicle").textContent = `${s.vehicle} ${s.preset}/${s.river_seed}`;
+    if (s) $("f-vehicle").textContent = `${s.vehicle} ${sortiePlace(s)}`;
     $("f-mode").textContent = this.mode.toUpperCase();
     const stateWord = STATE_WORDS[this.state] ?? this.state;
     const tone = this.failsafe ? "hold" : ({ holding: "hold", estop: "hold", ended: "end" }[this.state] ?? "");

@@ -65,6 +65,7 @@ def sortie_public(summary: SortieSummary, run: SortieRun | None) -> SortiePublic
         preset=config.get("preset"),
         river_seed=config.get("river_seed"),
         ic_seed=s.ic_seed,
+        site=config.get("site"),
         checkpoint_id=run.loop.policy.checkpoint_id if run is not None else s.start_checkpoint_id,
         controller=run.controller[1] if run is not None and run.controller else None,
         t=run.loop.t if run is not None else summary.steps,
