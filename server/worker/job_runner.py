@@ -15,6 +15,7 @@ from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
+from sqlalchemy.exc import SQLAlchemyError
 from sqlalchemy.orm import Session, sessionmaker
 
 from core.learn import EmptyBufferError, EpochReport, RetrainConfigError, RetrainDivergedError
@@ -28,6 +29,7 @@ from core.learn.validation_gate import (
     ActiveEvalCache,
     GateReport,
     GateSettings,
+    evaluate_on_specs,
     gate_specs,
     run_gate,
 )
@@ -96,13 +98,36 @@ class JobRunner:
         return self.data_dir / "checkpoints"
 
     def prepare(self) -> None:
-        """Build the fast gate's rivers before the first job (a river's raster takes a few
-        hundred ms to bake): an online retrain must not wait for that. The full gate's
-        rivers are built by its first job."""
+        """Before the first job, what an online retrain would otherwise wait for: the fast
+        gate's rivers (a river's raster takes a few hundred ms to bake) and the active
+        checkpoint's flights on its ICs (the gate keeps them by sha256). The full gate's
+        rivers are built by its first job. Nothing here is needed: a failure is logged."""
         settings = self.fast_gate
         factory = self._factory(settings.preset)
-        for river in sorted({spec.river_seed for spec in gate_specs(settings)}):
+        specs = tuple(gate_specs(settings))
+        for river in sorted({spec.river_seed for spec in specs}):
             factory(river)
+        try:
+            with self.sessions() as session:
+                active = active_checkpoint(session)
+                if active is None:
+                    return
+                net = self._reference_net(active)
+                sha256 = active.sha256
+        except (SQLAlchemyError, CheckpointError, JobRefusedError, OSError) as exc:
+            log.warning("gate warm-up skipped: %s", exc)
+            return
+        key = (sha256, specs)
+        if key not in self._active_evals:
+            self._active_evals[key] = evaluate_on_specs(
+                factory, net, specs, settings.eval_seed, "active"
+            )
+
+    def _reference_net(self, row: Checkpoint) -> RiverNet:
+        """The net of a checkpoint the gate compares against, loaded once per worker."""
+        if row.sha256 not in self._nets:
+            self._nets[row.sha256] = self._load(row).net
+        return self._nets[row.sha256]
 
     def _factory(self, preset: str) -> EnvFactory:
         return self._env_factories.setdefault(preset, make_env_factory(preset))
@@ -217,8 +242,7 @@ class JobRunner:
             if active_row is not None
             else get_checkpoint(session, candidate.parent_id or candidate.id)
         )
-        if reference.sha256 not in self._nets:
-            self._nets[reference.sha256] = self._load(reference).net
+        reference_net = self._reference_net(reference)
         lineage_sorties = {
             s for c in lineage(session, candidate.id) for s in trained_on(session, c.id)
         }
@@ -232,7 +256,7 @@ class JobRunner:
             candidate_path=resolve_path(candidate.path, self.data_dir),
             candidate_sha256=candidate.sha256,
             loss_per_epoch=losses,
-            active=self._nets[reference.sha256],
+            active=reference_net,
             active_sha256=reference.sha256,
             env_factory=factory,
             settings=settings,

@@ -190,9 +190,9 @@ def test_a_long_job_keeps_the_latest_epochs_for_its_loss_curve(store):
 
 
 def test_online_jobs_fly_each_checkpoint_once_and_build_no_river_in_a_job(store, monkeypatch):
-    """Fast-gate jobs promoted one after the other (online mode): the second job's active
-    is the first job's candidate, whose flights the first gate already made; the gate's
-    river was built before the first claim."""
+    """Fast-gate jobs promoted one after the other (online mode): the active's flights
+    were made before the first claim (with the gate's river), and the second job's active
+    is the first job's candidate, whose flights the first gate already made."""
     from dataclasses import replace
 
     from core.learn import rollout, validation_gate
@@ -203,6 +203,10 @@ def test_online_jobs_fly_each_checkpoint_once_and_build_no_river_in_a_job(store,
     settings = WorkerSettings(name="w-online", poll_s=0.05, gate=SMALL_GATE, fast_gate=fast)
     worker = Worker(store.engine, store.data_dir, settings)
     worker.runner.prepare()  # as run() does before its first claim
+    specs = tuple(validation_gate.gate_specs(fast))
+    with store.sessions() as s:
+        novice_sha = get_checkpoint(s, store.novice_id).sha256
+    assert (novice_sha, specs) in worker.runner._active_evals
     built: list[int] = []
     real_env = rollout.RiverEnv
 
@@ -232,16 +236,26 @@ def test_online_jobs_fly_each_checkpoint_once_and_build_no_river_in_a_job(store,
         assert worker.run(exit_when_idle=True) == 1
         with store.sessions() as s:
             results.append(_result(s, get_job(s, job.id)))
-    assert flown == ["active", "candidate", "candidate"]
+    assert flown == ["candidate", "candidate"]
     assert built == []
     first, second = results
     assert second.parent_id == first.id
     with store.sessions() as s:
         assert _active_id(s) == second.id
     # What the cache holds for the first candidate is what flying it as the active gives.
-    specs = tuple(validation_gate.gate_specs(fast))
     cached = worker.runner._active_evals[(first.sha256, specs)]
     net, _ = load_checkpoint(first.path)
     factory = rollout.make_env_factory(fast.preset)
     monkeypatch.setattr(rollout, "RiverEnv", real_env)
     assert real_eval(factory, net, specs, fast.eval_seed, "active") == cached
+
+
+def test_the_warm_up_skips_an_active_checkpoint_it_cannot_load(store, tmp_path, caplog):
+    missing = tmp_path / "gone.pt"
+    with store.sessions() as s:
+        row = register_candidate(s, method="import", config={}, sha256="ab" * 32, path=str(missing))
+        promote(s, row.id)
+    worker = make_worker(store)
+    worker.runner.prepare()  # the worker still starts: jobs report the problem themselves
+    assert worker.runner._active_evals == {}
+    assert "gate warm-up skipped" in caplog.text and "gone.pt" in caplog.text
