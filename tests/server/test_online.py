@@ -5,30 +5,24 @@ from __future__ import annotations
 
 import threading
 import time
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 from pathlib import Path
 
 import pytest
 
-from core.model.checkpoint import load_checkpoint
 from core.overseer.scripted import ScriptedOverseer
-from core.runner import GroundTruthSegmenter, PolicySlot, ScriptedDecider, SimVehicle, StepLoop
+from core.runner import ScriptedDecider
 from core.runner.interfaces import DecisionRequest
 from core.runner.types import Decision
-from core.sim import RiverConfig, RiverEnv
 from server.online import OnlineRetrainer
-from server.sorties.store_sink import StoreSink
 from server.swap import ActiveCheckpointWatcher, CheckpointSwapper
 from server.worker import Worker, WorkerSettings
 from storage.checkpoints import active_checkpoint, get_checkpoint, trained_on
-from storage.fleet import get_or_create_vehicle
-from storage.frames import FrameStore
 from storage.jobs import get_job
 from storage.models import JobStatus
-from storage.recorder import SortieRecorder
+from tests.server.sim_sortie import sim_sortie
 from tests.server.worker import conftest as worker_fixtures
-from tests.server.worker.conftest import NOVICE, SMALL_GATE, Store
+from tests.server.worker.conftest import SMALL_GATE, Store
 
 pg_cluster = worker_fixtures.pg_cluster
 pg_template = worker_fixtures.pg_template
@@ -60,51 +54,33 @@ class Paced:
 def test_online_mode_retrains_promotes_and_the_same_sortie_flies_the_new_weights(
     store: Store, tmp_path: Path
 ):
-    net, _ = load_checkpoint(NOVICE)
-    env = RiverEnv(RiverConfig(preset="medium", river_seed=3))
-    vehicle = SimVehicle(env)
-    frame = vehicle.start(ic_seed=0)
-    frames = FrameStore(tmp_path / "frames")
-    recorder = SortieRecorder(store.engine, frames)
-    with store.sessions() as s:
-        vehicle_id = get_or_create_vehicle(s, name="sim-online", kind="sim").id
-    sortie_id = recorder.start_sortie(vehicle_id=vehicle_id, start_checkpoint_id=store.novice_id)
-    slot = PolicySlot(net, store.novice_id)
-    watcher = ActiveCheckpointWatcher(
-        store.sessions, CheckpointSwapper(lambda: [slot]), interval_s=0.02
-    )
-    # Margin 1: the simulated check cannot fail, so the verdict is the structural checks'.
-    fast = replace(SMALL_GATE, margin=1.0, n_rivers=1, ics_per_river=1)
-    worker = Worker(
-        store.engine,
-        store.data_dir,
-        WorkerSettings(name="w-online", poll_s=0.02, gate=SMALL_GATE, fast_gate=fast),
-    )
-    worker_thread = threading.Thread(target=worker.run)
-    online = OnlineRetrainer(store.sessions, sortie_id, every=5)
-    media = ThreadPoolExecutor(max_workers=1)
-    sink = StoreSink(recorder, frames, sortie_id, frame_width=64, executor=media)
-    loop = StepLoop(
-        frames=vehicle,
-        segmenter=GroundTruthSegmenter(),
-        policy=slot,
-        decider=Paced(ScriptedDecider(ScriptedOverseer(seed=0), env), 0.05),
-        vehicle=vehicle,
-        sink=sink,
-        observers=[sink, online],
-    )
-    watcher.start()
-    worker_thread.start()
-    assert worker.ready.wait(60)
-    try:
-        loop.start(frame)
-        loop.run(max_steps=150)
-    finally:
-        online.close()
-        worker.stop()
-        worker_thread.join(timeout=60)
-        watcher.stop()
-        media.shutdown()
+    with sim_sortie(store, tmp_path, "sim-online") as flight:
+        sortie_id = flight.sortie_id
+        watcher = ActiveCheckpointWatcher(
+            store.sessions, CheckpointSwapper(lambda: [flight.slot]), interval_s=0.02
+        )
+        # Margin 1: the simulated check cannot fail, so the verdict is the structural checks'.
+        fast = replace(SMALL_GATE, margin=1.0, n_rivers=1, ics_per_river=1)
+        worker = Worker(
+            store.engine,
+            store.data_dir,
+            WorkerSettings(name="w-online", poll_s=0.02, gate=SMALL_GATE, fast_gate=fast),
+        )
+        worker_thread = threading.Thread(target=worker.run)
+        online = OnlineRetrainer(store.sessions, sortie_id, every=5)
+        decider = Paced(ScriptedDecider(ScriptedOverseer(seed=0), flight.env), 0.05)
+        loop = flight.loop(decider, [online])
+        watcher.start()
+        worker_thread.start()
+        assert worker.ready.wait(60)
+        try:
+            loop.start(flight.frame)
+            loop.run(max_steps=150)
+        finally:
+            online.close()
+            worker.stop()
+            worker_thread.join(timeout=60)
+            watcher.stop()
     assert online.jobs, "no online retrain was queued (no intervention in the sortie?)"
     with store.sessions() as s:
         first = get_job(s, online.jobs[0])

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import threading
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
@@ -14,17 +13,14 @@ from core.model.checkpoint import CheckpointMeta, load_checkpoint, save_checkpoi
 from core.model.config import RiverNetConfig
 from core.model.river_net import RiverNet
 from core.overseer.scripted import ScriptedOverseer
-from core.runner import GroundTruthSegmenter, PolicySlot, ScriptedDecider, SimVehicle, StepLoop
+from core.runner import PolicySlot, ScriptedDecider
 from core.runner.interfaces import DecisionRequest
 from core.runner.types import Decision
-from core.sim import RiverConfig, RiverEnv
-from server.sorties.store_sink import StoreSink
 from server.swap import ActiveCheckpointWatcher, CheckpointSwapper
 from storage.checkpoints import promote, register_candidate, set_gate_report
-from storage.frames import FrameStore
 from storage.models import Step
-from storage.recorder import SortieRecorder
 from storage.sorties import count_steps
+from tests.server.sim_sortie import sim_sortie
 from tests.server.worker import conftest as worker_fixtures
 from tests.server.worker.conftest import NOVICE, Store
 
@@ -79,46 +75,28 @@ def test_a_promote_during_a_step_swaps_at_the_next_step_with_no_step_lost_or_dou
     store, tmp_path
 ):
     candidate_id = _gated_candidate(store, tmp_path)
-    net, _ = load_checkpoint(NOVICE)
-    env = RiverEnv(RiverConfig(preset="medium", river_seed=3))
-    vehicle = SimVehicle(env)
-    frame = vehicle.start(ic_seed=0)
-    frames = FrameStore(tmp_path / "frames")
-    recorder = SortieRecorder(store.engine, frames)
-    with store.sessions() as s:
-        from storage.fleet import get_or_create_vehicle
+    with sim_sortie(store, tmp_path, "sim-swap") as flight:
+        sortie_id, slot = flight.sortie_id, flight.slot
+        swapper = CheckpointSwapper(lambda: [slot])
+        watcher = ActiveCheckpointWatcher(store.sessions, swapper, interval_s=0.01)
+        watcher.start()
 
-        vehicle_id = get_or_create_vehicle(s, name="sim-swap", kind="sim").id
-    sortie_id = recorder.start_sortie(vehicle_id=vehicle_id, start_checkpoint_id=store.novice_id)
-    slot = PolicySlot(net, store.novice_id)
-    swapper = CheckpointSwapper(lambda: [slot])
-    watcher = ActiveCheckpointWatcher(store.sessions, swapper, interval_s=0.01)
-    watcher.start()
+        def promote_now() -> None:
+            with store.sessions() as s:
+                promote(s, candidate_id)
 
-    def promote_now() -> None:
-        with store.sessions() as s:
-            promote(s, candidate_id)
-
-    decider = PromoteDuringStep(
-        ScriptedDecider(ScriptedOverseer(seed=0), env), at=3, promote_now=promote_now, slot=slot
-    )
-    media = ThreadPoolExecutor(max_workers=1)
-    sink = StoreSink(recorder, frames, sortie_id, frame_width=64, executor=media)
-    loop = StepLoop(
-        frames=vehicle,
-        segmenter=GroundTruthSegmenter(),
-        policy=slot,
-        decider=decider,
-        vehicle=vehicle,
-        sink=sink,
-        observers=[sink],
-    )
-    loop.start(frame)
-    try:
-        loop.run(max_steps=8)
-    finally:
-        watcher.stop()
-        media.shutdown()
+        decider = PromoteDuringStep(
+            ScriptedDecider(ScriptedOverseer(seed=0), flight.env),
+            at=3,
+            promote_now=promote_now,
+            slot=slot,
+        )
+        loop = flight.loop(decider)
+        loop.start(flight.frame)
+        try:
+            loop.run(max_steps=8)
+        finally:
+            watcher.stop()
     assert loop.t >= 5, "the episode ended before the swap could be seen"
     with store.sessions() as s:
         assert count_steps(s, sortie_id) == loop.t  # none lost, none doubled

@@ -1,0 +1,63 @@
+"""A simulated sortie recorded into a test store, for the tests that fly the loop by hand
+(hot-swap, online mode): the novice in a swappable slot, a store sink, one media thread."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+
+from core.model.checkpoint import load_checkpoint
+from core.runner import GroundTruthSegmenter, LoopObserver, PolicySlot, SimVehicle, StepLoop
+from core.runner.interfaces import Decider
+from core.runner.types import Frame
+from core.sim import RiverConfig, RiverEnv
+from server.sorties.store_sink import StoreSink
+from storage.fleet import get_or_create_vehicle
+from storage.frames import FrameStore
+from storage.recorder import SortieRecorder
+from tests.server.worker.conftest import NOVICE, Store
+
+
+@dataclass
+class SimSortie:
+    env: RiverEnv
+    vehicle: SimVehicle
+    frame: Frame  # the vehicle's first frame, for ``StepLoop.start``
+    slot: PolicySlot  # the novice, where promotions swap in
+    sortie_id: int
+    sink: StoreSink
+
+    def loop(self, decider: Decider, observers: Sequence[LoopObserver] = ()) -> StepLoop:
+        """The step loop of this sortie, recording through its sink."""
+        return StepLoop(
+            frames=self.vehicle,
+            segmenter=GroundTruthSegmenter(),
+            policy=self.slot,
+            decider=decider,
+            vehicle=self.vehicle,
+            sink=self.sink,
+            observers=[self.sink, *observers],
+        )
+
+
+@contextmanager
+def sim_sortie(store: Store, tmp_path: Path, vehicle_name: str) -> Iterator[SimSortie]:
+    """An open sortie on medium river 3 (IC 0) flown by the novice from ``store``."""
+    net, _ = load_checkpoint(NOVICE)
+    env = RiverEnv(RiverConfig(preset="medium", river_seed=3))
+    vehicle = SimVehicle(env)
+    frame = vehicle.start(ic_seed=0)
+    frames = FrameStore(tmp_path / "frames")
+    recorder = SortieRecorder(store.engine, frames)
+    with store.sessions() as s:
+        vehicle_id = get_or_create_vehicle(s, name=vehicle_name, kind="sim").id
+    sortie_id = recorder.start_sortie(vehicle_id=vehicle_id, start_checkpoint_id=store.novice_id)
+    media = ThreadPoolExecutor(max_workers=1)
+    try:
+        sink = StoreSink(recorder, frames, sortie_id, frame_width=64, executor=media)
+        yield SimSortie(env, vehicle, frame, PolicySlot(net, store.novice_id), sortie_id, sink)
+    finally:
+        media.shutdown()
