@@ -17,6 +17,7 @@ from core.actions import effective_action
 from core.sim.kinematics import Pose, apply_action
 from server.embedded import LiveServer, live_server
 from storage.models import FailsafeEvent, Sortie, Step, Vehicle
+from tests.polling import wait_for
 from tests.server.conftest import ADMIN_PASSWORD
 
 pytestmark = pytest.mark.timeout(120)
@@ -139,16 +140,6 @@ def test_a_gate_sortie_flies_over_mavlink_and_every_setpoint_is_a_decision(
         assert config is not None and config["segmenter"]["name"] == "ground-truth"
 
 
-def wait_until(predicate, timeout_s: float, what: str):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.05)
-    raise AssertionError(f"timed out waiting for {what}")
-
-
 def test_take_off_waits_for_gps_and_landing_grounds_the_sortie_until_the_next_take_off(
     server, tokens, open_socket
 ):
@@ -166,7 +157,7 @@ def test_take_off_waits_for_gps_and_landing_grounds_the_sortie_until_the_next_ta
 
     sim.lose_gps()
     with server.client(tokens.overseer) as c:
-        wait_until(lambda: c.get(f"/api/sorties/{sid}/vehicle").json()["preflight"], 5, "GPS lost")
+        wait_for(lambda: c.get(f"/api/sorties/{sid}/vehicle").json()["preflight"], 5, "GPS lost")
     refused = post(server, tokens.overseer, f"/api/sorties/{sid}/takeoff")
     assert refused.status_code == 409
     assert "no 3-D GPS fix" in refused.json()["detail"]
@@ -174,7 +165,7 @@ def test_take_off_waits_for_gps_and_landing_grounds_the_sortie_until_the_next_ta
     assert not sim.armed and sim.pose.z_m == 0.0
     sim.lose_gps(False)
     with server.client(tokens.overseer) as c:
-        wait_until(
+        wait_for(
             lambda: c.get(f"/api/sorties/{sid}/vehicle").json()["preflight"] == [], 5, "GPS back"
         )
     # An admin may take off a sortie somebody else controls.

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import re
 import secrets
-import time
 from collections.abc import Callable, Iterator
 from typing import Any
 from urllib.parse import unquote
@@ -13,6 +12,7 @@ from urllib.parse import unquote
 import pytest
 from playwright.sync_api import Browser, Page, StorageState, expect, sync_playwright
 
+from tests.polling import wait_for as wait_for  # the page tests import it from here
 from tests.web.console_pages import (
     CHROMIUM,
     CHROMIUM_ARGS,
@@ -150,14 +150,3 @@ def steps_of(console: LiveConsole, username: str, sortie_id: int, **query: Any) 
         offset += len(page["items"])
         if not page["items"] or offset >= page["total"]:
             return {"items": items, "total": page["total"]}
-
-
-def wait_for(predicate: Callable[[], Any], timeout_s: float = 15.0, what: str = "condition") -> Any:
-    """Poll ``predicate`` until it returns something truthy; fail saying what was awaited."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.1)
-    pytest.fail(f"timed out after {timeout_s:.0f} s waiting for {what}")

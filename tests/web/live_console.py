@@ -6,7 +6,6 @@ map holds; plus HTTP helpers that speak its API as a script would."""
 from __future__ import annotations
 
 import os
-import socket
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -17,6 +16,7 @@ import httpx
 
 from server.embedded import LiveServer, live_server
 from server.state import AppState
+from tests.ports import first_free_port
 
 
 def _ports(variable: str, default: range) -> range:
@@ -31,24 +31,6 @@ def _ports(variable: str, default: range) -> range:
 # 55500 is left for a person running the console by hand.
 HTTP_PORTS = _ports("SPAR_TEST_HTTP_PORTS", range(55501, 55520))
 MAP_PORTS = _ports("SPAR_TEST_MAP_PORTS", range(55521, 55540))
-
-
-def port_is_free(port: int) -> bool:
-    """Whether nothing listens on 127.0.0.1:``port``."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
-        try:
-            probe.bind(("127.0.0.1", port))
-        except OSError:
-            return False
-        return True
-
-
-def free_port(ports: range) -> int:
-    """The first port of ``ports`` nobody listens on."""
-    for port in ports:
-        if port_is_free(port):
-            return port
-    raise RuntimeError(f"no free port in {ports.start}..{ports.stop - 1}")
 
 
 @dataclass
@@ -92,8 +74,8 @@ class LiveConsole:
 def running_console(data_dir: Path, admin_password: str) -> Iterator[LiveConsole]:
     """The app `spar serve` builds (map included), served in a thread on free private
     ports until the block ends; the lifespan then ends open sorties and stops the map."""
-    port = free_port(HTTP_PORTS)
-    map_port = free_port(MAP_PORTS)
+    port = first_free_port(HTTP_PORTS)
+    map_port = first_free_port(MAP_PORTS)
     with live_server(
         data_dir,
         admin_password=admin_password,

@@ -18,7 +18,6 @@ import json
 import math
 import os
 import secrets
-import socket
 import subprocess
 import sys
 from collections.abc import Iterator
@@ -38,6 +37,7 @@ from core.vehicle import FIELD_STEP_SIZES, SimSettings
 from server.cli.db_command import db_app
 from server.cli.sites_command import sites_app
 from server.embedded import live_server
+from tests.ports import port_is_free
 from tests.web.conftest import steps_of, wait_for
 from tests.web.console_pages import (
     log_in,
@@ -48,7 +48,7 @@ from tests.web.console_pages import (
     wait_executed,
     wait_open_step,
 )
-from tests.web.live_console import LiveConsole, port_is_free
+from tests.web.live_console import LiveConsole
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(150)]
 
@@ -102,7 +102,7 @@ def drone(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Drone]:
     """The console on a MAVLink vehicle, the vehicle's process and its command log."""
     # Free TCP ports (a previous run's may linger in TIME_WAIT), and a free UDP one.
     fpv_port, http_port, map_port = [p for p in TCP_PORTS if port_is_free(p)][:3]
-    mavlink_port = next(p for p in UDP_PORTS if udp_port_is_free(p))
+    mavlink_port = next(p for p in UDP_PORTS if port_is_free(p, udp=True))
     data_dir = tmp_path_factory.mktemp("drone")
     log_path = data_dir / "vehicle-log.jsonl"
     sim = subprocess.Popen(
@@ -179,15 +179,6 @@ class Drone:
         assert self.sim.stdin is not None
         self.sim.stdin.write(line + "\n")
         self.sim.stdin.flush()
-
-
-def udp_port_is_free(port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
-        try:
-            probe.bind(("127.0.0.1", port))
-        except OSError:
-            return False
-        return True
 
 
 def logged(log_path: Path, kind: str) -> list[dict[str, Any]]:

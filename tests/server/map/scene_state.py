@@ -2,33 +2,24 @@
 
 from __future__ import annotations
 
-import socket
 from typing import Any
 
 import numpy as np
 
 from server.map import MapServer
+from tests import ports
 
 PORT_RANGE = range(55420, 55440)  # this suite's private ports
 
 
 def port_is_free(port: int) -> bool:
-    """Whether nothing listens on 127.0.0.1:``port``."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
-        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the map binds
-        try:
-            probe.bind(("127.0.0.1", port))
-        except OSError:
-            return False
-        return True
+    """Whether nothing listens on 127.0.0.1:``port``, probed as the map binds."""
+    return ports.port_is_free(port, reuse_addr=True)
 
 
 def free_port() -> int:
     """The first port of the private range nobody listens on."""
-    for port in PORT_RANGE:
-        if port_is_free(port):
-            return port
-    raise RuntimeError(f"no free port in {PORT_RANGE}")
+    return ports.first_free_port(PORT_RANGE, reuse_addr=True)
 
 
 def node_names(server: MapServer) -> set[str]:
