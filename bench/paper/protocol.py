@@ -25,7 +25,7 @@ actions fly the same episodes.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal, get_args
@@ -284,6 +284,17 @@ def collect_hitl(
     )
 
 
+def _mean_alone_reward(
+    env: RiverEnv, net: RiverNet, ic_seed: int, seeds: Sequence[int], greedy: bool
+) -> float:
+    """Mean episodic reward of ``net`` flying alone from ``ic_seed``, one episode per seed."""
+    total = 0.0
+    for seed in seeds:
+        _, summary = run_hitl_episode(env, net, None, ic_seed=ic_seed, seed=seed, greedy=greedy)
+        total += summary.total_reward
+    return total / len(seeds)
+
+
 def evaluate_on_ic(
     env: RiverEnv, net: RiverNet, hitl: HitlData, i: int, settings: ProtocolSettings
 ) -> float:
@@ -293,18 +304,8 @@ def evaluate_on_ic(
     The sampling seeds depend on (seed, IC, repeat) only: every method and the novice
     meet the same random numbers on the same IC.
     """
-    total = 0.0
-    for r in range(settings.eval_episodes):
-        _, summary = run_hitl_episode(
-            env,
-            net,
-            None,
-            ic_seed=hitl.ic_seeds[i],
-            seed=stream_seed(hitl.seed, "eval", i, r),
-            greedy=settings.eval_greedy,
-        )
-        total += summary.total_reward
-    return total / settings.eval_episodes
+    seeds = [stream_seed(hitl.seed, "eval", i, r) for r in range(settings.eval_episodes)]
+    return _mean_alone_reward(env, net, hitl.ic_seeds[i], seeds, settings.eval_greedy)
 
 
 def evaluate_heldout(net: RiverNet, hitl: HitlData, settings: ProtocolSettings) -> list[float]:
@@ -313,21 +314,16 @@ def evaluate_heldout(net: RiverNet, hitl: HitlData, settings: ProtocolSettings) 
     Sampling streams depend on (seed, held-out IC, repeat) only, as in ``evaluate_on_ic``.
     """
     env = make_env(hitl.heldout_river_seed, settings)
-    out = []
-    for i, ic_seed in enumerate(hitl.heldout_ic_seeds):
-        total = 0.0
-        for r in range(settings.eval_episodes):
-            _, summary = run_hitl_episode(
-                env,
-                net,
-                None,
-                ic_seed=ic_seed,
-                seed=stream_seed(hitl.seed, "heldout-eval", i, r),
-                greedy=settings.eval_greedy,
-            )
-            total += summary.total_reward
-        out.append(total / settings.eval_episodes)
-    return out
+    return [
+        _mean_alone_reward(
+            env,
+            net,
+            ic_seed,
+            [stream_seed(hitl.seed, "heldout-eval", i, r) for r in range(settings.eval_episodes)],
+            settings.eval_greedy,
+        )
+        for i, ic_seed in enumerate(hitl.heldout_ic_seeds)
+    ]
 
 
 def evaluate_novice(
