@@ -150,8 +150,8 @@ class SortieManager:
                 ckpt_id, ckpt_path = checkpoint.id, checkpoint.path
                 kind = self.vehicle.kind if self.vehicle is not None else SIM_VEHICLE_NAME
                 vehicle = get_or_create_vehicle(session, name=kind, kind=kind)
-                if self.vehicle is not None and self.vehicle.kind == "mavlink":
-                    site = self.vehicle.site or "unnamed site"
+                site = self._site()
+                if site is not None:
                     scenario = get_or_create_site_scenario(session, site_name=site)
                 else:
                     scenario = get_or_create_sim_scenario(
@@ -251,13 +251,20 @@ class SortieManager:
                 flight.watch(lambda: run.loop.t, run.hub.publish_json)
             return run
 
+    def _site(self) -> str | None:
+        """The site a real (MAVLink) vehicle flies; None for the simulated rivers."""
+        if self.vehicle is None or self.vehicle.kind != "mavlink":
+            return None
+        return self.vehicle.site or "unnamed site"
+
     def _config(self, spec: SortieSpec, segmenter: Segmenter) -> dict[str, Any]:
         """The sortie's stored config: the spec and the segmenter with its parameters."""
         config = spec.to_config()
-        if self.vehicle is not None and self.vehicle.kind == "mavlink":
-            # A real vehicle flies a place, not a seeded river: the preset and seeds of
-            # the request only shape nothing it flies, so the sortie names its site.
-            config["site"] = self.vehicle.site or "unnamed site"
+        site = self._site()
+        if site is not None:
+            # A real vehicle flies a place, not a seeded river: the request's preset and
+            # seeds shape nothing it flies, so the sortie names its site.
+            config["site"] = site
         params = getattr(segmenter, "params", None)
         config["segmenter"] = {
             "name": segmenter.name,
