@@ -115,9 +115,11 @@ def create_app(
         )
         # Promotions (REST, rollback, a worker's online mode) hot-swap into live sorties.
         app.state.checkpoint_watcher = start_hot_swap(store.sessions, manager)
+        token_recheck = asyncio.create_task(ws.recheck_open_tokens(app.state.spar))
         try:
             yield
         finally:
+            token_recheck.cancel()
             app.state.checkpoint_watcher.stop()
             await run_in_threadpool(manager.stop_all, SHUTDOWN_REASON)
             if map_server is not None:

@@ -37,6 +37,10 @@ class ServerSettings(BaseSettings):
     veto_window_s: Annotated[float, Field(gt=0, le=30)] = 2.0
     login_max_failures: Annotated[int, Field(ge=1)] = 5
     login_window_s: Annotated[float, Field(gt=0)] = 300.0
+    # How often open WebSockets' tokens are re-read from the store: a revocation made
+    # outside this process (``spar users revoke-token``) or an expiry closes them within
+    # this; one made through the API closes them at once.
+    token_recheck_s: Annotated[float, Field(gt=0, le=60)] = 0.5
     cookie_secure: bool = False  # set behind HTTPS
     # Origins besides the console's own allowed to open the WebSocket / send cookies.
     allowed_origins: list[str] = Field(default_factory=list)

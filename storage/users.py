@@ -292,15 +292,21 @@ def live_token(session: Session, token: str) -> ApiToken:
     return row
 
 
-def require_live_token(session: Session, token: str) -> None:
-    """Raise ``AuthError`` unless ``token`` is live: what ``live_token`` checks, in one
-    statement when the token is fine and its use was noted recently (an open WebSocket
-    re-checks its token on every message, so this is on the path of each decision).
-    Anything else (unknown, revoked, expired, disabled, use to note) goes through
+def require_live_token(session: Session, token: str) -> Role:
+    """The role of ``token``'s user, or ``AuthError`` unless the token is live: what
+    ``live_token`` checks, in one statement when the token is fine and its use was noted
+    recently (the server re-checks the token of every open WebSocket this way, twice a
+    second). Anything else (unknown, revoked, expired, disabled, use to note) goes through
     ``live_token``, for its exact refusal and its write."""
     tokens, users = ApiToken.__table__, User.__table__
     row = session.execute(
-        select(tokens.c.revoked_at, tokens.c.expires_at, tokens.c.last_used_at, users.c.disabled)
+        select(
+            tokens.c.revoked_at,
+            tokens.c.expires_at,
+            tokens.c.last_used_at,
+            users.c.disabled,
+            users.c.role,
+        )
         .join_from(tokens, users, users.c.id == tokens.c.user_id)
         .where(tokens.c.token_sha256 == hash_token(token))
     ).first()
@@ -313,8 +319,18 @@ def require_live_token(session: Session, token: str) -> None:
         and row.last_used_at is not None
         and now - row.last_used_at < LAST_USED_RESOLUTION
     ):
-        return
-    live_token(session, token)
+        return Role(row.role)
+    return get_user(session, live_token(session, token).user_id).role
+
+
+def token_expiry(session: Session, token: str) -> datetime:
+    """When ``token`` expires (``AuthError`` for an unknown token)."""
+    expires_at = session.scalar(
+        select(ApiToken.expires_at).where(ApiToken.token_sha256 == hash_token(token))
+    )
+    if expires_at is None:
+        raise AuthError("invalid API token")
+    return expires_at
 
 
 def user_for_token(session: Session, token: str) -> User:

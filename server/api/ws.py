@@ -2,26 +2,29 @@
 
 Checks, in order: the Origin (a cross-site page may not drive a vehicle with the
 visitor's cookie), the token (cookie, ``?token=`` or ``Authorization``), the role, the
-sortie. Each incoming message re-checks the token, and revoking it closes the socket
-at once (``close_connections``).
+sortie. Each incoming message is checked against the socket's token in memory
+(``server.connections``: revoking, disabling or demoting closes the socket at once in
+this process, within ``token_recheck_s`` from anywhere else), then handled on the event
+loop: a decision reaches the step loop's gate without a thread hop or a database read.
 """
 
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import json
 import logging
 import time
+from datetime import datetime
 from typing import Any
 from urllib.parse import urlsplit
 
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from pydantic import ValidationError
-from starlette.websockets import WebSocketState
 
 from core.runner import DecisionConflictError
+from server import connections
 from server.api.schemas import DecisionIn
+from server.connections import CLOSE_FORBIDDEN, CLOSE_UNAUTHENTICATED, LiveConnection
 from server.deps import Principal, authenticate_token
 from server.security import SESSION_COOKIE, bearer_token
 from server.sorties.hub import Viewer
@@ -30,32 +33,46 @@ from server.state import AppState
 from storage.errors import AuthError
 from storage.models import Role
 from storage.sortie_queries import summaries
-from storage.users import require_live_token
+from storage.users import require_live_token, token_expiry
 
 log = logging.getLogger(__name__)
 router = APIRouter()
 
 MAX_MESSAGE_BYTES = 4096
-CLOSE_UNAUTHENTICATED = 4401
-CLOSE_FORBIDDEN = 4403
 CLOSE_UNKNOWN_SORTIE = 4404
 CLOSE_TOO_BIG = 1009
 CLOSE_NOT_JSON = 1003
 WS_ROLES = (Role.OVERSEER, Role.ADMIN)
+# Messages whose handling writes to the store (an e-stop is audited): off the event loop.
+STORE_MESSAGES = frozenset({"estop"})
 
 
-def close_connections(state: AppState, token_shas: list[str], reason: str) -> None:
-    """Close every WebSocket opened with one of these tokens (they were just revoked)."""
-    for ws in state.connections.take(token_shas):
-        asyncio.run_coroutine_threadsafe(
-            _close(ws, CLOSE_UNAUTHENTICATED, reason), state.event_loop
-        )
+def close_connections(
+    state: AppState, token_shas: list[str], reason: str, code: int = CLOSE_UNAUTHENTICATED
+) -> None:
+    """Refuse and close every WebSocket opened with one of these tokens (just revoked)."""
+    connections.close_connections(state.connections, state.event_loop, token_shas, reason, code)
 
 
-async def _close(ws: WebSocket, code: int, reason: str) -> None:
-    with contextlib.suppress(Exception):
-        if ws.application_state != WebSocketState.DISCONNECTED:
-            await ws.close(code=code, reason=reason)
+async def recheck_open_tokens(state: AppState) -> None:
+    """Until cancelled: every ``token_recheck_s``, close the sockets whose token the store
+    now refuses (a revocation from the CLI or another process, an expiry) or whose user
+    may no longer watch."""
+    while True:
+        await asyncio.sleep(state.settings.token_recheck_s)
+        if len(state.connections):
+            try:
+                await asyncio.to_thread(_recheck, state)
+            except Exception:  # a store hiccup: the next round tries again
+                log.exception("re-checking the open WebSockets' tokens failed")
+
+
+def _recheck(state: AppState) -> None:
+    def role_of(token: str) -> Role:
+        with state.store.sessions() as session:
+            return require_live_token(session, token)
+
+    connections.recheck_tokens(state.connections, state.event_loop, role_of, WS_ROLES)
 
 
 def _origin_allowed(ws: WebSocket, state: AppState) -> bool:
@@ -83,7 +100,7 @@ async def sortie_socket(ws: WebSocket, sortie_id: int) -> None:
         return
     token = _token(ws)
     try:
-        principal = await asyncio.to_thread(_principal, state, token)
+        principal, expires_at = await asyncio.to_thread(_principal, state, token)
     except PermissionError as exc:
         await ws.close(code=CLOSE_UNAUTHENTICATED, reason=str(exc))
         return
@@ -96,7 +113,10 @@ async def sortie_socket(ws: WebSocket, sortie_id: int) -> None:
         return
     await ws.accept()
     viewer = Viewer(run.resync_messages)
-    state.connections.add(principal.token_sha, ws)
+    conn = LiveConnection(
+        ws, principal.token, principal.token_sha, principal.user_id, principal.role, expires_at
+    )
+    state.connections.add(conn)
     run.hub.add(viewer)
     run.viewer_joined(principal.user_id)
     sender = asyncio.create_task(_send_loop(ws, viewer))
@@ -108,24 +128,28 @@ async def sortie_socket(ws: WebSocket, sortie_id: int) -> None:
             from server.sorties.hub import frame_message
 
             viewer.push_frame(kind, frame_message(kind, t, payload))
-        await _receive_loop(ws, state, run, principal, viewer)
+        await _receive_loop(ws, state, run, principal, viewer, conn)
     except WebSocketDisconnect:
         pass
     finally:
         sender.cancel()
         run.viewer_left(principal.user_id)
         run.hub.remove(viewer)
-        state.connections.remove(principal.token_sha, ws)
+        state.connections.remove(conn)
 
 
-def _principal(state: AppState, token: str | None) -> Principal:
+def _principal(state: AppState, token: str | None) -> tuple[Principal, datetime]:
+    """The socket's principal and its token's expiry (``PermissionError`` if refused)."""
     from fastapi import HTTPException
 
     with state.store.sessions() as session:
         try:
-            return authenticate_token(session, token, via_cookie=False)
+            principal = authenticate_token(session, token, via_cookie=False)
+            return principal, token_expiry(session, principal.token)
         except HTTPException as exc:
             raise PermissionError(str(exc.detail)) from exc
+        except AuthError as exc:
+            raise PermissionError(str(exc)) from exc
 
 
 def _hello(state: AppState, run: SortieRun, principal: Principal) -> dict[str, Any]:
@@ -161,12 +185,21 @@ async def _send_loop(ws: WebSocket, viewer: Viewer) -> None:
 
 
 async def _receive_loop(
-    ws: WebSocket, state: AppState, run: SortieRun, principal: Principal, viewer: Viewer
+    ws: WebSocket,
+    state: AppState,
+    run: SortieRun,
+    principal: Principal,
+    viewer: Viewer,
+    conn: LiveConnection,
 ) -> None:
     while True:
         raw = await ws.receive()
         received_at = time.monotonic()  # a decision counts from here (its latency budget)
         if raw["type"] == "websocket.disconnect":
+            return
+        refused = conn.refusal()
+        if refused is not None:
+            await ws.close(code=refused[0], reason=refused[1])
             return
         data = raw.get("text")
         if data is None:
@@ -184,28 +217,13 @@ async def _receive_loop(
         except json.JSONDecodeError:
             await ws.close(code=CLOSE_NOT_JSON, reason="not JSON")
             return
-        try:
-            # One trip to a worker thread: the token check, then the message.
-            reply = await asyncio.to_thread(
-                _handle_checked, state, run, principal, message, received_at
-            )
-        except PermissionError as exc:
-            await ws.close(code=CLOSE_UNAUTHENTICATED, reason=str(exc))
-            return
+        if isinstance(message, dict) and message.get("type") in STORE_MESSAGES:
+            reply = await asyncio.to_thread(_handle, run, principal, message, received_at)
+        else:
+            # Memory only (the gate's lock is held for microseconds): no hop to a thread.
+            reply = _handle(run, principal, message, received_at)
         if reply is not None:
             viewer.push_text(json.dumps(reply))
-
-
-def _handle_checked(
-    state: AppState, run: SortieRun, principal: Principal, message: Any, received_at: float
-) -> dict[str, Any] | None:
-    """``_handle`` once the token is still good (``PermissionError`` if it is not)."""
-    with state.store.sessions() as session:
-        try:
-            require_live_token(session, principal.token)
-        except AuthError as exc:
-            raise PermissionError(str(exc)) from exc
-    return _handle(run, principal, message, received_at)
 
 
 def _handle(

@@ -59,7 +59,7 @@ from storage.recorder import SortieRecorder
 log = logging.getLogger(__name__)
 
 SIM_VEHICLE_NAME = "sim"
-MEDIA_WORKERS = 2  # encoding (CPU): JPEG for viewers, PNG for the frame store
+MEDIA_WORKERS = 2  # encoding (CPU) per pool: JPEG for viewers; PNG for the frame store
 WRITER_WORKERS = 4  # frame files (I/O: write, fsync, rename)
 ObserverFactory = Callable[[int, RiverEnv], Sequence[LoopObserver]]
 SiteObserverFactory = Callable[[int, SiteGeometry], Sequence[LoopObserver]]
@@ -100,6 +100,11 @@ class SortieManager:
         self.observer_factory = observer_factory
         self.site_observer_factory = site_observer_factory  # sorties at an imported site
         # Frame encoding and writing, off the loops' threads (see StoreSink, _Publisher).
+        # A decided step's record waits for its PNG, so the store's encoding has its own
+        # pool: it never queues behind viewers' JPEGs (of this sortie or another).
+        self.store_encoder = ThreadPoolExecutor(
+            max_workers=MEDIA_WORKERS, thread_name_prefix="store-encode"
+        )
         self.media = ThreadPoolExecutor(max_workers=MEDIA_WORKERS, thread_name_prefix="media")
         self.frame_writer = ThreadPoolExecutor(
             max_workers=WRITER_WORKERS, thread_name_prefix="frame-writer"
@@ -214,7 +219,7 @@ class SortieManager:
                 self.frames,
                 sortie_id,
                 frame_width=self.frame_width,
-                executor=self.media,
+                executor=self.store_encoder,
                 writer=self.frame_writer,
             )
             observers: list[LoopObserver] = [sink]
@@ -404,6 +409,7 @@ class SortieManager:
             except Exception:
                 log.exception("sortie %s did not stop cleanly", run.sortie_id)
         self.media.shutdown(wait=True)
+        self.store_encoder.shutdown(wait=True)
         self.frame_writer.shutdown(wait=True)
 
 

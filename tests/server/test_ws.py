@@ -9,7 +9,7 @@ import json
 import time
 
 import pytest
-from websockets.exceptions import ConnectionClosed
+from websockets.exceptions import ConnectionClosed, InvalidStatus
 from websockets.sync.client import connect
 
 from server.sorties.hub import FRAME_RGB_JPEG, SortieHub, Viewer, frame_message
@@ -110,3 +110,84 @@ def test_a_viewer_far_behind_is_resynced_not_buffered_forever():
         assert any(json.loads(t)["type"] == "state" for t in texts)
 
     asyncio.run(scenario())
+
+
+def _newest_token_id(server, admin_token: str, username: str) -> int:
+    with server.client(admin_token) as admin:
+        user = next(u for u in admin.get("/api/users").json() if u["username"] == username)
+        return max(
+            t["id"]
+            for t in admin.get(f"/api/users/{user['id']}/tokens").json()
+            if t["revoked_at"] is None
+        )
+
+
+def _closed_code(conn) -> int:
+    with pytest.raises(ConnectionClosed) as info:
+        while True:
+            conn.recv(timeout=5)
+    assert info.value.rcvd is not None
+    return info.value.rcvd.code
+
+
+def test_a_token_revoked_from_the_cli_closes_its_socket_within_the_recheck(server, tokens):
+    # The CLI writes to the store behind the server's back: the server's re-check of open
+    # sockets' tokens (token_recheck_s, 0.5 s) is what closes it.
+    from typer.testing import CliRunner
+
+    from server.cli.users_command import users_app
+
+    token = server.login("olga", "overseer-1")
+    token_id = _newest_token_id(server, tokens.admin, "olga")
+    with server.client(token) as c:
+        sid = c.post("/api/sorties", json={"preset": "easy", "river_seed": 8}).json()["id"]
+    try:
+        with connect(f"{server.ws_url}/api/sorties/{sid}/ws?token={token}") as conn:
+            assert json.loads(conn.recv(timeout=5))["type"] == "hello"
+            data_dir = str(server.settings.data_dir)
+            result = CliRunner().invoke(
+                users_app, ["revoke-token", str(token_id), "--data-dir", data_dir]
+            )
+            assert result.exit_code == 0, result.output
+            started = time.monotonic()
+            assert _closed_code(conn) == 4401
+            assert time.monotonic() - started < 3
+        # And it cannot open a new one: refused before the handshake completes.
+        url = f"{server.ws_url}/api/sorties/{sid}/ws?token={token}"
+        with pytest.raises(InvalidStatus) as refused, connect(url):
+            pass
+        assert refused.value.response.status_code == 403
+    finally:
+        with server.client(tokens.overseer) as c:
+            c.post(f"/api/sorties/{sid}/stop")
+
+
+def test_demoting_a_user_closes_their_socket_and_refuses_their_decisions(server, tokens):
+    admin = server.login("admin", server.admin_password)
+    with server.client(admin) as c:
+        r = c.post(
+            "/api/users", json={"username": "dora", "role": "overseer", "password": "dora-pw-1"}
+        )
+        assert r.status_code == 201, r.text
+        dora_id = r.json()["id"]
+    token = server.login("dora", "dora-pw-1")
+    with server.client(token) as c:
+        sid = c.post("/api/sorties", json={"preset": "easy", "river_seed": 8}).json()["id"]
+    try:
+        with connect(f"{server.ws_url}/api/sorties/{sid}/ws?token={token}") as conn:
+            ws = SortieSocket(conn)
+            ws.next("hello")
+            with server.client(token) as c:
+                assert c.post(f"/api/sorties/{sid}/start").status_code == 200
+            ws.next("proposal", where=lambda m: m["t"] == 0)
+            with server.client(admin) as c:
+                r = c.patch(f"/api/users/{dora_id}", json={"role": "annotator"})
+                assert r.status_code == 200, r.text
+            with contextlib.suppress(ConnectionClosed):
+                ws.send(type="decide", t=0, action=None)  # too late: refused in memory
+            assert _closed_code(conn) == 4403
+        with server.client(admin) as c:
+            assert c.get(f"/api/sorties/{sid}/steps").json()["total"] == 0
+    finally:
+        with server.client(tokens.admin) as c:
+            c.post(f"/api/sorties/{sid}/stop")

@@ -17,7 +17,8 @@ from server.api.schemas import (
     UserPublic,
     UserUpdate,
 )
-from server.api.ws import close_connections
+from server.api.ws import WS_ROLES, close_connections
+from server.connections import CLOSE_FORBIDDEN
 from server.deps import Admin, SessionDep, StateDep
 from storage.accounts import change_role, get_token, set_disabled
 from storage.audit import list_audit, record_audit
@@ -82,6 +83,11 @@ def update_user(
     try:
         if body.role is not None:
             change_role(session, user_id=user_id, role=body.role, actor_id=principal.user_id)
+            if body.role not in WS_ROLES:  # the user's open sockets may no longer watch
+                tokens = [t.token_sha256 for t in list_tokens(session, user_id=user_id)]
+                close_connections(
+                    state, tokens, f"your role is now {body.role}", code=CLOSE_FORBIDDEN
+                )
         if body.disabled is not None:
             tokens = [t.token_sha256 for t in list_tokens(session, user_id=user_id)]
             set_disabled(
