@@ -262,7 +262,36 @@ def sample_efficiency(
                 }
             )
         out["methods"][m] = rows
+    out["bc_labels"] = _bc_label_budgets(seeds, budgets)
     return out
+
+
+def _bc_label_budgets(
+    seeds: Sequence[Mapping[str, Any]], budgets: Sequence[int]
+) -> list[dict[str, Any]] | None:
+    """Behaviour cloning of the overseer (GRU frozen) on n random labelled steps per budget
+    n, then on every step ('all'): what as many labels as interventions could teach."""
+    if not all((r.get("ceilings") or {}).get("bc_frozen_budget") for r in seeds):
+        return None
+    rows = []
+    for b in [*budgets, None]:
+        if b is None:
+            vals = [r["ceilings"]["bc_frozen"]["final"] for r in seeds]
+            labels = float(np.mean([r["ceilings"]["bc_frozen"]["labels"] for r in seeds]))
+        else:
+            vals = [r["ceilings"]["bc_frozen_budget"][str(b)] for r in seeds]
+            labels = float(b)
+        st = _reward_stats(vals, "bc_labels", str(b))
+        rows.append(
+            {
+                "budget": "all" if b is None else str(b),
+                "labels": labels,
+                "mean": st["mean"],
+                "ci95": st["ci95"],
+                "per_seed_mean": st["per_seed_mean"],
+            }
+        )
+    return rows
 
 
 def ranking(final_stats: Mapping[str, Any], methods: Sequence[str]) -> list[str]:

@@ -545,7 +545,8 @@ def run_ceilings(
 ) -> dict[str, Any]:
     """Ceilings on the same ICs: the overseer flying alone (``overseer_alone`` if already
     flown for this seed); behaviour cloning of the overseer on every step of the same
-    rollouts, GRU frozen and (ablation) unfrozen."""
+    rollouts, GRU frozen and (ablation) unfrozen; and, GRU frozen, on as many random
+    labelled steps as each sample-efficiency budget has interventions."""
     if hitl.labels is None:
         raise ValueError("run_ceilings needs HITL data collected with record_labels=True")
     torch.manual_seed(stream_seed(hitl.seed, "ceilings"))
@@ -568,6 +569,23 @@ def run_ceilings(
             "final_loss": loss,
             "labels": sum(len(e) for e in hitl.labels),
         }
+    # As many labels as the sample-efficiency budgets' interventions, on random steps.
+    gen = torch.Generator().manual_seed(stream_seed(hitl.seed, "bc_budget"))
+    out["bc_frozen_budget"] = {}
+    for budget in settings.intervention_budgets:
+        net, _ = clone_overseer(
+            novice,
+            hitl.buffer,
+            hitl.labels,
+            steps=settings.bc_steps,
+            lr=settings.bc_lr,
+            label_budget=budget,
+            generator=gen,
+        )
+        extra = extra_eval(settings)
+        out["bc_frozen_budget"][str(budget)] = [
+            evaluate_on_ic(env, net, hitl, j, extra) for j in range(len(hitl.ics))
+        ]
     return out
 
 

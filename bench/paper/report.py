@@ -247,6 +247,13 @@ def _section_sample_efficiency(results: Mapping[str, Any], figures: Mapping[str,
     rows = []
     for m, cells in se["methods"].items():
         rows.append([m, *[f"{_f(c['mean'])} ({_f(c['interventions_used'], 0)})" for c in cells]])
+    if se.get("bc_labels"):
+        rows.append(
+            [
+                "BC of the overseer on n random steps, GRU frozen (labels)",
+                *[f"{_f(c['mean'])} ({_f(c['labels'], 0)})" for c in se["bc_labels"]],
+            ]
+        )
     out += _table(["Method", *[f"n = {b}" for b in se["budgets"]]], rows)
     ceil = results.get("ceilings") or {}
     out += [
@@ -574,6 +581,13 @@ def _section_sweep(results: Mapping[str, Any], figures: Mapping[str, str]) -> li
             "the shipped `core/learn/product_default.py` "
             + ("is this choice." if sw["product_default_is_choice"] else "is NOT this choice."),
         ]
+    largest = max(g["steps_per_epoch"] for g in sw["grid"])
+    at_edge = [m for m, b in sw["best"].items() if b["steps_per_epoch"] == largest]
+    out += [
+        "",
+        f"Methods whose best point is at the grid's largest budget ({10 * largest} steps), "
+        f"for which a larger one might do better still: {', '.join(at_edge) or 'none'}.",
+    ]
     out += _fig(figures, "sweep", "update-budget sweep")
     return [*out, ""]
 
@@ -619,6 +633,18 @@ def _section_what_worked(results: Mapping[str, Any]) -> list[str]:
                 f"{_f(ceil['overseer_alone']['mean'])}; ceilings at or above the target: "
                 f"{', '.join(CEILING_LABELS[c] for c in reach) or 'none'}. {default} reaches "
                 f"{_f(fin[default]['mean'])}."
+            )
+        bc_n = (g.get("sample_efficiency") or {}).get("bc_labels")
+        cap = str(results["targets"]["interventions"])
+        at_cap = next((c for c in bc_n or [] if c["budget"] == cap), None)
+        if ceil and default in fin and at_cap is not None:
+            enough = "are enough" if at_cap["mean"] >= target else "are not enough"
+            out.append(
+                f"- {model} overseer: with {cap} labels (the target's intervention cap) on "
+                f"random steps, behaviour cloning of the overseer reaches "
+                f"{_f(at_cap['mean'])} {_ci(at_cap['ci95'])}: {cap} of this overseer's "
+                f"labels {enough} to reach the target {_f(target)} by imitation alone; "
+                f"{default}'s {cap} interventions (or fewer) reach {_f(fin[default]['mean'])}."
             )
         if default in fin and "SPAR-H" in fin:
             d = g["versus_novice"][default]

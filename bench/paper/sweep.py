@@ -40,11 +40,13 @@ GridPoint = tuple[str, int, float]  # label, steps_per_epoch, lr
 
 
 def sweep_grid(quick: bool) -> list[GridPoint]:
-    """(label, steps_per_epoch, lr) with E = 10: 10, 50 or 200 gradient steps per retrain."""
+    """(label, steps_per_epoch, lr) with E = 10: 10, 50, 200 or 500 gradient steps per
+    retrain. 500 extends the grid past 200, where the best points of the first grid sat:
+    a best point at the largest budget would say the grid stops short."""
     points = (
         [(1, 3e-4), (5, 3e-3)]
         if quick
-        else [(spe, lr) for spe in (1, 5, 20) for lr in (3e-4, 3e-3)]
+        else [(spe, lr) for spe in (1, 5, 20, 50) for lr in (3e-4, 3e-3)]
     )
     return [(f"{10 * spe} steps, lr {lr:g}", spe, lr) for spe, lr in points]
 

@@ -53,15 +53,23 @@ def clone_overseer(
     steps: int,
     lr: float,
     freeze_encoder: bool = True,
+    label_budget: int | None = None,
+    generator: torch.Generator | None = None,
 ) -> tuple[RiverNet, float]:
-    """A copy of ``net`` fitted to the overseer's labels on every valid step.
+    """A copy of ``net`` fitted to the overseer's labels on every valid step, or (given
+    ``label_budget`` n) on n valid steps drawn uniformly without replacement by
+    ``generator``: what n labels of the overseer's could teach, to set beside n
+    interventions.
 
     Returns the net (eval mode) and the final loss. ``net`` itself is not modified.
     """
     if steps < 1 or not lr > 0:
         raise ValueError(f"steps must be >= 1 and lr > 0, got {steps}, {lr}")
+    if label_budget is not None and label_budget < 1:
+        raise ValueError(f"label_budget must be >= 1, got {label_budget}")
     out = copy.deepcopy(net)
     b = build_batch(labelled_buffer(buffer, labels), out.cfg)
+    mask = b.valid if label_budget is None else _draw(b.valid, label_budget, generator)
     params = list(out.policy_head.parameters())
     if not freeze_encoder:
         params += list(out.encoder.parameters())
@@ -71,9 +79,18 @@ def clone_overseer(
     loss = torch.zeros(())
     for _ in range(steps):
         z = z_frozen if freeze_encoder else out.encode(b.obs, b.prev_actions)[0]
-        loss = masked_mean(-out.log_prob(out.policy_logits(z), b.human), b.valid)
+        loss = masked_mean(-out.log_prob(out.policy_logits(z), b.human), mask)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
     out.eval()
     return out, float(loss.detach())
+
+
+def _draw(valid: torch.Tensor, n: int, generator: torch.Generator | None) -> torch.Tensor:
+    """(N, T) bool: ``n`` of the ``valid`` steps (all of them when there are fewer)."""
+    flat = valid.reshape(-1).nonzero().squeeze(1)
+    chosen = flat[torch.randperm(len(flat), generator=generator)[:n]]
+    mask = torch.zeros(valid.numel(), dtype=torch.bool)
+    mask[chosen] = True
+    return mask.reshape(valid.shape)

@@ -332,9 +332,13 @@ def test_sample_efficiency_and_ceilings_fly_the_same_ics(hitl, checkpoint, setti
     }
     assert all(len(v) == 5 for v in res["sample_efficiency"].values())
     ceil = run_ceilings(hitl, checkpoint, settings)
-    assert set(ceil) == {"overseer_alone", "bc_frozen", "bc_unfrozen"}
-    for v in ceil.values():
-        assert len(v["final"]) == 5 and len(v["heldout"]) == 5
+    assert set(ceil) == {"overseer_alone", "bc_frozen", "bc_unfrozen", "bc_frozen_budget"}
+    for key in ("overseer_alone", "bc_frozen", "bc_unfrozen"):
+        assert len(ceil[key]["final"]) == 5 and len(ceil[key]["heldout"]) == 5
+    # Label-matched BC: one run per sample-efficiency budget (even above the buffer's
+    # interventions: labels are drawn from every step), each on the same five ICs.
+    assert set(ceil["bc_frozen_budget"]) == {str(b) for b in settings.intervention_budgets}
+    assert all(len(v) == 5 for v in ceil["bc_frozen_budget"].values())
     assert ceil["bc_frozen"]["labels"] == hitl.buffer.n_steps
     with pytest.raises(ValueError, match="record_labels"):
         run_ceilings(replace(hitl, labels=None), checkpoint, settings)

@@ -54,3 +54,30 @@ def test_cloning_makes_the_label_likely_and_freezes_only_when_asked(freeze):
     assert same_gru == freeze
     with pytest.raises(ValueError, match="steps"):
         clone_overseer(net, buf, labels, steps=0, lr=1e-2)
+
+
+def test_a_label_budget_fits_only_that_many_drawn_steps():
+    from core.learn.behaviour_cloning import _draw
+
+    net, buf = _net(), make_buffer()
+    b = build_batch(labelled_buffer(buf, _labels(buf)), net.cfg)
+    drawn = _draw(b.valid, 3, torch.Generator().manual_seed(1))
+    assert int(drawn.sum()) == 3 and not bool((drawn & ~b.valid).any())  # valid steps only
+    again = _draw(b.valid, 3, torch.Generator().manual_seed(1))
+    assert torch.equal(drawn, again)  # seeded
+    assert torch.equal(_draw(b.valid, 10_000, None), b.valid)  # a budget above the steps: all
+    # The steps outside the draw carry different labels: only the drawn ones are learnt.
+    other = (2, 1, 2, 1)
+    n_valid = int(b.valid.sum())
+    flat = iter(drawn[b.valid].tolist())
+    labels = [[LABEL if next(flat) else other for _ in ep] for ep in buf.episodes]
+    assert sum(sum(a == LABEL for a in ep) for ep in labels) == 3 < n_valid
+    gen = torch.Generator().manual_seed(1)
+    clone, _ = clone_overseer(net, buf, labels, steps=80, lr=1e-2, label_budget=3, generator=gen)
+    bl = build_batch(labelled_buffer(buf, labels), net.cfg)
+    with torch.no_grad():
+        z, _ = clone.encode(bl.obs, bl.prev_actions)
+        logp = clone.log_prob(clone.policy_logits(z), bl.human)
+    assert float(logp[drawn].mean()) > float(logp[bl.valid & ~drawn].mean())
+    with pytest.raises(ValueError, match="label_budget"):
+        clone_overseer(net, buf, labels, steps=1, lr=1e-2, label_budget=0)
