@@ -36,11 +36,11 @@ import torch
 from bench.paper.seeding import heldout_river_seed, protocol_river_seed, stream_seed
 from core.actions import NOOP, Action
 from core.buffer import HitlBuffer, HitlStep
-from core.learn import Method, RetrainConfig, product_default, retrain
-from core.learn.behaviour_cloning import clone_overseer
+from core.learn import Method, RetrainConfig, build_batch, product_default, retrain
+from core.learn.behaviour_cloning import clone_overseer, labelled_buffer
 from core.learn.retrain import RetrainDivergedError
 from core.learn.rollout import fly_episode, run_hitl_episode
-from core.model import RiverNet
+from core.model import RiverNet, RiverNetConfig
 from core.model.checkpoint import Checkpoint, load_checkpoint
 from core.overseer import AttentiveOverseer, OverseerConfig, ScriptedOverseer
 from core.sim import InitialCondition, RiverConfig, RiverEnv
@@ -179,6 +179,9 @@ class HitlData:
     heldout_river_seed: int = 0
     heldout_ic_seeds: list[int] = field(default_factory=list)
     unfitted: list[HitlStep] = field(default_factory=list)  # a HITL episode on the held-out river
+    # Share of the approved steps whose executed action is the overseer's own best one
+    # (None without labels): how much an anchor on approvals teaches of the overseer.
+    approved_label_agreement: float | None = None
 
 
 def load_net(path: Path) -> RiverNet:
@@ -281,7 +284,24 @@ def collect_hitl(
         heldout_river_seed=heldout,
         heldout_ic_seeds=heldout_ic_seeds,
         unfitted=unfitted,
+        approved_label_agreement=(
+            approved_label_agreement(buffer, labels, novice.net.cfg) if record_labels else None
+        ),
     )
+
+
+def approved_label_agreement(
+    buffer: HitlBuffer, labels: Sequence[Sequence[Action]], cfg: RiverNetConfig
+) -> float | None:
+    """Share of the valid approved steps whose executed action equals the overseer's label,
+    both in the learner's canonical form (None when no step was approved)."""
+    flown = build_batch(buffer, cfg)
+    wanted = build_batch(labelled_buffer(buffer, labels), cfg)
+    approved = flown.valid & ~flown.intervened
+    if not bool(approved.any()):
+        return None
+    same = (flown.executed == wanted.human).all(-1) & approved
+    return float(same.sum() / approved.sum())
 
 
 def _mean_alone_reward(

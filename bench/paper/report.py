@@ -634,6 +634,25 @@ def _section_what_worked(results: Mapping[str, Any]) -> list[str]:
                 f"{', '.join(CEILING_LABELS[c] for c in reach) or 'none'}. {default} reaches "
                 f"{_f(fin[default]['mean'])}."
             )
+        agreement = [
+            p["approved_label_agreement"]
+            for p in g["table1"]["per_seed"]
+            if p.get("approved_label_agreement") is not None
+        ]
+        if agreement:
+            share = sum(agreement) / len(agreement)
+            lesson = (
+                "approvals mostly teach the novice's own behaviour, and only interventions "
+                "carry the overseer's"
+                if share < 0.5
+                else "approvals mostly carry the overseer's own choice"
+            )
+            out.append(
+                f"- {model} overseer: at the approved steps, the action flown (the novice's "
+                f"sample, which an anchor on approvals keeps likely) is the overseer's own "
+                f"best action on {_f(100 * share)} % of them (mean over {len(agreement)} "
+                f"seeds): {lesson}."
+            )
         bc_n = (g.get("sample_efficiency") or {}).get("bc_labels")
         cap = str(results["targets"]["interventions"])
         at_cap = next((c for c in bc_n or [] if c["budget"] == cap), None)

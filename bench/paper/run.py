@@ -472,6 +472,7 @@ def _overall(h: HitlData) -> dict[str, Any]:
         "intervention_rate": b.intervention_rate,
         "preferences": b.n_preferences,
         "excluded_steps": sum(s.excluded for s in b.steps()),
+        "approved_label_agreement": h.approved_label_agreement,
     }
 
 

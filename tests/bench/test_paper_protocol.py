@@ -342,3 +342,26 @@ def test_sample_efficiency_and_ceilings_fly_the_same_ics(hitl, checkpoint, setti
     assert ceil["bc_frozen"]["labels"] == hitl.buffer.n_steps
     with pytest.raises(ValueError, match="record_labels"):
         run_ceilings(replace(hitl, labels=None), checkpoint, settings)
+
+
+def test_approved_label_agreement_counts_approvals_that_flew_the_overseers_choice(hitl, checkpoint):
+    from bench.paper.protocol import approved_label_agreement
+    from core.model.checkpoint import load_checkpoint
+
+    cfg = load_checkpoint(checkpoint).net.cfg
+    assert hitl.approved_label_agreement is not None
+    assert 0.0 <= hitl.approved_label_agreement <= 1.0
+    assert approved_label_agreement(hitl.buffer, hitl.labels, cfg) == pytest.approx(
+        hitl.approved_label_agreement
+    )
+    flown = [[s.executed_action for s in ep] for ep in hitl.buffer.episodes]
+    assert approved_label_agreement(hitl.buffer, flown, cfg) == 1.0
+    # Every approved step gets a label it did not fly (vertical changed): none agree.
+    other = [
+        [(s.executed_action[0] + 1) % 3, *s.executed_action[1:]]
+        for ep in hitl.buffer.episodes
+        for s in ep
+    ]
+    it = iter(other)
+    shifted = [[tuple(next(it)) for _ in ep] for ep in hitl.buffer.episodes]
+    assert approved_label_agreement(hitl.buffer, shifted, cfg) == 0.0
