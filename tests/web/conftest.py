@@ -31,12 +31,12 @@ ROLES = {"olga": "overseer", "oscar": "overseer", "anna": "annotator", "admin": 
 OpenPage = Callable[..., Page]
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def passwords() -> dict[str, str]:
     return {name: secrets.token_urlsafe(12) for name in ROLES}
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def console(
     tmp_path_factory: pytest.TempPathFactory, passwords: dict[str, str]
 ) -> Iterator[LiveConsole]:
@@ -53,7 +53,10 @@ def console(
         yield live
 
 
-@pytest.fixture(scope="session")
+# Package scope, not session: Playwright's sync API keeps an asyncio loop running on the
+# main thread while it is open, so an ``asyncio.run`` in a later package's test (the
+# server's) would fail if the browser outlived tests/web.
+@pytest.fixture(scope="package")
 def browser() -> Iterator[Browser]:
     if not CHROMIUM.exists():
         pytest.fail(f"{CHROMIUM} is missing: `make system-deps` installs Debian's chromium")
@@ -65,7 +68,7 @@ def browser() -> Iterator[Browser]:
         launched.close()
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def sessions() -> dict[str, StorageState]:
     """Cookies of a login through the form, per user, reused by later pages (a login
     costs a deliberately slow password hash; the form itself is tested in test_login)."""
