@@ -573,39 +573,31 @@ def run_ceilings(
     env = make_env(hitl.river_seed, settings)
     out: dict[str, Any] = {"overseer_alone": overseer_alone or run_overseer_alone(hitl, settings)}
     novice = load_net(novice_path)
-    for key, freeze in (("bc_frozen", True), ("bc_unfrozen", False)):
-        net, loss = clone_overseer(
-            novice,
-            hitl.buffer,
-            hitl.labels,
-            steps=settings.bc_steps,
-            lr=settings.bc_lr,
-            freeze_encoder=freeze,
+    labels = hitl.labels
+    extra = extra_eval(settings)
+
+    def clone(**how: Any) -> tuple[RiverNet, float]:
+        return clone_overseer(
+            novice, hitl.buffer, labels, steps=settings.bc_steps, lr=settings.bc_lr, **how
         )
-        extra = extra_eval(settings)
+
+    def on_ics(net: RiverNet) -> list[float]:
+        return [evaluate_on_ic(env, net, hitl, j, extra) for j in range(len(hitl.ics))]
+
+    for key, freeze in (("bc_frozen", True), ("bc_unfrozen", False)):
+        net, loss = clone(freeze_encoder=freeze)
         out[key] = {
-            "final": [evaluate_on_ic(env, net, hitl, j, extra) for j in range(len(hitl.ics))],
+            "final": on_ics(net),
             "heldout": evaluate_heldout(net, hitl, extra),
             "final_loss": loss,
-            "labels": sum(len(e) for e in hitl.labels),
+            "labels": sum(len(e) for e in labels),
         }
     # As many labels as the sample-efficiency budgets' interventions, on random steps.
     gen = torch.Generator().manual_seed(stream_seed(hitl.seed, "bc_budget"))
-    out["bc_frozen_budget"] = {}
-    for budget in settings.intervention_budgets:
-        net, _ = clone_overseer(
-            novice,
-            hitl.buffer,
-            hitl.labels,
-            steps=settings.bc_steps,
-            lr=settings.bc_lr,
-            label_budget=budget,
-            generator=gen,
-        )
-        extra = extra_eval(settings)
-        out["bc_frozen_budget"][str(budget)] = [
-            evaluate_on_ic(env, net, hitl, j, extra) for j in range(len(hitl.ics))
-        ]
+    out["bc_frozen_budget"] = {
+        str(budget): on_ics(clone(label_budget=budget, generator=gen)[0])
+        for budget in settings.intervention_budgets
+    }
     return out
 
 
