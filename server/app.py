@@ -36,6 +36,7 @@ from server.api.routes import (
     users,
 )
 from server.bootstrap import ADMIN_USERNAME, open_store
+from server.log_redaction import install_token_redaction
 from server.map import MapServer, map_observer_factory, site_map_observer_factory
 from server.security import LoginLimiter
 from server.segmenter_settings import SegmenterSettings
@@ -72,6 +73,7 @@ def create_app(
 ) -> FastAPI:
     """The console app. ``observer_factory`` adds loop observers to each sortie (the map)."""
     settings = settings or ServerSettings()
+    install_token_redaction()  # a ?token= in a logged request line is never written out
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
