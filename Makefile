@@ -1,22 +1,42 @@
 # The few commands people run. `make run` and `make test` work on a fresh machine:
-# each creates .venv when missing, installing the pinned CPU torch first so that no
-# resolver reaches for a CUDA build.
+# each creates .venv when missing and installs exactly requirements.lock into it (every
+# package, direct and transitive, pinned with its hashes; the CPU torch wheel among them).
 SHELL := /bin/bash
 VENV ?= .venv
 PY := $(VENV)/bin/python
 PIP := $(PY) -m pip
+LOCK := requirements.lock
 STAMP := $(VENV)/.installed-stamp
 PG_BIN := /usr/lib/postgresql/15/bin
 CHROMIUM := /usr/bin/chromium
+# pip-compile's flags: the dev extra and the build backend too (`-e .` builds without
+# isolation, from the locked setuptools), pip itself pinned, hashes for every file.
+PIP_COMPILE_FLAGS := --generate-hashes --extra dev --all-build-deps --allow-unsafe \
+	--strip-extras --no-emit-index-url --no-emit-find-links
 
-.PHONY: setup run run-mavlink demo test lint format typecheck pytest bench mutation system-deps clean
+.PHONY: setup lock lock-check run run-mavlink demo test lint format typecheck pytest bench mutation system-deps clean
 
-$(STAMP): pyproject.toml
+# A stale lock stops here, before anything is installed, with the command that refreshes it.
+lock-check:
+	@python3 .ci/lockfile.py check
+
+$(STAMP): $(LOCK) pyproject.toml
+	@python3 .ci/lockfile.py check
 	@test -x $(PY) || python3 -m venv $(VENV)
-	$(PIP) install -q --upgrade pip
-	$(PIP) install -q torch==2.13.0
-	$(PIP) install -q -e '.[dev]'
+	$(PIP) install -q --require-hashes --no-deps -r $(LOCK)
+	$(PIP) install -q --no-deps --no-build-isolation -e .
+	$(PY) .ci/lockfile.py sync $(PY)
 	@touch $(STAMP)
+
+# Re-resolve requirements.lock from pyproject.toml (kept pins stay where they still fit;
+# `make lock UPGRADE=1` moves every package to the newest release the registry has).
+lock:
+	@test -x $(VENV)/bin/pip-compile || { test -x $(PY) || python3 -m venv $(VENV); \
+	  $(PIP) install -q --require-hashes --no-deps -r $(LOCK); }
+	$(VENV)/bin/pip-compile --quiet $(PIP_COMPILE_FLAGS) $(if $(UPGRADE),--upgrade) \
+	  --output-file $(LOCK) pyproject.toml
+	python3 .ci/lockfile.py stamp
+	@echo "$(LOCK) refreshed: commit it with pyproject.toml"
 
 setup: $(STAMP)
 
@@ -54,12 +74,12 @@ format: setup
 	$(VENV)/bin/ruff check --fix .
 
 typecheck: setup
-	$(VENV)/bin/mypy core storage server bench tests
+	$(VENV)/bin/mypy core storage server bench tests .ci/lockfile.py
 
 pytest: setup system-deps
 	$(PY) -m pytest -q
 
-test: lint typecheck pytest
+test: lock-check lint typecheck pytest
 
 bench: setup
 	$(PY) bench/sim.py

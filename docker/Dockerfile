@@ -12,10 +12,13 @@ RUN apt-get update -qq && apt-get install -y -qq --no-install-recommends libgomp
     && rm -rf /var/lib/apt/lists/*
 
 WORKDIR /app
-# torch first and pinned: a plain `torch` requirement would pull a multi-GB CUDA build.
-# Set TORCH_INDEX to a CPU-wheel index when building outside the project machines.
-ARG TORCH_INDEX=""
-RUN pip install ${TORCH_INDEX:+--index-url "$TORCH_INDEX"} torch==2.13.0
+# Every package from requirements.lock, hash-checked, nothing resolved at build time.
+# The lock pins the CPU build of torch (2.13.0+cpu), which PyPI does not carry: on the
+# project machines pip finds it on disk, elsewhere TORCH_INDEX supplies it.
+ARG TORCH_INDEX="https://download.pytorch.org/whl/cpu"
+COPY requirements.lock ./
+RUN pip install --require-hashes --no-deps ${TORCH_INDEX:+--extra-index-url "$TORCH_INDEX"} \
+        -r requirements.lock
 
 COPY pyproject.toml README.md ./
 COPY core core
@@ -23,8 +26,9 @@ COPY storage storage
 COPY server server
 COPY bench bench
 COPY web web
-# Editable, so that the server finds the console pages in /app/web beside its package.
-RUN pip install -e . \
+# Editable, so that the server finds the console pages in /app/web beside its package;
+# no deps and no build isolation: the lock already installed them and the build backend.
+RUN pip install --no-deps --no-build-isolation -e . \
     && useradd --create-home --uid 10001 spar \
     && mkdir -p /data && chown spar:spar /data
 

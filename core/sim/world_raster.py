@@ -118,8 +118,13 @@ def build_world_raster(
     c_cells[:, 0] = np.clip(c_cells[:, 0], 0, cols - 1)
     c_cells[:, 1] = np.clip(c_cells[:, 1], 0, rows - 1)
     seeds[c_cells[:, 1], c_cells[:, 0]] = 0
-    _, pixel_labels = cv2.distanceTransformWithLabels(
+    _, raw_labels = cv2.distanceTransformWithLabels(
         seeds, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL
+    )
+    # OpenCV's stubs type the labels as `Mat | ndarray` (5.x) or `MatLike` (4.x); they
+    # are an int32 image either way, and indexing needs a plain integer ndarray.
+    pixel_labels: np.ndarray[tuple[int, int], np.dtype[np.int32]] = np.asarray(
+        raw_labels, dtype=np.int32
     )
     lut = np.zeros(int(pixel_labels.max()) + 1, dtype=np.int32)
     lut[pixel_labels[c_cells[:, 1], c_cells[:, 0]]] = np.arange(len(centerline), dtype=np.int32)

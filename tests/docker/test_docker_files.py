@@ -138,9 +138,20 @@ def test_the_dockerfile_copies_paths_that_exist_and_runs_the_spar_entry_point():
     assert entry == '["spar"]'
     scripts = (ROOT / "pyproject.toml").read_text()
     assert 'spar = "server.cli.main:run"' in scripts
-    # The torch pin matches the project's.
-    runs = [args for op, args in instructions if op == "RUN"]
-    assert any("torch==2.13.0" in r for r in runs) and '"torch==2.13.0"' in scripts
+
+
+def test_every_pip_install_in_the_image_goes_through_the_lock():
+    """The image installs requirements.lock hash-checked, and nothing else resolves."""
+    installs = [
+        args for op, args in dockerfile_instructions() if op == "RUN" and "pip install" in args
+    ]
+    assert installs, "the Dockerfile installs nothing"
+    for args in installs:
+        assert "--no-deps" in args, args  # nothing resolved beside the lock
+        assert "-r requirements.lock" in args or "-e ." in args, args
+    assert any("--require-hashes" in a and "-r requirements.lock" in a for a in installs)
+    copies = [shlex.split(a)[0] for op, a in dockerfile_instructions() if op == "COPY"]
+    assert "requirements.lock" in copies
 
 
 def test_the_healthcheck_probes_a_route_the_server_serves():
