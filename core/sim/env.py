@@ -126,7 +126,9 @@ class RiverEnv(gym.Env[np.ndarray, np.ndarray]):
         """Start an episode from a random IC (reproducible from ``seed``) or a given one.
 
         ``options``: ``{"ic": InitialCondition}`` or ``{"ic_index": i}`` into the config's
-        ``initial_conditions``.
+        ``initial_conditions``. A random IC always starts inside the corridor (a draw
+        outside it is redrawn from the same stream); a given one that does not raises
+        ``InvalidInitialConditionError`` naming the ending it would trigger.
         """
         if seed is not None:
             from core.sim.errors import check_seed
@@ -367,11 +369,14 @@ class RiverEnv(gym.Env[np.ndarray, np.ndarray]):
                     f"initial_conditions), got {i!r}"
                 )
             return ics[int(i)]
+        # A draw can land just outside the corridor (near the source, the centre line's
+        # nearest point on a bend lies before it): it is redrawn from the seed's stream.
         return sample_initial_condition(
             self.river,
             self.np_random,
             altitude_m=self.config.spawn_altitude_m,
             max_yaw_offset_deg=self.config.spawn_yaw_deg,
+            valid=lambda ic: corridor_violation(self.river, ic.pose, self._limits)[0] is None,
         )
 
     def _fresh(self) -> None:

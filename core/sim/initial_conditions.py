@@ -3,17 +3,20 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from core.sim.errors import InvalidInitialConditionError
 from core.sim.kinematics import Pose, wrap_angle
 
 if TYPE_CHECKING:
     from core.sim.river import River
 
 _SPAWN_BRIDGE_CLEARANCE_M = 15.0  # never start right under / in front of a deck
+SPAWN_DRAWS = 1000  # candidates tried before a random start is declared impossible
 
 
 @dataclass(frozen=True)
@@ -56,11 +59,17 @@ def sample_initial_condition(
     altitude_m: tuple[float, float],
     max_yaw_offset_deg: float,
     lateral_fraction: float = 0.5,
+    valid: Callable[[InitialCondition], bool] | None = None,
 ) -> InitialCondition:
     """A random start inside the corridor: along the first 85 % of the river, within
-    ``lateral_fraction`` of the half width, clear of bridges, heading near downstream."""
+    ``lateral_fraction`` of the half width, clear of bridges, heading near downstream.
+
+    A candidate that ``valid`` refuses is redrawn from the same ``rng``: so a seed whose
+    first candidate is valid draws exactly what it drew before the check existed, and a
+    seed whose first one is not gets the next valid one of its own stream.
+    """
     length = river.length_m
-    for _ in range(1000):
+    for _ in range(SPAWN_DRAWS):
         s = float(rng.uniform(0.0, 0.85 * length))
         if any(abs(s - b.s_m) < b.half_length_m + _SPAWN_BRIDGE_CLEARANCE_M for b in river.bridges):
             continue
@@ -68,5 +77,10 @@ def sample_initial_condition(
         lateral = float(rng.uniform(-lateral_fraction, lateral_fraction) * half)
         z = float(rng.uniform(*altitude_m))
         yaw_off = float(rng.uniform(-max_yaw_offset_deg, max_yaw_offset_deg))
-        return InitialCondition.on_river(river, s, lateral_m=lateral, z_m=z, yaw_offset_deg=yaw_off)
-    raise RuntimeError("no spawn position clear of bridges was found")  # pragma: no cover
+        ic = InitialCondition.on_river(river, s, lateral_m=lateral, z_m=z, yaw_offset_deg=yaw_off)
+        if valid is None or valid(ic):
+            return ic
+    raise InvalidInitialConditionError(
+        f"no valid random start on {river.preset.name} river {river.seed} in {SPAWN_DRAWS} "
+        "draws (clear of bridges and inside the corridor): check the spawn settings"
+    )
