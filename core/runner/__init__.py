@@ -9,7 +9,7 @@ browser's decision gate is ``DecisionGate``.
 """
 
 from core.runner.deciders import ScriptedDecider, Unreviewed
-from core.runner.gate import DecisionConflictError, DecisionGate, GateMode
+from core.runner.gate import CountdownStop, DecisionConflictError, DecisionGate, GateMode
 from core.runner.loop import Held, LoopStateError, StepLoop, Stepped, StepRequest
 from core.runner.observers import LoopObserver
 from core.runner.policy_slot import PolicySlot, SwapRefusedError
@@ -28,6 +28,7 @@ from core.runner.types import (
 )
 
 __all__ = [
+    "CountdownStop",
     "Decision",
     "DecisionConflictError",
     "DecisionGate",

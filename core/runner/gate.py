@@ -8,8 +8,16 @@ or on e-stop the step is *held*, never executed, and stays open for a later deci
 
 Concurrency: the loop's thread blocks in ``decide``; decisions arrive from the server's
 threads through ``submit``. A decision names its step; one for a step that is not the
-open one (late, early, duplicate) raises ``DecisionConflictError`` and changes nothing,
+open one (late, early, duplicate) raises ``DecisionConflictError`` and is never applied,
 and of two racing on the open step exactly one wins (both go through one lock).
+
+Veto stops are never refused for being late: the overseer's page shows a step some time
+after the gate opened it, and at a short window the gate may be a step or two further on.
+A countdown stop therefore stops the step that is open when it arrives, whatever step the
+page showed; with none open (between two steps, or a held step between its tries) the
+next step to open waits for the overseer. A late (or early) decision is not applied to a
+step the overseer has not seen: it stops that step's countdown the same way, so the step
+waits to be offered again. A stopped step stays stopped through its holds and retries.
 """
 
 from __future__ import annotations
@@ -17,7 +25,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import StrEnum
 
 from core.actions import Action, validate_action
@@ -33,10 +41,6 @@ class GateMode(StrEnum):
     AUTO = "auto"
 
 
-class DecisionConflictError(Exception):
-    """A decision for a step that is not awaiting one (late, early or already decided)."""
-
-
 @dataclass(frozen=True)
 class OpenStep:
     """The step waiting for a decision, as the console shows it."""
@@ -46,6 +50,32 @@ class OpenStep:
     offered_at: float  # monotonic seconds
     countdown_ends_at: float | None  # veto mode, while the countdown runs (monotonic)
     decision_deadline: float  # monotonic seconds; past it the vehicle holds
+    countdown_stopped: bool = False  # veto mode: the overseer stopped it; waits like gate mode
+
+
+@dataclass(frozen=True)
+class CountdownStop:
+    """What a countdown stop (or a decision that came too late) did."""
+
+    seen_t: int | None  # the step the overseer's page showed, if it said
+    step: OpenStep | None  # the open step, now waiting; None: the next one to open waits
+
+    @property
+    def t(self) -> int | None:
+        """The step whose countdown is stopped (None: the next step to open)."""
+        return self.step.t if self.step is not None else None
+
+
+class DecisionConflictError(Exception):
+    """A decision for a step that is not awaiting one (late, early or already decided).
+
+    ``stop`` says which countdown the refused decision stopped (veto mode, a decision for a
+    step that already flew or is not open yet), None when it stopped none (a duplicate, gate
+    mode)."""
+
+    def __init__(self, message: str, stop: CountdownStop | None = None) -> None:
+        super().__init__(message)
+        self.stop = stop
 
 
 HOLD_NO_OVERSEER = "no overseer connected"
@@ -76,7 +106,9 @@ class DecisionGate:
         self._cond = threading.Condition()
         self._open: OpenStep | None = None
         self._decision: Decision | None = None
-        self._countdown_stopped = False
+        self._stop_next = False  # a stop arrived with no step open: the next one waits
+        self._stopped_t: int | None = None  # the step whose countdown the overseer stopped
+        self._human_t: int | None = None  # the last step an overseer decided
         self._present = 0
         self._suspended: str | None = None
         self._closed = False
@@ -84,6 +116,9 @@ class DecisionGate:
         # Told (under the gate's lock, so keep it quick) each time a step opens: only
         # from then on can a decision for it be taken, so that is when to show it.
         self.on_open: Callable[[OpenStep], None] | None = None
+        # Told (under the lock too) each time a countdown stop takes effect, so that the
+        # stop reaches the viewers after the proposal of the step it stopped.
+        self.on_stop: Callable[[CountdownStop], None] | None = None
 
     # ------------------------------------------------------------- overseers
     def overseer_joined(self) -> None:
@@ -141,14 +176,17 @@ class DecisionGate:
             now = self._clock()
             retry = self._held_t == request.t
             veto = self.mode == GateMode.VETO
+            stopped = veto and (self._stop_next or self._stopped_t == request.t)
+            if stopped:  # a stop that came between steps, or a stopped step's retry
+                self._stop_next, self._stopped_t = False, request.t
             self._decision = None
-            self._countdown_stopped = False
             self._open = OpenStep(
                 t=request.t,
                 mode=self.mode,
                 offered_at=now,
-                countdown_ends_at=now + self.veto_window_s if veto else None,
+                countdown_ends_at=now + self.veto_window_s if veto and not stopped else None,
                 decision_deadline=now + self.decision_timeout_s,
+                countdown_stopped=stopped,
             )
             if self._closed or self._suspended:
                 return self._hold(request.t, HOLD_CLOSED if self._closed else self._suspended)
@@ -167,7 +205,7 @@ class DecisionGate:
                 now = self._clock()
                 open_step = self._open
                 assert open_step is not None
-                if open_step.countdown_ends_at is not None and not self._countdown_stopped:
+                if open_step.countdown_ends_at is not None:
                     if not self._present:
                         return self._hold(request.t, HOLD_NO_OVERSEER)
                     if now >= open_step.countdown_ends_at:
@@ -204,13 +242,23 @@ class DecisionGate:
         known: it is when the decision counts as taken (latency, and the start of the
         decision -> command budget), not when this call got to it.
         Raises ``DecisionConflictError`` when step ``t`` is not the one awaiting a decision
-        (late, early, duplicate, or lost to a racing overseer); nothing changes then.
+        (late, early, duplicate, or lost to a racing overseer); it is not applied then. In
+        veto mode a late or early one also stops the countdown of the step that is open
+        (or of the next one), as a key press would: that step waits to be seen and decided.
         """
         action: Action | None = validate_action(human_action) if human_action is not None else None
         with self._cond:
             open_step = self._open
             if open_step is None or open_step.t != t or self._decision is not None:
-                raise DecisionConflictError(self._conflict_reason(t))
+                reason = self._conflict_reason(t)
+                if self.mode != GateMode.VETO or self._human_t == t:
+                    # Gate mode waits anyway; a duplicate of a decision taken stops nothing.
+                    raise DecisionConflictError(reason)
+                stop = self._stop(t)
+                waits = f"step {stop.t}" if stop.t is not None else "the next step"
+                raise DecisionConflictError(
+                    f"{reason}: not applied; {waits} waits for you (countdown stopped)", stop
+                )
             now = self._clock()
             if received_at is not None:
                 # Never before the step opened (a client cannot decide what it has not seen).
@@ -223,16 +271,39 @@ class DecisionGate:
                 latency_ms=(now - open_step.offered_at) * 1e3,
                 taken_at=now,
             )
+            self._human_t = t
             self._cond.notify_all()
             return self._decision
 
-    def stop_countdown(self, t: int) -> None:
-        """Veto mode: the overseer is acting on step ``t``; wait for the decision instead."""
+    def stop_countdown(self, seen_t: int | None = None) -> CountdownStop:
+        """Veto mode: the overseer is acting; the open step waits for their decision.
+
+        Never refused: it stops the step open now, whatever step ``seen_t`` the page
+        showed; with none open the next step to open waits. Gate mode: every step waits
+        anyway, nothing changes.
+        """
         with self._cond:
-            if self._open is None or self._open.t != t or self._decision is not None:
-                raise DecisionConflictError(self._conflict_reason(t))
-            self._countdown_stopped = True
-            self._cond.notify_all()
+            if self.mode != GateMode.VETO:
+                return CountdownStop(seen_t, self._open if self._decision is None else None)
+            return self._stop(seen_t)
+
+    def _stop(self, seen_t: int | None) -> CountdownStop:
+        """Stop the open step's countdown, or the next step's (caller holds the lock)."""
+        open_step = self._open
+        if open_step is None or self._decision is not None:
+            # Between two steps (or the open one is decided and about to fly): the next
+            # step to open, a held step's retry included, starts without a countdown.
+            self._stop_next = True
+            stop = CountdownStop(seen_t, None)
+        else:
+            if not open_step.countdown_stopped:
+                open_step = replace(open_step, countdown_ends_at=None, countdown_stopped=True)
+                self._open, self._stopped_t = open_step, open_step.t
+                self._cond.notify_all()
+            stop = CountdownStop(seen_t, open_step)
+        if self.on_stop is not None:
+            self.on_stop(stop)
+        return stop
 
     def _conflict_reason(self, t: int) -> str:
         open_step = self._open

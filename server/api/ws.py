@@ -248,8 +248,10 @@ def _handle(
                 "intervened": decision.intervened,
             }
         if kind == "countdown_stop":
-            if not isinstance(t, int) or isinstance(t, bool):
-                return {"type": "error", "code": 422, "detail": "countdown_stop needs an integer t"}
+            # t: the step the page showed (it may be behind); the stop applies to the
+            # step open now all the same, and the viewers hear which one it stopped.
+            if t is not None and (not isinstance(t, int) or isinstance(t, bool)):
+                return {"type": "error", "code": 422, "detail": "countdown_stop: t is an integer"}
             run.stop_countdown(principal.user_id, t)
             return None
         if kind == "estop":
@@ -258,7 +260,12 @@ def _handle(
     except ValidationError as exc:
         detail = "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in exc.errors())
         return {"type": "error", "code": 422, "detail": detail, "t": t}
-    except (DecisionConflictError, SortieStateError) as exc:
+    except DecisionConflictError as exc:
+        reply = {"type": "error", "code": 409, "detail": str(exc), "t": t}
+        if exc.stop is not None:  # a late decision stopped the countdown it would have lost to
+            reply |= {"countdown_stopped": True, "waiting_t": exc.stop.t}
+        return reply
+    except SortieStateError as exc:
         return {"type": "error", "code": 409, "detail": str(exc), "t": t}
     except NotInControlError as exc:
         return {"type": "error", "code": 403, "detail": str(exc), "t": t}

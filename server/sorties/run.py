@@ -35,7 +35,7 @@ from core.runner import (
     Proposal,
     StepLoop,
 )
-from core.runner.gate import HOLD_ESTOP, OpenStep
+from core.runner.gate import HOLD_ESTOP, CountdownStop, OpenStep
 from server.sorties.hub import FRAME_MASK_PNG, FRAME_RGB_JPEG, SortieHub
 from server.sorties.media import encode_jpeg, encode_mask_png
 
@@ -164,6 +164,7 @@ class SortieRun:
         loop.observers.append(self._publisher)
         if gate is not None:
             gate.on_open = self._publisher.step_opened
+            gate.on_stop = self._publisher.countdown_stopped
         self._thread.start()
 
     # --------------------------------------------------------------- reading
@@ -325,12 +326,15 @@ class SortieRun:
         assert proposal is not None  # an open step always has its proposal pending
         return decision, decision.executed(proposal)
 
-    def stop_countdown(self, user_id: int, t: int) -> None:
+    def stop_countdown(self, user_id: int, seen_t: int | None) -> CountdownStop:
+        """Veto mode: stop the countdown of the step open now (``seen_t``: the step the
+        overseer's page showed, which may be behind), or make the next step wait; the
+        viewers get a ``countdown_stopped`` message. Never refused for being late."""
         if self.gate is None:
             raise SortieStateError("no countdown in auto mode")
         if not self.is_controller(user_id):
             raise NotInControlError("you do not control this sortie")
-        self.gate.stop_countdown(t)
+        return self.gate.stop_countdown(seen_t)
 
     # ------------------------------------------------------------- internals
     def _require_controller(self, user_id: int) -> None:
@@ -460,6 +464,7 @@ class _Publisher(LoopObserver):
             "checkpoint_id": proposal.checkpoint_id,
             "mode": str(run.spec.mode),
             "countdown_ms": None,
+            "countdown_stopped": False,
             "timeout_ms": None,
         }
         run._last_proposal = message
@@ -493,10 +498,25 @@ class _Publisher(LoopObserver):
             "countdown_ms": None
             if countdown is None
             else round((countdown - open_step.offered_at) * 1e3),
+            "countdown_stopped": open_step.countdown_stopped,
             "timeout_ms": round((open_step.decision_deadline - open_step.offered_at) * 1e3),
         }
         run._last_proposal = message
         run.hub.publish_json(message)
+
+    def countdown_stopped(self, stop: CountdownStop) -> None:
+        """A countdown stop took effect (told under the gate's lock, so it reaches the
+        viewers after the proposal of the step it stopped): which step now waits, and its
+        proposal, so the overseer sees what they are deciding."""
+        run = self.run
+        proposal = None
+        message = run._last_proposal
+        if stop.step is not None and message is not None and message["t"] == stop.step.t:
+            proposal = {**message, "countdown_ms": None, "countdown_stopped": True}
+            run._last_proposal = proposal  # a reconnecting page sees it stopped too
+        run.hub.publish_json(
+            {"type": "countdown_stopped", "t": stop.t, "seen_t": stop.seen_t, "proposal": proposal}
+        )
 
     def on_step(self, step: LoopStep, execution: Execution) -> None:
         run = self.run

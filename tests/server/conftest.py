@@ -94,6 +94,19 @@ class SortieSocket:
             if where is None or where(message):
                 return message
 
+    def next_any(self, *kinds: str, timeout: float = 10.0) -> dict:
+        """The next message of any of ``kinds``, in the order the server sent them."""
+        import time
+
+        deadline = time.monotonic() + timeout
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise self._timeout(f"no message of {kinds}")
+            message = self._recv(left)
+            if message is not None and message["type"] in kinds:
+                return message
+
     def next_each(self, *kinds: str, t: int, timeout: float = 10.0) -> dict[str, dict]:
         """The first message of each kind for step ``t``, in whatever order they come
         (a decision's reply and the step it executed race each other)."""

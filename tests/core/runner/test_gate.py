@@ -164,3 +164,148 @@ def test_bad_gate_settings_are_refused():
         DecisionGate(GateMode.AUTO)
     with pytest.raises(ValueError):
         DecisionGate(GateMode.GATE, decision_timeout_s=0)
+
+
+class ManualClock:
+    """The gate's clock, moved by the test: a countdown ends when the test says so."""
+
+    def __init__(self) -> None:
+        self.now = 1_000.0
+        self.gate: DecisionGate | None = None
+
+    def __call__(self) -> float:
+        return self.now
+
+    def advance(self, seconds: float) -> None:
+        self.now += seconds
+        assert self.gate is not None
+        with self.gate._cond:  # wake the waiting step: it re-reads the clock
+            self.gate._cond.notify_all()
+
+
+def veto_gate(clock: ManualClock) -> DecisionGate:
+    gate = DecisionGate(GateMode.VETO, veto_window_s=0.2, decision_timeout_s=30, clock=clock)
+    clock.gate = gate
+    gate.overseer_joined()
+    return gate
+
+
+def fly_unopposed(gate: DecisionGate, clock: ManualClock, t: int) -> None:
+    """Step ``t`` opens, nobody acts, its countdown runs out: it flies (the page lags)."""
+    thread, out = decide_in_thread(gate, t)
+    wait_open(gate, t)
+    clock.advance(0.25)
+    thread.join(5)
+    assert len(out) == 1 and out[0].origin == DecisionOrigin.TIMEOUT
+
+
+@pytest.mark.timeout(20)
+def test_a_late_stop_stops_the_step_that_is_open_and_it_waits_for_the_overseer():
+    clock = ManualClock()
+    gate = veto_gate(clock)
+    fly_unopposed(gate, clock, 0)
+    thread, out = decide_in_thread(gate, 1)
+    wait_open(gate, 1)
+    stop = gate.stop_countdown(0)  # the page still showed step 0
+    assert stop.seen_t == 0 and stop.t == 1
+    assert gate.open_step is not None and gate.open_step.countdown_stopped
+    assert gate.open_step.countdown_ends_at is None
+    clock.advance(31)  # far past the window, then past the decision timeout
+    thread.join(5)
+    assert out == [Hold(HOLD_TIMEOUT)]  # it waited for the overseer; it never flew alone
+    thread, out = decide_in_thread(gate, 1)  # the held step is offered again: still stopped
+    wait_open(gate, 1)
+    assert gate.open_step is not None and gate.open_step.countdown_stopped
+    won = gate.submit(1, human_action=(1, 0, 1, 1))
+    thread.join(5)
+    assert out == [won] and won.origin == DecisionOrigin.HUMAN
+    thread, out = decide_in_thread(gate, 2)  # the step after it has its countdown again
+    wait_open(gate, 2)
+    assert gate.open_step is not None and gate.open_step.countdown_ends_at is not None
+    clock.advance(0.25)
+    thread.join(5)
+    assert out[0].origin == DecisionOrigin.TIMEOUT
+
+
+@pytest.mark.timeout(20)
+def test_a_stop_between_two_steps_makes_the_next_one_wait():
+    clock = ManualClock()
+    gate = veto_gate(clock)
+    fly_unopposed(gate, clock, 0)
+    told: list = []
+    gate.on_stop = told.append
+    stop = gate.stop_countdown(0)  # no step is open
+    assert stop.t is None and stop.step is None and told == [stop]
+    thread, out = decide_in_thread(gate, 1)
+    wait_open(gate, 1)
+    assert gate.open_step is not None and gate.open_step.countdown_stopped
+    clock.advance(31)
+    thread.join(5)
+    assert out == [Hold(HOLD_TIMEOUT)]
+
+
+@pytest.mark.timeout(20)
+def test_a_late_override_is_not_applied_and_stops_the_open_step():
+    clock = ManualClock()
+    gate = veto_gate(clock)
+    fly_unopposed(gate, clock, 0)
+    thread, out = decide_in_thread(gate, 1)
+    wait_open(gate, 1)
+    with pytest.raises(DecisionConflictError, match=r"step 1 is.*step 1 waits") as refused:
+        gate.submit(0, human_action=(1, 0, 1, 1))  # meant for step 0, which already flew
+    assert refused.value.stop is not None and refused.value.stop.t == 1
+    assert gate.open_step is not None and gate.open_step.countdown_stopped
+    clock.advance(1)  # past the window: still waiting, for a decision on step 1 itself
+    approval = gate.submit(1, human_action=None)
+    thread.join(5)
+    assert out == [approval] and not approval.intervened  # the override never reached step 1
+
+
+@pytest.mark.timeout(20)
+def test_a_late_override_between_two_steps_makes_the_next_one_wait():
+    clock = ManualClock()
+    gate = veto_gate(clock)
+    fly_unopposed(gate, clock, 0)
+    with pytest.raises(DecisionConflictError, match="the next step waits") as refused:
+        gate.submit(0, human_action=(1, 0, 1, 1))
+    assert refused.value.stop is not None and refused.value.stop.t is None
+    thread, out = decide_in_thread(gate, 1)
+    wait_open(gate, 1)
+    assert gate.open_step is not None and gate.open_step.countdown_stopped
+    gate.submit(1, human_action=None)
+    thread.join(5)
+    assert isinstance(out[0], Decision) and out[0].origin == DecisionOrigin.HUMAN
+
+
+@pytest.mark.timeout(20)
+def test_a_duplicate_decision_stops_nothing():
+    clock = ManualClock()
+    gate = veto_gate(clock)
+    thread, out = decide_in_thread(gate, 0)
+    wait_open(gate, 0)
+    gate.submit(0, human_action=None)
+    thread.join(5)
+    thread, out = decide_in_thread(gate, 1)
+    wait_open(gate, 1)
+    with pytest.raises(DecisionConflictError) as refused:
+        gate.submit(0, human_action=None)  # the same approval again (a second tab)
+    assert refused.value.stop is None
+    clock.advance(0.25)
+    thread.join(5)
+    assert out[0].origin == DecisionOrigin.TIMEOUT  # step 1's countdown ran as usual
+
+
+@pytest.mark.timeout(20)
+def test_in_gate_mode_a_stop_or_a_late_decision_changes_nothing():
+    gate = DecisionGate(GateMode.GATE, decision_timeout_s=5)
+    gate.overseer_joined()
+    thread, out = decide_in_thread(gate, 3)
+    wait_open(gate, 3)
+    stop = gate.stop_countdown(2)
+    assert stop.t == 3 and gate.open_step is not None and not gate.open_step.countdown_stopped
+    with pytest.raises(DecisionConflictError) as refused:
+        gate.submit(2, human_action=None)
+    assert refused.value.stop is None
+    gate.submit(3, human_action=None)
+    thread.join(5)
+    assert isinstance(out[0], Decision)
