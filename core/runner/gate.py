@@ -149,6 +149,11 @@ class DecisionGate:
         """The step awaiting a decision, if any."""
         return self._open
 
+    @property
+    def stop_pending(self) -> bool:
+        """A countdown stop came with no step open: the next step to open will wait."""
+        return self._stop_next
+
     def suspend(self, reason: str = HOLD_ESTOP) -> None:
         """Hold at once (e-stop, pause): the open step and every later one are held with
         ``reason`` until ``resume``."""

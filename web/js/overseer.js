@@ -106,6 +106,7 @@ class FlightView {
     this.composed = null; // [4] while an override is being composed
     this.keyed = new Set(); // branches the overseer set while composing
     this.countdown = null; // {t, endsAt, total} while the veto countdown runs
+    this.stopSentFor = null; // t (or "next": no step shown) of the countdown stop in flight
     this.checkpoints = new Map();
     this.ckptChange = null; // {from, to, t}: the last hot-swap, shown in the top bar for a while
     this.failsafe = null; // the last failsafe event until the sortie runs again
@@ -257,6 +258,9 @@ class FlightView {
         }
         this.loadCheckpoints().then(() => this.render());
         break;
+      case "countdown_stopped":
+        this.onCountdownStopped(m);
+        break;
       case "decided":
         if (this.sentFor === m.t) this.sentFor = null;
         this.say(`t=${m.t} ${m.intervened ? "override" : "approval"} accepted: flew ${describeAction(m.executed)}`);
@@ -264,6 +268,15 @@ class FlightView {
         break;
       case "error":
         if (m.t !== undefined && this.sentFor === m.t) this.sentFor = null;
+        if (m.countdown_stopped) {
+          // Veto mode: the decision came after its step flew. It was not applied; the step
+          // open now waits instead, and countdown_stopped (next) offers it to decide.
+          if (this.proposal && this.proposal.t === m.t) this.proposal = null;
+          this.lateDecisionFor = m.t;
+          const waiting = m.waiting_t === null || m.waiting_t === undefined ? "the next step" : `t=${m.waiting_t}`;
+          this.say(`t=${m.t} flew before your decision arrived: not applied; ${waiting} waits for you`, true);
+          break;
+        }
         showError(new ApiError(m.code, m.detail, "ws"), m.t !== undefined ? `step ${m.t}` : "link");
         this.say(`refused (${m.code}): ${m.detail}`, true);
         break;
@@ -279,17 +292,52 @@ class FlightView {
     if (fresh) {
       this.composed = null;
       this.sentFor = null;
-      this.say("");
+      this.stopSentFor = null;
+      this.say(m.countdown_stopped ? `countdown stopped at t=${m.t}: decide with space or Enter` : "");
     }
     if (m.mode) this.mode = m.mode;
     // The state comes only from the server's state messages: a held step is offered again
     // while the sortie is still holding.
-    if (m.countdown_ms !== null && m.countdown_ms !== undefined && m.countdown_ms > 0) {
+    if (m.countdown_stopped) {
+      this.countdown = null; // stopped before it opened: it waits for the overseer
+    } else if (m.countdown_ms !== null && m.countdown_ms !== undefined && m.countdown_ms > 0) {
       this.countdown = { t: m.t, endsAt: performance.now() + m.countdown_ms, total: m.countdown_ms };
     } else {
       this.countdown = null;
     }
     if (m.checkpoint_id !== undefined && this.sortie) this.sortie.checkpoint_id = m.checkpoint_id;
+  }
+
+  /** The server stopped a countdown: show the step that now waits and what it proposes,
+   * which may be later than the step this page showed when the key went (a short window). */
+  onCountdownStopped(m) {
+    this.countdown = null;
+    if (m.t === null || m.t === undefined) {
+      // No step was open when the stop arrived: the next one opens waiting for the overseer.
+      this.say("countdown stopped: the next step waits for you", true);
+      return;
+    }
+    const shown = this.proposal;
+    if (m.proposal) {
+      const same = shown && shown.t === m.t;
+      if (!same) {
+        this.composed = null; // composed for a step that flew: not for this one
+        this.sentFor = null;
+      }
+      this.proposal = { ...m.proposal, receivedAt: same ? shown.receivedAt : performance.now() };
+    } else if (shown && shown.t === m.t) {
+      this.proposal = { ...shown, countdown_stopped: true, countdown_ms: null };
+    }
+    this.stopSentFor = m.t;
+    const seen = m.seen_t;
+    let why = "";
+    if (seen !== null && seen !== undefined && seen !== m.t) {
+      why = this.lateDecisionFor === seen
+        ? ` (your decision for t=${seen} came after it flew: not applied)`
+        : ` (t=${seen}, the step you saw, flew before your key arrived)`;
+    }
+    this.lateDecisionFor = null;
+    this.say(`countdown stopped at t=${m.t}${why}: decide with space or Enter`, Boolean(why));
   }
 
   onStep(m) {
@@ -404,13 +452,22 @@ class FlightView {
     this.render();
   }
 
-  /** Any key or pad touch stops the veto countdown (the step then waits like gate mode). */
+  /** Veto mode: any key or pad touch stops the countdown (the step then waits like gate
+   * mode). Sent whenever a countdown may run, not only while this page shows one: the page
+   * lags the server, and the server stops whichever step is open when the stop arrives (or
+   * the next one), then says which (countdown_stopped). */
   stopCountdown() {
-    if (!this.countdown) return;
-    const { t } = this.countdown;
+    if (this.mode !== "veto" || this.link !== "open" || !this.youControl()) return;
+    if (!["running", "holding"].includes(this.state)) return;
+    const p = this.proposal;
+    const shown = p ? p.t : "next";
+    if (p && (p.countdown_stopped || this.sentFor === p.t)) return; // it waits already
+    if (this.stopSentFor === shown) return;
+    const message = p ? { type: "countdown_stop", t: p.t } : { type: "countdown_stop" };
+    if (!this.socket?.send(message)) return;
+    this.stopSentFor = shown;
     this.countdown = null;
-    this.socket?.send({ type: "countdown_stop", t });
-    this.say(`countdown stopped at t=${t}: decide with space or Enter`);
+    this.say(p ? `stopping the countdown (you see t=${p.t})…` : "stopping the countdown…");
     this.render();
   }
 

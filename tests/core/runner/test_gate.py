@@ -236,9 +236,11 @@ def test_a_stop_between_two_steps_makes_the_next_one_wait():
     gate.on_stop = told.append
     stop = gate.stop_countdown(0)  # no step is open
     assert stop.t is None and stop.step is None and told == [stop]
+    assert gate.stop_pending
     thread, out = decide_in_thread(gate, 1)
     wait_open(gate, 1)
     assert gate.open_step is not None and gate.open_step.countdown_stopped
+    assert not gate.stop_pending  # taken by the step that opened
     clock.advance(31)
     thread.join(5)
     assert out == [Hold(HOLD_TIMEOUT)]
