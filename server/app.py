@@ -12,14 +12,18 @@ from pathlib import Path
 
 import cv2
 from fastapi import APIRouter, FastAPI, Request
-from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from fastapi.routing import APIRoute
 from fastapi.staticfiles import StaticFiles
 from starlette.concurrency import run_in_threadpool
+from starlette.routing import Match, Mount
+from starlette.types import Scope
+from uvicorn.middleware.proxy_headers import ProxyHeadersMiddleware
 
 from core.runner import LoopObserver
 from core.sim import RiverEnv
 from server.api import ws
+from server.api.errors import ApiRoute, install_error_handling
 from server.api.routes import (
     auth,
     checkpoints,
@@ -37,8 +41,8 @@ from server.api.routes import (
 )
 from server.bootstrap import ADMIN_USERNAME, open_store
 from server.log_redaction import install_token_redaction
+from server.login_limits import LoginLimiter, LoginLimits
 from server.map import MapServer, map_observer_factory, site_map_observer_factory
-from server.security import LoginLimiter
 from server.segmenter_settings import SegmenterSettings
 from server.settings import ServerSettings
 from server.sorties.manager import ObserverFactory, SortieManager
@@ -51,18 +55,45 @@ log = logging.getLogger("spar.serve")
 
 WEB_DIR = Path(__file__).resolve().parent.parent / "web"
 SHUTDOWN_REASON = "server shutdown"
+API_PREFIX = "/api"
+# The REST routers, in the order their routes match; then the drone's video (issue 12)
+# and retraining (issue 11).
+REST_ROUTERS = (
+    *(health, auth, console, sorties, relabels, frames, checkpoints, users),
+    segmenter,
+    *(jobs, promotion, online, stats),
+)
 
 
 def api_router() -> APIRouter:
     """Every REST route and the WebSocket, under ``/api``."""
-    router = APIRouter(prefix="/api")
-    for module in (health, auth, console, sorties, relabels, frames, checkpoints, users):
-        router.include_router(module.router)
-    router.include_router(segmenter.router)  # the drone's video (issue 12)
-    for module in (jobs, promotion, online, stats):  # retraining (issue 11)
+    router = APIRouter(prefix=API_PREFIX)
+    for module in REST_ROUTERS:
         router.include_router(module.router)
     router.include_router(ws.router)
     return router
+
+
+def api_routes() -> list[ApiRoute]:
+    """Every REST route with its full path, as ``api_router`` serves them."""
+    return [
+        ApiRoute(API_PREFIX + route.path, route)
+        for module in REST_ROUTERS
+        for route in module.router.routes
+        if isinstance(route, APIRoute)
+    ]
+
+
+class ConsolePages(Mount):
+    """The pages of ``web/`` at ``/``, except under ``/api``: there an unknown path is a
+    JSON 404 and a method the path lacks a 405 naming the ones it has, where the static
+    files would answer (for any path) that only GET and HEAD exist."""
+
+    def matches(self, scope: Scope) -> tuple[Match, Scope]:
+        path = str(scope.get("path", ""))
+        if path == API_PREFIX or path.startswith(API_PREFIX + "/"):
+            return Match.NONE, {}
+        return super().matches(scope)
 
 
 def create_app(
@@ -111,7 +142,14 @@ def create_app(
             settings=settings,
             store=store,
             manager=manager,
-            limiter=LoginLimiter(settings.login_max_failures, settings.login_window_s),
+            limiter=LoginLimiter(
+                LoginLimits(
+                    per_pair=settings.login_max_failures,
+                    per_name=settings.login_name_max_failures,
+                    per_address=settings.login_address_max_failures,
+                    window_s=settings.login_window_s,
+                )
+            ),
             event_loop=asyncio.get_running_loop(),
             map_server=map_server,
         )
@@ -135,24 +173,21 @@ def create_app(
         lifespan=lifespan,
     )
     app.include_router(api_router())
+    install_error_handling(app, api_routes(), max_body_bytes=settings.max_body_bytes)
 
     @app.exception_handler(StorageError)
     async def storage_error(_request: Request, exc: StorageError) -> JSONResponse:
         # A refusal by the store that a route did not map itself: the request was wrong.
         return JSONResponse({"detail": str(exc)}, status_code=422)
 
-    @app.exception_handler(RequestValidationError)
-    async def invalid_request(_request: Request, exc: RequestValidationError) -> JSONResponse:
-        errors = exc.errors()
-        reason = "; ".join(
-            f"{'.'.join(str(p) for p in e.get('loc', ()))}: {e.get('msg')}" for e in errors
-        )
-        return JSONResponse(
-            {"detail": reason or "invalid request", "errors": _jsonable(errors)}, 422
-        )
-
+    if settings.trusted_proxies:
+        # Only a proxy named in SPAR_TRUSTED_PROXIES may say who the client is
+        # (X-Forwarded-For); from anyone else the header is ignored.
+        app.add_middleware(ProxyHeadersMiddleware, trusted_hosts=settings.trusted_proxies)
     if WEB_DIR.is_dir():
-        app.mount("/", StaticFiles(directory=WEB_DIR, html=True), name="web")
+        app.router.routes.append(
+            ConsolePages("/", app=StaticFiles(directory=WEB_DIR, html=True), name="web")
+        )
     return app
 
 
@@ -173,9 +208,3 @@ def _combined(*factories: ObserverFactory | None) -> ObserverFactory | None:
         return [o for factory in present for o in factory(sortie_id, env)]
 
     return observers
-
-
-def _jsonable(errors: object) -> object:
-    import json
-
-    return json.loads(json.dumps(errors, default=str))

@@ -89,6 +89,9 @@ def current_principal(request: Request, session: SessionDep) -> Principal:
 CurrentUser = Annotated[Principal, Depends(current_principal)]
 
 
+ROLES_ATTRIBUTE = "spar_required_roles"
+
+
 def require_roles(*roles: Role) -> Callable[[Principal], Principal]:
     """A dependency admitting only ``roles`` (403 for the others)."""
     allowed = frozenset(roles)
@@ -101,7 +104,15 @@ def require_roles(*roles: Role) -> Callable[[Principal], Principal]:
             )
         return principal
 
+    # The OpenAPI document declares a 403 for each route behind such a check.
+    setattr(check, ROLES_ATTRIBUTE, allowed)
     return check
+
+
+def required_roles(dependency: Callable[..., object]) -> frozenset[Role]:
+    """The roles a ``require_roles`` dependency admits (empty for any other callable)."""
+    roles: frozenset[Role] = getattr(dependency, ROLES_ATTRIBUTE, frozenset())
+    return roles
 
 
 AnyRole = CurrentUser

@@ -7,6 +7,7 @@ from typing import Annotated, Any
 
 from pydantic import BaseModel, Field, StringConstraints
 
+from server.api.params import RowId
 from server.api.schemas import CheckpointPublic, Strict
 
 Reason = Annotated[str, StringConstraints(strip_whitespace=True, min_length=1, max_length=2000)]
@@ -15,10 +16,10 @@ Reason = Annotated[str, StringConstraints(strip_whitespace=True, min_length=1, m
 class RetrainCreate(Strict):
     """Start a retrain: ``method`` None runs the product default (SPAR-HA)."""
 
-    sortie_ids: Annotated[list[Annotated[int, Field(ge=1)]], Field(min_length=1, max_length=1000)]
+    sortie_ids: Annotated[list[RowId], Field(min_length=1, max_length=1000)]
     method: Annotated[str, StringConstraints(max_length=32)] | None = None
     hyperparams: dict[str, Any] = Field(default_factory=dict)
-    parent_id: Annotated[int, Field(ge=1)] | None = None
+    parent_id: RowId | None = None
 
 
 class JobPublic(BaseModel):
@@ -49,7 +50,7 @@ class PromoteIn(Strict):
 class RollbackIn(Strict):
     """Roll back to ``to`` (any checkpoint that was active before), or to the parent."""
 
-    to: Annotated[int, Field(ge=1)] | None = None
+    to: RowId | None = None
 
 
 class CheckpointDetail(CheckpointPublic):

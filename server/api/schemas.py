@@ -9,6 +9,7 @@ from pydantic import (
     BaseModel,
     ConfigDict,
     Field,
+    StrictBool,
     StrictFloat,
     StrictInt,
     StringConstraints,
@@ -18,14 +19,17 @@ from pydantic import (
 from core.actions import InvalidActionError, validate_action
 from core.runner import GateMode
 from core.sim.presets import PRESETS
+from server.api.params import RowId, StepIndex
+from storage.users import USERNAME_PATTERN
 
-Branch = Annotated[int, Field(ge=0, le=2)]
+# A decision's fields are strict (REST and WebSocket alike): "1", 1.0 or true for a
+# branch, "3" for a step, "0.5" for a label are refused, never coerced into an action.
+Branch = Annotated[StrictInt, Field(ge=0, le=2)]
 ActionList = Annotated[list[Branch], Field(min_length=4, max_length=4)]
-Username = Annotated[
-    str, StringConstraints(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.-]+$")
-]
+Username = Annotated[str, StringConstraints(min_length=1, max_length=64, pattern=USERNAME_PATTERN)]
 Password = Annotated[str, StringConstraints(min_length=8, max_length=256)]
-Label = Annotated[float, Field(ge=-1.0, le=1.0)]
+Label = Annotated[StrictFloat, Field(ge=-1.0, le=1.0, allow_inf_nan=False)]  # an int is a float
+Seconds = Annotated[StrictFloat, Field(allow_inf_nan=False)]
 
 
 class Strict(BaseModel):
@@ -57,13 +61,13 @@ class LoginOut(BaseModel):
 
 class SortieCreate(Strict):
     preset: str = "medium"
-    river_seed: Annotated[int, Field(ge=0, le=2**31 - 1)] = 0
-    ic_seed: Annotated[int, Field(ge=0, le=2**31 - 1)] = 0
+    river_seed: Annotated[StrictInt, Field(ge=0, le=2**31 - 1)] = 0
+    ic_seed: Annotated[StrictInt, Field(ge=0, le=2**31 - 1)] = 0
     mode: GateMode = GateMode.GATE
-    checkpoint_id: Annotated[int, Field(ge=1)] | None = None
-    veto_window_s: Annotated[float, Field(ge=0.2, le=30)] = 2.0
-    decision_timeout_s: Annotated[float, Field(ge=1, le=600)] | None = None
-    step_hz: Annotated[float, Field(ge=0.5, le=50)] = 10.0
+    checkpoint_id: RowId | None = None
+    veto_window_s: Annotated[Seconds, Field(ge=0.2, le=30)] = 2.0
+    decision_timeout_s: Annotated[Seconds, Field(ge=1, le=600)] | None = None
+    step_hz: Annotated[Seconds, Field(ge=0.5, le=50)] = 10.0
 
     @field_validator("preset")
     @classmethod
@@ -169,7 +173,7 @@ class SortieList(BaseModel):
 
 
 class DecisionIn(Strict):
-    t: Annotated[int, Field(ge=0)]
+    t: StepIndex
     action: ActionList | None = None
     label: Label = 0.0
 
@@ -255,10 +259,10 @@ class StepList(BaseModel):
 
 
 class RelabelIn(Strict):
-    intervened: bool
+    intervened: StrictBool
     human_action: ActionList | None = None
     label: Label = 0.0
-    excluded: bool = False
+    excluded: StrictBool = False
     reason: Annotated[str, StringConstraints(strip_whitespace=True, min_length=1, max_length=2000)]
 
 
@@ -282,7 +286,7 @@ class UserCreate(Strict):
 
 class UserUpdate(Strict):
     role: Literal["overseer", "annotator", "admin"] | None = None
-    disabled: bool | None = None
+    disabled: StrictBool | None = None
     password: Password | None = None
 
 

@@ -48,15 +48,51 @@ def steps_of(client, sid) -> int:
         {"action": None},
         {"t": 1, "label": 7},
         {"t": 1, "surprise": True},
+        # Never coerced into an override or a step (issue 18): strings, booleans and
+        # floats for branches, a string for the step or the label.
+        {"t": 1, "action": ["1", "1", "1", "1"]},
+        {"t": 1, "action": [True, False, True, False]},
+        {"t": 1, "action": [1.0, 0.0, 2.0, 1.0]},
+        {"t": "1"},
+        {"t": 1.0},
+        {"t": True},
+        {"t": 1, "label": "0.5"},
+        {"t": 1, "label": True},
+        {"t": 1, "label": float("nan")},
+        {"t": 1, "label": float("inf")},
     ],
 )
 def test_malformed_decisions_are_422_and_change_nothing(flying, body):
     sid, _ws, c = flying
-    r = c.post(f"/api/sorties/{sid}/decisions", json=body)
+    # json.dumps, not httpx's encoder: it writes NaN and Infinity, as a careless client does.
+    raw = json.dumps(body)
+    r = c.post(
+        f"/api/sorties/{sid}/decisions", content=raw, headers={"content-type": "application/json"}
+    )
     assert r.status_code == 422, r.text
     assert isinstance(r.json()["detail"], str) and r.json()["detail"]
     assert steps_of(c, sid) == 1
     assert c.get(f"/api/sorties/{sid}").json()["state"] in ("running", "holding")
+
+
+@pytest.mark.parametrize(
+    "fields",
+    [
+        {"t": 1, "action": ["1", "1", "1", "1"]},
+        {"t": 1, "action": [True, False, True, False]},
+        {"t": 1, "action": [1.0, 0.0, 2.0, 1.0]},
+        {"t": "1"},
+        {"t": 1, "label": "0.5"},
+    ],
+)
+def test_coerced_websocket_decisions_are_refused_too(flying, fields):
+    sid, ws, c = flying
+    ws.send(type="decide", **fields)
+    err = ws.next("error")
+    assert err["code"] == 422 and err["detail"], err
+    assert steps_of(c, sid) == 1
+    ws.send(type="decide", t=1, action=[1, 1, 1, 1])  # the same, typed right, is taken
+    assert ws.next("decided")["executed"] == [1, 1, 1, 1]
 
 
 def test_non_json_and_wrong_content_type(flying):
@@ -194,6 +230,10 @@ def test_bad_users_and_relabels(server, tokens, flying):
             {"intervened": False, "reason": "   "},
             {"intervened": True, "human_action": [1, 1, 4, 1], "reason": "x"},
             {"intervened": False, "label": 3, "reason": "x"},
+            {"intervened": "true", "human_action": [1, 1, 0, 1], "reason": "x"},
+            {"intervened": True, "human_action": ["1", "1", "0", "1"], "reason": "x"},
+            {"intervened": False, "label": "0.5", "reason": "x"},
+            {"intervened": False, "excluded": 1, "reason": "x"},
         ]
         for relabel in bad_relabels:
             assert c.post(f"/api/steps/{step_id}/relabels", json=relabel).status_code == 422, (

@@ -7,14 +7,16 @@ from datetime import timedelta
 from fastapi import APIRouter, HTTPException, Request, Response, status
 
 from server.api.schemas import LoginIn, LoginOut, UserPublic
+from server.api.strict_json import StrictJSONRoute
 from server.deps import CurrentUser, SessionDep, StateDep
-from server.security import CSRF_COOKIE, SESSION_COOKIE, RetryLaterError, csrf_for
+from server.login_limits import RetryLaterError
+from server.security import CSRF_COOKIE, SESSION_COOKIE, csrf_for
 from storage.audit import record_audit
 from storage.errors import AuthError
 from storage.models import User
 from storage.users import authenticate, issue_token, revoke_token, user_for_token
 
-router = APIRouter(prefix="/auth", tags=["auth"])
+router = APIRouter(prefix="/auth", tags=["auth"], route_class=StrictJSONRoute)
 
 
 def user_public(user: User) -> UserPublic:
@@ -27,30 +29,48 @@ def user_public(user: User) -> UserPublic:
     )
 
 
-@router.post("/login", response_model=LoginOut)
+@router.post(
+    "/login",
+    response_model=LoginOut,
+    responses={
+        401: {"description": "Wrong username or password (the same for an unknown user)"},
+        429: {
+            "description": "Too many failed logins for this name or address",
+            "headers": {
+                "Retry-After": {
+                    "description": "Seconds until a login is tried again",
+                    "schema": {"type": "integer"},
+                    "required": True,
+                }
+            },
+        },
+    },
+)
 def login(
     body: LoginIn, request: Request, response: Response, session: SessionDep, state: StateDep
 ) -> LoginOut:
     """Exchange a username and password for a session token (also set as a cookie)."""
+    # The TCP peer, or what a trusted proxy says it is (SPAR_TRUSTED_PROXIES), never a
+    # header the client wrote itself.
     client = request.client.host if request.client else "unknown"
-    keys = (f"user:{body.username.lower()}", f"addr:{client}")
     try:
-        state.limiter.check(*keys)
+        state.limiter.check(body.username, client)
     except RetryLaterError as exc:
         raise HTTPException(
             status.HTTP_429_TOO_MANY_REQUESTS,
-            f"too many failed logins; try again in {exc.seconds} s",
+            f"too many failed logins for this name or from this address; try again in"
+            f" {exc.seconds} s",
             headers={"Retry-After": str(exc.seconds)},
         ) from exc
     try:
         user = authenticate(session, username=body.username, password=body.password)
     except AuthError as exc:
-        state.limiter.failed(*keys)
+        state.limiter.failed(body.username, client)
         record_audit(
             session, action="auth.login_failed", detail={"username": body.username, "from": client}
         )
         raise HTTPException(status.HTTP_401_UNAUTHORIZED, str(exc)) from exc
-    state.limiter.succeeded(keys[0])
+    state.limiter.succeeded(body.username, client)
     lifetime = timedelta(hours=state.settings.session_hours)
     issued = issue_token(session, user_id=user.id, name="console session", expires_in=lifetime)
     record_audit(session, action="auth.login", actor_id=user.id, detail={"from": client})

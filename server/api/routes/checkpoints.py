@@ -6,11 +6,12 @@ from fastapi import APIRouter, HTTPException, status
 from sqlalchemy import select
 
 from server.api.schemas import CheckpointPublic
+from server.api.strict_json import StrictJSONRoute
 from server.deps import AnyRole, SessionDep
 from storage.checkpoints import active_checkpoint
 from storage.models import Checkpoint
 
-router = APIRouter(prefix="/checkpoints", tags=["checkpoints"])
+router = APIRouter(prefix="/checkpoints", tags=["checkpoints"], route_class=StrictJSONRoute)
 
 
 def checkpoint_public(c: Checkpoint) -> CheckpointPublic:
@@ -34,7 +35,11 @@ def list_checkpoints(principal: AnyRole, session: SessionDep) -> list[Checkpoint
     return [checkpoint_public(c) for c in rows]
 
 
-@router.get("/active", response_model=CheckpointPublic)
+@router.get(
+    "/active",
+    response_model=CheckpointPublic,
+    responses={404: {"description": "No checkpoint is active"}},
+)
 def get_active(principal: AnyRole, session: SessionDep) -> CheckpointPublic:
     """The checkpoint new sorties fly."""
     c = active_checkpoint(session)

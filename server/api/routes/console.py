@@ -9,9 +9,10 @@ from fastapi import APIRouter
 from core.actions import BRANCHES, CHOICE_NAMES
 from core.runner import GateMode
 from core.sim.presets import PRESETS
+from server.api.strict_json import StrictJSONRoute
 from server.deps import AnyRole, StateDep
 
-router = APIRouter(tags=["console"])
+router = APIRouter(tags=["console"], route_class=StrictJSONRoute)
 
 # The authors' HITL tool's keys (ARCHITECTURE.md): branch -> (key for index 0, key for 2).
 KEYS = {

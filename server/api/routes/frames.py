@@ -6,10 +6,11 @@ import re
 
 from fastapi import APIRouter, HTTPException, Response, status
 
+from server.api.strict_json import StrictJSONRoute
 from server.deps import AnyRole, StateDep
 from storage.errors import NotFoundError, StorageError
 
-router = APIRouter(prefix="/frames", tags=["frames"])
+router = APIRouter(prefix="/frames", tags=["frames"], route_class=StrictJSONRoute)
 
 _ADDRESS = re.compile(r"[0-9a-f]{64}")
 

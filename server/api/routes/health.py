@@ -5,9 +5,10 @@ from __future__ import annotations
 from fastapi import APIRouter, Response, status
 from sqlalchemy import text
 
+from server.api.strict_json import StrictJSONRoute
 from server.deps import StateDep
 
-router = APIRouter(tags=["health"])
+router = APIRouter(tags=["health"], route_class=StrictJSONRoute)
 
 
 @router.get("/health")
@@ -16,7 +17,7 @@ def health() -> dict[str, str]:
     return {"status": "ok"}
 
 
-@router.get("/ready")
+@router.get("/ready", responses={503: {"description": "Not ready: the store does not answer"}})
 def ready(state: StateDep, response: Response) -> dict[str, object]:
     """The store answers and the map runs (if enabled)."""
     try:

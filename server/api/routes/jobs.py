@@ -6,14 +6,16 @@ from typing import Annotated
 
 from fastapi import APIRouter, HTTPException, Query, status
 
+from server.api.params import IdPath
 from server.api.retrain_schemas import JobPublic, RetrainCreate
+from server.api.strict_json import StrictJSONRoute
 from server.deps import Admin, SessionDep
 from server.worker.requests import RetrainRequestError, queue_retrain
 from storage.errors import JobTransitionError, NotFoundError
 from storage.jobs import cancel_job, get_job, list_jobs
 from storage.models import JobStatus, RetrainJob
 
-router = APIRouter(prefix="/jobs", tags=["retraining"])
+router = APIRouter(prefix="/jobs", tags=["retraining"], route_class=StrictJSONRoute)
 
 
 def job_public(j: RetrainJob) -> JobPublic:
@@ -66,7 +68,7 @@ def jobs(
 
 
 @router.get("/{job_id}", response_model=JobPublic)
-def job(job_id: int, principal: Admin, session: SessionDep) -> JobPublic:
+def job(job_id: IdPath, principal: Admin, session: SessionDep) -> JobPublic:
     """A job's status and progress (stage, epochs with losses, KL, gate acceptance)."""
     try:
         return job_public(get_job(session, job_id))
@@ -74,8 +76,12 @@ def job(job_id: int, principal: Admin, session: SessionDep) -> JobPublic:
         raise HTTPException(status.HTTP_404_NOT_FOUND, str(exc)) from exc
 
 
-@router.post("/{job_id}/cancel", response_model=JobPublic)
-def cancel(job_id: int, principal: Admin, session: SessionDep) -> JobPublic:
+@router.post(
+    "/{job_id}/cancel",
+    response_model=JobPublic,
+    responses={409: {"description": "The job has finished"}},
+)
+def cancel(job_id: IdPath, principal: Admin, session: SessionDep) -> JobPublic:
     """Cancel a queued or running job (a running one stops at its next epoch); 409 if done."""
     try:
         return job_public(cancel_job(session, job_id))

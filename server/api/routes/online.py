@@ -7,11 +7,13 @@ from typing import Annotated
 from fastapi import APIRouter, HTTPException, Request, status
 from pydantic import BaseModel, Field
 
+from server.api.params import IdPath
 from server.api.schemas import Strict
+from server.api.strict_json import StrictJSONRoute
 from server.deps import Flier, StateDep
 from server.online import DEFAULT_EVERY, OnlineRetrainer
 
-router = APIRouter(tags=["retraining"])
+router = APIRouter(tags=["retraining"], route_class=StrictJSONRoute)
 
 
 class OnlineIn(Strict):
@@ -35,7 +37,9 @@ def _retrainers(request: Request) -> dict[int, OnlineRetrainer]:
 
 
 @router.get("/sorties/{sortie_id}/online", response_model=OnlinePublic)
-def get_online(sortie_id: int, principal: Flier, state: StateDep, request: Request) -> OnlinePublic:
+def get_online(
+    sortie_id: IdPath, principal: Flier, state: StateDep, request: Request
+) -> OnlinePublic:
     """Whether online mode is on for this live sortie, every how many steps, and the jobs
     it queued so far. 404 unless the sortie is live."""
     run = state.manager.get(sortie_id)
@@ -51,7 +55,7 @@ def get_online(sortie_id: int, principal: Flier, state: StateDep, request: Reque
 
 @router.post("/sorties/{sortie_id}/online", response_model=OnlinePublic)
 def set_online(
-    sortie_id: int, body: OnlineIn, principal: Flier, state: StateDep, request: Request
+    sortie_id: IdPath, body: OnlineIn, principal: Flier, state: StateDep, request: Request
 ) -> OnlinePublic:
     """Retrain the product default every ``every`` steps with new interventions (fast gate,
     promoted when it passes), or stop doing so. 404 unless the sortie is live."""

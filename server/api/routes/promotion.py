@@ -9,9 +9,11 @@ from __future__ import annotations
 
 from fastapi import APIRouter, HTTPException, Request, status
 
+from server.api.params import IdPath
 from server.api.retrain_schemas import CheckpointDetail, PromoteIn, RollbackIn
 from server.api.routes.checkpoints import checkpoint_public
 from server.api.schemas import CheckpointPublic
+from server.api.strict_json import StrictJSONRoute
 from server.deps import Admin, SessionDep
 from storage.checkpoints import (
     get_checkpoint,
@@ -24,7 +26,7 @@ from storage.checkpoints import (
 from storage.errors import CheckpointStateError, GateNotPassedError, NotFoundError
 from storage.models import Checkpoint
 
-router = APIRouter(prefix="/checkpoints", tags=["retraining"])
+router = APIRouter(prefix="/checkpoints", tags=["retraining"], route_class=StrictJSONRoute)
 
 
 def _detail(session: SessionDep, c: Checkpoint) -> CheckpointDetail:
@@ -52,13 +54,13 @@ def _poke_hot_swap(request: Request) -> None:
 
 
 @router.get("/{checkpoint_id:int}", response_model=CheckpointDetail)
-def checkpoint(checkpoint_id: int, principal: Admin, session: SessionDep) -> CheckpointDetail:
+def checkpoint(checkpoint_id: IdPath, principal: Admin, session: SessionDep) -> CheckpointDetail:
     """One checkpoint with its config, gate report, lineage and training sorties."""
     return _detail(session, _checkpoint(session, checkpoint_id))
 
 
 @router.get("/{checkpoint_id:int}/gate")
-def gate_report(checkpoint_id: int, principal: Admin, session: SessionDep) -> dict[str, object]:
+def gate_report(checkpoint_id: IdPath, principal: Admin, session: SessionDep) -> dict[str, object]:
     """The validation gate's report (404 while the gate has not run)."""
     report = _checkpoint(session, checkpoint_id).gate_report
     if report is None:
@@ -70,16 +72,20 @@ def gate_report(checkpoint_id: int, principal: Admin, session: SessionDep) -> di
 
 @router.get("/{checkpoint_id:int}/lineage", response_model=list[CheckpointPublic])
 def checkpoint_lineage(
-    checkpoint_id: int, principal: Admin, session: SessionDep
+    checkpoint_id: IdPath, principal: Admin, session: SessionDep
 ) -> list[CheckpointPublic]:
     """The chain of parents, root first, ending with this checkpoint."""
     _checkpoint(session, checkpoint_id)
     return [checkpoint_public(c) for c in lineage(session, checkpoint_id)]
 
 
-@router.post("/{checkpoint_id:int}/promote", response_model=CheckpointDetail)
+@router.post(
+    "/{checkpoint_id:int}/promote",
+    response_model=CheckpointDetail,
+    responses={409: {"description": "Its gate failed or has not run, and no reason was given"}},
+)
 def promote_checkpoint(
-    checkpoint_id: int,
+    checkpoint_id: IdPath,
     body: PromoteIn,
     principal: Admin,
     session: SessionDep,
@@ -99,7 +105,14 @@ def promote_checkpoint(
     return _detail(session, promoted)
 
 
-@router.post("/rollback", response_model=CheckpointDetail)
+@router.post(
+    "/rollback",
+    response_model=CheckpointDetail,
+    responses={
+        404: {"description": "No such checkpoint"},
+        409: {"description": "Nothing to roll back to"},
+    },
+)
 def rollback_checkpoint(
     body: RollbackIn, principal: Admin, session: SessionDep, request: Request
 ) -> CheckpointDetail:

@@ -6,13 +6,15 @@ from fastapi import APIRouter, HTTPException, status
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from server.api.params import IdPath
 from server.api.schemas import RelabelIn, RevisionPublic
+from server.api.strict_json import StrictJSONRoute
 from server.deps import AnyRole, Labeller, SessionDep
 from storage.errors import AuthError, InvalidRecordError, MissingStepError
 from storage.models import User
 from storage.relabels import decision_history, relabel_step
 
-router = APIRouter(prefix="/steps", tags=["relabels"])
+router = APIRouter(prefix="/steps", tags=["relabels"], route_class=StrictJSONRoute)
 
 
 def revisions_public(
@@ -40,7 +42,7 @@ def revisions_public(
     "/{step_id}/relabels", response_model=RevisionPublic, status_code=status.HTTP_201_CREATED
 )
 def relabel(
-    step_id: int, body: RelabelIn, principal: Labeller, session: SessionDep
+    step_id: IdPath, body: RelabelIn, principal: Labeller, session: SessionDep
 ) -> RevisionPublic:
     """Append a revision of step ``step_id``'s decision (the original stays)."""
     if body.intervened and body.human_action is None:
@@ -70,7 +72,7 @@ def relabel(
 
 
 @router.get("/{step_id}/relabels", response_model=list[RevisionPublic])
-def history(step_id: int, principal: AnyRole, session: SessionDep) -> list[RevisionPublic]:
+def history(step_id: IdPath, principal: AnyRole, session: SessionDep) -> list[RevisionPublic]:
     """Revision 0 (as recorded) and every relabel, oldest first."""
     try:
         return revisions_public(session, step_id)

@@ -10,11 +10,12 @@ from fastapi import APIRouter, HTTPException, status
 
 from core.perception.water_segmenter import SegmenterParamsError
 from server.api.schemas import SegmenterParamsIn, SegmenterParamsOut
+from server.api.strict_json import StrictJSONRoute
 from server.deps import Admin, SessionDep, StateDep
 from server.segmenter_settings import FIELDS, SegmenterSettings
 from storage.audit import record_audit
 
-router = APIRouter(prefix="/segmenter", tags=["segmenter"])
+router = APIRouter(prefix="/segmenter", tags=["segmenter"], route_class=StrictJSONRoute)
 TARGET = "segmenter:opencv-water"  # the audit trail's name for these settings
 
 

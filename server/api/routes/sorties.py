@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Annotated
+from typing import Annotated, Any
 
 from fastapi import APIRouter, HTTPException, Query, status
 from sqlalchemy import func, select
@@ -11,6 +11,7 @@ from sqlalchemy.orm import Session
 
 from core.runner import DecisionConflictError
 from core.vehicle import CommandFailedError, PreflightError
+from server.api.params import IdPath, OffsetQuery, OptionalIdQuery, StepPath
 from server.api.routes.relabels import revisions_public
 from server.api.schemas import (
     DecisionIn,
@@ -26,6 +27,7 @@ from server.api.schemas import (
     StepPublic,
     VehicleStatus,
 )
+from server.api.strict_json import StrictJSONRoute
 from server.deps import AnyRole, Flier, SessionDep, StateDep
 from server.sorties.manager import NoCheckpointError, TooManySortiesError
 from server.sorties.run import (
@@ -43,9 +45,11 @@ from storage.models import Relabel, Role, Sortie, Step, User
 from storage.relabels import recorded_decision, relabel_decision
 from storage.sortie_queries import SortieFilter, SortieSummary, search_sorties, summaries
 
-router = APIRouter(prefix="/sorties", tags=["sorties"])
-
-SortieId = Annotated[int, Query(ge=1)]
+router = APIRouter(prefix="/sorties", tags=["sorties"], route_class=StrictJSONRoute)
+# The routes that act on a sortie answer 409 when it is not flying here or cannot do it.
+CONFLICT: dict[int | str, dict[str, Any]] = {
+    409: {"description": "Not flying on this server, or not possible now"}
+}
 
 
 def sortie_public(summary: SortieSummary, run: SortieRun | None) -> SortiePublic:
@@ -102,7 +106,9 @@ def _live(state: StateDep, session: Session, sortie_id: int) -> SortieRun:
     return run
 
 
-@router.post("", response_model=SortiePublic, status_code=status.HTTP_201_CREATED)
+@router.post(
+    "", response_model=SortiePublic, status_code=status.HTTP_201_CREATED, responses=CONFLICT
+)
 def create_sortie(
     body: SortieCreate, principal: Flier, session: SessionDep, state: StateDep
 ) -> SortiePublic:
@@ -142,11 +148,11 @@ def list_sorties(
     session: SessionDep,
     state: StateDep,
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: OffsetQuery = 0,
     since: datetime | None = None,
     until: datetime | None = None,
     vehicle: Annotated[str | None, Query(max_length=64)] = None,
-    checkpoint_id: Annotated[int | None, Query(ge=1)] = None,
+    checkpoint_id: OptionalIdQuery = None,
     has_interventions: bool | None = None,
     live: bool | None = None,
 ) -> SortieList:
@@ -166,7 +172,7 @@ def list_sorties(
 
 @router.get("/{sortie_id}", response_model=SortiePublic)
 def get_sortie(
-    sortie_id: int, principal: AnyRole, session: SessionDep, state: StateDep
+    sortie_id: IdPath, principal: AnyRole, session: SessionDep, state: StateDep
 ) -> SortiePublic:
     """One sortie."""
     return _public(session, state, sortie_id)
@@ -203,32 +209,40 @@ def _transition(
     return _public(session, state, sortie_id)
 
 
-@router.post("/{sortie_id}/start", response_model=SortiePublic)
-def start(sortie_id: int, principal: Flier, session: SessionDep, state: StateDep) -> SortiePublic:
+@router.post("/{sortie_id}/start", response_model=SortiePublic, responses=CONFLICT)
+def start(
+    sortie_id: IdPath, principal: Flier, session: SessionDep, state: StateDep
+) -> SortiePublic:
     """Start flying a ready sortie."""
     return _transition(sortie_id, "start", principal, session, state)
 
 
-@router.post("/{sortie_id}/pause", response_model=SortiePublic)
-def pause(sortie_id: int, principal: Flier, session: SessionDep, state: StateDep) -> SortiePublic:
+@router.post("/{sortie_id}/pause", response_model=SortiePublic, responses=CONFLICT)
+def pause(
+    sortie_id: IdPath, principal: Flier, session: SessionDep, state: StateDep
+) -> SortiePublic:
     """Hold the vehicle and wait; ``resume`` continues."""
     return _transition(sortie_id, "pause", principal, session, state)
 
 
-@router.post("/{sortie_id}/resume", response_model=SortiePublic)
-def resume(sortie_id: int, principal: Flier, session: SessionDep, state: StateDep) -> SortiePublic:
+@router.post("/{sortie_id}/resume", response_model=SortiePublic, responses=CONFLICT)
+def resume(
+    sortie_id: IdPath, principal: Flier, session: SessionDep, state: StateDep
+) -> SortiePublic:
     """Continue after a pause or an e-stop."""
     return _transition(sortie_id, "resume", principal, session, state)
 
 
-@router.post("/{sortie_id}/estop", response_model=SortiePublic)
-def estop(sortie_id: int, principal: Flier, session: SessionDep, state: StateDep) -> SortiePublic:
+@router.post("/{sortie_id}/estop", response_model=SortiePublic, responses=CONFLICT)
+def estop(
+    sortie_id: IdPath, principal: Flier, session: SessionDep, state: StateDep
+) -> SortiePublic:
     """Hold the vehicle at once and pause the sortie (audited)."""
     return _transition(sortie_id, "estop", principal, session, state)
 
 
-@router.post("/{sortie_id}/stop", response_model=SortiePublic)
-def stop(sortie_id: int, principal: Flier, session: SessionDep, state: StateDep) -> SortiePublic:
+@router.post("/{sortie_id}/stop", response_model=SortiePublic, responses=CONFLICT)
+def stop(sortie_id: IdPath, principal: Flier, session: SessionDep, state: StateDep) -> SortiePublic:
     """End the sortie (the step in progress finishes first)."""
     return _transition(sortie_id, "stop", principal, session, state)
 
@@ -243,9 +257,9 @@ def _flight_commander(run: SortieRun, principal: Flier) -> None:
         )
 
 
-@router.get("/{sortie_id}/vehicle", response_model=VehicleStatus)
+@router.get("/{sortie_id}/vehicle", response_model=VehicleStatus, responses=CONFLICT)
 def vehicle_status(
-    sortie_id: int, principal: AnyRole, session: SessionDep, state: StateDep
+    sortie_id: IdPath, principal: AnyRole, session: SessionDep, state: StateDep
 ) -> VehicleStatus:
     """The MAVLink vehicle's telemetry, whether it is airborne, what forbids a take-off."""
     _live(state, session, sortie_id)
@@ -257,9 +271,9 @@ def vehicle_status(
     return VehicleStatus.model_validate(flight.status())
 
 
-@router.post("/{sortie_id}/takeoff", response_model=VehicleStatus)
+@router.post("/{sortie_id}/takeoff", response_model=VehicleStatus, responses=CONFLICT)
 def take_off(
-    sortie_id: int, principal: Flier, session: SessionDep, state: StateDep
+    sortie_id: IdPath, principal: Flier, session: SessionDep, state: StateDep
 ) -> VehicleStatus:
     """Pre-flight checks, arm, climb to the take-off altitude and hover (409 with the
     reason when a check fails or the autopilot refuses)."""
@@ -275,8 +289,10 @@ def take_off(
     return VehicleStatus.model_validate(status_now)
 
 
-@router.post("/{sortie_id}/land", response_model=VehicleStatus)
-def land(sortie_id: int, principal: Flier, session: SessionDep, state: StateDep) -> VehicleStatus:
+@router.post("/{sortie_id}/land", response_model=VehicleStatus, responses=CONFLICT)
+def land(
+    sortie_id: IdPath, principal: Flier, session: SessionDep, state: StateDep
+) -> VehicleStatus:
     """Pause the sortie and land where the vehicle is; a new take-off may follow."""
     run = _live(state, session, sortie_id)
     _flight_commander(run, principal)
@@ -290,9 +306,9 @@ def land(sortie_id: int, principal: Flier, session: SessionDep, state: StateDep)
     return VehicleStatus.model_validate(status_now)
 
 
-@router.post("/{sortie_id}/control/take", response_model=SortiePublic)
+@router.post("/{sortie_id}/control/take", response_model=SortiePublic, responses=CONFLICT)
 def take_control(
-    sortie_id: int, principal: Flier, session: SessionDep, state: StateDep
+    sortie_id: IdPath, principal: Flier, session: SessionDep, state: StateDep
 ) -> SortiePublic:
     """Control a sortie nobody controls (409 while somebody else does)."""
     run = _live(state, session, sortie_id)
@@ -306,9 +322,9 @@ def take_control(
     return _public(session, state, sortie_id)
 
 
-@router.post("/{sortie_id}/control/release", response_model=SortiePublic)
+@router.post("/{sortie_id}/control/release", response_model=SortiePublic, responses=CONFLICT)
 def release_control(
-    sortie_id: int, principal: Flier, session: SessionDep, state: StateDep
+    sortie_id: IdPath, principal: Flier, session: SessionDep, state: StateDep
 ) -> SortiePublic:
     """Give up control (the sortie then holds at its next step until someone takes it)."""
     run = _live(state, session, sortie_id)
@@ -319,9 +335,9 @@ def release_control(
     return _public(session, state, sortie_id)
 
 
-@router.post("/{sortie_id}/control/handover", response_model=SortiePublic)
+@router.post("/{sortie_id}/control/handover", response_model=SortiePublic, responses=CONFLICT)
 def hand_over(
-    sortie_id: int, body: HandoverIn, principal: Flier, session: SessionDep, state: StateDep
+    sortie_id: IdPath, body: HandoverIn, principal: Flier, session: SessionDep, state: StateDep
 ) -> SortiePublic:
     """Hand control to another overseer (or admin)."""
     run = _live(state, session, sortie_id)
@@ -347,9 +363,9 @@ def hand_over(
     return _public(session, state, sortie_id)
 
 
-@router.post("/{sortie_id}/decisions", response_model=DecisionOut)
+@router.post("/{sortie_id}/decisions", response_model=DecisionOut, responses=CONFLICT)
 def decide(
-    sortie_id: int, body: DecisionIn, principal: Flier, session: SessionDep, state: StateDep
+    sortie_id: IdPath, body: DecisionIn, principal: Flier, session: SessionDep, state: StateDep
 ) -> DecisionOut:
     """Approve (``action`` null) or override the open step ``t``; 409 when late or not yours."""
     run = _live(state, session, sortie_id)
@@ -432,10 +448,10 @@ def _usernames(session: Session) -> dict[int, str]:
 
 @router.get("/{sortie_id}/steps", response_model=StepList)
 def list_steps(
-    sortie_id: int,
+    sortie_id: IdPath,
     principal: AnyRole,
     session: SessionDep,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: OffsetQuery = 0,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
     intervened: bool | None = None,
 ) -> StepList:
@@ -459,7 +475,7 @@ def list_steps(
 
 
 @router.get("/{sortie_id}/steps/{t}", response_model=StepPublic)
-def get_step(sortie_id: int, t: int, principal: AnyRole, session: SessionDep) -> StepPublic:
+def get_step(sortie_id: IdPath, t: StepPath, principal: AnyRole, session: SessionDep) -> StepPublic:
     """One step with its relabel history (revision 0 is as recorded)."""
     step = session.scalar(select(Step).where(Step.sortie_id == sortie_id, Step.t == t))
     if step is None:

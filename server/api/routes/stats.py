@@ -12,10 +12,11 @@ from server.api.retrain_schemas import (
     RatePublic,
     SortieRatePublic,
 )
+from server.api.strict_json import StrictJSONRoute
 from server.deps import Admin, SessionDep
 from storage.intervention_stats import REVIEWED_SOURCES, RateCount, intervention_rates
 
-router = APIRouter(prefix="/stats", tags=["retraining"])
+router = APIRouter(prefix="/stats", tags=["retraining"], route_class=StrictJSONRoute)
 
 
 def _rate(c: RateCount) -> dict[str, Any]:

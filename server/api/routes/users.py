@@ -7,6 +7,7 @@ from typing import Annotated
 from fastapi import APIRouter, HTTPException, Query, Response, status
 from sqlalchemy import select
 
+from server.api.params import IdPath
 from server.api.routes.auth import user_public
 from server.api.schemas import (
     AuditPublic,
@@ -17,6 +18,7 @@ from server.api.schemas import (
     UserPublic,
     UserUpdate,
 )
+from server.api.strict_json import StrictJSONRoute
 from server.api.ws import WS_ROLES, close_connections
 from server.connections import CLOSE_FORBIDDEN
 from server.deps import Admin, SessionDep, StateDep
@@ -34,7 +36,7 @@ from storage.users import (
     set_password,
 )
 
-router = APIRouter(tags=["users"])
+router = APIRouter(tags=["users"], route_class=StrictJSONRoute)
 
 
 def token_public(t: ApiToken) -> TokenPublic:
@@ -58,7 +60,12 @@ def users(principal: Admin, session: SessionDep) -> list[UserPublic]:
     return [user_public(u) for u in list_users(session)]
 
 
-@router.post("/users", response_model=UserPublic, status_code=status.HTTP_201_CREATED)
+@router.post(
+    "/users",
+    response_model=UserPublic,
+    status_code=status.HTTP_201_CREATED,
+    responses={409: {"description": "The username is taken (usernames ignore case)"}},
+)
 def add_user(body: UserCreate, principal: Admin, session: SessionDep) -> UserPublic:
     """Create a user."""
     try:
@@ -75,9 +82,13 @@ def add_user(body: UserCreate, principal: Admin, session: SessionDep) -> UserPub
     return user_public(user)
 
 
-@router.patch("/users/{user_id}", response_model=UserPublic)
+@router.patch(
+    "/users/{user_id}",
+    response_model=UserPublic,
+    responses={409: {"description": "The last enabled admin would be demoted or disabled"}},
+)
 def update_user(
-    user_id: int, body: UserUpdate, principal: Admin, session: SessionDep, state: StateDep
+    user_id: IdPath, body: UserUpdate, principal: Admin, session: SessionDep, state: StateDep
 ) -> UserPublic:
     """Change a role, disable or enable, or set a new password."""
     try:
@@ -112,7 +123,7 @@ def update_user(
 
 
 @router.get("/users/{user_id}/tokens", response_model=list[TokenPublic])
-def tokens(user_id: int, principal: Admin, session: SessionDep) -> list[TokenPublic]:
+def tokens(user_id: IdPath, principal: Admin, session: SessionDep) -> list[TokenPublic]:
     """A user's tokens, revoked ones included."""
     try:
         return [token_public(t) for t in list_tokens(session, user_id=user_id)]
@@ -121,10 +132,13 @@ def tokens(user_id: int, principal: Admin, session: SessionDep) -> list[TokenPub
 
 
 @router.post(
-    "/users/{user_id}/tokens", response_model=TokenIssued, status_code=status.HTTP_201_CREATED
+    "/users/{user_id}/tokens",
+    response_model=TokenIssued,
+    status_code=status.HTTP_201_CREATED,
+    responses={409: {"description": "The user is disabled"}},
 )
 def new_token(
-    user_id: int, body: TokenCreate, principal: Admin, session: SessionDep
+    user_id: IdPath, body: TokenCreate, principal: Admin, session: SessionDep
 ) -> TokenIssued:
     """Issue an API token for scripts; the token is shown only in this answer."""
     try:
@@ -147,7 +161,7 @@ def new_token(
 
 
 @router.delete("/tokens/{token_id}", status_code=status.HTTP_204_NO_CONTENT)
-def revoke(token_id: int, principal: Admin, session: SessionDep, state: StateDep) -> Response:
+def revoke(token_id: IdPath, principal: Admin, session: SessionDep, state: StateDep) -> Response:
     """Revoke a token; it stops working at once, open WebSockets included."""
     try:
         row = get_token(session, token_id)
