@@ -2,7 +2,10 @@
 
 Checks, in order: the Origin (a cross-site page may not drive a vehicle with the
 visitor's cookie), the token (cookie, ``?token=`` or ``Authorization``), the role, the
-sortie. Each incoming message is checked against the socket's token in memory
+sortie. A refusal accepts the socket and closes it at once with its code (4403, 4401,
+4404): refused during the handshake, a browser would see only a failed connection with
+code 1006, and could not tell "stop retrying" from "the network dropped". Each incoming
+message is checked against the socket's token in memory
 (``server.connections``: revoking, disabling or demoting closes the socket at once in
 this process, within ``token_recheck_s`` from anywhere else), then handled on the event
 loop: a decision reaches the step loop's gate without a thread hop or a database read.
@@ -16,13 +19,14 @@ import logging
 import time
 from datetime import datetime
 from typing import Any
-from urllib.parse import urlsplit
+from urllib.parse import SplitResult, urlsplit
 
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from pydantic import ValidationError
 
 from core.runner import DecisionConflictError
 from server import connections
+from server.api import strict_json
 from server.api.schemas import DecisionIn
 from server.connections import CLOSE_FORBIDDEN, CLOSE_UNAUTHENTICATED, LiveConnection
 from server.deps import Principal, authenticate_token
@@ -75,13 +79,34 @@ def _recheck(state: AppState) -> None:
     connections.recheck_tokens(state.connections, state.event_loop, role_of, WS_ROLES)
 
 
+DEFAULT_PORTS = {"http": 80, "https": 443}
+
+
 def _origin_allowed(ws: WebSocket, state: AppState) -> bool:
+    """The page's origin is the console's own (http or https on the Host the socket was
+    opened to) or one of ``SPAR_ALLOWED_ORIGINS``: scheme, host and port all compared."""
     origin = ws.headers.get("origin")
     if origin is None:
         return True  # not a browser (browsers always send Origin on WebSockets)
     host = ws.headers.get("host", "")
-    allowed = {f"http://{host}", f"https://{host}", *state.settings.allowed_origins}
-    return origin in allowed or urlsplit(origin).netloc == host
+    own = [f"{scheme}://{host}" for scheme in DEFAULT_PORTS]
+    allowed = {_origin_key(o) for o in (*own, *state.settings.allowed_origins)}
+    key = _origin_key(origin)
+    return key is not None and key in allowed
+
+
+def _origin_key(origin: str) -> tuple[str, str, int] | None:
+    """(scheme, host, port) of an http(s) origin, default ports filled in; None for any
+    other scheme (``ftp://``, ``null``, a file) or a malformed one."""
+    try:
+        parts: SplitResult = urlsplit(origin.strip())
+        port = parts.port
+    except ValueError:
+        return None
+    scheme = parts.scheme.lower()
+    if scheme not in DEFAULT_PORTS or not parts.hostname:
+        return None
+    return scheme, parts.hostname.lower(), port if port is not None else DEFAULT_PORTS[scheme]
 
 
 def _token(ws: WebSocket) -> str | None:
@@ -92,24 +117,47 @@ def _token(ws: WebSocket) -> str | None:
     )
 
 
+MAX_CLOSE_REASON_BYTES = 123  # what a close frame holds after its code (RFC 6455)
+
+
+def _close_reason(text: str) -> str:
+    return text.encode()[:MAX_CLOSE_REASON_BYTES].decode(errors="ignore")
+
+
+async def _refuse(ws: WebSocket, code: int, reason: str) -> None:
+    """Accept, then close with ``code``: the one refusal a browser's page can read."""
+    await ws.accept()
+    await ws.close(code=code, reason=_close_reason(reason))
+
+
+def _sortie_number(text: str) -> int | None:
+    """The sortie id a path names, or None when it names none (``abc``, ``-1``, 10**30)."""
+    if text.isascii() and text.isdigit() and len(text) <= len(str(2**63)):
+        return int(text)
+    return None
+
+
 @router.websocket("/sorties/{sortie_id}/ws")
-async def sortie_socket(ws: WebSocket, sortie_id: int) -> None:
+async def sortie_socket(ws: WebSocket, sortie_id: str) -> None:
     state: AppState = ws.app.state.spar
     if not _origin_allowed(ws, state):
-        await ws.close(code=CLOSE_FORBIDDEN, reason="cross-origin WebSocket refused")
+        await _refuse(ws, CLOSE_FORBIDDEN, "cross-origin WebSocket refused")
         return
     token = _token(ws)
     try:
         principal, expires_at = await asyncio.to_thread(_principal, state, token)
     except PermissionError as exc:
-        await ws.close(code=CLOSE_UNAUTHENTICATED, reason=str(exc))
+        await _refuse(ws, CLOSE_UNAUTHENTICATED, str(exc))
         return
     if principal.role not in WS_ROLES:
-        await ws.close(code=CLOSE_FORBIDDEN, reason=f"role {principal.role} cannot watch sorties")
+        await _refuse(ws, CLOSE_FORBIDDEN, f"role {principal.role} cannot watch sorties")
         return
-    run = state.manager.get(sortie_id)
+    # Text in the path, so that "abc" is an unknown sortie too (4404), not a handshake
+    # refused by the path's validation.
+    number = _sortie_number(sortie_id)
+    run = state.manager.get(number) if number is not None else None
     if run is None:
-        await ws.close(code=CLOSE_UNKNOWN_SORTIE, reason=f"sortie {sortie_id} is not live here")
+        await _refuse(ws, CLOSE_UNKNOWN_SORTIE, f"sortie {sortie_id} is not live here")
         return
     await ws.accept()
     viewer = Viewer(run.resync_messages)
@@ -213,9 +261,9 @@ async def _receive_loop(
             await ws.close(code=CLOSE_TOO_BIG, reason=f"message over {MAX_MESSAGE_BYTES} bytes")
             return
         try:
-            message = json.loads(data)
-        except json.JSONDecodeError:
-            await ws.close(code=CLOSE_NOT_JSON, reason="not JSON")
+            message = strict_json.loads(data)
+        except json.JSONDecodeError as exc:  # NaN and Infinity included: JSON has neither
+            await ws.close(code=CLOSE_NOT_JSON, reason=_close_reason(f"not JSON: {exc.msg}"))
             return
         if isinstance(message, dict) and message.get("type") in STORE_MESSAGES:
             reply = await asyncio.to_thread(_handle, run, principal, message, received_at)

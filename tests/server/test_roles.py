@@ -141,7 +141,7 @@ def test_role_matrix(server, tokens, method, path):
 
 
 def test_websocket_roles(server, tokens):
-    from websockets.exceptions import InvalidStatus
+    from websockets.exceptions import ConnectionClosed
     from websockets.sync.client import connect
 
     with server.client(tokens.overseer) as c:
@@ -149,14 +149,9 @@ def test_websocket_roles(server, tokens):
     try:
         for token, code in ((tokens.annotator, 4403), ("spar_not-a-token", 4401), (None, 4401)):
             url = f"{server.ws_url}/api/sorties/{sid}/ws" + (f"?token={token}" if token else "")
-            try:
-                with connect(url) as ws:
-                    ws.recv(timeout=5)
-                    raise AssertionError("the socket should have been closed")
-            except InvalidStatus as exc:  # refused before the handshake completed
-                assert exc.response.status_code == 403
-            except Exception as exc:  # closed with a code
-                assert getattr(getattr(exc, "rcvd", None), "code", None) == code, exc
+            with connect(url) as ws, pytest.raises(ConnectionClosed) as closed:
+                ws.recv(timeout=5)  # accepted, then closed with the code (never a 403)
+            assert closed.value.rcvd is not None and closed.value.rcvd.code == code
         with connect(f"{server.ws_url}/api/sorties/{sid}/ws?token={tokens.admin}") as ws:
             assert '"hello"' in ws.recv(timeout=5)
     finally:

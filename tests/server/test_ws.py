@@ -9,7 +9,7 @@ import json
 import time
 
 import pytest
-from websockets.exceptions import ConnectionClosed, InvalidStatus
+from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
 from server.sorties.hub import FRAME_RGB_JPEG, SortieHub, Viewer, frame_message
@@ -152,11 +152,9 @@ def test_a_token_revoked_from_the_cli_closes_its_socket_within_the_recheck(serve
             started = time.monotonic()
             assert _closed_code(conn) == 4401
             assert time.monotonic() - started < 3
-        # And it cannot open a new one: refused before the handshake completes.
-        url = f"{server.ws_url}/api/sorties/{sid}/ws?token={token}"
-        with pytest.raises(InvalidStatus) as refused, connect(url):
-            pass
-        assert refused.value.response.status_code == 403
+        # And it cannot open a new one: accepted, then closed with 4401 at once.
+        with connect(f"{server.ws_url}/api/sorties/{sid}/ws?token={token}") as conn:
+            assert _closed_code(conn) == 4401
     finally:
         with server.client(tokens.overseer) as c:
             c.post(f"/api/sorties/{sid}/stop")

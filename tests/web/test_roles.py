@@ -91,3 +91,26 @@ def test_a_cookie_request_without_the_csrf_header_is_refused(pages: OpenPage) ->
         }"""
     )
     assert status == 403
+
+
+CLOSE_CODE_JS = """async (path) => {
+    const url = `${location.protocol === 'https:' ? 'wss' : 'ws'}://${location.host}${path}`;
+    return await new Promise((resolve) => {
+        const socket = new WebSocket(url);
+        socket.addEventListener('close', (event) => resolve(event.code));
+    });
+}"""
+
+
+def test_a_refused_websocket_shows_the_page_its_close_code(pages: OpenPage) -> None:
+    # A refusal at the handshake would reach the page as 1006 (no reason at all): the
+    # overseer page could not tell "stop retrying" from a network drop.
+    anonymous = pages()
+    anonymous.goto("/")
+    assert anonymous.evaluate(CLOSE_CODE_JS, "/api/sorties/1/ws") == 4401
+    annotator = pages("anna")
+    annotator.goto("/annotator.html")
+    assert annotator.evaluate(CLOSE_CODE_JS, "/api/sorties/1/ws") == 4403
+    overseer = pages("olga")
+    overseer.goto("/overseer.html")
+    assert overseer.evaluate(CLOSE_CODE_JS, "/api/sorties/987654/ws") == 4404
