@@ -12,12 +12,12 @@ from sqlalchemy.orm import Session
 
 from storage.errors import AuthError, NotFoundError
 from storage.models import ApiToken, Role, User
-from storage.users import disable_user, enable_user, get_user, set_role
+from storage.users import disable_user, enable_user, get_user, named, set_role
 
 
 def user_by_name(session: Session, username: str) -> User:
-    """The user called ``username``, or ``NotFoundError``."""
-    user = session.scalar(select(User).where(User.username == username))
+    """The user called ``username`` (in any case), or ``NotFoundError``."""
+    user = session.scalar(select(User).where(named(username)))
     if user is None:
         raise NotFoundError(f"user {username!r} does not exist")
     return user

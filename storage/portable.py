@@ -24,6 +24,7 @@ from storage.models import (
     User,
     Vehicle,
 )
+from storage.users import named
 
 EXPORT_FORMAT_VERSION = 1
 
@@ -97,11 +98,12 @@ class NameMaps:
         return self._checkpoint_shas[checkpoint_id] or None
 
     def user_id(self, username: str | None, role: str | None = None) -> int | None:
-        """The local user of that name; created without a password (cannot log in) if new."""
+        """The local user of that name (in any case: ``Olga`` is the local ``olga``);
+        created without a password (cannot log in) if new."""
         if not username:
             return None
         if username not in self._user_ids:
-            user = self.session.scalar(select(User).where(User.username == username))
+            user = self.session.scalar(select(User).where(named(username)))
             if user is None:
                 user = User(
                     username=username,

@@ -7,6 +7,12 @@ the user's next successful login. A login for an unknown, disabled or password-l
 verifies the password against a dummy argon2id hash of the same cost, so it takes as long
 as a wrong password for a real user: the time of a refusal does not say who exists.
 
+A username is 1 to 64 of ``A-Z a-z 0-9 _ . -`` and names one user whatever its case:
+``Olga`` logs in as ``olga``, and no ``OLGA`` can be created beside her (the database
+holds a unique index on ``lower(username)``, migration 0006). The name keeps the case it
+was created with, for display. Names are compared by the database's ``lower()`` on both
+sides, so a name imported from elsewhere outside that alphabet still matches itself.
+
 An API token is ``spar_`` + 32 random bytes; only its sha256 is stored. Each token
 expires (``DEFAULT_TOKEN_LIFETIME``, 30 days, unless issued with ``expires_in``), keeps
 the time it was last used (written at most once per ``LAST_USED_RESOLUTION``), and is
@@ -18,6 +24,7 @@ from __future__ import annotations
 
 import hashlib
 import hmac
+import re
 import secrets
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -26,7 +33,7 @@ from datetime import datetime, timedelta
 from pwdlib import PasswordHash
 from pwdlib.exceptions import PwdlibError
 from pwdlib.hashers.argon2 import Argon2Hasher
-from sqlalchemy import select, update
+from sqlalchemy import ColumnElement, func, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -38,6 +45,7 @@ from storage.models.base import utcnow
 MIN_PASSWORD_LENGTH = 8
 MAX_PASSWORD_LENGTH = 1024  # hashing is linear in the length: refuse megabyte "passwords"
 MAX_USERNAME_LENGTH = 64
+USERNAME_PATTERN = r"^[A-Za-z0-9_.-]+$"  # ASCII: lower() means the same everywhere
 MAX_TOKEN_NAME_LENGTH = 64
 DEFAULT_TOKEN_LIFETIME = timedelta(days=30)
 MAX_TOKEN_LIFETIME = timedelta(days=365)
@@ -135,10 +143,21 @@ def hash_token(token: str) -> str:
     return hashlib.sha256(token.encode()).hexdigest()
 
 
+def named(username: str) -> ColumnElement[bool]:
+    """The condition "this user is called ``username``", whatever the case."""
+    return func.lower(User.username) == func.lower(username)
+
+
 def create_user(session: Session, *, username: str, role: Role | str, password: str | None) -> User:
-    """Add a user; ``password=None`` makes an account that cannot log in."""
+    """Add a user; ``password=None`` makes an account that cannot log in. A name taken in
+    any case (``Admin`` beside ``admin``) is refused."""
     if not username or len(username) > MAX_USERNAME_LENGTH:
         raise AuthError(f"a username is 1 to {MAX_USERNAME_LENGTH} characters")
+    if not re.fullmatch(USERNAME_PATTERN, username):
+        raise AuthError(f"a username is letters, digits and _ . - only, got {username!r}")
+    holder = session.scalar(select(User.username).where(named(username)))
+    if holder is not None:
+        raise AuthError(_taken(username, holder))
     user = User(
         username=username,
         role=Role(role),
@@ -148,18 +167,26 @@ def create_user(session: Session, *, username: str, role: Role | str, password: 
     session.add(user)
     try:
         session.commit()
-    except IntegrityError as exc:
+    except IntegrityError as exc:  # created by someone else meanwhile
         session.rollback()
-        raise AuthError(f"username {username!r} is taken") from exc
+        holder = session.scalar(select(User.username).where(named(username)))
+        raise AuthError(_taken(username, holder or username)) from exc
     return user
+
+
+def _taken(username: str, holder: str) -> str:
+    if holder == username:
+        return f"username {username!r} is taken"
+    return f"username {username!r} is taken: usernames ignore case, and {holder!r} exists"
 
 
 def authenticate(session: Session, *, username: str, password: str) -> User:
     """The user whose password this is, or ``AuthError`` (same message and cost either way).
+    ``username`` matches whatever its case.
 
     A scrypt hash from before migration 0004 is replaced by an argon2id one here.
     """
-    user = session.scalar(select(User).where(User.username == username))
+    user = session.scalar(select(User).where(named(username)))
     stored = user.password_hash if user is not None and not user.disabled else None
     matches, replacement = verify_password(password, stored)
     if user is None or not matches:

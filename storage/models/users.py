@@ -5,7 +5,7 @@ from __future__ import annotations
 from datetime import datetime
 from enum import StrEnum
 
-from sqlalchemy import Boolean, ForeignKey, String
+from sqlalchemy import Boolean, ForeignKey, Index, String, func
 from sqlalchemy.orm import Mapped, mapped_column
 
 from storage.models.base import Base, BigId, UtcDateTime, str_enum, utcnow
@@ -29,6 +29,11 @@ class User(Base):
     password_hash: Mapped[str | None] = mapped_column(String(255))
     disabled: Mapped[bool] = mapped_column(Boolean, default=False)
     created_at: Mapped[datetime] = mapped_column(UtcDateTime, default=utcnow)
+
+
+# A name is one user whatever its case (migration 0006): ``Admin`` cannot sit beside
+# ``admin``, and a login as ``ADMIN`` is ``admin``'s (storage.users.named).
+Index("uq_users_username_folded", func.lower(User.username), unique=True)
 
 
 class ApiToken(Base):
