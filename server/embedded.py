@@ -79,7 +79,12 @@ def live_server(
     app = create_app(settings, announce=False, observer_factory=observer_factory)
     server = uvicorn.Server(
         uvicorn.Config(
-            app, host="127.0.0.1", port=port, log_level="warning", ws="websockets-sansio"
+            app,
+            host="127.0.0.1",
+            port=port,
+            log_level="warning",
+            ws="websockets-sansio",
+            proxy_headers=False,  # as `spar serve`: only SPAR_TRUSTED_PROXIES are believed
         )
     )
     thread = threading.Thread(target=server.run, daemon=True)

@@ -35,8 +35,19 @@ class ServerSettings(BaseSettings):
     # Gate mode: how long a step waits for the overseer before the vehicle holds.
     decision_timeout_s: Annotated[float, Field(gt=0, le=600)] = 30.0
     veto_window_s: Annotated[float, Field(gt=0, le=30)] = 2.0
+    # Failed logins (server.security.LoginLimiter), each counted over login_window_s: for
+    # one name from one address; for one name from anywhere; from one address for any
+    # name. The last two spare a name that has logged in from that address before.
     login_max_failures: Annotated[int, Field(ge=1)] = 5
+    login_name_max_failures: Annotated[int, Field(ge=1)] = 20
+    login_address_max_failures: Annotated[int, Field(ge=1)] = 50
     login_window_s: Annotated[float, Field(gt=0)] = 300.0
+    # Proxies (addresses or networks, e.g. ["10.0.0.5", "172.18.0.0/16"]) whose
+    # X-Forwarded-For names the client; from any other peer the header is ignored.
+    trusted_proxies: list[str] = Field(default_factory=list)
+    # The largest request body read (a bigger one is a 413, unparsed). The largest
+    # legitimate one, a retrain of 1000 sorties, is about 20 KiB.
+    max_body_bytes: Annotated[int, Field(ge=1024, le=16 * 2**20)] = 64 * 1024
     # How often open WebSockets' tokens are re-read from the store: a revocation made
     # outside this process (``spar users revoke-token``) or an expiry closes them within
     # this; one made through the API closes them at once.

@@ -8,7 +8,7 @@ from typing import Any
 
 from server.bootstrap import Store
 from server.connections import ConnectionRegistry
-from server.security import LoginLimiter
+from server.login_limits import LoginLimiter
 from server.settings import ServerSettings
 from server.sorties.manager import SortieManager
 

@@ -104,7 +104,15 @@ def serve_command(
     app = create_app(settings)
     typer.echo(f"SPAR console: {settings.console_url}   (Ctrl-C to stop)", err=True)
     try:
-        uvicorn.run(app, host=settings.host, port=settings.port, log_level=log_level.lower())
+        # proxy_headers off: uvicorn would believe X-Forwarded-For from any loopback peer;
+        # the app believes it only from SPAR_TRUSTED_PROXIES (server.app).
+        uvicorn.run(
+            app,
+            host=settings.host,
+            port=settings.port,
+            log_level=log_level.lower(),
+            proxy_headers=False,
+        )
     except OSError as exc:
         typer.echo(f"error: cannot serve on {settings.host}:{settings.port}: {exc}", err=True)
         raise typer.Exit(2) from exc
