@@ -17,19 +17,20 @@ import re
 from collections.abc import Iterable, Sequence
 from typing import Any
 
-from sqlalchemy import select, update
+from sqlalchemy import delete, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from storage.audit import record_audit
 from storage.errors import (
     CheckpointStateError,
+    DeletionRefusedError,
     GateNotPassedError,
     InvalidRecordError,
     NotFoundError,
     UnknownSortieError,
 )
-from storage.models import Checkpoint, CheckpointSortie, CheckpointStatus, Sortie
+from storage.models import Checkpoint, CheckpointSortie, CheckpointStatus, RetrainJob, Sortie
 from storage.models.base import utcnow
 
 _SHA256 = re.compile(r"^[0-9a-f]{64}$")
@@ -82,6 +83,63 @@ def register_candidate(
         session.rollback()
         raise InvalidRecordError(f"checkpoint refused: {exc.orig}") from exc
     return checkpoint
+
+
+def job_candidates(session: Session, job_id: int) -> Sequence[Checkpoint]:
+    """The checkpoints retrain job ``job_id`` registered (its ``config.job_id``), oldest first.
+
+    More than one attempt of a job can reach the registry (a worker killed after
+    registering its candidate, the job re-queued): the next attempt finds them here.
+    """
+    stmt = (
+        select(Checkpoint)
+        .where(Checkpoint.config["job_id"].as_integer() == int(job_id))
+        .order_by(Checkpoint.id)
+    )
+    return session.scalars(stmt).all()
+
+
+def discard_candidate(
+    session: Session, checkpoint_id: int, *, reason: str, actor_id: int | None = None
+) -> None:
+    """Delete a candidate that never flew (no promotion, no child, no job result), audited.
+
+    How a retried job replaces the unusable candidate of an earlier attempt; anything that
+    was active, has descendants or is a job's result is refused (``DeletionRefusedError``).
+    """
+    checkpoint = get_checkpoint(session, checkpoint_id)
+    if checkpoint.status is not CheckpointStatus.CANDIDATE or checkpoint.promoted_at is not None:
+        raise DeletionRefusedError(f"checkpoint {checkpoint_id} has been active: it stays")
+    dependants = [
+        session.scalar(select(Checkpoint.id).where(Checkpoint.parent_id == checkpoint_id)),
+        session.scalar(
+            select(RetrainJob.id).where(
+                (RetrainJob.result_checkpoint_id == checkpoint_id)
+                | (RetrainJob.base_checkpoint_id == checkpoint_id)
+            )
+        ),
+        session.scalar(select(Sortie.id).where(Sortie.start_checkpoint_id == checkpoint_id)),
+    ]
+    if any(d is not None for d in dependants):
+        raise DeletionRefusedError(
+            f"checkpoint {checkpoint_id} is a parent, a job's result or a sortie's start: it stays"
+        )
+    try:
+        session.execute(
+            delete(CheckpointSortie).where(CheckpointSortie.checkpoint_id == checkpoint_id)
+        )
+        session.execute(delete(Checkpoint).where(Checkpoint.id == checkpoint_id))
+        record_audit(
+            session,
+            action="checkpoint.discard",
+            actor_id=actor_id,
+            target=f"checkpoint:{checkpoint_id}",
+            detail={"reason": reason, "sha256": checkpoint.sha256, "path": checkpoint.path},
+        )  # commits the deletion with its audit row
+    except IntegrityError as exc:
+        session.rollback()
+        raise DeletionRefusedError(f"checkpoint {checkpoint_id} not discarded: {exc.orig}") from exc
+    session.expunge(checkpoint)
 
 
 def get_checkpoint(session: Session, checkpoint_id: int) -> Checkpoint:

@@ -21,11 +21,11 @@ from collections.abc import Iterable, Sequence
 from datetime import datetime, timedelta
 from typing import Any, Final
 
-from sqlalchemy import select, update
+from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session
 
 from storage.errors import JobTransitionError, NotFoundError, UnknownSortieError
-from storage.models import Checkpoint, JobStatus, RetrainJob, Sortie
+from storage.models import Checkpoint, JobStatus, RetrainJob, Sortie, Step
 from storage.models.base import utcnow
 
 ALLOWED_TRANSITIONS: dict[JobStatus, frozenset[JobStatus]] = {
@@ -75,6 +75,16 @@ def enqueue_retrain(
     session.add(job)
     session.commit()
     return job
+
+
+def recorded_interventions(session: Session, sortie_ids: Iterable[int]) -> int:
+    """Intervened steps recorded in these sorties, as flown (before relabels): what a
+    retrain of them could learn from, for deciding whether queueing one is worth it."""
+    ids = [int(i) for i in sortie_ids]
+    if not ids:
+        return 0
+    stmt = select(func.count(Step.id)).where(Step.sortie_id.in_(ids), Step.intervened.is_(True))
+    return int(session.scalar(stmt) or 0)
 
 
 def get_job(session: Session, job_id: int) -> RetrainJob:

@@ -21,6 +21,10 @@ PRODUCT_DEFAULT_METHOD: Final = Method.SPAR_HA
 PRODUCT_DEFAULT_EPOCHS: Final = 10
 PRODUCT_DEFAULT_STEPS_PER_EPOCH: Final = 20
 PRODUCT_DEFAULT_LR: Final = 3e-4
+# The fewest usable interventions a worker retrains on (``core.learn.data_floor``): with
+# SPAR-HA's holdout_fraction 0.2, 10 leave 8 to learn from and 2 held out for early
+# stopping; below 5 none is held out and nothing bounds the update.
+PRODUCT_DEFAULT_MIN_INTERVENTIONS: Final = 10
 
 
 def product_default_config() -> RetrainConfig:

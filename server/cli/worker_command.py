@@ -28,18 +28,29 @@ def worker_command(
     poll: Annotated[
         float, typer.Option("--poll", min=0.01, help="Seconds between looks at an empty queue.")
     ] = 0.05,  # server.worker.process.DEFAULT_POLL_S (not imported here: it loads torch)
-    margin: Annotated[
-        float,
+    floor: Annotated[
+        float | None,
         typer.Option(
-            "--margin", min=0.0, max=1.0, help="Gate: coverage the candidate may lose vs active."
+            "--gate-floor",
+            min=0.0,
+            max=1.0,
+            help="Gate: lowest candidate / reference mean reward and coverage (default 0.8).",
         ),
-    ] = 0.05,
+    ] = None,
+    alpha: Annotated[
+        float | None,
+        typer.Option(
+            "--gate-alpha", min=0.0, max=1.0, help="Gate: one-sided test level (default 0.05)."
+        ),
+    ] = None,
     gate_rivers: Annotated[
-        int, typer.Option("--gate-rivers", min=1, help="Gate: held-out rivers flown.")
-    ] = 4,
+        int | None,
+        typer.Option("--gate-rivers", min=1, help="Gate: held-out rivers flown (default 16)."),
+    ] = None,
     gate_ics: Annotated[
-        int, typer.Option("--gate-ics", min=1, help="Gate: initial conditions per river.")
-    ] = 3,
+        int | None,
+        typer.Option("--gate-ics", min=1, help="Gate: initial conditions per river (default 12)."),
+    ] = None,
     once: Annotated[
         bool, typer.Option("--once", help="Run the queued jobs, then exit when the queue is empty.")
     ] = False,
@@ -51,7 +62,7 @@ def worker_command(
     """
     from dataclasses import replace
 
-    from core.learn.validation_gate import FULL_GATE
+    from core.learn.validation_gate import FULL_GATE, GateSettings
     from server.worker import Worker, WorkerSettings
     from server.worker.process import default_worker_name, warm_up
     from storage.errors import DatabaseNotMigratedError, DatabaseUnreachableError
@@ -61,12 +72,19 @@ def worker_command(
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     store = StoreSettings.from_env(data_dir=data_dir, database_url=url)
     try:
+        gate: GateSettings = replace(
+            FULL_GATE,
+            relative_floor=FULL_GATE.relative_floor if floor is None else floor,
+            alpha=FULL_GATE.alpha if alpha is None else alpha,
+            n_rivers=gate_rivers or FULL_GATE.n_rivers,
+            ics_per_river=gate_ics or FULL_GATE.ics_per_river,
+        )
         settings = WorkerSettings(
             name=name or default_worker_name(),
             lease_s=lease,
             heartbeat_s=lease / 6,
             poll_s=poll,
-            gate=replace(FULL_GATE, margin=margin, n_rivers=gate_rivers, ics_per_river=gate_ics),
+            gate=gate,
         )
         engine = open_migrated_engine(
             store.database_url, sqlite_synchronous=store.sqlite_synchronous

@@ -3,7 +3,13 @@
 The job's rows are read and written through ``storage`` only, the learning through
 ``core`` only; this module sequences them and turns every refusal into a failed job
 with its reason (the worker never crashes on a bad job). Progress goes into the job as
-it happens: the stage, and per epoch the losses, the KL and the FOCOPS gate acceptance.
+it happens: the stage, per epoch the losses, the KL and the FOCOPS gate acceptance, and
+the gate's looks.
+
+Refusals with a reason: data with fewer usable interventions than the job's floor
+(``core.learn.data_floor``; no candidate is produced), a parent whose file does not load.
+A retry of a job whose worker died after registering its candidate reuses that
+candidate (or discards it when its file is unusable): one job, one checkpoint.
 """
 
 from __future__ import annotations
@@ -19,26 +25,30 @@ from sqlalchemy.exc import SQLAlchemyError
 from sqlalchemy.orm import Session, sessionmaker
 
 from core.learn import EmptyBufferError, EpochReport, RetrainConfigError, RetrainDivergedError
-from core.learn.job_spec import resolve_retrain_spec
+from core.learn.data_floor import TooFewInterventionsError, check_enough_interventions
+from core.learn.job_spec import RetrainSpec, resolve_retrain_spec
 from core.learn.methods import UnknownMethodError
+from core.learn.product_default import PRODUCT_DEFAULT_MIN_INTERVENTIONS
 from core.learn.retrain import retrain
 from core.learn.rollout import EnvFactory, make_env_factory
 from core.learn.validation_gate import (
-    FAST_GATE,
     FULL_GATE,
     ActiveEvalCache,
     GateReport,
     GateSettings,
-    evaluate_on_specs,
     gate_specs,
+    reference_flights,
     run_gate,
 )
 from core.model import RiverNet
 from core.model.checkpoint import Checkpoint as LoadedCheckpoint
-from core.model.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from core.model.checkpoint import CheckpointError, save_checkpoint
+from server.checkpoint_files import CheckpointFileError, resolve_path, verify_checkpoint_file
 from storage.checkpoints import (
     active_checkpoint,
+    discard_candidate,
     get_checkpoint,
+    job_candidates,
     lineage,
     promote,
     register_candidate,
@@ -53,7 +63,9 @@ from storage.dataset import (
 )
 from storage.errors import StorageError
 from storage.jobs import fail_job, get_job, report_progress, succeed_job
-from storage.models import Checkpoint, JobStatus, RetrainJob
+from storage.models import Checkpoint, CheckpointStatus, JobStatus, RetrainJob
+
+__all__ = ["JobOutcome", "JobRunner", "resolve_path"]
 
 log = logging.getLogger(__name__)
 
@@ -87,7 +99,6 @@ class JobRunner:
     data_dir: Path
     worker: str
     gate: GateSettings = FULL_GATE
-    fast_gate: GateSettings = FAST_GATE
     _env_factories: dict[str, EnvFactory] = field(default_factory=dict)
     _active_evals: ActiveEvalCache = field(default_factory=dict)
     _nets: dict[str, RiverNet] = field(default_factory=dict)
@@ -98,11 +109,11 @@ class JobRunner:
         return self.data_dir / "checkpoints"
 
     def prepare(self) -> None:
-        """Before the first job, what an online retrain would otherwise wait for: the fast
-        gate's rivers (a river's raster takes a few hundred ms to bake) and the active
-        checkpoint's flights on its ICs (the gate keeps them by sha256). The full gate's
-        rivers are built by its first job. Nothing here is needed: a failure is logged."""
-        settings = self.fast_gate
+        """Before the first job, what a retrain's gate would otherwise wait for: the gate's
+        rivers (a river's raster takes a few hundred ms to bake) and the active checkpoint's
+        flights on its ICs (the gate keeps them by sha256). Nothing here is needed: a
+        failure is logged."""
+        settings = self.gate
         factory = self._factory(settings.preset)
         specs = tuple(gate_specs(settings))
         for river in sorted({spec.river_seed for spec in specs}):
@@ -114,14 +125,10 @@ class JobRunner:
                     return
                 net = self._reference_net(active)
                 sha256 = active.sha256
-        except (SQLAlchemyError, CheckpointError, JobRefusedError, OSError) as exc:
+        except (SQLAlchemyError, CheckpointFileError, OSError) as exc:
             log.warning("gate warm-up skipped: %s", exc)
             return
-        key = (sha256, specs)
-        if key not in self._active_evals:
-            self._active_evals[key] = evaluate_on_specs(
-                factory, net, specs, settings.eval_seed, "active"
-            )
+        reference_flights(factory, net, sha256, specs, settings, self._active_evals)
 
     def _reference_net(self, row: Checkpoint) -> RiverNet:
         """The net of a checkpoint the gate compares against, loaded once per worker."""
@@ -144,11 +151,13 @@ class JobRunner:
                 return JobOutcome.CANCELLED if status is JobStatus.CANCELLED else JobOutcome.LOST
             except (
                 JobRefusedError,
+                TooFewInterventionsError,
                 RetrainDivergedError,
                 EmptyBufferError,
                 UnknownMethodError,
                 RetrainConfigError,
                 CheckpointError,
+                CheckpointFileError,
                 StorageError,
             ) as exc:
                 return self._fail(session, job_id, f"{_kind(exc)}{exc}")
@@ -175,14 +184,49 @@ class JobRunner:
         config = job.config or {}
         spec = resolve_retrain_spec(job.method, config.get("retrain", {}))
         parent_row = self._parent(session, job)
+        earlier = self._earlier_attempt(session, job)
+        if earlier is not None:  # a retry: the candidate of a killed attempt, reused
+            row, losses = earlier
+            progress.stage("reused", STORED, parent_id=parent_row.id, candidate_id=row.id)
+        else:
+            row, losses = self._train(session, job, spec, parent_row, progress)
+        progress.stage("gate", STORED, candidate_id=row.id)
+        if row.gate_report is None:
+            report = self._gate(session, row, losses, progress).to_dict()
+            set_gate_report(session, row.id, report)
+        else:  # the killed attempt gated it already: the verdict stands
+            report = row.gate_report
+        progress.stage(
+            "gated",
+            GATED,
+            gate_passed=report["passed"],
+            gate_decisive=bool(report.get("decisive")),
+            gate_failures=report["failures"],
+        )
+        if config.get("auto_promote") and report["passed"]:
+            self._auto_promote(session, job, row, report, progress)
+        return row.id
+
+    def _train(
+        self,
+        session: Session,
+        job: RetrainJob,
+        spec: RetrainSpec,
+        parent_row: Checkpoint,
+        progress: _Progress,
+    ) -> tuple[Checkpoint, list[float]]:
+        """Dataset -> the intervention floor -> retrain -> candidate file -> registry."""
+        config = job.config or {}
         parent = self._load(parent_row)
         progress.stage("dataset", LOADED, parent_id=parent_row.id, method=spec.method.value)
         buffer = build_buffer(session, job.sortie_ids)
-        progress.stage("retrain", LOADED)
+        minimum = int(config.get("min_interventions", PRODUCT_DEFAULT_MIN_INTERVENTIONS))
+        n = check_enough_interventions(buffer, minimum, job.sortie_ids)
+        progress.stage("retrain", LOADED, interventions=n, min_interventions=minimum)
         candidate, stats = retrain(
             parent, buffer, spec.method, spec.config, on_epoch=progress.epoch
         )
-        # A retrain with nothing to learn (e.g. no intervention for SPAR-HA) says so.
+        # A retrain with nothing to learn (e.g. no preference pair for SPAR-P) says so.
         progress.stage("retrained", TRAINED, noop_reason=stats.noop_reason)
         path = self.checkpoint_dir / f"job-{job.id}-attempt-{job.attempts}.pt"
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -203,16 +247,69 @@ class JobRunner:
             trained_on=job.sortie_ids,
             actor_id=job.requested_by_id,
         )
-        progress.stage("gate", STORED, candidate_id=row.id)
-        fast = config.get("gate") == "fast"
-        report = self._gate(session, row, stats.loss_per_epoch, fast=fast)
-        set_gate_report(session, row.id, report.to_dict())
-        progress.stage("gated", GATED, gate_passed=report.passed, gate_failures=report.failures)
-        if config.get("auto_promote") and report.passed:
-            progress.check()  # a cancelled online job promotes nothing
-            promote(session, row.id, actor_id=job.requested_by_id)
+        return row, list(stats.loss_per_epoch)
+
+    def _earlier_attempt(
+        self, session: Session, job: RetrainJob
+    ) -> tuple[Checkpoint, list[float]] | None:
+        """The candidate an earlier attempt of this job registered, if it can be reused.
+
+        A worker killed after registering (e.g. during the gate) leaves the row behind; the
+        retry gates (or has gated) that one instead of registering a second. One whose file
+        no longer loads is discarded with its file, and the job retrains.
+        """
+        reusable: tuple[Checkpoint, list[float]] | None = None
+        for row in job_candidates(session, job.id):
+            settled = row.gate_report is not None or row.promoted_at is not None
+            losses = (row.metrics or {}).get("loss_per_epoch")
+            if reusable is None and isinstance(losses, list):
+                if not settled:
+                    try:
+                        verify_checkpoint_file(row, self.data_dir)
+                    except CheckpointFileError as exc:
+                        self._discard(session, row, f"retry of job {job.id}: {exc}")
+                        continue
+                reusable = (row, [float(v) for v in losses])
+            elif not settled:
+                self._discard(session, row, f"retry of job {job.id}: a duplicate candidate")
+        return reusable
+
+    def _discard(self, session: Session, row: Checkpoint, reason: str) -> None:
+        path = resolve_path(row.path, self.data_dir)
+        discard_candidate(session, row.id, reason=reason)
+        if path.parent.resolve() == self.checkpoint_dir.resolve():
+            path.unlink(missing_ok=True)  # only a file a job of the workers wrote
+        log.warning("checkpoint %s discarded: %s", row.id, reason)
+
+    def _auto_promote(
+        self,
+        session: Session,
+        job: RetrainJob,
+        row: Checkpoint,
+        report: dict[str, Any],
+        progress: _Progress,
+    ) -> None:
+        """Promote a passed online candidate, unless its job asked for decisive evidence
+        (the sortie's last promotion was recent) and the gate had none. Idempotent: a retry
+        after the promotion committed promotes nothing more."""
+        session.refresh(row)
+        if row.status is CheckpointStatus.ACTIVE or row.promoted_at is not None:
             progress.stage("promoted", GATED, promoted=True)
-        return row.id
+            return
+        if (job.config or {}).get("promote_only_if_decisive") and not report.get("decisive"):
+            progress.stage(
+                "held",
+                GATED,
+                promoted=False,
+                held_reason=(
+                    "passed, but not decisively better, and this sortie's last promotion was"
+                    " too recent: kept as a candidate"
+                ),
+            )
+            return
+        progress.check()  # a cancelled online job promotes nothing
+        promote(session, row.id, actor_id=job.requested_by_id)
+        progress.stage("promoted", GATED, promoted=True)
 
     def _parent(self, session: Session, job: RetrainJob) -> Checkpoint:
         if job.base_checkpoint_id is not None:
@@ -224,18 +321,12 @@ class JobRunner:
 
     def _load(self, row: Checkpoint) -> LoadedCheckpoint:
         """The file of a registered checkpoint, refused unless it hashes to the registry's."""
-        net, meta = load_checkpoint(resolve_path(row.path, self.data_dir))
-        if meta.sha256 != row.sha256:
-            raise JobRefusedError(
-                f"checkpoint {row.id}: file {row.path} hashes to {meta.sha256},"
-                f" the registry holds {row.sha256}"
-            )
-        return LoadedCheckpoint(net, meta)
+        return verify_checkpoint_file(row, self.data_dir)
 
     def _gate(
-        self, session: Session, candidate: Checkpoint, losses: list[float], *, fast: bool
+        self, session: Session, candidate: Checkpoint, losses: list[float], progress: _Progress
     ) -> GateReport:
-        settings = self.fast_gate if fast else self.gate
+        settings = self.gate
         active_row = active_checkpoint(session)
         reference = (
             active_row
@@ -263,25 +354,17 @@ class JobRunner:
             exclude_rivers=sortie_river_seeds(session, sorted(lineage_sorties)),
             shadow=shadow,
             cache=self._active_evals,
+            on_look=progress.gate_look,
         )
         report.settings["reference_checkpoint_id"] = reference.id
         report.settings["seconds"] = time.perf_counter() - started
         return report
 
 
-def resolve_path(stored: str, data_dir: Path) -> Path:
-    """A registry path: absolute as is; relative ones inside the data directory if there,
-    else relative to the working directory (how the shipped novice is registered)."""
-    path = Path(stored)
-    if path.is_absolute() or not (data_dir / path).exists():
-        return path
-    return data_dir / path
-
-
 def _kind(exc: Exception) -> str:
     if isinstance(exc, RetrainDivergedError):
         return "retrain diverged: "
-    if isinstance(exc, CheckpointError):
+    if isinstance(exc, CheckpointError | CheckpointFileError):
         return "checkpoint refused: "
     return ""
 
@@ -311,6 +394,11 @@ class _Progress:
             "epochs": [*self.detail["epochs"], record][-MAX_EPOCH_RECORDS:],
         }
         self.fraction = LOADED + (TRAINED - LOADED) * report.epoch / report.epochs
+        self._write()
+
+    def gate_look(self, look: int, episodes: int) -> None:
+        """The gate finished a look: shown in the job; a cancelled job stops here."""
+        self.detail = {**self.detail, "gate_look": look, "gate_episodes": episodes}
         self._write()
 
     def check(self) -> None:

@@ -20,7 +20,7 @@ from sqlalchemy import Engine
 from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import Session, sessionmaker
 
-from core.learn.validation_gate import FAST_GATE, FULL_GATE, GateSettings
+from core.learn.validation_gate import FULL_GATE, GateSettings
 from server.worker.job_runner import JobOutcome, JobRunner
 from server.worker.lease import LeaseKeeper
 from storage.db import make_sessionmaker
@@ -46,8 +46,7 @@ class WorkerSettings:
     lease_s: float = DEFAULT_LEASE_S
     heartbeat_s: float = DEFAULT_LEASE_S / 6
     poll_s: float = DEFAULT_POLL_S
-    gate: GateSettings = FULL_GATE
-    fast_gate: GateSettings = FAST_GATE
+    gate: GateSettings = FULL_GATE  # every job's, online ones included
 
     def __post_init__(self) -> None:
         if not self.name:
@@ -82,7 +81,6 @@ class Worker:
             data_dir,
             settings.name,
             gate=settings.gate,
-            fast_gate=settings.fast_gate,
         )
         self._stop = threading.Event()
         self.ready = threading.Event()  # set once warmed up, just before the first claim

@@ -1,11 +1,18 @@
-"""Liveness and readiness (no credentials: for load balancers and `docker compose`)."""
+"""Liveness and readiness (no credentials: for load balancers and `docker compose`).
+
+Ready means a sortie can be created as the console creates it: the store answers and the
+active checkpoint's file loads and hashes to the registry's sha256 (checked again only
+when the row or the file changes: ``server.checkpoint_files.ActiveCheckpointProbe``).
+"""
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Response, status
+from fastapi import APIRouter, Request, Response, status
 from sqlalchemy import text
 
+from server.checkpoint_files import ActiveCheckpointProbe
 from server.deps import StateDep
+from storage.checkpoints import active_checkpoint
 
 router = APIRouter(tags=["health"])
 
@@ -17,23 +24,41 @@ def health() -> dict[str, str]:
 
 
 @router.get("/ready")
-def ready(state: StateDep, response: Response) -> dict[str, object]:
-    """The store answers and the map runs (if enabled)."""
+def ready(state: StateDep, request: Request, response: Response) -> dict[str, object]:
+    """The store answers, the active checkpoint loads, and the map runs (if enabled)."""
     try:
         with state.store.engine.connect() as conn:
             conn.execute(text("SELECT 1"))
         database = "ok"
     except Exception as exc:  # readiness reports, it never raises
         database = f"error: {type(exc).__name__}"
+    checkpoint = _active_checkpoint_state(state, request) if database == "ok" else "unknown"
     map_state = "disabled"
     if state.map_server is not None:
         map_state = "ok"
-    ok = database == "ok"
+    ok = database == "ok" and checkpoint == "ok"
     if not ok:
         response.status_code = status.HTTP_503_SERVICE_UNAVAILABLE
     return {
         "database": database,
+        "checkpoint": checkpoint,
         "map": map_state,
         "ready": ok,
         "live_sorties": len(state.manager.live_runs()),
     }
+
+
+def _active_checkpoint_state(state: StateDep, request: Request) -> str:
+    """'ok', or 'error: <why>' when no checkpoint is active or its file does not load."""
+    probe = getattr(request.app.state, "checkpoint_probe", None)
+    if probe is None:  # one per app: it remembers the last file it checked
+        probe = request.app.state.checkpoint_probe = ActiveCheckpointProbe(state.store.data_dir)
+    try:
+        with state.store.sessions() as session:
+            row = active_checkpoint(session)
+            if row is None:
+                return "error: no active checkpoint"
+            problem = probe.problem(row)
+    except Exception as exc:  # readiness reports, it never raises
+        return f"error: {type(exc).__name__}"
+    return "ok" if problem is None else f"error: {problem}"

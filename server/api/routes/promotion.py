@@ -2,7 +2,10 @@
 
 A promote or rollback changes the registry; the server's ``ActiveCheckpointWatcher``
 (server.swap) then hot-swaps the new weights into every running sortie. The route pokes
-it so that its own change goes out at once rather than at the next poll.
+it so that its own change goes out at once rather than at the next poll. Before either
+commits, the target's file is loaded and hashed (``server.checkpoint_files``): a missing,
+truncated or altered file is refused with a 409 and the reason, whatever the gate said,
+so sorties never start from weights that cannot load.
 """
 
 from __future__ import annotations
@@ -12,8 +15,10 @@ from fastapi import APIRouter, HTTPException, Request, status
 from server.api.retrain_schemas import CheckpointDetail, PromoteIn, RollbackIn
 from server.api.routes.checkpoints import checkpoint_public
 from server.api.schemas import CheckpointPublic
-from server.deps import Admin, SessionDep
+from server.checkpoint_files import CheckpointFileError, verify_checkpoint_file
+from server.deps import Admin, SessionDep, StateDep
 from storage.checkpoints import (
+    active_checkpoint,
     get_checkpoint,
     lineage,
     promote,
@@ -43,6 +48,16 @@ def _checkpoint(session: SessionDep, checkpoint_id: int) -> Checkpoint:
         return get_checkpoint(session, checkpoint_id)
     except NotFoundError as exc:
         raise HTTPException(status.HTTP_404_NOT_FOUND, str(exc)) from exc
+
+
+def _loadable(state: StateDep, c: Checkpoint, what: str) -> None:
+    """409 unless the checkpoint's file loads and hashes to the registry's sha256."""
+    try:
+        verify_checkpoint_file(c, state.store.data_dir)
+    except CheckpointFileError as exc:
+        raise HTTPException(
+            status.HTTP_409_CONFLICT, f"{exc}; not {what}: the active checkpoint is unchanged"
+        ) from exc
 
 
 def _poke_hot_swap(request: Request) -> None:
@@ -83,10 +98,12 @@ def promote_checkpoint(
     body: PromoteIn,
     principal: Admin,
     session: SessionDep,
+    state: StateDep,
     request: Request,
 ) -> CheckpointDetail:
-    """Make it active; 409 past a failed gate without a ``reason`` (which is audited)."""
-    _checkpoint(session, checkpoint_id)
+    """Make it active; 409 past a failed gate without a ``reason`` (which is audited), and
+    409 when its file does not load or hash to the registry's, reason or not."""
+    _loadable(state, _checkpoint(session, checkpoint_id), "promoted")
     try:
         promoted = promote(
             session, checkpoint_id, actor_id=principal.user_id, override_reason=body.reason
@@ -101,14 +118,18 @@ def promote_checkpoint(
 
 @router.post("/rollback", response_model=CheckpointDetail)
 def rollback_checkpoint(
-    body: RollbackIn, principal: Admin, session: SessionDep, request: Request
+    body: RollbackIn, principal: Admin, session: SessionDep, state: StateDep, request: Request
 ) -> CheckpointDetail:
-    """Re-activate ``to`` (any checkpoint that was active before) or the active one's parent."""
+    """Re-activate ``to`` (any checkpoint that was active before) or the active one's parent;
+    409 when that one's file does not load."""
     try:
         if body.to is None:
+            current = active_checkpoint(session)
+            if current is not None and current.parent_id is not None:
+                _loadable(state, _checkpoint(session, current.parent_id), "rolled back to")
             restored = rollback(session, actor_id=principal.user_id)
         else:
-            _checkpoint(session, body.to)
+            _loadable(state, _checkpoint(session, body.to), "rolled back to")
             restored = rollback_to(session, body.to, actor_id=principal.user_id)
     except CheckpointStateError as exc:
         raise HTTPException(status.HTTP_409_CONFLICT, str(exc)) from exc
