@@ -33,8 +33,13 @@ world = store_fixtures.world
 
 NOVICE = Path(__file__).resolve().parents[3] / "core" / "model" / "novice" / "novice.pt"
 TRAIN_RIVER = 900  # a gate river: the gate must fly other rivers for this store
-# One river, two ICs: the gate's real code path at test speed.
+# One river, two ICs: the gate's real code path at test speed (its verdict says little:
+# the product's gate is FULL_GATE, judged in tests/core/learn/test_validation_gate.py).
 SMALL_GATE = GateSettings(n_rivers=1, ics_per_river=2, shadow_sorties=2)
+# One episode and no floor: one pair is no evidence and nothing is below a zero floor, so
+# the simulated checks cannot fail; the verdict is the structural checks' (for tests of
+# what happens after a pass).
+PASSING_GATE = GateSettings(n_rivers=1, ics_per_river=1, shadow_sorties=2, relative_floor=0.0)
 
 
 @dataclass(frozen=True)

@@ -69,7 +69,17 @@ def test_a_job_stores_a_gated_candidate_with_lineage_progress_and_shadow_figures
         assert cand.metrics["n_interventions"] > 0
         report = _report(cand)
         names = [c["name"] for c in report["checks"]]
-        assert names == ["losses_finite", "weights_finite", "hash", "architecture", "simulated"]
+        assert names == [
+            "losses_finite",
+            "weights_finite",
+            "hash",
+            "architecture",
+            "simulated_reward",
+            "simulated_coverage",
+            "simulated_safety",
+        ]
+        assert report["simulated"]["power"]["drop"] == 0.2
+        assert _detail(done)["interventions"] == cand.metrics["n_interventions"]
         rivers = {spec["river_seed"] for spec in report["settings"]["specs"]}
         assert TRAIN_RIVER not in rivers and rivers <= set(GATE_RIVER_SEEDS)
         assert report["passed"] == all(c["passed"] for c in report["checks"])
@@ -190,23 +200,22 @@ def test_a_long_job_keeps_the_latest_epochs_for_its_loss_curve(store):
 
 
 def test_online_jobs_fly_each_checkpoint_once_and_build_no_river_in_a_job(store, monkeypatch):
-    """Fast-gate jobs promoted one after the other (online mode): the active's flights
-    were made before the first claim (with the gate's river), and the second job's active
-    is the first job's candidate, whose flights the first gate already made."""
-    from dataclasses import replace
-
+    """Jobs promoted one after the other (online mode): the active's flights were made
+    before the first claim (with the gate's river), and the second job's reference is the
+    first job's candidate, whose flights the first gate already made."""
     from core.learn import rollout, validation_gate
     from server.worker import Worker, WorkerSettings
-    from tests.server.worker.conftest import SMALL_GATE
+    from tests.server.worker.conftest import PASSING_GATE
 
-    fast = replace(SMALL_GATE, margin=1.0)  # promoted whatever the flights show
-    settings = WorkerSettings(name="w-online", poll_s=0.05, gate=SMALL_GATE, fast_gate=fast)
+    settings = WorkerSettings(name="w-online", poll_s=0.05, gate=PASSING_GATE)
     worker = Worker(store.engine, store.data_dir, settings)
     worker.runner.prepare()  # as run() does before its first claim
-    specs = tuple(validation_gate.gate_specs(fast))
+    specs = tuple(validation_gate.gate_specs(PASSING_GATE))
     with store.sessions() as s:
         novice_sha = get_checkpoint(s, store.novice_id).sha256
-    assert (novice_sha, specs) in worker.runner._active_evals
+    assert (
+        validation_gate.flight_key(novice_sha, specs, PASSING_GATE) in worker.runner._active_evals
+    )
     built: list[int] = []
     real_env = rollout.RiverEnv
 
@@ -215,14 +224,14 @@ def test_online_jobs_fly_each_checkpoint_once_and_build_no_river_in_a_job(store,
         return real_env(config, **kw)
 
     flown: list[str] = []
-    real_eval = validation_gate.evaluate_on_specs
+    real_fly = validation_gate.fly_specs
 
-    def counting_eval(factory, net, specs, seed, name):
+    def counting_fly(factory, net, specs, settings, name, **kw):
         flown.append(name)
-        return real_eval(factory, net, specs, seed, name)
+        return real_fly(factory, net, specs, settings, name, **kw)
 
     monkeypatch.setattr(rollout, "RiverEnv", counting_env)
-    monkeypatch.setattr(validation_gate, "evaluate_on_specs", counting_eval)
+    monkeypatch.setattr(validation_gate, "fly_specs", counting_fly)
     results = []
     for _ in range(2):
         with store.sessions() as s:
@@ -230,7 +239,6 @@ def test_online_jobs_fly_each_checkpoint_once_and_build_no_river_in_a_job(store,
                 s,
                 sortie_ids=store.others,  # no gate river among them: the gate flies river 900
                 hyperparams={"epochs": 2},
-                fast_gate=True,
                 auto_promote=True,
             )
         assert worker.run(exit_when_idle=True) == 1
@@ -243,11 +251,108 @@ def test_online_jobs_fly_each_checkpoint_once_and_build_no_river_in_a_job(store,
     with store.sessions() as s:
         assert _active_id(s) == second.id
     # What the cache holds for the first candidate is what flying it as the active gives.
-    cached = worker.runner._active_evals[(first.sha256, specs)]
+    cached = worker.runner._active_evals[
+        validation_gate.flight_key(first.sha256, specs, PASSING_GATE)
+    ]
     net, _ = load_checkpoint(first.path)
-    factory = rollout.make_env_factory(fast.preset)
+    factory = rollout.make_env_factory(PASSING_GATE.preset)
     monkeypatch.setattr(rollout, "RiverEnv", real_env)
-    assert real_eval(factory, net, specs, fast.eval_seed, "active") == cached
+    assert real_fly(factory, net, specs, PASSING_GATE, "active") == cached
+
+
+def test_too_few_interventions_fail_the_job_with_the_reason_and_no_candidate(store, world):
+    """The issue's retrain: a short sortie with a handful of interventions. The floor
+    refuses it before anything is trained."""
+    from storage.recorder import SortieRecorder
+    from tests.storage.rollouts import record_rollout, synthetic_rollout
+
+    tiny = record_rollout(
+        SortieRecorder(store.engine),
+        synthetic_rollout(seed=9, n_steps=8),
+        vehicle_id=world.vehicle_id,
+    )
+    with store.sessions() as s:
+        job = queue_retrain(s, sortie_ids=[tiny])
+        assert job.config["min_interventions"] == 10
+        before = s.scalar(select(func.count()).select_from(Checkpoint))
+    assert _run_one(store) is JobOutcome.FAILED
+    with store.sessions() as s:
+        failed = get_job(s, job.id)
+        assert failed.status is JobStatus.FAILED and failed.result_checkpoint_id is None
+        error = failed.error or ""
+        assert error.startswith("too few interventions to retrain: ") and "minimum is 10" in error
+        assert f"sorties [{tiny}]" in error and "no candidate was produced" in error
+        assert s.scalar(select(func.count()).select_from(Checkpoint)) == before
+        assert _active_id(s) == store.novice_id
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+def test_the_online_path_never_promotes_a_broken_candidate(store, monkeypatch):
+    """Online jobs (auto-promote) whose retrain returns each broken candidate, through the
+    worker's full gate: every one is gated, fails, and the novice stays active."""
+    from core.model.checkpoint import Checkpoint as Loaded
+    from server.worker import job_runner
+    from tests.core.learn.broken_policies import BROKEN
+
+    novice, _ = load_checkpoint(NOVICE)
+    real_retrain = job_runner.retrain
+    queue: list[str] = []
+
+    def broken_retrain(parent, buffer, method, config, **kw):
+        trained, stats = real_retrain(parent, buffer, method, config, **kw)
+        return Loaded(BROKEN[queue.pop(0)](novice), trained.meta), stats
+
+    monkeypatch.setattr(job_runner, "retrain", broken_retrain)
+    from server.worker import Worker, WorkerSettings
+
+    worker = Worker(store.engine, store.data_dir, WorkerSettings(name="w-full"))  # FULL_GATE
+    for name in sorted(BROKEN):
+        queue.append(name)
+        with store.sessions() as s:
+            job = queue_retrain(s, sortie_ids=store.trained, auto_promote=True)
+        assert worker.run(exit_when_idle=True) == 1
+        with store.sessions() as s:
+            done = get_job(s, job.id)
+            assert done.status is JobStatus.SUCCEEDED, (name, done.error)
+            report = _report(_result(s, done))
+            assert not report["passed"], (name, report["simulated"])
+            assert report["settings"]["n_rivers"] == 16  # the full gate
+            assert (
+                _detail(done).get("promoted") is None and "promoted" not in _detail(done)["stage_s"]
+            )
+            assert _active_id(s) == store.novice_id, name
+
+
+def test_a_recent_promotion_holds_a_pass_that_is_not_decisive(store, monkeypatch):
+    """Online, within promote_every steps of the last promotion: a candidate the gate
+    passed without decisive evidence stays a candidate, with the reason in the job."""
+    from core.model.checkpoint import Checkpoint as Loaded
+    from server.worker import Worker, WorkerSettings, job_runner
+    from tests.server.worker.conftest import PASSING_GATE
+
+    novice, _ = load_checkpoint(NOVICE)
+
+    def same_weights(parent, buffer, method, config, **kw):  # passes, never decisively
+        trained, stats = real_retrain(parent, buffer, method, config, **kw)
+        return Loaded(novice, trained.meta), stats
+
+    real_retrain = job_runner.retrain
+    monkeypatch.setattr(job_runner, "retrain", same_weights)
+    worker = Worker(store.engine, store.data_dir, WorkerSettings(name="w-hold", gate=PASSING_GATE))
+    with store.sessions() as s:
+        held = queue_retrain(
+            s, sortie_ids=store.trained, auto_promote=True, promote_only_if_decisive=True
+        )
+        free = queue_retrain(s, sortie_ids=store.trained, auto_promote=True)
+    assert worker.run(exit_when_idle=True) == 2
+    with store.sessions() as s:
+        first, second = get_job(s, held.id), get_job(s, free.id)
+        assert _report(_result(s, first))["passed"] and not _report(_result(s, first))["decisive"]
+        assert _detail(first)["stage"] == "held" and _detail(first)["promoted"] is False
+        assert "not decisively better" in _detail(first)["held_reason"]
+        assert _result(s, first).status is CheckpointStatus.CANDIDATE
+        assert _detail(second)["promoted"] is True and _active_id(s) == second.result_checkpoint_id
 
 
 def test_the_warm_up_skips_an_active_checkpoint_it_cannot_load(store, tmp_path, caplog):

@@ -96,3 +96,86 @@ def test_two_worker_processes_on_postgresql_never_run_one_job_twice(store):
         per_job = Counter(c.config["job_id"] for c in candidates)
         assert per_job == Counter({j.id: 1 for j in jobs})  # one candidate per job, no double
         assert len(list(list_jobs(s, status=JobStatus.QUEUED))) == 0
+
+
+def _wait_stage(store: Store, job_id: int, stage: str, timeout: float = 180) -> None:
+    deadline = time.monotonic() + timeout
+    with store.sessions() as s:
+        while (get_job(s, job_id).detail or {}).get("stage") != stage:
+            assert time.monotonic() < deadline, f"the job never reached stage {stage!r}"
+            time.sleep(0.02)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("backend", ["sqlite"], indirect=True)
+def test_a_worker_killed_during_the_gate_leaves_one_checkpoint_for_the_job(store):
+    """kill -9 while the gate flies: the candidate is registered, its report is not. The
+    retry gates that same candidate instead of registering a second one."""
+    with store.sessions() as s:
+        job = queue_retrain(s, sortie_ids=store.trained, hyperparams={"epochs": 2})
+    # A gate large enough that its flights take seconds (the reference flies at warm-up).
+    proc = _spawn(store, "doomed", "--lease", "1", "--gate-rivers", "4", "--gate-ics", "12")
+    try:
+        _wait_stage(store, job.id, "gate")
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+    with store.sessions() as s:
+        [orphan] = s.query(Checkpoint).filter(Checkpoint.parent_id == store.novice_id).all()
+        assert orphan.config["job_id"] == job.id and orphan.gate_report is None
+    time.sleep(1.2)  # the dead worker's lease runs out; the next worker re-queues the job
+    assert make_worker(store, "survivor", lease_s=5.0).run(exit_when_idle=True) == 1
+    with store.sessions() as s:
+        done = get_job(s, job.id)
+        assert done.status is JobStatus.SUCCEEDED and done.attempts == 2, done.error
+        assert done.result_checkpoint_id == orphan.id
+        assert (done.detail or {})["stage_s"].keys() >= {"reused", "gate", "gated"}
+        candidates = s.query(Checkpoint).filter(Checkpoint.parent_id == store.novice_id).all()
+        assert [c.id for c in candidates] == [orphan.id]  # no duplicate
+        assert candidates[0].gate_report is not None
+
+
+@pytest.mark.parametrize("backend", ["sqlite"], indirect=True)
+def test_a_retry_discards_a_candidate_whose_file_was_lost_and_retrains(store, tmp_path):
+    """The earlier attempt's file is gone: that row is discarded (audited), the retry
+    registers its own, and the job still ends with one checkpoint."""
+    from sqlalchemy import select
+
+    from core.model.checkpoint import CheckpointMeta, load_checkpoint, save_checkpoint
+    from storage.checkpoints import register_candidate
+    from storage.jobs import claim_next_job
+    from storage.models.events import AuditEvent
+
+    with store.sessions() as s:
+        job = queue_retrain(s, sortie_ids=store.trained, hyperparams={"epochs": 2})
+        claim_next_job(s, worker="gone", lease_s=0.01)  # the first attempt, then lost
+        net, _ = load_checkpoint(
+            Path(__file__).resolve().parents[3] / "core/model/novice/novice.pt"
+        )
+        lost = tmp_path / "lost.pt"
+        sha = save_checkpoint(lost, net, CheckpointMeta(method="SPAR-HA"))
+        lost.unlink()
+        orphan = register_candidate(
+            s,
+            method="SPAR-HA",
+            config={"job_id": job.id},
+            sha256=sha,
+            path=str(lost),
+            metrics={"loss_per_epoch": [1.0]},
+            parent_id=store.novice_id,
+            trained_on=store.trained,
+        )
+        orphan_id, orphan_sha = orphan.id, orphan.sha256
+    time.sleep(0.05)
+    assert make_worker(store, "survivor").run(exit_when_idle=True) == 1
+    with store.sessions() as s:
+        done = get_job(s, job.id)
+        assert done.status is JobStatus.SUCCEEDED, done.error
+        candidates = s.query(Checkpoint).filter(Checkpoint.parent_id == store.novice_id).all()
+        # (SQLite may give the new row the discarded one's id: the sha256 tells them apart.)
+        assert [c.id for c in candidates] == [done.result_checkpoint_id]
+        assert candidates[0].sha256 != orphan_sha
+        audit = s.scalars(select(AuditEvent).where(AuditEvent.action == "checkpoint.discard"))
+        [event] = list(audit)
+        assert event.target == f"checkpoint:{orphan_id}" and "lost.pt" in event.detail["reason"]
+        assert event.detail["sha256"] == orphan_sha
