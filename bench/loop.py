@@ -3,24 +3,28 @@
 Everything runs as deployed, on a throwaway PostgreSQL cluster: `spar worker` processes
 take the jobs, the sortie flies through the one step loop (sim vehicle, scripted
 overseer paced at the console's 10 Hz, every step recorded before its command), online
-mode queues a product-default retrain every N = 10 steps with new interventions (fast
-gate, auto-promote), and the hot-swap watcher offers each promotion to the loop.
+mode queues a product-default retrain every N = 10 steps with new interventions (the
+worker's full gate, auto-promote), and the hot-swap watcher offers each promotion to the
+loop. The online worker starts its sorties once it said it is ready (the gate's reference
+flights made).
 
 - ``step_to_new_weights_s``: from the N-th step (the trigger) to the first proposal by the
   weights it produced: queue + claim + dataset + retrain + candidate + gate + promote +
-  swap (budget <= 2 s on 2 cores); median and max over the swaps seen.
+  swap (budget <= 2 s on 2 cores, set when the gate flew two episodes; the full gate's
+  paired flights cost more, see ``profile``); median and max over the swaps seen.
 - ``swap_pause_ms``: the longest extra pause a swap adds between two steps: the time from
   one step's end to the next proposal on swap steps, minus the median on the others
   (budget <= 5 ms; negative when no swap step was slower than a median step). Beside it,
   ``swap_cost_isolated_median_ms``: the same difference in a tight loop, free of the
   sorties' scheduling noise.
-- ``jobs_per_min_2_workers``: small jobs (product default, 2 epochs, fast gate) through
-  two worker processes, over the window from the first claim to the last finish.
+- ``jobs_per_min_2_workers``: small jobs (product default, 2 epochs, a 2-episode gate and
+  a floor of one intervention: the queue's throughput, not the gate's cost) through two
+  worker processes, over the window from the first claim to the last finish.
 
 Beside the figures: ``breakdown_s`` per online job (queue, claim, each stage of the job,
 promotion -> first proposal), and ``profile``: the components of the online path run in
 this process on one torch thread with the last online job's data (dataset, the product
-default's retrain, the fast gate with and without the active's flights cached, load +
+default's retrain, the full gate with and without the reference's flights cached, load +
 swap offer), as wall and CPU seconds (CPU time moves less with other load on the machine)
 with the functions that take the most own time.
 """
@@ -133,22 +137,27 @@ class TriggerTimes:
         self.at[job_id] = self.timeline.step_end[t]
 
 
+# The two-worker throughput's small jobs: a 2-episode gate and a floor of one intervention.
+SMALL_JOB_WORKER = ("--gate-rivers", "1", "--gate-ics", "2", "--min-interventions", "1")
+
+
 def spawn_worker(url: str, data_dir: Path, name: str, *extra: str) -> subprocess.Popen[bytes]:
-    """`spar worker` as its own process with its defaults (one torch thread, idle poll),
-    the full gate cut to the fast gate's size for the small jobs."""
+    """`spar worker` as its own process with its defaults (one torch thread, idle poll,
+    the full gate) and the options in ``extra``."""
     env = {**os.environ, "PYTHONPATH": str(REPO), "SPAR_DATA_DIR": str(data_dir)}
     argv = [sys.executable, "-m", "server.cli.main", "worker", "--url", url, "--name", name]
-    argv += ["--gate-rivers", "1", "--gate-ics", "2", *extra]  # the default idle poll
-    return subprocess.Popen(argv, env=env, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    return subprocess.Popen(
+        [*argv, *extra], env=env, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE
+    )
 
 
-def wait_started(proc: subprocess.Popen[bytes], timeout: float = 120) -> None:
-    """Until the worker printed its start line (torch imported and warmed up)."""
+def wait_started(proc: subprocess.Popen[bytes], timeout: float = 600) -> None:
+    """Until the worker said it is ready (torch warmed up, the gate's reference flown)."""
     assert proc.stdout is not None
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         line = proc.stdout.readline().decode()
-        if line.startswith("worker "):
+        if line.startswith("worker ") and "ready" in line:
             return
         if proc.poll() is not None:
             raise RuntimeError(
@@ -222,6 +231,9 @@ def fly_online(
                         "status": str(job.status),
                         "error": job.error,
                         "gate_passed": detail.get("gate_passed"),
+                        "gate_decisive": detail.get("gate_decisive"),
+                        "gate_episodes": detail.get("gate_episodes"),
+                        "promoted": detail.get("promoted"),
                         "gate_failures": detail.get("gate_failures"),
                         "noop_reason": detail.get("noop_reason"),
                         "stage_s": detail.get("stage_s"),
@@ -326,17 +338,18 @@ def _top(fn: Any, n: int = 8) -> list[str]:
 
 
 def profile_components(
-    sessions: Any, data_dir: Path, job_id: int, repeats: int = 5
+    sessions: Any, data_dir: Path, job_id: int, repeats: int = 5, gate_repeats: int = 2
 ) -> dict[str, Any]:
     """The online path's components in this process, on one torch thread, on the data of
-    online job ``job_id``: the product-default retrain, the gate's fast path (first job of
-    a worker: active flown too; later jobs: active cached), load + swap."""
+    online job ``job_id``: the product-default retrain, the full gate (reference flown too;
+    and with the reference's flights cached, as a worker's jobs after its warm-up), load +
+    swap."""
     import torch
 
     from core.learn.product_default import product_default
     from core.learn.retrain import retrain
     from core.learn.rollout import make_env_factory
-    from core.learn.validation_gate import FAST_GATE, run_gate
+    from core.learn.validation_gate import FULL_GATE, run_gate
     from core.model.checkpoint import save_checkpoint
     from storage.checkpoints import get_checkpoint
     from storage.dataset import build_buffer, build_shadow_episodes, recent_sorties
@@ -354,11 +367,11 @@ def profile_components(
     retrain_t, (candidate, stats) = _timed(lambda: retrain(parent, buffer, method, config), repeats)
     path = data_dir / "checkpoints" / "profile-candidate.pt"
     sha = save_checkpoint(path, candidate.net, candidate.meta)
-    factory = make_env_factory(FAST_GATE.preset)
+    factory = make_env_factory(FULL_GATE.preset)
 
     def shadow_set() -> Any:
         with sessions() as s:
-            ids = recent_sorties(s, exclude=job.sortie_ids, limit=FAST_GATE.shadow_sorties)
+            ids = recent_sorties(s, exclude=job.sortie_ids, limit=FULL_GATE.shadow_sorties)
             return build_shadow_episodes(s, ids) if ids else None
 
     shadow_t, shadow = _timed(shadow_set, repeats)
@@ -371,18 +384,18 @@ def profile_components(
             active=parent.net,
             active_sha256=str(parent.meta.sha256),
             env_factory=factory,
-            settings=FAST_GATE,
+            settings=FULL_GATE,
             shadow=shadow,
             cache=cache,
         )
 
-    gate(None)  # the river is built once per worker (JobRunner.prepare)
-    gate_cold_t, report = _timed(lambda: gate(None), repeats)
+    gate(None)  # the rivers are built once per worker (JobRunner.prepare)
+    gate_cold_t, report = _timed(lambda: gate(None), gate_repeats)
     warm: dict[Any, Any] = {}
     gate(warm)
     key = next(k for k in warm if k[0] == parent.meta.sha256)
     only_active = {key: warm[key]}
-    gate_warm_t, _ = _timed(lambda: gate(dict(only_active)), repeats)
+    gate_warm_t, warm_report = _timed(lambda: gate(dict(only_active)), gate_repeats)
     slot = PolicySlot(parent.net, 1)
     swapper = CheckpointSwapper(lambda: [slot])
     swap_t, _ = _timed(lambda: swapper.deliver(checkpoint_id=2, path=path, sha256=sha), repeats)
@@ -395,9 +408,12 @@ def profile_components(
         "retrain_product_default": retrain_t,
         "retrain_top": _top(lambda: retrain(parent, buffer, method, config)),
         "gate_shadow_set_build": shadow_t,
-        "gate_fast_active_and_candidate_flown": gate_cold_t,
-        "gate_fast_active_cached": gate_warm_t,
-        "gate_flown_episode_steps": report.simulated["candidate"]["mean_steps"],
+        "gate_full_reference_and_candidate_flown": gate_cold_t,
+        "gate_full_reference_cached": gate_warm_t,
+        "gate_candidate_episodes": warm_report.simulated["episodes"],
+        "gate_candidate_mean_steps": warm_report.simulated["candidate"]["mean_steps"],
+        "gate_reference_mean_steps": report.simulated["reference_all"]["mean_steps"],
+        "gate_decision": warm_report.simulated["decision"],
         "gate_top": _top(lambda: gate(dict(only_active))),
         "load_and_offer_swap": swap_t,
     }
@@ -457,12 +473,13 @@ def jobs_through_two_workers(
                 s,
                 sortie_ids=[sortie_ids[i % len(sortie_ids)]],
                 hyperparams={"epochs": 2},
-                fast_gate=True,
             ).id
             for i in range(n_jobs)
         ]
     t0 = time.perf_counter()
-    procs = [spawn_worker(url, data_dir, f"bench-{i}", "--once") for i in range(2)]
+    procs = [
+        spawn_worker(url, data_dir, f"bench-{i}", *SMALL_JOB_WORKER, "--once") for i in range(2)
+    ]
     for proc in procs:
         _, err = proc.communicate(timeout=1800)
         if proc.returncode != 0:
@@ -490,8 +507,8 @@ def jobs_through_two_workers(
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     """Run the three measurements, print them and write the results."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--sorties", type=int, default=3, help="online sorties to fly")
-    parser.add_argument("--max-steps", type=int, default=80, help="steps per online sortie")
+    parser.add_argument("--sorties", type=int, default=2, help="online sorties to fly")
+    parser.add_argument("--max-steps", type=int, default=500, help="steps per online sortie")
     parser.add_argument("--jobs", type=int, default=20, help="small jobs for the 2 workers")
     parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args(argv)
@@ -515,7 +532,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                     s, method="novice", config={}, sha256=meta.sha256, path=str(novice_copy)
                 )
                 promote(s, novice.id)
-            print("online mode: one worker process, sorties at 10 Hz", flush=True)
+            print("online mode: one worker process (full gate), sorties at 10 Hz", flush=True)
             worker = spawn_worker(url, data_dir, "bench-online")
             try:
                 wait_started(worker)

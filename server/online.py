@@ -56,6 +56,8 @@ class OnlineRetrainer(LoopObserver):
     notice: RetrainNotice | None = None
     jobs: list[int] = field(default_factory=list)
     promote_every: int = DEFAULT_PROMOTE_EVERY
+    # The workers' floor (WorkerSettings.min_interventions): below it a job would only
+    # be refused, so none is queued.
     min_interventions: int = PRODUCT_DEFAULT_MIN_INTERVENTIONS
     # Job id -> the step that triggered it, and the trigger step of the last promoted one.
     triggered_at: dict[int, int] = field(default_factory=dict)
@@ -120,7 +122,6 @@ class OnlineRetrainer(LoopObserver):
                 requested_by_id=self.requested_by_id,
                 auto_promote=True,
                 promote_only_if_decisive=recent,
-                min_interventions=self.min_interventions,
                 priority=ONLINE_PRIORITY,
             )
         with self._lock:

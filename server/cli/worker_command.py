@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import signal
+import threading
 from pathlib import Path
 from types import FrameType
 from typing import Annotated
@@ -51,6 +52,14 @@ def worker_command(
         int | None,
         typer.Option("--gate-ics", min=1, help="Gate: initial conditions per river (default 12)."),
     ] = None,
+    min_interventions: Annotated[
+        int | None,
+        typer.Option(
+            "--min-interventions",
+            min=0,
+            help="Refuse a retrain on fewer usable interventions (default 10).",
+        ),
+    ] = None,
     once: Annotated[
         bool, typer.Option("--once", help="Run the queued jobs, then exit when the queue is empty.")
     ] = False,
@@ -62,6 +71,7 @@ def worker_command(
     """
     from dataclasses import replace
 
+    from core.learn.product_default import PRODUCT_DEFAULT_MIN_INTERVENTIONS
     from core.learn.validation_gate import FULL_GATE, GateSettings
     from server.worker import Worker, WorkerSettings
     from server.worker.process import default_worker_name, warm_up
@@ -85,6 +95,9 @@ def worker_command(
             heartbeat_s=lease / 6,
             poll_s=poll,
             gate=gate,
+            min_interventions=PRODUCT_DEFAULT_MIN_INTERVENTIONS
+            if min_interventions is None
+            else min_interventions,
         )
         engine = open_migrated_engine(
             store.database_url, sqlite_synchronous=store.sqlite_synchronous
@@ -109,6 +122,12 @@ def worker_command(
     warm_up()  # torch's one-time costs before the start line (and before the first job)
     where = engine.url.render_as_string(hide_password=True)
     typer.echo(f"worker {settings.name} on {where}, data in {store.data_dir}")
+
+    def _announce_ready() -> None:  # after the gate's warm-up flights, before the first claim
+        if worker.ready.wait():
+            typer.echo(f"worker {settings.name} ready: gate warmed up")
+
+    threading.Thread(target=_announce_ready, name="worker-ready", daemon=True).start()
     try:
         n = worker.run(exit_when_idle=once)
     finally:

@@ -99,6 +99,7 @@ class JobRunner:
     data_dir: Path
     worker: str
     gate: GateSettings = FULL_GATE
+    min_interventions: int = PRODUCT_DEFAULT_MIN_INTERVENTIONS  # core.learn.data_floor
     _env_factories: dict[str, EnvFactory] = field(default_factory=dict)
     _active_evals: ActiveEvalCache = field(default_factory=dict)
     _nets: dict[str, RiverNet] = field(default_factory=dict)
@@ -216,11 +217,10 @@ class JobRunner:
         progress: _Progress,
     ) -> tuple[Checkpoint, list[float]]:
         """Dataset -> the intervention floor -> retrain -> candidate file -> registry."""
-        config = job.config or {}
         parent = self._load(parent_row)
         progress.stage("dataset", LOADED, parent_id=parent_row.id, method=spec.method.value)
         buffer = build_buffer(session, job.sortie_ids)
-        minimum = int(config.get("min_interventions", PRODUCT_DEFAULT_MIN_INTERVENTIONS))
+        minimum = self.min_interventions
         n = check_enough_interventions(buffer, minimum, job.sortie_ids)
         progress.stage("retrain", LOADED, interventions=n, min_interventions=minimum)
         candidate, stats = retrain(

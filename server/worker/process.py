@@ -20,6 +20,7 @@ from sqlalchemy import Engine
 from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import Session, sessionmaker
 
+from core.learn.product_default import PRODUCT_DEFAULT_MIN_INTERVENTIONS
 from core.learn.validation_gate import FULL_GATE, GateSettings
 from server.worker.job_runner import JobOutcome, JobRunner
 from server.worker.lease import LeaseKeeper
@@ -47,6 +48,8 @@ class WorkerSettings:
     heartbeat_s: float = DEFAULT_LEASE_S / 6
     poll_s: float = DEFAULT_POLL_S
     gate: GateSettings = FULL_GATE  # every job's, online ones included
+    # The fewest usable interventions a job retrains on (core.learn.data_floor).
+    min_interventions: int = PRODUCT_DEFAULT_MIN_INTERVENTIONS
 
     def __post_init__(self) -> None:
         if not self.name:
@@ -58,6 +61,8 @@ class WorkerSettings:
             )
         if self.poll_s <= 0:
             raise ValueError(f"poll interval must be > 0, got {self.poll_s}")
+        if self.min_interventions < 0:
+            raise ValueError(f"min_interventions must be >= 0, got {self.min_interventions}")
 
 
 def warm_up() -> None:
@@ -81,6 +86,7 @@ class Worker:
             data_dir,
             settings.name,
             gate=settings.gate,
+            min_interventions=settings.min_interventions,
         )
         self._stop = threading.Event()
         self.ready = threading.Event()  # set once warmed up, just before the first claim

@@ -10,7 +10,6 @@ from sqlalchemy.orm import Session
 
 from core.learn.job_spec import resolve_retrain_spec
 from core.learn.methods import UnknownMethodError
-from core.learn.product_default import PRODUCT_DEFAULT_MIN_INTERVENTIONS
 from core.learn.retrain import RetrainConfigError
 from storage.errors import StorageError, UnknownSortieError
 from storage.jobs import enqueue_retrain
@@ -34,16 +33,14 @@ def queue_retrain(
     requested_by_id: int | None = None,
     auto_promote: bool = False,
     promote_only_if_decisive: bool = False,
-    min_interventions: int | None = None,
     priority: int = 0,
 ) -> RetrainJob:
     """Check the request (method, hyperparameters, sorties with steps, parent) and queue it.
 
-    The job records the resolved method, every hyperparameter and its intervention floor
-    (the product default's unless given), so it runs the same way whatever the defaults
-    become. Every job runs the full gate; ``auto_promote`` promotes what it passed (only
-    when decisively better with ``promote_only_if_decisive``). ``RetrainRequestError`` for
-    anything wrong.
+    The job records the resolved method and every hyperparameter, so it runs the same way
+    whatever the defaults become. Every job runs the worker's full gate (and its floor of
+    interventions); ``auto_promote`` promotes what the gate passed (only when decisively
+    better with ``promote_only_if_decisive``). ``RetrainRequestError`` for anything wrong.
     """
     try:
         spec = resolve_retrain_spec(method, hyperparams)
@@ -52,15 +49,11 @@ def queue_retrain(
     ids = [int(i) for i in sortie_ids]
     if len(set(ids)) != len(ids):
         raise RetrainRequestError(f"sortie ids must not repeat: {ids}")
-    floor = PRODUCT_DEFAULT_MIN_INTERVENTIONS if min_interventions is None else min_interventions
-    if isinstance(floor, bool) or not isinstance(floor, int) or floor < 0:
-        raise RetrainRequestError(f"min_interventions must be an int >= 0, got {floor!r}")
     config = {
         "retrain": spec.config.to_dict(),
         "gate": "full",
         "auto_promote": bool(auto_promote),
         "promote_only_if_decisive": bool(promote_only_if_decisive),
-        "min_interventions": floor,
     }
     if not ids:
         raise RetrainRequestError("a retrain needs at least one sortie")

@@ -18,23 +18,49 @@ def call(server, token, method, path, body=None):
         return c.request(method, path, json=body)
 
 
-def fly_auto(server, token, steps: int = 25) -> int:
+def fly_auto(server, token, steps: int = 25, interventions: int = 0, ic_seed: int = 2) -> int:
+    """An auto sortie flown until ``steps`` steps and ``interventions`` interventions (or its
+    end)."""
     with server.client(token) as c:
         r = c.post(
             "/api/sorties",
-            json={"preset": "easy", "river_seed": 5, "ic_seed": 2, "mode": "auto", "step_hz": 50},
+            json={
+                "preset": "easy",
+                "river_seed": 5,
+                "ic_seed": ic_seed,
+                "mode": "auto",
+                "step_hz": 50,
+            },
         )
         assert r.status_code == 201, r.text
         sid = int(r.json()["id"])
         c.post(f"/api/sorties/{sid}/start")
         deadline = time.monotonic() + 60
-        while c.get(f"/api/sorties/{sid}").json()["steps"] < steps:
-            if c.get(f"/api/sorties/{sid}").json()["state"] == "ended":
+        while True:
+            now = c.get(f"/api/sorties/{sid}").json()
+            if now["state"] == "ended":
+                break
+            if now["steps"] >= steps and now["interventions"] >= interventions:
                 break
             assert time.monotonic() < deadline
             time.sleep(0.05)
         c.post(f"/api/sorties/{sid}/stop")
     return sid
+
+
+def fly_for_a_retrain(server, token) -> list[int]:
+    """Auto sorties until they hold the worker's intervention floor between them."""
+    from core.learn.product_default import PRODUCT_DEFAULT_MIN_INTERVENTIONS as FLOOR
+
+    sorties: list[int] = []
+    total = 0
+    for ic_seed in range(2, 12):
+        sorties.append(fly_auto(server, token, interventions=FLOOR - total, ic_seed=ic_seed))
+        with server.client(token) as c:
+            total += c.get(f"/api/sorties/{sorties[-1]}").json()["interventions"]
+        if total >= FLOOR:
+            return sorties
+    raise AssertionError(f"10 auto sorties held only {total} interventions")
 
 
 def wait_delivered(server, checkpoint_id: int) -> None:
@@ -73,8 +99,8 @@ def test_a_retrained_candidate_is_promoted_into_a_live_sortie_and_rolled_back(
     server, tokens, open_socket
 ):
     admin = tokens.admin
-    trained = fly_auto(server, admin)
-    body = {"sortie_ids": [trained], "method": "SPAR-H", "hyperparams": {"epochs": 3}}
+    trained = fly_for_a_retrain(server, admin)
+    body = {"sortie_ids": trained, "method": "SPAR-H", "hyperparams": {"epochs": 3}}
     r = call(server, admin, "POST", "/api/jobs", body)
     assert r.status_code == 201, r.text
     job = r.json()
@@ -88,7 +114,7 @@ def test_a_retrained_candidate_is_promoted_into_a_live_sortie_and_rolled_back(
     cand_id = job["result_checkpoint_id"]
     cand = call(server, admin, "GET", f"/api/checkpoints/{cand_id}").json()
     active_id = call(server, admin, "GET", "/api/checkpoints/active").json()["id"]
-    assert cand["lineage"] == [active_id, cand_id] and cand["trained_on"] == [trained]
+    assert cand["lineage"] == [active_id, cand_id] and cand["trained_on"] == sorted(trained)
     gate = call(server, admin, "GET", f"/api/checkpoints/{cand_id}/gate").json()
     assert gate == cand["gate_report"] and cand["gate_passed"] is gate["passed"]
     lineage = call(server, admin, "GET", f"/api/checkpoints/{cand_id}/lineage").json()
@@ -127,6 +153,22 @@ def test_a_retrained_candidate_is_promoted_into_a_live_sortie_and_rolled_back(
     with server.client(admin) as c:
         steps = c.get(f"/api/sorties/{live['id']}/steps").json()["items"]
     assert [s["checkpoint_id"] for s in steps[:2]] == [active_id, cand_id]
+
+
+def test_a_retrain_on_too_few_interventions_fails_with_the_reason_over_rest(server, tokens):
+    admin = tokens.admin
+    sid = fly_auto(server, admin, steps=3)
+    with server.client(admin) as c:
+        interventions = c.get(f"/api/sorties/{sid}").json()["interventions"]
+    r = call(server, admin, "POST", "/api/jobs", {"sortie_ids": [sid]})
+    assert r.status_code == 201, r.text
+    store = server.state.store
+    worker = Worker(store.engine, store.data_dir, WorkerSettings(name="w-few", gate=SMALL_GATE))
+    assert worker.run(exit_when_idle=True) == 1
+    job = call(server, admin, "GET", f"/api/jobs/{r.json()['id']}").json()
+    assert job["status"] == "failed" and job["result_checkpoint_id"] is None, job
+    assert job["error"].startswith(f"too few interventions to retrain: {interventions} in")
+    assert "the minimum is 10; no candidate was produced" in job["error"]
 
 
 def test_online_mode_is_switched_per_live_sortie(server, tokens):

@@ -28,17 +28,18 @@ pytestmark = [pytest.mark.slow, pytest.mark.timeout(180)]
 
 OVERRIDES = {1: [1, 0, 1, 1], 3: [1, 2, 1, 1], 5: [1, 1, 1, 0]}  # yaw left, yaw right, lat. left
 FLOWN = 7  # steps 0..6 decided before the retrain; step 7 stays open meanwhile
-# The gate's real code path on one IC; margin 1 so the simulated check cannot fail (this
-# test is about the loop, not about how much two overrides teach): the verdict is still
-# computed from the structural checks and the flights, and shown as computed.
-WEB_GATE = GateSettings(margin=1.0, n_rivers=1, ics_per_river=1, shadow_sorties=2)
+# The gate's real code path on one IC and no floor, so the simulated checks cannot fail
+# (one pair is no evidence; this test is about the loop, not about how much three
+# overrides teach): the verdict is still computed from the structural checks and the
+# flights, and shown as computed. The worker's intervention floor is lowered to match.
+WEB_GATE = GateSettings(n_rivers=1, ics_per_river=1, shadow_sorties=2, relative_floor=0.0)
 
 
 @pytest.fixture
 def worker(console: LiveConsole) -> Iterator[Worker]:
     """`spar worker`'s loop in a thread of the test process, against the console's store."""
     store = console.state.store
-    settings = WorkerSettings(name="w-web", poll_s=0.05, gate=WEB_GATE, fast_gate=WEB_GATE)
+    settings = WorkerSettings(name="w-web", poll_s=0.05, gate=WEB_GATE, min_interventions=1)
     running = Worker(store.engine, store.data_dir, settings)
     thread = threading.Thread(target=running.run, name="w-web", daemon=True)
     thread.start()
@@ -118,9 +119,23 @@ def test_override_retrain_promote_and_the_running_sortie_flies_the_new_weights(
     node.click()
     report = admin.locator("#gate-report")
     expect(report.get_by_test_id("gate-verdict")).to_have_text("gate passed")
-    for check in ("losses_finite", "weights_finite", "hash", "architecture", "simulated"):
+    for check in (
+        "losses_finite",
+        "weights_finite",
+        "hash",
+        "architecture",
+        "simulated_reward",
+        "simulated_coverage",
+        "simulated_safety",
+    ):
         expect(report.get_by_test_id("gate-checks")).to_contain_text(check)
     expect(report.get_by_test_id("gate-simulated")).to_contain_text("mean coverage")
+    expect(report.get_by_test_id("gate-verdict-basis")).to_contain_text(
+        "1 of 1 flown, passed at look 1 of 3"
+    )
+    expect(report.get_by_test_id("gate-verdict-basis")).to_contain_text(
+        "Power to fail a 20 % reward drop"
+    )
     expect(report.get_by_test_id("gate-simulated")).to_contain_text(f"reference (ckpt {old['id']})")
     shoot(admin, "retrain-loop-gate-report")
     admin.click("#promote-selected")
@@ -170,7 +185,11 @@ def test_promoting_past_a_failed_gate_needs_a_written_reason(
 ) -> None:
     active = console.call("admin", "GET", "/api/checkpoints/active").json()
     store = console.state.store
-    failures = ["simulated: mean coverage 0.020 vs active 0.300 (floor 0.250 with margin 0.05)"]
+    failures = [
+        "simulated_reward: mean reward 1.00 vs reference 9.00 over 64 paired episodes, look 1"
+        " of 3: paired t one-sided p(worse) = 1e-09 < 0.001; floor 0.8 x reference = 7.20"
+        " (checked at the last look)"
+    ]
     with store.sessions() as s:
         parent_path = resolve_path(get_checkpoint(s, active["id"]).path, store.data_dir)
     # A real file of its own (its own sha256): the parent's weights, said to be SPAR-H's.
@@ -189,6 +208,12 @@ def test_promoting_past_a_failed_gate_needs_a_written_reason(
     report = page.locator("#gate-report")
     expect(report.get_by_test_id("gate-verdict")).to_have_text("gate FAILED")
     expect(report.get_by_test_id("gate-failures")).to_contain_text(failures[0])
+    expect(report.get_by_test_id("gate-verdict-basis")).to_contain_text(
+        "64 of 192 flown, failed at look 1 of 3"
+    )
+    expect(report.get_by_test_id("gate-verdict-basis")).to_contain_text(
+        "Power to fail a 20 % reward drop: 88 % (false failures 5 %)"
+    )
     expect(report.get_by_test_id("gate-shadow")).to_contain_text("agrees with approved proposals")
     expect(report.get_by_test_id("gate-shadow")).to_contain_text("50 % of 4")
     expect(page.locator("#promote-selected")).to_have_count(0)
@@ -213,18 +238,28 @@ def _failed_report(reference_id: int, failures: list[str]) -> dict[str, object]:
         {"name": n, "passed": True, "detail": "ok"}
         for n in ("losses_finite", "weights_finite", "hash", "architecture")
     ]
-    settings = replace(WEB_GATE, margin=0.05).to_dict()
-    summary = {"mean_reward": 1.0, "mean_steps": 40.0, "end_reasons": {"Collision": 1}}
+    settings = replace(WEB_GATE, n_rivers=16, ics_per_river=12).to_dict()
+    summary = {"mean_steps": 40.0, "end_reasons": {"Collision": 64}, "safety_violations": 64}
+    detail = failures[0].removeprefix("simulated_reward: ")
     return {
         "passed": False,
+        "decisive": False,
         "failures": failures,
-        "checks": [*ok, {"name": "simulated", "passed": False, "detail": failures[0][11:]}],
+        "checks": [*ok, {"name": "simulated_reward", "passed": False, "detail": detail}],
         "settings": {**settings, "reference_checkpoint_id": reference_id},
         "simulated": {
-            "episodes": 1,
-            "candidate": {"mean_coverage": 0.02, **summary},
-            "active": {"mean_coverage": 0.3, **summary},
-            "floor": 0.25,
+            "episodes": 64,
+            "episodes_planned": 192,
+            "stopped_at_look": 1,
+            "decision": "fail",
+            "decisive": False,
+            "alpha": 0.05,
+            "interim_alpha": 0.001,
+            "relative_floor": 0.8,
+            "candidate": {"mean_coverage": 0.02, "mean_reward": 1.0, **summary},
+            "active": {"mean_coverage": 0.3, "mean_reward": 9.0, **summary},
+            "floors": {"reward": 7.2, "coverage": 0.24},
+            "power": {"drop": 0.2, "power": 0.88, "false_failure": 0.05},
         },
         "shadow": {
             "sortie_ids": [1],

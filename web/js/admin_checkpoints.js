@@ -69,11 +69,25 @@ function agreement(share, n) {
   return share === null || share === undefined ? `— (0 steps)` : `${percent(share)} of ${n}`;
 }
 
-/** The simulated evaluation: candidate and reference side by side, with the floor. */
+/** How the simulated verdict was reached: the paired test, where it stopped, its power. */
+function simulatedVerdict(report) {
+  const sim = report.simulated;
+  if (!sim.power) {  // a report of the gate before paired tests: one absolute coverage floor
+    const margin = report.settings?.margin;
+    return `Floor: reference coverage ${fixed(sim.active.mean_coverage)} − margin ${margin ?? "?"} = ${fixed(sim.floor)}; this checkpoint flew ${fixed(sim.candidate.mean_coverage)} (${sim.candidate.mean_coverage >= sim.floor ? "at or above" : "below"} the floor).`;
+  }
+  const looks = report.settings?.looks ?? "?";
+  const stop = sim.decision === "fail" ? "failed" : sim.decisive ? "passed, decisively better" : "passed";
+  return `Paired episodes (same IC, same sampling stream): ${sim.episodes} of ${sim.episodes_planned} flown, ${stop} at look ${sim.stopped_at_look} of ${looks}; `
+    + `one-sided paired t on reward and coverage, McNemar on safety endings, level ${sim.alpha} (interim ${sim.interim_alpha}); `
+    + `floors ${sim.relative_floor} × reference: reward ${fixed(sim.floors.reward, 2)}, coverage ${fixed(sim.floors.coverage)}. `
+    + `Power to fail a ${percent(sim.power.drop)} reward drop: ${percent(sim.power.power)} (false failures ${percent(sim.power.false_failure)}), simulated from the reference's own episodes.`;
+}
+
+/** The simulated evaluation: candidate and reference side by side, with the verdict. */
 function simulatedTable(report) {
   const sim = report.simulated;
   if (!sim) return el("p", { class: "muted", text: "Not flown: a structural check failed first, so the weights never flew." });
-  const margin = report.settings?.margin;
   const cand = sim.candidate;
   const ref = sim.active;
   const row = (name, a, b, digits) => el("tr", {},
@@ -87,8 +101,9 @@ function simulatedTable(report) {
         row("mean coverage", cand.mean_coverage, ref.mean_coverage, 3),
         row("mean reward", cand.mean_reward, ref.mean_reward, 2),
         row("mean steps", cand.mean_steps, ref.mean_steps, 1),
+        row("safety-violation endings", cand.safety_violations, ref.safety_violations, 0),
         el("tr", {}, el("th", { text: "end reasons" }), el("td", { text: endReasons(cand) }), el("td", { text: endReasons(ref) }), el("td", {})))),
-    el("p", { class: "muted", text: `Floor: reference coverage ${fixed(ref.mean_coverage)} − margin ${margin ?? "?"} = ${fixed(sim.floor)}; this checkpoint flew ${fixed(cand.mean_coverage)} (${cand.mean_coverage >= sim.floor ? "at or above" : "below"} the floor).` }));
+    el("p", { class: "muted", dataset: { testid: "gate-verdict-basis" }, text: simulatedVerdict(report) }));
 }
 
 /** The shadow evaluation: agreement with the overseer on sorties it was not trained on. */

@@ -273,8 +273,8 @@ def test_too_few_interventions_fail_the_job_with_the_reason_and_no_candidate(sto
     )
     with store.sessions() as s:
         job = queue_retrain(s, sortie_ids=[tiny])
-        assert job.config["min_interventions"] == 10
         before = s.scalar(select(func.count()).select_from(Checkpoint))
+    assert make_worker(store).settings.min_interventions == 10  # the product default's
     assert _run_one(store) is JobOutcome.FAILED
     with store.sessions() as s:
         failed = get_job(s, job.id)

@@ -1,0 +1,257 @@
+"""The online scenario with the gate: `python bench/online_gate.py` -> results/online_gate.json.
+
+The issue's flight, through the console as deployed: an auto-mode sortie on river 11
+(medium preset, IC 0; the scripted overseer decides at the console's 10 Hz), 500 steps,
+online mode every 10 steps (POST /api/sorties/{id}/online), one `spar worker` process on
+the console's SQLite store with the product's full gate and intervention floor, the
+server's hot-swap watcher delivering each promotion to the sortie.
+
+It counts the checkpoints online mode promoted and checks, for each, that its stored
+paired gate evidence says "not worse": every simulated check passed at the look where the
+gate stopped (no one-sided paired drop of reward or coverage below the level, no excess of
+safety-violation endings, both means at or above the relative floors), and that two
+promotions' trigger steps are at least ``promote_every`` apart unless the later one was
+decisively better. Every online job is listed with its trigger step, verdict and the
+gate's cost.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import os
+import secrets
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+if __package__ in (None, ""):  # run as a script: make the repo root importable
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from bench.reporting import machine_context, write_results
+from server.embedded import LiveServer, live_server
+from storage.settings import default_sqlite_url
+
+REPO = Path(__file__).resolve().parent.parent
+RESULTS = REPO / "bench" / "results" / "online_gate.json"
+TERMINAL = {"succeeded", "failed", "cancelled"}
+
+
+def spawn_worker(data_dir: Path, name: str) -> subprocess.Popen[bytes]:
+    """`spar worker` on the console's store, with the product's defaults."""
+    env = {**os.environ, "PYTHONPATH": str(REPO), "SPAR_DATA_DIR": str(data_dir)}
+    argv = [sys.executable, "-m", "server.cli.main", "worker", "--name", name]
+    argv += ["--url", default_sqlite_url(data_dir)]
+    return subprocess.Popen(argv, env=env, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+
+
+def wait_ready(proc: subprocess.Popen[bytes], timeout_s: float = 900) -> None:
+    """Until the worker said it is ready (the gate's reference flights made)."""
+    assert proc.stdout is not None
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline().decode()
+        if "ready" in line:
+            return
+        if proc.poll() is not None:
+            err = proc.stderr.read().decode() if proc.stderr else ""
+            raise RuntimeError(f"worker exited: {err[-2000:]}")
+    raise RuntimeError("the worker never got ready")
+
+
+def fly(server: LiveServer, token: str, args: argparse.Namespace) -> dict[str, Any]:
+    """Create, switch online on, start and follow the sortie until it ends."""
+    with server.client(token) as c:
+        created = c.post(
+            "/api/sorties",
+            json={
+                "preset": "medium",
+                "river_seed": args.river,
+                "ic_seed": args.ic,
+                "mode": "auto",
+                "step_hz": args.step_hz,
+            },
+        )
+        created.raise_for_status()
+        sid = int(created.json()["id"])
+        on = c.post(f"/api/sorties/{sid}/online", json={"enabled": True, "every": args.every})
+        on.raise_for_status()
+        c.post(f"/api/sorties/{sid}/start").raise_for_status()
+        t0 = time.monotonic()
+        while True:
+            now = c.get(f"/api/sorties/{sid}").json()
+            if now["state"] == "ended" or now["steps"] >= args.max_steps:
+                break
+            if time.monotonic() - t0 > args.max_steps / args.step_hz * 4 + 60:
+                raise RuntimeError(f"sortie {sid} did not finish: {now}")
+            time.sleep(0.5)
+        if now["state"] != "ended":
+            c.post(f"/api/sorties/{sid}/stop")
+        flown_s = time.monotonic() - t0
+        jobs = c.get(f"/api/sorties/{sid}/online").json()["jobs"]
+        deadline = time.monotonic() + args.settle_s
+        while True:  # the last online job may still be gating: let it finish
+            states = [c.get(f"/api/jobs/{j}").json()["status"] for j in jobs]
+            if all(s in TERMINAL for s in states) or time.monotonic() > deadline:
+                break
+            time.sleep(1.0)
+        final = c.get(f"/api/sorties/{sid}").json()
+        steps = c.get(f"/api/sorties/{sid}/steps", params={"limit": 1000}).json()["items"]
+    retrainer = server.app.state.online_retrainers[sid]  # type: ignore[attr-defined]
+    return {
+        "sortie": sid,
+        "flown_s": round(flown_s, 1),
+        "steps": final["steps"],
+        "interventions": final["interventions"],
+        "end_reason": final["end_reason"],
+        "episode_reward": final["episode_reward"],
+        "jobs": jobs,
+        "triggered_at": {int(k): v for k, v in retrainer.triggered_at.items()},
+        "promote_every": retrainer.promote_every,
+        "checkpoints_flown": sorted({s["checkpoint_id"] for s in steps}),
+    }
+
+
+def evidence(report: dict[str, Any]) -> dict[str, Any]:
+    """What a stored gate report says at the look where the gate stopped."""
+    sim = report.get("simulated") or {}
+    look = (sim.get("looks") or [{}])[-1]
+    checks = {c["name"]: c["passed"] for c in report.get("checks", [])}
+    simulated = {k: v for k, v in checks.items() if k.startswith("simulated_")}
+    return {
+        "passed": report.get("passed"),
+        "decisive": report.get("decisive"),
+        "decision": sim.get("decision"),
+        "episodes": sim.get("episodes"),
+        "stopped_at_look": sim.get("stopped_at_look"),
+        "simulated_checks": simulated,
+        "reward": {
+            k: (look.get("reward") or {}).get(k)
+            for k in ("candidate_mean", "reference_mean", "mean_difference", "p_worse")
+        },
+        "coverage_p_worse": (look.get("coverage") or {}).get("p_worse"),
+        "safety": {
+            k: (look.get("safety") or {}).get(k)
+            for k in ("candidate_violations", "reference_violations", "p_worse")
+        },
+        "floors": sim.get("floors"),
+        "power": (sim.get("power") or {}).get("power"),
+        "seconds": (report.get("settings") or {}).get("seconds"),
+        "not_worse": bool(report.get("passed")) and len(simulated) == 3 and all(simulated.values()),
+    }
+
+
+def collect(server: LiveServer, token: str, flight: dict[str, Any]) -> dict[str, Any]:
+    """Every online job of the flight, the promotions and whether each was 'not worse'."""
+    rows = []
+    with server.client(token) as c:
+        for job_id in flight["jobs"]:
+            job = c.get(f"/api/jobs/{job_id}").json()
+            detail = job.get("detail") or {}
+            row: dict[str, Any] = {
+                "job": job_id,
+                "trigger_step": flight["triggered_at"].get(job_id),
+                "status": job["status"],
+                "error": job.get("error"),
+                "stage": detail.get("stage"),
+                "interventions": detail.get("interventions"),
+                "promoted": bool(detail.get("promoted")),
+                "held_reason": detail.get("held_reason"),
+                "candidate": job.get("result_checkpoint_id"),
+                "promote_only_if_decisive": (job.get("config") or {}).get(
+                    "promote_only_if_decisive"
+                ),
+            }
+            if row["candidate"] is not None:
+                gate = c.get(f"/api/checkpoints/{row['candidate']}/gate")
+                if gate.status_code == 200:
+                    row["gate"] = evidence(gate.json())
+            rows.append(row)
+    promoted = [r for r in rows if r["promoted"]]
+    gaps = [
+        {
+            "from_job": a["job"],
+            "to_job": b["job"],
+            "steps": b["trigger_step"] - a["trigger_step"],
+            "decisive": b["gate"]["decisive"],
+        }
+        for a, b in itertools.pairwise(promoted)
+    ]
+    return {
+        "online_jobs": rows,
+        "promotions": len(promoted),
+        "promoted_checkpoints": [r["candidate"] for r in promoted],
+        "every_promotion_not_worse": all(r.get("gate", {}).get("not_worse") for r in promoted),
+        "promotion_gaps": gaps,
+        "gaps_respected": all(g["steps"] >= flight["promote_every"] or g["decisive"] for g in gaps),
+        "jobs_by_outcome": _count(
+            "promoted"
+            if r["promoted"]
+            else r["stage"]
+            if r["status"] == "succeeded" and r["stage"] == "held"
+            else "gate failed"
+            if r.get("gate") and not r["gate"]["passed"]
+            else f"{r['status']}"
+            for r in rows
+        ),
+    }
+
+
+def _count(values: Any) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for v in values:
+        out[v] = out.get(v, 0) + 1
+    return dict(sorted(out.items()))
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    """Fly the scenario, print the count and the checks, write the results."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--river", type=int, default=11)
+    parser.add_argument("--ic", type=int, default=0)
+    parser.add_argument("--max-steps", type=int, default=500)
+    parser.add_argument("--every", type=int, default=10)
+    parser.add_argument("--step-hz", type=float, default=10.0)
+    parser.add_argument("--settle-s", type=float, default=300.0, help="wait for the last jobs")
+    parser.add_argument("--out", type=Path, default=RESULTS)
+    args = parser.parse_args(argv)
+    results: dict[str, Any] = {"context": machine_context(), "settings": vars(args) | {}}
+    results["settings"]["out"] = str(args.out)
+    data_dir = Path(tempfile.mkdtemp(prefix="spar-bench-online-gate-"))
+    password = secrets.token_urlsafe(12)
+    try:
+        with live_server(data_dir, admin_password=password) as server:
+            worker = spawn_worker(data_dir, "bench-online-gate")
+            try:
+                t0 = time.monotonic()
+                wait_ready(worker)
+                results["worker_warm_up_s"] = round(time.monotonic() - t0, 1)
+                print(f"worker ready after {results['worker_warm_up_s']} s", flush=True)
+                token = server.login("admin", password)
+                flight = fly(server, token, args)
+                results["flight"] = flight
+                results |= collect(server, token, flight)
+            finally:
+                worker.terminate()
+                worker.wait(timeout=60)
+    finally:
+        shutil.rmtree(data_dir, ignore_errors=True)
+    print(
+        f"sortie: {results['flight']['steps']} steps, {results['flight']['interventions']}"
+        f" interventions, {len(results['online_jobs'])} online jobs {results['jobs_by_outcome']}"
+    )
+    print(f"promotions: {results['promotions']} {results['promoted_checkpoints']}")
+    print(
+        f"every promotion's paired evidence says not worse: {results['every_promotion_not_worse']}"
+    )
+    print(f"promotion gaps respected: {results['gaps_respected']} {results['promotion_gaps']}")
+    write_results(args.out, results)
+    return results
+
+
+if __name__ == "__main__":
+    main()
