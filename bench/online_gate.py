@@ -92,7 +92,9 @@ def fly(server: LiveServer, token: str, args: argparse.Namespace) -> dict[str, A
         if now["state"] != "ended":
             c.post(f"/api/sorties/{sid}/stop")
         flown_s = time.monotonic() - t0
-        jobs = c.get(f"/api/sorties/{sid}/online").json()["jobs"]
+        # The sortie has ended (GET .../online answers 404 now): its retrainer still knows.
+        retrainer = server.app.state.online_retrainers[sid]  # type: ignore[attr-defined]
+        jobs = list(retrainer.jobs)
         deadline = time.monotonic() + args.settle_s
         while True:  # the last online job may still be gating: let it finish
             states = [c.get(f"/api/jobs/{j}").json()["status"] for j in jobs]
@@ -101,7 +103,6 @@ def fly(server: LiveServer, token: str, args: argparse.Namespace) -> dict[str, A
             time.sleep(1.0)
         final = c.get(f"/api/sorties/{sid}").json()
         steps = c.get(f"/api/sorties/{sid}/steps", params={"limit": 1000}).json()["items"]
-    retrainer = server.app.state.online_retrainers[sid]  # type: ignore[attr-defined]
     return {
         "sortie": sid,
         "flown_s": round(flown_s, 1),

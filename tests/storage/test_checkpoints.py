@@ -302,3 +302,63 @@ def test_lineage_stops_at_a_parent_cycle_written_around_the_registry(session):
     session.commit()
     session.expire_all()
     assert [c.id for c in lineage(session, b.id)] == [a.id, b.id]
+
+
+def test_a_jobs_candidates_are_found_by_its_id_and_a_never_flown_one_can_be_discarded(
+    engine, session, world
+):
+    from storage.checkpoints import discard_candidate, job_candidates
+
+    recorder = SortieRecorder(engine)
+    sortie = record_rollout(
+        recorder, synthetic_rollout(seed=1, n_steps=4), vehicle_id=world.vehicle_id
+    )
+    root = _candidate(session, 1)
+    promote(session, root.id)
+    job = enqueue_retrain(session, method="SPAR-HA", sortie_ids=[sortie])
+    other = enqueue_retrain(session, method="SPAR-HA", sortie_ids=[sortie])
+
+    def of_job(i: int, job_id: int) -> Checkpoint:
+        return register_candidate(
+            session,
+            method="SPAR-HA",
+            config={"job_id": job_id},
+            sha256=_sha(i),
+            path=f"ckpt/{i}.pt",
+            parent_id=root.id,
+            trained_on=[sortie],
+        )
+
+    first, second, elsewhere = of_job(2, job.id), of_job(3, job.id), of_job(4, other.id)
+    assert [c.id for c in job_candidates(session, job.id)] == [first.id, second.id]
+    assert [c.id for c in job_candidates(session, other.id)] == [elsewhere.id]
+    assert list(job_candidates(session, 424242)) == []
+
+    discard_candidate(session, second.id, reason="a duplicate", actor_id=world.admin.id)
+    assert [c.id for c in job_candidates(session, job.id)] == [first.id]
+    assert session.get(Checkpoint, second.id) is None
+    [event] = [e for e in list_audit(session) if e.action == "checkpoint.discard"]
+    assert event.target == f"checkpoint:{second.id}" and event.actor_id == world.admin.id
+    assert event.detail == {"reason": "a duplicate", "sha256": _sha(3), "path": "ckpt/3.pt"}
+    assert list(trained_on(session, first.id)) == [sortie]  # the others keep their provenance
+
+    child = register_candidate(
+        session, method="SPAR-HA", config={}, sha256=_sha(5), path="c.pt", parent_id=first.id
+    )
+    with pytest.raises(DeletionRefusedError, match="is a parent"):
+        discard_candidate(session, first.id, reason="x")
+    with pytest.raises(DeletionRefusedError, match="has been active"):
+        discard_candidate(session, root.id, reason="x")
+    promote(session, child.id, override_reason="flown by hand")
+    with pytest.raises(DeletionRefusedError, match="has been active"):
+        discard_candidate(session, child.id, reason="x")
+    with pytest.raises(NotFoundError):
+        discard_candidate(session, 424242, reason="x")
+    assert session.get(Checkpoint, first.id) is not None
+    from storage.jobs import claim_next_job, succeed_job
+
+    while (claimed := claim_next_job(session, worker="w")) is not None and claimed.id != other.id:
+        pass
+    succeed_job(session, other.id, result_checkpoint_id=elsewhere.id, worker="w")
+    with pytest.raises(DeletionRefusedError, match="a job's result"):
+        discard_candidate(session, elsewhere.id, reason="x")

@@ -107,3 +107,18 @@ def test_higher_priority_jobs_are_claimed_first(session, sortie):
     online = enqueue_retrain(session, method="spar-ha", sortie_ids=[sortie], priority=10)
     claims = [claim_next_job(session, worker="w") for _ in range(2)]
     assert [c.id if c is not None else None for c in claims] == [online.id, normal.id]
+
+
+def test_recorded_interventions_count_the_intervened_steps_of_the_sorties(engine, session, world):
+    from storage.jobs import recorded_interventions
+    from tests.storage.rollouts import record_rollout, synthetic_rollout
+
+    recorder = SortieRecorder(engine)
+    rollouts = [synthetic_rollout(seed=s, n_steps=n) for s, n in ((1, 12), (2, 30))]
+    ids = [record_rollout(recorder, r, vehicle_id=world.vehicle_id) for r in rollouts]
+    expected = [sum(s.intervened for s in r.steps) for r in rollouts]
+    assert all(expected)
+    assert recorded_interventions(session, ids[:1]) == expected[0]
+    assert recorded_interventions(session, ids) == sum(expected)
+    assert recorded_interventions(session, []) == 0
+    assert recorded_interventions(session, [424242]) == 0
