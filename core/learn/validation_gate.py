@@ -362,7 +362,9 @@ def compare_paired(candidate: EvalResult, reference: EvalResult) -> PairedCompar
     pairs = list(zip(candidate.episodes, ref, strict=True))
     for c, r in pairs:
         if (c.river_seed, c.ic_seed) != (r.river_seed, r.ic_seed):
-            raise ValueError(f"unpaired episodes: {c.river_seed}/{c.ic_seed} vs {r.river_seed}")
+            raise ValueError(
+                f"unpaired episodes: {c.river_seed}/{c.ic_seed} vs {r.river_seed}/{r.ic_seed}"
+            )
     return PairedComparison(
         reward=paired_t_test(
             [c.total_reward for c, _ in pairs], [r.total_reward for _, r in pairs]
