@@ -20,7 +20,8 @@ from sqlalchemy import Engine
 from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import Session, sessionmaker
 
-from core.learn.validation_gate import FAST_GATE, FULL_GATE, GateSettings
+from core.learn.product_default import PRODUCT_DEFAULT_MIN_INTERVENTIONS
+from core.learn.validation_gate import FULL_GATE, GateSettings
 from server.worker.job_runner import JobOutcome, JobRunner
 from server.worker.lease import LeaseKeeper
 from storage.db import make_sessionmaker
@@ -46,8 +47,9 @@ class WorkerSettings:
     lease_s: float = DEFAULT_LEASE_S
     heartbeat_s: float = DEFAULT_LEASE_S / 6
     poll_s: float = DEFAULT_POLL_S
-    gate: GateSettings = FULL_GATE
-    fast_gate: GateSettings = FAST_GATE
+    gate: GateSettings = FULL_GATE  # every job's, online ones included
+    # The fewest usable interventions a job retrains on (core.learn.data_floor).
+    min_interventions: int = PRODUCT_DEFAULT_MIN_INTERVENTIONS
 
     def __post_init__(self) -> None:
         if not self.name:
@@ -59,6 +61,8 @@ class WorkerSettings:
             )
         if self.poll_s <= 0:
             raise ValueError(f"poll interval must be > 0, got {self.poll_s}")
+        if self.min_interventions < 0:
+            raise ValueError(f"min_interventions must be >= 0, got {self.min_interventions}")
 
 
 def warm_up() -> None:
@@ -82,7 +86,7 @@ class Worker:
             data_dir,
             settings.name,
             gate=settings.gate,
-            fast_gate=settings.fast_gate,
+            min_interventions=settings.min_interventions,
         )
         self._stop = threading.Event()
         self.ready = threading.Event()  # set once warmed up, just before the first claim

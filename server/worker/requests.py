@@ -31,14 +31,16 @@ def queue_retrain(
     hyperparams: Mapping[str, Any] | None = None,
     parent_id: int | None = None,
     requested_by_id: int | None = None,
-    fast_gate: bool = False,
     auto_promote: bool = False,
+    promote_only_if_decisive: bool = False,
     priority: int = 0,
 ) -> RetrainJob:
     """Check the request (method, hyperparameters, sorties with steps, parent) and queue it.
 
-    The job records the resolved method and every hyperparameter, so it runs the same
-    way whatever the defaults become. ``RetrainRequestError`` for anything wrong.
+    The job records the resolved method and every hyperparameter, so it runs the same way
+    whatever the defaults become. Every job runs the worker's full gate (and its floor of
+    interventions); ``auto_promote`` promotes what the gate passed (only when decisively
+    better with ``promote_only_if_decisive``). ``RetrainRequestError`` for anything wrong.
     """
     try:
         spec = resolve_retrain_spec(method, hyperparams)
@@ -49,8 +51,9 @@ def queue_retrain(
         raise RetrainRequestError(f"sortie ids must not repeat: {ids}")
     config = {
         "retrain": spec.config.to_dict(),
-        "gate": "fast" if fast_gate else "full",
+        "gate": "full",
         "auto_promote": bool(auto_promote),
+        "promote_only_if_decisive": bool(promote_only_if_decisive),
     }
     if not ids:
         raise RetrainRequestError("a retrain needs at least one sortie")
