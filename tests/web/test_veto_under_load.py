@@ -1,7 +1,9 @@
 """Veto mode at the smallest window (0.2 s) with the page's main thread under load: the page
 shows each step a step or two after the server opened it, so a key press often names a
 step that already flew. Every press must still stop the drone: the step open when the stop
-arrives waits for the overseer, and the page shows which step that is and its proposal."""
+arrives waits for the overseer, and the page shows which step that is and its proposal. An
+override sent for a step that flew is never applied to another one: that step waits and
+the page offers it again."""
 
 from __future__ import annotations
 
@@ -60,8 +62,26 @@ def fly_until_stopped(page: Page, run: SortieRun) -> tuple[int, int] | str:
     return int(shown), stopped
 
 
+def start_loaded_veto_sortie(page: Page, console: LiveConsole, river_seed: int) -> SortieRun:
+    """A veto sortie at the smallest window, flying, on a page under load."""
+    sortie = create_sortie(
+        console, "olga", preset="easy", river_seed=river_seed, mode="veto", veto_window_s=WINDOW_S
+    )
+    page.goto(f"/overseer.html?sortie={sortie['id']}")
+    expect(page.get_by_test_id("link")).to_have_text("link ok")
+    page.context.new_cdp_session(page).send(
+        "Emulation.setCPUThrottlingRate", {"rate": CPU_SLOWDOWN}
+    )
+    page.evaluate(BUSY_LOOP)
+    run = console.state.manager.get(sortie["id"])
+    assert run is not None
+    page.click("#btn-start")
+    return run
+
+
 def approve_and_wait(page: Page, run: SortieRun, t: int) -> None:
-    """Approve what the page shows (step ``t``, stopped) and wait until it flew."""
+    """Approve step ``t`` (stopped) once the page shows it, and wait until it flew."""
+    expect(page.locator("#proposal-what")).to_have_text(f"space flies t={t}:")
     page.keyboard.press("Space")
     wait_for(lambda: run.loop.t > t or not run.live, what=f"t={t} to fly")
 
@@ -77,18 +97,7 @@ def fly_one_sortie(
     """Up to ``rounds`` key presses in one veto sortie, each checked to have stopped the
     drone: per press whether it named a step that had already flown, and the number of
     presses that came after the episode's last step."""
-    sortie = create_sortie(
-        console, "olga", preset="easy", river_seed=river_seed, mode="veto", veto_window_s=WINDOW_S
-    )
-    page.goto(f"/overseer.html?sortie={sortie['id']}")
-    expect(page.get_by_test_id("link")).to_have_text("link ok")
-    page.context.new_cdp_session(page).send(
-        "Emulation.setCPUThrottlingRate", {"rate": CPU_SLOWDOWN}
-    )
-    page.evaluate(BUSY_LOOP)
-    run = console.state.manager.get(sortie["id"])
-    assert run is not None
-    page.click("#btn-start")
+    run = start_loaded_veto_sortie(page, console, river_seed)
     late: list[bool] = []
     too_late = 0
     stopped_ts: list[int] = []
@@ -116,7 +125,7 @@ def fly_one_sortie(
         stopped_ts.append(stopped)
         approve_and_wait(page, run, stopped)
     end_sortie(console, run)
-    steps = steps_of(console, "olga", sortie["id"])["items"]
+    steps = steps_of(console, "olga", run.sortie_id)["items"]
     humans = [s["t"] for s in steps if s["decision_source"] == "human"]
     assert humans == stopped_ts  # the overseer decided exactly the steps that stopped
     assert all(s["decision_source"] == "timeout" for s in steps if s["t"] not in humans)
@@ -140,4 +149,89 @@ def test_a_key_stops_the_countdown_every_time_at_the_smallest_window_under_load(
         f"{len(late)} of {ROUNDS} key presses stopped the countdown; {sum(late)} named a step "
         f"that had already flown; {too_late} more came after an episode's last step; "
         f"{sorties} sorties"
+    )
+
+
+OVERRIDE_ROUNDS = 10
+YAW_LEFT = [1, 0, 1, 1]
+# Compose yaw left and send it at once, as quick hands do: both keys in one task, so the
+# page cannot catch up in between. Returns the step shown and the one the override named.
+QUICK_OVERRIDE = """() => {
+    const shown = window.sparFlight.proposal?.t ?? null;
+    for (const key of ["a", "Enter"]) {
+        document.dispatchEvent(new KeyboardEvent("keydown", { key, bubbles: true }));
+    }
+    return [shown, window.sparFlight.sentFor];
+}"""
+
+
+def stored_step(console: LiveConsole, run: SortieRun, t: int) -> dict | None:
+    res = console.call("olga", "GET", f"/api/sorties/{run.sortie_id}/steps/{t}")
+    return dict(res.json()) if res.status_code == 200 else None
+
+
+def override_round(page: Page, console: LiveConsole, run: SortieRun) -> tuple[str, int | None]:
+    """One quick override while a countdown shows: ("applied", t) when it reached the step
+    the page showed, ("late", t) when that step had flown (the override was refused and
+    the step open now waits, offered again), ("stopped", None) when the page showed no
+    step to override (only the stop went); ("ended", None) if the episode ended first."""
+    page.wait_for_function(SHOWS_A_COUNTDOWN, timeout=30_000)
+    if page.evaluate("window.sparFlight.state") == "ended":
+        return "ended", None
+    shown, sent = page.evaluate(QUICK_OVERRIDE)
+
+    def settled() -> str | None:
+        if sent is not None and sent == shown:
+            step = stored_step(console, run, sent)
+            if step is not None and step["decision_source"] == "human":
+                return "applied"
+            if step is not None and stopped_step(run) is not None:
+                return "late"
+        elif stopped_step(run) is not None:
+            return "stopped"
+        return None if run.live else "ended"
+
+    outcome = wait_for(settled, what=f"the override for t={sent} to settle")
+    if outcome != "late":
+        return outcome, sent if outcome == "applied" else None
+    waiting = stopped_step(run)
+    assert waiting is not None and waiting > sent
+    # Offered again: the page shows the step that waits and says the override did not apply.
+    expect(page.locator("#proposal-what")).to_have_text(f"space flies t={waiting}:")
+    expect(page.locator("#decide-status")).to_contain_text("not applied")
+    return "late", sent
+
+
+def test_a_late_override_is_never_applied_to_a_step_the_overseer_has_not_seen(
+    pages: OpenPage, console: LiveConsole
+) -> None:
+    page = pages("olga")
+    outcomes: list[str] = []
+    sorties = 0
+    while outcomes.count("applied") + outcomes.count("late") < OVERRIDE_ROUNDS:
+        assert sorties < 10, f"{outcomes} in {sorties} sorties: the episodes keep ending"
+        run = start_loaded_veto_sortie(page, console, 51 + sorties)
+        sorties += 1
+        applied: list[int] = []
+        while run.live and outcomes.count("applied") + outcomes.count("late") < OVERRIDE_ROUNDS:
+            outcome, t = override_round(page, console, run)
+            outcomes.append(outcome)
+            if outcome == "ended":
+                break
+            if outcome == "applied":
+                assert t is not None
+                applied.append(t)
+                continue
+            waiting = stopped_step(run)
+            if waiting is not None:
+                approve_and_wait(page, run, waiting)  # decide what the page now shows
+        end_sortie(console, run)
+        steps = steps_of(console, "olga", run.sortie_id)["items"]
+        # The override reached exactly the steps the page showed when it was sent.
+        assert [s["t"] for s in steps if s["intervened"]] == applied
+        assert all(s["human_action"] == YAW_LEFT for s in steps if s["intervened"])
+    print(
+        f"{outcomes.count('applied')} overrides reached the step shown, "
+        f"{outcomes.count('late')} came late and were not applied (the open step waited), "
+        f"{outcomes.count('stopped')} only stopped; {sorties} sorties"
     )

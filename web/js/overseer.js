@@ -107,6 +107,7 @@ class FlightView {
     this.keyed = new Set(); // branches the overseer set while composing
     this.countdown = null; // {t, endsAt, total} while the veto countdown runs
     this.stopSentFor = null; // t (or "next": no step shown) of the countdown stop in flight
+    this.lateDecisionFor = null; // t of a decision refused because its step had flown
     this.checkpoints = new Map();
     this.ckptChange = null; // {from, to, t}: the last hot-swap, shown in the top bar for a while
     this.failsafe = null; // the last failsafe event until the sortie runs again
@@ -293,7 +294,8 @@ class FlightView {
       this.composed = null;
       this.sentFor = null;
       this.stopSentFor = null;
-      this.say(m.countdown_stopped ? `countdown stopped at t=${m.t}: decide with space or Enter` : "");
+      if (m.countdown_stopped) this.say(...this.stoppedText(m.t, null));
+      else this.say("");
     }
     if (m.mode) this.mode = m.mode;
     // The state comes only from the server's state messages: a held step is offered again
@@ -329,15 +331,16 @@ class FlightView {
       this.proposal = { ...shown, countdown_stopped: true, countdown_ms: null };
     }
     this.stopSentFor = m.t;
-    const seen = m.seen_t;
+    this.say(...this.stoppedText(m.t, m.seen_t));
+  }
+
+  /** [text, warn] once step t waits for the overseer; seen: the step their key named. */
+  stoppedText(t, seen) {
+    const late = this.lateDecisionFor;
     let why = "";
-    if (seen !== null && seen !== undefined && seen !== m.t) {
-      why = this.lateDecisionFor === seen
-        ? ` (your decision for t=${seen} came after it flew: not applied)`
-        : ` (t=${seen}, the step you saw, flew before your key arrived)`;
-    }
-    this.lateDecisionFor = null;
-    this.say(`countdown stopped at t=${m.t}${why}: decide with space or Enter`, Boolean(why));
+    if (late !== null && late !== t) why = ` (your decision for t=${late} came after it flew: not applied)`;
+    else if (seen !== null && seen !== undefined && seen !== t) why = ` (t=${seen}, the step you saw, flew before your key arrived)`;
+    return [`countdown stopped at t=${t}${why}: decide with space or Enter`, Boolean(why)];
   }
 
   onStep(m) {
@@ -419,6 +422,7 @@ class FlightView {
       return;
     }
     this.sentFor = t;
+    this.lateDecisionFor = null;
     this.countdown = null;
     this.say(action === null ? `approving t=${t}…` : `overriding t=${t} with ${describeAction(action)}…`);
     this.render();
