@@ -10,6 +10,7 @@ morphological close that fills specular glints. Every threshold is a field of
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -126,7 +127,9 @@ def _kernel(size: int) -> np.ndarray | None:
 
 
 def _bounded(name: str, value: object, lo: float, hi: float) -> None:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not np.isfinite(value):
+    # An int is finite however long (np.isfinite raised TypeError past 64 bits).
+    finite = isinstance(value, int) or (isinstance(value, float) and math.isfinite(value))
+    if isinstance(value, bool) or not finite:
         raise SegmenterParamsError(f"{name} must be a number, got {value!r}")
     if not lo <= value <= hi:
         raise SegmenterParamsError(f"{name} must be within [{lo:g}, {hi:g}], got {value}")

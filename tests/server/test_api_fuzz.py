@@ -44,6 +44,10 @@ CHECKS = (
     "unsupported_method",
     "allow_header_conformance",
 )
+# Integers at the store's edge (a 64-bit signed column) mixed into every generated integer:
+# in positive cases when the schema admits them (an id with no maximum: the OverflowError
+# of issue 18), in negative ones when it does not (then a 422 is the only right answer).
+STORAGE_EDGES = [2**63 - 1, 2**63, -(2**63) - 1, 2**64]
 # Operations after which the admin's token may be gone (it logged out, revoked itself).
 REVOKING = {("POST", "/api/auth/logout"), ("DELETE", "/api/tokens/{token_id}")}
 
@@ -52,32 +56,51 @@ pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
 
 @dataclass
 class Console:
-    """The fuzzed server: its address and an admin token that is renewed when revoked."""
+    """The fuzzed server, and the admin's tokens: ``token`` is the one cases are sent
+    with (a fuzzed logout or revocation may end it); ``reserve`` is never sent by a case
+    and only mints the next ``token``, so the run needs no second login (whose outcome
+    would depend on the login limiter, which the fuzzer exercises too)."""
 
     url: str
-    token: str = ""
     admin_id: int = 0
+    reserve: str = ""
+    reserve_id: int = 0
+    token: str = ""
     cases: dict[str, int] = field(default_factory=dict)
 
-    def login(self) -> None:
+    def start(self) -> None:
         r = httpx.post(
             f"{self.url}/api/auth/login",
             json={"username": "admin", "password": ADMIN_PASSWORD},
             timeout=30,
         )
         r.raise_for_status()
-        self.token = r.json()["token"]
+        self.reserve = r.json()["token"]
         self.admin_id = int(r.json()["user"]["id"])
+        tokens = self._as_reserve("GET", f"/api/users/{self.admin_id}/tokens").json()
+        self.reserve_id = max(int(t["id"]) for t in tokens)  # the session just issued
+        self.mint()
+
+    def mint(self) -> None:
+        """A new API token for the cases, issued with the reserve."""
+        r = self._as_reserve("POST", f"/api/users/{self.admin_id}/tokens", json={"name": "fuzz"})
+        self.token = r.json()["token"]
 
     def ensure_token(self) -> None:
-        """Log in again when a fuzzed logout or revocation ended the admin's token."""
-        r = httpx.get(
+        """A new token when a fuzzed logout or revocation ended the one in use."""
+        me = httpx.get(
             f"{self.url}/api/auth/me",
             headers={"Authorization": f"Bearer {self.token}"},
             timeout=30,
         )
-        if r.status_code == 401:
-            self.login()
+        if me.status_code == 401:
+            self.mint()
+
+    def _as_reserve(self, method: str, path: str, **kwargs: Any) -> httpx.Response:
+        headers = {"Authorization": f"Bearer {self.reserve}"}
+        r = httpx.request(method, f"{self.url}{path}", headers=headers, timeout=30, **kwargs)
+        r.raise_for_status()
+        return r
 
     def count(self, who: str) -> None:
         self.cases[who] = self.cases.get(who, 0) + 1
@@ -119,7 +142,7 @@ def console(
         live = Console(url)
         served = httpx.get(f"{url}/openapi.json", timeout=10).json()
         assert served == _document(), "spar serve serves another OpenAPI document"
-        live.login()
+        live.start()
         yield live
     finally:
         proc.send_signal(signal.SIGINT)
@@ -150,7 +173,9 @@ def _fuzz_schema() -> Any:
     config = SchemathesisConfig.from_dict(
         {
             "seed": SEED,
+            "dictionaries": {"storage-edges": {"values": STORAGE_EDGES}},
             "generation": {
+                "dictionaries": {"integer": {"dictionary": "storage-edges", "probability": 0.2}},
                 "max-examples": MAX_EXAMPLES,
                 "deterministic": True,
                 "no-shrink": True,  # a failure is reported as found: bounded time
@@ -180,11 +205,13 @@ def _names_id(case: Any, name: str, row_id: int) -> bool:
 
 @schema.parametrize()
 def test_every_operation_as_an_admin(case: Any, console: Console) -> None:
-    # Demoting, disabling or re-passwording the fuzzing admin would end the run's
-    # credentials, not find a bug: that account is never the target (however its id is
-    # spelled: 1, "1", "01" all reach it).
+    # Demoting, disabling or re-passwording the fuzzing admin, or revoking the reserve
+    # token, would end the run's credentials, not find a bug: neither is ever the target
+    # (however its id is spelled: 1, "1", "01" all reach it).
     if case.method.upper() == "PATCH" and _names_id(case, "user_id", console.admin_id):
         case.path_parameters["user_id"] = console.admin_id + 10_000
+    if case.method.upper() == "DELETE" and _names_id(case, "token_id", console.reserve_id):
+        case.path_parameters["token_id"] = console.reserve_id + 10_000
     console.count("admin")
     case.call_and_validate(
         base_url=console.url, headers={"Authorization": f"Bearer {console.token}"}

@@ -63,6 +63,8 @@ def test_read_change_and_reset_the_parameters(server, tokens):
         ({"value_min": -1}, "value_min must be within [0, 255], got -1"),
         ({"texture_window": 4}, "texture_window must be odd, got 4"),
         ({"close_size": 40}, "close_size must be within [0, 31], got 40"),
+        # Past 64 bits (found by tests/server/test_api_fuzz.py: a 500 before).
+        ({"saturation_min": 2**64}, f"saturation_min must be within [0, 255], got {2**64}"),
         ({}, "no parameter given"),
     ],
 )
