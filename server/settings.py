@@ -45,8 +45,8 @@ class ServerSettings(BaseSettings):
     # Proxies (addresses or networks, e.g. ["10.0.0.5", "172.18.0.0/16"]) whose
     # X-Forwarded-For names the client; from any other peer the header is ignored.
     trusted_proxies: list[str] = Field(default_factory=list)
-    # The largest request body read (a bigger one is a 413, unparsed). The largest
-    # legitimate one, a retrain of 1000 sorties, is about 20 KiB.
+    # The largest request body read (a bigger one is a 413, unparsed); the largest
+    # legitimate ones fit in half of the default (tests/server/test_request_bodies.py).
     max_body_bytes: Annotated[int, Field(ge=1024, le=16 * 2**20)] = 64 * 1024
     # How often open WebSockets' tokens are re-read from the store: a revocation made
     # outside this process (``spar users revoke-token``) or an expiry closes them within
