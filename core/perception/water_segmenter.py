@@ -127,9 +127,10 @@ def _kernel(size: int) -> np.ndarray | None:
 
 
 def _bounded(name: str, value: object, lo: float, hi: float) -> None:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise SegmenterParamsError(f"{name} must be a number, got {value!r}")
     # An int is finite however long (np.isfinite raised TypeError past 64 bits).
-    finite = isinstance(value, int) or (isinstance(value, float) and math.isfinite(value))
-    if isinstance(value, bool) or not finite:
+    if isinstance(value, float) and not math.isfinite(value):
         raise SegmenterParamsError(f"{name} must be a number, got {value!r}")
     if not lo <= value <= hi:
         raise SegmenterParamsError(f"{name} must be within [{lo:g}, {hi:g}], got {value}")

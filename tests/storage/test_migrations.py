@@ -25,6 +25,13 @@ from storage.relabels import relabel_step
 from storage.users import DEFAULT_TOKEN_LIFETIME, issue_token
 from tests.storage.rollouts import record_rollout, synthetic_rollout
 
+# SQLite cannot reflect an index on an expression (uq_users_username_folded, 0006): the
+# comparisons below skip it there and say so; on PostgreSQL they compare it.
+pytestmark = [
+    pytest.mark.filterwarnings("ignore:Skipped unsupported reflection of expression-based index"),
+    pytest.mark.filterwarnings("ignore:autogenerate skipping metadata-specified expression-based"),
+]
+
 
 def test_upgrade_from_empty_creates_the_schema_of_the_models(empty_db_url):
     engine = make_engine(empty_db_url)
