@@ -11,11 +11,13 @@ from importlib.metadata import version
 from pathlib import Path
 
 import cv2
-from fastapi import APIRouter, FastAPI, Request
+from fastapi import APIRouter, FastAPI, Request, Response
+from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from fastapi.routing import APIRoute
 from fastapi.staticfiles import StaticFiles
 from starlette.concurrency import run_in_threadpool
+from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import Match, Mount
 from starlette.types import Scope
 from uvicorn.middleware.proxy_headers import ProxyHeadersMiddleware
@@ -23,7 +25,9 @@ from uvicorn.middleware.proxy_headers import ProxyHeadersMiddleware
 from core.runner import LoopObserver
 from core.sim import RiverEnv
 from server.api import ws
-from server.api.errors import ApiRoute, install_error_handling
+from server.api.body_limit import BodyLimit
+from server.api.errors import ApiRoute, MethodTable, http_error_handler, validation_error_response
+from server.api.openapi_errors import declare_errors
 from server.api.routes import (
     auth,
     checkpoints,
@@ -173,7 +177,17 @@ def create_app(
         lifespan=lifespan,
     )
     app.include_router(api_router())
-    install_error_handling(app, api_routes(), max_body_bytes=settings.max_body_bytes)
+    routes = api_routes()
+    declare_errors(app, routes)
+    app.add_middleware(BodyLimit, max_body_bytes=settings.max_body_bytes)
+    app.add_exception_handler(
+        StarletteHTTPException,
+        http_error_handler(MethodTable(routes), settings.max_body_bytes),
+    )
+
+    @app.exception_handler(RequestValidationError)
+    async def invalid_request(_request: Request, exc: RequestValidationError) -> Response:
+        return validation_error_response(exc)
 
     @app.exception_handler(StorageError)
     async def storage_error(_request: Request, exc: StorageError) -> JSONResponse:

@@ -1,47 +1,29 @@
-"""Error answers: their two bodies, the handlers that write them, and the OpenAPI entries
-that declare them, operation by operation.
+"""Error answers: the two bodies every refusal has, and the handlers that write them.
 
 Every 4xx is ``ErrorOut`` (``{"detail": "<reason>"}``); a request that fails its schema
-is ``ValidationErrorOut``, which adds FastAPI's list of field ``errors``. Which statuses
-an operation can answer follows from what the route depends on, so a new route is
-documented without a list to keep up to date:
-
-- 401: it needs a principal (``server.deps.current_principal``);
-- 403: it needs a role, or it changes state (a cookie request without its CSRF header);
-- 404: it names a resource in its path;
-- 413 and 422: it takes a body (over the size limit; not JSON or not its schema), and
-  422 as well for any path or query parameter;
-- anything else the route lists in its decorator's ``responses`` (409, 429, ...).
-
-A method a path does not have is a 405 whose ``Allow`` lists every method of that path
-(Starlette names only the first route that matched the path).
+is ``ValidationErrorOut``, which adds FastAPI's list of field ``errors``. A method a path
+does not have is a 405 whose ``Allow`` lists every method of that path (Starlette names
+only the first route that matched it). ``server.api.openapi_errors`` declares, per
+operation, which of these answers it gives.
 """
 
 from __future__ import annotations
 
-import json
 import math
-from collections.abc import Awaitable, Callable, Iterator, Sequence
+from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, Final
+from typing import Any
 
-from fastapi import FastAPI, Request, Response
-from fastapi.dependencies.models import Dependant
-from fastapi.dependencies.utils import get_flat_params
+from fastapi import Request, Response
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from fastapi.routing import APIRoute
 from pydantic import BaseModel
-from starlette.datastructures import Headers
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import compile_path
-from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from server.api.params import exact_integer_bounds
-from server.deps import current_principal, required_roles
-from server.security import UNSAFE_METHODS
+from server.api.body_limit import body_too_large
 
-MEDIA = "application/json"
 NO_BODY_STATUSES = frozenset({204, 304})
 
 
@@ -69,18 +51,6 @@ class ValidationErrorOut(ErrorOut):
     errors: list[FieldError] | None = None
 
 
-DESCRIPTIONS: Final[dict[int, str]] = {
-    400: "Bad request",
-    401: "Not logged in: no token, or an unknown, revoked or expired one",
-    403: "Forbidden: the role may not do this, or a cookie request lacks its X-CSRF-Token",
-    404: "Not found",
-    409: "Conflict with the current state",
-    413: "Request body over the size limit",
-    422: "Invalid request: not JSON, or not the schema (the fields are listed)",
-    429: "Too many failed logins: retry after Retry-After seconds",
-}
-
-
 @dataclass(frozen=True)
 class ApiRoute:
     """A REST route with its full path (``/api`` and its router's prefix included)."""
@@ -94,7 +64,6 @@ class ApiRoute:
         return compile_path(self.path)[1]
 
 
-# ------------------------------------------------------------------ the handlers
 def validation_error_response(exc: RequestValidationError) -> JSONResponse:
     """The 422 of a request that failed its schema: the reasons joined, and the list."""
     errors = [_finite(e) for e in exc.errors()]
@@ -124,50 +93,6 @@ def _finite(value: Any) -> Any:
     if value is None or isinstance(value, str | int | float):
         return value
     return str(value)
-
-
-def body_too_large(max_body_bytes: int) -> str:
-    """The reason of a 413."""
-    return f"request body over {max_body_bytes} bytes (SPAR_MAX_BODY_BYTES): refused unparsed"
-
-
-class BodyLimit:
-    """ASGI middleware: no request body over ``max_body_bytes`` is read. One that says
-    its size (``Content-Length``) is answered 413 at once, unread; one that does not (a
-    chunked body) is cut off with a 413 when its bytes pass the limit, before a route or
-    the JSON parser has seen it whole."""
-
-    def __init__(self, app: ASGIApp, max_body_bytes: int) -> None:
-        self.app = app
-        self.max_body_bytes = max_body_bytes
-
-    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        if scope["type"] != "http":
-            await self.app(scope, receive, send)
-            return
-        declared = Headers(scope=scope).get("content-length", "")
-        if declared.isdigit() and int(declared) > self.max_body_bytes:
-            response = JSONResponse(
-                {"detail": body_too_large(self.max_body_bytes)},
-                413,
-                headers={"Connection": "close"},  # the unread body ends the connection
-            )
-            await response(scope, receive, send)
-            return
-        received = 0
-
-        async def counted() -> Message:
-            nonlocal received
-            message = await receive()
-            if message["type"] == "http.request":
-                received += len(message.get("body", b""))
-                if received > self.max_body_bytes:
-                    # Raised where the route reads its body: FastAPI passes an
-                    # HTTPException on, and the handler below writes the 413.
-                    raise StarletteHTTPException(413, headers={"Connection": "close"})
-            return message
-
-        await self.app(scope, counted, send)
 
 
 class MethodTable:
@@ -206,90 +131,3 @@ def http_error_handler(
         return JSONResponse({"detail": detail}, exc.status_code, headers=headers)
 
     return handle
-
-
-# ------------------------------------------------------------ the OpenAPI entries
-def error_statuses(route: APIRoute, method: str) -> set[int]:
-    """The 4xx statuses ``route`` can answer to ``method`` (see the module docstring)."""
-    calls = {d.call for d in _dependants(route.dependant) if d.call is not None}
-    statuses = {int(code) for code in route.responses if 400 <= int(code) < 500}
-    if current_principal in calls:
-        statuses.add(401)
-        if method in UNSAFE_METHODS or any(required_roles(call) for call in calls):
-            statuses.add(403)
-    if route.dependant.path_params:
-        statuses.add(404)
-    if route.body_field is not None:
-        statuses |= {413, 422}
-    if get_flat_params(route.dependant):  # a path, query, header or cookie parameter
-        statuses.add(422)
-    return statuses
-
-
-def _dependants(dependant: Dependant) -> Iterator[Dependant]:
-    """Every dependency of ``dependant``, however deep."""
-    for sub in dependant.dependencies:
-        yield sub
-        yield from _dependants(sub)
-
-
-def document_errors(doc: dict[str, Any], routes: Sequence[ApiRoute]) -> None:
-    """Declare each operation's error answers in ``doc`` (in place), with their bodies."""
-    schemas = doc.setdefault("components", {}).setdefault("schemas", {})
-    for model in (ErrorOut, ValidationErrorOut):
-        schema = model.model_json_schema(ref_template="#/components/schemas/{model}")
-        schemas.update(schema.pop("$defs", {}))
-        schemas[model.__name__] = schema
-    for api_route in routes:
-        operations = doc["paths"].get(api_route.path_format, {})
-        for method in api_route.route.methods or ():
-            operation = operations.get(method.lower())
-            if operation is None:
-                continue  # not in the schema (include_in_schema=False)
-            responses = operation.setdefault("responses", {})
-            for status in error_statuses(api_route.route, method):
-                declared = api_route.route.responses.get(status, {})
-                model = ValidationErrorOut if status == 422 else ErrorOut
-                entry: dict[str, Any] = {
-                    "description": declared.get("description") or DESCRIPTIONS[status],
-                    "content": {MEDIA: {"schema": {"$ref": _ref(model.__name__)}}},
-                }
-                if "headers" in declared:
-                    entry["headers"] = declared["headers"]
-                responses[str(status)] = entry
-            operation["responses"] = dict(sorted(responses.items()))
-    # FastAPI's own 422 body (``detail`` as a list) is no answer of this API.
-    schemas.pop("HTTPValidationError", None)
-    if f'"{_ref("ValidationError")}"' not in json.dumps(doc):
-        schemas.pop("ValidationError", None)
-
-
-def _ref(name: str) -> str:
-    return f"#/components/schemas/{name}"
-
-
-def install_error_handling(
-    app: FastAPI, routes: Sequence[ApiRoute], *, max_body_bytes: int
-) -> None:
-    """Register the handlers and the body limit, and make
-    ``app.openapi()`` declare every error answer (and the exact integer bounds)."""
-    app.add_middleware(BodyLimit, max_body_bytes=max_body_bytes)
-    table = MethodTable(routes)
-    app.add_exception_handler(StarletteHTTPException, http_error_handler(table, max_body_bytes))
-
-    async def invalid_request(_request: Request, exc: Exception) -> Response:
-        assert isinstance(exc, RequestValidationError)
-        return validation_error_response(exc)
-
-    app.add_exception_handler(RequestValidationError, invalid_request)
-    build = app.openapi
-
-    def openapi() -> dict[str, Any]:
-        if app.openapi_schema is None:
-            doc = build()
-            document_errors(doc, routes)
-            exact_integer_bounds(doc)
-        assert app.openapi_schema is not None
-        return app.openapi_schema
-
-    app.openapi = openapi  # type: ignore[method-assign]
