@@ -9,9 +9,11 @@ loop. The online worker starts its sorties once it said it is ready (the gate's 
 flights made).
 
 - ``step_to_new_weights_s``: from the N-th step (the trigger) to the first proposal by the
-  weights it produced: queue + claim + dataset + retrain + candidate + gate + promote +
-  swap (budget <= 2 s on 2 cores, set when the gate flew two episodes; the full gate's
-  paired flights cost more, see ``profile``); median and max over the swaps seen.
+  weights it produced (in that sortie or a later one): queue + claim + dataset + retrain +
+  candidate + gate + promote + swap (budget <= 2 s on 2 cores, set when the gate flew two
+  episodes; the full gate's paired flights cost more, see ``profile``); median and max over
+  the promotions seen. ``trigger_to_verdict_s``: from each trigger to its gate's verdict,
+  promoted or not.
 - ``swap_pause_ms``: the longest extra pause a swap adds between two steps: the time from
   one step's end to the next proposal on swap steps, minus the median on the others
   (budget <= 5 ms; negative when no swap step was slower than a median step). Beside it,
@@ -179,6 +181,10 @@ def fly_online(
     plain_gaps: list[float] = []
     triggers = 0
     outcomes: list[dict[str, Any]] = []
+    # Every trigger (job, when, its sortie's timeline) and every sortie's timeline: a job
+    # triggered in one sortie may land in the next (the gate takes longer than a sortie's end).
+    triggered: list[tuple[int, float, Timeline]] = []
+    timelines: list[Timeline] = []
     media = ThreadPoolExecutor(max_workers=1)
     for k in range(sorties):
         river_seed, ic_seed = 3 + k, k
@@ -221,38 +227,49 @@ def fly_online(
         end = vehicle.info.get("end_reason")
         recorder.end_sortie(sortie_id, end_reason=end if loop.done else None)
         triggers += len(online.jobs)
-        with sessions() as s:
-            for job_id, at in trigger_at.at.items():
-                job = get_job(s, job_id)
-                detail = job.detail or {}
-                outcomes.append(
-                    {
-                        "job": job_id,
-                        "status": str(job.status),
-                        "error": job.error,
-                        "gate_passed": detail.get("gate_passed"),
-                        "gate_decisive": detail.get("gate_decisive"),
-                        "gate_episodes": detail.get("gate_episodes"),
-                        "promoted": detail.get("promoted"),
-                        "gate_failures": detail.get("gate_failures"),
-                        "noop_reason": detail.get("noop_reason"),
-                        "stage_s": detail.get("stage_s"),
-                    }
-                )
-                result = job.result_checkpoint_id
-                first = [p for t, p in sorted(timeline.proposed.items()) if p[1] == result]
-                if result is not None and first:
-                    latencies.append(first[0][0] - at)
-                    outcomes[-1]["breakdown_s"] = breakdown(job, at, first[0][0], timeline)
+        triggered += [(job_id, at, timeline) for job_id, at in trigger_at.at.items()]
+        timelines.append(timeline)
         swap, plain = timeline.gaps_ms()
         swap_gaps += swap
         plain_gaps += plain
         print(
             f"  sortie {sortie_id}: {loop.t} steps, {len(online.jobs)} online retrains,"
-            f" {len(swap)} swaps, latencies so far {[round(x, 2) for x in latencies]}",
+            f" {len(swap)} swaps",
             flush=True,
         )
     media.shutdown()
+    _wait_finished(sessions, [job_id for job_id, _, _ in triggered])
+    proposals = sorted(p for tl in timelines for p in tl.proposed.values())
+    with sessions() as s:
+        for job_id, at, timeline in triggered:
+            job = get_job(s, job_id)
+            detail = job.detail or {}
+            gated = (detail.get("stage_s") or {}).get("gated")
+            outcomes.append(
+                {
+                    "job": job_id,
+                    "status": str(job.status),
+                    "error": job.error,
+                    "gate_passed": detail.get("gate_passed"),
+                    "gate_decisive": detail.get("gate_decisive"),
+                    "gate_episodes": detail.get("gate_episodes"),
+                    "promoted": detail.get("promoted"),
+                    "gate_failures": detail.get("gate_failures"),
+                    "noop_reason": detail.get("noop_reason"),
+                    "stage_s": detail.get("stage_s"),
+                    # From the trigger to the gate's verdict, whatever it was.
+                    "trigger_to_verdict_s": round(
+                        float(job.started_at.timestamp()) + timeline.wall_offset + gated - at, 3
+                    )
+                    if gated is not None and job.started_at is not None
+                    else None,
+                }
+            )
+            result = job.result_checkpoint_id
+            first = [when for when, ckpt in proposals if ckpt == result and when > at]
+            if result is not None and detail.get("promoted") and first:
+                latencies.append(first[0] - at)
+                outcomes[-1]["breakdown_s"] = breakdown(job, at, first[0], timeline)
     plain_median = statistics.median(plain_gaps) if plain_gaps else 0.0
     return {
         "online_triggers": triggers,
@@ -263,11 +280,22 @@ def fly_online(
         if latencies
         else None,
         "step_to_new_weights_all_s": [round(x, 3) for x in latencies],
+        "trigger_to_verdict_s": [o["trigger_to_verdict_s"] for o in outcomes],
         "swap_pause_ms": round(max(swap_gaps) - plain_median, 3) if swap_gaps else None,
         "swap_step_gaps_ms": [round(x, 3) for x in swap_gaps],
         "step_gap_median_ms": round(plain_median, 3),
         "step_gap_max_no_swap_ms": round(max(plain_gaps), 3) if plain_gaps else None,
     }
+
+
+def _wait_finished(sessions: Any, job_ids: list[int], timeout_s: float = 600) -> None:
+    """Until every online job has ended (the last ones may still be gating)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        with sessions() as s:
+            if all(get_job(s, j).status in ("succeeded", "failed", "cancelled") for j in job_ids):
+                return
+        time.sleep(0.5)
 
 
 def breakdown(
@@ -338,7 +366,7 @@ def _top(fn: Any, n: int = 8) -> list[str]:
 
 
 def profile_components(
-    sessions: Any, data_dir: Path, job_id: int, repeats: int = 5, gate_repeats: int = 2
+    sessions: Any, data_dir: Path, job_id: int, repeats: int = 5, gate_repeats: int = 1
 ) -> dict[str, Any]:
     """The online path's components in this process, on one torch thread, on the data of
     online job ``job_id``: the product-default retrain, the full gate (reference flown too;
@@ -349,7 +377,7 @@ def profile_components(
     from core.learn.product_default import product_default
     from core.learn.retrain import retrain
     from core.learn.rollout import make_env_factory
-    from core.learn.validation_gate import FULL_GATE, run_gate
+    from core.learn.validation_gate import FULL_GATE, gate_specs, run_gate
     from core.model.checkpoint import save_checkpoint
     from storage.checkpoints import get_checkpoint
     from storage.dataset import build_buffer, build_shadow_episodes, recent_sorties
@@ -389,10 +417,11 @@ def profile_components(
             cache=cache,
         )
 
-    gate(None)  # the rivers are built once per worker (JobRunner.prepare)
-    gate_cold_t, report = _timed(lambda: gate(None), gate_repeats)
+    for river in {spec.river_seed for spec in gate_specs(FULL_GATE)}:
+        factory(river)  # the rivers are built once per worker (JobRunner.prepare)
     warm: dict[Any, Any] = {}
-    gate(warm)
+    # One cold run (the reference flown too): it fills ``warm`` with the reference's flights.
+    gate_cold_t, report = _timed(lambda: gate(warm), 1)
     key = next(k for k in warm if k[0] == parent.meta.sha256)
     only_active = {key: warm[key]}
     gate_warm_t, warm_report = _timed(lambda: gate(dict(only_active)), gate_repeats)
