@@ -192,6 +192,8 @@ def _fuzz_schema() -> Any:
 
 # Built when pytest collects this module, as schemathesis' pytest plugin needs (one test
 # per operation); the requests go to the subprocess, whose port is known only later.
+# (schemathesis.pytest.from_fixture, which would load the schema from the running server,
+# sets pytest's Node._nodeid, which pytest 9 no longer has.)
 schema = _fuzz_schema()
 
 
