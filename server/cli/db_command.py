@@ -10,6 +10,7 @@ from typing import Annotated
 import typer
 from sqlalchemy import Engine
 
+from server.api.params import SQL_INT_MAX
 from storage.db import make_engine, make_sessionmaker, parse_url
 from storage.errors import DatabaseNotMigratedError, DatabaseUnreachableError, StorageError
 from storage.settings import StoreSettings
@@ -121,6 +122,9 @@ def _parse_ids(text: str) -> list[int]:
         raise _fail(f"sortie ids are comma-separated integers, got {text!r}", 2) from None
     if not ids:
         raise _fail("give at least one sortie id", 2)
+    out_of_range = [i for i in ids if not 1 <= i <= SQL_INT_MAX]
+    if out_of_range:  # the store's ids are 64-bit: the driver would overflow on these
+        raise _fail(f"sortie ids are between 1 and {SQL_INT_MAX}, got {out_of_range[0]}", 2)
     return ids
 
 

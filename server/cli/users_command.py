@@ -10,6 +10,7 @@ from typing import Annotated
 import typer
 from sqlalchemy.orm import Session
 
+from server.api.params import SQL_INT_MAX
 from storage.accounts import get_token, user_by_name
 from storage.audit import record_audit
 from storage.db import make_sessionmaker
@@ -127,7 +128,13 @@ def passwd(
 
 
 @users_app.command("revoke-token")
-def revoke(token_id: int, url: Url = None, data_dir: DataDir = None) -> None:
+def revoke(
+    token_id: Annotated[
+        int, typer.Argument(min=1, max=SQL_INT_MAX, help="the token's id (64-bit, as stored)")
+    ],
+    url: Url = None,
+    data_dir: DataDir = None,
+) -> None:
     """Revoke an API token by id (see `spar users list`)."""
     with _session(url, data_dir) as session:
         try:

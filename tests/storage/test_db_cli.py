@@ -75,3 +75,21 @@ def test_export_then_import_through_the_cli(tmp_path):
     assert bad.exit_code == 2 and "comma-separated" in bad.output
     again = runner.invoke(db_app, [*args, "--url", src_url])
     assert again.exit_code == 2 and "not empty" in again.output
+
+
+def test_ids_past_64_bits_are_refused_with_a_message_not_a_driver_overflow(tmp_path):
+    from server.cli.users_command import users_app
+
+    data_dir = str(tmp_path / "d")
+    assert runner.invoke(db_app, ["upgrade", "--data-dir", data_dir]).exit_code == 0
+    huge = str(2**64)
+    export = runner.invoke(
+        db_app, ["export", "--sorties", huge, "--out", str(tmp_path / "o"), "--data-dir", data_dir]
+    )
+    assert export.exit_code == 2, export.output
+    assert "between 1 and 9223372036854775807" in export.output
+    assert not isinstance(export.exception, OverflowError)
+    revoke = runner.invoke(users_app, ["revoke-token", huge, "--data-dir", data_dir])
+    assert revoke.exit_code == 2, revoke.output
+    assert "9223372036854775807" in revoke.output
+    assert not isinstance(revoke.exception, OverflowError)
