@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from server.bootstrap import Store
+from server.checkpoint_files import ActiveCheckpointProbe
 from server.connections import ConnectionRegistry
 from server.login_limits import LoginLimiter
 from server.settings import ServerSettings
@@ -24,3 +25,8 @@ class AppState:
     event_loop: asyncio.AbstractEventLoop
     map_server: Any = None  # server.map.MapServer when the map is enabled
     connections: ConnectionRegistry = field(default_factory=ConnectionRegistry)
+    # /api/ready's check of the active checkpoint's file; it remembers the last file it read.
+    checkpoint_probe: ActiveCheckpointProbe = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.checkpoint_probe = ActiveCheckpointProbe(self.store.data_dir)

@@ -7,12 +7,12 @@ when the row or the file changes: ``server.checkpoint_files.ActiveCheckpointProb
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Request, Response, status
+from fastapi import APIRouter, Response, status
 from sqlalchemy import text
 
 from server.api.strict_json import StrictJSONRoute
-from server.checkpoint_files import ActiveCheckpointProbe
 from server.deps import StateDep
+from server.state import AppState
 from storage.checkpoints import active_checkpoint
 
 router = APIRouter(tags=["health"], route_class=StrictJSONRoute)
@@ -33,7 +33,7 @@ def health() -> dict[str, str]:
         }
     },
 )
-def ready(state: StateDep, request: Request, response: Response) -> dict[str, object]:
+def ready(state: StateDep, response: Response) -> dict[str, object]:
     """The store answers, the active checkpoint loads, and the map runs (if enabled)."""
     try:
         with state.store.engine.connect() as conn:
@@ -41,7 +41,7 @@ def ready(state: StateDep, request: Request, response: Response) -> dict[str, ob
         database = "ok"
     except Exception as exc:  # readiness reports, it never raises
         database = f"error: {type(exc).__name__}"
-    checkpoint = _active_checkpoint_state(state, request) if database == "ok" else "unknown"
+    checkpoint = _active_checkpoint_state(state) if database == "ok" else "unknown"
     map_state = "disabled"
     if state.map_server is not None:
         map_state = "ok"
@@ -57,17 +57,14 @@ def ready(state: StateDep, request: Request, response: Response) -> dict[str, ob
     }
 
 
-def _active_checkpoint_state(state: StateDep, request: Request) -> str:
+def _active_checkpoint_state(state: AppState) -> str:
     """'ok', or 'error: <why>' when no checkpoint is active or its file does not load."""
-    probe = getattr(request.app.state, "checkpoint_probe", None)
-    if probe is None:  # one per app: it remembers the last file it checked
-        probe = request.app.state.checkpoint_probe = ActiveCheckpointProbe(state.store.data_dir)
     try:
         with state.store.sessions() as session:
             row = active_checkpoint(session)
             if row is None:
                 return "error: no active checkpoint"
-            problem = probe.problem(row)
+            problem = state.checkpoint_probe.problem(row)
     except Exception as exc:  # readiness reports, it never raises
         return f"error: {type(exc).__name__}"
     return "ok" if problem is None else f"error: {problem}"
