@@ -81,6 +81,7 @@ class DecisionRequest(Protocol):
         ...
 
 
+@runtime_checkable
 class Decider(Protocol):
     """Settles a proposal: approve, override, or hold (no answer)."""
 
