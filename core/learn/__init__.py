@@ -2,7 +2,6 @@
 
 from core.learn.batch import EmptyBufferError, HitlBatch, build_batch
 from core.learn.losses import (
-    anchor_loss,
     categorical_kl,
     coach_feedback,
     coach_loss,
@@ -47,7 +46,6 @@ __all__ = [
     "RetrainDivergedError",
     "RetrainStats",
     "UnknownMethodError",
-    "anchor_loss",
     "build_batch",
     "categorical_kl",
     "coach_feedback",

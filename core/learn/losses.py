@@ -123,7 +123,8 @@ def iwr_weights(intervened: Tensor, valid: Tensor) -> Tensor:
 
 
 def iwr_loss(logp_e: Tensor, intervened: Tensor, valid: Tensor) -> Tensor:
-    """IWR: mean_t w_t * l_BC(pi(.|s_t), a_t) with a_t = a^e (a^h where m=1), weights above."""
+    """IWR: mean_t w_t * l_BC(pi(.|s_t), a_t) with a_t = a^e (a^h where m=1), weights above.
+    Also SPAR-HA's anchor (``spar_ha_loss``)."""
     return masked_mean(-logp_e * iwr_weights(intervened, valid), valid)
 
 
@@ -142,22 +143,16 @@ def coach_loss(logp_a: Tensor, f: Tensor, valid: Tensor) -> Tensor:
     return masked_mean(-f.detach() * logp_a, valid)
 
 
-def anchor_loss(logp_e: Tensor, intervened: Tensor, valid: Tensor) -> Tensor:
-    """The anchor of SPAR-HA: -mean_t w_t log pi(a^e_t|s_t), IWR's weights ``iwr_weights``.
-
-    It keeps the approved actions likely and pulls the policy to a^h where the overseer
-    intervened; it is never gated, so it still holds where the FOCOPS gate has shut.
-    """
-    return masked_mean(-logp_e * iwr_weights(intervened, valid), valid)
-
-
 def spar_ha_loss(anchor: Tensor, spar_p: Tensor, focops: Tensor, alpha: float) -> Tensor:
     """SPAR-HA (anchored SPAR-H, the product default; not in the paper):
 
         L_HA = L_anchor (all valid steps) + L_SPAR-P (D_pref: m=1, a^h != a^a)
                + alpha * L_FOCOPS^{R_phi} (m=0),
 
-    minimised until the held-out -log pi(a^h|s) on a split of the buffer's own
-    interventions stops falling (early stopping, in ``retrain``).
+    where the anchor is IWR's loss, ``iwr_loss``: it keeps the approved actions likely and
+    pulls the policy to a^h where the overseer intervened, and it is never gated, so it
+    still holds where the FOCOPS gate has shut. Minimised until the held-out
+    -log pi(a^h|s) on a split of the buffer's own interventions stops falling (early
+    stopping, in ``retrain``).
     """
     return anchor + spar_p + alpha * focops

@@ -348,7 +348,7 @@ def _inner_loop(
             elif m is Method.HG_DAGGER:
                 pi_loss = L.hg_dagger_loss(logp_h, takeover)
             elif m is Method.SPAR_HA:
-                anchor = L.anchor_loss(logp_e, b.intervened, b.valid)
+                anchor = L.iwr_loss(logp_e, b.intervened, b.valid)  # the anchor is IWR's loss
                 pi_loss = L.spar_ha_loss(anchor, spar_p, focops, cfg.alpha)
             else:
                 pi_loss = L.coach_loss(logp_a, f, b.valid)

@@ -219,8 +219,9 @@ def test_iwr_weights_are_the_approved_to_intervened_ratio() -> None:
 def test_spar_ha_is_the_anchor_plus_spar_p_plus_weighted_focops() -> None:
     logp_e = t([-1.0, -2.0, -3.0, -4.0]).requires_grad_()
     m, valid = b([1, 0, 0, 0]), b([1, 1, 1, 0])
-    # IWR weights over the 3 valid steps: 2 approved / 1 intervened = 2 on the intervened one
-    anchor = L.anchor_loss(logp_e, m, valid)
+    # The anchor is IWR's loss. Weights over the 3 valid steps: 2 approved / 1 intervened
+    # = 2 on the intervened one
+    anchor = L.iwr_loss(logp_e, m, valid)
     assert anchor.item() == pytest.approx((2 * 1 + 2 + 3) / 3)
     anchor.backward()
     assert logp_e.grad is not None

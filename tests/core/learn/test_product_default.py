@@ -89,4 +89,4 @@ def test_anchor_is_iwr_weighted_nll_of_the_executed_action() -> None:
     inter = torch.tensor([[True, False, False]])
     valid = torch.ones(1, 3, dtype=torch.bool)
     # weights: 2 approved / 1 intervened -> 2 on the intervened step, 1 elsewhere
-    assert abs(float(L.anchor_loss(logp, inter, valid)) - (2 * 1 + 2 + 3) / 3) < 1e-6
+    assert abs(float(L.iwr_loss(logp, inter, valid)) - (2 * 1 + 2 + 3) / 3) < 1e-6
