@@ -1,7 +1,10 @@
 """From the raw per-seed records of the protocol to ``results.json``: statistics and claims.
 
-Everything the report and the figures show is computed here, so that ``results.json``
-holds every number of the report (report.py and figures.py only read this dict).
+Everything the report and the figures show is computed here and in the two modules this
+one drives, so that ``results.json`` holds every number of the report (report.py and
+figures.py only read this dict): ``evaluations`` summarises each evaluation over seeds,
+``claims`` judges the paper's claims and issue 9's targets from those summaries, and this
+module adds the online scenario and the reward-estimate series and assembles the whole.
 
 Definitions (also printed in the report):
 - final ``mean``: mean over seeds of the per-seed mean episodic reward of Cp4 over the
@@ -19,418 +22,37 @@ Definitions (also printed in the report):
 
 from __future__ import annotations
 
-import zlib
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
-from bench.paper.stats import (
-    FAILS,
-    HOLDS,
-    INCONCLUSIVE,
-    NOT_TESTED,
-    Summary,
-    bootstrap_ci95,
-    direction_verdict,
-    moving_average,
-    paired_difference,
-    sample_std,
-    summarise,
+from bench.paper.claims import (
+    ONLINE_TARGET_FRACTION,
+    TARGET_INTERVENTIONS,
+    TARGET_RATIO,
+    acceptance,
+    claims,
+    reward_claims,
 )
-
-NOVICE = "novice"
-PAPER_METHODS = ("SPAR-H", "SPAR-P", "SPAR-R", "SPAR-D", "IWR", "HG-DAgger", "COACH")
-CEILINGS = ("overseer_alone", "bc_frozen", "bc_unfrozen")
-TARGET_RATIO = 2.5  # issue 9: the product default's final mean >= 2.5x the novice's
-TARGET_INTERVENTIONS = 150  # ... using at most this many interventions per seed
-ONLINE_TARGET_FRACTION = 0.5  # online: last two sorties' rate <= half the no-learning arm's
-
-# The paper's table of HITL demonstration statistics (Results, Simulation), for comparison.
-PAPER_TABLE1: dict[str, Any] = {
-    "episodes": [
-        {"episode": 0, "steps": 76, "interventions": 24, "intervention_rate": 24 / 76},
-        {"episode": 1, "steps": 456, "interventions": 22, "intervention_rate": 22 / 456},
-        {"episode": 2, "steps": 158, "interventions": 28, "intervention_rate": 28 / 158},
-        {"episode": 3, "steps": 82, "interventions": 31, "intervention_rate": 31 / 82},
-        {"episode": 4, "steps": 74, "interventions": 39, "intervention_rate": 39 / 74},
-    ],
-    "overall": {"steps": 846, "interventions": 144, "intervention_rate": 144 / 846},
-}
-
-
-class AnalysisError(ValueError):
-    """Raw seed records that do not fit together (different methods, missing fields)."""
-
-
-def _ci_seed(*parts: str) -> int:
-    # A stable (process-independent) seed per statistic, unlike Python's salted hash().
-    return zlib.crc32("/".join(parts).encode())
-
-
-def _summary_dict(values: Sequence[float] | np.ndarray, *parts: str) -> dict[str, Any]:
-    return summarise(values, seed=_ci_seed(*parts)).to_dict()
-
-
-def table1(seeds: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
-    """HITL demonstration statistics: the first seed's table, every seed's totals, summaries."""
-    per_seed = []
-    for rec in seeds:
-        overall = rec["hitl"]["overall"]
-        per_seed.append({"seed": rec["seed"], **overall})
-    across = {
-        key: _summary_dict([p[key] for p in per_seed], "table1", key)
-        for key in ("steps", "interventions", "intervention_rate")
-    }
-    first = seeds[0]["hitl"]
-    return {
-        "first_seed": {
-            "seed": seeds[0]["seed"],
-            "episodes": first["episodes"],
-            "overall": first["overall"],
-        },
-        "per_seed": per_seed,
-        "across_seeds": across,
-        "paper": PAPER_TABLE1,
-    }
-
-
-def per_checkpoint(seeds: Sequence[Mapping[str, Any]], methods: Sequence[str]) -> dict[str, Any]:
-    """Evaluation 1: Cp_i on IC i (and the novice on IC i), summarised over seeds per i."""
-    out: dict[str, Any] = {}
-    novice = np.array([rec["novice"] for rec in seeds], dtype=np.float64)  # (S, 5)
-    for name in [NOVICE, *methods]:
-        if name == NOVICE:
-            rewards = novice
-        else:
-            rewards = np.array(
-                [rec["methods"][name]["per_checkpoint"] for rec in seeds], dtype=np.float64
-            )  # (S, 5)
-        entry: dict[str, Any] = {
-            "reward": rewards.tolist(),
-            "mean": rewards.mean(axis=0).tolist(),
-            "std": [sample_std(rewards[:, i]) for i in range(rewards.shape[1])],
-            "ci95": [
-                list(bootstrap_ci95(rewards[:, i], seed=_ci_seed("per_checkpoint", name, str(i))))
-                for i in range(rewards.shape[1])
-            ],
-        }
-        if name != NOVICE:
-            gain = rewards - novice  # (S, 5)
-            entry["gain_over_novice"] = _summary_dict(gain.ravel(), "gain", name)
-            entry["checkpoints_above_novice"] = int((rewards.mean(0) > novice.mean(0)).sum())
-        out[name] = entry
-    return out
-
-
-def _reward_stats(rewards_list: Sequence[Sequence[float]], *parts: str) -> dict[str, Any]:
-    rewards = np.array(rewards_list, dtype=np.float64)  # (S, ICs)
-    seed_means = rewards.mean(axis=1)  # (S,)
-    seed_stds = np.array([sample_std(r) for r in rewards])  # (S,)
-    return {
-        "rewards": rewards.tolist(),
-        "per_seed_mean": seed_means.tolist(),
-        "per_seed_std": seed_stds.tolist(),
-        "mean": float(seed_means.mean()),
-        "std": float(seed_stds.mean()),
-        "std_across_seeds": sample_std(seed_means),
-        "ci95": list(bootstrap_ci95(seed_means, seed=_ci_seed(*parts))),
-    }
-
-
-def final(seeds: Sequence[Mapping[str, Any]], methods: Sequence[str]) -> dict[str, Any]:
-    """Evaluation 2: Cp4 on all five ICs; mean, std (over ICs), CI95 (over seeds)."""
-    out: dict[str, Any] = {}
-    for name in [NOVICE, *methods]:
-        if name == NOVICE:
-            rewards = [rec["novice"] for rec in seeds]
-        else:
-            rewards = [rec["methods"][name]["final"] for rec in seeds]
-        out[name] = _reward_stats(rewards, "final", name)
-        out[name]["diverged_retrains"] = (
-            0
-            if name == NOVICE
-            else sum(
-                r.get("diverged") is not None
-                for rec in seeds
-                for r in rec["methods"][name]["retrain"]
-            )
-        )
-    return out
-
-
-def heldout(seeds: Sequence[Mapping[str, Any]], methods: Sequence[str]) -> dict[str, Any]:
-    """Cp4 (and the novice, the ceilings) on the held-out ICs of a river no one trained on."""
-    out: dict[str, Any] = {NOVICE: _reward_stats([r["novice_heldout"] for r in seeds], "ho")}
-    for name in methods:
-        out[name] = _reward_stats([r["methods"][name]["heldout"] for r in seeds], "ho", name)
-    if all(r.get("ceilings") for r in seeds):
-        for name in CEILINGS:
-            out[name] = _reward_stats([r["ceilings"][name]["heldout"] for r in seeds], "ho", name)
-    return out
-
-
-def ceilings(seeds: Sequence[Mapping[str, Any]]) -> dict[str, Any] | None:
-    """The overseer alone and behaviour cloning of it, on the five ICs (final-style stats)."""
-    if not all(r.get("ceilings") for r in seeds):
-        return None
-    out: dict[str, Any] = {}
-    for name in CEILINGS:
-        out[name] = _reward_stats([r["ceilings"][name]["final"] for r in seeds], "ceil", name)
-        if name != "overseer_alone":
-            out[name]["labels_per_seed"] = [r["ceilings"][name]["labels"] for r in seeds]
-    return out
-
-
-def _paired(a: Mapping[str, Any], b: Mapping[str, Any], *parts: str) -> Summary:
-    return paired_difference(a["per_seed_mean"], b["per_seed_mean"], seed=_ci_seed(*parts))
-
-
-def _diff_record(d: Summary, sign: int = 1) -> dict[str, Any]:
-    return {**d.to_dict(), "verdict": direction_verdict(d, sign)}
-
-
-def versus_novice(stats: Mapping[str, Any], names: Sequence[str], tag: str) -> dict[str, Any]:
-    """Paired per-seed difference of each name's final mean against the novice's."""
-    return {
-        n: _diff_record(_paired(stats[n], stats[NOVICE], "vs_novice", tag, n))
-        for n in names
-        if n in stats
-    }
-
-
-def gap_closed(
-    fin: Mapping[str, Any], ceil: Mapping[str, Any] | None, methods: Sequence[str]
-) -> dict[str, Any] | None:
-    """Share of the novice-to-ceiling gap each method closes: (m - novice) / (c - novice)."""
-    if not ceil:
-        return None
-    novice = fin[NOVICE]["mean"]
-    out: dict[str, Any] = {}
-    for c in CEILINGS:
-        gap = ceil[c]["mean"] - novice
-        out[c] = {
-            "ceiling": ceil[c]["mean"],
-            "gap": gap,
-            "closed": {m: (fin[m]["mean"] - novice) / gap if gap > 0 else None for m in methods},
-        }
-    return out
-
-
-def _within_budget(rec: Mapping[str, Any], method: str, budget: int) -> tuple[list[float], int]:
-    """Cp4 rewards of ``method`` using at most ``budget`` interventions, and how many."""
-    total = int(rec["hitl"]["overall"]["interventions"])
-    res = rec["methods"][method]
-    if budget >= total:
-        return res["final"], total
-    if str(budget) not in res["sample_efficiency"]:
-        raise AnalysisError(
-            f"seed {rec['seed']}: {method} has {total} interventions and no run cut at "
-            f"{budget}; add {budget} to the settings' intervention_budgets"
-        )
-    return res["sample_efficiency"][str(budget)], budget
-
-
-def sample_efficiency(
-    seeds: Sequence[Mapping[str, Any]], methods: Sequence[str], budgets: Sequence[int]
-) -> dict[str, Any]:
-    """Final reward against the interventions consumed: per method, per budget and 'all'."""
-    out: dict[str, Any] = {"budgets": [*map(str, budgets), "all"], "methods": {}}
-    for m in methods:
-        rows = []
-        for b in [*budgets, None]:
-            vals, used = [], []
-            for rec in seeds:
-                r, n = (
-                    _within_budget(rec, m, b)
-                    if b is not None
-                    else (
-                        rec["methods"][m]["final"],
-                        int(rec["hitl"]["overall"]["interventions"]),
-                    )
-                )
-                vals.append(r)
-                used.append(n)
-            st = _reward_stats(vals, "sample_eff", m, str(b))
-            rows.append(
-                {
-                    "budget": "all" if b is None else str(b),
-                    "interventions_used": float(np.mean(used)),
-                    "mean": st["mean"],
-                    "ci95": st["ci95"],
-                    "per_seed_mean": st["per_seed_mean"],
-                }
-            )
-        out["methods"][m] = rows
-    out["bc_labels"] = _bc_label_budgets(seeds, budgets)
-    return out
-
-
-def _bc_label_budgets(
-    seeds: Sequence[Mapping[str, Any]], budgets: Sequence[int]
-) -> list[dict[str, Any]] | None:
-    """Behaviour cloning of the overseer (GRU frozen) on n random labelled steps per budget
-    n, then on every step ('all'): what as many labels as interventions could teach."""
-    if not all((r.get("ceilings") or {}).get("bc_frozen_budget") for r in seeds):
-        return None
-    rows = []
-    for b in [*budgets, None]:
-        if b is None:
-            vals = [r["ceilings"]["bc_frozen"]["final"] for r in seeds]
-            labels = float(np.mean([r["ceilings"]["bc_frozen"]["labels"] for r in seeds]))
-        else:
-            vals = [r["ceilings"]["bc_frozen_budget"][str(b)] for r in seeds]
-            labels = float(b)
-        st = _reward_stats(vals, "bc_labels", str(b))
-        rows.append(
-            {
-                "budget": "all" if b is None else str(b),
-                "labels": labels,
-                "mean": st["mean"],
-                "ci95": st["ci95"],
-                "per_seed_mean": st["per_seed_mean"],
-            }
-        )
-    return rows
-
-
-def ranking(final_stats: Mapping[str, Any], methods: Sequence[str]) -> list[str]:
-    """Methods by final mean, best first; ties keep the order of ``methods``."""
-    return sorted(methods, key=lambda m: -final_stats[m]["mean"])
-
-
-def _fmt(x: float) -> str:
-    return f"{x:.2f}"
-
-
-def _verdict_fields(c: dict[str, Any], verdict: str) -> None:
-    c["verdict"] = verdict
-    c["holds"] = {HOLDS: True, FAILS: False}.get(verdict)
-
-
-def claims(
-    final_stats: Mapping[str, Any], per_ckpt: Mapping[str, Any], methods: Sequence[str]
-) -> list[dict[str, Any]]:
-    """The paper's claims about the final ranking, each judged from paired differences.
-
-    ``verdict`` is holds / does not hold / inconclusive (the CI95 of the paired per-seed
-    difference spans zero) / not tested (a method the claim names was not run); ``holds``
-    is True / False / None accordingly.
-    """
-    out: list[dict[str, Any]] = []
-    paper = [m for m in methods if m in PAPER_METHODS]
-    has = set(paper)
-
-    def need(*names: str) -> bool:
-        return all(n in has for n in names)
-
-    means = {m: final_stats[m]["mean"] for m in paper}
-
-    def rivals(target: str) -> list[str]:
-        return [m for m in paper if m != target]
-
-    def diff(a: str, b: str) -> Summary:
-        return _paired(final_stats[a], final_stats[b], "claim", a, b)
-
-    def show(d: Summary) -> str:
-        return f"{_fmt(d.mean)} (CI95 [{_fmt(d.ci95[0])}, {_fmt(d.ci95[1])}])"
-
-    # 1. SPAR-H highest final mean.
-    c: dict[str, Any] = {"id": "spar_h_highest_mean", "claim": "SPAR-H has the highest final mean"}
-    if need("SPAR-H") and rivals("SPAR-H"):
-        best = max(rivals("SPAR-H"), key=lambda m: means[m])
-        d = diff("SPAR-H", best)
-        _verdict_fields(c, direction_verdict(d))
-        c["evidence"] = (
-            f"SPAR-H {_fmt(means['SPAR-H'])} vs best other {best} {_fmt(means[best])}; "
-            f"paired per-seed difference {show(d)}"
-        )
-    else:
-        _verdict_fields(c, NOT_TESTED)
-        c["evidence"] = "needs SPAR-H and at least one other method"
-    out.append(c)
-
-    # 2. SPAR-H lowest std (the paper's error bar: spread over the five ICs).
-    c = {"id": "spar_h_lowest_std", "claim": "SPAR-H has the lowest final std (over ICs)"}
-    if need("SPAR-H") and rivals("SPAR-H"):
-        stds = {m: final_stats[m]["std"] for m in paper}
-        low = min(rivals("SPAR-H"), key=lambda m: stds[m])
-        d = paired_difference(
-            final_stats[low]["per_seed_std"],
-            final_stats["SPAR-H"]["per_seed_std"],
-            seed=_ci_seed("claim", "std", low),
-        )
-        _verdict_fields(c, direction_verdict(d))
-        c["evidence"] = (
-            f"SPAR-H std {_fmt(stds['SPAR-H'])} vs lowest other {low} {_fmt(stds[low])}; "
-            f"paired per-seed difference ({low} minus SPAR-H) {show(d)}"
-        )
-    else:
-        _verdict_fields(c, NOT_TESTED)
-        c["evidence"] = "needs SPAR-H and at least one other method"
-    out.append(c)
-
-    # 3. SPAR-P second by final mean: exactly one method clearly above it, the rest below.
-    c = {"id": "spar_p_second", "claim": "SPAR-P ranks second by final mean"}
-    if need("SPAR-P") and len(paper) >= 2:
-        order = ranking(final_stats, paper)
-        verdicts = {m: direction_verdict(diff(m, "SPAR-P")) for m in rivals("SPAR-P")}
-        above = sum(v == HOLDS for v in verdicts.values())
-        below = sum(v == FAILS for v in verdicts.values())
-        n_other = len(verdicts)
-        if above == 1 and below == n_other - 1:
-            verdict = HOLDS
-        elif above >= 2 or below == n_other:
-            verdict = FAILS
-        else:
-            verdict = INCONCLUSIVE
-        _verdict_fields(c, verdict)
-        c["evidence"] = (
-            f"SPAR-P is rank {order.index('SPAR-P') + 1} of {len(order)} with "
-            f"{_fmt(means['SPAR-P'])}; clearly above it (paired CI95 > 0): {above}, clearly "
-            f"below: {below}, of {n_other}; ranking: "
-            + ", ".join(f"{m} {_fmt(means[m])}" for m in order)
-        )
-    else:
-        _verdict_fields(c, NOT_TESTED)
-        c["evidence"] = "needs SPAR-P and at least one other method"
-    out.append(c)
-
-    # 4. SPAR-R flat in gain over the novice (per-checkpoint evaluation).
-    c = {
-        "id": "spar_r_flat",
-        "claim": "SPAR-R is flat: no clear per-checkpoint gain over the novice",
-    }
-    if need("SPAR-R"):
-        g = per_ckpt["SPAR-R"]["gain_over_novice"]
-        lo, hi = g["ci95"]
-        # A claim of no effect: it holds while the interval contains zero.
-        _verdict_fields(c, HOLDS if lo <= 0.0 <= hi else FAILS)
-        c["evidence"] = (
-            f"mean gain of SPAR-R's Cp_i over the novice on IC i: {_fmt(g['mean'])} "
-            f"(CI95 [{_fmt(lo)}, {_fmt(hi)}], n={g['n']} seed x checkpoint pairs)"
-        )
-    else:
-        _verdict_fields(c, NOT_TESTED)
-        c["evidence"] = "needs SPAR-R"
-    out.append(c)
-
-    # 5. SPAR-D below SPAR-P by final mean.
-    c = {"id": "spar_d_below_spar_p", "claim": "SPAR-D's final mean is below SPAR-P's"}
-    if need("SPAR-D", "SPAR-P"):
-        d = diff("SPAR-P", "SPAR-D")
-        _verdict_fields(c, direction_verdict(d))
-        c["evidence"] = (
-            f"SPAR-D {_fmt(means['SPAR-D'])} vs SPAR-P {_fmt(means['SPAR-P'])}; paired "
-            f"per-seed difference (SPAR-P minus SPAR-D) {show(d)}"
-        )
-    else:
-        _verdict_fields(c, NOT_TESTED)
-        c["evidence"] = "needs SPAR-D and SPAR-P"
-    out.append(c)
-    for c in out:
-        c["group"] = "issue"
-    return out
+from bench.paper.evaluations import (
+    CEILINGS,
+    NOVICE,
+    AnalysisError,
+    ceilings,
+    ci_seed,
+    default_at_budget,
+    final,
+    gap_closed,
+    heldout,
+    per_checkpoint,
+    ranking,
+    sample_efficiency,
+    summary_dict,
+    table1,
+    versus_novice,
+)
+from bench.paper.stats import direction_verdict, moving_average, paired_difference
 
 
 def _online_arm(arm_rec: Mapping[str, Any], window: int, keep_xy: bool) -> dict[str, Any]:
@@ -476,7 +98,7 @@ def online(seeds: Sequence[Mapping[str, Any]] | None, window: int) -> dict[str, 
         per_seed = [e["overseers"][model] for e in out["per_seed"]]
         for arm in arms:
             group["across_seeds"][arm] = {
-                key: _summary_dict([e[arm][key] for e in per_seed], "online", model, arm, key)
+                key: summary_dict([e[arm][key] for e in per_seed], "online", model, arm, key)
                 for key in (
                     "intervention_rate",
                     "last_two_sorties_rate",
@@ -493,7 +115,7 @@ def online(seeds: Sequence[Mapping[str, Any]] | None, window: int) -> dict[str, 
             d = paired_difference(
                 rates,
                 [ONLINE_TARGET_FRACTION * v for v in novice],
-                seed=_ci_seed("online", model, arm, "target"),
+                seed=ci_seed("online", model, arm, "target"),
             )
             group["versus_novice"][arm] = {
                 "mean_rate": float(np.mean(rates)),
@@ -549,66 +171,9 @@ def reward_estimates(seeds: Sequence[Mapping[str, Any]]) -> dict[str, Any] | Non
     for key in keys:
         changes = [p[key]["change"] for p in out["per_seed"] if p[key] is not None]
         out["across_seeds"][key] = {
-            "change": _summary_dict(changes, "r_phi", key) if changes else None,
+            "change": summary_dict(changes, "r_phi", key) if changes else None,
             "seeds_with_margins": len(changes),
         }
-    return out
-
-
-_REWARD_CLAIMS = (
-    (
-        "r_phi_depresses_rejected",
-        "episode0_agent",
-        -1,
-        "SPAR-H's Cp4 R_phi depresses the rejected agent proposals (episode 0, a^a): the "
-        "intervened-minus-approved margin falls from the novice to Cp4",
-    ),
-    (
-        "r_phi_lifts_human",
-        "episode4_executed",
-        1,
-        "SPAR-H's Cp4 R_phi lifts the executed human actions (episode 4, a^e): the "
-        "intervened-minus-approved margin rises from the novice to Cp4",
-    ),
-    (
-        "r_phi_depresses_rejected_unfitted",
-        "unfitted_agent",
-        -1,
-        "The same on an episode no reward head was fitted on (held-out river, a^a): the "
-        "margin falls from the novice to Cp4",
-    ),
-    (
-        "r_phi_lifts_human_unfitted",
-        "unfitted_executed",
-        1,
-        "The same on an episode no reward head was fitted on (held-out river, a^e): the "
-        "margin rises from the novice to Cp4",
-    ),
-)
-
-
-def reward_claims(est: Mapping[str, Any] | None) -> list[dict[str, Any]]:
-    """The paper's two reward-estimator claims, on the fitted episodes and on unfitted
-    ones, each three-valued from the CI95 of the margin's change over seeds."""
-    out = []
-    for cid, key, sign, text in _REWARD_CLAIMS:
-        c: dict[str, Any] = {"id": cid, "claim": text, "group": "reward_estimator"}
-        summary = est["across_seeds"][key]["change"] if est and key in est["across_seeds"] else None
-        if summary is None:
-            _verdict_fields(c, NOT_TESTED)
-            c["evidence"] = "needs SPAR-H and episodes with both intervened and approved steps"
-        else:
-            assert est is not None
-            per = [p[key]["change"] for p in est["per_seed"] if p[key] is not None]
-            agree = sum(1 for v in per if sign * v > 0)
-            d = Summary(summary["n"], summary["mean"], summary["std"], tuple(summary["ci95"]))
-            _verdict_fields(c, direction_verdict(d, sign))
-            c["evidence"] = (
-                f"mean change of the margin {_fmt(summary['mean'])} (CI95 "
-                f"[{_fmt(summary['ci95'][0])}, {_fmt(summary['ci95'][1])}]); in the claimed "
-                f"direction on {agree} of {len(per)} seeds"
-            )
-        out.append(c)
     return out
 
 
@@ -641,79 +206,6 @@ def analyse_group(
         "reward_estimates": est,
         "seeds": [{k: v for k, v in rec.items() if k != "reward_estimates"} for rec in seeds],
     }
-
-
-def default_at_budget(
-    seeds: Sequence[Mapping[str, Any]], method: str, budget: int
-) -> dict[str, Any]:
-    """The method's Cp4 using at most ``budget`` interventions per seed, against the novice."""
-    rewards, used = zip(*(_within_budget(r, method, budget) for r in seeds), strict=True)
-    st = _reward_stats(list(rewards), "budget", method, str(budget))
-    nov = _reward_stats([r["novice"] for r in seeds], "budget", NOVICE)
-    (lo, hi), (nlo, nhi) = st["ci95"], nov["ci95"]
-    return {
-        "method": method,
-        "budget": budget,
-        "interventions_used": list(used),
-        "mean": st["mean"],
-        "ci95": st["ci95"],
-        "per_seed_mean": st["per_seed_mean"],
-        "novice_mean": nov["mean"],
-        "novice_ci95": nov["ci95"],
-        "ratio": st["mean"] / nov["mean"] if nov["mean"] > 0 else None,
-        "ci95_overlap": not (lo > nhi or nlo > hi),
-        "paired_difference": _diff_record(
-            paired_difference(st["per_seed_mean"], nov["per_seed_mean"], seed=_ci_seed("b", method))
-        ),
-    }
-
-
-def acceptance(
-    by_overseer: Mapping[str, Any],
-    further: Mapping[str, Any],
-    onl: Mapping[str, Any] | None,
-    default: str,
-) -> list[dict[str, Any]]:
-    """Issue 9's acceptance targets, each judged from the numbers (never by hand)."""
-    out: list[dict[str, Any]] = []
-    groups = [("reported", m, g["default_at_budget"]) for m, g in by_overseer.items()]
-    groups += [("further", m, g["default_at_budget"]) for m, g in further.items()]
-    for which, model, d in groups:
-        if d is None:
-            continue
-        ok = d["ratio"] is not None and d["ratio"] >= TARGET_RATIO and not d["ci95_overlap"]
-        out.append(
-            {
-                "id": f"default_{TARGET_RATIO}x_{which}_{model}",
-                "criterion": f"{default} final mean >= {TARGET_RATIO}x the novice's, CI95 not "
-                f"overlapping, <= {TARGET_INTERVENTIONS} interventions per seed ({which} "
-                f"seeds, {model} overseer)",
-                "verdict": HOLDS if ok else FAILS,
-                "evidence": f"{default} {_fmt(d['mean'])} (CI95 [{_fmt(d['ci95'][0])}, "
-                f"{_fmt(d['ci95'][1])}]) vs novice {_fmt(d['novice_mean'])} (CI95 "
-                f"[{_fmt(d['novice_ci95'][0])}, {_fmt(d['novice_ci95'][1])}]): ratio "
-                + (_fmt(d["ratio"]) if d["ratio"] is not None else "n/a")
-                + f"; interventions used per seed {d['interventions_used']}",
-            }
-        )
-    for model, g in (onl or {}).get("by_overseer", {}).items():
-        v = g["versus_novice"].get("default")
-        if v is None:
-            continue
-        dd = v["difference_to_target"]
-        out.append(
-            {
-                "id": f"online_half_{model}",
-                "criterion": f"online, {model} overseer: {default}'s intervention rate over "
-                f"the last two sorties <= {v['fraction']} x the no-learning arm's",
-                "verdict": v["verdict"],
-                "evidence": f"{default} {_fmt(v['mean_rate'])} vs novice "
-                f"{_fmt(v['novice_mean_rate'])}; per-seed rate minus {v['fraction']} x "
-                f"novice's: {_fmt(dd['mean'])} (CI95 [{_fmt(dd['ci95'][0])}, "
-                f"{_fmt(dd['ci95'][1])}])",
-            }
-        )
-    return out
 
 
 def sweep_view(sweep: Mapping[str, Any] | None, config: Mapping[str, Any]) -> dict[str, Any] | None:

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 from matplotlib.patches import Rectangle
 
-from bench.paper.analysis import PAPER_TABLE1, AnalysisError, build_results
+from bench.paper.analysis import AnalysisError, build_results
+from bench.paper.evaluations import PAPER_TABLE1
 from bench.paper.figures import (
     figure_key,
     make_final,
