@@ -1,8 +1,9 @@
 """Account administration guards for the console, on top of ``storage.users``.
 
 ``storage.users`` holds credentials and the plain operations; this module adds what an
-admin page needs besides: lookups by name and id, and the rule that the last enabled
-admin can be neither demoted nor disabled (or nobody could administer the console).
+admin page needs besides: lookups by name, id and token hash, the user-name map, and the
+rule that the last enabled admin can be neither demoted nor disabled (or nobody could
+administer the console).
 """
 
 from __future__ import annotations
@@ -29,6 +30,21 @@ def get_token(session: Session, token_id: int) -> ApiToken:
     if row is None:
         raise NotFoundError(f"API token {token_id} does not exist")
     return row
+
+
+def token_by_hash(session: Session, token_sha256: str) -> ApiToken | None:
+    """The token row whose secret hashes to ``token_sha256``, if any (revoked ones too)."""
+    return session.scalar(select(ApiToken).where(ApiToken.token_sha256 == token_sha256))
+
+
+def usernames(session: Session) -> dict[int, str]:
+    """Every user's name by id: how the API names authors, deciders and actors."""
+    return {u.id: u.username for u in session.scalars(select(User))}
+
+
+def has_users(session: Session) -> bool:
+    """Whether any account exists (a new store has none until its first admin)."""
+    return bool(session.scalar(select(func.count()).select_from(User)))
 
 
 def _is_last_admin(session: Session, user: User) -> bool:

@@ -17,7 +17,7 @@ import re
 from collections.abc import Iterable, Sequence
 from typing import Any
 
-from sqlalchemy import delete, select, update
+from sqlalchemy import delete, func, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -147,6 +147,23 @@ def get_checkpoint(session: Session, checkpoint_id: int) -> Checkpoint:
     checkpoint = session.get(Checkpoint, checkpoint_id)
     if checkpoint is None:
         raise NotFoundError(f"checkpoint {checkpoint_id} does not exist")
+    return checkpoint
+
+
+def list_checkpoints(session: Session) -> Sequence[Checkpoint]:
+    """Every checkpoint, newest first."""
+    return session.scalars(select(Checkpoint).order_by(Checkpoint.id.desc())).all()
+
+
+def has_checkpoints(session: Session) -> bool:
+    """Whether the registry holds any checkpoint (a new store has none until the novice)."""
+    return bool(session.scalar(select(func.count()).select_from(Checkpoint)))
+
+
+def reload_checkpoint(session: Session, checkpoint: Checkpoint) -> Checkpoint:
+    """``checkpoint`` with its columns read again from the store (another process, e.g. a
+    promotion that committed on a retry, may have changed it since it was loaded)."""
+    session.refresh(checkpoint)
     return checkpoint
 
 

@@ -14,7 +14,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from sqlalchemy import func, select
+from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from core.actions import Action
@@ -23,7 +23,7 @@ from core.learn.validation_gate import ShadowEpisodes
 from storage.codec import decode_action, unpack_obs
 from storage.errors import DatasetError, UnknownSortieError
 from storage.models import DecisionSource, Relabel, Scenario, Sortie, Step
-from storage.relabels import recorded_decision, relabel_decision
+from storage.relabels import latest_relabels, recorded_decision, relabel_decision
 
 
 def build_buffer(session: Session, sortie_ids: Sequence[int]) -> HitlBuffer:
@@ -40,7 +40,7 @@ def build_buffer(session: Session, sortie_ids: Sequence[int]) -> HitlBuffer:
         select(Step).where(Step.sortie_id.in_(ids)).order_by(Step.sortie_id, Step.t)
     ):
         steps_by_sortie[step.sortie_id].append(step)
-    latest = _latest_relabels(session, ids)
+    latest = latest_relabels(session, sortie_ids=ids)
     buffer = HitlBuffer()
     for sortie_id in ids:
         rows = steps_by_sortie[sortie_id]
@@ -70,21 +70,6 @@ def to_hitl_step(step: Step, relabel: Relabel | None) -> HitlStep:
         excluded=decision.excluded,
         relabelled=relabel is not None,
     )
-
-
-def _latest_relabels(session: Session, sortie_ids: Sequence[int]) -> dict[int, Relabel]:
-    newest = (
-        select(Relabel.step_id, func.max(Relabel.revision).label("revision"))
-        .join(Step, Step.id == Relabel.step_id)
-        .where(Step.sortie_id.in_(sortie_ids))
-        .group_by(Relabel.step_id)
-        .subquery()
-    )
-    stmt = select(Relabel).join(
-        newest,
-        (Relabel.step_id == newest.c.step_id) & (Relabel.revision == newest.c.revision),
-    )
-    return {r.step_id: r for r in session.scalars(stmt)}
 
 
 @dataclass(frozen=True)
@@ -140,7 +125,7 @@ def build_shadow_episodes(session: Session, sortie_ids: Sequence[int]) -> Shadow
     """These sorties' buffer (relabels applied) and, per step, whether someone decided it
     (a person or the scripted overseer, or a later relabel)."""
     buffer = build_buffer(session, sortie_ids)
-    relabelled = set(_latest_relabels(session, sortie_ids))
+    relabelled = set(latest_relabels(session, sortie_ids=sortie_ids))
     reviewed: dict[int, list[bool]] = {int(i): [] for i in sortie_ids}
     rows = session.execute(
         select(Step.id, Step.sortie_id, Step.decision_source)

@@ -73,11 +73,16 @@ def _sqlite_engine(url: URL, synchronous: SqliteSync, **kwargs: Any) -> Engine:
     return engine
 
 
+def ping(engine: Engine) -> None:
+    """One round trip to the database; raises whatever the driver raises if it fails."""
+    with engine.connect() as conn:
+        conn.execute(text("SELECT 1"))
+
+
 def check_connection(engine: Engine) -> None:
     """Open one connection, or raise ``DatabaseUnreachableError`` saying where and why."""
     try:
-        with engine.connect() as conn:
-            conn.execute(text("SELECT 1"))
+        ping(engine)
     except OperationalError as exc:
         where = engine.url.render_as_string(hide_password=True)
         reason = str(exc.orig).strip().splitlines()[0] if exc.orig else str(exc)

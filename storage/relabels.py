@@ -126,10 +126,39 @@ def relabel_step(
     raise InvalidRecordError(f"step {step_id} is being relabelled concurrently; try again")
 
 
+def latest_relabels(
+    session: Session,
+    *,
+    step_ids: Sequence[int] | None = None,
+    sortie_ids: Sequence[int] | None = None,
+) -> dict[int, Relabel]:
+    """The winning revision of each relabelled step, by step id: of the steps ``step_ids``
+    or of every step of the sorties ``sortie_ids`` (exactly one of the two). A step never
+    relabelled has no entry."""
+    if (step_ids is None) == (sortie_ids is None):
+        raise TypeError("latest_relabels takes step_ids or sortie_ids, one of the two")
+    newest = select(Relabel.step_id, func.max(Relabel.revision).label("revision"))
+    if step_ids is not None:
+        if not step_ids:
+            return {}
+        newest = newest.where(Relabel.step_id.in_(step_ids))
+    else:
+        # By sortie in the query itself: a whole sortie's step ids could be more bound
+        # parameters than a driver takes in one statement.
+        newest = newest.join(Step, Step.id == Relabel.step_id).where(
+            Step.sortie_id.in_(list(sortie_ids or ()))
+        )
+    winners = newest.group_by(Relabel.step_id).subquery()
+    stmt = select(Relabel).join(
+        winners,
+        (Relabel.step_id == winners.c.step_id) & (Relabel.revision == winners.c.revision),
+    )
+    return {r.step_id: r for r in session.scalars(stmt)}
+
+
 def latest_relabel(session: Session, step_id: int) -> Relabel | None:
     """The winning revision of a step, if any."""
-    stmt = select(Relabel).where(Relabel.step_id == step_id)
-    return session.scalar(stmt.order_by(Relabel.revision.desc()).limit(1))
+    return latest_relabels(session, step_ids=[step_id]).get(step_id)
 
 
 def effective_decision(session: Session, step: Step) -> Decision:

@@ -1,4 +1,5 @@
-"""Reading and deleting sorties; a sortie that trained a checkpoint cannot be deleted.
+"""Reading sorties and their steps, and deleting sorties; a sortie that trained a
+checkpoint cannot be deleted.
 
 ``delete_sortie`` is the only way steps and relabels leave the store: the database's
 DELETE triggers refuse them otherwise (migration 0004).
@@ -45,6 +46,35 @@ def sortie_steps(session: Session, sortie_id: int) -> Sequence[Step]:
     get_sortie(session, sortie_id)
     stmt = select(Step).where(Step.sortie_id == sortie_id).order_by(Step.t)
     return session.scalars(stmt).all()
+
+
+def sortie_exists(session: Session, sortie_id: int) -> bool:
+    """Whether the store holds this sortie."""
+    return session.get(Sortie, sortie_id) is not None
+
+
+def open_sortie_ids(session: Session) -> list[int]:
+    """The sorties not ended (at a server's start: left open by a process that died)."""
+    return list(session.scalars(select(Sortie.id).where(Sortie.ended_at.is_(None))))
+
+
+def step_page(
+    session: Session, sortie_id: int, *, offset: int, limit: int, intervened: bool | None = None
+) -> tuple[list[Step], int]:
+    """A page of a sortie's steps in time order (as recorded), and how many steps match in
+    all; ``intervened`` keeps only the overridden steps (True) or only the others (False)."""
+    stmt = select(Step).where(Step.sortie_id == sortie_id)
+    count = select(func.count(Step.id)).where(Step.sortie_id == sortie_id)
+    if intervened is not None:
+        stmt = stmt.where(Step.intervened.is_(intervened))
+        count = count.where(Step.intervened.is_(intervened))
+    steps = list(session.scalars(stmt.order_by(Step.t).offset(offset).limit(limit)))
+    return steps, int(session.scalar(count) or 0)
+
+
+def step_at(session: Session, sortie_id: int, t: int) -> Step | None:
+    """The sortie's step ``t``, if recorded."""
+    return session.scalar(select(Step).where(Step.sortie_id == sortie_id, Step.t == t))
 
 
 def count_steps(session: Session, sortie_id: int) -> int:

@@ -10,9 +10,12 @@ from storage.audit import list_audit
 from storage.checkpoints import (
     active_checkpoint,
     get_checkpoint,
+    has_checkpoints,
     lineage,
+    list_checkpoints,
     promote,
     register_candidate,
+    reload_checkpoint,
     retire,
     rollback,
     rollback_to,
@@ -362,3 +365,20 @@ def test_a_jobs_candidates_are_found_by_its_id_and_a_never_flown_one_can_be_disc
     succeed_job(session, other.id, result_checkpoint_id=elsewhere.id, worker="w")
     with pytest.raises(DeletionRefusedError, match="a job's result"):
         discard_candidate(session, elsewhere.id, reason="x")
+
+
+def test_the_registry_lists_newest_first_and_says_whether_it_holds_any(session):
+    assert not has_checkpoints(session) and list(list_checkpoints(session)) == []
+    made = [_candidate(session, i) for i in (1, 2, 3)]
+    assert has_checkpoints(session)
+    assert [c.id for c in list_checkpoints(session)] == [c.id for c in reversed(made)]
+
+
+def test_a_reloaded_checkpoint_shows_what_another_session_committed(engine, session):
+    row = _candidate(session, 1)
+    assert row.status is CheckpointStatus.CANDIDATE
+    with make_sessionmaker(engine)() as other:
+        promote(other, row.id)
+    assert row.status is CheckpointStatus.CANDIDATE  # loaded before, not read again
+    assert reload_checkpoint(session, row) is row
+    assert row.status is CheckpointStatus.ACTIVE and row.promoted_at is not None

@@ -22,7 +22,13 @@ from storage.errors import (
 )
 from storage.models import Relabel, SortieDeletionPermit, Step, User
 from storage.recorder import SortieRecorder, StepRecord
-from storage.relabels import Decision, decision_history, latest_relabel, relabel_step
+from storage.relabels import (
+    Decision,
+    decision_history,
+    latest_relabel,
+    latest_relabels,
+    relabel_step,
+)
 from storage.sorties import delete_sortie
 from tests.exact import raises_exactly
 from tests.storage.rollouts import record_rollout, synthetic_rollout
@@ -355,3 +361,41 @@ def test_the_history_is_in_revision_order_with_who_and_when(engine, session, wor
     ]
     assert history[0].created_at is not None
     assert history[0].decision == Decision(None, False, 0.5, True)  # as recorded
+
+
+def test_latest_relabels_are_each_steps_winning_revision_by_step_or_by_sortie(
+    engine, session, world
+):
+    recorder = SortieRecorder(engine)
+    first, second = (
+        record_rollout(recorder, synthetic_rollout(seed=s, n_steps=5), vehicle_id=world.vehicle_id)
+        for s in (31, 32)
+    )
+    steps = {
+        sortie: session.scalars(select(Step).where(Step.sortie_id == sortie).order_by(Step.t)).all()
+        for sortie in (first, second)
+    }
+    a, b, c = steps[first][1], steps[first][3], steps[second][0]
+    for step, labels in ((a, (0.5, -0.5, 1.0)), (b, (0.25,)), (c, (-1.0, 0.0))):
+        for label in labels:
+            relabel_step(
+                session, step_id=step.id, author_id=world.annotator.id, reason="r", label=label
+            )
+
+    by_steps = latest_relabels(session, step_ids=[a.id, b.id, c.id, steps[first][0].id])
+    assert {k: (r.revision, r.label) for k, r in by_steps.items()} == {
+        a.id: (3, 1.0),
+        b.id: (1, 0.25),
+        c.id: (2, 0.0),
+    }
+    by_sortie = latest_relabels(session, sortie_ids=[first])
+    assert {k: r.revision for k, r in by_sortie.items()} == {a.id: 3, b.id: 1}
+    both = latest_relabels(session, sortie_ids=[first, second])
+    assert set(both) == {a.id, b.id, c.id}
+    assert latest_relabels(session, step_ids=[]) == {}
+    assert latest_relabels(session, sortie_ids=[second + 1]) == {}
+    assert latest_relabel(session, a.id) == by_steps[a.id]
+    neither_or_both = "latest_relabels takes step_ids or sortie_ids, one of the two"
+    for wrong in ({}, {"step_ids": [a.id], "sortie_ids": [first]}):
+        with raises_exactly(TypeError, neither_or_both):
+            latest_relabels(session, **wrong)
