@@ -142,7 +142,7 @@ def create_app(
             ),
             site_observer_factory=site_map_observer_factory(map_server) if map_server else None,
         )
-        app.state.spar = AppState(
+        state = AppState(
             settings=settings,
             store=store,
             manager=manager,
@@ -155,16 +155,17 @@ def create_app(
                 )
             ),
             event_loop=asyncio.get_running_loop(),
+            # Promotions (REST, rollback, a worker's online mode) hot-swap into live sorties.
+            checkpoint_watcher=start_hot_swap(store.sessions, manager),
             map_server=map_server,
         )
-        # Promotions (REST, rollback, a worker's online mode) hot-swap into live sorties.
-        app.state.checkpoint_watcher = start_hot_swap(store.sessions, manager)
-        token_recheck = asyncio.create_task(ws.recheck_open_tokens(app.state.spar))
+        app.state.spar = state
+        token_recheck = asyncio.create_task(ws.recheck_open_tokens(state))
         try:
             yield
         finally:
             token_recheck.cancel()
-            app.state.checkpoint_watcher.stop()
+            state.checkpoint_watcher.stop()
             await run_in_threadpool(manager.stop_all, SHUTDOWN_REASON)
             if map_server is not None:
                 await run_in_threadpool(map_server.stop)

@@ -11,18 +11,19 @@ import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
-from sqlalchemy import Engine, func, select
+from sqlalchemy import Engine
 from sqlalchemy.orm import Session, sessionmaker
 
 from core.model.checkpoint import load_checkpoint
 from core.model.novice import novice_path
 from server.settings import ServerSettings
 from server.sorties.manager import close_orphaned_sorties
-from storage.checkpoints import promote, register_candidate
+from storage.accounts import has_users
+from storage.checkpoints import has_checkpoints, promote, register_candidate
 from storage.db import make_engine, make_sessionmaker
 from storage.frames import FrameStore
 from storage.migrate import current_revision, head_revision, upgrade
-from storage.models import Checkpoint, Role, User
+from storage.models import Role
 from storage.recorder import SortieRecorder
 from storage.users import create_user
 
@@ -69,7 +70,7 @@ def open_store(settings: ServerSettings) -> Store:
 
 
 def _ensure_admin(session: Session, settings: ServerSettings) -> str | None:
-    if session.scalar(select(func.count()).select_from(User)):
+    if has_users(session):
         return None
     given = settings.admin_password.get_secret_value() if settings.admin_password else None
     password = given or secrets.token_urlsafe(12)
@@ -82,7 +83,7 @@ def _ensure_active_checkpoint(session: Session, data_dir: Path) -> None:
 
     The file is copied into the data directory so the store stays self-contained.
     """
-    if session.scalar(select(func.count()).select_from(Checkpoint)):
+    if has_checkpoints(session):
         return
     source = novice_path()
     net, meta = load_checkpoint(source)

@@ -1,4 +1,5 @@
-"""FastAPI dependencies: the store session, the current user, role checks (template style)."""
+"""FastAPI dependencies: the store session, the current user, role checks (template style),
+and the parts of the server's state a route needs (the hot-swap's checkpoint watcher)."""
 
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ from server.security import (
     csrf_matches,
 )
 from server.state import AppState
+from server.swap import ActiveCheckpointWatcher
 from storage.errors import AuthError
 from storage.models import Role
 from storage.users import hash_token, user_for_token
@@ -43,6 +45,13 @@ def get_state(request: Request) -> AppState:
 
 
 StateDep = Annotated[AppState, Depends(get_state)]
+
+
+def get_checkpoint_watcher(state: StateDep) -> ActiveCheckpointWatcher:
+    return state.checkpoint_watcher
+
+
+CheckpointWatcherDep = Annotated[ActiveCheckpointWatcher, Depends(get_checkpoint_watcher)]
 
 
 def get_session(state: StateDep) -> Iterator[Session]:

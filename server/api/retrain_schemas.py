@@ -1,4 +1,5 @@
-"""Request and response bodies of the retraining routes (jobs, promote, roll back)."""
+"""Request and response bodies of the retraining routes (jobs, promote, roll back, online
+mode, intervention rates)."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ from pydantic import BaseModel, Field, StringConstraints
 
 from server.api.params import RowId
 from server.api.schemas import CheckpointPublic, Strict
+from server.online import DEFAULT_EVERY
 
 Reason = Annotated[str, StringConstraints(strip_whitespace=True, min_length=1, max_length=2000)]
 
@@ -51,6 +53,18 @@ class RollbackIn(Strict):
     """Roll back to ``to`` (any checkpoint that was active before), or to the parent."""
 
     to: RowId | None = None
+
+
+class OnlineIn(Strict):
+    enabled: bool
+    every: Annotated[int, Field(ge=1, le=10_000)] = DEFAULT_EVERY
+
+
+class OnlinePublic(BaseModel):
+    sortie_id: int
+    enabled: bool
+    every: int | None
+    jobs: list[int]
 
 
 class CheckpointDetail(CheckpointPublic):

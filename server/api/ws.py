@@ -27,6 +27,7 @@ from pydantic import ValidationError
 from core.runner import DecisionConflictError
 from server import connections
 from server.api import strict_json
+from server.api.presenters import sortie_public
 from server.api.schemas import DecisionIn
 from server.connections import CLOSE_FORBIDDEN, CLOSE_UNAUTHENTICATED, LiveConnection
 from server.deps import Principal, authenticate_token
@@ -201,8 +202,6 @@ def _principal(state: AppState, token: str | None) -> tuple[Principal, datetime]
 
 
 def _hello(state: AppState, run: SortieRun, principal: Principal) -> dict[str, Any]:
-    from server.api.routes.sorties import sortie_public
-
     with state.store.sessions() as session:
         summary = summaries(session, [run.sortie_id])[0]
         sortie = sortie_public(summary, run).model_dump(mode="json")

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from sqlalchemy import Engine, select
+from sqlalchemy import Engine
 from sqlalchemy.orm import Session, sessionmaker
 
 from core.end_reasons import EndReason
@@ -53,8 +53,8 @@ from storage.fleet import (
     get_or_create_vehicle,
 )
 from storage.frames import FrameStore
-from storage.models import Sortie
 from storage.recorder import SortieRecorder
+from storage.sorties import open_sortie_ids
 
 log = logging.getLogger(__name__)
 
@@ -415,8 +415,7 @@ class SortieManager:
 
 def close_orphaned_sorties(session: Session, recorder: SortieRecorder) -> list[int]:
     """Sorties left open by a process that died: closed with a note saying so."""
-    stmt = select(Sortie.id).where(Sortie.ended_at.is_(None))
-    ids = list(session.scalars(stmt))
+    ids = open_sortie_ids(session)
     for sortie_id in ids:
         with contextlib.suppress(NotFoundError):  # deleted meanwhile
             recorder.end_sortie(

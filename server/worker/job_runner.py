@@ -52,6 +52,7 @@ from storage.checkpoints import (
     lineage,
     promote,
     register_candidate,
+    reload_checkpoint,
     set_gate_report,
     trained_on,
 )
@@ -292,7 +293,7 @@ class JobRunner:
         """Promote a passed online candidate, unless its job asked for decisive evidence
         (the sortie's last promotion was recent) and the gate had none. Idempotent: a retry
         after the promotion committed promotes nothing more."""
-        session.refresh(row)
+        row = reload_checkpoint(session, row)
         if row.status is CheckpointStatus.ACTIVE or row.promoted_at is not None:
             progress.stage("promoted", GATED, promoted=True)
             return

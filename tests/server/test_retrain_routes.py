@@ -64,7 +64,7 @@ def fly_for_a_retrain(server, token) -> list[int]:
 
 
 def wait_delivered(server, checkpoint_id: int) -> None:
-    swapper = server.app.state.checkpoint_watcher.swapper
+    swapper = server.state.checkpoint_watcher.swapper
     deadline = time.monotonic() + 10
     while checkpoint_id not in [r.checkpoint_id for r in swapper.history]:
         assert time.monotonic() < deadline, "the promotion never reached the live sorties"
@@ -187,7 +187,7 @@ def test_online_mode_is_switched_per_live_sortie(server, tokens):
             "jobs": [],
         }
         run = server.state.manager.get(sid)
-        retrainer = server.app.state.online_retrainers[sid]
+        retrainer = server.state.online_retrainers[sid]
         assert retrainer in run.loop.observers and retrainer.every == 5
         assert c.get(f"/api/sorties/{sid}/online").json() == on.json()
         bad = c.post(f"/api/sorties/{sid}/online", json={"enabled": True, "every": 0})

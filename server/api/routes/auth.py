@@ -6,27 +6,19 @@ from datetime import timedelta
 
 from fastapi import APIRouter, HTTPException, Request, Response, status
 
+from server.api.presenters import user_public
 from server.api.schemas import LoginIn, LoginOut, UserPublic
 from server.api.strict_json import StrictJSONRoute
+from server.api.ws import close_connections
 from server.deps import CurrentUser, SessionDep, StateDep
 from server.login_limits import RetryLaterError
 from server.security import CSRF_COOKIE, SESSION_COOKIE, csrf_for
+from storage.accounts import token_by_hash
 from storage.audit import record_audit
 from storage.errors import AuthError
-from storage.models import User
-from storage.users import authenticate, issue_token, revoke_token, user_for_token
+from storage.users import authenticate, get_user, issue_token, revoke_token, user_for_token
 
 router = APIRouter(prefix="/auth", tags=["auth"], route_class=StrictJSONRoute)
-
-
-def user_public(user: User) -> UserPublic:
-    return UserPublic(
-        id=user.id,
-        username=user.username,
-        role=str(user.role),
-        disabled=bool(user.disabled),
-        created_at=user.created_at,
-    )
 
 
 @router.post(
@@ -110,15 +102,9 @@ def logout(
     principal: CurrentUser, response: Response, session: SessionDep, state: StateDep
 ) -> Response:
     """Revoke the token in use; its open WebSockets close at once."""
-    from sqlalchemy import select
-
-    from storage.models import ApiToken
-
-    row = session.scalar(select(ApiToken).where(ApiToken.token_sha256 == principal.token_sha))
+    row = token_by_hash(session, principal.token_sha)
     if row is not None:
         revoke_token(session, token_id=row.id, actor_id=principal.user_id)
-    from server.api.ws import close_connections
-
     close_connections(state, [principal.token_sha], "logged out")
     response = Response(status_code=status.HTTP_204_NO_CONTENT)
     response.delete_cookie(SESSION_COOKIE, path="/")
@@ -129,6 +115,4 @@ def logout(
 @router.get("/me", response_model=UserPublic)
 def me(principal: CurrentUser, session: SessionDep) -> UserPublic:
     """The logged-in user."""
-    user = session.get(User, principal.user_id)
-    assert user is not None
-    return user_public(user)
+    return user_public(get_user(session, principal.user_id))

@@ -8,12 +8,12 @@ when the row or the file changes: ``server.checkpoint_files.ActiveCheckpointProb
 from __future__ import annotations
 
 from fastapi import APIRouter, Response, status
-from sqlalchemy import text
 
 from server.api.strict_json import StrictJSONRoute
 from server.deps import StateDep
 from server.state import AppState
 from storage.checkpoints import active_checkpoint
+from storage.db import ping
 
 router = APIRouter(tags=["health"], route_class=StrictJSONRoute)
 
@@ -36,8 +36,7 @@ def health() -> dict[str, str]:
 def ready(state: StateDep, response: Response) -> dict[str, object]:
     """The store answers, the active checkpoint loads, and the map runs (if enabled)."""
     try:
-        with state.store.engine.connect() as conn:
-            conn.execute(text("SELECT 1"))
+        ping(state.store.engine)
         database = "ok"
     except Exception as exc:  # readiness reports, it never raises
         database = f"error: {type(exc).__name__}"

@@ -7,36 +7,16 @@ from typing import Annotated
 from fastapi import APIRouter, HTTPException, Query, status
 
 from server.api.params import IdPath
+from server.api.presenters import job_public
 from server.api.retrain_schemas import JobPublic, RetrainCreate
 from server.api.strict_json import StrictJSONRoute
 from server.deps import Admin, SessionDep
 from server.worker.requests import RetrainRequestError, queue_retrain
 from storage.errors import JobTransitionError, NotFoundError
 from storage.jobs import cancel_job, get_job, list_jobs
-from storage.models import JobStatus, RetrainJob
+from storage.models import JobStatus
 
 router = APIRouter(prefix="/jobs", tags=["retraining"], route_class=StrictJSONRoute)
-
-
-def job_public(j: RetrainJob) -> JobPublic:
-    return JobPublic(
-        id=j.id,
-        status=str(j.status),
-        method=j.method,
-        sortie_ids=list(j.sortie_ids),
-        config=j.config or {},
-        base_checkpoint_id=j.base_checkpoint_id,
-        result_checkpoint_id=j.result_checkpoint_id,
-        progress=j.progress,
-        detail=j.detail,
-        error=j.error,
-        worker=j.worker,
-        attempts=j.attempts,
-        requested_by_id=j.requested_by_id,
-        created_at=j.created_at,
-        started_at=j.started_at,
-        finished_at=j.finished_at,
-    )
 
 
 @router.post("", response_model=JobPublic, status_code=status.HTTP_201_CREATED)

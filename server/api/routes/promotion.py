@@ -10,15 +10,15 @@ so sorties never start from weights that cannot load.
 
 from __future__ import annotations
 
-from fastapi import APIRouter, HTTPException, Request, status
+from fastapi import APIRouter, HTTPException, status
 
 from server.api.params import IdPath
+from server.api.presenters import checkpoint_detail, checkpoint_public
 from server.api.retrain_schemas import CheckpointDetail, PromoteIn, RollbackIn
-from server.api.routes.checkpoints import checkpoint_public
 from server.api.schemas import CheckpointPublic
 from server.api.strict_json import StrictJSONRoute
 from server.checkpoint_files import CheckpointFileError, verify_checkpoint_file
-from server.deps import Admin, SessionDep, StateDep
+from server.deps import Admin, CheckpointWatcherDep, SessionDep, StateDep
 from storage.checkpoints import (
     active_checkpoint,
     get_checkpoint,
@@ -35,14 +35,7 @@ router = APIRouter(prefix="/checkpoints", tags=["retraining"], route_class=Stric
 
 
 def _detail(session: SessionDep, c: Checkpoint) -> CheckpointDetail:
-    report = c.gate_report
-    return CheckpointDetail(
-        **checkpoint_public(c).model_dump(),
-        config=c.config or {},
-        gate_report=report,
-        lineage=[x.id for x in lineage(session, c.id)],
-        trained_on=list(trained_on(session, c.id)),
-    )
+    return checkpoint_detail(c, lineage(session, c.id), trained_on(session, c.id))
 
 
 def _checkpoint(session: SessionDep, checkpoint_id: int) -> Checkpoint:
@@ -60,12 +53,6 @@ def _loadable(state: StateDep, c: Checkpoint, what: str) -> None:
         raise HTTPException(
             status.HTTP_409_CONFLICT, f"{exc}; not {what}: the active checkpoint is unchanged"
         ) from exc
-
-
-def _poke_hot_swap(request: Request) -> None:
-    watcher = getattr(request.app.state, "checkpoint_watcher", None)
-    if watcher is not None:
-        watcher.poke()
 
 
 @router.get("/{checkpoint_id:int}", response_model=CheckpointDetail)
@@ -110,7 +97,7 @@ def promote_checkpoint(
     principal: Admin,
     session: SessionDep,
     state: StateDep,
-    request: Request,
+    watcher: CheckpointWatcherDep,
 ) -> CheckpointDetail:
     """Make it active; 409 past a failed gate without a ``reason`` (which is audited), and
     409 when its file does not load or hash to the registry's, reason or not."""
@@ -123,7 +110,7 @@ def promote_checkpoint(
         raise HTTPException(status.HTTP_409_CONFLICT, str(exc)) from exc
     except CheckpointStateError as exc:
         raise HTTPException(status.HTTP_409_CONFLICT, str(exc)) from exc
-    _poke_hot_swap(request)
+    watcher.poke()  # this change goes out now, not at the watcher's next poll
     return _detail(session, promoted)
 
 
@@ -136,7 +123,11 @@ def promote_checkpoint(
     },
 )
 def rollback_checkpoint(
-    body: RollbackIn, principal: Admin, session: SessionDep, state: StateDep, request: Request
+    body: RollbackIn,
+    principal: Admin,
+    session: SessionDep,
+    state: StateDep,
+    watcher: CheckpointWatcherDep,
 ) -> CheckpointDetail:
     """Re-activate ``to`` (any checkpoint that was active before) or the active one's parent;
     409 when that one's file does not load."""
@@ -151,5 +142,5 @@ def rollback_checkpoint(
             restored = rollback_to(session, body.to, actor_id=principal.user_id)
     except CheckpointStateError as exc:
         raise HTTPException(status.HTTP_409_CONFLICT, str(exc)) from exc
-    _poke_hot_swap(request)
+    watcher.poke()
     return _detail(session, restored)

@@ -9,24 +9,15 @@ from __future__ import annotations
 from fastapi import APIRouter, HTTPException, status
 
 from core.perception.water_segmenter import SegmenterParamsError
+from server.api.presenters import segmenter_params_public
 from server.api.schemas import SegmenterParamsIn, SegmenterParamsOut
 from server.api.strict_json import StrictJSONRoute
 from server.deps import Admin, SessionDep, StateDep
-from server.segmenter_settings import FIELDS, SegmenterSettings
+from server.segmenter_settings import SegmenterSettings
 from storage.audit import record_audit
 
 router = APIRouter(prefix="/segmenter", tags=["segmenter"], route_class=StrictJSONRoute)
 TARGET = "segmenter:opencv-water"  # the audit trail's name for these settings
-
-
-def _out(settings: SegmenterSettings) -> SegmenterParamsOut:
-    return SegmenterParamsOut(
-        name="opencv-water",
-        params=settings.get().as_dict(),
-        source=settings.source,
-        defaults=settings.environment.as_dict(),
-        fields=FIELDS,
-    )
 
 
 def _settings(state: StateDep) -> SegmenterSettings:
@@ -38,7 +29,7 @@ def _settings(state: StateDep) -> SegmenterSettings:
 @router.get("", response_model=SegmenterParamsOut)
 def get_params(principal: Admin, state: StateDep) -> SegmenterParamsOut:
     """The current values, where they come from, the environment's, and each field's range."""
-    return _out(_settings(state))
+    return segmenter_params_public(_settings(state))
 
 
 @router.put("", response_model=SegmenterParamsOut)
@@ -63,7 +54,7 @@ def update_params(
         target=TARGET,
         detail={k: {"from": before[k], "to": after[k]} for k in after if before[k] != after[k]},
     )
-    return _out(settings)
+    return segmenter_params_public(settings)
 
 
 @router.post("/reset", response_model=SegmenterParamsOut)
@@ -72,4 +63,4 @@ def reset_params(principal: Admin, session: SessionDep, state: StateDep) -> Segm
     settings = _settings(state)
     settings.reset()
     record_audit(session, action="segmenter.reset", actor_id=principal.user_id, target=TARGET)
-    return _out(settings)
+    return segmenter_params_public(settings)

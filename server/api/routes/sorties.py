@@ -6,20 +6,16 @@ from datetime import datetime
 from typing import Annotated, Any
 
 from fastapi import APIRouter, HTTPException, Query, status
-from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from core.runner import DecisionConflictError
 from core.vehicle import CommandFailedError, PreflightError
 from server.api.params import IdPath, OffsetQuery, OptionalIdQuery, StepPath
-from server.api.routes.relabels import revisions_public
+from server.api.presenters import revisions_public, sortie_public, step_public
 from server.api.schemas import (
     DecisionIn,
     DecisionOut,
-    EffectiveDecision,
     HandoverIn,
-    PosePublic,
-    RevisionPublic,
     SortieCreate,
     SortieList,
     SortiePublic,
@@ -37,55 +33,19 @@ from server.sorties.run import (
     SortieStateError,
 )
 from server.sorties.vehicles import FlightCommandError
-from storage.accounts import user_by_name
+from storage.accounts import user_by_name, usernames
 from storage.audit import record_audit
-from storage.codec import decode_action, decode_optional_action
 from storage.errors import NotFoundError
-from storage.models import Relabel, Role, Sortie, Step, User
-from storage.relabels import recorded_decision, relabel_decision
-from storage.sortie_queries import SortieFilter, SortieSummary, search_sorties, summaries
+from storage.models import Role
+from storage.relabels import decision_history, latest_relabel, latest_relabels
+from storage.sortie_queries import SortieFilter, search_sorties, summaries
+from storage.sorties import sortie_exists, step_at, step_page
 
 router = APIRouter(prefix="/sorties", tags=["sorties"], route_class=StrictJSONRoute)
 # The routes that act on a sortie answer 409 when it is not flying here or cannot do it.
 CONFLICT: dict[int | str, dict[str, Any]] = {
     409: {"description": "Not flying on this server, or not possible now"}
 }
-
-
-def sortie_public(summary: SortieSummary, run: SortieRun | None) -> SortiePublic:
-    s = summary.sortie
-    config = s.config or {}
-    steps = run.stats.steps if run is not None and run.live else summary.steps
-    interventions = (
-        run.stats.interventions if run is not None and run.live else summary.interventions
-    )
-    reward = run.stats.episode_reward if run is not None and run.live else summary.reward
-    state = str(run.state) if run is not None else ("ended" if s.ended_at else "orphaned")
-    return SortiePublic(
-        id=s.id,
-        state=state,
-        mode=config.get("mode"),
-        vehicle=summary.vehicle,
-        preset=config.get("preset"),
-        river_seed=config.get("river_seed"),
-        ic_seed=s.ic_seed,
-        site=config.get("site"),
-        checkpoint_id=run.loop.policy.checkpoint_id if run is not None else s.start_checkpoint_id,
-        controller=run.controller[1] if run is not None and run.controller else None,
-        t=run.loop.t if run is not None else summary.steps,
-        steps=steps,
-        interventions=interventions,
-        intervention_rate=interventions / steps if steps else 0.0,
-        episode_reward=reward,
-        started_at=s.started_at,
-        ended_at=s.ended_at,
-        end_reason=str(s.end_reason)
-        if s.end_reason
-        else (str(run.end_reason) if run is not None and run.end_reason else None),
-        stop_reason=s.notes if s.ended_at else (run.stop_reason if run is not None else None),
-        live=bool(run is not None and run.live),
-        segmenter=config.get("segmenter"),
-    )
 
 
 def _public(session: Session, state: StateDep, sortie_id: int) -> SortiePublic:
@@ -98,7 +58,7 @@ def _public(session: Session, state: StateDep, sortie_id: int) -> SortiePublic:
 def _live(state: StateDep, session: Session, sortie_id: int) -> SortieRun:
     run = state.manager.get(sortie_id)
     if run is None:
-        if session.get(Sortie, sortie_id) is None:
+        if not sortie_exists(session, sortie_id):
             raise HTTPException(status.HTTP_404_NOT_FOUND, f"sortie {sortie_id} does not exist")
         raise HTTPException(
             status.HTTP_409_CONFLICT, f"sortie {sortie_id} is not flying on this server"
@@ -377,75 +337,6 @@ def decide(
 
 
 # ------------------------------------------------------------------------ steps
-def step_public(
-    step: Step, latest: Relabel | None, names: dict[int, str], history: list[RevisionPublic] | None
-) -> StepPublic:
-    eff = relabel_decision(latest) if latest is not None else recorded_decision(step)
-    human = decode_optional_action(step.human_action)
-    pose = (
-        PosePublic(x=step.x_m, y=step.y_m, z=step.z_m, yaw=step.yaw_rad)
-        if step.x_m is not None
-        and step.y_m is not None
-        and step.z_m is not None
-        and step.yaw_rad is not None
-        else None
-    )
-    probs = step.branch_probs
-    return StepPublic(
-        id=step.id,
-        t=step.t,
-        agent_action=list(decode_action(step.agent_action)),
-        human_action=list(human) if human else None,
-        executed_action=list(decode_action(step.executed_action)),
-        intervened=step.intervened,
-        label=step.label,
-        excluded=step.excluded,
-        branch_probs=[probs[i : i + 3] for i in range(0, len(probs), 3)] if probs else None,
-        agent_logp=step.agent_logp,
-        estimated_reward=step.estimated_reward,
-        true_reward=step.true_reward,
-        checkpoint_id=step.checkpoint_id,
-        decision_source=str(step.decision_source) if step.decision_source else None,
-        decided_by=names.get(step.decided_by_id) if step.decided_by_id else None,
-        decision_latency_ms=step.decision_latency_ms,
-        pose=pose,
-        rgb_frame=step.rgb_frame,
-        mask_frame=step.mask_frame,
-        done=step.done,
-        end_reason=str(step.end_reason) if step.end_reason else None,
-        recorded_at=step.recorded_at,
-        effective=EffectiveDecision(
-            human_action=list(eff.human_action) if eff.human_action else None,
-            intervened=eff.intervened,
-            label=eff.label,
-            excluded=eff.excluded,
-            revision=latest.revision if latest is not None else 0,
-        ),
-        history=history,
-    )
-
-
-def _latest_relabels(session: Session, step_ids: list[int]) -> dict[int, Relabel]:
-    if not step_ids:
-        return {}
-    newest = (
-        select(Relabel.step_id, func.max(Relabel.revision).label("rev"))
-        .where(Relabel.step_id.in_(step_ids))
-        .group_by(Relabel.step_id)
-        .subquery()
-    )
-    rows = session.scalars(
-        select(Relabel).join(
-            newest, (Relabel.step_id == newest.c.step_id) & (Relabel.revision == newest.c.rev)
-        )
-    )
-    return {r.step_id: r for r in rows}
-
-
-def _usernames(session: Session) -> dict[int, str]:
-    return {u.id: u.username for u in session.scalars(select(User))}
-
-
 @router.get("/{sortie_id}/steps", response_model=StepList)
 def list_steps(
     sortie_id: IdPath,
@@ -456,19 +347,14 @@ def list_steps(
     intervened: bool | None = None,
 ) -> StepList:
     """A page of a sortie's steps in time order (with their effective decisions)."""
-    if session.get(Sortie, sortie_id) is None:
+    if not sortie_exists(session, sortie_id):
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"sortie {sortie_id} does not exist")
-    stmt = select(Step).where(Step.sortie_id == sortie_id)
-    count = select(func.count(Step.id)).where(Step.sortie_id == sortie_id)
-    if intervened is not None:
-        stmt = stmt.where(Step.intervened.is_(intervened))
-        count = count.where(Step.intervened.is_(intervened))
-    steps = list(session.scalars(stmt.order_by(Step.t).offset(offset).limit(limit)))
-    latest = _latest_relabels(session, [s.id for s in steps])
-    names = _usernames(session)
+    steps, total = step_page(session, sortie_id, offset=offset, limit=limit, intervened=intervened)
+    latest = latest_relabels(session, step_ids=[s.id for s in steps])
+    names = usernames(session)
     return StepList(
         items=[step_public(s, latest.get(s.id), names, None) for s in steps],
-        total=int(session.scalar(count) or 0),
+        total=total,
         offset=offset,
         limit=limit,
     )
@@ -477,10 +363,9 @@ def list_steps(
 @router.get("/{sortie_id}/steps/{t}", response_model=StepPublic)
 def get_step(sortie_id: IdPath, t: StepPath, principal: AnyRole, session: SessionDep) -> StepPublic:
     """One step with its relabel history (revision 0 is as recorded)."""
-    step = session.scalar(select(Step).where(Step.sortie_id == sortie_id, Step.t == t))
+    step = step_at(session, sortie_id, t)
     if step is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"sortie {sortie_id} has no step {t}")
-    names = _usernames(session)
-    history = revisions_public(session, step.id, names)
-    latest = _latest_relabels(session, [step.id]).get(step.id)
-    return step_public(step, latest, names, history)
+    names = usernames(session)
+    history = revisions_public(decision_history(session, step.id), names)
+    return step_public(step, latest_relabel(session, step.id), names, history)

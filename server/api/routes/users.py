@@ -5,10 +5,9 @@ from __future__ import annotations
 from typing import Annotated
 
 from fastapi import APIRouter, HTTPException, Query, Response, status
-from sqlalchemy import select
 
 from server.api.params import IdPath
-from server.api.routes.auth import user_public
+from server.api.presenters import audit_public, token_public, user_public
 from server.api.schemas import (
     AuditPublic,
     TokenCreate,
@@ -22,10 +21,9 @@ from server.api.strict_json import StrictJSONRoute
 from server.api.ws import WS_ROLES, close_connections
 from server.connections import CLOSE_FORBIDDEN
 from server.deps import Admin, SessionDep, StateDep
-from storage.accounts import change_role, get_token, set_disabled
+from storage.accounts import change_role, get_token, set_disabled, usernames
 from storage.audit import list_audit, record_audit
 from storage.errors import AuthError, NotFoundError
-from storage.models import ApiToken, User
 from storage.users import (
     create_user,
     get_user,
@@ -37,17 +35,6 @@ from storage.users import (
 )
 
 router = APIRouter(tags=["users"], route_class=StrictJSONRoute)
-
-
-def token_public(t: ApiToken) -> TokenPublic:
-    return TokenPublic(
-        id=t.id,
-        name=t.name,
-        created_at=t.created_at,
-        revoked_at=t.revoked_at,
-        expires_at=t.expires_at,
-        last_used_at=t.last_used_at,
-    )
 
 
 def _not_found(exc: NotFoundError) -> HTTPException:
@@ -180,15 +167,5 @@ def audit(
     principal: Admin, session: SessionDep, limit: Annotated[int, Query(ge=1, le=1000)] = 100
 ) -> list[AuditPublic]:
     """The most recent audit events."""
-    names = {u.id: u.username for u in session.scalars(select(User))}
-    return [
-        AuditPublic(
-            id=e.id,
-            actor=names.get(e.actor_id) if e.actor_id else None,
-            action=e.action,
-            target=e.target,
-            detail=e.detail or {},
-            created_at=e.created_at,
-        )
-        for e in list_audit(session, limit=limit)
-    ]
+    names = usernames(session)
+    return [audit_public(e, names) for e in list_audit(session, limit=limit)]
