@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import copy
 import logging
 import threading
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -19,31 +20,18 @@ from sqlalchemy.orm import Session, sessionmaker
 from core.end_reasons import EndReason
 from core.model import RiverNet
 from core.model.checkpoint import load_checkpoint
-from core.overseer.scripted import ScriptedOverseer
 from core.perception.water_segmenter import WaterSegmenterParams
-from core.runner import (
-    DecisionGate,
-    GateMode,
-    GroundTruthSegmenter,
-    LoopObserver,
-    PolicySlot,
-    ScriptedDecider,
-    SimVehicle,
-    StepLoop,
-)
-from core.runner.interfaces import FrameSource, Segmenter, Vehicle
-from core.sim import RiverConfig, RiverEnv
+from core.runner import DecisionGate, GateMode, LoopObserver, PolicySlot
+from core.runner.interfaces import Segmenter
+from core.sim import RiverEnv
+from core.vehicle import FailsafeEvent
 from core.vehicle.sites import SiteGeometry
 from server.segmenter_settings import SegmenterSettings
 from server.sorties.hub import SortieHub
+from server.sorties.rigs import MavlinkRigBuilder, RigBuilder, SimRigBuilder
 from server.sorties.run import SortieRun, SortieSpec, SortieStateError
 from server.sorties.store_sink import StoreSink
-from server.sorties.vehicles import (
-    FlightCommandError,
-    MavlinkFlight,
-    MavlinkSettings,
-    open_flight,
-)
+from server.sorties.vehicles import FlightCommandError, MavlinkFlight, MavlinkSettings
 from storage.audit import record_audit, record_failsafe
 from storage.checkpoints import active_checkpoint, get_checkpoint
 from storage.errors import NotFoundError
@@ -63,6 +51,17 @@ MEDIA_WORKERS = 2  # encoding (CPU) per pool: JPEG for viewers; PNG for the fram
 WRITER_WORKERS = 4  # frame files (I/O: write, fsync, rename)
 ObserverFactory = Callable[[int, RiverEnv], Sequence[LoopObserver]]
 SiteObserverFactory = Callable[[int, SiteGeometry], Sequence[LoopObserver]]
+
+
+@dataclass(frozen=True)
+class _SortieRows:
+    """The ids (and checkpoint file) of the store's rows a new sortie refers to."""
+
+    checkpoint_id: int
+    checkpoint_path: str
+    vehicle_kind: str
+    vehicle_id: int
+    scenario_id: int
 
 
 class TooManySortiesError(Exception):
@@ -144,27 +143,9 @@ class SortieManager:
                 raise TooManySortiesError(
                     f"this server already flies {self.max_live} live sorties; stop one first"
                 )
-            with self.sessions() as session:
-                checkpoint = (
-                    get_checkpoint(session, checkpoint_id)
-                    if checkpoint_id is not None
-                    else active_checkpoint(session)
-                )
-                if checkpoint is None:
-                    raise NoCheckpointError("no checkpoint is active: promote one or name one")
-                ckpt_id, ckpt_path = checkpoint.id, checkpoint.path
-                kind = self.vehicle.kind if self.vehicle is not None else SIM_VEHICLE_NAME
-                vehicle = get_or_create_vehicle(session, name=kind, kind=kind)
-                site = self._site()
-                if site is not None:
-                    scenario = get_or_create_site_scenario(session, site_name=site)
-                else:
-                    scenario = get_or_create_sim_scenario(
-                        session, preset=spec.preset, river_seed=spec.river_seed
-                    )
-                vehicle_id, scenario_id = vehicle.id, scenario.id
-            spec = replace(spec, vehicle=kind)
-            net = self._net(ckpt_id, ckpt_path)
+            rows = self._rows(spec, checkpoint_id)
+            spec = replace(spec, vehicle=rows.vehicle_kind)
+            net = self._net(rows.checkpoint_id, rows.checkpoint_path)
             gate = (
                 None
                 if spec.mode == GateMode.AUTO
@@ -174,46 +155,20 @@ class SortieManager:
                     veto_window_s=spec.veto_window_s,
                 )
             )
-            flight: MavlinkFlight | None = None
-            box: dict[str, int] = {}  # the sortie id, once the store has given it
-            if self.vehicle is None:
-                env: RiverEnv | None = RiverEnv(
-                    RiverConfig(preset=spec.preset, river_seed=spec.river_seed)
-                )
-                assert env is not None
-                sim = SimVehicle(env)
-                first = sim.start(ic_seed=spec.ic_seed)
-                frames: FrameSource = sim
-                moved: Vehicle = sim
-                segmenter: Segmenter = GroundTruthSegmenter()
-            else:
-                flight = self._open_flight(spec, gate, box)
-                env = flight.link.sim.env if flight.link.sim is not None else None
-                # No first frame yet: the loop reads it once the sortie starts, in the air.
-                first, frames, moved = None, flight.link.frames, flight.link.vehicle
-                segmenter = flight.segmenter
+            builder = self._rig_builder(spec, gate)
             try:
                 sortie_id = self.recorder.start_sortie(
-                    vehicle_id=vehicle_id,
-                    scenario_id=scenario_id,
-                    start_checkpoint_id=ckpt_id,
+                    vehicle_id=rows.vehicle_id,
+                    scenario_id=rows.scenario_id,
+                    start_checkpoint_id=rows.checkpoint_id,
                     overseer_id=creator[0],
                     ic_seed=spec.ic_seed,
-                    config=self._config(spec, segmenter),
+                    config=self._config(spec, builder.segmenter),
                 )
             except BaseException:
-                if flight is not None:  # airborne for nothing: bring it down
-                    flight.close()
+                builder.abandon()
                 raise
-            box["id"] = sortie_id
-            decider: Any
-            if flight is not None:
-                decider = flight.guard
-            elif gate is not None:
-                decider = gate
-            else:
-                assert env is not None
-                decider = ScriptedDecider(ScriptedOverseer(seed=sortie_id), env)
+            rig = builder.build(sortie_id)
             sink = StoreSink(
                 self.recorder,
                 self.frames,
@@ -222,27 +177,15 @@ class SortieManager:
                 executor=self.store_encoder,
                 writer=self.frame_writer,
             )
-            observers: list[LoopObserver] = [sink]
-            at_site = self.vehicle.site_geometry if self.vehicle is not None else None
-            if self.observer_factory is not None and env is not None:
-                observers.extend(self.observer_factory(sortie_id, env))
-            elif self.site_observer_factory is not None and env is None and at_site is not None:
-                observers.extend(self.site_observer_factory(sortie_id, at_site))
-            loop = StepLoop(
-                frames=frames,
-                segmenter=segmenter,
-                policy=PolicySlot(net, ckpt_id),
-                decider=decider,
-                vehicle=moved,
-                sink=sink,
-                observers=observers,
-                seed=sortie_id,
+            observers = [sink, *self._observers(sortie_id, builder.env)]
+            loop = rig.loop(
+                PolicySlot(net, rows.checkpoint_id), sink=sink, observers=observers, seed=sortie_id
             )
             run = SortieRun(
                 sortie_id=sortie_id,
                 spec=spec,
                 loop=loop,
-                first_frame=first,
+                first_frame=rig.first_frame,
                 gate=gate,
                 hub=SortieHub(self.event_loop),
                 media=self.media,
@@ -251,10 +194,64 @@ class SortieManager:
                 record_end=lambda reason, obs, note: self._end(sortie_id, reason, obs, note),
             )
             self._runs[sortie_id] = run
+            flight = builder.flight
             if flight is not None:
                 self._flights[sortie_id] = flight
                 flight.watch(lambda: run.loop.t, run.hub.publish_json)
             return run
+
+    def _rows(self, spec: SortieSpec, checkpoint_id: int | None) -> _SortieRows:
+        """The store's rows a new sortie refers to: the checkpoint it flies (the one named,
+        else the active one), its vehicle and its scenario (created when new)."""
+        with self.sessions() as session:
+            checkpoint = (
+                get_checkpoint(session, checkpoint_id)
+                if checkpoint_id is not None
+                else active_checkpoint(session)
+            )
+            if checkpoint is None:
+                raise NoCheckpointError("no checkpoint is active: promote one or name one")
+            kind = self.vehicle.kind if self.vehicle is not None else SIM_VEHICLE_NAME
+            vehicle = get_or_create_vehicle(session, name=kind, kind=kind)
+            site = self._site()
+            if site is not None:
+                scenario = get_or_create_site_scenario(session, site_name=site)
+            else:
+                scenario = get_or_create_sim_scenario(
+                    session, preset=spec.preset, river_seed=spec.river_seed
+                )
+            return _SortieRows(checkpoint.id, checkpoint.path, kind, vehicle.id, scenario.id)
+
+    def _rig_builder(self, spec: SortieSpec, gate: DecisionGate | None) -> RigBuilder:
+        """The builder of the sortie's rig: the simulator, or this server's MAVLink vehicle
+        (its link opened now; refused in auto mode or while it flies another sortie)."""
+        if self.vehicle is None:
+            return SimRigBuilder(spec, gate)
+        if gate is None:
+            raise ValueError(
+                "auto mode needs the built-in simulator (the scripted overseer plans on its"
+                " state); fly a MAVLink vehicle in gate or veto mode"
+            )
+        if any(self._runs[i].live for i in self._flights):
+            raise TooManySortiesError("the MAVLink vehicle is flying another sortie; stop it first")
+        params = (
+            self.segmenter_settings.get()
+            if self.segmenter_settings is not None
+            else WaterSegmenterParams()
+        )
+        return MavlinkRigBuilder(
+            self.vehicle, spec, gate, segmenter_params=params, on_failsafe=self._failsafe
+        )
+
+    def _observers(self, sortie_id: int, env: RiverEnv | None) -> list[LoopObserver]:
+        """The sortie's observers beside its store sink: the map's, drawing its river
+        (simulated, or the imported site a real vehicle flies)."""
+        if self.observer_factory is not None and env is not None:
+            return list(self.observer_factory(sortie_id, env))
+        at_site = self.vehicle.site_geometry if self.vehicle is not None else None
+        if self.site_observer_factory is not None and env is None and at_site is not None:
+            return list(self.site_observer_factory(sortie_id, at_site))
+        return []
 
     def _site(self) -> str | None:
         """The site a real (MAVLink) vehicle flies; None for the simulated rivers."""
@@ -278,32 +275,6 @@ class SortieManager:
         return config
 
     # ------------------------------------------------------- MAVLink vehicles
-    def _open_flight(
-        self, spec: SortieSpec, gate: DecisionGate | None, box: dict[str, int]
-    ) -> MavlinkFlight:
-        assert self.vehicle is not None
-        if gate is None:
-            raise ValueError(
-                "auto mode needs the built-in simulator (the scripted overseer plans on its"
-                " state); fly a MAVLink vehicle in gate or veto mode"
-            )
-        if any(self._runs[i].live for i in self._flights):
-            raise TooManySortiesError("the MAVLink vehicle is flying another sortie; stop it first")
-        params = (
-            self.segmenter_settings.get()
-            if self.segmenter_settings is not None
-            else WaterSegmenterParams()
-        )
-        return open_flight(
-            self.vehicle,
-            gate=gate,
-            preset=spec.preset,
-            river_seed=spec.river_seed,
-            ic_seed=spec.ic_seed,
-            segmenter_params=params,
-            on_event=lambda event: self._failsafe(box.get("id"), event),
-        )
-
     def take_off(self, sortie_id: int, actor: tuple[int, str]) -> dict[str, Any]:
         """Arm and climb the sortie's vehicle after the pre-flight checks (stored as an
         event); the vehicle's status after it. Raises with the reason when refused."""
@@ -342,7 +313,7 @@ class SortieManager:
             raise FlightCommandError(f"sortie {sortie_id} has ended")
         return flight
 
-    def _failsafe(self, sortie_id: int | None, event: Any) -> None:
+    def _failsafe(self, sortie_id: int | None, event: FailsafeEvent) -> None:
         """A failsafe tripped: stored, shown, and the sortie paused when it must be."""
         record = event.record()
         if sortie_id is None:  # before the sortie exists (take-off): the log must say it
@@ -367,8 +338,6 @@ class SortieManager:
         # numpy snapshots (FastPolicy) must not be shared across threads mid-update.
         if checkpoint_id not in self._nets:
             self._nets[checkpoint_id] = load_checkpoint(Path(path)).net.eval()
-        import copy
-
         return copy.deepcopy(self._nets[checkpoint_id])
 
     def _event(self, sortie_id: int, kind: str, t: int | None, detail: dict[str, Any]) -> None:

@@ -1,48 +1,35 @@
-"""One live sortie: its step loop on a thread of its own, its state, control and viewers.
+"""One live sortie's state machine: its states and transitions, who controls it, and the
+decisions and controls that reach it from the API's threads.
 
 States: ``ready`` (created, not started) -> ``running`` <-> ``holding`` (a step could not
 be settled: no overseer, decision timeout) ; ``paused`` and ``estop`` (the vehicle holds;
 only an explicit resume continues) ; ``ended`` (the episode ended or it was stopped).
 Every hold, e-stop and pause is a failsafe event in the store.
+
+``SortieRun`` is the sortie the API sees. Its loop flies on the thread of a
+``server.sorties.driver.SortieDriver``, which it lets fly (``FlightControl``); its viewers
+get what ``server.sorties.publisher.SortiePublisher`` sends, which also holds the open
+step a reconnecting viewer resumes on.
 """
 
 from __future__ import annotations
 
-import logging
 import threading
-import time
-from collections import deque
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from concurrent.futures import Executor
 from dataclasses import dataclass
 from enum import StrEnum
 from typing import Any
 
-import numpy as np
-
-from core.actions import Action, describe_action, effective_action
+from core.actions import Action
 from core.end_reasons import EndReason
-from core.perception.patchify import patchify_mask
-from core.runner import (
-    Decision,
-    DecisionGate,
-    Execution,
-    Frame,
-    GateMode,
-    Held,
-    LoopObserver,
-    LoopStep,
-    Proposal,
-    StepLoop,
-)
-from core.runner.gate import HOLD_ESTOP, CountdownStop, OpenStep
-from server.sorties.hub import FRAME_MASK_PNG, FRAME_RGB_JPEG, SortieHub
-from server.sorties.media import encode_jpeg, encode_mask_png
-
-log = logging.getLogger(__name__)
+from core.runner import Decision, DecisionGate, Frame, GateMode, StepLoop
+from core.runner.gate import HOLD_ESTOP, CountdownStop
+from server.sorties.driver import EndSink, EventSink, SortieDriver
+from server.sorties.hub import SortieHub
+from server.sorties.publisher import FramePayload, SortiePublisher, SortieStats
 
 HOLD_PAUSED = "paused"
-RATE_WINDOW = 50  # steps in the intervention-rate moving average (CONSOLE.md)
 
 
 class SortieState(StrEnum):
@@ -89,39 +76,9 @@ class SortieSpec:
         }
 
 
-@dataclass
-class SortieStats:
-    """Running totals shown live on the overseer page."""
-
-    steps: int = 0
-    interventions: int = 0
-    episode_reward: float = 0.0
-
-    def __post_init__(self) -> None:
-        self.window: deque[bool] = deque(maxlen=RATE_WINDOW)
-
-    def add(self, intervened: bool, reward: float | None) -> None:
-        self.steps += 1
-        self.interventions += int(intervened)
-        self.episode_reward += float(reward or 0.0)
-        self.window.append(intervened)
-
-    def to_dict(self) -> dict[str, Any]:
-        rate = sum(self.window) / len(self.window) if self.window else 0.0
-        return {
-            "steps": self.steps,
-            "interventions": self.interventions,
-            "intervention_rate_50": rate,
-            "episode_reward": self.episode_reward,
-        }
-
-
-EventSink = Callable[[str, int | None, dict[str, Any]], None]  # kind, t, detail
-EndSink = Callable[[EndReason | None, np.ndarray | None, str | None], None]
-
-
 class SortieRun:
-    """A sortie in flight. Thread-safe: the API's threads call in, the loop runs apart."""
+    """A sortie in flight. Thread-safe: the API's threads call in, the loop runs apart
+    (the driver's thread, started here: it waits until ``start``)."""
 
     def __init__(
         self,
@@ -143,29 +100,33 @@ class SortieRun:
         self.gate = gate
         self.hub = hub
         self.media = media
-        self.stats = SortieStats()
         self.stop_reason: str | None = None
         self.end_reason: EndReason | None = None
-        self._first_frame = first_frame
         self._record_event = record_event
-        self._record_end = record_end
         self._state = SortieState.READY
         self._state_reason: str | None = None
         self._controller = controller
         self._connections: dict[int, int] = {}
         self._cond = threading.Condition()
         self._stop = False
-        self._last_hold: tuple[int, str] | None = None
-        self._last_proposal: dict[str, Any] | None = None
-        self._last_frames: list[tuple[int, int, bytes]] = []
-        self._last_frame: Frame | None = None
-        self._thread = threading.Thread(target=self._run, name=f"sortie-{sortie_id}", daemon=True)
-        self._publisher = _Publisher(self)
+        self._publisher = SortiePublisher(
+            hub=hub, media=media, policy=loop.policy, mode=spec.mode, auto=gate is None
+        )
         loop.observers.append(self._publisher)
         if gate is not None:
             gate.on_open = self._publisher.step_opened
             gate.on_stop = self._publisher.countdown_stopped
-        self._thread.start()
+        self._driver = SortieDriver(
+            sortie_id=sortie_id,
+            loop=loop,
+            first_frame=first_frame,
+            pace_hz=spec.step_hz if gate is None else None,  # auto mode flies at its own pace
+            control=self,
+            publisher=self._publisher,
+            record_event=record_event,
+            record_end=record_end,
+        )
+        self._driver.start()
 
     # --------------------------------------------------------------- reading
     @property
@@ -175,6 +136,11 @@ class SortieRun:
     @property
     def state_reason(self) -> str | None:
         return self._state_reason
+
+    @property
+    def stats(self) -> SortieStats:
+        """The running totals the viewers are shown."""
+        return self._publisher.stats
 
     @property
     def controller(self) -> tuple[int, str] | None:
@@ -201,21 +167,14 @@ class SortieRun:
     def resync_messages(self) -> list[dict[str, Any]]:
         """What a (re)connecting viewer needs: the state and the open proposal."""
         messages = [self.state_message()]
-        if self._last_proposal is not None and self._last_proposal["t"] == self.loop.t:
-            messages.append(self._last_proposal)
+        proposal = self._publisher.open_proposal(self.loop.t)
+        if proposal is not None:
+            messages.append(proposal)
         return messages
 
-    def current_frames(self) -> list[tuple[int, int, bytes]]:
+    def current_frames(self) -> list[FramePayload]:
         """The open step's frames (kind, t, payload), for a viewer that just connected."""
-        frame = self._last_frame
-        if not self._last_frames and frame is not None and frame.has_image:
-            # Nobody watched when it was proposed: encode it now for the newcomer.
-            t = self._last_proposal["t"] if self._last_proposal else self.loop.t
-            mask = frame.segmentation if frame.segmentation is not None else frame.truth_mask
-            self._last_frames = [(FRAME_RGB_JPEG, t, encode_jpeg(frame.rgb()))]
-            if mask is not None:
-                self._last_frames.append((FRAME_MASK_PNG, t, encode_mask_png(mask)))
-        return [f for f in self._last_frames if f[1] == self.loop.t]
+        return self._publisher.frames_of(self.loop.t)
 
     # ----------------------------------------------------------- transitions
     def start(self) -> None:
@@ -261,7 +220,7 @@ class SortieRun:
             if self.gate is not None:
                 self.gate.close()
             self._cond.notify_all()
-        self._thread.join(wait_s)
+        self._driver.join(wait_s)
 
     # --------------------------------------------------------------- control
     def take_control(self, user_id: int, username: str) -> None:
@@ -361,184 +320,37 @@ class SortieRun:
         self._cond.notify_all()
         self.hub.publish_json(self.state_message())
 
-    def _run(self) -> None:
-        end_reason: EndReason | None = None
-        try:
-            # No first frame (a MAVLink vehicle on the ground): read it once started.
-            started = self._first_frame is not None
-            if started:
-                self.loop.start(self._first_frame)
-            period = 1.0 / self.spec.step_hz
-            next_at = time.monotonic()
-            while True:
-                with self._cond:
-                    while not self._stop and self._state in (
-                        SortieState.READY,
-                        SortieState.PAUSED,
-                        SortieState.ESTOP,
-                    ):
-                        self._cond.wait()
-                    if self._stop:
-                        break
-                if not started:
-                    self.loop.start()
-                    started = True
-                if self.gate is None:  # auto mode flies at its own pace
-                    delay = next_at - time.monotonic()
-                    if delay > 0:
-                        time.sleep(delay)
-                    next_at = max(next_at + period, time.monotonic() - period)
-                result = self.loop.step()
-                if isinstance(result, Held):
-                    self._on_hold(result)
-                    continue
-                self._last_hold = None
-                with self._cond:
-                    if self._state == SortieState.HOLDING:
-                        self._set_state(SortieState.RUNNING)
-                if self.loop.done:
-                    end_reason = result.execution.end_reason
-                    break
-        except Exception as exc:  # the loop must never die silently: end with the reason
-            log.exception("sortie %s stopped on an error", self.sortie_id)
-            self.stop_reason = f"error: {type(exc).__name__}: {exc}"
-        self._finish(end_reason)
+    # ------------------------------------------- FlightControl, for the driver
+    def wait_to_fly(self) -> bool:
+        with self._cond:
+            while not self._stop and self._state in (
+                SortieState.READY,
+                SortieState.PAUSED,
+                SortieState.ESTOP,
+            ):
+                self._cond.wait()
+            return not self._stop
 
-    def _on_hold(self, held: Held) -> None:
+    def held(self, reason: str) -> bool:
         with self._cond:
             if self._stop:
-                return
+                return False
             if self._state in (SortieState.RUNNING, SortieState.HOLDING):
-                self._set_state(SortieState.HOLDING, held.reason)
-        key = (held.t, held.reason)
-        if key != self._last_hold:
-            self._last_hold = key
-            self._record_event("hold", held.t, {"reason": held.reason})
-            self.hub.publish_json({"type": "hold", "t": held.t, "reason": held.reason})
+                self._set_state(SortieState.HOLDING, reason)
+            return True
 
-    def _finish(self, end_reason: EndReason | None) -> None:
-        final_obs = None
-        if end_reason is not None:
-            try:
-                mask = self.loop.segmenter.segment(self.loop.frames.read())
-                final_obs = patchify_mask(np.asarray(mask)).reshape(-1).astype(np.uint8)
-            except Exception:  # the final observation is a nicety; the end is not
-                log.exception("sortie %s: no final observation", self.sortie_id)
+    def settled(self) -> None:
+        with self._cond:
+            if self._state == SortieState.HOLDING:
+                self._set_state(SortieState.RUNNING)
+
+    def failed(self, note: str) -> None:
+        self.stop_reason = note
+
+    def ending(self, end_reason: EndReason | None) -> str | None:
         self.end_reason = end_reason
-        # Observers first (frame files flushed, the map told), then the store closes it.
-        for observer in self.loop.observers:
-            try:
-                observer.on_end(str(end_reason) if end_reason else self.stop_reason)
-            except Exception:  # an observer's failure must not keep the sortie open
-                log.exception("sortie %s: observer failed at the end", self.sortie_id)
-        try:
-            self._record_end(end_reason, final_obs, self.stop_reason)
-        finally:
-            with self._cond:
-                self._set_state(
-                    SortieState.ENDED, str(end_reason) if end_reason else self.stop_reason
-                )
+        return str(end_reason) if end_reason else self.stop_reason
 
-
-class _Publisher(LoopObserver):
-    """Pushes the loop's stages to the sortie's viewers."""
-
-    def __init__(self, run: SortieRun) -> None:
-        self.run = run
-
-    def on_proposal(self, t: int, frame: Frame, proposal: Proposal) -> None:
-        run = self.run
-        flies = effective_action(proposal.action, run.loop.policy.net.cfg.switches)
-        message = {
-            "type": "proposal",
-            "t": t,
-            "action": list(proposal.action),
-            # What the vehicle will do if approved: the switches (first branch wins,
-            # no backward motion) turn the proposed action into the motion flown.
-            "flies": list(flies),
-            "describe": describe_action(flies),
-            "describe_proposed": describe_action(proposal.action),
-            "probs": np.round(proposal.probs, 4).tolist(),
-            "logp": proposal.logp,
-            "reward_estimate": proposal.reward_estimate,
-            "checkpoint_id": proposal.checkpoint_id,
-            "mode": str(run.spec.mode),
-            "countdown_ms": None,
-            "countdown_stopped": False,
-            "timeout_ms": None,
-        }
-        run._last_proposal = message
-        run._last_frames = []
-        run._last_frame = frame
-        if run.gate is None:  # auto mode: nobody decides, show it at once
-            run.hub.publish_json(message)
-        if run.hub.n_viewers and frame.has_image:
-            run.media.submit(self._encode_and_publish, t, frame)
-
-    def _encode_and_publish(self, t: int, frame: Frame) -> None:
-        """JPEG + mask PNG of step ``t`` (media thread), then offered to the viewers."""
-        run = self.run
-        mask = frame.segmentation if frame.segmentation is not None else frame.truth_mask
-        frames = [(FRAME_RGB_JPEG, t, encode_jpeg(frame.rgb()))]
-        if mask is not None:
-            frames.append((FRAME_MASK_PNG, t, encode_mask_png(mask)))
-        run._last_frames = frames
-        for kind, ft, payload in frames:
-            run.hub.publish_frame(kind, ft, payload)
-
-    def step_opened(self, open_step: OpenStep) -> None:
-        """The gate takes decisions for this step from now on: show its proposal."""
-        run = self.run
-        message = run._last_proposal
-        if message is None or message["t"] != open_step.t:
-            return
-        countdown = open_step.countdown_ends_at
-        message = {
-            **message,
-            "countdown_ms": None
-            if countdown is None
-            else round((countdown - open_step.offered_at) * 1e3),
-            "countdown_stopped": open_step.countdown_stopped,
-            "timeout_ms": round((open_step.decision_deadline - open_step.offered_at) * 1e3),
-        }
-        run._last_proposal = message
-        run.hub.publish_json(message)
-
-    def countdown_stopped(self, stop: CountdownStop) -> None:
-        """A countdown stop took effect (told under the gate's lock, so it reaches the
-        viewers after the proposal of the step it stopped): which step now waits, and its
-        proposal, so the overseer sees what they are deciding."""
-        run = self.run
-        proposal = None
-        message = run._last_proposal
-        if stop.step is not None and message is not None and message["t"] == stop.step.t:
-            proposal = {**message, "countdown_ms": None, "countdown_stopped": True}
-            run._last_proposal = proposal  # a reconnecting page sees it stopped too
-        run.hub.publish_json(
-            {"type": "countdown_stopped", "t": stop.t, "seen_t": stop.seen_t, "proposal": proposal}
-        )
-
-    def on_step(self, step: LoopStep, execution: Execution) -> None:
-        run = self.run
-        run.stats.add(step.decision.intervened, execution.reward)
-        pose = execution.pose
-        run.hub.publish_json(
-            {
-                "type": "step",
-                "t": step.t,
-                "agent_action": list(step.proposal.action),
-                "executed": list(step.executed),
-                "intervened": step.decision.intervened,
-                "decision_source": str(step.decision.origin),
-                "reward": execution.reward,
-                "pose": None
-                if pose is None
-                else {"x": pose.x_m, "y": pose.y_m, "z": pose.z_m, "yaw": pose.yaw_rad},
-                "done": execution.done,
-                "end_reason": str(execution.end_reason) if execution.end_reason else None,
-                "stats": run.stats.to_dict(),
-            }
-        )
-
-    def on_swap(self, t: int, checkpoint_id: int | None) -> None:
-        self.run.hub.publish_json({"type": "checkpoint", "checkpoint_id": checkpoint_id, "t": t})
+    def ended(self, why: str | None) -> None:
+        with self._cond:
+            self._set_state(SortieState.ENDED, why)
