@@ -26,10 +26,11 @@ from core.buffer import HitlBuffer, HitlStep
 from core.learn.data_floor import usable_interventions
 from core.learn.product_default import PRODUCT_DEFAULT_MIN_INTERVENTIONS, product_default
 from core.learn.retrain import retrain
-from core.learn.rollout import make_env_factory, run_hitl_episode
+from core.learn.rollout import make_env_factory
 from core.learn.validation_gate import FULL_GATE, ActiveEvalCache, run_gate
 from core.model.checkpoint import load_checkpoint, save_checkpoint
 from core.overseer.scripted import ScriptedOverseer
+from core.runner import ScriptedDecider, fly_episode, sim_rig
 from core.sim import RiverConfig, RiverEnv
 
 REPO = Path(__file__).resolve().parent.parent
@@ -61,7 +62,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     torch.set_num_threads(1)
     novice = load_checkpoint(NOVICE)
     env = RiverEnv(RiverConfig(preset="medium", river_seed=args.river))
-    steps, summary = run_hitl_episode(env, novice.net, ScriptedOverseer(seed=0), ic_seed=args.ic)
+    rig = sim_rig(env, ScriptedDecider(ScriptedOverseer(seed=0), env), ic_seed=args.ic)
+    summary = fly_episode(rig, novice.net)
+    steps = list(summary.history)
     method, config = product_default()
     factory = make_env_factory(FULL_GATE.preset)
     cache: ActiveEvalCache = {}  # the novice flies once

@@ -19,16 +19,15 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 
 from bench.paper.protocol import ProtocolSettings, make_overseer, method_config
 from bench.paper.seeding import online_river_seed, stream_seed
 from core.buffer import HitlBuffer, HitlStep
 from core.learn import Method, RetrainConfig, product_default, retrain
-from core.learn.rollout import run_hitl_episode
 from core.model.checkpoint import Checkpoint, load_checkpoint
-from core.overseer import OverseerDecision, ScriptedOverseer
+from core.overseer import ScriptedOverseer
+from core.runner import Execution, LoopObserver, LoopStep, ScriptedDecider, fly_episode, sim_rig
 from core.sim import InitialCondition, River, RiverConfig, RiverEnv
 
 # Arm name -> the method it retrains with (None: the novice, no learning).
@@ -56,8 +55,8 @@ class HitlEpisode:
 WindowHook = Callable[[list[HitlStep], Checkpoint], Checkpoint | None]
 
 
-class SortieWatcher:
-    """An ``EpisodeObserver`` of one sortie: keeps the track and retrains in flight.
+class SortieWatcher(LoopObserver):
+    """A ``LoopObserver`` of one sortie: keeps the track and retrains in flight.
 
     With ``every`` and ``on_window``, after every ``every`` steps (and at the end) the
     hook gets that window's steps and the current checkpoint and may return a new one;
@@ -76,19 +75,14 @@ class SortieWatcher:
         self.xy: list[list[float]] = []
         self.retrains = 0
 
-    def on_reset(self, obs: np.ndarray, info: dict[str, Any]) -> None:
-        """Nothing to keep of the start: the track holds one point per step."""
-
-    def on_step(
-        self, step: HitlStep, decision: OverseerDecision | None, info: dict[str, Any]
-    ) -> None:
+    def on_step(self, step: LoopStep, execution: Execution) -> None:
         """Record the step's pose; at a window's end, retrain and swap the weights in."""
-        x, y, _z, _yaw = info["pose"]
+        x, y, _z, _yaw = execution.info["pose"]
         self.xy.append([float(x), float(y)])
         if self.on_window is None or self.every is None:
             return
-        self.window.append(step)
-        if len(self.window) == self.every or step.done:
+        self.window.append(step.hitl)
+        if len(self.window) == self.every or step.hitl.done:
             new = self.on_window(self.window, self.checkpoint)
             if new is not None:
                 net = self.checkpoint.net
@@ -109,7 +103,7 @@ def fly_hitl(
     every: int | None = None,
     on_window: WindowHook | None = None,
 ) -> tuple[HitlEpisode, Checkpoint]:
-    """Fly one HITL episode from ``ic`` with ``run_hitl_episode`` (the paper's loop).
+    """Fly one HITL episode from ``ic`` with ``fly_episode`` (the paper's loop).
 
     ``seed`` seeds the policy's sampling. With ``every`` and ``on_window`` the sortie
     retrains in flight (see ``SortieWatcher``): new weights are loaded in place into
@@ -117,11 +111,10 @@ def fly_hitl(
     the episode and the checkpoint flown at its end (same net, latest meta).
     """
     watcher = SortieWatcher(checkpoint, every, on_window)
-    steps, summary = run_hitl_episode(
-        env, checkpoint.net, overseer, ic=ic, seed=seed, observer=watcher, reset_seed=reset_seed
-    )
+    rig = sim_rig(env, ScriptedDecider(overseer, env), ic=ic, reset_seed=reset_seed)
+    flown = fly_episode(rig, checkpoint.net, observers=[watcher], seed=seed)
     episode = HitlEpisode(
-        steps, watcher.xy, summary.total_reward, str(summary.end_reason), watcher.retrains
+        list(flown.history), watcher.xy, flown.total_reward, str(flown.end_reason), watcher.retrains
     )
     return episode, watcher.checkpoint
 

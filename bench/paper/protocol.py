@@ -39,10 +39,11 @@ from core.buffer import HitlBuffer, HitlStep
 from core.learn import Method, RetrainConfig, build_batch, product_default, retrain
 from core.learn.behaviour_cloning import clone_overseer, labelled_buffer
 from core.learn.retrain import RetrainDivergedError
-from core.learn.rollout import fly_episode, run_hitl_episode
 from core.model import RiverNet, RiverNetConfig
 from core.model.checkpoint import Checkpoint, load_checkpoint
 from core.overseer import AttentiveOverseer, OverseerConfig, ScriptedOverseer
+from core.runner import ScriptedDecider, Unreviewed, fly_episode, sim_rig
+from core.runner.pilots import overseer_alone, stand_in_policy
 from core.sim import InitialCondition, RiverConfig, RiverEnv
 
 MistakeKind = Literal["miss", "random", "either"]
@@ -239,13 +240,9 @@ def collect_hitl(
             stream_seed(seed, "overseer", i),
             record_labels=record_labels,
         )
-        steps, summary = run_hitl_episode(
-            env,
-            novice.net,
-            overseer,
-            ic_seed=ic_seeds[i],
-            seed=stream_seed(seed, "hitl", i),
-        )
+        rig = sim_rig(env, ScriptedDecider(overseer, env), ic_seed=ic_seeds[i])
+        summary = fly_episode(rig, novice.net, seed=stream_seed(seed, "hitl", i))
+        steps = list(summary.history)
         buffer.append_episode(steps)
         if overseer.labels is not None:
             labels.append(list(overseer.labels))
@@ -265,13 +262,8 @@ def collect_hitl(
     env_h = make_env(heldout, settings)
     heldout_ic_seeds, _ = draw_initial_conditions(env_h, seed, settings.n_episodes, "heldout-ics")
     overseer = make_overseer(overseer_model, settings, stream_seed(seed, "unfitted-overseer"))
-    unfitted, _ = run_hitl_episode(
-        env_h,
-        novice.net,
-        overseer,
-        ic_seed=heldout_ic_seeds[0],
-        seed=stream_seed(seed, "unfitted"),
-    )
+    rig = sim_rig(env_h, ScriptedDecider(overseer, env_h), ic_seed=heldout_ic_seeds[0])
+    unfitted = list(fly_episode(rig, novice.net, seed=stream_seed(seed, "unfitted")).history)
     return HitlData(
         seed,
         river_seed,
@@ -310,8 +302,8 @@ def _mean_alone_reward(
     """Mean episodic reward of ``net`` flying alone from ``ic_seed``, one episode per seed."""
     total = 0.0
     for seed in seeds:
-        _, summary = run_hitl_episode(env, net, None, ic_seed=ic_seed, seed=seed, greedy=greedy)
-        total += summary.total_reward
+        rig = sim_rig(env, Unreviewed(), ic_seed=ic_seed)
+        total += fly_episode(rig, net, seed=seed, greedy=greedy).total_reward
     return total / len(seeds)
 
 
@@ -545,15 +537,14 @@ def run_overseer_alone(hitl: HitlData, settings: ProtocolSettings) -> dict[str, 
     env = make_env(hitl.river_seed, settings)
     env_h = make_env(hitl.heldout_river_seed, settings)
     overseer = ScriptedOverseer(settings.overseer_config(), seed=stream_seed(hitl.seed, "alone"))
+    pilot = overseer_alone(overseer)
 
-    def choose(e: RiverEnv, _obs: np.ndarray, _prev: Any) -> Action:
-        return overseer.best_action(e)
+    def reward(env: RiverEnv, ic_seed: int) -> float:
+        return fly_episode(sim_rig(env, pilot, ic_seed=ic_seed), stand_in_policy()).total_reward
 
     return {
-        "final": [fly_episode(env, choose, ic_seed=s).total_reward for s in hitl.ic_seeds],
-        "heldout": [
-            fly_episode(env_h, choose, ic_seed=s).total_reward for s in hitl.heldout_ic_seeds
-        ],
+        "final": [reward(env, s) for s in hitl.ic_seeds],
+        "heldout": [reward(env_h, s) for s in hitl.heldout_ic_seeds],
     }
 
 

@@ -1,8 +1,9 @@
 """One HITL episode flown to be watched: ``spar sim``'s learned-policy mode.
 
-The loop is ``run_hitl_episode``'s (the paper's protocol); this module only watches it
-through an ``EpisodeObserver`` and keeps what a viewer needs: FPV frames captioned with
-who chose each step (the agent, or an override and why), the poses, and the steps.
+The flight is ``core.runner.fly_episode`` on a ``sim_rig`` (the paper's protocol); this
+module only watches it through a ``LoopObserver`` (``FlightRecorder``) and keeps what a
+viewer needs: FPV frames captioned with who chose each step (the agent, or an override
+and why), the poses, and the episode.
 """
 
 from __future__ import annotations
@@ -15,9 +16,20 @@ import numpy as np
 
 from core.actions import describe_action
 from core.buffer import HitlStep
-from core.learn.rollout import EpisodeSummary, run_hitl_episode
 from core.model import RiverNet
 from core.overseer.scripted import OverseerDecision, ScriptedOverseer
+from core.runner import (
+    Episode,
+    Execution,
+    Frame,
+    LoopObserver,
+    LoopStep,
+    ScriptedDecider,
+    SimVehicle,
+    Unreviewed,
+    fly_episode,
+    sim_rig,
+)
 from core.sim import RiverEnv
 from core.sim.episode_media import fpv_overlay
 
@@ -31,12 +43,21 @@ Pose = tuple[float, float, float, float]
 
 @dataclass
 class DemoFlight:
-    """A flown HITL episode: its steps and totals, frames and poses (reset pose first)."""
+    """A flown HITL episode, its frames and its poses (reset pose first)."""
 
-    steps: list[HitlStep]
-    summary: EpisodeSummary
+    episode: Episode
     frames: list[np.ndarray] = field(default_factory=list)
     trajectory: list[Pose] = field(default_factory=list)
+
+    @property
+    def summary(self) -> Episode:
+        """The episode's totals (``spar sim`` reads them by this name)."""
+        return self.episode
+
+    @property
+    def steps(self) -> tuple[HitlStep, ...]:
+        """The decided steps."""
+        return self.episode.history
 
     @property
     def overrides(self) -> list[bool]:
@@ -63,11 +84,11 @@ def step_caption(
     return head + f"agent: {motion}" + tail + f"  alt {info['pose'][2]:.1f} m", colour
 
 
-class _FlightRecorder:
-    """An ``EpisodeObserver`` that renders each state and remembers the poses."""
+class FlightRecorder(LoopObserver):
+    """Renders each state of a simulated flight (optionally) and remembers the poses."""
 
-    def __init__(self, env: RiverEnv, record_frames: bool) -> None:
-        self.env = env
+    def __init__(self, vehicle: SimVehicle, record_frames: bool) -> None:
+        self.vehicle = vehicle
         self.record_frames = record_frames
         self.frames: list[np.ndarray] = []
         self.trajectory: list[Pose] = []
@@ -75,7 +96,7 @@ class _FlightRecorder:
 
     def _snap(self, caption: str, rgb: tuple[int, int, int], border: bool = False) -> None:
         if self.record_frames:
-            env = self.env
+            env = self.vehicle.env
             obs = env.current_observation()
             frame = fpv_overlay(env.render(), env.observed_mask(), obs, caption, rgb)
             if border:
@@ -84,17 +105,20 @@ class _FlightRecorder:
                 cv2.rectangle(frame, (1, 1), (w - 2, h - 2), OVERRIDE_CAPTION_RGB, 3)
             self.frames.append(frame)
 
-    def on_reset(self, obs: np.ndarray, info: dict[str, Any]) -> None:
-        self.trajectory.append(info["pose"])
+    def on_start(self, frame: Frame, obs: object) -> None:
+        """The reset pose, and the start frame."""
+        self.trajectory.append(self.vehicle.info["pose"])
         self._snap("start", UNSUPERVISED_CAPTION_RGB)
 
-    def on_step(
-        self, step: HitlStep, decision: OverseerDecision | None, info: dict[str, Any]
-    ) -> None:
-        self.total_reward += float(step.true_reward or 0.0)
+    def on_step(self, step: LoopStep, execution: Execution) -> None:
+        """The step's pose, and its frame captioned with who chose the motion."""
+        hitl, info = step.hitl, execution.info
+        detail = step.decision.detail
+        decision = detail if isinstance(detail, OverseerDecision) else None
+        self.total_reward += float(hitl.true_reward or 0.0)
         self.trajectory.append(info["pose"])
-        caption, rgb = step_caption(step, decision, info, self.total_reward)
-        self._snap(caption, rgb, border=step.intervened)
+        caption, rgb = step_caption(hitl, decision, info, self.total_reward)
+        self._snap(caption, rgb, border=hitl.intervened)
 
 
 def fly_demo(
@@ -111,8 +135,9 @@ def fly_demo(
 
     ``seed`` seeds the policy's sampling, so the same arguments fly the same episode.
     """
-    recorder = _FlightRecorder(env, record_frames)
-    steps, summary = run_hitl_episode(
-        env, net, overseer, ic_seed=ic_seed, seed=seed, greedy=greedy, observer=recorder
-    )
-    return DemoFlight(steps, summary, recorder.frames, recorder.trajectory)
+    decider = ScriptedDecider(overseer, env) if overseer is not None else Unreviewed()
+    rig = sim_rig(env, decider, ic_seed=ic_seed)
+    assert rig.sim is not None  # a sim rig always has its simulated vehicle
+    recorder = FlightRecorder(rig.sim, record_frames)
+    episode = fly_episode(rig, net, observers=[recorder], greedy=greedy, seed=seed)
+    return DemoFlight(episode, recorder.frames, recorder.trajectory)

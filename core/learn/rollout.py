@@ -1,15 +1,11 @@
-"""Flying episodes on the simulator: HITL rollouts and the evaluations built on them.
+"""The evaluations: controllers flown on a list of ``EpisodeSpec`` (river seed, IC seed).
 
-``run_hitl_episode`` is the paper's data protocol (Experiments): the policy proposes
-a^a ~ pi(.|s), the overseer approves or overrides, the executed action a^e is stepped
-and fed back to the GRU as the previous action, and every step lands in a ``HitlStep``.
-The terminal transition of an unhandled safety violation (the overseer did not
-intervene on it) is kept for the record but marked ``excluded``, as the paper leaves it
-out of retraining.
-
-``evaluate_policy``, ``evaluate_random`` and ``evaluate_overseer_alone`` fly a list of
-``EpisodeSpec`` (river seed, IC seed) and report episodic reward and coverage; the
-novice's manifest and the benchmarks use them.
+``evaluate_policy`` (the policy alone, or under the scripted overseer), ``evaluate_random``
+and ``evaluate_overseer_alone`` each fly every spec with ``core.runner.fly_episode`` on a
+``sim_rig`` (the one step loop, ground-truth segmentation) and report episodic reward and
+coverage; the novice's manifest, the validation gate and the benchmarks use them. The
+random controller and the overseer alone are pilots (``core.runner.pilots``): deciders
+that fly every step in a stand-in network's place.
 """
 
 from __future__ import annotations
@@ -17,77 +13,22 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import Any
 
 import numpy as np
 
-from core.actions import NOOP, Action, all_actions
-from core.buffer import HitlStep
-from core.end_reasons import EndReason
 from core.learn.seeds import EpisodeSpec
 from core.model import RiverNet
-from core.overseer.scripted import OverseerConfig, OverseerDecision, ScriptedOverseer
-from core.sim import InitialCondition, RiverConfig, RiverEnv
-
-if TYPE_CHECKING:
-    from core.runner import Execution, Frame, LoopObserver, LoopStep, SimVehicle
+from core.overseer.scripted import OverseerConfig, ScriptedOverseer
+from core.runner import Episode, ScriptedDecider, Unreviewed, fly_episode, sim_rig
+from core.runner.pilots import overseer_alone, stand_in_policy, uniform_random_pilot
+from core.sim import RiverConfig, RiverEnv
 
 EnvFactory = Callable[[int], RiverEnv]
 
 
 class RolloutError(ValueError):
-    """A rollout request that cannot be flown (bad IC choice, empty spec list, ...)."""
-
-
-class EpisodeObserver(Protocol):
-    """Watches a HITL episode as it is flown (to draw it, say); must not change the env.
-
-    ``on_reset`` sees the first observation, ``on_step`` every decided step right after
-    the env stepped it, with the overseer's decision (None without an overseer).
-    """
-
-    def on_reset(self, obs: np.ndarray, info: dict[str, Any]) -> None:
-        """The episode has started at ``obs``."""
-
-    def on_step(
-        self, step: HitlStep, decision: OverseerDecision | None, info: dict[str, Any]
-    ) -> None:
-        """``step`` was executed; ``info`` is what the env returned for it."""
-
-
-@dataclass(frozen=True)
-class EpisodeSummary:
-    """Totals of one flown episode."""
-
-    river_seed: int
-    ic_seed: int | None
-    steps: int
-    total_reward: float
-    segments_covered: int
-    n_segments: int
-    coverage: float  # fraction of the river's segments entered during the episode
-    interventions: int
-    end_reason: EndReason
-
-    @property
-    def intervention_rate(self) -> float:
-        """Fraction of steps the overseer overrode."""
-        return self.interventions / self.steps if self.steps else 0.0
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready record."""
-        return {
-            "river_seed": self.river_seed,
-            "ic_seed": self.ic_seed,
-            "steps": self.steps,
-            "total_reward": self.total_reward,
-            "segments_covered": self.segments_covered,
-            "n_segments": self.n_segments,
-            "coverage": self.coverage,
-            "interventions": self.interventions,
-            "intervention_rate": self.intervention_rate,
-            "end_reason": str(self.end_reason),
-        }
+    """An evaluation that cannot be flown (no spec, or a spec that is not an EpisodeSpec)."""
 
 
 @dataclass(frozen=True)
@@ -95,7 +36,7 @@ class EvalResult:
     """Episodes of one controller over a list of specs, with their means."""
 
     name: str
-    episodes: tuple[EpisodeSummary, ...] = field(default_factory=tuple)
+    episodes: tuple[Episode, ...] = field(default_factory=tuple)
 
     @property
     def rewards(self) -> np.ndarray:
@@ -161,143 +102,6 @@ def make_env_factory(preset: str = "medium", **overrides: Any) -> EnvFactory:
     return factory
 
 
-def reset_env(
-    env: RiverEnv,
-    ic_seed: int | None = None,
-    ic: InitialCondition | None = None,
-    *,
-    reset_seed: int | None = None,
-) -> tuple[np.ndarray, dict[str, Any]]:
-    """Reset to a seeded random IC or to a given one (exactly one of the two).
-
-    ``reset_seed`` (only with ``ic``) seeds that reset, i.e. the env's own streams such as
-    perception noise; ``ic_seed`` already seeds the reset of a random IC.
-    """
-    if (ic_seed is None) == (ic is None):
-        raise RolloutError("give exactly one of ic_seed (a random IC) or ic (a given IC)")
-    if ic is not None:
-        return env.reset(seed=reset_seed, options={"ic": ic})
-    if reset_seed is not None:
-        raise RolloutError("reset_seed goes with ic; ic_seed already seeds the reset")
-    return env.reset(seed=ic_seed)
-
-
-def run_hitl_episode(
-    env: RiverEnv,
-    net: RiverNet,
-    overseer: ScriptedOverseer | None,
-    *,
-    ic_seed: int | None = None,
-    ic: InitialCondition | None = None,
-    seed: int = 0,
-    greedy: bool = False,
-    observer: EpisodeObserver | None = None,
-    reset_seed: int | None = None,
-) -> tuple[list[HitlStep], EpisodeSummary]:
-    """Fly one episode with the policy proposing and ``overseer`` deciding (None: no one).
-
-    Flown by the one step loop (``core.runner``) with the simulator as vehicle and its
-    ground-truth segmentation. ``seed`` seeds the policy's sampling; the overseer draws
-    from its own generator. ``observer`` (optional) is told of the reset and of every
-    step, e.g. to render them. ``on_step`` runs before the next proposal, so an observer
-    that updates ``net``'s parameters in place (``load_state_dict``) has the new weights
-    propose from the next step on, with the GRU state carried over. ``reset_seed`` (only
-    with ``ic``) seeds the reset of a given IC (the env's own streams, e.g. noise).
-    """
-    from core.runner import (
-        GroundTruthSegmenter,
-        PolicySlot,
-        ScriptedDecider,
-        SimVehicle,
-        StepLoop,
-        Unreviewed,
-    )
-
-    vehicle = SimVehicle(env)
-    frame = vehicle.start(ic_seed=ic_seed, ic=ic, reset_seed=reset_seed)
-    loop = StepLoop(
-        frames=vehicle,
-        segmenter=GroundTruthSegmenter(),
-        policy=PolicySlot(net),
-        decider=ScriptedDecider(overseer, env) if overseer is not None else Unreviewed(),
-        vehicle=vehicle,
-        observers=[_episode_observer_adapter(observer, vehicle)] if observer is not None else [],
-        greedy=greedy,
-        seed=seed,
-    )
-    loop.start(frame)
-    steps = loop.run()
-    return steps, _summary(env, vehicle.info, steps, ic_seed)
-
-
-def _episode_observer_adapter(observer: EpisodeObserver, vehicle: SimVehicle) -> LoopObserver:
-    """An ``EpisodeObserver`` (obs, overseer decision, env info) watching the loop."""
-    from core.runner import LoopObserver
-
-    class Adapter(LoopObserver):
-        def on_start(self, frame: Frame, obs: object) -> None:
-            observer.on_reset(vehicle.env.current_observation(), vehicle.info)
-
-        def on_step(self, step: LoopStep, execution: Execution) -> None:
-            detail = step.decision.detail
-            decision = detail if isinstance(detail, OverseerDecision) else None
-            observer.on_step(step.hitl, decision, execution.info)
-
-    return Adapter()
-
-
-def _summary(
-    env: RiverEnv, info: dict[str, Any], steps: Sequence[HitlStep], ic_seed: int | None
-) -> EpisodeSummary:
-    reason = info["end_reason"]
-    assert isinstance(reason, EndReason)
-    return EpisodeSummary(
-        river_seed=env.config.river_seed,
-        ic_seed=ic_seed,
-        steps=len(steps),
-        total_reward=float(sum(s.true_reward or 0.0 for s in steps)),
-        segments_covered=int(info["segments_covered"]),
-        n_segments=int(info["n_segments"]),
-        coverage=float(info["coverage"]),
-        interventions=sum(s.intervened for s in steps),
-        end_reason=reason,
-    )
-
-
-def fly_episode(
-    env: RiverEnv,
-    choose: Callable[[RiverEnv, np.ndarray, Action], Action],
-    *,
-    ic_seed: int | None = None,
-    ic: InitialCondition | None = None,
-) -> EpisodeSummary:
-    """Fly one episode where ``choose(env, obs, prev_executed)`` picks every action."""
-    obs, info = reset_env(env, ic_seed, ic)
-    prev: Action = NOOP
-    n, total = 0, 0.0
-    while True:
-        action = choose(env, obs, prev)
-        obs, reward, terminated, truncated, info = env.step(action)
-        n += 1
-        total += float(reward)
-        prev = action
-        if terminated or truncated:
-            break
-    reason = info["end_reason"]
-    assert isinstance(reason, EndReason)
-    return EpisodeSummary(
-        river_seed=env.config.river_seed,
-        ic_seed=ic_seed,
-        steps=n,
-        total_reward=total,
-        segments_covered=int(info["segments_covered"]),
-        n_segments=int(info["n_segments"]),
-        coverage=float(info["coverage"]),
-        interventions=0,
-        end_reason=reason,
-    )
-
-
 def _check_specs(specs: Sequence[EpisodeSpec]) -> None:
     if not specs:
         raise RolloutError("an evaluation needs at least one episode spec")
@@ -325,33 +129,23 @@ def evaluate_policy(
     out = []
     for i, spec in enumerate(specs):
         env = env_factory(spec.river_seed)
-        _, summary = run_hitl_episode(
-            env, net, overseer, ic_seed=spec.ic_seed, seed=seed + i, greedy=greedy
-        )
-        out.append(summary)
+        decider = ScriptedDecider(overseer, env) if overseer is not None else Unreviewed()
+        rig = sim_rig(env, decider, ic_seed=spec.ic_seed)
+        out.append(fly_episode(rig, net, greedy=greedy, seed=seed + i).without_record())
     return EvalResult(name, tuple(out))
 
 
 def evaluate_random(
     env_factory: EnvFactory, specs: Sequence[EpisodeSpec], *, seed: int = 0
 ) -> EvalResult:
-    """Uniformly random proposals over the 81 actions (episode ``i`` seeded ``seed + i``)."""
+    """Uniformly random actions over the 81 joint actions (episode ``i`` seeded ``seed + i``)."""
     _check_specs(specs)
-    actions = all_actions()
     out = []
     for i, spec in enumerate(specs):
-        choose = _uniform_chooser(actions, np.random.default_rng(seed + i))
-        out.append(fly_episode(env_factory(spec.river_seed), choose, ic_seed=spec.ic_seed))
+        pilot = uniform_random_pilot(np.random.default_rng(seed + i))
+        rig = sim_rig(env_factory(spec.river_seed), pilot, ic_seed=spec.ic_seed)
+        out.append(fly_episode(rig, stand_in_policy()).without_record())
     return EvalResult("random", tuple(out))
-
-
-def _uniform_chooser(
-    actions: Sequence[Action], rng: np.random.Generator
-) -> Callable[[RiverEnv, np.ndarray, Action], Action]:
-    def choose(_env: RiverEnv, _obs: np.ndarray, _prev: Action) -> Action:
-        return actions[int(rng.integers(len(actions)))]
-
-    return choose
 
 
 def evaluate_overseer_alone(
@@ -363,12 +157,9 @@ def evaluate_overseer_alone(
 ) -> EvalResult:
     """The scripted overseer flying alone: its search's best action at every step."""
     _check_specs(specs)
-    overseer = ScriptedOverseer(config, seed=seed)
-
-    def choose(env: RiverEnv, _obs: np.ndarray, _prev: Action) -> Action:
-        return overseer.best_action(env)
-
-    out = [
-        fly_episode(env_factory(spec.river_seed), choose, ic_seed=spec.ic_seed) for spec in specs
-    ]
+    pilot = overseer_alone(ScriptedOverseer(config, seed=seed))
+    out = []
+    for spec in specs:
+        rig = sim_rig(env_factory(spec.river_seed), pilot, ic_seed=spec.ic_seed)
+        out.append(fly_episode(rig, stand_in_policy()).without_record())
     return EvalResult("overseer-alone", tuple(out))

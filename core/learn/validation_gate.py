@@ -371,8 +371,8 @@ def compare_paired(candidate: EvalResult, reference: EvalResult) -> PairedCompar
         ),
         coverage=paired_t_test([c.coverage for c, _ in pairs], [r.coverage for _, r in pairs]),
         safety=safety_test(
-            [c.end_reason.is_safety_violation for c, _ in pairs],
-            [r.end_reason.is_safety_violation for _, r in pairs],
+            [c.ended_unsafely for c, _ in pairs],
+            [r.ended_unsafely for _, r in pairs],
         ),
     )
 
@@ -550,7 +550,7 @@ def _eval_summary(result: EvalResult) -> dict[str, Any]:
         "std_reward": record["std_reward"],
         "mean_steps": result.mean_steps,
         "end_reasons": record["end_reasons"],
-        "safety_violations": sum(e.end_reason.is_safety_violation for e in result.episodes),
+        "safety_violations": sum(e.ended_unsafely for e in result.episodes),
     }
 
 

@@ -4,15 +4,20 @@
 record (durable before the command) -> execute, with a swap point for new weights
 between two steps (``PolicySlot``). Frames, segmentation, decisions, the vehicle and the
 record are interfaces (``core.runner.interfaces``); the simulator implements frames and
-vehicle (``SimVehicle``), the scripted overseer and nobody are deciders here, and the
-browser's decision gate is ``DecisionGate``.
+vehicle (``SimVehicle``), the scripted overseer and nobody are deciders here, pilots that
+fly in the policy's place are deciders too (``core.runner.pilots``), and the browser's
+decision gate is ``DecisionGate``. ``core.runner.rigs`` assembles a flight's parts per
+kind of rig; ``fly_episode`` flies one episode and returns its ``Episode``.
 """
 
 from core.runner.deciders import ScriptedDecider, Unreviewed
+from core.runner.episode import Episode, fly_episode
 from core.runner.gate import CountdownStop, DecisionConflictError, DecisionGate, GateMode
 from core.runner.loop import Held, LoopStateError, StepLoop, Stepped, StepRequest
 from core.runner.observers import LoopObserver
+from core.runner.pilots import Pilot
 from core.runner.policy_slot import PolicySlot, SwapRefusedError
+from core.runner.rigs import Rig, link_rig, sim_rig
 from core.runner.segmenters import GroundTruthSegmenter
 from core.runner.sim_vehicle import SimVehicle
 from core.runner.types import (
@@ -33,6 +38,7 @@ __all__ = [
     "DecisionConflictError",
     "DecisionGate",
     "DecisionOrigin",
+    "Episode",
     "Execution",
     "Frame",
     "GateMode",
@@ -42,8 +48,10 @@ __all__ = [
     "LoopObserver",
     "LoopStateError",
     "LoopStep",
+    "Pilot",
     "PolicySlot",
     "Proposal",
+    "Rig",
     "ScriptedDecider",
     "SimVehicle",
     "StepLoop",
@@ -52,5 +60,8 @@ __all__ = [
     "SwapRefusedError",
     "Unreviewed",
     "VehiclePose",
+    "fly_episode",
     "hitl_step",
+    "link_rig",
+    "sim_rig",
 ]

@@ -1,6 +1,11 @@
 """The one step loop (ARCHITECTURE.md): frame -> segment -> patchify -> propose -> decide ->
 record (durable before the command) -> execute. Everything that flies uses it: the
-console's sorties, the paper benchmark (through ``run_hitl_episode``) and the vehicle links.
+console's sorties, the evaluations and the paper benchmark (through
+``core.runner.episode.fly_episode``) and the vehicle links.
+
+The loop tells its observers of the end itself (``on_end``: the episode's end reason when
+it ended, or the reason given to ``end`` when whoever runs it stopped it first), and it
+knows the observation the episode ended in (``final_obs``).
 """
 
 from __future__ import annotations
@@ -100,8 +105,11 @@ class StepLoop:
         self._frame: Frame | None = None
         self._pending: _Pending | None = None
         self._done = False
+        self._ended = False
+        self._final_obs: np.ndarray | None = None
         self.history: list[HitlStep] = []
         self.last_execution: Execution | None = None
+        self.interventions = 0
 
     @property
     def t(self) -> int:
@@ -112,6 +120,35 @@ class StepLoop:
     def done(self) -> bool:
         """The episode has ended."""
         return self._done
+
+    @property
+    def ended(self) -> bool:
+        """The episode ended or was stopped: observers have heard ``on_end``."""
+        return self._ended
+
+    @property
+    def final_obs(self) -> np.ndarray | None:
+        """(256,) patch grid of the state the episode ended in; None until it ends (and for
+        a loop stopped before its end).
+
+        Segmented from one more frame of the source, read on first access (a loop nobody
+        asks never pays for it): ask before the vehicle moves on.
+        """
+        if not self._done:
+            return None
+        if self._final_obs is None:
+            self._final_obs = self._observe(self.frames.read())[1]
+        return self._final_obs
+
+    def end(self, reason: str | None) -> None:
+        """Stop before the episode's own end (a sortie stopped, a step budget spent):
+        observers hear ``on_end(reason)`` once, and no step follows. A loop that has
+        ended already is left as it is."""
+        if self._ended:
+            return
+        self._ended = True
+        for o in self.observers:
+            o.on_end(reason)
 
     @property
     def pending_proposal(self) -> Proposal | None:
@@ -132,7 +169,7 @@ class StepLoop:
         """Propose (or re-offer the held proposal), decide, record, then execute."""
         if self._frame is None:
             raise LoopStateError("call start() before step()")
-        if self._done:
+        if self._ended:
             raise LoopStateError("the episode has ended")
         pending = self._pending or self._propose(self._frame)
         self._pending = pending
@@ -152,7 +189,7 @@ class StepLoop:
         """Step until the episode ends (every hold is retried at once: for deciders that
         never hold, such as the scripted overseer); returns the buffer records."""
         n = 0
-        while not self._done and (max_steps is None or n < max_steps):
+        while not self._ended and (max_steps is None or n < max_steps):
             if isinstance(self.step(), Stepped):
                 n += 1
         return self.history
@@ -208,6 +245,7 @@ class StepLoop:
             hitl = hitl_step(pending.obs, pending.proposal, decision, execution)
             record = replace(record, outcome=execution, hitl=hitl)
         self.history.append(record.hitl)
+        self.interventions += decision.overseer_intervened
         self.last_execution = execution
         self._h, self._prev = pending.h, executed
         self._pending = None
@@ -219,4 +257,7 @@ class StepLoop:
                 o.on_frame(self._t, self._frame)
         for o in self.observers:
             o.on_step(record, execution)
+        if self._done:
+            reason = execution.end_reason
+            self.end(str(reason) if reason is not None else None)
         return Stepped(record, execution)

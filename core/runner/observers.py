@@ -33,4 +33,5 @@ class LoopObserver:
         """New weights propose from step ``t`` on."""
 
     def on_end(self, reason: str | None) -> None:
-        """Whoever runs the loop ended it (the episode's end reason, or why it was stopped)."""
+        """The episode is over, told once by the loop: its end reason when it ended, or
+        the reason given to ``StepLoop.end`` when it was stopped first."""

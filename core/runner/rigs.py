@@ -7,7 +7,8 @@ unless told otherwise); ``link_rig`` a MAVLink vehicle opened by
 ``core.vehicle.open_vehicle`` (its frames and vehicle, the segmenter given). ``Rig.loop``
 puts the policy on top and gives the one ``StepLoop``; whoever flies (the console's
 sorties, the evaluations, pretraining's collection, the benchmarks) builds a rig and
-asks it for the loop instead of wiring the parts by hand.
+asks it for the loop instead of wiring the parts by hand, or flies a whole episode
+with ``core.runner.episode.fly_episode``.
 """
 
 from __future__ import annotations
@@ -38,7 +39,8 @@ class Rig:
 
     ``first_frame`` is the frame of a vehicle that was just reset (the simulator); None
     when the loop must read its first frame itself once the flight starts (a vehicle
-    that is not yet in the air). ``sim`` is the simulated vehicle when the rig is one.
+    that is not yet in the air). ``sim`` is the simulated vehicle when the rig is one,
+    ``ic_seed`` the seed of its random start when it was given one.
     """
 
     frames: FrameSource
@@ -47,6 +49,7 @@ class Rig:
     decider: Decider
     first_frame: Frame | None = None
     sim: SimVehicle | None = None
+    ic_seed: int | None = None
 
     @property
     def env(self) -> RiverEnv | None:
@@ -102,6 +105,7 @@ def sim_rig(
         decider=chosen,
         first_frame=first,
         sim=vehicle,
+        ic_seed=ic_seed,
     )
 
 

@@ -7,7 +7,7 @@ from typing import Any
 from core.actions import Action
 from core.end_reasons import EndReason
 from core.runner.types import Execution, Frame, VehiclePose
-from core.sim import InitialCondition, RiverEnv
+from core.sim import InitialCondition, RiverEnv, reset_env
 from core.sim.kinematics import Pose
 
 
@@ -39,8 +39,6 @@ class SimVehicle:
         reset_seed: int | None = None,
     ) -> Frame:
         """Reset to a seeded random IC or to a given one; the first frame."""
-        from core.learn.rollout import reset_env  # the one place that validates IC choices
-
         _, self._info = reset_env(self.env, ic_seed, ic, reset_seed=reset_seed)
         self._preview = None
         return self.read()

@@ -132,8 +132,15 @@ class Decision:
 
     @property
     def intervened(self) -> bool:
-        """m_t: the overseer replaced the proposal."""
+        """m_t: the proposal was replaced (``human_action`` flew)."""
         return self.human_action is not None
+
+    @property
+    def overseer_intervened(self) -> bool:
+        """An overseer (a person, the scripted one) replaced the proposal. A pilot flying
+        in the policy's place (``core.runner.pilots``: origin AUTO, nobody oversees)
+        replaces every proposal, and none of those is an intervention."""
+        return self.intervened and self.origin is not DecisionOrigin.AUTO
 
     def executed(self, proposal: Proposal) -> Action:
         """a^e = a^h if m else a^a."""

@@ -5,8 +5,8 @@ Importing this package registers the Gymnasium id ``spar/River-v0``.
 - ``make_river(preset, seed) -> River``: centre-line spline, widths, banks, tributaries,
   bridges, reward segments and the rasters the camera looks up (``river.py``).
 - ``RiverEnv`` / ``RiverConfig``: the environment and its settings (``env.py``,
-  ``config.py``); ``InitialCondition`` for starts, ``SimSnapshot`` for ``snapshot()`` /
-  ``restore()``.
+  ``config.py``); ``InitialCondition`` for starts and ``reset_env`` to start from one
+  (a seeded random IC or a given one), ``SimSnapshot`` for ``snapshot()`` / ``restore()``.
 - ``scripted_pilot.ScriptedPilot``: a river-centring controller on the patch grid;
   ``rollout`` and ``episode_media`` fly and picture an episode (``spar sim``).
 """
@@ -21,10 +21,11 @@ from core.sim.errors import (
     EpisodeStateError,
     InvalidInitialConditionError,
     InvalidSeedError,
+    ResetChoiceError,
     SimConfigError,
     UnknownPresetError,
 )
-from core.sim.initial_conditions import InitialCondition
+from core.sim.initial_conditions import InitialCondition, reset_env
 from core.sim.kinematics import Pose
 from core.sim.presets import PRESETS, RiverPreset
 from core.sim.river import Bridge, River, Tributary, make_river
@@ -44,6 +45,7 @@ __all__ = [
     "InvalidInitialConditionError",
     "InvalidSeedError",
     "Pose",
+    "ResetChoiceError",
     "River",
     "RiverConfig",
     "RiverEnv",
@@ -53,4 +55,5 @@ __all__ = [
     "Tributary",
     "UnknownPresetError",
     "make_river",
+    "reset_env",
 ]

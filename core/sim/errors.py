@@ -21,6 +21,10 @@ class InvalidInitialConditionError(ValueError):
     """An initial condition outside the flight corridor or inside a bridge deck."""
 
 
+class ResetChoiceError(ValueError):
+    """A reset asked for both a random IC and a given one, or for neither (``reset_env``)."""
+
+
 class EpisodeStateError(RuntimeError):
     """``step`` called before ``reset`` or after the episode ended, or a foreign snapshot."""
 

@@ -1,18 +1,20 @@
-"""Initial conditions: where and how the drone starts an episode."""
+"""Initial conditions: where and how the drone starts an episode, and the one way to
+reset an env to a seeded random one or to a given one (``reset_env``)."""
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from core.sim.errors import InvalidInitialConditionError
+from core.sim.errors import InvalidInitialConditionError, ResetChoiceError
 from core.sim.kinematics import Pose, wrap_angle
 
 if TYPE_CHECKING:
+    from core.sim.env import RiverEnv
     from core.sim.river import River
 
 _SPAWN_BRIDGE_CLEARANCE_M = 15.0  # never start right under / in front of a deck
@@ -84,3 +86,24 @@ def sample_initial_condition(
         f"no valid random start on {river.preset.name} river {river.seed} in {SPAWN_DRAWS} "
         "draws (clear of bridges and inside the corridor): check the spawn settings"
     )
+
+
+def reset_env(
+    env: RiverEnv,
+    ic_seed: int | None = None,
+    ic: InitialCondition | None = None,
+    *,
+    reset_seed: int | None = None,
+) -> tuple[np.ndarray, dict[str, Any]]:
+    """Reset to a seeded random IC or to a given one (exactly one of the two).
+
+    ``reset_seed`` (only with ``ic``) seeds that reset, i.e. the env's own streams such as
+    perception noise; ``ic_seed`` already seeds the reset of a random IC.
+    """
+    if (ic_seed is None) == (ic is None):
+        raise ResetChoiceError("give exactly one of ic_seed (a random IC) or ic (a given IC)")
+    if ic is not None:
+        return env.reset(seed=reset_seed, options={"ic": ic})
+    if reset_seed is not None:
+        raise ResetChoiceError("reset_seed goes with ic; ic_seed already seeds the reset")
+    return env.reset(seed=ic_seed)

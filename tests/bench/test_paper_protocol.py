@@ -30,6 +30,7 @@ from core.learn import RetrainConfig, product_default_config
 from core.model import RiverNet
 from core.model.checkpoint import Checkpoint, CheckpointMeta, load_checkpoint, save_checkpoint
 from core.overseer import OverseerConfig, ScriptedOverseer
+from core.runner import Execution, LoopStep
 
 pytestmark = pytest.mark.timeout(240)
 
@@ -145,9 +146,9 @@ def test_a_retrain_inside_a_sortie_flies_from_the_next_step_and_loses_no_step(
             self.t: list[int] = []
             watchers.append(self)
 
-        def on_step(self, step, decision, info) -> None:
-            self.t.append(info["step"])
-            super().on_step(step, decision, info)
+        def on_step(self, step: LoopStep, execution: Execution) -> None:
+            self.t.append(execution.info["step"])
+            super().on_step(step, execution)
 
     monkeypatch.setattr(bench.paper.online, "SortieWatcher", Recording)
 

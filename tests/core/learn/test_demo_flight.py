@@ -10,9 +10,9 @@ from core.learn.demo_flight import (
     fly_demo,
     step_caption,
 )
-from core.learn.rollout import run_hitl_episode
 from core.model.novice import load_novice
 from core.overseer import OverseerDecision, ScriptedOverseer
+from core.runner import ScriptedDecider, fly_episode, sim_rig
 from core.sim import RiverConfig, RiverEnv
 
 
@@ -23,9 +23,11 @@ def env() -> RiverEnv:
 
 def test_watching_does_not_change_the_episode(env: RiverEnv) -> None:
     net, _ = load_novice()
-    plain, summary = run_hitl_episode(env, net, ScriptedOverseer(seed=0), ic_seed=0, seed=0)
+    rig = sim_rig(env, ScriptedDecider(ScriptedOverseer(seed=0), env), ic_seed=0)
+    episode = fly_episode(rig, net, seed=0)
+    plain = episode.history
     flight = fly_demo(env, net, ScriptedOverseer(seed=0), ic_seed=0, seed=0, record_frames=False)
-    assert flight.summary == summary
+    assert flight.episode == episode
     assert [s.executed_action for s in flight.steps] == [s.executed_action for s in plain]
     assert len(flight.trajectory) == len(plain) + 1  # the reset pose, then one per step
     assert flight.overrides == [s.intervened for s in plain] and any(flight.overrides)

@@ -129,16 +129,16 @@ def test_a_candidate_retrained_on_good_data_passes(novice, flights, tmp_path):
     from core.buffer import HitlBuffer
     from core.learn.product_default import product_default
     from core.learn.retrain import retrain
-    from core.learn.rollout import run_hitl_episode
     from core.overseer.scripted import ScriptedOverseer
+    from core.runner import ScriptedDecider, fly_episode, sim_rig
     from core.sim import RiverConfig, RiverEnv
 
     env = RiverEnv(RiverConfig(preset="medium", river_seed=100))
     method, config = product_default()
     buffer, current, losses = HitlBuffer(), novice, [0.0]
     for k in range(5):
-        steps, _ = run_hitl_episode(env, current.net, ScriptedOverseer(seed=k), ic_seed=k, seed=k)
-        buffer.append_episode(steps)
+        rig = sim_rig(env, ScriptedDecider(ScriptedOverseer(seed=k), env), ic_seed=k)
+        buffer.append_episode(list(fly_episode(rig, current.net, seed=k).history))
         current, stats = retrain(current, buffer, method, config)
         losses = stats.loss_per_epoch
     report = _gate(current.net, novice, flights, tmp_path / "good.pt", losses)
