@@ -4,7 +4,9 @@
 (reading the first frame once started when the vehicle had none: a MAVLink vehicle on
 the ground), paces it in auto mode, steps it, reports holds (once per step and reason:
 stored as a failsafe event and shown), and when the episode ends, the sortie is stopped
-or the loop raises, tells the loop's observers and closes the sortie in the store. The
+or the loop raises, closes the sortie in the store with the episode's final observation
+(``StepLoop.final_obs``), once the loop's observers have heard the end (the loop tells
+them at the episode's end; a stop or an error is told through ``StepLoop.end``). The
 state itself is the state machine's (``server.sorties.run.SortieRun``), which the driver
 reaches through ``FlightControl`` only.
 """
@@ -20,7 +22,6 @@ from typing import Any, Protocol
 import numpy as np
 
 from core.end_reasons import EndReason
-from core.perception.patchify import patchify_mask
 from core.runner import Frame, Held, StepLoop
 from server.sorties.publisher import SortiePublisher
 
@@ -147,20 +148,20 @@ class SortieDriver:
             self._publisher.held(held.t, held.reason)
 
     def _finish(self, end_reason: EndReason | None) -> None:
+        # Observers first (frame files flushed, the map told), then the store closes it.
+        # An episode that ended has told them itself; a stopped or failed one has not.
+        if not self.loop.ended:
+            try:
+                self.loop.end(self._control.stop_reason)
+            except Exception:  # an observer's failure must not keep the sortie open
+                log.exception("sortie %s: observer failed at the end", self.sortie_id)
         final_obs = None
         if end_reason is not None:
             try:
-                mask = self.loop.segmenter.segment(self.loop.frames.read())
-                final_obs = patchify_mask(np.asarray(mask)).reshape(-1).astype(np.uint8)
+                final_obs = self.loop.final_obs
             except Exception:  # the final observation is a nicety; the end is not
                 log.exception("sortie %s: no final observation", self.sortie_id)
         why = self._control.ending(end_reason)
-        # Observers first (frame files flushed, the map told), then the store closes it.
-        for observer in self.loop.observers:
-            try:
-                observer.on_end(why)
-            except Exception:  # an observer's failure must not keep the sortie open
-                log.exception("sortie %s: observer failed at the end", self.sortie_id)
         try:
             self._record_end(end_reason, final_obs, self._control.stop_reason)
         finally:

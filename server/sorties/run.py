@@ -99,7 +99,6 @@ class SortieRun:
         self.loop = loop
         self.gate = gate
         self.hub = hub
-        self.media = media
         self.stop_reason: str | None = None
         self.end_reason: EndReason | None = None
         self._record_event = record_event
@@ -322,6 +321,7 @@ class SortieRun:
 
     # ------------------------------------------- FlightControl, for the driver
     def wait_to_fly(self) -> bool:
+        """Block while ready, paused or e-stopped; False once stopped."""
         with self._cond:
             while not self._stop and self._state in (
                 SortieState.READY,
@@ -332,6 +332,7 @@ class SortieRun:
             return not self._stop
 
     def held(self, reason: str) -> bool:
+        """A running sortie holds; False (nothing to report) once stopped."""
         with self._cond:
             if self._stop:
                 return False
@@ -340,17 +341,21 @@ class SortieRun:
             return True
 
     def settled(self) -> None:
+        """A step flew: a holding sortie runs again."""
         with self._cond:
             if self._state == SortieState.HOLDING:
                 self._set_state(SortieState.RUNNING)
 
     def failed(self, note: str) -> None:
+        """The loop raised: ``note`` is why the sortie stops."""
         self.stop_reason = note
 
     def ending(self, end_reason: EndReason | None) -> str | None:
+        """Keep the episode's end reason; why the sortie ends (it, else the stop reason)."""
         self.end_reason = end_reason
         return str(end_reason) if end_reason else self.stop_reason
 
     def ended(self, why: str | None) -> None:
+        """The store has closed the sortie (or failed to): ``ended``, saying why."""
         with self._cond:
             self._set_state(SortieState.ENDED, why)

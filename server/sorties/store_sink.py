@@ -167,5 +167,12 @@ class StoreSink(LoopObserver):
             future.exception(timeout=timeout_s)
 
     def on_end(self, reason: str | None) -> None:
-        """The sortie ended: its frame files are all written before it is reported closed."""
-        self.flush()
+        """The sortie ended: its frame files are all written before it is reported closed.
+
+        A write still not done after ``flush``'s wait is logged, not raised: the loop tells
+        its observers of the end from its last step, and a slow disk must not turn the
+        episode's end into an error (the sortie still closes with its end reason)."""
+        try:
+            self.flush()
+        except TimeoutError:
+            log.exception("sortie %s: frame files still unwritten at the end", self.sortie_id)

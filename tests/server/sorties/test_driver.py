@@ -199,9 +199,10 @@ def test_the_episode_ends_observers_first_then_the_store_then_the_state():
     flight = Flight(Track(steps=3, end=EndReason.COLLISION), Answers())
     flight.fly_to_the_end()
     assert len(flight.track.executed) == 3
-    assert flight.told[-4:] == [
+    the_end = [told for told in flight.told if told[0] not in ("held", "settled")]
+    assert the_end == [
+        ("on_end", "Collision"),  # told by the loop itself, at its last step
         ("ending", EndReason.COLLISION),
-        ("on_end", "Collision"),
         ("record_end", EndReason.COLLISION),
         ("ended", "Collision"),
     ]
@@ -250,8 +251,8 @@ def test_a_sortie_stopped_before_it_flies_ends_with_its_stop_reason():
     wait_for(flight.control.over.is_set, what="the stopped sortie to end")
     assert flight.track.executed == [] and flight.ends == [(None, None, "stopped by olga")]
     assert flight.told == [
-        ("ending", None),
         ("on_end", "stopped by olga"),
+        ("ending", None),
         ("record_end", None),
         ("ended", "stopped by olga"),
     ]
