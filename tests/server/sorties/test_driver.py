@@ -6,21 +6,17 @@ from __future__ import annotations
 
 import threading
 import time
-from collections import deque
 from typing import Any
 
 import numpy as np
 import pytest
 
-from core.actions import Action
 from core.end_reasons import EndReason
 from core.model import RiverNet
 from core.perception.patchify import patchify_mask
 from core.runner import (
     Decision,
     DecisionOrigin,
-    Execution,
-    Frame,
     GateMode,
     GroundTruthSegmenter,
     Hold,
@@ -32,49 +28,9 @@ from core.runner.interfaces import DecisionRequest
 from server.sorties.driver import SortieDriver
 from server.sorties.publisher import SortiePublisher
 from tests.polling import wait_for
-from tests.server.sorties.fakes import HeldExecutor, RecordingHub, camera_frame
+from tests.server.sorties.fakes import Answers, HeldExecutor, RecordingHub, Track
 
 pytestmark = pytest.mark.timeout(60)
-
-
-class Track:
-    """Frames and vehicle of a flight that ends with ``end`` after ``steps`` steps; each
-    frame read has its water one column further right (so a test can tell them apart)."""
-
-    def __init__(self, steps: int, end: EndReason = EndReason.SUCCESS) -> None:
-        self.steps = steps
-        self.end = end
-        self.read_frames: list[Frame] = []
-        self.executed: list[Action] = []
-        self.holds: list[str] = []
-        self.fail_with: Exception | None = None
-
-    def read(self) -> Frame:
-        frame = camera_frame(len(self.read_frames), water_from_col=10 + len(self.read_frames))
-        self.read_frames.append(frame)
-        return frame
-
-    def execute(self, action: Action) -> Execution:
-        if self.fail_with is not None:
-            raise self.fail_with
-        self.executed.append(action)
-        done = len(self.executed) >= self.steps
-        return Execution(
-            1.0, terminated=done, truncated=False, end_reason=self.end if done else None
-        )
-
-    def hold(self, reason: str) -> None:
-        self.holds.append(reason)
-
-
-class Answers:
-    """A decider answering from a script (holds or decisions), then approving."""
-
-    def __init__(self, *answers: Decision | Hold) -> None:
-        self.answers = deque(answers)
-
-    def decide(self, request: DecisionRequest) -> Decision | Hold:
-        return self.answers.popleft() if self.answers else Decision(origin=DecisionOrigin.AUTO)
 
 
 class StoppedWhileDeciding:
