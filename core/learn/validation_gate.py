@@ -26,6 +26,11 @@ The shadow evaluation is reported, not gated: replayed over recorded sorties the
 candidate was not trained on, how often its greedy action equals the overseer's action
 at intervened steps, and the approved proposal at reviewed, approved steps, beside the
 reference checkpoint's figures. It tells an admin whether the corrections were learned.
+
+This module flies the gate's episodes (``evaluate_policy``: ``core.runner.fly_episode``
+on a ``sim_rig``, the one step loop) and writes the report; the settings and held-out
+specs are ``core.learn.gate_settings`` (re-exported here: they are the gate's public
+face), the verdicts on the flights ``core.learn.gate_verdicts``.
 """
 
 from __future__ import annotations
@@ -34,123 +39,55 @@ import math
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any, Final
+from typing import Any
 
 import torch
 
 from core.buffer import HitlBuffer
 from core.learn.batch import build_batch
-from core.learn.gate_statistics import (
-    GateRuleError,
-    PairedTest,
-    SafetyTest,
-    SequentialRule,
-    paired_t_test,
-    safety_test,
-    simulated_power,
+from core.learn.gate_settings import (
+    FULL_GATE,
+    GATE_RIVER_SEEDS,
+    GateCheck,
+    GateSettings,
+    gate_specs,
+)
+from core.learn.gate_verdicts import (
+    LookVerdict,
+    PairedComparison,
+    PairedFlights,
+    compare_paired,
+    judge_look,
+    simulated_checks,
+    simulated_record,
 )
 from core.learn.rollout import EnvFactory, EvalResult, evaluate_policy
-from core.learn.seeds import EpisodeSpec, check_eval_seeds
+from core.learn.seeds import EpisodeSpec
 from core.model import RiverNet
 from core.model.checkpoint import CheckpointError, config_diff, load_checkpoint
 
-# A band of the evaluation rivers kept for the gate: no benchmark reports on it, and
-# pretraining never sees an evaluation river (core.learn.seeds).
-GATE_RIVER_SEEDS: Final = range(900, 1_000)
-
-TEST_DESCRIPTION: Final = (
-    "paired episodes (same IC, same sampling stream); reward and coverage: one-sided paired"
-    " t-test of 'candidate worse' and a floor relative to the reference's mean; safety: exact"
-    " one-sided McNemar test on the episodes only one of the two ended by a safety violation;"
-    " group-sequential: an interim look stops at p < interim_alpha (fail when worse, pass when"
-    " the reward is better and nothing worse), the last fails at p < alpha or below a floor"
-)
-
-
-class GateSettingsError(ValueError):
-    """Gate settings out of range, or too few held-out rivers left."""
-
-
-@dataclass(frozen=True)
-class GateSettings:
-    """How strict and how large the gate is.
-
-    The default size is what fails a candidate 20 % worse on reward with a power of about
-    0.9 against the shipped novice's spread (each report states its own power).
-    """
-
-    n_rivers: int = 16
-    ics_per_river: int = 12
-    preset: str = "medium"
-    greedy: bool = False  # sampled flights, as sorties fly (see the module docstring)
-    alpha: float = 0.05  # each check's one-sided level at the last look
-    interim_alpha: float = 0.001  # decisive evidence: stops at an interim look
-    relative_floor: float = 0.8  # candidate mean reward / coverage >= 0.8 x the reference's
-    looks: int = 3
-    detectable_drop: float = 0.2  # the drop whose detection power the report states
-    power_simulations: int = 2_000
-    shadow_sorties: int = 5  # recent sorties replayed for the shadow evaluation
-    eval_seed: int = 0  # sampling stream of episode i: eval_seed + i, for both policies
-
-    def __post_init__(self) -> None:
-        for name in ("n_rivers", "ics_per_river", "power_simulations"):
-            v = getattr(self, name)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-                raise GateSettingsError(f"{name} must be an int >= 1, got {v!r}")
-        if not isinstance(self.shadow_sorties, int) or self.shadow_sorties < 0:
-            raise GateSettingsError(f"shadow_sorties must be >= 0, got {self.shadow_sorties!r}")
-        if not (math.isfinite(self.detectable_drop) and 0.0 < self.detectable_drop <= 1.0):
-            raise GateSettingsError(
-                f"detectable_drop must be in (0, 1], got {self.detectable_drop!r}"
-            )
-        try:
-            self.rule  # noqa: B018 -- builds (and so checks) the sequential rule
-        except GateRuleError as exc:
-            raise GateSettingsError(str(exc)) from exc
-
-    @property
-    def rule(self) -> SequentialRule:
-        """The sequential rule these settings describe."""
-        return SequentialRule(
-            alpha=self.alpha,
-            interim_alpha=self.interim_alpha,
-            relative_floor=self.relative_floor,
-            looks=self.looks,
-        )
-
-    @property
-    def n_episodes(self) -> int:
-        """Paired episodes at the last look."""
-        return self.n_rivers * self.ics_per_river
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready record."""
-        return asdict(self)
-
-
-FULL_GATE: Final = GateSettings()
-
-
-def gate_specs(settings: GateSettings, exclude_rivers: Iterable[int] = ()) -> list[EpisodeSpec]:
-    """The fixed held-out ICs: the first gate rivers no training sortie flew, ICs 0..k-1,
-    IC-major, so that every look covers every river."""
-    excluded = set(exclude_rivers)
-    rivers = [r for r in GATE_RIVER_SEEDS if r not in excluded][: settings.n_rivers]
-    if len(rivers) < settings.n_rivers:
-        raise GateSettingsError(
-            f"only {len(rivers)} gate rivers are not in the training data; need {settings.n_rivers}"
-        )
-    check_eval_seeds(rivers)
-    return [EpisodeSpec(r, i) for i in range(settings.ics_per_river) for r in rivers]
-
-
-@dataclass(frozen=True)
-class GateCheck:
-    """One check of the gate and why it passed or failed."""
-
-    name: str
-    passed: bool
-    detail: str
+__all__ = [
+    "FULL_GATE",
+    "GATE_RIVER_SEEDS",
+    "ActiveEvalCache",
+    "FlightKey",
+    "GateReport",
+    "GateSettings",
+    "LookCallback",
+    "ShadowEpisodes",
+    "ShadowFigures",
+    "flight_key",
+    "fly_paired",
+    "fly_specs",
+    "gate_specs",
+    "load_candidate",
+    "losses_check",
+    "reference_flights",
+    "run_gate",
+    "shadow_agreement",
+    "shadow_record",
+    "weights_check",
+]
 
 
 @dataclass(frozen=True)
@@ -333,157 +270,6 @@ def reference_flights(
     return result
 
 
-@dataclass(frozen=True)
-class PairedComparison:
-    """The three paired tests over the first ``n`` episodes."""
-
-    reward: PairedTest
-    coverage: PairedTest
-    safety: SafetyTest
-
-    @property
-    def n(self) -> int:
-        """Pairs compared."""
-        return self.reward.n
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready record."""
-        return {
-            "episodes": self.n,
-            "reward": self.reward.to_dict(),
-            "coverage": self.coverage.to_dict(),
-            "safety": self.safety.to_dict(),
-        }
-
-
-def compare_paired(candidate: EvalResult, reference: EvalResult) -> PairedComparison:
-    """Candidate's episodes against the reference's first ones (the same specs, in order)."""
-    ref = reference.episodes[: len(candidate.episodes)]
-    pairs = list(zip(candidate.episodes, ref, strict=True))
-    for c, r in pairs:
-        if (c.river_seed, c.ic_seed) != (r.river_seed, r.ic_seed):
-            raise ValueError(
-                f"unpaired episodes: {c.river_seed}/{c.ic_seed} vs {r.river_seed}/{r.ic_seed}"
-            )
-    return PairedComparison(
-        reward=paired_t_test(
-            [c.total_reward for c, _ in pairs], [r.total_reward for _, r in pairs]
-        ),
-        coverage=paired_t_test([c.coverage for c, _ in pairs], [r.coverage for _, r in pairs]),
-        safety=safety_test(
-            [c.ended_unsafely for c, _ in pairs],
-            [r.ended_unsafely for _, r in pairs],
-        ),
-    )
-
-
-@dataclass(frozen=True)
-class LookVerdict:
-    """What the rule decided at one look: ``decision`` is fail, pass or continue."""
-
-    decision: str
-    decisive: bool  # the reward is better at p < interim_alpha
-    final: bool
-    level: float  # the p-value a "worse" must fall under at this look
-    below_floor: dict[str, bool]
-
-
-def judge_look(cmp: PairedComparison, rule: SequentialRule, *, final: bool) -> LookVerdict:
-    """Apply the sequential rule to one look's comparison."""
-    level = rule.alpha if final else rule.interim_alpha
-    worse = cmp.reward.p_worse < level or cmp.coverage.p_worse < level or cmp.safety.p_worse < level
-    below = {
-        name: test.candidate_mean < rule.floor(test.reference_mean)
-        for name, test in (("reward", cmp.reward), ("coverage", cmp.coverage))
-    }
-    decisive = cmp.reward.p_better < rule.interim_alpha
-    if final:
-        return LookVerdict(
-            "fail" if worse or any(below.values()) else "pass", decisive, True, level, below
-        )
-    if worse:
-        return LookVerdict("fail", decisive, False, level, below)
-    no_doubt = (
-        cmp.coverage.p_worse >= rule.alpha
-        and cmp.safety.p_worse >= rule.alpha
-        and not any(below.values())
-    )
-    if decisive and no_doubt:
-        return LookVerdict("pass", True, False, level, below)
-    return LookVerdict("continue", decisive, False, level, below)
-
-
-def simulated_checks(
-    cmp: PairedComparison, verdict: LookVerdict, rule: SequentialRule, look: int, looks: int
-) -> list[GateCheck]:
-    """The three simulated checks as they stood at the look where the gate stopped."""
-    where = f"{cmp.n} paired episodes, look {look} of {looks}"
-    checks = []
-    for name, test, digits in (("reward", cmp.reward, 2), ("coverage", cmp.coverage, 3)):
-        worse = test.p_worse < verdict.level
-        below = verdict.final and verdict.below_floor[name]
-        floor = rule.floor(test.reference_mean)
-        detail = (
-            f"mean {name} {test.candidate_mean:.{digits}f} vs reference"
-            f" {test.reference_mean:.{digits}f} over {where}: paired t one-sided"
-            f" p(worse) = {test.p_worse:.2g}"
-            + (f" < {verdict.level:g}" if worse else f" (fails below {verdict.level:g})")
-            + f"; floor {rule.relative_floor:g} x reference = {floor:.{digits}f}"
-            + (
-                " (not reached)"
-                if below
-                else ""
-                if verdict.final
-                else " (checked at the last look)"
-            )
-        )
-        checks.append(GateCheck(f"simulated_{name}", not (worse or below), detail))
-    s = cmp.safety
-    worse = s.p_worse < verdict.level
-    detail = (
-        f"safety-violation endings {s.candidate_violations} vs reference"
-        f" {s.reference_violations} of {where} ({s.candidate_only} only the candidate's,"
-        f" {s.reference_only} only the reference's): McNemar one-sided p(worse) ="
-        f" {s.p_worse:.2g}"
-        + (f" < {verdict.level:g}" if worse else f" (fails below {verdict.level:g})")
-    )
-    checks.append(GateCheck("simulated_safety", not worse, detail))
-    return checks
-
-
-def gate_power(reference: EvalResult, settings: GateSettings) -> dict[str, Any]:
-    """The rule's power against a ``detectable_drop`` and its false-failure rate, simulated
-    from the reference's own per-episode rewards (``gate_statistics.simulated_power``)."""
-    rewards = [e.total_reward for e in reference.episodes]
-    rule = settings.rule
-    n = settings.power_simulations
-    return {
-        "drop": settings.detectable_drop,
-        "power": simulated_power(rewards, rule, drop=settings.detectable_drop, simulations=n),
-        "false_failure": simulated_power(rewards, rule, drop=0.0, simulations=n, seed=1),
-        "simulations": n,
-        "model": (
-            "reward check alone; both policies' episodes drawn independently from the"
-            " reference's per-episode rewards, the candidate's scaled by 1 - drop (pairing"
-            " ignored: a lower bound on the paired test's power)"
-        ),
-    }
-
-
-@dataclass(frozen=True)
-class PairedFlights:
-    """The candidate's flights, the reference's, and the looks that led to the verdict."""
-
-    candidate: EvalResult
-    reference: EvalResult
-    looks: list[tuple[PairedComparison, LookVerdict]]
-
-    @property
-    def complete(self) -> bool:
-        """The candidate flew every spec (no early stop)."""
-        return len(self.candidate.episodes) == len(self.reference.episodes)
-
-
 # Told after each look (1-based look, episodes flown so far); it may raise to stop the gate.
 LookCallback = Callable[[int, int], None]
 
@@ -512,46 +298,6 @@ def fly_paired(
         if verdict.decision != "continue":
             break
     return PairedFlights(EvalResult("candidate", tuple(episodes)), reference, looks)
-
-
-def simulated_record(flights: PairedFlights, settings: GateSettings) -> dict[str, Any]:
-    """The report's ``simulated`` section: test, looks, verdict, means side by side, power."""
-    cmp, verdict = flights.looks[-1]
-    n = cmp.n
-    paired_ref = EvalResult("active", flights.reference.episodes[:n])
-    return {
-        "test": TEST_DESCRIPTION,
-        "alpha": settings.alpha,
-        "interim_alpha": settings.interim_alpha,
-        "relative_floor": settings.relative_floor,
-        "episodes": n,
-        "episodes_planned": len(flights.reference.episodes),
-        "looks": [{**c.to_dict(), "decision": v.decision} for c, v in flights.looks],
-        "stopped_at_look": len(flights.looks),
-        "decision": verdict.decision,
-        "decisive": verdict.decision == "pass" and verdict.decisive,
-        "candidate": _eval_summary(flights.candidate),
-        "active": _eval_summary(paired_ref),
-        "reference_all": _eval_summary(flights.reference),
-        "floors": {
-            "reward": settings.rule.floor(cmp.reward.reference_mean),
-            "coverage": settings.rule.floor(cmp.coverage.reference_mean),
-        },
-        "power": gate_power(flights.reference, settings),
-    }
-
-
-def _eval_summary(result: EvalResult) -> dict[str, Any]:
-    record = result.to_dict()
-    return {
-        "episodes": len(result.episodes),
-        "mean_coverage": result.mean_coverage,
-        "mean_reward": result.mean_reward,
-        "std_reward": record["std_reward"],
-        "mean_steps": result.mean_steps,
-        "end_reasons": record["end_reasons"],
-        "safety_violations": sum(e.ended_unsafely for e in result.episodes),
-    }
 
 
 def run_gate(

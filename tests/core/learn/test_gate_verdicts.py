@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from core.learn.gate_statistics import SequentialRule, paired_t_test, safety_test
-from core.learn.validation_gate import PairedComparison, judge_look, simulated_checks
+from core.learn.gate_verdicts import PairedComparison, judge_look, simulated_checks
 
 RULE = SequentialRule()  # alpha 0.05, interim 0.001, floor 0.8, 3 looks
 REFERENCE = [float(10 + (i * 7) % 11) for i in range(64)]  # mean 15, spread 0..10

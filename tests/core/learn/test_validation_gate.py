@@ -107,7 +107,7 @@ def test_the_reference_against_itself_passes_on_identical_pairs(novice, flights,
 
 
 def test_the_report_states_its_test_looks_and_power(novice, flights, tmp_path):
-    from core.learn.validation_gate import TEST_DESCRIPTION
+    from core.learn.gate_verdicts import TEST_DESCRIPTION
 
     report = _gate(BROKEN["always_up"](novice.net), novice, flights, tmp_path / "up.pt")
     sim = report.simulated
