@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -41,17 +41,6 @@ BRIDGE_CLEARANCE_M = 15.0
 BANK_STRIDE = 8  # keep every 8th centre-line sample (4 m) of the banks for the map
 
 
-@dataclass
-class HitlEpisode:
-    """One flown HITL episode: the decided steps, the track and how it ended."""
-
-    steps: list[HitlStep]
-    xy: list[list[float]]
-    reward: float
-    end_reason: str
-    retrains: int = 0
-
-
 WindowHook = Callable[[list[HitlStep], Checkpoint], Checkpoint | None]
 
 
@@ -62,7 +51,9 @@ class SortieWatcher(LoopObserver):
     hook gets that window's steps and the current checkpoint and may return a new one;
     its weights are loaded in place into the flown net (``checkpoint.net``), so they
     propose from the next step on with the same GRU hidden state (the encoder is frozen
-    while retraining, so the state stays valid).
+    while retraining, so the state stays valid). The flown net must therefore be one
+    this sortie may modify; ``checkpoint`` is the one flown at the end (same net, latest
+    meta), ``xy`` the track (one point per step), ``retrains`` how many swaps happened.
     """
 
     def __init__(
@@ -90,33 +81,6 @@ class SortieWatcher(LoopObserver):
                 self.checkpoint = Checkpoint(net, new.meta)
                 self.retrains += 1
             self.window = []
-
-
-def fly_hitl(
-    env: RiverEnv,
-    checkpoint: Checkpoint,
-    overseer: ScriptedOverseer,
-    ic: InitialCondition,
-    *,
-    reset_seed: int,
-    seed: int,
-    every: int | None = None,
-    on_window: WindowHook | None = None,
-) -> tuple[HitlEpisode, Checkpoint]:
-    """Fly one HITL episode from ``ic`` with ``fly_episode`` (the paper's loop).
-
-    ``seed`` seeds the policy's sampling. With ``every`` and ``on_window`` the sortie
-    retrains in flight (see ``SortieWatcher``): new weights are loaded in place into
-    ``checkpoint.net``, which must therefore be a net this sortie may modify. Returns
-    the episode and the checkpoint flown at its end (same net, latest meta).
-    """
-    watcher = SortieWatcher(checkpoint, every, on_window)
-    rig = sim_rig(env, ScriptedDecider(overseer, env), ic=ic, reset_seed=reset_seed)
-    flown = fly_episode(rig, checkpoint.net, observers=[watcher], seed=seed)
-    episode = HitlEpisode(
-        list(flown.history), watcher.xy, flown.total_reward, str(flown.end_reason), watcher.retrains
-    )
-    return episode, watcher.checkpoint
 
 
 def sortie_starts(river: River, n_sorties: int) -> list[InitialCondition]:
@@ -171,17 +135,16 @@ def fly_sorties(
         overseer: ScriptedOverseer = make_overseer(
             overseer_model, settings, stream_seed(seed, "online-overseer", k)
         )
-        episode, checkpoint = fly_hitl(
-            env,
-            checkpoint,
-            overseer,
-            ic,
-            reset_seed=stream_seed(seed, "online-reset", k),
-            seed=stream_seed(seed, "online", k),
-            every=settings.online.retrain_every,
-            on_window=retrain_on_window if learn else None,
+        watcher = SortieWatcher(
+            checkpoint, settings.online.retrain_every, retrain_on_window if learn else None
         )
-        flags = [s.intervened for s in episode.steps]
+        reset_seed = stream_seed(seed, "online-reset", k)
+        rig = sim_rig(env, ScriptedDecider(overseer, env), ic=ic, reset_seed=reset_seed)
+        episode = fly_episode(
+            rig, checkpoint.net, observers=[watcher], seed=stream_seed(seed, "online", k)
+        )
+        checkpoint = watcher.checkpoint
+        flags = [s.intervened for s in episode.history]
         n = len(flags)
         sorties.append(
             {
@@ -189,11 +152,11 @@ def fly_sorties(
                 "steps": n,
                 "interventions": int(sum(flags)),
                 "intervention_rate": sum(flags) / n,
-                "reward": episode.reward,
-                "end_reason": episode.end_reason,
-                "retrains": episode.retrains,
+                "reward": episode.total_reward,
+                "end_reason": str(episode.end_reason),
+                "retrains": watcher.retrains,
                 "intervened": flags,
-                "xy": episode.xy,
+                "xy": watcher.xy,
             }
         )
     steps = sum(s["steps"] for s in sorties)

@@ -12,7 +12,7 @@ import torch
 
 import bench.paper.online
 import bench.paper.protocol
-from bench.paper.online import SortieWatcher, fly_hitl, fly_sorties, run_online, sortie_starts
+from bench.paper.online import SortieWatcher, fly_sorties, run_online, sortie_starts
 from bench.paper.protocol import (
     ProtocolSettings,
     collect_hitl,
@@ -30,7 +30,7 @@ from core.learn import RetrainConfig, product_default_config
 from core.model import RiverNet
 from core.model.checkpoint import Checkpoint, CheckpointMeta, load_checkpoint, save_checkpoint
 from core.overseer import OverseerConfig, ScriptedOverseer
-from core.runner import Execution, LoopStep
+from core.runner import Execution, LoopStep, ScriptedDecider, fly_episode, sim_rig
 
 pytestmark = pytest.mark.timeout(240)
 
@@ -131,40 +131,29 @@ def _perturbed(ckpt: Checkpoint) -> Checkpoint:
     return Checkpoint(net, replace(ckpt.meta, method="SPAR-H"))
 
 
-def test_a_retrain_inside_a_sortie_flies_from_the_next_step_and_loses_no_step(
-    checkpoint, settings, monkeypatch
-):
+def test_a_retrain_inside_a_sortie_flies_from_the_next_step_and_loses_no_step(checkpoint, settings):
     ckpt = load_checkpoint(checkpoint)
     env = make_env(protocol_river_seed(7), settings)
     _, info = env.reset(seed=12345)
     ic, every = info["ic"], 10
-    watchers: list[Recording] = []
 
     class Recording(SortieWatcher):
         def __init__(self, *args, **kwargs) -> None:
             super().__init__(*args, **kwargs)
             self.t: list[int] = []
-            watchers.append(self)
 
         def on_step(self, step: LoopStep, execution: Execution) -> None:
             self.t.append(execution.info["step"])
             super().on_step(step, execution)
 
-    monkeypatch.setattr(bench.paper.online, "SortieWatcher", Recording)
-
     def fly(on_window):
+        """One sortie as ``fly_sorties`` flies it, watched by a ``Recording``."""
         flown = Checkpoint(copy.deepcopy(ckpt.net), ckpt.meta)
-        episode, last = fly_hitl(
-            env,
-            flown,
-            ScriptedOverseer(seed=5),
-            ic,
-            reset_seed=12345,
-            seed=stream_seed(0, "x"),
-            every=every,
-            on_window=on_window,
-        )
-        return flown, episode, last
+        watcher = Recording(flown, every, on_window)
+        overseer = ScriptedOverseer(seed=5)
+        rig = sim_rig(env, ScriptedDecider(overseer, env), ic=ic, reset_seed=12345)
+        episode = fly_episode(rig, flown.net, observers=[watcher], seed=stream_seed(0, "x"))
+        return flown, list(episode.history), watcher
 
     _, plain, _ = fly(None)
     new = _perturbed(ckpt)
@@ -174,27 +163,26 @@ def test_a_retrain_inside_a_sortie_flies_from_the_next_step_and_loses_no_step(
         windows.append(list(window))
         return new if len(windows) == 1 else None
 
-    flown, episode, last = fly(swap_once)
-    n = len(episode.steps)
-    assert n > every and episode.retrains == 1
+    flown, steps, watcher = fly(swap_once)
+    n = len(steps)
+    assert n > every and watcher.retrains == 1
     # Until the swap both sorties are the same; from the next step the new weights
     # propose on the same state, GRU hidden state and uniforms, so the log-prob differs.
-    for a, b in zip(plain.steps[: every + 1], episode.steps[: every + 1], strict=True):
+    for a, b in zip(plain[: every + 1], steps[: every + 1], strict=True):
         assert np.array_equal(a.obs, b.obs)
-    assert [s.agent_logp for s in episode.steps[:every]] == [
-        s.agent_logp for s in plain.steps[:every]
-    ]
-    assert episode.steps[every].agent_logp != plain.steps[every].agent_logp
-    # The weights went in place into the flown net, which the sortie hands back.
+    assert [s.agent_logp for s in steps[:every]] == [s.agent_logp for s in plain[:every]]
+    assert steps[every].agent_logp != plain[every].agent_logp
+    # The weights went in place into the flown net, which the watcher hands back.
+    last = watcher.checkpoint
     assert last.net is flown.net and last.meta.method == "SPAR-H"
     for k, v in new.net.state_dict().items():
         assert torch.equal(flown.net.state_dict()[k], v)
     # No step lost or doubled across the swap: the env's t is contiguous, the windows
     # tile the sortie, one track point per step.
-    assert watchers[-1].t == list(range(1, n + 1))
-    assert [s for w in windows for s in w] == episode.steps
+    assert watcher.t == list(range(1, n + 1))
+    assert [s for w in windows for s in w] == steps
     assert [len(w) for w in windows[:-1]] == [every] * (len(windows) - 1)
-    assert windows[-1][-1].done and len(episode.xy) == n
+    assert windows[-1][-1].done and len(watcher.xy) == n
 
 
 def test_the_learning_arm_leaves_the_novice_untouched(checkpoint, settings):
