@@ -166,6 +166,37 @@ def test_steps_out_of_order_are_refused(env, novice):
         loop.step()
 
 
+class Ends(LoopObserver):
+    def __init__(self) -> None:
+        self.reasons: list[str | None] = []
+
+    def on_end(self, reason: str | None) -> None:
+        self.reasons.append(reason)
+
+
+def test_a_stopped_loop_tells_its_observers_once_and_steps_no_more(env, novice):
+    ends = Ends()
+    loop, _ = make_loop(env, novice, observers=[ends])
+    loop.step()
+    loop.end("stopped by the pilot")
+    loop.end("stopped again")
+    assert ends.reasons == ["stopped by the pilot"]
+    assert loop.ended and not loop.done and loop.final_obs is None
+    with pytest.raises(LoopStateError):
+        loop.step()
+
+
+def test_an_episode_that_ends_is_told_its_end_reason_once(env, novice):
+    ends = Ends()
+    loop, vehicle = make_loop(env, novice, observers=[ends])
+    loop.run()
+    loop.end("too late: the episode ended by itself")
+    assert ends.reasons == [str(vehicle.info["end_reason"])]
+    final = loop.final_obs
+    assert final is not None and np.array_equal(final, env.current_observation())
+    assert loop.final_obs is final  # read once
+
+
 def test_preview_matches_execution(env):
     vehicle = SimVehicle(env)
     vehicle.start(ic_seed=3)
