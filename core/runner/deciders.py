@@ -1,4 +1,8 @@
-"""Deciders that need no person: the scripted overseer, and nobody at all."""
+"""Deciders that need no person: the scripted overseer, and nobody at all.
+
+Pilots that fly in the policy's place (the overseer alone, random, scripted) are
+deciders too: ``core.runner.pilots``.
+"""
 
 from __future__ import annotations
 

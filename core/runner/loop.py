@@ -141,9 +141,12 @@ class StepLoop:
         return self._final_obs
 
     def end(self, reason: str | None) -> None:
-        """Stop before the episode's own end (a sortie stopped, a step budget spent):
-        observers hear ``on_end(reason)`` once, and no step follows. A loop that has
-        ended already is left as it is."""
+        """End the loop: observers hear ``on_end(reason)`` once, and no step follows.
+
+        The loop calls it itself when the episode ends; whoever runs it calls it to stop
+        before that (a sortie stopped, a step budget spent). A loop that has ended
+        already is left as it is. Call it from the thread that steps the loop.
+        """
         if self._ended:
             return
         self._ended = True
