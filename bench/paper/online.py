@@ -15,20 +15,19 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 
 from bench.paper.protocol import ProtocolSettings, make_overseer, method_config
 from bench.paper.seeding import online_river_seed, stream_seed
 from core.buffer import HitlBuffer, HitlStep
 from core.learn import Method, RetrainConfig, product_default, retrain
-from core.learn.rollout import run_hitl_episode
 from core.model.checkpoint import Checkpoint, load_checkpoint
-from core.overseer import OverseerDecision, ScriptedOverseer
+from core.overseer import ScriptedOverseer
+from core.runner import Execution, LoopObserver, LoopStep, ScriptedDecider, fly_episode, sim_rig
 from core.sim import InitialCondition, River, RiverConfig, RiverEnv
 
 # Arm name -> the method it retrains with (None: the novice, no learning).
@@ -42,28 +41,19 @@ BRIDGE_CLEARANCE_M = 15.0
 BANK_STRIDE = 8  # keep every 8th centre-line sample (4 m) of the banks for the map
 
 
-@dataclass
-class HitlEpisode:
-    """One flown HITL episode: the decided steps, the track and how it ended."""
-
-    steps: list[HitlStep]
-    xy: list[list[float]]
-    reward: float
-    end_reason: str
-    retrains: int = 0
-
-
 WindowHook = Callable[[list[HitlStep], Checkpoint], Checkpoint | None]
 
 
-class SortieWatcher:
-    """An ``EpisodeObserver`` of one sortie: keeps the track and retrains in flight.
+class SortieWatcher(LoopObserver):
+    """A ``LoopObserver`` of one sortie: keeps the track and retrains in flight.
 
     With ``every`` and ``on_window``, after every ``every`` steps (and at the end) the
     hook gets that window's steps and the current checkpoint and may return a new one;
     its weights are loaded in place into the flown net (``checkpoint.net``), so they
     propose from the next step on with the same GRU hidden state (the encoder is frozen
-    while retraining, so the state stays valid).
+    while retraining, so the state stays valid). The flown net must therefore be one
+    this sortie may modify; ``checkpoint`` is the one flown at the end (same net, latest
+    meta), ``xy`` the track (one point per step), ``retrains`` how many swaps happened.
     """
 
     def __init__(
@@ -76,19 +66,14 @@ class SortieWatcher:
         self.xy: list[list[float]] = []
         self.retrains = 0
 
-    def on_reset(self, obs: np.ndarray, info: dict[str, Any]) -> None:
-        """Nothing to keep of the start: the track holds one point per step."""
-
-    def on_step(
-        self, step: HitlStep, decision: OverseerDecision | None, info: dict[str, Any]
-    ) -> None:
+    def on_step(self, step: LoopStep, execution: Execution) -> None:
         """Record the step's pose; at a window's end, retrain and swap the weights in."""
-        x, y, _z, _yaw = info["pose"]
+        x, y, _z, _yaw = execution.info["pose"]
         self.xy.append([float(x), float(y)])
         if self.on_window is None or self.every is None:
             return
-        self.window.append(step)
-        if len(self.window) == self.every or step.done:
+        self.window.append(step.hitl)
+        if len(self.window) == self.every or step.hitl.done:
             new = self.on_window(self.window, self.checkpoint)
             if new is not None:
                 net = self.checkpoint.net
@@ -96,34 +81,6 @@ class SortieWatcher:
                 self.checkpoint = Checkpoint(net, new.meta)
                 self.retrains += 1
             self.window = []
-
-
-def fly_hitl(
-    env: RiverEnv,
-    checkpoint: Checkpoint,
-    overseer: ScriptedOverseer,
-    ic: InitialCondition,
-    *,
-    reset_seed: int,
-    seed: int,
-    every: int | None = None,
-    on_window: WindowHook | None = None,
-) -> tuple[HitlEpisode, Checkpoint]:
-    """Fly one HITL episode from ``ic`` with ``run_hitl_episode`` (the paper's loop).
-
-    ``seed`` seeds the policy's sampling. With ``every`` and ``on_window`` the sortie
-    retrains in flight (see ``SortieWatcher``): new weights are loaded in place into
-    ``checkpoint.net``, which must therefore be a net this sortie may modify. Returns
-    the episode and the checkpoint flown at its end (same net, latest meta).
-    """
-    watcher = SortieWatcher(checkpoint, every, on_window)
-    steps, summary = run_hitl_episode(
-        env, checkpoint.net, overseer, ic=ic, seed=seed, observer=watcher, reset_seed=reset_seed
-    )
-    episode = HitlEpisode(
-        steps, watcher.xy, summary.total_reward, str(summary.end_reason), watcher.retrains
-    )
-    return episode, watcher.checkpoint
 
 
 def sortie_starts(river: River, n_sorties: int) -> list[InitialCondition]:
@@ -178,17 +135,16 @@ def fly_sorties(
         overseer: ScriptedOverseer = make_overseer(
             overseer_model, settings, stream_seed(seed, "online-overseer", k)
         )
-        episode, checkpoint = fly_hitl(
-            env,
-            checkpoint,
-            overseer,
-            ic,
-            reset_seed=stream_seed(seed, "online-reset", k),
-            seed=stream_seed(seed, "online", k),
-            every=settings.online.retrain_every,
-            on_window=retrain_on_window if learn else None,
+        watcher = SortieWatcher(
+            checkpoint, settings.online.retrain_every, retrain_on_window if learn else None
         )
-        flags = [s.intervened for s in episode.steps]
+        reset_seed = stream_seed(seed, "online-reset", k)
+        rig = sim_rig(env, ScriptedDecider(overseer, env), ic=ic, reset_seed=reset_seed)
+        episode = fly_episode(
+            rig, checkpoint.net, observers=[watcher], seed=stream_seed(seed, "online", k)
+        )
+        checkpoint = watcher.checkpoint
+        flags = [s.intervened for s in episode.history]
         n = len(flags)
         sorties.append(
             {
@@ -196,11 +152,11 @@ def fly_sorties(
                 "steps": n,
                 "interventions": int(sum(flags)),
                 "intervention_rate": sum(flags) / n,
-                "reward": episode.reward,
-                "end_reason": episode.end_reason,
-                "retrains": episode.retrains,
+                "reward": episode.total_reward,
+                "end_reason": str(episode.end_reason),
+                "retrains": watcher.retrains,
                 "intervened": flags,
-                "xy": episode.xy,
+                "xy": watcher.xy,
             }
         )
     steps = sum(s["steps"] for s in sorties)
