@@ -67,14 +67,8 @@ def pretrain_command(
         raise _fail(f"--eval-ics must be within [0, 20], got {eval_ics}")
     if max_steps < 1:
         raise _fail(f"--max-steps must be >= 1, got {max_steps}")
-    from core.learn.pretrain import (
-        PretrainConfig,
-        PretrainConfigError,
-        evaluate_novice,
-        format_table,
-        pretrain,
-        write_novice,
-    )
+    from core.learn.novice_manifest import evaluate_novice, format_table, write_novice
+    from core.learn.pretrain import PretrainConfig, PretrainConfigError, pretrain
     from core.learn.rollout import make_env_factory
     from core.learn.seeds import novice_eval_specs
 

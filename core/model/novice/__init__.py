@@ -1,8 +1,9 @@
 """The shipped novice: the pretrained policy every HITL experiment starts from.
 
 ``novice.pt`` was written by ``spar pretrain`` (PPO on training rivers, see
-``core.learn.pretrain``); ``novice.json`` beside it records the command, seed, wall time,
-the checkpoint's sha256 and its metrics beside a random policy and the scripted overseer.
+``core.learn.pretrain``); ``novice.json`` beside it (``core.learn.novice_manifest``)
+records the command, seed, wall time, the checkpoint's sha256 and its metrics beside a
+random policy and the scripted overseer.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Novice pretraining: GAE, the seed split, a tiny seeded run, `spar pretrain` end to end."""
+"""Novice pretraining: the seed split, a tiny seeded run, `spar pretrain` end to end."""
 
 from __future__ import annotations
 
@@ -12,15 +12,8 @@ import torch
 import typer
 from typer.testing import CliRunner
 
-from core.learn.pretrain import (
-    METHOD,
-    NOVICE_TABLE_KEYS,
-    PretrainConfig,
-    PretrainConfigError,
-    file_sha256,
-    gae,
-    pretrain,
-)
+from core.learn.novice_manifest import METHOD, NOVICE_TABLE_KEYS, file_sha256
+from core.learn.pretrain import PretrainConfig, PretrainConfigError, pretrain
 from core.learn.rollout import make_env_factory
 from core.learn.seeds import (
     EVAL_RIVER_SEEDS,
@@ -41,20 +34,6 @@ def _app() -> typer.Typer:
     app.command("pretrain")(pretrain_command)
     app.command("unused")(lambda: None)  # two commands keep the sub-command name required
     return app
-
-
-def test_gae_matches_a_hand_computation() -> None:
-    rewards = np.array([1.0, 0.0, 1.0])
-    values = np.array([0.5, 0.2, 0.1, 0.3])
-    adv, ret = gae(rewards, values, terminated=True, gamma=0.9, lam=0.8)
-    # delta_2 = 1 - 0.1; delta_1 = 0.9*0.1 - 0.2; delta_0 = 1 + 0.9*0.2 - 0.5; A = delta + 0.72 A'
-    assert adv == pytest.approx([0.68 + 0.72 * (-0.11 + 0.72 * 0.9), -0.11 + 0.72 * 0.9, 0.9])
-    assert ret == pytest.approx(adv + values[:3])
-    adv_cut, _ = gae(rewards, values, terminated=False, gamma=0.9, lam=0.8)
-    # A truncated episode bootstraps from V(s_T) = 0.3.
-    assert adv_cut[2] == pytest.approx(1.0 + 0.9 * 0.3 - 0.1)
-    with pytest.raises(ValueError, match="entries"):
-        gae(rewards, values[:3], terminated=True, gamma=0.9, lam=0.8)
 
 
 def test_training_and_evaluation_rivers_are_disjoint() -> None:

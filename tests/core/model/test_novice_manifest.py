@@ -6,7 +6,7 @@ import hashlib
 
 import pytest
 
-from core.learn.pretrain import METHOD, NOVICE_TABLE_KEYS
+from core.learn.novice_manifest import METHOD, NOVICE_TABLE_KEYS
 from core.learn.rollout import (
     EvalResult,
     evaluate_overseer_alone,
@@ -67,7 +67,7 @@ def test_manifest_metrics_show_a_real_novice() -> None:
 
 
 def _fly(controller: str, specs: list[EpisodeSpec], seed: int) -> EvalResult:
-    """The manifest's controllers, flown as ``core.learn.pretrain.evaluate_novice`` does."""
+    """The manifest's controllers, flown as ``core.learn.novice_manifest.evaluate_novice`` does."""
     factory = make_env_factory("medium")
     net = load_novice().net
     if controller == "novice_sampled":
