@@ -39,7 +39,8 @@ from core.perception.patchify import patchify_mask
 from core.perception.sam2_segmenter import Sam2WaterSegmenter, sam2_unavailable_reason
 from core.perception.sim_frames import REPORT_RIVER_SEEDS, TUNING_RIVER_SEEDS, sim_frames
 from core.perception.water_segmenter import OpenCvWaterSegmenter, mask_iou
-from core.runner import Decision, DecisionOrigin, Frame, GroundTruthSegmenter, PolicySlot, StepLoop
+from core.runner import Decision, DecisionOrigin, Frame, GroundTruthSegmenter
+from core.runner.rigs import link_rig
 from core.vehicle import FailsafeGuard, SimSettings, VehicleConfig, open_vehicle
 
 RESULTS = Path(__file__).resolve().parent / "results" / "link.json"
@@ -94,14 +95,8 @@ def measure_link(steps: int, port: int) -> dict[str, Any]:
         telemetry_hz = (vehicle.telemetry.position_updates - n0) / (time.monotonic() - t0)
         decider = TimedDecider()
         guard = FailsafeGuard(decider, vehicle, fence=link.fence)
-        loop = StepLoop(
-            frames=link.frames,
-            segmenter=GroundTruthSegmenter(),
-            policy=PolicySlot(load_novice().net, checkpoint_id=None),
-            decider=guard,
-            vehicle=vehicle,
-            sink=MemorySink(),
-        )
+        rig = link_rig(link, guard, GroundTruthSegmenter())
+        loop = rig.loop(load_novice().net, sink=MemorySink())
         loop.start()
         before = len(sim.events("setpoint"))
         held = sum(1 for _ in range(steps) if not hasattr(loop.step(), "execution"))

@@ -12,7 +12,8 @@ import pytest
 
 from core.model.novice import load_novice
 from core.perception.water_segmenter import OpenCvWaterSegmenter, mask_iou
-from core.runner import Decision, DecisionOrigin, PolicySlot, StepLoop, Stepped
+from core.runner import Decision, DecisionOrigin, PolicySlot, Stepped
+from core.runner.rigs import link_rig
 from core.vehicle import FreshestFrameReader, MavlinkVehicleSim, open_vehicle
 from core.vehicle.fpv_stream import FpvStreamServer
 from tests.core.vehicle.conftest import CONFIG, FAST, next_port
@@ -54,13 +55,8 @@ def test_a_real_vehicle_flies_on_its_video_stream_with_the_opencv_segmenter():
             vehicle = link.vehicle
             vehicle.arm_and_takeoff(6.0)
             segmenter = OpenCvWaterSegmenter()
-            loop = StepLoop(
-                frames=link.frames,
-                segmenter=segmenter,
-                policy=PolicySlot(load_novice().net, checkpoint_id=1),
-                decider=Approve(),
-                vehicle=vehicle,
-            )
+            rig = link_rig(link, Approve(), segmenter)
+            loop = rig.loop(PolicySlot(load_novice().net, checkpoint_id=1))
             first = loop.start()
             assert first.truth_mask is None and first.telemetry["gps_fix"] == "3d"
             results = [loop.step() for _ in range(5)]

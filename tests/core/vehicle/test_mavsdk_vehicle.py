@@ -10,14 +10,8 @@ import pytest
 
 from core.actions import NOOP, effective_action
 from core.model.novice import load_novice
-from core.runner import (
-    Decision,
-    DecisionOrigin,
-    GroundTruthSegmenter,
-    PolicySlot,
-    StepLoop,
-    Stepped,
-)
+from core.runner import Decision, DecisionOrigin, GroundTruthSegmenter, PolicySlot, Stepped
+from core.runner.rigs import Rig
 from core.sim.kinematics import Pose, apply_action
 from core.vehicle import (
     MavsdkVehicle,
@@ -63,15 +57,8 @@ def test_a_sortie_of_20_steps_flies_through_the_step_loop_and_every_setpoint_mat
         start = vehicle.arm_and_takeoff(6.0)
         assert abs(sim.pose.z_m - 6.0) <= CONFIG.position_tolerance_m
         decider, sink = ScriptedOverseer(), Sink(sim)
-        loop = StepLoop(
-            frames=SimCamera(sim, vehicle),
-            segmenter=GroundTruthSegmenter(),
-            policy=PolicySlot(load_novice().net, checkpoint_id=1),
-            decider=decider,
-            vehicle=vehicle,
-            sink=sink,
-            seed=3,
-        )
+        rig = Rig(SimCamera(sim, vehicle), vehicle, GroundTruthSegmenter(), decider)
+        loop = rig.loop(PolicySlot(load_novice().net, checkpoint_id=1), sink=sink, seed=3)
         loop.start()
         offboard_setpoints = len(sim.events("setpoint"))
         results: list = [loop.step() for _ in range(20)]
