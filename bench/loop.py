@@ -52,15 +52,9 @@ if __package__ in (None, ""):  # run as a script: make the repo root importable
 from bench.reporting import machine_context, write_results
 from core.model.checkpoint import load_checkpoint
 from core.overseer.scripted import ScriptedOverseer
-from core.runner import (
-    GroundTruthSegmenter,
-    LoopObserver,
-    PolicySlot,
-    ScriptedDecider,
-    SimVehicle,
-    StepLoop,
-)
+from core.runner import LoopObserver, PolicySlot, ScriptedDecider
 from core.runner.interfaces import DecisionRequest
+from core.runner.rigs import sim_rig
 from core.runner.types import Decision, Execution, Frame, LoopStep, Proposal
 from core.sim import RiverConfig, RiverEnv
 from server.online import OnlineRetrainer
@@ -195,8 +189,6 @@ def fly_online(
             start_id, start_path = active.id, active.path
         net, _ = load_checkpoint(start_path)
         env = RiverEnv(RiverConfig(preset="medium", river_seed=river_seed))
-        vehicle = SimVehicle(env)
-        frame = vehicle.start(ic_seed=ic_seed)
         sortie_id = recorder.start_sortie(
             vehicle_id=vehicle_id, scenario_id=scenario_id, start_checkpoint_id=start_id
         )
@@ -207,24 +199,17 @@ def fly_online(
         trigger_at = TriggerTimes(timeline)
         online = OnlineRetrainer(sessions, sortie_id, every=EVERY, notice=trigger_at.note)
         sink = StoreSink(recorder, frames, sortie_id, frame_width=160, executor=media)
-        loop = StepLoop(
-            frames=vehicle,
-            segmenter=GroundTruthSegmenter(),
-            policy=slot,
-            decider=PacedDecider(ScriptedDecider(ScriptedOverseer(seed=k), env)),
-            vehicle=vehicle,
-            sink=sink,
-            observers=[timeline, sink, online],
-            seed=k,
-        )
+        decider = PacedDecider(ScriptedDecider(ScriptedOverseer(seed=k), env))
+        rig = sim_rig(env, decider, ic_seed=ic_seed)
+        loop = rig.loop(slot, sink=sink, observers=[timeline, sink, online], seed=k)
         watcher.start()
         try:
-            loop.start(frame)
+            loop.start(rig.first_frame)
             loop.run(max_steps=max_steps)
         finally:
             online.close()
             watcher.stop()
-        end = vehicle.info.get("end_reason")
+        end = env.current_info().get("end_reason")
         recorder.end_sortie(sortie_id, end_reason=end if loop.done else None)
         triggers += len(online.jobs)
         triggered += [(job_id, at, timeline) for job_id, at in trigger_at.at.items()]

@@ -4,8 +4,7 @@
 
 The shipped novice proposes, the scripted overseer decides, and a ``MapObserver`` on
 the step loop draws it, exactly as a console sortie in auto mode would be drawn. The
-loop is assembled as ``core.learn.rollout.run_hitl_episode`` assembles it; that function
-takes an episode observer, not a loop observer, so it cannot carry a ``MapObserver``.
+rig is the simulated river's (``core.runner.rigs.sim_rig``), as every simulated flight's.
 """
 
 from __future__ import annotations
@@ -16,7 +15,8 @@ import time
 
 from core.model.novice import load_novice
 from core.overseer.scripted import ScriptedOverseer
-from core.runner import GroundTruthSegmenter, PolicySlot, ScriptedDecider, SimVehicle, StepLoop
+from core.runner import ScriptedDecider, StepLoop
+from core.runner.rigs import sim_rig
 from core.sim import RiverConfig, RiverEnv
 from server.map.observer import MapObserver
 from server.map.scene import MapServer
@@ -37,19 +37,10 @@ def fly_onto_map(
     """Add a sortie for (preset, river_seed) and fly up to ``max_steps`` steps onto it."""
     env = RiverEnv(RiverConfig(preset=preset, river_seed=river_seed))
     map_server.add_sortie(sortie_id, env.river, camera=FpvCamera.from_config(env.config))
-    vehicle = SimVehicle(env)
-    frame = vehicle.start(ic_seed=ic_seed)
+    rig = sim_rig(env, ScriptedDecider(ScriptedOverseer(seed=seed), env), ic_seed=ic_seed)
     observer = MapObserver(map_server, sortie_id, fpv_max_hz=fpv_max_hz)
-    loop = StepLoop(
-        frames=vehicle,
-        segmenter=GroundTruthSegmenter(),
-        policy=PolicySlot(load_novice().net),
-        decider=ScriptedDecider(ScriptedOverseer(seed=seed), env),
-        vehicle=vehicle,
-        observers=[observer],
-        seed=seed,
-    )
-    loop.start(frame)
+    loop = rig.loop(load_novice().net, observers=[observer], seed=seed)
+    loop.start(rig.first_frame)
     loop.run(max_steps=max_steps)
     return loop, observer
 

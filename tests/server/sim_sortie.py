@@ -10,9 +10,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from core.model.checkpoint import load_checkpoint
-from core.runner import GroundTruthSegmenter, LoopObserver, PolicySlot, SimVehicle, StepLoop
+from core.runner import LoopObserver, PolicySlot, StepLoop
 from core.runner.interfaces import Decider
-from core.runner.types import Frame
+from core.runner.rigs import sim_rig
 from core.sim import RiverConfig, RiverEnv
 from server.sorties.store_sink import StoreSink
 from storage.fleet import get_or_create_vehicle
@@ -20,27 +20,22 @@ from storage.frames import FrameStore
 from storage.recorder import SortieRecorder
 from tests.server.worker.conftest import NOVICE, Store
 
+IC_SEED = 0
+
 
 @dataclass
 class SimSortie:
-    env: RiverEnv
-    vehicle: SimVehicle
-    frame: Frame  # the vehicle's first frame, for ``StepLoop.start``
+    env: RiverEnv  # not reset until ``loop`` builds the rig (deciders may plan on it)
     slot: PolicySlot  # the novice, where promotions swap in
     sortie_id: int
     sink: StoreSink
 
     def loop(self, decider: Decider, observers: Sequence[LoopObserver] = ()) -> StepLoop:
-        """The step loop of this sortie, recording through its sink."""
-        return StepLoop(
-            frames=self.vehicle,
-            segmenter=GroundTruthSegmenter(),
-            policy=self.slot,
-            decider=decider,
-            vehicle=self.vehicle,
-            sink=self.sink,
-            observers=[self.sink, *observers],
-        )
+        """The step loop of this sortie from its IC, recording through its sink; started."""
+        rig = sim_rig(self.env, decider, ic_seed=IC_SEED)
+        loop = rig.loop(self.slot, sink=self.sink, observers=[self.sink, *observers])
+        loop.start(rig.first_frame)
+        return loop
 
 
 @contextmanager
@@ -48,8 +43,6 @@ def sim_sortie(store: Store, tmp_path: Path, vehicle_name: str) -> Iterator[SimS
     """An open sortie on medium river 3 (IC 0) flown by the novice from ``store``."""
     net, _ = load_checkpoint(NOVICE)
     env = RiverEnv(RiverConfig(preset="medium", river_seed=3))
-    vehicle = SimVehicle(env)
-    frame = vehicle.start(ic_seed=0)
     frames = FrameStore(tmp_path / "frames")
     recorder = SortieRecorder(store.engine, frames)
     with store.sessions() as s:
@@ -58,6 +51,6 @@ def sim_sortie(store: Store, tmp_path: Path, vehicle_name: str) -> Iterator[SimS
     media = ThreadPoolExecutor(max_workers=1)
     try:
         sink = StoreSink(recorder, frames, sortie_id, frame_width=64, executor=media)
-        yield SimSortie(env, vehicle, frame, PolicySlot(net, store.novice_id), sortie_id, sink)
+        yield SimSortie(env, PolicySlot(net, store.novice_id), sortie_id, sink)
     finally:
         media.shutdown()

@@ -75,7 +75,6 @@ def test_online_mode_retrains_promotes_and_the_same_sortie_flies_the_new_weights
         worker_thread.start()
         assert worker.ready.wait(60)
         try:
-            loop.start(flight.frame)
             loop.run(max_steps=150)
         finally:
             online.close()

@@ -92,7 +92,6 @@ def test_a_promote_during_a_step_swaps_at_the_next_step_with_no_step_lost_or_dou
             slot=slot,
         )
         loop = flight.loop(decider)
-        loop.start(flight.frame)
         try:
             loop.run(max_steps=8)
         finally:

@@ -14,13 +14,11 @@ from core.runner import (
     DecisionOrigin,
     Execution,
     Frame,
-    GroundTruthSegmenter,
-    PolicySlot,
     ScriptedDecider,
-    SimVehicle,
     StepLoop,
     VehiclePose,
 )
+from core.runner.rigs import sim_rig
 from core.sim import RiverConfig, RiverEnv
 from core.vehicle.geo import GeoOrigin
 from core.vehicle.sites import SiteGeometry, buffer_polyline
@@ -53,18 +51,10 @@ def _execution(pose: VehiclePose | None, done: bool) -> Execution:
 def _fly(map_server: MapServer, observer: MapObserver, max_steps: int | None) -> StepLoop:
     env = RiverEnv(RiverConfig(preset="easy", river_seed=3))
     map_server.add_sortie(observer.sortie_id, env.river)
-    vehicle = SimVehicle(env)
-    frame = vehicle.start(ic_seed=2)  # the scripted overseer overrides steps 20 and 39
-    loop = StepLoop(
-        frames=vehicle,
-        segmenter=GroundTruthSegmenter(),
-        policy=PolicySlot(load_novice().net),
-        decider=ScriptedDecider(ScriptedOverseer(seed=0), env),
-        vehicle=vehicle,
-        observers=[observer],
-        seed=0,
-    )
-    loop.start(frame)
+    # From IC 2 the scripted overseer overrides steps 20 and 39.
+    rig = sim_rig(env, ScriptedDecider(ScriptedOverseer(seed=0), env), ic_seed=2)
+    loop = rig.loop(load_novice().net, observers=[observer], seed=0)
+    loop.start(rig.first_frame)
     loop.run(max_steps=max_steps)
     return loop
 
