@@ -22,7 +22,9 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from core.end_reasons import EndReason
 from core.model import RiverNet
+from core.runner import Episode
 
 LOSS_NAMES = ("policy", "value", "reward", "entropy", "approx_kl")
 
@@ -78,6 +80,22 @@ class Trajectory:
     def length(self) -> int:
         """Number of decided steps T."""
         return len(self.actions)
+
+    @classmethod
+    def from_episode(cls, episode: Episode) -> Trajectory:
+        """The arrays of a flown episode (its executed actions and true rewards)."""
+        if episode.end_reason is None or episode.final_obs is None:
+            raise ValueError("PPO learns from whole episodes; this one was stopped first")
+        steps = episode.history
+        return cls(
+            obs=np.stack([*(s.obs for s in steps), episode.final_obs]).astype(np.uint8),
+            actions=np.asarray([s.executed_action for s in steps], dtype=np.int64),
+            rewards=np.asarray([s.true_reward or 0.0 for s in steps], dtype=np.float32),
+            # The step limit truncates (V(s_T) bootstraps); every other ending terminates.
+            terminated=episode.end_reason is not EndReason.MAX_STEP_REACHED,
+            coverage=episode.coverage,
+            end_reason=str(episode.end_reason),
+        )
 
 
 @dataclass(frozen=True)

@@ -25,11 +25,12 @@ import torch
 from torch import Tensor
 from tqdm import tqdm
 
-from core.actions import NOOP, Action
+from core.actions import Action
 from core.learn.ppo import Trajectory, ValueCritic, build_ppo_batch, ppo_update
 from core.learn.rollout import make_env_factory
 from core.learn.seeds import check_train_seeds, train_river_seed
 from core.model import RiverNet, RiverNetConfig
+from core.runner import PolicySlot, Proposal, Unreviewed, fly_episode, sim_rig
 from core.sim import RiverConfig, RiverEnv
 
 
@@ -134,33 +135,29 @@ class PretrainResult:
     train_seconds: float = 0.0
 
 
-def collect_episode(
-    env: RiverEnv, net: RiverNet, ic_seed: int, generator: torch.Generator
-) -> Trajectory:
-    """Fly one episode with the policy sampling its proposals (no overseer)."""
-    obs, _ = env.reset(seed=ic_seed)
-    observations = [np.asarray(obs, dtype=np.uint8)]
-    actions: list[Action] = []
-    rewards: list[float] = []
-    prev: Action = NOOP
-    h: Tensor | None = None
-    while True:
-        step = net.act(obs, prev, h, greedy=False, generator=generator)
-        h = step.h
-        obs, reward, terminated, truncated, info = env.step(step.action)
-        observations.append(np.asarray(obs, dtype=np.uint8))
-        actions.append(step.action)
-        rewards.append(float(reward))
-        prev = step.action
-        if terminated or truncated:
-            return Trajectory(
-                obs=np.stack(observations),
-                actions=np.asarray(actions, dtype=np.int64),
-                rewards=np.asarray(rewards, dtype=np.float32),
-                terminated=bool(terminated),
-                coverage=float(info["coverage"]),
-                end_reason=str(info["end_reason"]),
-            )
+class RunStreamSlot(PolicySlot):
+    """The learner's policy, sampling from the run's one stream.
+
+    The loop seeds a generator per episode; a pretraining run draws its samples from one
+    generator seeded once, continued from episode to episode, so that a seed names the
+    whole run (and the runs made before collection went through the loop are reproduced).
+    """
+
+    def __init__(self, net: RiverNet, stream: torch.Generator) -> None:
+        super().__init__(net)
+        self.stream = stream
+
+    def propose(
+        self,
+        obs: np.ndarray,
+        prev_executed: Action,
+        h: Tensor | None,
+        *,
+        greedy: bool,
+        generator: torch.Generator,
+    ) -> tuple[Proposal, Tensor]:
+        """The proposal sampled from the run's stream (the loop's ``generator`` unused)."""
+        return super().propose(obs, prev_executed, h, greedy=greedy, generator=self.stream)
 
 
 def pretrain(
@@ -203,6 +200,7 @@ def _pretrain_loop(
     factory = env_factory or make_env_factory(cfg.preset, max_steps=cfg.max_steps)
     net = RiverNet(net_config or RiverNetConfig())
     critic = ValueCritic(net.cfg.latent_dim, cfg.critic_hidden)
+    policy = RunStreamSlot(net, sampling)  # optimiser steps update ``net`` in place
     optimiser = torch.optim.Adam([*net.parameters(), *critic.parameters()], lr=cfg.lr)
     result = PretrainResult(net=net, config=cfg)
     budget_s = cfg.max_minutes * 60.0
@@ -216,7 +214,9 @@ def _pretrain_loop(
             river = river_seeds[episode_index % len(river_seeds)]
             episode_index += 1
             ic_seed = int(rng.integers(0, 2**31 - 1))
-            episodes.append(collect_episode(factory(river), net, ic_seed, sampling))
+            # On-policy: nobody oversees, every sampled proposal flies.
+            rig = sim_rig(factory(river), Unreviewed(), ic_seed=ic_seed)
+            episodes.append(Trajectory.from_episode(fly_episode(rig, policy)))
         batch = build_ppo_batch(net, critic, episodes, cfg)
         losses = ppo_update(net, critic, optimiser, batch, cfg)
         stats = IterationStats(
