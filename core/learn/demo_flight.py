@@ -1,13 +1,16 @@
-"""One HITL episode flown to be watched: ``spar sim``'s learned-policy mode.
+"""Episodes flown to be watched: what ``spar sim`` writes as its MP4 and map.
 
-The flight is ``core.runner.fly_episode`` on a ``sim_rig`` (the paper's protocol); this
-module only watches it through a ``LoopObserver`` (``FlightRecorder``) and keeps what a
-viewer needs: FPV frames captioned with who chose each step (the agent, or an override
-and why), the poses, and the episode.
+The flight is ``core.runner.fly_episode`` on a ``sim_rig`` (for a learned policy the
+paper's protocol); this module only watches it through a ``LoopObserver``
+(``FlightRecorder``) and keeps what a viewer needs: FPV frames with a caption per step,
+the poses, and the episode. A learned policy's captions say who chose each step (the
+agent, or an override and why: ``overseen_caption``); a pilot's (``PILOTS``, flying in
+the policy's place) say what flew (``pilot_caption``).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -24,12 +27,14 @@ from core.runner import (
     Frame,
     LoopObserver,
     LoopStep,
+    Pilot,
     ScriptedDecider,
     SimVehicle,
     Unreviewed,
     fly_episode,
     sim_rig,
 )
+from core.runner.pilots import branchwise_random_pilot, scripted_pilot
 from core.sim import RiverEnv
 from core.sim.episode_media import fpv_overlay
 
@@ -39,6 +44,10 @@ OVERRIDE_CAPTION_RGB = (255, 90, 90)
 UNSUPERVISED_CAPTION_RGB = (255, 255, 255)
 
 Pose = tuple[float, float, float, float]
+RGB = tuple[int, int, int]
+# A step's caption: its text, its colour and whether the frame gets a red border.
+Caption = Callable[[LoopStep, Execution, float], tuple[str, RGB, bool]]
+PILOTS = ("random", "scripted")  # ``spar sim --policy``'s pilots
 
 
 @dataclass
@@ -48,11 +57,6 @@ class DemoFlight:
     episode: Episode
     frames: list[np.ndarray] = field(default_factory=list)
     trajectory: list[Pose] = field(default_factory=list)
-
-    @property
-    def summary(self) -> Episode:
-        """The episode's totals (``spar sim`` reads them by this name)."""
-        return self.episode
 
     @property
     def steps(self) -> tuple[HitlStep, ...]:
@@ -84,12 +88,50 @@ def step_caption(
     return head + f"agent: {motion}" + tail + f"  alt {info['pose'][2]:.1f} m", colour
 
 
-class FlightRecorder(LoopObserver):
-    """Renders each state of a simulated flight (optionally) and remembers the poses."""
+def overseen_caption(
+    step: LoopStep, execution: Execution, total_reward: float
+) -> tuple[str, RGB, bool]:
+    """A learned policy's step: ``step_caption``, and a border on an override."""
+    detail = step.decision.detail
+    decision = detail if isinstance(detail, OverseerDecision) else None
+    text, rgb = step_caption(step.hitl, decision, execution.info, total_reward)
+    return text, rgb, step.hitl.intervened
 
-    def __init__(self, vehicle: SimVehicle, record_frames: bool) -> None:
+
+def pilot_caption(
+    step: LoopStep, execution: Execution, total_reward: float
+) -> tuple[str, RGB, bool]:
+    """A pilot's step: the motion that flew, the reward so far, the altitude, the end."""
+    info = execution.info
+    end = info["end_reason"]
+    text = (
+        f"step {info['step']}  {describe_action(info['effective_action'])}  "
+        f"reward {total_reward:.0f}  alt {info['pose'][2]:.1f} m" + (f"  END {end}" if end else "")
+    )
+    return text, UNSUPERVISED_CAPTION_RGB, False
+
+
+def make_pilot(name: str, seed: int) -> Pilot:
+    """``random`` (each branch uniformly, seeded) or ``scripted`` (river centring)."""
+    if name == "random":
+        return branchwise_random_pilot(np.random.default_rng(seed))
+    if name == "scripted":
+        return scripted_pilot()
+    raise ValueError(f"unknown pilot {name!r}; choose one of: {', '.join(PILOTS)}")
+
+
+class FlightRecorder(LoopObserver):
+    """Renders each state of a simulated flight (optionally) and remembers the poses.
+
+    ``caption`` words each step's frame (``overseen_caption`` or ``pilot_caption``).
+    """
+
+    def __init__(
+        self, vehicle: SimVehicle, record_frames: bool, caption: Caption = overseen_caption
+    ) -> None:
         self.vehicle = vehicle
         self.record_frames = record_frames
+        self.caption = caption
         self.frames: list[np.ndarray] = []
         self.trajectory: list[Pose] = []
         self.total_reward = 0.0
@@ -111,14 +153,11 @@ class FlightRecorder(LoopObserver):
         self._snap("start", UNSUPERVISED_CAPTION_RGB)
 
     def on_step(self, step: LoopStep, execution: Execution) -> None:
-        """The step's pose, and its frame captioned with who chose the motion."""
-        hitl, info = step.hitl, execution.info
-        detail = step.decision.detail
-        decision = detail if isinstance(detail, OverseerDecision) else None
-        self.total_reward += float(hitl.true_reward or 0.0)
-        self.trajectory.append(info["pose"])
-        caption, rgb = step_caption(hitl, decision, info, self.total_reward)
-        self._snap(caption, rgb, border=hitl.intervened)
+        """The step's pose, and its captioned frame."""
+        self.total_reward += float(step.hitl.true_reward or 0.0)
+        self.trajectory.append(execution.info["pose"])
+        text, rgb, border = self.caption(step, execution, self.total_reward)
+        self._snap(text, rgb, border=border)
 
 
 def fly_demo(

@@ -8,7 +8,8 @@ Importing this package registers the Gymnasium id ``spar/River-v0``.
   ``config.py``); ``InitialCondition`` for starts and ``reset_env`` to start from one
   (a seeded random IC or a given one), ``SimSnapshot`` for ``snapshot()`` / ``restore()``.
 - ``scripted_pilot.ScriptedPilot``: a river-centring controller on the patch grid;
-  ``rollout`` and ``episode_media`` fly and picture an episode (``spar sim``).
+  ``episode_media`` pictures an episode (``spar sim``; the flight is
+  ``core.runner.fly_episode``'s, its recording ``core.learn.demo_flight``'s).
 """
 
 from __future__ import annotations

@@ -16,9 +16,9 @@ import typer
 from core.sim.errors import SimConfigError
 
 if TYPE_CHECKING:
+    from core.learn.demo_flight import DemoFlight
     from core.model import RiverNet
     from core.sim import RiverEnv
-    from core.sim.rollout import EpisodeRecord
 
 FORMATS = ("mp4", "png")
 LEARNED = "novice"  # the shipped novice; --checkpoint flies any other RiverNet
@@ -55,15 +55,15 @@ def sim_command(
     fps: Annotated[int, typer.Option(help="Video frame rate.")] = 10,
 ) -> None:
     """Run one episode and write fpv.mp4 (or fpv.png), topdown.png and summary.json."""
+    from core.learn.demo_flight import PILOTS
     from core.sim.presets import PRESETS
-    from core.sim.rollout import POLICIES
 
     if preset not in PRESETS:
         raise _fail(f"unknown preset {preset!r}; choose one of: {', '.join(PRESETS)}")
     if seed < 0 or ic_seed < 0:
         raise _fail(f"seeds must be >= 0, got --seed {seed} --ic-seed {ic_seed}")
-    if policy is not None and policy not in (*POLICIES, LEARNED):
-        raise _fail(f"unknown policy {policy!r}; choose one of: {', '.join((*POLICIES, LEARNED))}")
+    if policy is not None and policy not in (*PILOTS, LEARNED):
+        raise _fail(f"unknown policy {policy!r}; choose one of: {', '.join((*PILOTS, LEARNED))}")
     if checkpoint is not None and policy is not None:
         raise _fail(f"--checkpoint is the policy to fly; drop --policy {policy}")
     if checkpoint is not None:
@@ -86,7 +86,6 @@ def sim_command(
 
     from core.sim import RiverConfig, RiverEnv
     from core.sim.episode_media import write_mp4, write_png_strip, write_topdown
-    from core.sim.rollout import make_policy, run_episode
 
     # Load the policy before flying or writing anything: a bad file must cost nothing.
     net, sha256 = _load_learned(checkpoint) if learned else (None, None)
@@ -104,9 +103,9 @@ def sim_command(
     overrides: list[bool] | None = None
     hitl: dict[str, Any] = {}
     if net is None:
-        rec = run_episode(env, make_policy(policy, env, ic_seed), ic_seed=ic_seed)
+        flight = _fly_pilot(env, policy, ic_seed=ic_seed)
     else:
-        rec, overrides, hitl = _fly_learned(env, net, overseer, ic_seed=ic_seed, greedy=greedy)
+        flight, overrides, hitl = _fly_learned(env, net, overseer, ic_seed=ic_seed, greedy=greedy)
         where = str(checkpoint) if checkpoint else None
         hitl = {"checkpoint": where, "checkpoint_sha256": sha256, **hitl}
         if overseer == "none":
@@ -115,23 +114,24 @@ def sim_command(
     written: list[Path] = []
     if fmt == "mp4":
         try:
-            written.append(write_mp4(rec.frames, out / "fpv.mp4", fps=fps))
+            written.append(write_mp4(flight.frames, out / "fpv.mp4", fps=fps))
         except Exception as exc:  # ffmpeg missing or broken: fall back to stills
             typer.echo(f"warning: MP4 encoding failed ({exc}); writing a PNG strip", err=True)
-            written.append(write_png_strip(rec.frames, out / "fpv.png"))
+            written.append(write_png_strip(flight.frames, out / "fpv.png"))
     else:
-        written.append(write_png_strip(rec.frames, out / "fpv.png"))
+        written.append(write_png_strip(flight.frames, out / "fpv.png"))
+    episode = flight.episode
     who = f"{policy} policy" + (f" + {overseer} overseer" if overseer != "none" else "")
     title = (
         f"{preset} river seed {seed}, IC seed {ic_seed}, {who}: "
-        f"{rec.steps} steps, reward {rec.total_reward:.0f}, {rec.end_reason}"
+        f"{episode.steps} steps, reward {episode.total_reward:.0f}, {episode.end_reason}"
     )
     if overrides is not None:
         title += f", {sum(overrides)} overrides"
     written.append(
         write_topdown(
             env.river,
-            [p[:2] for p in rec.trajectory],
+            [p[:2] for p in flight.trajectory],
             out / "topdown.png",
             title,
             overrides=overrides,
@@ -143,12 +143,12 @@ def sim_command(
         "ic_seed": ic_seed,
         "policy": policy,
         "noise": noise,
-        "steps": rec.steps,
-        "reward": rec.total_reward,
-        "segments_covered": rec.segments_covered,
-        "n_segments": rec.n_segments,
-        "coverage": rec.coverage,
-        "end_reason": str(rec.end_reason),
+        "steps": episode.steps,
+        "reward": episode.total_reward,
+        "segments_covered": episode.segments_covered,
+        "n_segments": episode.n_segments,
+        "coverage": episode.coverage,
+        "end_reason": str(episode.end_reason),
         **hitl,
     }
     summary_path = out / "summary.json"
@@ -156,9 +156,10 @@ def sim_command(
     written.append(summary_path)
 
     typer.echo(
-        f"steps {rec.steps}  reward {rec.total_reward:.0f}  "
-        f"coverage {rec.coverage:.1%} ({rec.segments_covered}/{rec.n_segments} segments)  "
-        f"end {rec.end_reason}"
+        f"steps {episode.steps}  reward {episode.total_reward:.0f}  "
+        f"coverage {episode.coverage:.1%} "
+        f"({episode.segments_covered}/{episode.n_segments} segments)  "
+        f"end {episode.end_reason}"
         + (
             f"  interventions {hitl['interventions']} ({hitl['intervention_rate']:.1%})"
             if hitl
@@ -181,35 +182,40 @@ def _load_learned(checkpoint: Path | None) -> tuple[RiverNet, str | None]:
     return loaded.net, loaded.meta.sha256
 
 
+def _fly_pilot(env: RiverEnv, pilot: str, *, ic_seed: int) -> DemoFlight:
+    """Fly one of the simulator's pilots and record its frames and poses.
+
+    The random pilot's stream is seeded from ``ic_seed``, so one seed names one episode.
+    """
+    from core.learn.demo_flight import DemoFlight, FlightRecorder, make_pilot, pilot_caption
+    from core.runner import fly_episode, sim_rig
+    from core.runner.pilots import stand_in_policy
+
+    rig = sim_rig(env, make_pilot(pilot, ic_seed), ic_seed=ic_seed)
+    assert rig.sim is not None  # a sim rig always has its simulated vehicle
+    recorder = FlightRecorder(rig.sim, record_frames=True, caption=pilot_caption)
+    episode = fly_episode(rig, stand_in_policy(), observers=[recorder])
+    return DemoFlight(episode, recorder.frames, recorder.trajectory)
+
+
 def _fly_learned(
     env: RiverEnv, net: RiverNet, overseer: str, *, ic_seed: int, greedy: bool
-) -> tuple[EpisodeRecord, list[bool], dict[str, Any]]:
-    """Fly ``net`` (under the scripted overseer if asked) as an ``EpisodeRecord``.
+) -> tuple[DemoFlight, list[bool], dict[str, Any]]:
+    """Fly ``net`` (under the scripted overseer if asked), its frames and poses recorded.
 
     Sampling, and the overseer's own stream, are seeded from ``ic_seed`` so that one
     seed names one episode, as for the simulator's pilots.
     """
     from core.learn.demo_flight import fly_demo
     from core.overseer import ScriptedOverseer
-    from core.sim.rollout import EpisodeRecord
 
     judge = ScriptedOverseer(seed=ic_seed) if overseer == "scripted" else None
     flight = fly_demo(env, net, judge, ic_seed=ic_seed, seed=ic_seed, greedy=greedy)
-    s = flight.summary
-    rec = EpisodeRecord(
-        steps=s.steps,
-        total_reward=s.total_reward,
-        end_reason=s.end_reason,
-        coverage=s.coverage,
-        segments_covered=s.segments_covered,
-        n_segments=s.n_segments,
-        trajectory=flight.trajectory,
-        frames=flight.frames,
-    )
+    s = flight.episode
     extra = {
         "overseer": overseer,
         "greedy": greedy,
         "interventions": s.interventions,
         "intervention_rate": s.intervention_rate,
     }
-    return rec, flight.overrides, extra
+    return flight, flight.overrides, extra

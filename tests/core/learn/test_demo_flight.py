@@ -7,12 +7,17 @@ import pytest
 from core.learn.demo_flight import (
     AGENT_CAPTION_RGB,
     OVERRIDE_CAPTION_RGB,
+    RGB,
+    FlightRecorder,
     fly_demo,
+    make_pilot,
+    pilot_caption,
     step_caption,
 )
 from core.model.novice import load_novice
 from core.overseer import OverseerDecision, ScriptedOverseer
-from core.runner import ScriptedDecider, fly_episode, sim_rig
+from core.runner import Execution, LoopStep, ScriptedDecider, fly_episode, sim_rig
+from core.runner.pilots import stand_in_policy
 from core.sim import RiverConfig, RiverEnv
 
 
@@ -54,3 +59,24 @@ def test_frames_and_captions_say_who_flew(env: RiverEnv) -> None:
     info["effective_action"] = approved.executed_action
     text, rgb = step_caption(approved, OverseerDecision(False, None, 0.1, "approve"), info, 0.0)
     assert "agent: " in text and "override" not in text and rgb == AGENT_CAPTION_RGB
+
+
+def test_a_pilots_captions_say_what_flew_and_no_frame_gets_an_override_border(
+    env: RiverEnv,
+) -> None:
+    captions: list[tuple[str, tuple[int, int, int], bool]] = []
+
+    def keep(step: LoopStep, execution: Execution, total: float) -> tuple[str, RGB, bool]:
+        captions.append(pilot_caption(step, execution, total))
+        return captions[-1]
+
+    rig = sim_rig(env, make_pilot("scripted", 0), ic_seed=0)
+    assert rig.sim is not None
+    recorder = FlightRecorder(rig.sim, record_frames=False, caption=keep)
+    episode = fly_episode(rig, stand_in_policy(), observers=[recorder])
+    assert len(captions) == episode.steps and episode.interventions == 0
+    assert captions[0][0].startswith("step 1  ") and "agent" not in captions[0][0]
+    assert f"END {episode.end_reason}" in captions[-1][0]
+    assert not any(border for _, _, border in captions)
+    with pytest.raises(ValueError, match="unknown pilot"):
+        make_pilot("autopilot", 0)

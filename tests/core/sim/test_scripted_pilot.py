@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from core.sim.rollout import make_policy, run_episode
+from core.runner import fly_episode, sim_rig
+from core.runner.pilots import branchwise_random_pilot, scripted_pilot, stand_in_policy
 from core.sim.scripted_pilot import FORWARD, YAW_LEFT, YAW_RIGHT, ScriptedPilot, trace_river
 
 
@@ -36,8 +37,11 @@ def test_turns_towards_a_river_bending_right_and_goes_straight_when_centred() ->
 
 def test_scripted_beats_random_on_the_medium_river(make_env) -> None:
     env = make_env()
-    scripted = run_episode(env, make_policy("scripted", env, 0), ic_seed=0, record_frames=False)
-    rand = run_episode(env, make_policy("random", env, 0), ic_seed=0, record_frames=False)
+    net = stand_in_policy()
+    scripted = fly_episode(sim_rig(env, scripted_pilot(), ic_seed=0), net)
+    rand = fly_episode(
+        sim_rig(env, branchwise_random_pilot(np.random.default_rng(0)), ic_seed=0), net
+    )
     assert scripted.total_reward >= 30
     assert scripted.total_reward > rand.total_reward
     assert scripted.segments_covered == scripted.total_reward
