@@ -15,15 +15,14 @@ import time
 
 from core.model.novice import load_novice
 from core.overseer.scripted import ScriptedOverseer
-from core.runner import ScriptedDecider, StepLoop
-from core.runner.rigs import sim_rig
+from core.runner import Episode, ScriptedDecider, fly_episode, sim_rig
 from core.sim import RiverConfig, RiverEnv
 from server.map.observer import MapObserver
 from server.map.scene import MapServer
 from server.map.sortie_scene import FpvCamera
 
 
-def fly_onto_map(
+def add_demo_sortie(
     map_server: MapServer,
     sortie_id: int | str,
     *,
@@ -33,16 +32,15 @@ def fly_onto_map(
     max_steps: int = 100,
     seed: int = 0,
     fpv_max_hz: float = 5.0,
-) -> tuple[StepLoop, MapObserver]:
+) -> tuple[Episode, MapObserver]:
     """Add a sortie for (preset, river_seed) and fly up to ``max_steps`` steps onto it."""
     env = RiverEnv(RiverConfig(preset=preset, river_seed=river_seed))
     map_server.add_sortie(sortie_id, env.river, camera=FpvCamera.from_config(env.config))
     rig = sim_rig(env, ScriptedDecider(ScriptedOverseer(seed=seed), env), ic_seed=ic_seed)
     observer = MapObserver(map_server, sortie_id, fpv_max_hz=fpv_max_hz)
-    loop = rig.loop(load_novice().net, observers=[observer], seed=seed)
-    loop.start(rig.first_frame)
-    loop.run(max_steps=max_steps)
-    return loop, observer
+    net = load_novice().net
+    episode = fly_episode(rig, net, observers=[observer], seed=seed, max_steps=max_steps)
+    return episode, observer
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -58,7 +56,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--focus", action="store_true", help="aim viewers at the drone's last pose")
     args = ap.parse_args(argv)
     with MapServer(args.host, args.port) as map_server:
-        loop, observer = fly_onto_map(
+        episode, observer = add_demo_sortie(
             map_server,
             1,
             preset=args.preset,
@@ -66,9 +64,9 @@ def main(argv: list[str] | None = None) -> None:
             ic_seed=args.ic_seed,
             max_steps=args.steps,
         )
-        interventions = sum(s.intervened for s in loop.history)
+        done = episode.end_reason is not None
         print(
-            f"flew {len(loop.history)} steps ({interventions} overrides, done={loop.done}); "
+            f"flew {episode.steps} steps ({episode.interventions} overrides, done={done}); "
             f"{observer.fpv_sent} FPV frames sent; map at {map_server.url}",
             flush=True,
         )

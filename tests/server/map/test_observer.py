@@ -12,13 +12,14 @@ from core.overseer.scripted import ScriptedOverseer
 from core.runner import (
     Decision,
     DecisionOrigin,
+    Episode,
     Execution,
     Frame,
     ScriptedDecider,
-    StepLoop,
     VehiclePose,
+    fly_episode,
+    sim_rig,
 )
-from core.runner.rigs import sim_rig
 from core.sim import RiverConfig, RiverEnv
 from core.vehicle.geo import GeoOrigin
 from core.vehicle.sites import SiteGeometry, buffer_polyline
@@ -31,7 +32,7 @@ from server.map import (
     map_observer_factory,
     site_map_observer_factory,
 )
-from server.map.demo import fly_onto_map
+from server.map.demo import add_demo_sortie
 from tests.server.map.scene_state import node, trajectory
 
 _AUTO = Decision(origin=DecisionOrigin.AUTO)
@@ -48,37 +49,36 @@ def _execution(pose: VehiclePose | None, done: bool) -> Execution:
     return Execution(reward=0.0, terminated=done, truncated=False, end_reason=None, pose=pose)
 
 
-def _fly(map_server: MapServer, observer: MapObserver, max_steps: int | None) -> StepLoop:
+def _fly(
+    map_server: MapServer, observer: MapObserver, max_steps: int | None
+) -> tuple[Episode, RiverEnv]:
     env = RiverEnv(RiverConfig(preset="easy", river_seed=3))
     map_server.add_sortie(observer.sortie_id, env.river)
     # From IC 2 the scripted overseer overrides steps 20 and 39.
     rig = sim_rig(env, ScriptedDecider(ScriptedOverseer(seed=0), env), ic_seed=2)
-    loop = rig.loop(load_novice().net, observers=[observer], seed=0)
-    loop.start(rig.first_frame)
-    loop.run(max_steps=max_steps)
-    return loop
+    episode = fly_episode(rig, load_novice().net, observers=[observer], seed=0, max_steps=max_steps)
+    return episode, env
 
 
 @pytest.mark.timeout(60)
 def test_the_map_draws_the_flown_steps(map_server: MapServer) -> None:
     ticks = itertools.count(step=0.125)  # a frame every 1/8 s (exact in binary)
     observer = MapObserver(map_server, 7, fpv_max_hz=4.0, clock=lambda: next(ticks))
-    loop = _fly(map_server, observer, max_steps=45)
+    episode, env = _fly(map_server, observer, max_steps=45)
+    history = episode.history
     assert observer.failures == 0
     points, colors = trajectory(map_server, 7)
-    assert len(points) == len(loop.history)
-    want = [
-        END_RGB if s.done else OVERRIDE_RGB if s.intervened else AGENT_RGB for s in loop.history
-    ]
-    assert colors == want
+    assert len(points) == len(history)
+    want = [OVERRIDE_RGB if s.intervened else AGENT_RGB for s in history[:-1]]
+    # Stopped after 45 steps: the loop told the observer the flight ended, and the map shows it.
+    assert colors == [*want, END_RGB]
     assert colors.count(OVERRIDE_RGB) == 2  # the colours were really put to the test
-    assert loop.last_execution is not None and loop.last_execution.pose is not None
-    pose = loop.last_execution.pose
+    pose = env.pose  # where the last step left the drone
     drone = node(map_server, "/sorties/7/drone")
-    np.testing.assert_allclose(drone.position, (pose.x_m, pose.y_m, pose.z_m), rtol=1e-6)
+    np.testing.assert_allclose(drone.position, (pose.x, pose.y, pose.z), rtol=1e-6)
     np.testing.assert_allclose(points[-1], drone.position, rtol=1e-6)
     # on_start and one proposal per step: every other frame is let through at 4 Hz.
-    assert observer.fpv_sent == (1 + len(loop.history) + 1) // 2
+    assert observer.fpv_sent == (1 + len(history) + 1) // 2
     assert node(map_server, "/sorties/7/drone/fpv").image.shape == (120, 160, 3)
 
 
@@ -177,7 +177,10 @@ def test_a_sortie_at_an_imported_site_draws_the_site_as_its_river(map_server: Ma
 
 
 def test_the_demo_flies_onto_the_map(map_server: MapServer) -> None:
-    loop, observer = fly_onto_map(map_server, "demo", preset="easy", river_seed=3, max_steps=6)
+    episode, observer = add_demo_sortie(
+        map_server, "demo", preset="easy", river_seed=3, max_steps=6
+    )
     points, colors = trajectory(map_server, "demo")
-    assert len(points) == len(loop.history) == 6 and observer.failures == 0
-    assert colors == [OVERRIDE_RGB if s.intervened else AGENT_RGB for s in loop.history]
+    assert len(points) == len(episode.history) == 6 and observer.failures == 0
+    flown = [OVERRIDE_RGB if s.intervened else AGENT_RGB for s in episode.history[:-1]]
+    assert colors == [*flown, END_RGB]  # the demo's flight is over: the map says so
