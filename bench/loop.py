@@ -52,9 +52,8 @@ if __package__ in (None, ""):  # run as a script: make the repo root importable
 from bench.reporting import machine_context, write_results
 from core.model.checkpoint import load_checkpoint
 from core.overseer.scripted import ScriptedOverseer
-from core.runner import LoopObserver, PolicySlot, ScriptedDecider
+from core.runner import LoopObserver, PolicySlot, ScriptedDecider, fly_episode, sim_rig
 from core.runner.interfaces import DecisionRequest
-from core.runner.rigs import sim_rig
 from core.runner.types import Decision, Execution, Frame, LoopStep, Proposal
 from core.sim import RiverConfig, RiverEnv
 from server.online import OnlineRetrainer
@@ -162,7 +161,7 @@ def wait_started(proc: subprocess.Popen[bytes], timeout: float = 600) -> None:
     raise RuntimeError("worker did not start")
 
 
-def fly_online(
+def measure_online(
     sessions: Any, engine: Any, data_dir: Path, sorties: int, max_steps: int
 ) -> dict[str, Any]:
     """Fly online sorties until ``sorties`` have ended; measure triggers and swaps."""
@@ -201,16 +200,20 @@ def fly_online(
         sink = StoreSink(recorder, frames, sortie_id, frame_width=160, executor=media)
         decider = PacedDecider(ScriptedDecider(ScriptedOverseer(seed=k), env))
         rig = sim_rig(env, decider, ic_seed=ic_seed)
-        loop = rig.loop(slot, sink=sink, observers=[timeline, sink, online], seed=k)
         watcher.start()
         try:
-            loop.start(rig.first_frame)
-            loop.run(max_steps=max_steps)
+            episode = fly_episode(
+                rig,
+                slot,
+                sink=sink,
+                observers=[timeline, sink, online],
+                seed=k,
+                max_steps=max_steps,
+            )
         finally:
             online.close()
             watcher.stop()
-        end = env.current_info().get("end_reason")
-        recorder.end_sortie(sortie_id, end_reason=end if loop.done else None)
+        recorder.end_sortie(sortie_id, end_reason=episode.end_reason)  # None: stopped
         triggers += len(online.jobs)
         triggered += [(job_id, at, timeline) for job_id, at in trigger_at.at.items()]
         timelines.append(timeline)
@@ -218,7 +221,7 @@ def fly_online(
         swap_gaps += swap
         plain_gaps += plain
         print(
-            f"  sortie {sortie_id}: {loop.t} steps, {len(online.jobs)} online retrains,"
+            f"  sortie {sortie_id}: {episode.steps} steps, {len(online.jobs)} online retrains,"
             f" {len(swap)} swaps",
             flush=True,
         )
@@ -550,7 +553,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             worker = spawn_worker(url, data_dir, "bench-online")
             try:
                 wait_started(worker)
-                online = fly_online(sessions, engine, data_dir, args.sorties, args.max_steps)
+                online = measure_online(sessions, engine, data_dir, args.sorties, args.max_steps)
             finally:
                 worker.terminate()
                 worker.wait(timeout=60)

@@ -10,9 +10,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from core.model.checkpoint import load_checkpoint
-from core.runner import LoopObserver, PolicySlot, StepLoop
+from core.runner import Episode, LoopObserver, PolicySlot, fly_episode, sim_rig
 from core.runner.interfaces import Decider
-from core.runner.rigs import sim_rig
 from core.sim import RiverConfig, RiverEnv
 from server.sorties.store_sink import StoreSink
 from storage.fleet import get_or_create_vehicle
@@ -25,17 +24,20 @@ IC_SEED = 0
 
 @dataclass
 class SimSortie:
-    env: RiverEnv  # not reset until ``loop`` builds the rig (deciders may plan on it)
+    env: RiverEnv  # reset when ``fly`` builds the rig (a decider may plan on it before)
     slot: PolicySlot  # the novice, where promotions swap in
     sortie_id: int
     sink: StoreSink
 
-    def loop(self, decider: Decider, observers: Sequence[LoopObserver] = ()) -> StepLoop:
-        """The step loop of this sortie from its IC, recording through its sink; started."""
+    def fly(
+        self, decider: Decider, observers: Sequence[LoopObserver] = (), *, max_steps: int
+    ) -> Episode:
+        """Fly this sortie from its IC for up to ``max_steps`` steps, recording through its
+        sink."""
         rig = sim_rig(self.env, decider, ic_seed=IC_SEED)
-        loop = rig.loop(self.slot, sink=self.sink, observers=[self.sink, *observers])
-        loop.start(rig.first_frame)
-        return loop
+        return fly_episode(
+            rig, self.slot, sink=self.sink, observers=[self.sink, *observers], max_steps=max_steps
+        )
 
 
 @contextmanager

@@ -70,12 +70,11 @@ def test_online_mode_retrains_promotes_and_the_same_sortie_flies_the_new_weights
         # A floor of one intervention: this test is about the loop, not the floor.
         online = OnlineRetrainer(store.sessions, sortie_id, every=5, min_interventions=1)
         decider = Paced(ScriptedDecider(ScriptedOverseer(seed=0), flight.env), 0.05)
-        loop = flight.loop(decider, [online])
         watcher.start()
         worker_thread.start()
         assert worker.ready.wait(60)
         try:
-            loop.run(max_steps=150)
+            flight.fly(decider, [online], max_steps=150)
         finally:
             online.close()
             worker.stop()

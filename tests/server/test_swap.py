@@ -91,19 +91,18 @@ def test_a_promote_during_a_step_swaps_at_the_next_step_with_no_step_lost_or_dou
             promote_now=promote_now,
             slot=slot,
         )
-        loop = flight.loop(decider)
         try:
-            loop.run(max_steps=8)
+            flown = flight.fly(decider, max_steps=8).steps
         finally:
             watcher.stop()
-    assert loop.t >= 5, "the episode ended before the swap could be seen"
+    assert flown >= 5, "the episode ended before the swap could be seen"
     with store.sessions() as s:
-        assert count_steps(s, sortie_id) == loop.t  # none lost, none doubled
+        assert count_steps(s, sortie_id) == flown  # none lost, none doubled
         rows = s.execute(
             select(Step.t, Step.checkpoint_id).where(Step.sortie_id == sortie_id).order_by(Step.t)
         ).all()
-    assert [t for t, _ in rows] == list(range(loop.t))
-    assert [c for _, c in rows] == [store.novice_id] * 4 + [candidate_id] * (loop.t - 4)
+    assert [t for t, _ in rows] == list(range(flown))
+    assert [c for _, c in rows] == [store.novice_id] * 4 + [candidate_id] * (flown - 4)
     assert [r.checkpoint_id for r in swapper.history] == [candidate_id]
     assert swapper.history[0].ok and swapper.history[0].offered == 1
 
