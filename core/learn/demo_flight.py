@@ -3,9 +3,9 @@
 The flight is ``core.runner.fly_episode`` on a ``sim_rig`` (for a learned policy the
 paper's protocol); this module only watches it through a ``LoopObserver``
 (``FlightRecorder``) and keeps what a viewer needs: FPV frames with a caption per step,
-the poses, and the episode. A learned policy's captions say who chose each step (the
-agent, or an override and why: ``overseen_caption``); a pilot's (``PILOTS``, flying in
-the policy's place) say what flew (``pilot_caption``).
+the poses, and the episode (``FlightRecorder.flight``). A learned policy's captions say
+who chose each step (the agent, or an override and why: ``overseen_caption``); a
+pilot's (``PILOTS``, flying in the policy's place) say what flew (``pilot_caption``).
 """
 
 from __future__ import annotations
@@ -19,8 +19,7 @@ import numpy as np
 
 from core.actions import describe_action
 from core.buffer import HitlStep
-from core.model import RiverNet
-from core.overseer.scripted import OverseerDecision, ScriptedOverseer
+from core.overseer.scripted import OverseerDecision
 from core.runner import (
     Episode,
     Execution,
@@ -28,14 +27,9 @@ from core.runner import (
     LoopObserver,
     LoopStep,
     Pilot,
-    ScriptedDecider,
     SimVehicle,
-    Unreviewed,
-    fly_episode,
-    sim_rig,
 )
 from core.runner.pilots import branchwise_random_pilot, scripted_pilot
-from core.sim import RiverEnv
 from core.sim.episode_media import fpv_overlay
 
 # Caption colours (RGB) follow the map's: green the agent's action flew, red an override.
@@ -159,24 +153,6 @@ class FlightRecorder(LoopObserver):
         text, rgb, border = self.caption(step, execution, self.total_reward)
         self._snap(text, rgb, border=border)
 
-
-def fly_demo(
-    env: RiverEnv,
-    net: RiverNet,
-    overseer: ScriptedOverseer | None,
-    *,
-    ic_seed: int,
-    seed: int,
-    greedy: bool = False,
-    record_frames: bool = True,
-) -> DemoFlight:
-    """Fly ``net`` (under ``overseer`` if given) from the IC of ``ic_seed`` and record it.
-
-    ``seed`` seeds the policy's sampling, so the same arguments fly the same episode.
-    """
-    decider = ScriptedDecider(overseer, env) if overseer is not None else Unreviewed()
-    rig = sim_rig(env, decider, ic_seed=ic_seed)
-    assert rig.sim is not None  # a sim rig always has its simulated vehicle
-    recorder = FlightRecorder(rig.sim, record_frames)
-    episode = fly_episode(rig, net, observers=[recorder], greedy=greedy, seed=seed)
-    return DemoFlight(episode, recorder.frames, recorder.trajectory)
+    def flight(self, episode: Episode) -> DemoFlight:
+        """``episode`` (the one this recorder watched) with its frames and poses."""
+        return DemoFlight(episode, self.frames, self.trajectory)

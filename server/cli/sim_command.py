@@ -16,8 +16,9 @@ import typer
 from core.sim.errors import SimConfigError
 
 if TYPE_CHECKING:
-    from core.learn.demo_flight import DemoFlight
+    from core.learn.demo_flight import Caption, DemoFlight
     from core.model import RiverNet
+    from core.runner import Rig
     from core.sim import RiverEnv
 
 FORMATS = ("mp4", "png")
@@ -183,39 +184,52 @@ def _load_learned(checkpoint: Path | None) -> tuple[RiverNet, str | None]:
 
 
 def _fly_pilot(env: RiverEnv, pilot: str, *, ic_seed: int) -> DemoFlight:
-    """Fly one of the simulator's pilots and record its frames and poses.
+    """Fly one of the simulator's pilots in the policy's place, recorded.
 
     The random pilot's stream is seeded from ``ic_seed``, so one seed names one episode.
     """
-    from core.learn.demo_flight import DemoFlight, FlightRecorder, make_pilot, pilot_caption
-    from core.runner import fly_episode, sim_rig
+    from core.learn.demo_flight import make_pilot, pilot_caption
+    from core.runner import sim_rig
     from core.runner.pilots import stand_in_policy
 
     rig = sim_rig(env, make_pilot(pilot, ic_seed), ic_seed=ic_seed)
-    assert rig.sim is not None  # a sim rig always has its simulated vehicle
-    recorder = FlightRecorder(rig.sim, record_frames=True, caption=pilot_caption)
-    episode = fly_episode(rig, stand_in_policy(), observers=[recorder])
-    return DemoFlight(episode, recorder.frames, recorder.trajectory)
+    return _fly_recorded(rig, stand_in_policy(), pilot_caption, seed=0, greedy=False)
 
 
 def _fly_learned(
     env: RiverEnv, net: RiverNet, overseer: str, *, ic_seed: int, greedy: bool
 ) -> tuple[DemoFlight, list[bool], dict[str, Any]]:
-    """Fly ``net`` (under the scripted overseer if asked), its frames and poses recorded.
+    """Fly ``net`` (under the scripted overseer if asked), recorded.
 
     Sampling, and the overseer's own stream, are seeded from ``ic_seed`` so that one
     seed names one episode, as for the simulator's pilots.
     """
-    from core.learn.demo_flight import fly_demo
+    from core.learn.demo_flight import overseen_caption
     from core.overseer import ScriptedOverseer
+    from core.runner import ScriptedDecider, Unreviewed, sim_rig
 
     judge = ScriptedOverseer(seed=ic_seed) if overseer == "scripted" else None
-    flight = fly_demo(env, net, judge, ic_seed=ic_seed, seed=ic_seed, greedy=greedy)
-    s = flight.episode
+    decider = ScriptedDecider(judge, env) if judge is not None else Unreviewed()
+    rig = sim_rig(env, decider, ic_seed=ic_seed)
+    flight = _fly_recorded(rig, net, overseen_caption, seed=ic_seed, greedy=greedy)
+    episode = flight.episode
     extra = {
         "overseer": overseer,
         "greedy": greedy,
-        "interventions": s.interventions,
-        "intervention_rate": s.intervention_rate,
+        "interventions": episode.interventions,
+        "intervention_rate": episode.intervention_rate,
     }
     return flight, flight.overrides, extra
+
+
+def _fly_recorded(
+    rig: Rig, net: RiverNet, caption: Caption, *, seed: int, greedy: bool
+) -> DemoFlight:
+    """``fly_episode`` on ``rig`` with a ``FlightRecorder`` taking every frame and pose."""
+    from core.learn.demo_flight import FlightRecorder
+    from core.runner import fly_episode
+
+    assert rig.sim is not None  # a sim rig always has its simulated vehicle
+    recorder = FlightRecorder(rig.sim, record_frames=True, caption=caption)
+    episode = fly_episode(rig, net, observers=[recorder], greedy=greedy, seed=seed)
+    return recorder.flight(episode)

@@ -8,12 +8,13 @@ from core.learn.demo_flight import (
     AGENT_CAPTION_RGB,
     OVERRIDE_CAPTION_RGB,
     RGB,
+    DemoFlight,
     FlightRecorder,
-    fly_demo,
     make_pilot,
     pilot_caption,
     step_caption,
 )
+from core.model import RiverNet
 from core.model.novice import load_novice
 from core.overseer import OverseerDecision, ScriptedOverseer
 from core.runner import Execution, LoopStep, ScriptedDecider, fly_episode, sim_rig
@@ -26,12 +27,20 @@ def env() -> RiverEnv:
     return RiverEnv(RiverConfig(preset="medium", river_seed=0, max_steps=70))
 
 
+def _watched(env: RiverEnv, net: RiverNet, *, record_frames: bool) -> DemoFlight:
+    """The novice under the scripted overseer from IC 0, recorded as ``spar sim`` does."""
+    rig = sim_rig(env, ScriptedDecider(ScriptedOverseer(seed=0), env), ic_seed=0)
+    assert rig.sim is not None
+    recorder = FlightRecorder(rig.sim, record_frames)
+    return recorder.flight(fly_episode(rig, net, observers=[recorder], seed=0))
+
+
 def test_watching_does_not_change_the_episode(env: RiverEnv) -> None:
     net, _ = load_novice()
     rig = sim_rig(env, ScriptedDecider(ScriptedOverseer(seed=0), env), ic_seed=0)
     episode = fly_episode(rig, net, seed=0)
     plain = episode.history
-    flight = fly_demo(env, net, ScriptedOverseer(seed=0), ic_seed=0, seed=0, record_frames=False)
+    flight = _watched(env, net, record_frames=False)
     assert flight.episode == episode
     assert [s.executed_action for s in flight.steps] == [s.executed_action for s in plain]
     assert len(flight.trajectory) == len(plain) + 1  # the reset pose, then one per step
@@ -40,7 +49,7 @@ def test_watching_does_not_change_the_episode(env: RiverEnv) -> None:
 
 def test_frames_and_captions_say_who_flew(env: RiverEnv) -> None:
     net, _ = load_novice()
-    flight = fly_demo(env, net, ScriptedOverseer(seed=0), ic_seed=0, seed=0)
+    flight = _watched(env, net, record_frames=True)
     assert len(flight.frames) == len(flight.steps) + 1
     assert flight.frames[0].shape == (480, 640, 3)
     k = flight.overrides.index(True)
