@@ -10,9 +10,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from core.model.checkpoint import load_checkpoint
-from core.runner import GroundTruthSegmenter, LoopObserver, PolicySlot, SimVehicle, StepLoop
+from core.runner import Episode, LoopObserver, PolicySlot, fly_episode, sim_rig
 from core.runner.interfaces import Decider
-from core.runner.types import Frame
 from core.sim import RiverConfig, RiverEnv
 from server.sorties.store_sink import StoreSink
 from storage.fleet import get_or_create_vehicle
@@ -20,26 +19,24 @@ from storage.frames import FrameStore
 from storage.recorder import SortieRecorder
 from tests.server.worker.conftest import NOVICE, Store
 
+IC_SEED = 0
+
 
 @dataclass
 class SimSortie:
-    env: RiverEnv
-    vehicle: SimVehicle
-    frame: Frame  # the vehicle's first frame, for ``StepLoop.start``
+    env: RiverEnv  # reset when ``fly`` builds the rig (a decider may plan on it before)
     slot: PolicySlot  # the novice, where promotions swap in
     sortie_id: int
     sink: StoreSink
 
-    def loop(self, decider: Decider, observers: Sequence[LoopObserver] = ()) -> StepLoop:
-        """The step loop of this sortie, recording through its sink."""
-        return StepLoop(
-            frames=self.vehicle,
-            segmenter=GroundTruthSegmenter(),
-            policy=self.slot,
-            decider=decider,
-            vehicle=self.vehicle,
-            sink=self.sink,
-            observers=[self.sink, *observers],
+    def fly(
+        self, decider: Decider, observers: Sequence[LoopObserver] = (), *, max_steps: int
+    ) -> Episode:
+        """Fly this sortie from its IC for up to ``max_steps`` steps, recording through its
+        sink."""
+        rig = sim_rig(self.env, decider, ic_seed=IC_SEED)
+        return fly_episode(
+            rig, self.slot, sink=self.sink, observers=[self.sink, *observers], max_steps=max_steps
         )
 
 
@@ -48,8 +45,6 @@ def sim_sortie(store: Store, tmp_path: Path, vehicle_name: str) -> Iterator[SimS
     """An open sortie on medium river 3 (IC 0) flown by the novice from ``store``."""
     net, _ = load_checkpoint(NOVICE)
     env = RiverEnv(RiverConfig(preset="medium", river_seed=3))
-    vehicle = SimVehicle(env)
-    frame = vehicle.start(ic_seed=0)
     frames = FrameStore(tmp_path / "frames")
     recorder = SortieRecorder(store.engine, frames)
     with store.sessions() as s:
@@ -58,6 +53,6 @@ def sim_sortie(store: Store, tmp_path: Path, vehicle_name: str) -> Iterator[SimS
     media = ThreadPoolExecutor(max_workers=1)
     try:
         sink = StoreSink(recorder, frames, sortie_id, frame_width=64, executor=media)
-        yield SimSortie(env, vehicle, frame, PolicySlot(net, store.novice_id), sortie_id, sink)
+        yield SimSortie(env, PolicySlot(net, store.novice_id), sortie_id, sink)
     finally:
         media.shutdown()
