@@ -48,9 +48,3 @@ def record_failsafe(
 def list_audit(session: Session, *, limit: int = 100) -> Sequence[AuditEvent]:
     """Most recent audit events first."""
     return session.scalars(select(AuditEvent).order_by(AuditEvent.id.desc()).limit(limit)).all()
-
-
-def list_failsafes(session: Session, *, sortie_id: int) -> Sequence[FailsafeEvent]:
-    """A sortie's failsafe events in time order."""
-    stmt = select(FailsafeEvent).where(FailsafeEvent.sortie_id == sortie_id)
-    return session.scalars(stmt.order_by(FailsafeEvent.id)).all()

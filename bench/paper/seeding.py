@@ -8,8 +8,6 @@ from __future__ import annotations
 
 import zlib
 
-import torch
-
 from core.learn.seeds import check_eval_seeds
 
 # Evaluation river seeds (core.learn.seeds.EVAL_RIVER_SEEDS): the novice was pretrained
@@ -28,11 +26,6 @@ def stream_seed(seed: int, *parts: object) -> int:
     """A 31-bit seed for the stream named ``parts`` of run seed ``seed``."""
     key = "/".join(str(p) for p in (seed, *parts))
     return zlib.crc32(key.encode()) & 0x7FFF_FFFF
-
-
-def torch_generator(seed: int, *parts: object) -> torch.Generator:
-    """A CPU torch generator for policy sampling on the stream named ``parts``."""
-    return torch.Generator().manual_seed(stream_seed(seed, *parts))
 
 
 def protocol_river_seed(seed: int) -> int:

@@ -11,7 +11,7 @@ import hashlib
 import io
 import json
 import os
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, field, fields
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -143,11 +143,6 @@ def config_diff(a: RiverNetConfig, b: RiverNetConfig) -> str:
     """'field: a -> b' for every differing config field (switches compared whole)."""
     da, db = a.to_dict(), b.to_dict()
     return ", ".join(f"{k}: {da[k]} -> {db[k]}" for k in da if da[k] != db[k]) or "none"
-
-
-def with_sha(meta: CheckpointMeta, sha256: str) -> CheckpointMeta:
-    """``meta`` marked as saved under ``sha256`` (what ``save_checkpoint`` returned)."""
-    return replace(meta, sha256=sha256)
 
 
 def _state_mismatch(net: RiverNet, state: Any) -> str:

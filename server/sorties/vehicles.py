@@ -42,7 +42,6 @@ from server.settings import ServerSettings
 
 log = logging.getLogger(__name__)
 
-VEHICLE_KINDS = ("sim", "mavlink", "mavlink-sim")
 WATCHDOG_PERIOD_S = 0.25
 LAND_TIMEOUT_S = 120.0
 TELEMETRY_CATCH_UP_S = 3.0
