@@ -54,6 +54,11 @@ MODULES: dict[str, tuple[str, ...]] = {
     "core/actions.py": ("tests/core/test_actions.py",),
     "core/learn/losses.py": ("tests/core/learn/test_losses.py",),
     "core/learn/retrain.py": ("tests/core/learn/test_retrain.py",),
+    "core/learn/retrain_types.py": ("tests/core/learn/test_retrain.py",),
+    "core/learn/holdout.py": (
+        "tests/core/learn/test_retrain.py",
+        "tests/core/learn/test_product_default.py",
+    ),
     "core/buffer.py": ("tests/core/test_buffer.py",),
     "storage/recorder.py": ("tests/storage/test_recorder.py",),
     "storage/relabels.py": ("tests/storage/test_relabels.py",),

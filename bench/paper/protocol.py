@@ -38,7 +38,7 @@ from core.actions import NOOP, Action
 from core.buffer import HitlBuffer, HitlStep
 from core.learn import Method, RetrainConfig, build_batch, product_default, retrain
 from core.learn.behaviour_cloning import clone_overseer, labelled_buffer
-from core.learn.retrain import RetrainDivergedError
+from core.learn.retrain_types import RetrainDivergedError
 from core.learn.rollout import fly_episode, run_hitl_episode
 from core.model import RiverNet, RiverNetConfig
 from core.model.checkpoint import Checkpoint, load_checkpoint

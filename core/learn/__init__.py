@@ -27,13 +27,13 @@ from core.learn.product_default import (
     product_default_config,
     product_default_record,
 )
-from core.learn.retrain import (
+from core.learn.retrain import retrain
+from core.learn.retrain_types import (
     EpochReport,
     RetrainConfig,
     RetrainConfigError,
     RetrainDivergedError,
     RetrainStats,
-    retrain,
 )
 
 __all__ = [

@@ -16,7 +16,7 @@ from typing import Any, Final
 
 from core.learn.methods import Method
 from core.learn.product_default import PRODUCT_DEFAULT_METHOD, product_default_config
-from core.learn.retrain import RetrainConfig, RetrainConfigError
+from core.learn.retrain_types import RetrainConfig, RetrainConfigError
 
 # Ceilings a queued job may ask for: a bigger budget is almost surely a typo, and one job
 # must not hold a worker for hours.

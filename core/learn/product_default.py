@@ -14,7 +14,7 @@ from __future__ import annotations
 from typing import Final
 
 from core.learn.methods import Method
-from core.learn.retrain import RetrainConfig
+from core.learn.retrain_types import RetrainConfig
 
 PRODUCT_DEFAULT_METHOD: Final = Method.SPAR_HA
 # The sweep's choice (see the module docstring): E x steps_per_epoch gradient steps at lr.

@@ -27,6 +27,9 @@ SPAR-P / SPAR-D with an empty D_pref, IWR / HG-DAgger with no intervened step. S
 and SPAR-R with an empty D_pref skip their BT terms (``skipped_terms``) and still run
 FOCOPS under the unchanged R_phi, as Algorithm 1 would.
 
+The hyperparameters, stats and per-epoch reports are ``core.learn.retrain_types``;
+SPAR-HA's held-out split and early stopping are ``core.learn.holdout``.
+
 Threads: the tensors are tiny; run retraining with ``torch.set_num_threads(1)`` (see
 bench/retrain.py: a second intra-op thread only slows it down on shared cores).
 """
@@ -35,10 +38,8 @@ from __future__ import annotations
 
 import copy
 import time
-from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import replace
 from pathlib import Path
-from typing import Any
 
 import torch
 from torch import Tensor
@@ -46,118 +47,19 @@ from torch import Tensor
 from core.buffer import HitlBuffer
 from core.learn import losses as L
 from core.learn.batch import HitlBatch, build_batch
+from core.learn.holdout import EarlyStop, holdout_mask
 from core.learn.methods import Method
+from core.learn.retrain_types import (
+    EpochCallback,
+    EpochReport,
+    RetrainConfig,
+    RetrainDivergedError,
+    RetrainStats,
+)
 from core.model import RiverNet
 from core.model.checkpoint import Checkpoint, CheckpointMeta, load_checkpoint
 
-
-class RetrainConfigError(ValueError):
-    """A retraining hyperparameter out of its range."""
-
-
-class RetrainDivergedError(ValueError):
-    """A loss became NaN or infinite; no weights are returned."""
-
-
-@dataclass(frozen=True)
-class RetrainConfig:
-    """Hyperparameters (the authors' defaults, ARCHITECTURE.md); all overridable."""
-
-    alpha: float = 1.0  # weight of FOCOPS in SPAR-H
-    beta: float = 1.0  # DPO inverse temperature (SPAR-D)
-    gamma: float = 0.99  # discount of the K-step reward-to-go
-    eta: float = 0.05  # FOCOPS KL threshold
-    lam: float = 1.5  # FOCOPS greediness lambda
-    epochs: int = 10  # E
-    k: int = 5  # K
-    lr: float = 3e-4  # Adam, one optimiser per head
-    zeta: float = 0.1  # COACH weak positive on approved steps
-    batch_mean_gate: bool = False  # True: the authors' code (gate on the batch-mean KL)
-    steps_per_epoch: int = 1  # full-batch gradient steps per epoch (authors: 1)
-    eps: float = 1e-8  # advantage standardisation
-    coach_use_labels: bool = True  # a recorded nonzero label f_t overrides the derived one
-    # SPAR-HA only: share of the intervened steps held out for early stopping, and how
-    # many epochs without a better held-out score end the retrain.
-    holdout_fraction: float = 0.2
-    patience: int = 3
-
-    def __post_init__(self) -> None:
-        if not 0.0 <= self.holdout_fraction < 1.0:
-            raise RetrainConfigError(
-                f"holdout_fraction must be in [0, 1), got {self.holdout_fraction!r}"
-            )
-        for name in ("epochs", "k", "steps_per_epoch", "patience"):
-            v = getattr(self, name)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-                raise RetrainConfigError(f"{name} must be an int >= 1, got {v!r}")
-        for name in ("beta", "eta", "lam", "lr", "eps"):
-            if not getattr(self, name) > 0:
-                raise RetrainConfigError(f"{name} must be > 0, got {getattr(self, name)!r}")
-        if not 0 <= self.gamma <= 1:
-            raise RetrainConfigError(f"gamma must be in [0, 1], got {self.gamma!r}")
-        if self.alpha < 0:
-            raise RetrainConfigError(f"alpha must be >= 0, got {self.alpha!r}")
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready record, stored as the checkpoint's hyperparameters."""
-        return asdict(self)
-
-
-@dataclass
-class RetrainStats:
-    """What one retrain did; accuracies are over D_pref (None when it is empty)."""
-
-    method: str
-    loss_per_epoch: list[float] = field(default_factory=list)  # policy + reward loss
-    policy_loss_per_epoch: list[float] = field(default_factory=list)
-    reward_loss_per_epoch: list[float] = field(default_factory=list)
-    kl: float = 0.0  # final mean KL(pi || pi_theta0) over valid steps
-    gate_acceptance: float | None = None  # share of FOCOPS steps with the gate open
-    reward_pref_acc_before: float | None = None  # P(R(s,a^h) > R(s,a^a)) on D_pref
-    reward_pref_acc_after: float | None = None
-    policy_pref_acc_before: float | None = None  # P(log pi(a^h) > log pi(a^a)) on D_pref
-    policy_pref_acc_after: float | None = None
-    n_episodes: int = 0
-    n_steps: int = 0
-    n_interventions: int = 0
-    n_preferences: int = 0
-    noop_reason: str | None = None
-    skipped_terms: list[str] = field(default_factory=list)
-    # SPAR-HA's early stopping: held-out intervened steps, -log pi(a^h|s) on them before
-    # and at the kept epoch, and which epoch was kept (0 = the incoming weights).
-    holdout_steps: int = 0
-    holdout_nll_before: float | None = None
-    holdout_nll_kept: float | None = None
-    kept_epoch: int | None = None
-    seconds: float = 0.0
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready record."""
-        return asdict(self)
-
-
 CheckpointLike = Checkpoint | tuple[RiverNet, CheckpointMeta] | str | Path
-
-
-@dataclass(frozen=True)
-class EpochReport:
-    """Where a retrain stands after one epoch (what a worker shows as progress)."""
-
-    epoch: int  # 1-based, epochs done so far
-    epochs: int  # E, the most this retrain will run (early stopping may end it sooner)
-    loss: float  # policy + reward loss of the epoch
-    policy_loss: float
-    reward_loss: float
-    kl: float  # mean KL(pi || pi_theta0) over valid steps after the epoch
-    gate_acceptance: float | None  # share of FOCOPS steps with the gate open, this epoch
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready record."""
-        return asdict(self)
-
-
-# Called after every epoch; it may raise to stop the retrain (a cancelled job does).
-EpochCallback = Callable[[EpochReport], None]
 
 
 def retrain(
@@ -265,11 +167,11 @@ def _inner_loop(
     pi_opt = torch.optim.Adam(net.policy_head.parameters(), lr=cfg.lr, fused=True)
     r_opt = torch.optim.Adam(net.reward_head.parameters(), lr=cfg.lr, fused=True)
     holdout = holdout_mask(b, cfg.holdout_fraction) if m is Method.SPAR_HA else None
-    stopper: _EarlyStop | None = None
+    stopper: EarlyStop | None = None
     if holdout is not None and bool(holdout.any()):
         # The held-out steps leave every loss; the GRU still reads them (z is fixed).
         b = replace(b, valid=b.valid & ~holdout, pref=b.pref & ~holdout)
-        stopper = _EarlyStop(net, z, b.human, holdout, cfg.patience, stats)
+        stopper = EarlyStop(net, z, b.human, holdout, cfg.patience, stats)
     has_pref = b.n_preferences > 0
     focops_mask = b.valid & ~b.intervened  # Eq. spar-h: FOCOPS applies on m_t = 0
     run_bt = m.learns_reward and has_pref
@@ -392,69 +294,6 @@ def _epoch_report(
         kl=float(kl),
         gate_acceptance=sum(epoch_gates) / len(epoch_gates) if epoch_gates else None,
     )
-
-
-def holdout_mask(b: HitlBatch, fraction: float) -> Tensor:
-    """(N, T) bool: every 1/``fraction``-th valid intervened step, in buffer order.
-
-    Step r (0-based rank among the intervened steps) is held out when
-    floor((r + 1) f) > floor(r f): floor(n f) steps, spread evenly over the buffer.
-    """
-    cand = (b.intervened & b.valid).flatten()
-    rank = torch.cumsum(cand.long(), 0) - 1  # rank among the candidates
-    f = float(fraction)
-    pick = cand & (torch.floor((rank + 1) * f) > torch.floor(rank * f))
-    return pick.view_as(b.valid)
-
-
-class _EarlyStop:
-    """Keeps the heads of the epoch with the lowest held-out -log pi(a^h|s)."""
-
-    def __init__(
-        self,
-        net: RiverNet,
-        z: Tensor,
-        human: Tensor,
-        holdout: Tensor,
-        patience: int,
-        stats: RetrainStats,
-    ) -> None:
-        self.net, self.z, self.human, self.holdout = net, z, human, holdout
-        self.patience, self.stats = patience, stats
-        stats.holdout_steps = int(holdout.sum())
-        self.best = self._score()
-        stats.holdout_nll_before = stats.holdout_nll_kept = self.best
-        stats.kept_epoch = 0
-        self.best_state = self._state()
-        self.since_best = 0
-
-    @torch.no_grad()
-    def _score(self) -> float:
-        logp = self.net.log_prob(self.net.policy_logits(self.z), self.human)
-        return float(L.masked_mean(-logp, self.holdout))
-
-    def _state(self) -> dict[str, Tensor]:
-        heads = {
-            **self.net.policy_head.state_dict(prefix="p."),
-            **self.net.reward_head.state_dict(prefix="r."),
-        }
-        return {k: v.detach().clone() for k, v in heads.items()}
-
-    def after_epoch(self, epoch: int) -> bool:
-        """Score the epoch just done; True when it is time to stop."""
-        score = self._score()
-        if score < self.best:
-            self.best, self.best_state, self.since_best = score, self._state(), 0
-            self.stats.holdout_nll_kept, self.stats.kept_epoch = score, epoch
-            return False
-        self.since_best += 1
-        return self.since_best >= self.patience
-
-    def restore_best(self) -> None:
-        """Load the kept epoch's heads into the net."""
-        st = self.best_state
-        self.net.policy_head.load_state_dict({k[2:]: v for k, v in st.items() if k[:2] == "p."})
-        self.net.reward_head.load_state_dict({k[2:]: v for k, v in st.items() if k[:2] == "r."})
 
 
 def _check_finite(loss: Tensor, what: str, epoch: int) -> None:

@@ -3,7 +3,8 @@
 Importing this package registers the Gymnasium id ``spar/River-v0``.
 
 - ``make_river(preset, seed) -> River``: centre-line spline, widths, banks, tributaries,
-  bridges, reward segments and the rasters the camera looks up (``river.py``).
+  bridges, reward segments and the rasters the camera looks up (``river.py``, drawn by
+  ``river_generation.py``).
 - ``RiverEnv`` / ``RiverConfig``: the environment and its settings (``env.py``,
   ``config.py``); ``InitialCondition`` for starts, ``SimSnapshot`` for ``snapshot()`` /
   ``restore()``.
@@ -27,7 +28,8 @@ from core.sim.errors import (
 from core.sim.initial_conditions import InitialCondition
 from core.sim.kinematics import Pose
 from core.sim.presets import PRESETS, RiverPreset
-from core.sim.river import Bridge, River, Tributary, make_river
+from core.sim.river import Bridge, River, Tributary
+from core.sim.river_generation import make_river
 from core.sim.snapshot import SimSnapshot
 
 ENV_ID = "spar/River-v0"

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import replace
 from typing import Any, SupportsFloat
@@ -18,15 +17,19 @@ from core.sim.camera import Camera, make_camera
 from core.sim.config import RiverConfig
 from core.sim.corridor import CorridorLimits, corridor_violation, limits_from_degrees, yaw_error
 from core.sim.errors import EpisodeStateError, InvalidInitialConditionError, SimConfigError
-from core.sim.initial_conditions import InitialCondition, sample_initial_condition
+from core.sim.initial_conditions import (
+    InitialCondition,
+    pick_initial_condition,
+    sample_initial_condition,
+)
 from core.sim.kinematics import Pose, StepSizes, apply_action
 from core.sim.perception_noise import corrupt_mask
 from core.sim.renderer import render_rgb, render_water_mask, sky_rows
-from core.sim.river import River, RiverLocation, make_river
+from core.sim.river import River, RiverLocation
+from core.sim.river_generation import make_river
 from core.sim.snapshot import SimSnapshot
 
 OBS_BITS = GRID * GRID
-_RESET_OPTIONS = frozenset({"ic", "ic_index"})
 
 
 class RiverEnv(gym.Env[np.ndarray, np.ndarray]):
@@ -135,7 +138,20 @@ class RiverEnv(gym.Env[np.ndarray, np.ndarray]):
 
             seed = check_seed("reset seed", seed)
         super().reset(seed=seed)
-        ic = self._pick_initial_condition(options or {})
+        ic = pick_initial_condition(
+            options or {},
+            self.config.initial_conditions,
+            # A draw can land just outside the corridor (near the source, the centre
+            # line's nearest point on a bend lies before it): it is redrawn from the
+            # seed's stream.
+            draw=lambda: sample_initial_condition(
+                self.river,
+                self.np_random,
+                altitude_m=self.config.spawn_altitude_m,
+                max_yaw_offset_deg=self.config.spawn_yaw_deg,
+                valid=lambda ic: corridor_violation(self.river, ic.pose, self._limits)[0] is None,
+            ),
+        )
         pose = ic.pose
         reason, where = corridor_violation(self.river, pose, self._limits)
         if reason is not None:
@@ -342,42 +358,6 @@ class RiverEnv(gym.Env[np.ndarray, np.ndarray]):
         if self._pose is None:
             raise EpisodeStateError("call reset() first")
         return self._pose
-
-    def _pick_initial_condition(self, options: dict[str, Any]) -> InitialCondition:
-        unknown = sorted(set(options) - _RESET_OPTIONS)
-        if unknown:
-            raise SimConfigError(
-                f"unknown reset option(s) {', '.join(unknown)}; use 'ic' or 'ic_index'"
-            )
-        if "ic" in options and "ic_index" in options:
-            raise SimConfigError("give either 'ic' or 'ic_index', not both")
-        if "ic" in options:
-            ic = options["ic"]
-            if not isinstance(ic, InitialCondition):
-                raise InvalidInitialConditionError(f"'ic' must be an InitialCondition, got {ic!r}")
-            if not all(math.isfinite(v) for v in (ic.x, ic.y, ic.z, ic.yaw)):
-                raise InvalidInitialConditionError(
-                    f"initial condition has a non-finite value: {ic}"
-                )
-            return ic
-        if "ic_index" in options:
-            ics = self.config.initial_conditions
-            i = options["ic_index"]
-            if isinstance(i, bool) or not isinstance(i, int | np.integer) or not 0 <= i < len(ics):
-                raise SimConfigError(
-                    f"ic_index must be an integer in [0, {len(ics)}) (the config's "
-                    f"initial_conditions), got {i!r}"
-                )
-            return ics[int(i)]
-        # A draw can land just outside the corridor (near the source, the centre line's
-        # nearest point on a bend lies before it): it is redrawn from the seed's stream.
-        return sample_initial_condition(
-            self.river,
-            self.np_random,
-            altitude_m=self.config.spawn_altitude_m,
-            max_yaw_offset_deg=self.config.spawn_yaw_deg,
-            valid=lambda ic: corridor_violation(self.river, ic.pose, self._limits)[0] is None,
-        )
 
     def _fresh(self) -> None:
         if self._stale:  # moved by ``advance``: render what the camera sees now

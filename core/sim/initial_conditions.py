@@ -1,15 +1,15 @@
-"""Initial conditions: where and how the drone starts an episode."""
+"""Initial conditions: where and how the drone starts an episode, and which one a reset picks."""
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from core.sim.errors import InvalidInitialConditionError
+from core.sim.errors import InvalidInitialConditionError, SimConfigError
 from core.sim.kinematics import Pose, wrap_angle
 
 if TYPE_CHECKING:
@@ -84,3 +84,39 @@ def sample_initial_condition(
         f"no valid random start on {river.preset.name} river {river.seed} in {SPAWN_DRAWS} "
         "draws (clear of bridges and inside the corridor): check the spawn settings"
     )
+
+
+RESET_OPTIONS = frozenset({"ic", "ic_index"})
+
+
+def pick_initial_condition(
+    options: dict[str, Any],
+    initial_conditions: Sequence[InitialCondition],
+    draw: Callable[[], InitialCondition],
+) -> InitialCondition:
+    """The start ``RiverEnv.reset`` options ask for: ``{"ic": InitialCondition}``,
+    ``{"ic_index": i}`` into ``initial_conditions``, or (no option) a ``draw()``."""
+    unknown = sorted(set(options) - RESET_OPTIONS)
+    if unknown:
+        raise SimConfigError(
+            f"unknown reset option(s) {', '.join(unknown)}; use 'ic' or 'ic_index'"
+        )
+    if "ic" in options and "ic_index" in options:
+        raise SimConfigError("give either 'ic' or 'ic_index', not both")
+    if "ic" in options:
+        ic = options["ic"]
+        if not isinstance(ic, InitialCondition):
+            raise InvalidInitialConditionError(f"'ic' must be an InitialCondition, got {ic!r}")
+        if not all(math.isfinite(v) for v in (ic.x, ic.y, ic.z, ic.yaw)):
+            raise InvalidInitialConditionError(f"initial condition has a non-finite value: {ic}")
+        return ic
+    if "ic_index" in options:
+        ics = initial_conditions
+        i = options["ic_index"]
+        if isinstance(i, bool) or not isinstance(i, int | np.integer) or not 0 <= i < len(ics):
+            raise SimConfigError(
+                f"ic_index must be an integer in [0, {len(ics)}) (the config's "
+                f"initial_conditions), got {i!r}"
+            )
+        return ics[int(i)]
+    return draw()

@@ -10,7 +10,7 @@ from sqlalchemy.orm import Session
 
 from core.learn.job_spec import resolve_retrain_spec
 from core.learn.methods import UnknownMethodError
-from core.learn.retrain import RetrainConfigError
+from core.learn.retrain_types import RetrainConfigError
 from storage.errors import StorageError, UnknownSortieError
 from storage.jobs import enqueue_retrain
 from storage.models import RetrainJob

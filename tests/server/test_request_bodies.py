@@ -11,7 +11,7 @@ from collections.abc import Iterator
 import pytest
 from fastapi.exceptions import RequestValidationError
 
-from core.learn.retrain import RetrainConfig
+from core.learn.retrain_types import RetrainConfig
 from tests.server.conftest import ADMIN_PASSWORD
 
 pytestmark = pytest.mark.timeout(120)

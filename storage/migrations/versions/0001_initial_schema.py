@@ -1,5 +1,9 @@
 """Initial schema: every table of the preference store.
 
+Longer than the ~400 lines a module may have, and kept whole on purpose: a migration is
+history. Every database ever created ran exactly this file as revision 0001, so it is
+never split, reordered or rewritten; later changes to the schema are new revisions.
+
 Revision ID: 0001
 Revises: (none)
 Create Date: 2026-12-13 01:45:52.947264

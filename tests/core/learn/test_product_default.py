@@ -13,7 +13,7 @@ from core.learn import (
     retrain,
 )
 from core.learn import losses as L
-from core.learn.retrain import holdout_mask
+from core.learn.holdout import holdout_mask
 from core.model import RiverNet, RiverNetConfig
 from core.model.checkpoint import CheckpointMeta
 

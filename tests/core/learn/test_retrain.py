@@ -24,7 +24,8 @@ from core.learn import (
     retrain,
 )
 from core.learn import losses as L
-from core.learn.retrain import EpochReport, holdout_mask
+from core.learn.holdout import holdout_mask
+from core.learn.retrain_types import EpochReport
 from core.model import RiverNet, RiverNetConfig
 from core.model.checkpoint import (
     CheckpointError,
