@@ -9,7 +9,7 @@
 - ``MavlinkVehicleSim``: a PX4-speaking autopilot over the simulator's river, with faults.
 """
 
-from core.vehicle.config import FIELD_STEP_SIZES, VehicleConfig, VehicleConfigError
+from core.vehicle.config import FIELD_STEP_SIZES, SimSettings, VehicleConfig, VehicleConfigError
 from core.vehicle.events import FailsafeEvent, FailsafeKind, FailsafeResponse
 from core.vehicle.failsafes import FailsafeConfig, FailsafeGuard, PolygonFence, RiverCorridorFence
 from core.vehicle.link import SimCamera, VehicleLink, open_vehicle
@@ -19,7 +19,7 @@ from core.vehicle.mavsdk_vehicle import (
     PreflightError,
     VehicleLinkError,
 )
-from core.vehicle.simulator import MavlinkVehicleSim, SimSettings
+from core.vehicle.simulator import MavlinkVehicleSim
 from core.vehicle.video import FreshestFrameReader, VideoSourceError
 
 __all__ = [

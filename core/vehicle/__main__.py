@@ -1,5 +1,5 @@
-"""``python -m core.vehicle``: the MAVLink vehicle simulator in the foreground (see its module)."""
+"""``python -m core.vehicle``: the MAVLink vehicle simulator in the foreground (``sim_cli``)."""
 
-from core.vehicle.simulator import main
+from core.vehicle.sim_cli import main
 
 raise SystemExit(main())

@@ -1,4 +1,5 @@
-"""Settings of a MAVLink vehicle link: step sizes, pre-flight limits, tolerances, timeouts."""
+"""Settings of a MAVLink vehicle link (step sizes, pre-flight limits, tolerances, timeouts)
+and of the MAVLink vehicle simulator (``SimSettings``)."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ from dataclasses import dataclass, field
 
 from core.actions import ActionSwitches
 from core.sim.kinematics import StepSizes
+from core.vehicle.geo import GeoOrigin
 
 # The paper's field increments (real drone): 5 m vertical, 15 deg, 10 m forward, 5 m lateral.
 FIELD_STEP_SIZES = StepSizes(vertical_m=5.0, yaw_deg=15.0, longitudinal_m=10.0, lateral_m=5.0)
@@ -57,3 +59,24 @@ def _positive(name: str, value: object) -> None:
         raise VehicleConfigError(f"{name} must be a number, got {value!r}")
     if value <= 0:
         raise VehicleConfigError(f"{name} must be positive, got {value}")
+
+
+@dataclass
+class SimSettings:
+    """How the simulated vehicle flies and talks."""
+
+    preset: str = "medium"
+    river_seed: int = 0
+    ic_seed: int = 0
+    origin: GeoOrigin = field(default_factory=lambda: GeoOrigin(47.3977, 8.5456, 488.0))
+    max_speed_m_s: float = 12.0  # horizontal
+    max_climb_m_s: float = 4.0
+    max_yaw_rate_deg_s: float = 90.0
+    takeoff_altitude_m: float = 8.0
+    heartbeat_hz: float = 1.0  # PX4 sends 1 Hz
+    telemetry_hz: float = 30.0  # position, attitude
+    status_hz: float = 4.0  # battery, GPS, landed state
+    tick_hz: float = 100.0  # physics
+    battery_drain_pct_per_min: float = 2.0
+    satellites: int = 14
+    display_size: tuple[int, int] = (640, 480)

@@ -17,11 +17,11 @@ from typing import Any
 from core.runner.interfaces import FrameSource
 from core.runner.types import Frame
 from core.sim.kinematics import StepSizes
-from core.vehicle.config import VehicleConfig
+from core.vehicle.config import SimSettings, VehicleConfig
 from core.vehicle.events import FailsafeEvent
 from core.vehicle.failsafes import PoseFence, RiverCorridorFence
 from core.vehicle.mavsdk_vehicle import MavsdkVehicle, VehicleLinkError
-from core.vehicle.simulator import MavlinkVehicleSim, SimSettings
+from core.vehicle.simulator import MavlinkVehicleSim
 from core.vehicle.video import FreshestFrameReader
 
 SIM_SCHEME = "mavlink-sim"

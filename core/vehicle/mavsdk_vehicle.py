@@ -5,7 +5,8 @@ with the field's step sizes, after the action switches), sent as an offboard pos
 setpoint in local NED; ``execute`` waits until the setpoint is reached (or a timeout) and
 reports the reached pose. It never moves without a 3-D GPS fix and enough satellites,
 never sends a setpoint its geofence refuses, and answers a rejected or timed-out command
-with a hold and a failsafe event.
+with a hold and a failsafe event. Its telemetry streams are wired by
+``core.vehicle.mavsdk_telemetry``.
 """
 
 from __future__ import annotations
@@ -23,7 +24,8 @@ from core.runner.types import Execution, VehiclePose
 from core.sim.kinematics import Pose, apply_action, wrap_angle
 from core.vehicle.config import VehicleConfig
 from core.vehicle.events import FailsafeEvent, FailsafeKind, FailsafeResponse
-from core.vehicle.geo import ned_deg_to_enu_yaw, ned_to_pose, pose_to_ned
+from core.vehicle.geo import pose_to_ned
+from core.vehicle.mavsdk_telemetry import route_mavsdk_logs, subscribe_telemetry
 from core.vehicle.telemetry import FIX_3D, Telemetry, TelemetryCache
 
 # MAVSDK's connection URLs (4.x): udpin:// listens, udpout:// sends, tcpin:// / tcpout://,
@@ -105,7 +107,7 @@ class MavsdkVehicle:
         self._holds = 0  # hold, land and RTL commands so far: each ends the wait for a setpoint
         self._lock = threading.Lock()  # one command at a time (loop vs. failsafes)
         self._descending = False  # landing or returning home (commanded here)
-        self._subscribe()
+        subscribe_telemetry(self.telemetry, self._tel, self._direct, self._sysid)
 
     # --------------------------------------------------------------- connecting
     @classmethod
@@ -146,58 +148,6 @@ class MavsdkVehicle:
             raise VehicleLinkError(f"the autopilot on {url} sends no local position")
         del ready
         return vehicle
-
-    def _subscribe(self) -> None:
-        cache, tel = self.telemetry, self._tel
-
-        def on_pos_ned(pv: Any, _: Any) -> None:
-            p = pv.position
-            yaw = self.telemetry.get().yaw_deg
-            cache.update(
-                pose=ned_to_pose(p.north_m, p.east_m, p.down_m, yaw if math.isfinite(yaw) else 0.0),
-                position_report=True,
-            )
-
-        def on_position(p: Any, _: Any) -> None:
-            cache.update(
-                lat_deg=p.latitude_deg,
-                lon_deg=p.longitude_deg,
-                abs_alt_m=p.absolute_altitude_m,
-                rel_alt_m=p.relative_altitude_m,
-            )
-
-        def on_attitude(a: Any, _: Any) -> None:
-            snap = cache.get()
-            changes: dict[str, Any] = {
-                "roll_deg": a.roll_deg,
-                "pitch_deg": a.pitch_deg,
-                "yaw_deg": a.yaw_deg,
-            }
-            if snap.pose is not None:
-                p = snap.pose
-                changes["pose"] = VehiclePose(p.x_m, p.y_m, p.z_m, ned_deg_to_enu_yaw(a.yaw_deg))
-            cache.update(**changes)
-
-        def on_heartbeat(msg: Any, _: Any) -> None:
-            if msg.system_id == self._sysid and msg.component_id == 1:
-                cache.update(heartbeat_at=time.monotonic())
-
-        cache.update(heartbeat_at=time.monotonic())  # first_autopilot just heard one
-        tel.subscribe_position_velocity_ned(on_pos_ned)
-        tel.subscribe_position(on_position)
-        tel.subscribe_attitude_euler(on_attitude)
-        tel.subscribe_battery(
-            lambda b, _: cache.update(battery_pct=b.remaining_percent, battery_v=b.voltage_v)
-        )
-        tel.subscribe_gps_info(
-            lambda g, _: cache.update(
-                gps_fix=int(g.fix_type), satellites=int(g.num_satellites), gps_reported=True
-            )
-        )
-        tel.subscribe_flight_mode(lambda m, _: cache.update(flight_mode=_mode_name(m)))
-        tel.subscribe_armed(lambda a, _: cache.update(armed=bool(a)))
-        tel.subscribe_in_air(lambda a, _: cache.update(in_air=bool(a)))
-        self._direct.subscribe_message("HEARTBEAT", on_heartbeat)
 
     def close(self) -> None:
         """Release MAVSDK (idempotent); the autopilot keeps its current mode."""
@@ -448,33 +398,6 @@ class MavsdkVehicle:
         return (
             self.telemetry.wait_for(lambda s: not s.armed and not s.in_air, timeout_s) is not None
         )
-
-
-_LOGS_ROUTED = threading.Event()
-
-
-def route_mavsdk_logs() -> None:
-    """Send MAVSDK's own log lines to Python logging (``mavsdk``), warnings and up only."""
-    if _LOGS_ROUTED.is_set():
-        return
-    import logging
-
-    from mavsdk import LogLevel, log_subscribe
-
-    log = logging.getLogger("mavsdk")
-
-    def forward(level: Any, message: str, file: str | None, line: int) -> bool:
-        if level >= LogLevel.WARN:
-            log.warning("%s (%s:%s)", message, file, line)
-        return True  # handled: keep MAVSDK's debug chatter off stderr
-
-    log_subscribe(forward)
-    _LOGS_ROUTED.set()
-
-
-def _mode_name(mode: Any) -> str:
-    name = getattr(mode, "name", str(mode))
-    return str(name)
 
 
 def _pose_dict(p: VehiclePose) -> dict[str, float]:

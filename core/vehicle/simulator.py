@@ -8,22 +8,23 @@ y north, z up; the local NED origin is the river's origin), so ``frame()`` rende
 first-person view the drone would see at its pose. Faults are injected on command: drop
 the link, drain the battery, lose GPS, refuse a command. Every command and every new
 setpoint it receives is logged with its arrival time (``log``), for tests and the link
-benchmark.
+benchmark. The messages it sends are written by ``core.vehicle.sim_telemetry``, its
+motion by ``core.vehicle.sim_motion``; this module holds its state, the commands it
+answers and the mode changes PX4 would make.
 
-Run on its own: ``python -m core.vehicle --url udpout:127.0.0.1:14540`` (the
-vehicle then connects with ``udpin://127.0.0.1:14540``); faults are typed on stdin.
+Run on its own (``core.vehicle.sim_cli``): ``python -m core.vehicle --url
+udpout:127.0.0.1:14540`` (the vehicle then connects with ``udpin://127.0.0.1:14540``);
+faults are typed on stdin.
 """
 
 from __future__ import annotations
 
 import math
 import select
-import signal
-import sys
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -33,10 +34,21 @@ from pymavlink.dialects.v20 import common as mav
 from core.runner.types import Frame, VehiclePose
 from core.sim import RiverEnv
 from core.sim.camera import make_camera
-from core.sim.kinematics import Pose, wrap_angle
+from core.sim.kinematics import Pose
 from core.sim.renderer import render_water_mask
-from core.vehicle.geo import GeoOrigin, enu_yaw_to_ned_deg, ned_deg_to_enu_yaw
-from core.vehicle.px4_modes import FlightMode, decode_mode, encode_custom_mode
+from core.vehicle.config import SimSettings
+from core.vehicle.geo import ned_deg_to_enu_yaw
+from core.vehicle.px4_modes import FlightMode, decode_mode
+from core.vehicle.sim_motion import fly_toward
+from core.vehicle.sim_telemetry import (
+    IN_AIR_ALTITUDE_M,
+    send_autopilot_version,
+    send_heartbeat,
+    send_home_position,
+    send_param_value,
+    send_position,
+    send_status,
+)
 
 # Commands that can be refused by fault injection, by the name used in ``refuse``.
 COMMAND_NAMES = {
@@ -47,27 +59,6 @@ COMMAND_NAMES = {
     mav.MAV_CMD_DO_SET_MODE: "set_mode",
 }
 OFFBOARD_SETPOINT_TIMEOUT_S = 0.5  # PX4 leaves offboard when setpoints stop this long
-
-
-@dataclass
-class SimSettings:
-    """How the simulated vehicle flies and talks."""
-
-    preset: str = "medium"
-    river_seed: int = 0
-    ic_seed: int = 0
-    origin: GeoOrigin = field(default_factory=lambda: GeoOrigin(47.3977, 8.5456, 488.0))
-    max_speed_m_s: float = 12.0  # horizontal
-    max_climb_m_s: float = 4.0
-    max_yaw_rate_deg_s: float = 90.0
-    takeoff_altitude_m: float = 8.0
-    heartbeat_hz: float = 1.0  # PX4 sends 1 Hz
-    telemetry_hz: float = 30.0  # position, attitude
-    status_hz: float = 4.0  # battery, GPS, landed state
-    tick_hz: float = 100.0  # physics
-    battery_drain_pct_per_min: float = 2.0
-    satellites: int = 14
-    display_size: tuple[int, int] = (640, 480)
 
 
 @dataclass(frozen=True)
@@ -250,9 +241,9 @@ class MavlinkVehicleSim:
             elif kind == "PARAM_SET":
                 name = msg.param_id.rstrip("\x00")
                 self._params[name] = float(msg.param_value)
-                self._param_value(name)
+                send_param_value(self._conn.mav, self._params, name)
             elif kind == "PARAM_REQUEST_READ":
-                self._param_value(msg.param_id.rstrip("\x00"))
+                send_param_value(self._conn.mav, self._params, msg.param_id.rstrip("\x00"))
 
     def _record(self, kind: str, now: float, **detail: Any) -> None:
         event = SimEvent(kind, now, detail)
@@ -296,14 +287,14 @@ class MavlinkVehicleSim:
             return self._request_message(int(msg.param1))
         if cmd in (mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES):
             if cmd == mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-                self._autopilot_version()
+                send_autopilot_version(self._conn.mav)
             return mav.MAV_RESULT_ACCEPTED
         return mav.MAV_RESULT_UNSUPPORTED
 
     def _arm(self, arm: bool) -> int:
         if arm and not self.gps_ok:
             return mav.MAV_RESULT_DENIED  # PX4's pre-arm check: no global position
-        if not arm and self._pose.z > 0.2:
+        if not arm and self._pose.z > IN_AIR_ALTITUDE_M:
             return mav.MAV_RESULT_DENIED  # never disarm in the air
         self.armed = arm
         if not arm:
@@ -356,9 +347,9 @@ class MavlinkVehicleSim:
 
     def _request_message(self, message_id: int) -> int:
         if message_id == mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
-            self._autopilot_version()
+            send_autopilot_version(self._conn.mav)
         elif message_id == mav.MAVLINK_MSG_ID_HOME_POSITION:
-            self._home_position()
+            send_home_position(self._conn.mav, self.home, self.settings.origin)
         else:
             return mav.MAV_RESULT_UNSUPPORTED
         return mav.MAV_RESULT_ACCEPTED
@@ -372,25 +363,19 @@ class MavlinkVehicleSim:
             and now - self._last_setpoint_at > OFFBOARD_SETPOINT_TIMEOUT_S
         ):
             self._set_mode(FlightMode.HOLD, now)  # PX4's offboard-loss failsafe
-        if self.armed and self._pose.z > 0.2:
+        if self.armed and self._pose.z > IN_AIR_ALTITUDE_M:
             self.battery_pct = max(0.0, self.battery_pct - s.battery_drain_pct_per_min * dt / 60.0)
         target = self._target
         if target is None or not self.armed:
             return
-        p = self._pose
-        dx, dy, dz = target.x - p.x, target.y - p.y, target.z - p.z
-        dist = math.hypot(dx, dy)
-        step = s.max_speed_m_s * dt
-        x, y = (
-            (target.x, target.y)
-            if dist <= step
-            else (p.x + dx * step / dist, p.y + dy * step / dist)
+        x, y, z, yaw = fly_toward(
+            self._pose,
+            target,
+            dt,
+            max_speed_m_s=s.max_speed_m_s,
+            max_climb_m_s=s.max_climb_m_s,
+            max_yaw_rate_deg_s=s.max_yaw_rate_deg_s,
         )
-        climb = s.max_climb_m_s * dt
-        z = target.z if abs(dz) <= climb else p.z + math.copysign(climb, dz)
-        dyaw = wrap_angle(target.yaw - p.yaw)
-        turn = math.radians(s.max_yaw_rate_deg_s) * dt
-        yaw = target.yaw if abs(dyaw) <= turn else wrap_angle(p.yaw + math.copysign(turn, dyaw))
         self._pose = Pose(x, y, max(z, 0.0), yaw)
         arrived = abs(x - target.x) + abs(y - target.y) + abs(z - target.z) < 1e-6
         if self.mode is FlightMode.TAKEOFF and arrived:
@@ -404,258 +389,21 @@ class MavlinkVehicleSim:
 
     # ---------------------------------------------------------------- telemetry
     def _send(self, group: str) -> None:
-        m = self._conn.mav
+        m, p, s = self._conn.mav, self._pose, self.settings
         if group == "heartbeat":
-            base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (
-                mav.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0
-            )
-            state = mav.MAV_STATE_ACTIVE if self.armed else mav.MAV_STATE_STANDBY
-            m.heartbeat_send(
-                mav.MAV_TYPE_QUADROTOR,
-                mav.MAV_AUTOPILOT_PX4,
-                base,
-                encode_custom_mode(self.mode),
-                state,
-            )
+            send_heartbeat(m, armed=self.armed, mode=self.mode)
         elif group == "fast":
-            self._send_position()
+            send_position(m, p, s.origin, gps_ok=self.gps_ok, time_boot_ms=self._time_boot_ms)
         else:
-            self._send_status()
+            send_status(
+                m,
+                p,
+                self.home,
+                s.origin,
+                battery_pct=self.battery_pct,
+                gps_ok=self.gps_ok,
+                satellites=s.satellites,
+            )
 
     def _time_boot_ms(self) -> int:
         return int((time.monotonic() - self._boot) * 1e3) & 0xFFFFFFFF
-
-    def _send_position(self) -> None:
-        m, p, o = self._conn.mav, self._pose, self.settings.origin
-        yaw_ned = math.radians(enu_yaw_to_ned_deg(p.yaw))
-        m.attitude_send(self._time_boot_ms(), 0.0, 0.0, yaw_ned, 0.0, 0.0, 0.0)
-        m.local_position_ned_send(self._time_boot_ms(), p.y, p.x, -p.z, 0.0, 0.0, 0.0)
-        if self.gps_ok:
-            lat, lon = o.to_geodetic(p.x, p.y)
-            hdg = int((math.degrees(yaw_ned) % 360.0) * 100)
-            m.global_position_int_send(
-                self._time_boot_ms(),
-                int(lat * 1e7),
-                int(lon * 1e7),
-                int((o.alt_m + p.z) * 1e3),
-                int(p.z * 1e3),
-                0,
-                0,
-                0,
-                hdg,
-            )
-
-    def _send_status(self) -> None:
-        m, p, o = self._conn.mav, self._pose, self.settings.origin
-        sensors = (
-            mav.MAV_SYS_STATUS_SENSOR_3D_GYRO
-            | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-            | mav.MAV_SYS_STATUS_SENSOR_3D_MAG
-            | mav.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
-            | mav.MAV_SYS_STATUS_SENSOR_GPS
-        )
-        healthy = sensors if self.gps_ok else sensors & ~mav.MAV_SYS_STATUS_SENSOR_GPS
-        if self.gps_ok:  # PX4 reports its pre-arm checks as passed through this bit
-            sensors |= mav.MAV_SYS_STATUS_PREARM_CHECK
-            healthy |= mav.MAV_SYS_STATUS_PREARM_CHECK
-        voltage_mv = int((13.2 + 3.6 * self.battery_pct / 100.0) * 1000)
-        m.sys_status_send(
-            sensors,
-            sensors,
-            healthy,
-            100,
-            voltage_mv,
-            1000,
-            int(self.battery_pct),
-            0,
-            0,
-            0,
-            0,
-            0,
-            0,
-        )
-        cells = [voltage_mv // 4] * 4 + [65535] * 6
-        m.battery_status_send(
-            0,
-            mav.MAV_BATTERY_FUNCTION_ALL,
-            mav.MAV_BATTERY_TYPE_LIPO,
-            2500,
-            cells,
-            1000,
-            -1,
-            -1,
-            int(self.battery_pct),
-        )
-        lat, lon = o.to_geodetic(p.x, p.y)
-        fix = mav.GPS_FIX_TYPE_3D_FIX if self.gps_ok else mav.GPS_FIX_TYPE_NO_FIX
-        sats = self.settings.satellites if self.gps_ok else 3
-        m.gps_raw_int_send(
-            int(time.monotonic() * 1e6),
-            fix,
-            int(lat * 1e7),
-            int(lon * 1e7),
-            int((o.alt_m + p.z) * 1e3),
-            80,
-            120,
-            0,
-            65535,
-            sats,
-        )
-        landed = mav.MAV_LANDED_STATE_IN_AIR if p.z > 0.2 else mav.MAV_LANDED_STATE_ON_GROUND
-        m.extended_sys_state_send(mav.MAV_VTOL_STATE_UNDEFINED, landed)
-        self._home_position()
-
-    def _home_position(self) -> None:
-        o, h = self.settings.origin, self.home
-        lat, lon = o.to_geodetic(h.x, h.y)
-        self._conn.mav.home_position_send(
-            int(lat * 1e7),
-            int(lon * 1e7),
-            int(o.alt_m * 1e3),
-            h.y,
-            h.x,
-            0.0,
-            [1.0, 0.0, 0.0, 0.0],
-            0.0,
-            0.0,
-            0.0,
-        )
-
-    def _autopilot_version(self) -> None:
-        caps = (
-            mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-            | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-            | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-        )
-        self._conn.mav.autopilot_version_send(
-            caps, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 1, [0] * 18
-        )
-
-    def _param_value(self, name: str) -> None:
-        if name in self._params:
-            names = sorted(self._params)
-            self._conn.mav.param_value_send(
-                name.encode(),
-                self._params[name],
-                mav.MAV_PARAM_TYPE_REAL32,
-                len(names),
-                names.index(name),
-            )
-
-
-def _apply_fault(sim: MavlinkVehicleSim, line: str) -> str:
-    """One stdin fault command: ``drop-link S``, ``restore-link``, ``drain-battery PCT``,
-    ``lose-gps``, ``regain-gps``, ``refuse CMD``, ``accept CMD``, ``pose``."""
-    words = line.split()
-    if not words:
-        return ""
-    verb, args = words[0], words[1:]
-    actions: dict[str, Callable[[], object]] = {
-        "drop-link": lambda: sim.drop_link(float(args[0])),
-        "restore-link": sim.restore_link,
-        "drain-battery": lambda: sim.drain_battery(float(args[0])),
-        "lose-gps": lambda: sim.lose_gps(True),
-        "regain-gps": lambda: sim.lose_gps(False),
-        "refuse": lambda: sim.refuse(args[0]),
-        "accept": lambda: sim.refuse(args[0], refused=False),
-        "pose": lambda: None,
-    }
-    if verb not in actions:
-        return f"unknown fault {verb!r}; one of: {', '.join(actions)}"
-    try:
-        actions[verb]()
-    except (IndexError, ValueError) as exc:
-        return f"{verb}: bad argument ({exc})"
-    p = sim.pose
-    where = f"x={p.x_m:.1f} y={p.y_m:.1f} z={p.z_m:.1f}"
-    return f"ok {verb}; pose {where} mode={sim.mode} armed={sim.armed}"
-
-
-class _TerminatedError(Exception):
-    """SIGTERM arrived."""
-
-
-def _terminate(*_: object) -> None:
-    raise _TerminatedError
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Run the simulator in the foreground until stdin closes, SIGTERM or Ctrl-C."""
-    import argparse
-
-    parser = argparse.ArgumentParser(
-        prog="python -m core.vehicle", description=__doc__.split("\n\n")[0]
-    )
-    parser.add_argument("--url", default="udpout:127.0.0.1:14540", help="pymavlink endpoint")
-    parser.add_argument("--preset", default="medium")
-    parser.add_argument("--river-seed", type=int, default=0)
-    parser.add_argument("--ic-seed", type=int, default=0)
-    parser.add_argument("--speed", type=float, default=12.0, help="max horizontal speed, m/s")
-    parser.add_argument(
-        "--video-port", type=int, default=0, help="serve the FPV as MJPEG on this port (0: off)"
-    )
-    parser.add_argument("--video-host", default="127.0.0.1", help="address of the FPV stream")
-    parser.add_argument(
-        "--no-stdin", action="store_true", help="no faults on stdin: run until SIGTERM / Ctrl-C"
-    )
-    parser.add_argument(
-        "--log",
-        default=None,
-        help="append every command, mode change and new setpoint received to this file"
-        " (JSON lines: kind, received_at, detail)",
-    )
-    args = parser.parse_args(argv)
-    settings = SimSettings(
-        preset=args.preset,
-        river_seed=args.river_seed,
-        ic_seed=args.ic_seed,
-        max_speed_m_s=args.speed,
-    )
-    signal.signal(signal.SIGTERM, _terminate)  # interrupts a blocking stdin read too
-    try:
-        log_file = open(args.log, "a", buffering=1) if args.log else None  # noqa: SIM115
-    except OSError as exc:
-        parser.error(f"--log: cannot write {args.log}: {exc.strerror}")
-    sim = MavlinkVehicleSim(args.url, settings)
-    if log_file is not None:
-        sim.on_event = lambda e: _log_line(log_file, e)
-    with sim:
-        stream = None
-        if args.video_port:
-            from core.vehicle.fpv_stream import FpvStreamServer
-
-            stream = FpvStreamServer(
-                lambda: sim.frame().rgb(), host=args.video_host, port=args.video_port
-            ).start()
-            print(f"FPV stream on {stream.url}", flush=True)
-        print(
-            f"vehicle simulator on {args.url}; faults on stdin (drop-link S, drain-battery PCT,"
-            " lose-gps, refuse CMD, ...); Ctrl-C stops it",
-            flush=True,
-        )
-        try:
-            if args.no_stdin:
-                while True:
-                    time.sleep(3600)
-            for line in sys.stdin:
-                reply = _apply_fault(sim, line)
-                if reply:
-                    print(reply, flush=True)
-            # stdin closed: whoever drove it (a terminal, a test) is gone; stop with it
-            # rather than fly on as an orphan.
-        except (KeyboardInterrupt, _TerminatedError):
-            pass
-        finally:
-            if stream is not None:
-                stream.stop()
-            if log_file is not None:
-                log_file.close()
-    return 0
-
-
-def _log_line(out: Any, event: SimEvent) -> None:
-    """One received event as a JSON line, flushed at once (a reader follows the file)."""
-    import json
-
-    record = {"kind": event.kind, "received_at": event.received_at, "detail": event.detail}
-    out.write(json.dumps(record) + "\n")

@@ -31,7 +31,7 @@ def vehicle_sim_command(
 ) -> None:
     """A PX4-speaking autopilot flying the simulator's river; connect with udpin://."""
     from core.sim.errors import SimConfigError
-    from core.vehicle.simulator import main
+    from core.vehicle.sim_cli import main
 
     argv = ["--url", url, "--preset", preset, "--river-seed", str(river_seed)]
     argv += ["--ic-seed", str(ic_seed), "--speed", str(speed)]

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import pytest
 
-from core.vehicle.simulator import main
+from core.vehicle.sim_cli import main
 
 
 def test_an_unwritable_log_path_is_refused_with_the_reason(tmp_path, capsys):
