@@ -44,7 +44,7 @@ if __package__ in (None, ""):  # run as a script: make the repo root importable
 from websockets.sync.client import connect
 
 from bench.reporting import machine_context, write_results
-from core.runner import Execution, LoopObserver, LoopStep
+from core.runner import Execution, LoopObserver, LoopStep, SimVehicle
 from core.sim import RiverEnv
 from server.embedded import LiveServer, live_server
 
@@ -168,7 +168,9 @@ def measure_viewers(live: LiveServer, token: str, seconds: float) -> dict[str, A
     sid = _create(live, token, mode="gate", ic_seed=5)
     run = live.state.manager.get(sid)
     assert run is not None
-    env = run.loop.vehicle.env  # type: ignore[attr-defined]
+    vehicle = run.loop.vehicle
+    assert isinstance(vehicle, SimVehicle)  # a sim sortie: its frames come from a RiverEnv
+    env = vehicle.env
     jpegs = [encode_jpeg(env.render_rgb((640, 480)))] * 2
     counts = [0, 0, 0, 0]
     stop = threading.Event()

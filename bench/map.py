@@ -36,6 +36,7 @@ if __package__ in (None, ""):  # run as a script: make the repo root importable
 
 import viser
 import websockets.asyncio.client
+from websockets.typing import Subprotocol
 
 from bench.reporting import machine_context, write_results
 from core.sim import RiverConfig, RiverEnv
@@ -71,7 +72,7 @@ class ByteCountingViewer:
         protocol = f"viser-v{viser.__version__}"
         async with websockets.asyncio.client.connect(
             self.url,
-            subprotocols=[protocol],  # type: ignore[list-item]
+            subprotocols=[Subprotocol(protocol)],
             max_size=None,
         ) as ws:
             self._ready.set()

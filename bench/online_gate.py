@@ -26,6 +26,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -93,7 +94,7 @@ def fly(server: LiveServer, token: str, args: argparse.Namespace) -> dict[str, A
             c.post(f"/api/sorties/{sid}/stop")
         flown_s = time.monotonic() - t0
         # The sortie has ended (GET .../online answers 404 now): its retrainer still knows.
-        retrainer = server.app.state.online_retrainers[sid]  # type: ignore[attr-defined]
+        retrainer = server.app.state.online_retrainers[sid]
         jobs = list(retrainer.jobs)
         deadline = time.monotonic() + args.settle_s
         while True:  # the last online job may still be gating: let it finish
@@ -202,7 +203,7 @@ def collect(server: LiveServer, token: str, flight: dict[str, Any]) -> dict[str,
     }
 
 
-def _count(values: Any) -> dict[str, int]:
+def _count(values: Iterable[str]) -> dict[str, int]:
     out: dict[str, int] = {}
     for v in values:
         out[v] = out.get(v, 0) + 1

@@ -67,7 +67,13 @@ def validate_action(action: Sequence[int] | np.ndarray) -> Action:
     for name, v in zip(BRANCHES, values, strict=True):
         if v not in (0, 1, 2):
             raise InvalidActionError(f"branch {name!r} must be 0, 1 or 2, got {v}")
-    return values  # type: ignore[return-value]
+    return _four(values)
+
+
+def _four(values: Sequence[int]) -> Action:
+    """``values`` (four branch indices, already checked) as an ``Action``."""
+    vertical, yaw, longitudinal, lateral = values
+    return (vertical, yaw, longitudinal, lateral)
 
 
 def effective_action(action: Sequence[int] | np.ndarray, switches: ActionSwitches) -> Action:
@@ -78,9 +84,9 @@ def effective_action(action: Sequence[int] | np.ndarray, switches: ActionSwitche
     if switches.first_branch_wins:
         for i, v in enumerate(a):
             if v != NOOP_INDEX:
-                return tuple(v if j == i else NOOP_INDEX for j in range(N_BRANCHES))  # type: ignore[return-value]
+                return _four([v if j == i else NOOP_INDEX for j in range(N_BRANCHES)])
         return NOOP
-    return tuple(a)  # type: ignore[return-value]
+    return _four(a)
 
 
 def action_to_index(action: Sequence[int] | np.ndarray) -> int:
@@ -103,7 +109,7 @@ def index_to_action(index: int) -> Action:
     for _ in range(N_BRANCHES):
         digits.append(rest % N_CHOICES)
         rest //= N_CHOICES
-    return tuple(reversed(digits))  # type: ignore[return-value]
+    return _four(digits[::-1])
 
 
 def all_actions() -> list[Action]:

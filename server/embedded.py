@@ -14,6 +14,7 @@ from pathlib import Path
 
 import httpx
 import uvicorn
+from fastapi import FastAPI
 
 from server.app import create_app
 from server.settings import ServerSettings
@@ -32,7 +33,7 @@ class LiveServer:
     url: str
     ws_url: str
     settings: ServerSettings
-    app: object
+    app: FastAPI
     admin_password: str
 
     def client(self, token: str | None = None) -> httpx.Client:
@@ -48,7 +49,7 @@ class LiveServer:
     @property
     def state(self) -> AppState:
         """The running server's state (its store, sorties), for checks and tools."""
-        state: AppState = self.app.state.spar  # type: ignore[attr-defined]
+        state: AppState = self.app.state.spar
         return state
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import asyncio
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING
 
 from server.bootstrap import Store
 from server.checkpoint_files import ActiveCheckpointProbe
@@ -12,6 +12,9 @@ from server.connections import ConnectionRegistry
 from server.login_limits import LoginLimiter
 from server.settings import ServerSettings
 from server.sorties.manager import SortieManager
+
+if TYPE_CHECKING:
+    from server.map import MapServer
 
 
 @dataclass
@@ -23,7 +26,7 @@ class AppState:
     manager: SortieManager
     limiter: LoginLimiter
     event_loop: asyncio.AbstractEventLoop
-    map_server: Any = None  # server.map.MapServer when the map is enabled
+    map_server: MapServer | None = None  # when the map is enabled
     connections: ConnectionRegistry = field(default_factory=ConnectionRegistry)
     # /api/ready's check of the active checkpoint's file; it remembers the last file it read.
     checkpoint_probe: ActiveCheckpointProbe = field(init=False)

@@ -27,7 +27,7 @@ R = TypeVar("R")
 @dataclass(eq=False)
 class _Job(Generic[R]):
     work: Callable[[Connection], R]
-    result: R | None = None
+    result: tuple[R] | None = None  # (value,) once ``work`` returned: R may be None itself
     error: BaseException | None = None
     done: bool = False
 
@@ -63,14 +63,15 @@ class GroupCommit:
                     self._turn.notify_all()
         if job.error is not None:
             raise job.error
-        return job.result  # type: ignore[return-value]
+        assert job.result is not None  # no error: the work returned and was committed
+        return job.result[0]
 
     def _commit(self, batch: list[_Job[Any]]) -> None:
         try:
             with self.engine.begin() as conn:
                 for job in batch:
                     try:
-                        job.result = job.work(conn)
+                        job.result = (job.work(conn),)
                     except Exception as exc:  # this job's refusal; the others go on
                         job.error = exc
             self.commits += 1

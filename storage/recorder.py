@@ -166,7 +166,9 @@ class SortieRecorder:
         try:
             with self.engine.begin() as conn:
                 result = conn.execute(insert(Sortie).values(**values))
-                return int(result.inserted_primary_key[0])  # type: ignore[index]
+                key = result.inserted_primary_key  # None only for a statement that is no insert
+                assert key is not None
+                return int(key[0])
         except IntegrityError as exc:
             raise InvalidRecordError(
                 "sortie refused: vehicle, scenario, checkpoint or overseer does not exist"

@@ -7,8 +7,9 @@ DELETE triggers refuse them otherwise (migration 0004).
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any, cast
 
-from sqlalchemy import delete, func, insert, select
+from sqlalchemy import CursorResult, delete, func, insert, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -87,11 +88,14 @@ def delete_sortie(session: Session, sortie_id: int, *, actor_id: int | None = No
         session.execute(delete(Relabel).where(Relabel.step_id.in_(step_ids)))
         session.execute(delete(Step).where(Step.sortie_id == sortie_id))
         session.execute(delete(FailsafeEvent).where(FailsafeEvent.sortie_id == sortie_id))
-        gone = session.execute(delete(Sortie).where(Sortie.id == sortie_id))
+        # A DML statement's result is a CursorResult (the one with a rowcount).
+        gone = cast(
+            CursorResult[Any], session.execute(delete(Sortie).where(Sortie.id == sortie_id))
+        )
         session.execute(
             delete(SortieDeletionPermit).where(SortieDeletionPermit.sortie_id == sortie_id)
         )
-        if gone.rowcount != 1:  # type: ignore[attr-defined]
+        if gone.rowcount != 1:
             raise UnknownSortieError(f"sortie {sortie_id} was deleted meanwhile")
         record_audit(
             session,

@@ -36,6 +36,7 @@ from bench.paper.protocol import (
     PRODUCT_DEFAULT,
     HitlData,
     MistakeKind,
+    OverseerModel,
     ProtocolSettings,
     collect_hitl,
     evaluate_novice,
@@ -118,7 +119,7 @@ class RunArgs:
     sweep: bool = False
     save_raw: Path | None = None
     from_raw: Path | None = None
-    overseer_models: tuple[str, ...] = OVERSEER_MODELS
+    overseer_models: tuple[OverseerModel, ...] = OVERSEER_MODELS
 
 
 def default_novice_path() -> Path:
@@ -287,13 +288,14 @@ def validate(ns: argparse.Namespace) -> RunArgs:
             f"got {ns.overseer_mistake_kind!r}"
         )
     methods = parse_methods(ns.methods)
-    models = tuple(dict.fromkeys(m.strip() for m in ns.overseer_models.split(",") if m.strip()))
-    bad = [m for m in models if m not in OVERSEER_MODELS]
-    if bad or not models:
+    named = tuple(dict.fromkeys(m.strip() for m in ns.overseer_models.split(",") if m.strip()))
+    known: dict[str, OverseerModel] = {m: m for m in OVERSEER_MODELS}
+    if not named or any(m not in known for m in named):
         raise UsageError(
             f"--overseer-models must name some of {', '.join(OVERSEER_MODELS)}, got "
             f"{ns.overseer_models!r}"
         )
+    models = tuple(known[m] for m in named)  # in the order given
     novice = _caller_path(ns.novice) if ns.novice is not None else default_novice_path()
     out = _caller_path(ns.out)
     if not novice.is_file():
@@ -509,7 +511,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         keep = args.overseer_models
         settings = replace(
             settings,
-            overseer_models=keep,  # type: ignore[arg-type]
+            overseer_models=keep,
             further_overseer_models=tuple(m for m in settings.further_overseer_models if m in keep),
             online=replace(
                 settings.online,

@@ -12,7 +12,7 @@ import math
 from typing import TYPE_CHECKING
 
 import numpy as np
-from torch import nn
+from torch import Tensor, nn
 
 from core.actions import NOOP_INDEX
 from core.model.config import BLOCKED_LOGIT
@@ -21,8 +21,11 @@ if TYPE_CHECKING:
     from core.model.river_net import RiverNet
 
 
-def _np(t: object) -> np.ndarray:
-    return t.detach().cpu().numpy().astype(np.float32, copy=True)  # type: ignore[attr-defined]
+def _np(t: Tensor | nn.Module) -> np.ndarray:
+    # A module's parameters are typed "Tensor | Module" (``nn.Module.__getattr__``).
+    if not isinstance(t, Tensor):
+        raise TypeError(f"expected a tensor in a RiverNet layer, got {type(t).__name__}")
+    return t.detach().cpu().numpy().astype(np.float32, copy=True)
 
 
 def _linear(m: nn.Module) -> nn.Linear:

@@ -91,17 +91,18 @@ class KinematicLookahead:
         self._s0 = self._river.locate(snapshot.pose.x, snapshot.pose.y).s_m
         # effective_action validates its input through numpy, which costs more than the
         # kinematics; a search asks for the same few actions hundreds of times.
-        self._effective: dict[Action, Action] = {}
+        self._effective: dict[tuple[int, ...], Action] = {}
 
     @property
     def limits(self) -> CorridorLimits:
         """The corridor limits in force."""
         return self._limits
 
-    def _eff(self, action: Action) -> Action:
-        eff = self._effective.get(action)
+    def _eff(self, action: Sequence[int]) -> Action:
+        key = tuple(action)  # a list or an array from a caller becomes a hashable key
+        eff = self._effective.get(key)
         if eff is None:
-            eff = self._effective[action] = effective_action(action, self._switches)
+            eff = self._effective[key] = effective_action(key, self._switches)
         return eff
 
     def simulate(self, actions: Sequence[Action]) -> Outcome:
@@ -117,7 +118,7 @@ class KinematicLookahead:
         reason: EndReason | None = None
         n = 0
         for action in actions:
-            pose = apply_action(pose, self._eff(tuple(action)), self._sizes)  # type: ignore[arg-type]
+            pose = apply_action(pose, self._eff(action), self._sizes)
             step += 1
             n += 1
             reason, where = corridor_violation(river, pose, self._limits)

@@ -4,13 +4,16 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
 from core.perception.patchify import GRID
 from core.sim.river import River
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
 
 WATER_TINT_RGB = np.array([0, 220, 255], dtype=np.float32)
 INSET_PX = 128  # side of the patch-grid inset drawn in the frame's corner
@@ -76,7 +79,7 @@ def write_mp4(frames: Sequence[np.ndarray], path: Path, fps: int = 10) -> Path:
     import imageio.v2 as imageio
 
     path.parent.mkdir(parents=True, exist_ok=True)
-    with imageio.get_writer(
+    writer = imageio.get_writer(
         str(path),
         fps=fps,
         codec="libx264",
@@ -84,9 +87,12 @@ def write_mp4(frames: Sequence[np.ndarray], path: Path, fps: int = 10) -> Path:
         macro_block_size=8,
         ffmpeg_log_level="error",
         ffmpeg_params=["-preset", "veryfast"],  # the demo video need not be tiny
-    ) as writer:
+    )
+    # Entered as a name, not through ``as``: imageio's stubs type ``__enter__`` as the
+    # base class, which has no ``append_data``.
+    with writer:
         for frame in frames:
-            writer.append_data(frame)  # type: ignore[attr-defined]
+            writer.append_data(frame)
     return path
 
 
@@ -176,7 +182,7 @@ def write_topdown(
     return path
 
 
-def _plot_hitl_track(ax: Any, traj: np.ndarray, overrides: Sequence[bool]) -> None:
+def _plot_hitl_track(ax: Axes, traj: np.ndarray, overrides: Sequence[bool]) -> None:
     over = np.asarray(overrides, dtype=bool)
     if over.shape != (len(traj) - 1,):
         raise ValueError(f"need one override flag per step: {len(traj) - 1}, got {over.shape}")
@@ -185,7 +191,8 @@ def _plot_hitl_track(ax: Any, traj: np.ndarray, overrides: Sequence[bool]) -> No
     ax.plot(traj[:, 0], traj[:, 1], "-", color="white", lw=0.8, alpha=0.8)
     ax.plot(traj[0, 0], traj[0, 1], "o", color="yellow", ms=7, mec="black", label="start")
     ax.scatter(
-        *ends[~over].T,
+        ends[~over, 0],
+        ends[~over, 1],
         s=10,
         color=AGENT_STEP_COLOR,
         zorder=3,
@@ -193,7 +200,8 @@ def _plot_hitl_track(ax: Any, traj: np.ndarray, overrides: Sequence[bool]) -> No
     )
     # Overrides drawn last and larger: they are the few steps a reader looks for.
     ax.scatter(
-        *ends[over].T,
+        ends[over, 0],
+        ends[over, 1],
         s=22,
         color=OVERRIDE_STEP_COLOR,
         ec="black",
@@ -201,5 +209,5 @@ def _plot_hitl_track(ax: Any, traj: np.ndarray, overrides: Sequence[bool]) -> No
         zorder=4,
         label=f"override ({n_over})",
     )
-    ax.scatter(*traj[-1:].T, s=70, color=END_COLOR, ec="black", zorder=5, label="end")
+    ax.scatter(traj[-1:, 0], traj[-1:, 1], s=70, color=END_COLOR, ec="black", zorder=5, label="end")
     ax.legend(loc="upper right", fontsize=8)

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
-from typing import Any
 
 from core.runner.interfaces import FrameSource
 from core.runner.types import Frame
@@ -55,7 +54,7 @@ class VehicleLink:
     sim: MavlinkVehicleSim | None = None
     _closers: list[Callable[[], None]] = field(default_factory=list)
 
-    def __iter__(self) -> Iterator[Any]:
+    def __iter__(self) -> Iterator[MavsdkVehicle | FrameSource]:
         """Unpacks as ``vehicle, frames``."""
         return iter((self.vehicle, self.frames))
 

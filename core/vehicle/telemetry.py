@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
@@ -86,7 +87,9 @@ class TelemetryCache:
         with self._cond:
             return self._snapshot
 
-    def wait_for(self, predicate: Any, timeout_s: float) -> Telemetry | None:
+    def wait_for(
+        self, predicate: Callable[[Telemetry], bool], timeout_s: float
+    ) -> Telemetry | None:
         """The first snapshot satisfying ``predicate`` within ``timeout_s`` (None on timeout)."""
         deadline = time.monotonic() + timeout_s
         with self._cond:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Protocol
 
 import cv2
 import numpy as np
@@ -20,6 +20,22 @@ from core.runner.types import Frame
 
 class VideoSourceError(RuntimeError):
     """The stream or device could not be opened or stopped delivering frames."""
+
+
+class Capture(Protocol):
+    """What the reader asks of ``cv2.VideoCapture`` (a test passes a fake camera)."""
+
+    def isOpened(self) -> bool:  # noqa: N802 (OpenCV's name)
+        """The source is open."""
+        ...
+
+    def read(self) -> tuple[bool, np.ndarray]:
+        """(False, ...) when no frame came, else (True, the BGR frame)."""
+        ...
+
+    def release(self) -> None:
+        """Close the source."""
+        ...
 
 
 class FreshestFrameReader:
@@ -37,7 +53,7 @@ class FreshestFrameReader:
         open_timeout_s: float = 10.0,
         stale_after_s: float = 2.0,
         telemetry: Callable[[], dict[str, Any]] | None = None,
-        capture: Any = None,
+        capture: Capture | None = None,
     ) -> None:
         self.source = source
         self.stale_after_s = stale_after_s
@@ -106,7 +122,7 @@ class FreshestFrameReader:
         self.close()
 
 
-def _open_capture(source: str | int, timeout_s: float) -> Any:
+def _open_capture(source: str | int, timeout_s: float) -> Capture:
     params = [
         cv2.CAP_PROP_OPEN_TIMEOUT_MSEC,
         int(timeout_s * 1000),

@@ -32,10 +32,11 @@ def as_map_pose(pose: MapPose | VehiclePose | Pose | tuple[float, float, float, 
 
     Raises ``ValueError`` for anything that is not four finite numbers.
     """
+    values: tuple[float, ...]
     if isinstance(pose, VehiclePose):
         values = (pose.x_m, pose.y_m, pose.z_m, pose.yaw_rad)
     else:
-        values = tuple(pose)  # type: ignore[assignment]
+        values = tuple(pose)
     if len(values) != 4:
         raise ValueError(f"a pose is (x, y, z, yaw), got {pose!r}")
     out = MapPose(*(float(v) for v in values))

@@ -57,6 +57,15 @@ class WaterBody:
             )
 
 
+def _water_body(centerline: object, left_bank: object, right_bank: object) -> WaterBody:
+    """A ``WaterBody`` from anything array-like (checked as ``WaterBody`` checks it)."""
+    return WaterBody(
+        _polyline("centerline", centerline),
+        _polyline("left_bank", left_bank),
+        _polyline("right_bank", right_bank),
+    )
+
+
 @dataclass(frozen=True, eq=False)
 class Corridor:
     """The flight volume: its lateral limits as fence polylines ((N, 2) each; the sim's
@@ -124,8 +133,8 @@ class RiverGeometry:
         ``tributaries`` are (centre line, left edge, right edge) triples.
         """
         return cls(
-            main=WaterBody(centerline, left_bank, right_bank),  # type: ignore[arg-type]
-            tributaries=tuple(WaterBody(c, lb, rb) for c, lb, rb in tributaries),  # type: ignore[arg-type]
+            main=_water_body(centerline, left_bank, right_bank),
+            tributaries=tuple(_water_body(c, lb, rb) for c, lb, rb in tributaries),
             bridges=tuple(bridges),
             corridor=corridor,
             label=label,

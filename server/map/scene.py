@@ -297,7 +297,9 @@ class MapServer:
             self._sorties.pop(key).remove()
             del self._slots[key]
 
-    def _camera_for(self, sortie: SortieScene) -> tuple[tuple[float, float, float], ...]:
+    def _camera_for(
+        self, sortie: SortieScene
+    ) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
         centre, extent = sortie.bounds_center()
         if sortie.last_pose is not None:
             p = sortie.last_pose
@@ -311,7 +313,7 @@ class MapServer:
         else:
             target = centre
             eye = centre + np.array([0.0, -0.55 * extent, 0.5 * extent])
-        return tuple(float(v) for v in eye), tuple(float(v) for v in target)  # type: ignore[return-value]
+        return _xyz(eye), _xyz(target)
 
     def _aim_initial_camera(self, sortie: SortieScene) -> None:
         position, look_at = self._camera_for(sortie)
@@ -336,3 +338,7 @@ def _refuse_share_tunnel(server: viser.ViserServer) -> None:
     """Drop viser's handler that opens a public share tunnel on a client's request."""
     # Hiding the button is not enough: any page on the port could still send the message.
     server._websock_server.unregister_handler(viser_messages.ShareUrlRequest)
+
+
+def _xyz(v: np.ndarray) -> tuple[float, float, float]:
+    return float(v[0]), float(v[1]), float(v[2])

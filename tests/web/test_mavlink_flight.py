@@ -305,6 +305,7 @@ def test_take_off_fly_20_steps_and_land_from_the_browser(browser: Browser, drone
     again = console.call("olga", "GET", f"/api/sorties/{sortie_id}").json()
     assert again["segmenter"]["params"]["hue_min"] == 84  # what it flew with, for good
     map_server = console.state.map_server
+    assert map_server is not None
     names = set(map_server.viser_server.scene._handle_from_node_name)
     assert f"/sorties/{sortie_id}/river/main/centerline" in names
     assert f"/sorties/{sortie_id}/river/corridor/0_wall" in names

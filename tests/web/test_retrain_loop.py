@@ -145,7 +145,7 @@ def test_override_retrain_promote_and_the_running_sortie_flies_the_new_weights(
 
     # The open step was proposed by the old weights; the next one comes from the new, once
     # the server has loaded them (in the background, while the step stays open).
-    swapper = console.live.app.state.checkpoint_watcher.swapper  # type: ignore[attr-defined]
+    swapper = console.live.app.state.checkpoint_watcher.swapper
     wait_for(
         lambda: cand in [r.checkpoint_id for r in swapper.history if r.ok],
         what=f"checkpoint {cand} delivered to the live sorties",
