@@ -9,12 +9,19 @@ from typing import Any
 import pytest
 
 
-def wait_for(predicate: Callable[[], Any], timeout_s: float = 15.0, what: str = "condition") -> Any:
-    """Poll ``predicate`` until it returns something truthy; fail saying what was awaited."""
+def wait_for(
+    predicate: Callable[[], Any],
+    timeout_s: float = 15.0,
+    what: str = "condition",
+    *,
+    interval_s: float = 0.05,
+) -> Any:
+    """Poll ``predicate`` every ``interval_s`` until it returns something truthy (and return
+    that); fail saying what was awaited."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         value = predicate()
         if value:
             return value
-        time.sleep(0.05)
+        time.sleep(interval_s)
     pytest.fail(f"timed out after {timeout_s:.0f} s waiting for {what}")

@@ -31,6 +31,17 @@ class FakeSocket:
         self.closed_with = (code, reason)
 
 
+async def _scheduled_closes_done() -> None:
+    """Return once every socket close already scheduled on the running loop has run.
+
+    ``close_connections`` schedules each close with ``run_coroutine_threadsafe``; one more
+    coroutine scheduled the same way starts after them, and each close finishes in its
+    first step (the fake socket never waits), so no sleep has to guess how long they take.
+    """
+    loop = asyncio.get_running_loop()
+    await asyncio.wrap_future(asyncio.run_coroutine_threadsafe(asyncio.sleep(0), loop))
+
+
 def _conn(sha: str, role: Role = Role.OVERSEER, expires_in_s: float = 3600) -> LiveConnection:
     expires = utcnow() + timedelta(seconds=expires_in_s)
     return LiveConnection(FakeSocket(), f"tok-{sha}", sha, 1, role, expires)
@@ -67,7 +78,7 @@ def test_close_connections_closes_only_the_named_tokens_sockets():
         registry.add(a)
         registry.add(b)
         n = close_connections(registry, asyncio.get_running_loop(), ["a"], "logged out")
-        await asyncio.sleep(0.05)
+        await _scheduled_closes_done()
         assert n == 1
         assert a.ws.closed_with == (CLOSE_UNAUTHENTICATED, "logged out")
         assert b.ws.closed_with is None and b.refusal() is None
@@ -102,7 +113,7 @@ def test_the_recheck_closes_what_the_store_now_refuses(verdict, code, words):
         closed = await asyncio.to_thread(
             recheck_tokens, registry, loop, check, (Role.OVERSEER, Role.ADMIN)
         )
-        await asyncio.sleep(0.05)
+        await _scheduled_closes_done()
         assert other.refusal() is None and other.ws.closed_with is None
         if code is None:
             assert closed == 0 and watched.refusal() is None

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import threading
-import time
 
 import pytest
 from sqlalchemy import func, select
 
 from core.actions import ActionSwitches, effective_action
 from storage.models import FailsafeEvent, Step
+from tests.polling import wait_for
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -144,14 +144,13 @@ def test_no_overseer_connected_holds_at_once(server, tokens):
     sortie = create(server, tokens.overseer, mode="gate")
     sid = sortie["id"]
     post(server, tokens.overseer, f"/api/sorties/{sid}/start")
-    deadline = time.monotonic() + 10
-    while time.monotonic() < deadline:
+
+    def state() -> dict:
         with server.client(tokens.overseer) as c:
-            if c.get(f"/api/sorties/{sid}").json()["state"] == "holding":
-                break
-        time.sleep(0.05)
-    with server.client(tokens.overseer) as c:
-        got = c.get(f"/api/sorties/{sid}").json()
+            return c.get(f"/api/sorties/{sid}").json()
+
+    wait_for(lambda: state()["state"] == "holding", 10, "the sortie to hold")
+    got = state()
     assert got["state"] == "holding" and got["steps"] == 0
     post(server, tokens.overseer, f"/api/sorties/{sid}/stop")
 
@@ -181,9 +180,7 @@ def test_auto_mode_flies_with_the_scripted_overseer_labelled(server, tokens):
     sortie = create(server, tokens.admin, mode="auto", step_hz=50)
     sid = sortie["id"]
     post(server, tokens.admin, f"/api/sorties/{sid}/start")
-    deadline = time.monotonic() + 30
-    while time.monotonic() < deadline and len(stored_steps(server, sid)) < 20:
-        time.sleep(0.1)
+    wait_for(lambda: len(stored_steps(server, sid)) >= 20, 30, "20 stored steps", interval_s=0.1)
     post(server, tokens.admin, f"/api/sorties/{sid}/stop")
     steps = stored_steps(server, sid)
     assert len(steps) >= 20

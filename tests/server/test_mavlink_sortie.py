@@ -7,7 +7,6 @@ decisions as offboard setpoints; failsafes pause the sortie and are stored.
 
 from __future__ import annotations
 
-import time
 from collections.abc import Iterator
 
 import pytest
@@ -116,16 +115,19 @@ def test_a_gate_sortie_flies_over_mavlink_and_every_setpoint_is_a_decision(
     failsafe = ws.next("failsafe", timeout=10)
     assert failsafe["kind"] == "link_loss" and failsafe["response"] == "hold"
     ws.next("state", where=lambda m: m["state"] == "paused", timeout=5)
-    deadline = time.monotonic() + 5.0  # the pause is stored just after it is announced
-    while time.monotonic() < deadline:
-        kinds = [e.kind for e in stored(server, FailsafeEvent, sortie["id"])]
-        if "pause" in kinds:
-            break
-        time.sleep(0.05)
-    assert "link_loss" in kinds and "pause" in kinds
+
+    def failsafe_kinds() -> list[str]:
+        return [e.kind for e in stored(server, FailsafeEvent, sortie["id"])]
+
+    # The pause is stored just after it is announced.
+    wait_for(lambda: "pause" in failsafe_kinds(), 5.0, "the pause in the store")
+    assert "link_loss" in failsafe_kinds()
     sim.restore_link()
     assert vehicle.telemetry.wait_for(lambda s: s.heartbeat_age_s() < 1.5, 5.0) is not None
-    time.sleep(0.3)  # the watchdog clears the condition on its next look
+    # The watchdog clears the condition on its next look, then publishes the telemetry:
+    # the second report of a live link follows a look that saw the link alive.
+    for _ in range(2):
+        ws.next("telemetry", where=lambda m: m["link_alive"], timeout=5)
     assert post(server, tokens.overseer, f"/api/sorties/{sortie['id']}/resume").status_code == 200
     proposal = ws.next("proposal", where=lambda m: m["t"] == 8, timeout=10)
     ws.send(type="decide", t=8, action=[1, 1, 0, 1])

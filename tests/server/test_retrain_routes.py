@@ -3,11 +3,10 @@ roll back; bad input refused (the roles are in test_roles.py's matrix)."""
 
 from __future__ import annotations
 
-import time
-
 import pytest
 
 from server.worker import Worker, WorkerSettings
+from tests.polling import wait_for
 from tests.server.worker.conftest import SMALL_GATE
 
 pytestmark = pytest.mark.timeout(180)
@@ -35,15 +34,14 @@ def fly_auto(server, token, steps: int = 25, interventions: int = 0, ic_seed: in
         assert r.status_code == 201, r.text
         sid = int(r.json()["id"])
         c.post(f"/api/sorties/{sid}/start")
-        deadline = time.monotonic() + 60
-        while True:
+
+        def flown_enough() -> bool:
             now = c.get(f"/api/sorties/{sid}").json()
             if now["state"] == "ended":
-                break
-            if now["steps"] >= steps and now["interventions"] >= interventions:
-                break
-            assert time.monotonic() < deadline
-            time.sleep(0.05)
+                return True
+            return now["steps"] >= steps and now["interventions"] >= interventions
+
+        wait_for(flown_enough, 60, f"{steps} steps and {interventions} interventions")
         c.post(f"/api/sorties/{sid}/stop")
     return sid
 
@@ -65,10 +63,12 @@ def fly_for_a_retrain(server, token) -> list[int]:
 
 def wait_delivered(server, checkpoint_id: int) -> None:
     swapper = server.app.state.checkpoint_watcher.swapper
-    deadline = time.monotonic() + 10
-    while checkpoint_id not in [r.checkpoint_id for r in swapper.history]:
-        assert time.monotonic() < deadline, "the promotion never reached the live sorties"
-        time.sleep(0.01)
+    wait_for(
+        lambda: checkpoint_id in [r.checkpoint_id for r in swapper.history],
+        10,
+        "the promotion to reach the live sorties",
+        interval_s=0.01,
+    )
 
 
 def test_bad_retrain_requests_get_422_with_the_reason_and_queue_nothing(server, tokens):

@@ -8,7 +8,6 @@ import signal
 import socket
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import httpx
@@ -16,6 +15,7 @@ import pytest
 from sqlalchemy import create_engine, text
 
 from server.embedded import free_port
+from tests.polling import wait_for
 
 SPAR = Path(sys.executable).with_name("spar")
 pytestmark = pytest.mark.timeout(180)
@@ -34,17 +34,15 @@ def _serve(data_dir: Path, port: int, map_port: int, **env: str) -> subprocess.P
 
 
 def _wait_ready(url: str, proc: subprocess.Popen[str]) -> None:
-    deadline = time.monotonic() + 90
-    while time.monotonic() < deadline:
+    def ready() -> bool:
         if proc.poll() is not None:
             raise AssertionError(f"spar serve exited: {proc.stdout.read() if proc.stdout else ''}")
         try:
-            if httpx.get(f"{url}/api/ready", timeout=2).json().get("ready"):
-                return
+            return bool(httpx.get(f"{url}/api/ready", timeout=2).json().get("ready"))
         except httpx.HTTPError:
-            pass
-        time.sleep(0.3)
-    raise AssertionError("spar serve did not become ready")
+            return False
+
+    wait_for(ready, 90, "spar serve to become ready", interval_s=0.3)
 
 
 def _port_taken(port: int) -> bool:
@@ -88,9 +86,12 @@ def test_first_start_prints_the_admin_password_once_and_ctrl_c_ends_sorties(tmp_
                 "/api/sorties", json={"preset": "easy", "mode": "auto", "step_hz": 20}
             ).json()["id"]
             c.post(f"/api/sorties/{sid}/start")
-            deadline = time.monotonic() + 30
-            while c.get(f"/api/sorties/{sid}").json()["steps"] < 5 and time.monotonic() < deadline:
-                time.sleep(0.2)
+            wait_for(
+                lambda: c.get(f"/api/sorties/{sid}").json()["steps"] >= 5,
+                30,
+                "5 steps flown",
+                interval_s=0.2,
+            )
         proc.send_signal(signal.SIGINT)
         out, _ = proc.communicate(timeout=60)
     finally:

@@ -13,6 +13,7 @@ from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
 from server.sorties.hub import FRAME_RGB_JPEG, SortieHub, Viewer, frame_message
+from tests.polling import wait_for
 from tests.server.conftest import SortieSocket
 
 pytestmark = pytest.mark.timeout(120)
@@ -57,12 +58,13 @@ def test_a_dropped_connection_resumes_on_the_current_step(server, tokens):
             ws = SortieSocket(conn)
             again = ws.next("proposal", where=lambda m: m["t"] == 0)
             assert again["action"] == first["action"]  # the same proposal, not a new sample
-            deadline = time.monotonic() + 10
-            while (
-                not any(f[0] == FRAME_RGB_JPEG for f in ws.frames) and time.monotonic() < deadline
-            ):
-                with contextlib.suppress(TimeoutError):
+
+            def jpeg_received() -> bool:
+                with contextlib.suppress(TimeoutError):  # reading is what stores the frames
                     ws.next("never", timeout=0.5)
+                return any(f[0] == FRAME_RGB_JPEG for f in ws.frames)
+
+            wait_for(jpeg_received, 10, "the open step's JPEG after the reconnect")
             assert any(f[0] == FRAME_RGB_JPEG and f[1:5] == b"\0\0\0\0" for f in ws.frames)
             ws.send(type="decide", t=0, action=None)
             assert ws.next("step", where=lambda m: m["t"] == 0)["executed"] == first["action"]

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import threading
-import time
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -15,6 +14,7 @@ from storage.errors import InvalidRecordError, SortieClosedError
 from storage.group_commit import GroupCommit
 from storage.models import Step
 from storage.recorder import SortieRecorder, StepRecord
+from tests.polling import wait_for
 
 pytestmark = pytest.mark.timeout(60)
 # PostgreSQL commits each step alone: the SQLite store is the one under test.
@@ -32,10 +32,7 @@ def _step(t: int) -> StepRecord:
 
 
 def _queued(group: GroupCommit, n: int) -> None:
-    deadline = time.monotonic() + 10
-    while len(group._queue) < n:
-        assert time.monotonic() < deadline, "the writers never queued"
-        time.sleep(0.001)
+    wait_for(lambda: len(group._queue) >= n, 10, "the writers to queue", interval_s=0.001)
 
 
 @sqlite_only

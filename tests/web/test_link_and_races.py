@@ -48,11 +48,12 @@ def test_two_overseer_tabs_racing_on_one_step_one_wins(
     first.keyboard.press("Space")  # approve
     second.keyboard.press("a")
     second.keyboard.press("Enter")  # override: yaw left
-    for _ in range(200):
-        if len(held) == 2:
-            break
-        first.wait_for_timeout(50)  # lets Playwright deliver the socket callbacks
-    assert len(held) == 2, f"{len(held)} decisions reached the sockets"
+
+    def both_held() -> bool:
+        first.wait_for_timeout(50)  # Playwright delivers the socket callbacks while it waits
+        return len(held) == 2
+
+    wait_for(both_held, 10, "both decisions to reach the sockets")
     for server, message in held:
         server.send(message)
     for page in (first, second):

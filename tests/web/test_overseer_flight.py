@@ -149,7 +149,17 @@ def test_veto_mode_counts_down_and_any_key_stops_it(pages: OpenPage, console: Li
     wait_open_step(page, 1)
     page.keyboard.press("m")
     expect(page.locator("#decide-status")).to_contain_text("countdown stopped at t=1")
-    page.wait_for_timeout(4_000)  # longer than the veto window
+    # The stop reached the gate: t=1 has no countdown left, so it cannot fly by itself (a
+    # stopped step waits for the overseer: tests/core/runner/test_gate.py), and nothing
+    # has to sit out the veto window to see it.
+    run = console.state.manager.get(sortie["id"])
+    assert run is not None and run.gate is not None
+    gate = run.gate
+    wait_for(
+        lambda: (step := gate.open_step) is not None and step.t == 1 and step.countdown_stopped,
+        what="t=1's countdown stopped at the gate",
+    )
+    assert gate.open_step is not None and gate.open_step.countdown_ends_at is None
     assert steps_of(console, "olga", sortie["id"])["total"] == 1  # t=1 did not fly by itself
     expect(page.locator("#proposal-what")).to_have_text("space flies t=1:")
     page.keyboard.press("Space")

@@ -17,6 +17,7 @@ from core.runner import (
 from core.runner.gate import HOLD_ESTOP, HOLD_NO_OVERSEER, HOLD_TIMEOUT
 from core.runner.loop import StepRequest
 from core.runner.types import Frame, Proposal
+from tests.polling import wait_for
 
 PROPOSAL = Proposal((1, 1, 0, 1), -0.5, np.full((4, 3), 1 / 3), 0.1, 1)
 
@@ -34,10 +35,12 @@ def decide_in_thread(gate: DecisionGate, t: int) -> tuple[threading.Thread, list
 
 
 def wait_open(gate: DecisionGate, t: int) -> None:
-    deadline = time.monotonic() + 5
-    while (gate.open_step is None or gate.open_step.t != t) and time.monotonic() < deadline:
-        time.sleep(0.001)
-    assert gate.open_step is not None and gate.open_step.t == t
+    wait_for(
+        lambda: gate.open_step is not None and gate.open_step.t == t,
+        5,
+        f"step {t} to open",
+        interval_s=0.001,
+    )
 
 
 @pytest.mark.timeout(20)

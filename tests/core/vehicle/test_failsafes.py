@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from dataclasses import replace
 
 import numpy as np
@@ -19,6 +18,7 @@ from core.vehicle import (
     RiverCorridorFence,
 )
 from tests.core.vehicle.conftest import CONFIG, FAST, airborne
+from tests.polling import wait_for
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -90,7 +90,7 @@ def test_link_loss_holds_pauses_once_and_recovers():
         guard, events = guard_for(vehicle)
         assert guard.check(0) is None
         sim.drop_link(60.0)  # until restore_link: holding blocks while its command times out
-        time.sleep(CONFIG.link_timeout_s + 0.5)
+        wait_for(lambda: not vehicle.link_alive(), 10.0, "the vehicle to see the link lost")
         inner = guard.inner
         held = guard.decide(Request(0))
         assert isinstance(held, Hold) and held.reason.startswith("link lost")

@@ -27,6 +27,7 @@ from core.vehicle import (
     VehicleLinkError,
 )
 from tests.core.vehicle.conftest import CONFIG, FAST, airborne, link, next_port
+from tests.polling import wait_for
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -122,8 +123,18 @@ def test_a_sortie_of_20_steps_flies_through_the_step_loop_and_every_setpoint_mat
 
 def test_telemetry_reports_position_attitude_battery_gps_mode_and_link():
     with airborne() as (sim, vehicle):
-        time.sleep(1.3)  # a heartbeat and a status round after the mode change
-        snap = vehicle.telemetry.get()
+        # A heartbeat and a status round after the mode change.
+        snap = vehicle.telemetry.wait_for(
+            lambda s: (
+                s.flight_mode == "OFFBOARD"
+                and s.armed
+                and s.in_air
+                and s.gps_reported
+                and math.isfinite(s.battery_pct)
+            ),
+            5.0,
+        )
+        assert snap is not None
         d = snap.as_dict()
         assert d["gps_fix"] == "3d" and d["satellites"] == FAST.satellites
         assert d["armed"] and d["in_air"] and d["flight_mode"] == "OFFBOARD"
@@ -285,8 +296,10 @@ def test_a_hold_mid_step_ends_the_wait_without_a_failure():
         result: dict = {}
         worker = threading.Thread(target=lambda: result.update(e=vehicle.execute((1, 1, 0, 1))))
         started = time.monotonic()
+        before = len(sim.events("setpoint"))
         worker.start()
-        time.sleep(0.4)
+        # Mid-step: the step's setpoint reached the (slow) vehicle, which is now flying it.
+        wait_for(lambda: len(sim.events("setpoint")) > before, 5.0, "the step's setpoint")
         vehicle.hold("e-stop")
         worker.join(timeout=5.0)
         assert time.monotonic() - started < 3.0

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from core.vehicle import FreshestFrameReader, VideoSourceError
+from tests.polling import wait_for
 
 pytestmark = pytest.mark.timeout(30)
 
@@ -21,12 +22,14 @@ class CountingCamera:
         self.period = 1.0 / fps
         self.frames = frames
         self.n = 0
+        self.calls = 0  # reads asked for, the one that found no frame included
         self.released = threading.Event()
 
     def isOpened(self) -> bool:  # noqa: N802 (OpenCV's name)
         return True
 
     def read(self):
+        self.calls += 1
         if self.released.is_set() or (self.frames is not None and self.n >= self.frames):
             return False, None
         time.sleep(self.period)
@@ -49,7 +52,7 @@ def test_a_slow_reader_gets_the_newest_frame_not_the_next_buffered_one():
     cam = CountingCamera(fps=200.0)
     with FreshestFrameReader("counting", capture=cam) as reader:
         first = number(reader.read())
-        time.sleep(0.2)  # ~40 frames arrive meanwhile (fewer on a loaded machine)
+        wait_for(lambda: cam.n - first >= 10, 10.0, "ten more frames from the camera")
         arrived = cam.n - first
         second = number(reader.read())
         newest = cam.n
@@ -64,7 +67,8 @@ def test_a_slow_reader_gets_the_newest_frame_not_the_next_buffered_one():
 def test_a_stalled_source_raises_instead_of_repeating_a_frame():
     cam = CountingCamera(fps=200.0, frames=3)
     with FreshestFrameReader("three frames", capture=cam, stale_after_s=0.5) as reader:
-        time.sleep(0.1)
+        # The reader asked for a fourth frame: the third is the newest it will ever have.
+        wait_for(lambda: cam.calls > 3, 10.0, "the reader to find the source dry")
         assert number(reader.read()) == 3
         with pytest.raises(VideoSourceError, match="stopped delivering frames"):
             reader.read()

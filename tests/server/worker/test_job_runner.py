@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import threading
-import time
 from typing import Any
 
 import pytest
@@ -20,6 +19,7 @@ from storage.checkpoints import trained_on as trained_on_of
 from storage.errors import GateNotPassedError
 from storage.jobs import cancel_job, get_job
 from storage.models import Checkpoint, CheckpointStatus, JobStatus, RetrainJob
+from tests.polling import wait_for
 from tests.server.worker.conftest import NOVICE, TRAIN_RIVER, Store, make_worker
 
 
@@ -119,11 +119,13 @@ def test_a_cancelled_job_stops_at_the_next_epoch(store):
     worker = make_worker(store)
     thread = threading.Thread(target=worker.run, kwargs={"exit_when_idle": True})
     thread.start()
-    deadline = time.monotonic() + 30
     with store.sessions() as s:
-        while (get_job(s, job.id).detail or {}).get("epoch", 0) < 2:
-            assert time.monotonic() < deadline, "the job never reported an epoch"
-            time.sleep(0.02)
+        wait_for(
+            lambda: (get_job(s, job.id).detail or {}).get("epoch", 0) >= 2,
+            30,
+            "the job to report its second epoch",
+            interval_s=0.02,
+        )
         cancel_job(s, job.id)
     thread.join(timeout=30)
     assert not thread.is_alive()

@@ -6,7 +6,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from collections import Counter
 from pathlib import Path
 
@@ -16,6 +15,8 @@ from server.worker.requests import queue_retrain
 from storage.checkpoints import active_checkpoint
 from storage.jobs import get_job, list_jobs, requeue_expired
 from storage.models import Checkpoint, CheckpointStatus, JobStatus
+from storage.models.base import utcnow
+from tests.polling import wait_for
 from tests.server.worker.conftest import Store, make_worker
 
 REPO = Path(__file__).resolve().parents[3]
@@ -31,14 +32,21 @@ def _spawn(store: Store, name: str, *extra: str) -> subprocess.Popen[bytes]:
 
 
 def _wait_running_epoch(store: Store, job_id: int, worker: str, timeout: float = 60) -> None:
-    deadline = time.monotonic() + timeout
     with store.sessions() as s:
-        while True:
+
+        def at_epoch_2() -> bool:
             job = get_job(s, job_id)
-            if job.worker == worker and (job.detail or {}).get("epoch", 0) >= 2:
-                return
-            assert time.monotonic() < deadline, f"{worker} never got to epoch 2: {job.status}"
-            time.sleep(0.05)
+            return job.worker == worker and (job.detail or {}).get("epoch", 0) >= 2
+
+        wait_for(at_epoch_2, timeout, f"{worker} to get to epoch 2")
+
+
+def _wait_lease_expired(store: Store, job_id: int) -> None:
+    """Until the lease the job's last worker (killed, or never heard of again) held runs out."""
+    with store.sessions() as s:
+        expires = get_job(s, job_id).lease_expires_at
+    assert expires is not None
+    wait_for(lambda: utcnow() > expires, 30, "the lost worker's lease to run out")
 
 
 @pytest.mark.parametrize("backend", ["sqlite"], indirect=True)
@@ -57,7 +65,7 @@ def test_a_worker_killed_mid_job_requeues_it_once_then_the_job_fails(store):
         with store.sessions() as s:
             killed = get_job(s, job.id)
             assert killed.status is JobStatus.RUNNING and killed.attempts == attempt
-        time.sleep(1.2)  # the dead worker's lease runs out
+        _wait_lease_expired(store, job.id)
         if attempt == 1:  # any worker about to claim re-queues it; the next one takes it
             with store.sessions() as s:
                 [requeued] = requeue_expired(s)
@@ -99,11 +107,13 @@ def test_two_worker_processes_on_postgresql_never_run_one_job_twice(store):
 
 
 def _wait_stage(store: Store, job_id: int, stage: str, timeout: float = 180) -> None:
-    deadline = time.monotonic() + timeout
     with store.sessions() as s:
-        while (get_job(s, job_id).detail or {}).get("stage") != stage:
-            assert time.monotonic() < deadline, f"the job never reached stage {stage!r}"
-            time.sleep(0.02)
+        wait_for(
+            lambda: (get_job(s, job_id).detail or {}).get("stage") == stage,
+            timeout,
+            f"the job to reach stage {stage!r}",
+            interval_s=0.02,
+        )
 
 
 @pytest.mark.slow
@@ -123,7 +133,7 @@ def test_a_worker_killed_during_the_gate_leaves_one_checkpoint_for_the_job(store
     with store.sessions() as s:
         [orphan] = s.query(Checkpoint).filter(Checkpoint.parent_id == store.novice_id).all()
         assert orphan.config["job_id"] == job.id and orphan.gate_report is None
-    time.sleep(1.2)  # the dead worker's lease runs out; the next worker re-queues the job
+    _wait_lease_expired(store, job.id)  # then the next worker re-queues the job
     assert make_worker(store, "survivor", lease_s=5.0).run(exit_when_idle=True) == 1
     with store.sessions() as s:
         done = get_job(s, job.id)
@@ -166,7 +176,7 @@ def test_a_retry_discards_a_candidate_whose_file_was_lost_and_retrains(store, tm
             trained_on=store.trained,
         )
         orphan_id, orphan_sha = orphan.id, orphan.sha256
-    time.sleep(0.05)
+    _wait_lease_expired(store, job.id)  # the first attempt's (0.01 s) is lost
     assert make_worker(store, "survivor").run(exit_when_idle=True) == 1
     with store.sessions() as s:
         done = get_job(s, job.id)
