@@ -98,6 +98,15 @@ def test_a_slow_viewer_gets_the_newest_frame_and_holds_nobody_up():
     asyncio.run(scenario())
 
 
+async def _scheduled_deliveries_done() -> None:
+    """Return once every delivery the hub has scheduled on the running loop has run: the
+    hub schedules them with ``call_soon_threadsafe``, whose callbacks run in order."""
+    loop = asyncio.get_running_loop()
+    done = loop.create_future()
+    loop.call_soon_threadsafe(done.set_result, None)
+    await done
+
+
 def test_a_viewer_far_behind_is_resynced_not_buffered_forever():
     async def scenario() -> None:
         hub = SortieHub(asyncio.get_running_loop())
@@ -105,7 +114,7 @@ def test_a_viewer_far_behind_is_resynced_not_buffered_forever():
         hub.add(viewer)
         for i in range(1000):
             hub.publish_json({"type": "step", "t": i})
-        await asyncio.sleep(0.05)
+        await _scheduled_deliveries_done()
         texts, _ = await viewer.next_batch()
         assert len(texts) <= 300
         assert json.loads(texts[-1]) == {"type": "step", "t": 999}
