@@ -12,16 +12,15 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
-from typing import Any
 
 from core.runner.interfaces import FrameSource
 from core.runner.types import Frame
 from core.sim.kinematics import StepSizes
-from core.vehicle.config import VehicleConfig
+from core.vehicle.config import SimSettings, VehicleConfig
 from core.vehicle.events import FailsafeEvent
 from core.vehicle.failsafes import PoseFence, RiverCorridorFence
 from core.vehicle.mavsdk_vehicle import MavsdkVehicle, VehicleLinkError
-from core.vehicle.simulator import MavlinkVehicleSim, SimSettings
+from core.vehicle.simulator import MavlinkVehicleSim
 from core.vehicle.video import FreshestFrameReader
 
 SIM_SCHEME = "mavlink-sim"
@@ -55,7 +54,7 @@ class VehicleLink:
     sim: MavlinkVehicleSim | None = None
     _closers: list[Callable[[], None]] = field(default_factory=list)
 
-    def __iter__(self) -> Iterator[Any]:
+    def __iter__(self) -> Iterator[MavsdkVehicle | FrameSource]:
         """Unpacks as ``vehicle, frames``."""
         return iter((self.vehicle, self.frames))
 

@@ -13,6 +13,7 @@ from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
 from server.sorties.hub import FRAME_RGB_JPEG, SortieHub, Viewer, frame_message
+from tests.polling import wait_for
 from tests.server.conftest import SortieSocket
 
 pytestmark = pytest.mark.timeout(120)
@@ -57,12 +58,13 @@ def test_a_dropped_connection_resumes_on_the_current_step(server, tokens):
             ws = SortieSocket(conn)
             again = ws.next("proposal", where=lambda m: m["t"] == 0)
             assert again["action"] == first["action"]  # the same proposal, not a new sample
-            deadline = time.monotonic() + 10
-            while (
-                not any(f[0] == FRAME_RGB_JPEG for f in ws.frames) and time.monotonic() < deadline
-            ):
-                with contextlib.suppress(TimeoutError):
+
+            def jpeg_received() -> bool:
+                with contextlib.suppress(TimeoutError):  # reading is what stores the frames
                     ws.next("never", timeout=0.5)
+                return any(f[0] == FRAME_RGB_JPEG for f in ws.frames)
+
+            wait_for(jpeg_received, 10, "the open step's JPEG after the reconnect")
             assert any(f[0] == FRAME_RGB_JPEG and f[1:5] == b"\0\0\0\0" for f in ws.frames)
             ws.send(type="decide", t=0, action=None)
             assert ws.next("step", where=lambda m: m["t"] == 0)["executed"] == first["action"]
@@ -96,6 +98,15 @@ def test_a_slow_viewer_gets_the_newest_frame_and_holds_nobody_up():
     asyncio.run(scenario())
 
 
+async def _scheduled_deliveries_done() -> None:
+    """Return once every delivery the hub has scheduled on the running loop has run: the
+    hub schedules them with ``call_soon_threadsafe``, whose callbacks run in order."""
+    loop = asyncio.get_running_loop()
+    done = loop.create_future()
+    loop.call_soon_threadsafe(done.set_result, None)
+    await done
+
+
 def test_a_viewer_far_behind_is_resynced_not_buffered_forever():
     async def scenario() -> None:
         hub = SortieHub(asyncio.get_running_loop())
@@ -103,7 +114,7 @@ def test_a_viewer_far_behind_is_resynced_not_buffered_forever():
         hub.add(viewer)
         for i in range(1000):
             hub.publish_json({"type": "step", "t": i})
-        await asyncio.sleep(0.05)
+        await _scheduled_deliveries_done()
         texts, _ = await viewer.next_batch()
         assert len(texts) <= 300
         assert json.loads(texts[-1]) == {"type": "step", "t": 999}
