@@ -94,7 +94,7 @@ def fly(server: LiveServer, token: str, args: argparse.Namespace) -> dict[str, A
             c.post(f"/api/sorties/{sid}/stop")
         flown_s = time.monotonic() - t0
         # The sortie has ended (GET .../online answers 404 now): its retrainer still knows.
-        retrainer = server.app.state.online_retrainers[sid]
+        retrainer = server.state.online_retrainers[sid]
         jobs = list(retrainer.jobs)
         deadline = time.monotonic() + args.settle_s
         while True:  # the last online job may still be gating: let it finish
