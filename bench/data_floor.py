@@ -24,10 +24,11 @@ import torch
 from bench.reporting import machine_context, write_results
 from core.buffer import HitlBuffer, HitlStep
 from core.learn.data_floor import usable_interventions
+from core.learn.gate_settings import FULL_GATE
 from core.learn.product_default import PRODUCT_DEFAULT_MIN_INTERVENTIONS, product_default
 from core.learn.retrain import retrain
 from core.learn.rollout import make_env_factory
-from core.learn.validation_gate import FULL_GATE, ActiveEvalCache, run_gate
+from core.learn.validation_gate import ActiveEvalCache, run_gate
 from core.model.checkpoint import load_checkpoint, save_checkpoint
 from core.overseer.scripted import ScriptedOverseer
 from core.runner import ScriptedDecider, fly_episode, sim_rig

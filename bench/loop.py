@@ -362,10 +362,11 @@ def profile_components(
     swap."""
     import torch
 
+    from core.learn.gate_settings import FULL_GATE, gate_specs
     from core.learn.product_default import product_default
     from core.learn.retrain import retrain
     from core.learn.rollout import make_env_factory
-    from core.learn.validation_gate import FULL_GATE, gate_specs, run_gate
+    from core.learn.validation_gate import run_gate
     from core.model.checkpoint import save_checkpoint
     from storage.checkpoints import get_checkpoint
     from storage.dataset import build_buffer, build_shadow_episodes, recent_sorties

@@ -46,8 +46,6 @@ import torch
 from core.buffer import HitlBuffer
 from core.learn.batch import build_batch
 from core.learn.gate_settings import (
-    FULL_GATE,
-    GATE_RIVER_SEEDS,
     GateCheck,
     GateSettings,
     gate_specs,
@@ -67,19 +65,15 @@ from core.model import RiverNet
 from core.model.checkpoint import CheckpointError, config_diff, load_checkpoint
 
 __all__ = [
-    "FULL_GATE",
-    "GATE_RIVER_SEEDS",
     "ActiveEvalCache",
     "FlightKey",
     "GateReport",
-    "GateSettings",
     "LookCallback",
     "ShadowEpisodes",
     "ShadowFigures",
     "flight_key",
     "fly_paired",
     "fly_specs",
-    "gate_specs",
     "load_candidate",
     "losses_check",
     "reference_flights",

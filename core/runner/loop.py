@@ -150,8 +150,16 @@ class StepLoop:
         if self._ended:
             return
         self._ended = True
+        # Every observer hears the end (the sink flushes, the map marks the sortie ended)
+        # even when one of them fails; the first failure is raised once all were told.
+        failure: BaseException | None = None
         for o in self.observers:
-            o.on_end(reason)
+            try:
+                o.on_end(reason)
+            except Exception as exc:  # re-raised below, once the others were told
+                failure = failure or exc
+        if failure is not None:
+            raise failure
 
     @property
     def pending_proposal(self) -> Proposal | None:

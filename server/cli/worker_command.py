@@ -71,8 +71,8 @@ def worker_command(
     """
     from dataclasses import replace
 
+    from core.learn.gate_settings import FULL_GATE, GateSettings
     from core.learn.product_default import PRODUCT_DEFAULT_MIN_INTERVENTIONS
-    from core.learn.validation_gate import FULL_GATE, GateSettings
     from server.worker import Worker, WorkerSettings
     from server.worker.process import default_worker_name, warm_up
     from storage.errors import DatabaseNotMigratedError, DatabaseUnreachableError

@@ -26,20 +26,13 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from core.learn import EmptyBufferError, EpochReport, RetrainConfigError, RetrainDivergedError
 from core.learn.data_floor import TooFewInterventionsError, check_enough_interventions
+from core.learn.gate_settings import FULL_GATE, GateSettings, gate_specs
 from core.learn.job_spec import RetrainSpec, resolve_retrain_spec
 from core.learn.methods import UnknownMethodError
 from core.learn.product_default import PRODUCT_DEFAULT_MIN_INTERVENTIONS
 from core.learn.retrain import retrain
 from core.learn.rollout import EnvFactory, make_env_factory
-from core.learn.validation_gate import (
-    FULL_GATE,
-    ActiveEvalCache,
-    GateReport,
-    GateSettings,
-    gate_specs,
-    reference_flights,
-    run_gate,
-)
+from core.learn.validation_gate import ActiveEvalCache, GateReport, reference_flights, run_gate
 from core.model import RiverNet
 from core.model.checkpoint import Checkpoint as LoadedCheckpoint
 from core.model.checkpoint import CheckpointError, save_checkpoint

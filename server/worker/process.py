@@ -20,8 +20,8 @@ from sqlalchemy import Engine
 from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import Session, sessionmaker
 
+from core.learn.gate_settings import FULL_GATE, GateSettings
 from core.learn.product_default import PRODUCT_DEFAULT_MIN_INTERVENTIONS
-from core.learn.validation_gate import FULL_GATE, GateSettings
 from server.worker.job_runner import JobOutcome, JobRunner
 from server.worker.lease import LeaseKeeper
 from storage.db import make_sessionmaker

@@ -15,7 +15,7 @@ from dataclasses import replace
 import pytest
 from playwright.sync_api import expect
 
-from core.learn.validation_gate import GateSettings
+from core.learn.gate_settings import GateSettings
 from core.model.checkpoint import load_checkpoint, save_checkpoint
 from server.worker import Worker, WorkerSettings
 from server.worker.job_runner import resolve_path

@@ -15,8 +15,9 @@ from typing import Any
 import pytest
 import torch
 
+from core.learn.gate_settings import FULL_GATE
 from core.learn.rollout import EnvFactory, make_env_factory
-from core.learn.validation_gate import FULL_GATE, GateReport, run_gate
+from core.learn.validation_gate import GateReport, run_gate
 from core.model import RiverNet
 from core.model.checkpoint import Checkpoint, CheckpointMeta, load_checkpoint, save_checkpoint
 from tests.core.learn.broken_policies import BROKEN
@@ -78,7 +79,8 @@ def test_the_reference_flies_the_gate_as_it_flies_the_benchmark(novice, flights)
     """Sampled, as the sorties and the benchmark fly: the novice's mean over the gate's
     episodes lies in the benchmark's CI95 for it on held-out ICs. Greedy flights (the old
     gate's) fall far below it: the novice's argmax drifts out of the corridor."""
-    from core.learn.validation_gate import fly_specs, gate_specs, reference_flights
+    from core.learn.gate_settings import gate_specs
+    from core.learn.validation_gate import fly_specs, reference_flights
 
     held_out = json.loads(PAPER_RESULTS.read_text())["by_overseer"]["conservative"]["heldout"]
     low, high = held_out["novice"]["ci95"]

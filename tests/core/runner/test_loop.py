@@ -244,3 +244,19 @@ def test_a_step_is_simulated_once_more_only_when_overridden(env, novice, overrid
         if override:
             expected.append(tuple(step.executed_action))
     assert moves == expected
+
+
+class _FailingEnd(LoopObserver):
+    def on_end(self, reason: str | None) -> None:
+        raise RuntimeError("this observer could not flush")
+
+
+def test_every_observer_hears_the_end_when_one_fails_and_the_failure_is_raised(env, novice):
+    first, last = Ends(), Ends()
+    loop, _ = make_loop(env, novice, observers=[first, _FailingEnd(), last])
+    loop.step()
+    with pytest.raises(RuntimeError, match="could not flush"):
+        loop.end("stopped by the pilot")
+    assert first.reasons == ["stopped by the pilot"]
+    assert last.reasons == ["stopped by the pilot"]
+    assert loop.ended

@@ -10,7 +10,7 @@ import pytest
 from sqlalchemy import Engine
 from sqlalchemy.orm import Session, sessionmaker
 
-from core.learn.validation_gate import GateSettings
+from core.learn.gate_settings import GateSettings
 from core.model.checkpoint import load_checkpoint
 from server.worker import Worker, WorkerSettings
 from storage.checkpoints import promote, register_candidate

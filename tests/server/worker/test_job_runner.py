@@ -10,7 +10,7 @@ import torch
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
-from core.learn.validation_gate import GATE_RIVER_SEEDS
+from core.learn.gate_settings import GATE_RIVER_SEEDS, gate_specs
 from core.model.checkpoint import CheckpointMeta, load_checkpoint, save_checkpoint
 from server.worker.job_runner import JobOutcome
 from server.worker.requests import RetrainRequestError, queue_retrain
@@ -212,7 +212,7 @@ def test_online_jobs_fly_each_checkpoint_once_and_build_no_river_in_a_job(store,
     settings = WorkerSettings(name="w-online", poll_s=0.05, gate=PASSING_GATE)
     worker = Worker(store.engine, store.data_dir, settings)
     worker.runner.prepare()  # as run() does before its first claim
-    specs = tuple(validation_gate.gate_specs(PASSING_GATE))
+    specs = tuple(gate_specs(PASSING_GATE))
     with store.sessions() as s:
         novice_sha = get_checkpoint(s, store.novice_id).sha256
     assert (
