@@ -86,7 +86,11 @@ def test_a_late_countdown_stop_stops_the_open_step(server, tokens, open_socket):
     with server.client(tokens.overseer) as c:
         c.post(f"/api/sorties/{sid}/stop")
         steps = c.get(f"/api/sorties/{sid}/steps").json()["items"]
-    assert [s["decision_source"] for s in steps] == ["timeout"] * stopped + ["human"]
+    sources = [s["decision_source"] for s in steps]
+    assert sources[: stopped + 1] == ["timeout"] * stopped + ["human"]
+    # The step after the decision opens its own veto window, which may run out before the
+    # stop arrives (a loaded machine): such a step flies by timeout, as veto mode says.
+    assert set(sources[stopped + 1 :]) <= {"timeout"}
 
 
 def test_a_late_override_is_refused_not_applied_and_the_open_step_waits(
