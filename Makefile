@@ -74,7 +74,7 @@ format: setup
 	$(VENV)/bin/ruff check --fix .
 
 typecheck: setup
-	$(VENV)/bin/mypy core storage server bench tests .ci/lockfile.py
+	$(VENV)/bin/mypy core storage server bench tests .ci/lockfile.py .ci/import_cycles.py
 
 pytest: setup system-deps
 	$(PY) -m pytest -q
