@@ -233,8 +233,12 @@ class StepLoop:
         executed = decision.executed(pending.proposal)
         # Only a record needs the outcome before the command; a loop without one (the
         # benchmarks) skips the preview's snapshot and restore.
-        previewing = self.sink is not None and isinstance(self.vehicle, Previewing)
-        predicted = self.vehicle.preview(executed) if previewing else None  # type: ignore[attr-defined]
+        vehicle = self.vehicle
+        predicted = (
+            vehicle.preview(executed)
+            if self.sink is not None and isinstance(vehicle, Previewing)
+            else None
+        )
         record = LoopStep(
             t=self._t,
             frame=pending.frame,

@@ -28,7 +28,8 @@ class SimVehicle:
         self.env = env
         self.display_size = display_size or env.config.display_size
         self._info: dict[str, Any] = {}
-        self._preview: tuple[Action, Execution, Any] | None = None
+        # (the action as a plain tuple, its execution, the state after it)
+        self._preview: tuple[tuple[int, ...], Execution, Any] | None = None
         self.holds = 0
 
     def start(
@@ -77,7 +78,7 @@ class SimVehicle:
         after = (self.env.snapshot(), self._info)
         self.env.restore(before)
         self._info = self.env.current_info()
-        self._preview = (tuple(action), execution, after)  # type: ignore[assignment]
+        self._preview = (tuple(action), execution, after)
         return execution
 
     def execute(self, action: Action) -> Execution:
