@@ -165,3 +165,41 @@ def test_veto_mode_counts_down_and_any_key_stops_it(pages: OpenPage, console: Li
     page.keyboard.press("Space")
     wait_executed(page, 1)
     assert steps_of(console, "olga", sortie["id"])["total"] == 2
+
+
+# A slow machine: every image takes 0.4 s to decode, four steps' worth at 10 Hz.
+SLOW_DECODE = """
+const decode = window.createImageBitmap.bind(window);
+window.createImageBitmap = (...args) =>
+  new Promise((done) => setTimeout(done, 400)).then(() => decode(...args));
+"""
+
+
+def test_the_fpv_keeps_drawing_while_frames_arrive_faster_than_they_decode(
+    pages: OpenPage, console: LiveConsole
+) -> None:
+    page = pages("olga")
+    page.add_init_script(SLOW_DECODE)
+    # Auto mode: the scripted overseer keeps the novice flying at 10 Hz without a person.
+    sortie = create_sortie(console, "olga", river_seed=7, mode="auto", step_hz=10)
+    page.goto(f"/overseer.html?sortie={sortie['id']}")
+    expect(page.get_by_test_id("link")).to_have_text("link ok")
+    page.click("#btn-start")
+
+    def drawn_t() -> int | None:
+        found = re.match(r"t=(\d+)", page.locator("#fpv-note").inner_text())
+        return int(found.group(1)) if found else None
+
+    first = wait_for(
+        lambda: (t := drawn_t()) is not None and t >= 10 and t,
+        timeout_s=30,
+        what="a frame past t=10 drawn while the sortie flies",
+    )
+    wait_for(
+        lambda: (t := drawn_t()) is not None and t > first,
+        timeout_s=30,
+        what="a newer frame drawn after it",
+    )
+    state = console.call("olga", "GET", f"/api/sorties/{sortie['id']}").json()["state"]
+    assert state == "running"  # drawn while frames kept coming, not only the last one
+    console.call("olga", "POST", f"/api/sorties/{sortie['id']}/stop")

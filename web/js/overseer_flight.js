@@ -45,8 +45,12 @@ export class FlightView {
     this.checkpoints = new Map();
     this.ckptChange = null; // {from, to, t}: the last hot-swap, shown in the top bar for a while
     this.failsafe = null; // the last failsafe event until the sortie runs again
+    // Newest frame received, and newest drawn, per kind: a frame older than one received
+    // is dropped unread; once decoded it is drawn unless a newer one was drawn meanwhile.
     this.lastRgbT = -1;
     this.lastMaskT = -1;
+    this.shownRgbT = -1;
+    this.shownMaskT = -1;
     this.stepTimes = [];
     this.fpv = new FpvView($("fpv"));
     this.chart = new StatsChart($("chart"));

@@ -172,7 +172,10 @@ export async function applyFrame(view, frame) {
       if (frame.t < view.lastRgbT) return;
       view.lastRgbT = frame.t;
       const image = await decodeImage(frame.payload, "image/jpeg");
-      if (frame.t < view.lastRgbT) return; // a newer one was decoded meanwhile
+      // Drop it only if a newer one was drawn meanwhile: dropping it because a newer one
+      // merely arrived would draw nothing at all while frames come faster than they decode.
+      if (frame.t < view.shownRgbT) return;
+      view.shownRgbT = frame.t;
       view.fpv.setRgb(image);
       $("fpv-empty").hidden = true;
       renderFpvNote(view);
@@ -180,7 +183,8 @@ export async function applyFrame(view, frame) {
       if (frame.t < view.lastMaskT) return;
       view.lastMaskT = frame.t;
       const image = await decodeImage(frame.payload, "image/png");
-      if (frame.t < view.lastMaskT) return;
+      if (frame.t < view.shownMaskT) return;
+      view.shownMaskT = frame.t;
       view.fpv.setMask(image);
       $("fpv-empty").hidden = true;
     }

@@ -138,9 +138,9 @@ export function renderTimers(view) {
   $("f-hz").textContent = `${stepRate(view).toFixed(1)} Hz`;
 }
 
-/** The note on the FPV: the frame's t and whether the mask is on. */
+/** The note on the FPV: the drawn frame's t and whether the mask is on. */
 export function renderFpvNote(view) {
-  const t = view.lastRgbT >= 0 ? `t=${view.lastRgbT} · ` : "";
+  const t = view.shownRgbT >= 0 ? `t=${view.shownRgbT} · ` : "";
   $("fpv-note").replaceChildren(`${t}mask ${view.fpv.showMask ? "on" : "off"} `, el("kbd", { text: "m" }));
 }
 
