@@ -122,3 +122,13 @@ def describe_action(action: Sequence[int] | np.ndarray) -> str:
     a = validate_action(action)
     parts = [f"{BRANCHES[i]} {CHOICE_NAMES[i][v]}" for i, v in enumerate(a) if v != NOOP_INDEX]
     return ", ".join(parts) if parts else "hold"
+
+
+def distinct_motions(switches: ActionSwitches) -> list[Action]:
+    """The distinct motions the vehicle can fly under ``switches``, each as its canonical
+    action (the effective action itself), in index order: 8 under the default switches
+    (hold, up, down, yaw left/right, forward, lateral left/right), 81 with both off."""
+    seen: dict[Action, None] = {}
+    for a in all_actions():
+        seen.setdefault(effective_action(a, switches), None)
+    return sorted(seen, key=action_to_index)

@@ -45,6 +45,11 @@ class HitlStep:
     # a^e stays what was actually flown (the observations that follow came from it), so
     # the executed-action rule below binds only decisions taken live.
     relabelled: bool = False
+    # An answered query (``core.queries``): the overseer, not shown the proposal, chose
+    # the motion a^h, and it flew. A label like an intervention, but m_t = 0: nothing was
+    # overridden. ``query_probability`` is the rule's inclusion probability of the step.
+    demonstrated: bool = False
+    query_probability: float = 1.0
 
     def __post_init__(self) -> None:
         obs = np.asarray(self.obs)
@@ -60,13 +65,39 @@ class HitlStep:
             object.__setattr__(self, "human_action", validate_action(self.human_action))
         if self.intervened and self.human_action is None:
             raise BufferError("an intervened step needs the human action")
+        if self.demonstrated:
+            if self.intervened:
+                raise BufferError("a step is an answered query or an intervention, not both")
+            if self.human_action is None:
+                raise BufferError("an answered query needs the demonstrated action")
+        if not 0.0 < float(self.query_probability) <= 1.0:
+            raise BufferError(
+                f"query_probability must be in (0, 1], got {self.query_probability!r}"
+            )
         if not self.relabelled:
-            if self.intervened and self.executed_action != self.human_action:
-                raise BufferError("on an intervened step the executed action is the human's")
-            if not self.intervened and self.executed_action != self.agent_action:
+            flew_human = self.intervened or self.demonstrated
+            if flew_human and self.executed_action != self.human_action:
+                raise BufferError(
+                    "on an intervened or demonstrated step the executed action is the human's"
+                )
+            if not flew_human and self.executed_action != self.agent_action:
                 raise BufferError("on an approved step the executed action is the agent's")
         if self.end_reason is not None and not isinstance(self.end_reason, EndReason):
             object.__setattr__(self, "end_reason", EndReason(self.end_reason))
+
+    @property
+    def is_label(self) -> bool:
+        """A label of the overseer's own motion: an intervention or an answered query."""
+        return self.intervened or self.demonstrated
+
+    @property
+    def label_weight(self) -> float:
+        """The label's importance weight: 1 / inclusion probability for an answered query
+        (so a learner sees the states in the proportions they were flown), 1 for an
+        intervention, 0 for a step that is no label."""
+        if self.demonstrated:
+            return 1.0 / float(self.query_probability)
+        return 1.0 if self.intervened else 0.0
 
     @property
     def is_preference(self) -> bool:
@@ -101,6 +132,15 @@ class HitlBuffer:
     @property
     def n_preferences(self) -> int:
         return sum(s.is_preference for s in self.steps())
+
+    @property
+    def n_demonstrations(self) -> int:
+        return sum(s.demonstrated for s in self.steps())
+
+    @property
+    def n_labels(self) -> int:
+        """Interventions plus answered queries."""
+        return sum(s.is_label for s in self.steps())
 
     @property
     def intervention_rate(self) -> float:

@@ -115,6 +115,45 @@ def paired_difference(
     return summarise(x - y, seed=seed, resamples=resamples)
 
 
+# Student t quantiles t_{0.975, df} for df = 1..30 (beyond, the Cornish-Fisher expansion
+# below is within 1e-4); the package set carries no scipy, and a table is exact.
+_T975 = (
+    12.7062, 4.3027, 3.1824, 2.7764, 2.5706, 2.4469, 2.3646, 2.3060, 2.2622, 2.2281,
+    2.2010, 2.1788, 2.1604, 2.1448, 2.1314, 2.1199, 2.1098, 2.1009, 2.0930, 2.0860,
+    2.0796, 2.0739, 2.0687, 2.0639, 2.0595, 2.0555, 2.0518, 2.0484, 2.0452, 2.0423,
+)  # fmt: skip
+
+
+def t_quantile_975(df: int) -> float:
+    """t_{0.975, df}, the two-sided 95 % critical value of Student's t with ``df`` dof."""
+    if df < 1:
+        raise StatsError(f"a t interval needs at least 1 degree of freedom, got {df}")
+    if df <= len(_T975):
+        return _T975[df - 1]
+    z = 1.959964
+    return z + (z**3 + z) / (4 * df) + (5 * z**5 + 16 * z**3 + 3 * z) / (96 * df**2)
+
+
+def paired_t_interval(a: Sequence[float] | np.ndarray, b: Sequence[float] | np.ndarray) -> Summary:
+    """Mean and 95 % paired t-interval of the per-seed difference a - b.
+
+        d_i = a_i - b_i,  dbar +- t_{0.975, n-1} s_d / sqrt(n)
+
+    Honest at n = 5 where a percentile bootstrap is not: the bootstrap's interval is too
+    narrow for so few seeds (it ignores that s_d itself is uncertain); t's heavier tails
+    carry that. One pair gives the degenerate interval (d, d): no spread is known.
+    """
+    x, y = _as_sample(a), _as_sample(b)
+    if x.shape != y.shape:
+        raise StatsError(f"paired samples differ in size: {x.size} vs {y.size}")
+    d = x - y
+    mean, sd = float(d.mean()), sample_std(d)
+    if d.size == 1:
+        return Summary(n=1, mean=mean, std=0.0, ci95=(mean, mean))
+    half = t_quantile_975(d.size - 1) * sd / float(np.sqrt(d.size))
+    return Summary(n=int(d.size), mean=mean, std=sd, ci95=(mean - half, mean + half))
+
+
 def direction_verdict(diff: Summary, sign: int = 1) -> Verdict:
     """Three-valued verdict on "sign * difference > 0" from its CI95.
 

@@ -39,6 +39,11 @@ class HitlBatch:
     valid: Tensor  # (N, T) bool, a real step that is not excluded
     pref: Tensor  # (N, T) bool, valid and in D_pref (Eq. pref_dataset)
     fingerprint: str  # sha256 over the recorded data, for the checkpoint's lineage
+    # Answered queries (``core.buffer.HitlStep.demonstrated``): valid steps whose a^h the
+    # overseer chose with the proposal hidden; m_t = 0 there. The paper's seven methods
+    # read m_t only, so they learn from interventions exactly as the paper does.
+    demonstrated: Tensor  # (N, T) bool
+    label_weight: Tensor  # (N, T) float, HitlStep.label_weight on valid steps, else 0
 
     @property
     def n_episodes(self) -> int:
@@ -60,6 +65,16 @@ class HitlBatch:
         """|D_pref| among valid steps."""
         return int(self.pref.sum())
 
+    @property
+    def n_demonstrations(self) -> int:
+        """Valid answered queries."""
+        return int(self.demonstrated.sum())
+
+    @property
+    def n_labels(self) -> int:
+        """Valid interventions plus valid answered queries."""
+        return self.n_interventions + self.n_demonstrations
+
 
 def build_batch(buffer: HitlBuffer, cfg: RiverNetConfig) -> HitlBatch:
     """Pad ``buffer`` into a ``HitlBatch``; raise ``EmptyBufferError`` if nothing is usable."""
@@ -71,6 +86,8 @@ def build_batch(buffer: HitlBuffer, cfg: RiverNetConfig) -> HitlBatch:
     acts = np.full((4, N, T, cfg.n_branches), NOOP, dtype=np.int64)  # prev, a^a, a^h, a^e
     flags = np.zeros((4, N, T), dtype=bool)  # m, in_episode, excluded, pref
     label = np.zeros((N, T), dtype=np.float32)
+    demonstrated = np.zeros((N, T), dtype=bool)
+    weight = np.zeros((N, T), dtype=np.float32)
     for i, ep in enumerate(episodes):
         n = len(ep)
         obs[i, :n] = np.stack([s.obs for s in ep])
@@ -83,12 +100,18 @@ def build_batch(buffer: HitlBuffer, cfg: RiverNetConfig) -> HitlBatch:
         flags[2, i, :n] = [s.excluded for s in ep]
         flags[3, i, :n] = [s.is_preference for s in ep]
         label[i, :n] = [s.label for s in ep]
+        demonstrated[i, :n] = [s.demonstrated for s in ep]
+        weight[i, :n] = [s.label_weight for s in ep]
     valid = flags[1] & ~flags[2]
     if not valid.any():
         raise EmptyBufferError(f"all {int(flags[1].sum())} steps of the buffer are excluded")
     h = hashlib.sha256()
     for arr in (obs, acts, flags, label):
         h.update(np.ascontiguousarray(arr).tobytes())
+    if demonstrated.any():  # buffers without queries keep the fingerprints they had
+        for arr in (demonstrated, weight):
+            h.update(np.ascontiguousarray(arr).tobytes())
+    weight = np.where(valid, weight, 0.0).astype(np.float32)
     a = torch.from_numpy(acts)
     return HitlBatch(
         obs=torch.from_numpy(obs),
@@ -102,4 +125,6 @@ def build_batch(buffer: HitlBuffer, cfg: RiverNetConfig) -> HitlBatch:
         valid=torch.from_numpy(valid),
         pref=torch.from_numpy(flags[3] & valid),
         fingerprint=h.hexdigest(),
+        demonstrated=torch.from_numpy(demonstrated & valid),
+        label_weight=torch.from_numpy(weight),
     )

@@ -91,6 +91,7 @@ def retrain(
         n_steps=batch.n_steps,
         n_interventions=batch.n_interventions,
         n_preferences=batch.n_preferences,
+        n_demonstrations=batch.n_demonstrations,
     )
 
     for p in net.encoder.parameters():
@@ -121,6 +122,8 @@ def retrain(
             "n_interventions": batch.n_interventions,
             "n_preferences": batch.n_preferences,
             "fingerprint": batch.fingerprint,
+            # Only when there are any: checkpoints of query-free buffers stay as they were.
+            **({"n_demonstrations": batch.n_demonstrations} if batch.n_demonstrations else {}),
         },
         metrics={
             k: v

@@ -82,6 +82,9 @@ class RetrainStats:
     n_steps: int = 0
     n_interventions: int = 0
     n_preferences: int = 0
+    # Answered queries in the buffer (labels besides the interventions); the product
+    # default learns from them, the paper's seven methods do not read them.
+    n_demonstrations: int = 0
     noop_reason: str | None = None
     skipped_terms: list[str] = field(default_factory=list)
     # SPAR-HA's early stopping: held-out intervened steps, -log pi(a^h|s) on them before

@@ -28,7 +28,7 @@ from core.actions import (
     Action,
     ActionSwitches,
     action_to_index,
-    all_actions,
+    distinct_motions,
     effective_action,
     index_to_action,
     validate_action,
@@ -116,15 +116,9 @@ class OverseerDecision:
 
 
 def canonical_candidates(switches: ActionSwitches) -> list[Action]:
-    """The distinct motions among the 81 actions, each as its canonical representative.
-
-    Under the switches many actions execute the same motion; the representative is the
-    effective action itself (an action whose effective action is itself), in index order.
-    """
-    seen: dict[Action, None] = {}
-    for a in all_actions():
-        seen.setdefault(effective_action(a, switches), None)
-    return sorted(seen, key=action_to_index)
+    """The distinct motions among the 81 actions, each as its canonical representative
+    (``core.actions.distinct_motions``): the overseer's candidate overrides."""
+    return distinct_motions(switches)
 
 
 class ScriptedOverseer:

@@ -17,6 +17,7 @@ from core.runner.loop import Held, LoopStateError, StepLoop, Stepped, StepReques
 from core.runner.observers import LoopObserver
 from core.runner.pilots import Pilot
 from core.runner.policy_slot import PolicySlot, SwapRefusedError
+from core.runner.querying import Demonstrator, QueryingDecider, with_queries
 from core.runner.rigs import Rig, link_rig, sim_rig
 from core.runner.segmenters import GroundTruthSegmenter
 from core.runner.sim_vehicle import SimVehicle
@@ -38,6 +39,7 @@ __all__ = [
     "DecisionConflictError",
     "DecisionGate",
     "DecisionOrigin",
+    "Demonstrator",
     "Episode",
     "Execution",
     "Frame",
@@ -51,6 +53,7 @@ __all__ = [
     "Pilot",
     "PolicySlot",
     "Proposal",
+    "QueryingDecider",
     "Rig",
     "ScriptedDecider",
     "SimVehicle",
@@ -64,4 +67,5 @@ __all__ = [
     "hitl_step",
     "link_rig",
     "sim_rig",
+    "with_queries",
 ]

@@ -9,6 +9,7 @@ from __future__ import annotations
 import time
 
 from core.overseer.scripted import ScriptedOverseer
+from core.queries.types import QueryAnswer, QueryAsk, QueryResult
 from core.runner.interfaces import DecisionRequest
 from core.runner.types import Decision, DecisionOrigin
 from core.sim import RiverEnv
@@ -35,6 +36,18 @@ class ScriptedDecider:
             latency_ms=(time.monotonic() - started) * 1e3,
             reason=d.reason if d.intervene else None,
             detail=d,
+        )
+
+    def demonstrate(self, request: DecisionRequest, ask: QueryAsk) -> Decision:
+        """Answer a query with the overseer's own best motion (it never says "can't tell")."""
+        started = time.monotonic()
+        best = self.overseer.best_action(self.env)
+        latency = (time.monotonic() - started) * 1e3
+        return Decision(
+            origin=DecisionOrigin.SCRIPTED,
+            human_action=best,
+            latency_ms=latency,
+            query=QueryResult(ask, QueryAnswer.DEMONSTRATED, latency),
         )
 
 

@@ -83,5 +83,6 @@ class PolicySlot:
             probs=step.probs,
             reward_estimate=step.reward_estimate,
             checkpoint_id=self._checkpoint_id,
+            features=step.h.detach().reshape(-1).numpy(),
         )
         return proposal, step.h

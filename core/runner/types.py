@@ -12,6 +12,7 @@ import numpy as np
 from core.actions import Action, validate_action
 from core.buffer import HitlStep
 from core.end_reasons import EndReason
+from core.queries.types import QueryResult
 
 
 @dataclass(frozen=True)
@@ -102,6 +103,8 @@ class Proposal:
     probs: np.ndarray  # (4, 3) per-branch probabilities
     reward_estimate: float  # R_phi(s, a^a)
     checkpoint_id: int | None  # the store's id of the proposing checkpoint, when known
+    # z_t, the GRU output the heads read (latent,), for query rules that look at states.
+    features: np.ndarray | None = None
 
 
 class DecisionOrigin(StrEnum):
@@ -125,15 +128,26 @@ class Decision:
     reason: str | None = None  # why it was overridden (the scripted overseer says)
     detail: Any = None  # the decider's own record (e.g. an ``OverseerDecision``)
     taken_at: float | None = None  # time.monotonic() when it was taken (a person's click)
+    # The step was asked as a query (``core.queries``): answered (``human_action`` is the
+    # demonstrated motion, it flew) or skipped (then decided as any other step).
+    query: QueryResult | None = None
 
     def __post_init__(self) -> None:
         if self.human_action is not None:
             object.__setattr__(self, "human_action", validate_action(self.human_action))
+        if self.demonstrated and self.human_action is None:
+            raise ValueError("an answered query needs the demonstrated motion")
+
+    @property
+    def demonstrated(self) -> bool:
+        """The overseer was asked and chose the motion (a label, not an intervention)."""
+        return self.query is not None and self.query.demonstrated
 
     @property
     def intervened(self) -> bool:
-        """m_t: the proposal was replaced (``human_action`` flew)."""
-        return self.human_action is not None
+        """m_t: the overseer replaced the proposal it saw (``human_action`` flew). An answered
+        query also flies ``human_action``, but its proposal was hidden: not an override."""
+        return self.human_action is not None and not self.demonstrated
 
     @property
     def overseer_intervened(self) -> bool:
@@ -143,7 +157,7 @@ class Decision:
         return self.intervened and self.origin is not DecisionOrigin.AUTO
 
     def executed(self, proposal: Proposal) -> Action:
-        """a^e = a^h if m else a^a."""
+        """a^e = a^h if the overseer overrode or demonstrated, else a^a."""
         return self.human_action if self.human_action is not None else proposal.action
 
 
@@ -211,7 +225,10 @@ def hitl_step(
     end_reason = outcome.end_reason if outcome is not None and done else None
     # The paper drops the terminal transition of a violation nobody prevented.
     excluded = bool(
-        end_reason is not None and end_reason.is_safety_violation and not decision.intervened
+        end_reason is not None
+        and end_reason.is_safety_violation
+        and not decision.intervened
+        and not decision.demonstrated
     )
     return HitlStep(
         obs=np.asarray(obs, dtype=np.uint8),
@@ -219,6 +236,10 @@ def hitl_step(
         human_action=decision.human_action,
         executed_action=decision.executed(proposal),
         intervened=decision.intervened,
+        demonstrated=decision.demonstrated,
+        query_probability=decision.query.ask.probability
+        if decision.query is not None and decision.demonstrated
+        else 1.0,
         label=decision.label,
         agent_logp=proposal.logp,
         true_reward=float(outcome.reward)

@@ -5,7 +5,18 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bench.paper.stats import StatsError, bootstrap_ci95, moving_average, sample_std, summarise
+from bench.paper.stats import (
+    INCONCLUSIVE,
+    StatsError,
+    bootstrap_ci95,
+    direction_verdict,
+    moving_average,
+    paired_difference,
+    paired_t_interval,
+    sample_std,
+    summarise,
+    t_quantile_975,
+)
 
 
 def test_summary_matches_numpy_and_ci_brackets_the_mean():
@@ -54,3 +65,19 @@ def test_moving_average_trailing_window():
     assert moving_average([], 5) == []
     with pytest.raises(StatsError):
         moving_average(flags, 0)
+
+
+def test_the_paired_t_interval_is_wider_than_the_bootstrap_at_five_seeds() -> None:
+    a, b = [30.0, 25.0, 40.0, 20.0, 35.0], [17.0, 18.0, 20.0, 15.0, 16.0]
+    t = paired_t_interval(a, b)
+    # d = 13, 7, 20, 5, 19: mean 12.8, s_d 6.797, t_{0.975,4} = 2.776 -> half-width 8.44.
+    assert t.mean == pytest.approx(12.8) and t.ci95[0] == pytest.approx(4.3605, abs=1e-3)
+    boot = paired_difference(a, b, seed=0)
+    assert t.ci95[0] < boot.ci95[0] and t.ci95[1] > boot.ci95[1]
+    # A sign that differs across seeds keeps zero inside: the verdict cannot hold.
+    mixed = paired_t_interval([1.0, -3.0, 2.0, 4.0, -1.0], [0.0] * 5)
+    assert direction_verdict(mixed) == INCONCLUSIVE
+    assert t_quantile_975(4) == pytest.approx(2.7764)
+    assert t_quantile_975(60) == pytest.approx(2.0003, abs=1e-3)
+    with pytest.raises(StatsError):
+        paired_t_interval([1.0, 2.0], [1.0])
