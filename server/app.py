@@ -47,6 +47,7 @@ from server.bootstrap import ADMIN_USERNAME, open_store
 from server.log_redaction import install_token_redaction
 from server.login_limits import LoginLimiter, LoginLimits
 from server.map import MapServer, map_observer_factory, site_map_observer_factory
+from server.map import proxy as map_proxy
 from server.segmenter_settings import SegmenterSettings
 from server.settings import ServerSettings
 from server.sorties.manager import ObserverFactory, SortieManager
@@ -178,6 +179,8 @@ def create_app(
         lifespan=lifespan,
     )
     app.include_router(api_router())
+    # The 3-D map through this origin (/map/), behind the console's login (issue 20).
+    app.include_router(map_proxy.router)
     routes = api_routes()
     declare_errors(app, routes)
     app.add_middleware(BodyLimit, max_body_bytes=settings.max_body_bytes)
@@ -207,9 +210,17 @@ def create_app(
 
 
 def _start_map(settings: ServerSettings) -> MapServer:
+    # viser's own port stays on loopback: browsers reach the map at /map/ through the
+    # console, which checks the session (server.map.proxy).
+    map_proxy.require_loopback(settings.map_host)
     map_server = MapServer(host=settings.map_host, port=settings.map_port)
     map_server.start()
-    log.info("3-D map on %s", settings.map_url)
+    log.info(
+        "3-D map at %s%s (viser on %s, loopback only)",
+        settings.console_url,
+        map_proxy.MAP_PATH,
+        settings.map_url,
+    )
     return map_server
 
 

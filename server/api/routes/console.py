@@ -11,6 +11,7 @@ from core.runner import GateMode
 from core.sim.presets import PRESETS
 from server.api.strict_json import StrictJSONRoute
 from server.deps import AnyRole, StateDep
+from server.map.proxy import MAP_PATH
 
 router = APIRouter(tags=["console"], route_class=StrictJSONRoute)
 
@@ -27,7 +28,8 @@ KEYS = {
 def console(principal: AnyRole, state: StateDep) -> dict[str, object]:
     """Map URL, modes, presets, branch names and keys, version."""
     return {
-        "map_url": state.settings.map_url if state.map_server is not None else None,
+        # Same origin, behind the same login (server.map.proxy); never viser's own port.
+        "map_url": MAP_PATH if state.map_server is not None else None,
         "modes": [str(m) for m in GateMode],
         "presets": sorted(PRESETS),
         "branches": list(BRANCHES),
