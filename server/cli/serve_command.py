@@ -14,7 +14,10 @@ from server.settings import ServerSettings
 def serve_command(
     host: Annotated[str | None, typer.Option(help="Address to bind (default 127.0.0.1).")] = None,
     port: Annotated[int | None, typer.Option(help="Console port (default 8000).")] = None,
-    map_port: Annotated[int | None, typer.Option(help="viser map port (default 8080).")] = None,
+    map_port: Annotated[
+        int | None,
+        typer.Option(help="viser's internal loopback port (default 8080; browsers use /map/)."),
+    ] = None,
     data_dir: Annotated[
         Path | None, typer.Option(help="Data directory (default $SPAR_DATA_DIR or ./data).")
     ] = None,
@@ -70,6 +73,15 @@ def serve_command(
     if settings.port == settings.map_port:
         typer.echo("error: --port and --map-port must differ", err=True)
         raise typer.Exit(2)
+    if settings.map_enabled:  # viser's port is internal: the map is served at /map/
+        from server.map.proxy import require_loopback
+        from server.map.scene import MapError
+
+        try:
+            require_loopback(settings.map_host)
+        except MapError as exc:
+            typer.echo(f"error: {exc}", err=True)
+            raise typer.Exit(2) from exc
     busy = [
         f"{what} port {p} on {h}"
         for what, h, p, wanted in (

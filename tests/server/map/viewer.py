@@ -19,11 +19,13 @@ class MapViewer:
     size, zstd-compressed msgpack ``{"messages": [...]}``, then raw binary buffers.
     """
 
-    def __init__(self, url: str) -> None:
+    def __init__(self, url: str, headers: dict[str, str] | None = None) -> None:
+        """``headers``: sent with the handshake (the console's session cookie, an Origin)."""
         self._ws: ClientConnection = connect(
             url.replace("http://", "ws://"),
             subprotocols=[f"viser-v{viser.__version__}"],  # type: ignore[list-item]
             max_size=None,
+            additional_headers=headers,
         )
         self.messages: list[dict[str, Any]] = []
 
@@ -51,6 +53,14 @@ class MapViewer:
             new += messages
             self.messages += messages
         return new
+
+    def send(self, message: dict[str, Any]) -> None:
+        """One message to viser, as its client encodes one (msgpack, binary)."""
+        self._ws.send(msgspec.msgpack.encode(message))
+
+    @property
+    def socket(self) -> ClientConnection:
+        return self._ws
 
     def close(self) -> None:
         self._ws.close()
