@@ -6,6 +6,7 @@ or an expired token cuts the map's socket."""
 
 from __future__ import annotations
 
+import asyncio
 from collections.abc import Iterator
 from datetime import timedelta
 from pathlib import Path
@@ -15,7 +16,6 @@ import pytest
 import typer
 import viser
 from sqlalchemy import update
-from starlette.testclient import TestClient
 from typer.testing import CliRunner
 from websockets.exceptions import ConnectionClosed
 
@@ -242,8 +242,14 @@ def test_a_console_asked_to_publish_viser_does_not_start(tmp_path: Path):
     settings = ServerSettings(
         data_dir=tmp_path, map_host="0.0.0.0", map_port=free_port(), admin_password="a" * 12
     )
-    with pytest.raises(MapError, match="loopback only"), TestClient(create_app(settings)):
-        pass
+    app = create_app(settings, announce=False)
+
+    async def start() -> None:
+        async with app.router.lifespan_context(app):
+            pass
+
+    with pytest.raises(MapError, match="loopback only"):
+        asyncio.run(start())
 
 
 def test_spar_serve_refuses_to_publish_viser(tmp_path: Path):
