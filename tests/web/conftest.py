@@ -29,6 +29,8 @@ from tests.web.live_console import LiveConsole, running_console
 ROLES = {"olga": "overseer", "oscar": "overseer", "anna": "annotator", "admin": "admin"}
 
 OpenPage = Callable[..., Page]
+# The 3-D map's page: through the console's own origin (server.map.proxy), never viser's port.
+MAP_PAGE = re.compile(r"^https?://[^/]+/map(/|\?|$)")
 
 
 @pytest.fixture(scope="package")
@@ -91,7 +93,7 @@ def pages(
     uncaught script error."""
     opened: list[Page] = []
     errors: list[str] = []
-    map_pattern = re.compile(rf"^https?://[^/]+:{console.map_port}/")
+    map_pattern = MAP_PAGE
 
     def open_as(
         username: str | None = None,

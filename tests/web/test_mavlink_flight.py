@@ -38,7 +38,7 @@ from server.cli.db_command import db_app
 from server.cli.sites_command import sites_app
 from server.embedded import live_server
 from tests.ports import port_is_free
-from tests.web.conftest import steps_of, wait_for
+from tests.web.conftest import MAP_PAGE, steps_of, wait_for
 from tests.web.console_pages import (
     log_in,
     open_page,
@@ -201,7 +201,7 @@ def test_take_off_fly_20_steps_and_land_from_the_browser(browser: Browser, drone
     errors: list[str] = []
     page = open_page(browser, console.base_url, errors)
     # viser renders WebGL in software: a core's worth of CPU; the map is checked below.
-    page.context.route(f"**://127.0.0.1:{console.map_port}/**", lambda route: route.abort())
+    page.context.route(MAP_PAGE, lambda route: route.abort())
     log_in(page, "olga", password)
     page.goto("/overseer.html")
     page.select_option("#c-mode", "gate")

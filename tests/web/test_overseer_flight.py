@@ -77,7 +77,7 @@ def test_fly_a_gate_sortie_with_the_keyboard_and_the_pad(
     assert sortie["interventions"] == len(OVERRIDES)
 
     # The map beside the video drew the same flight: 13 points, red exactly where overridden.
-    expect(page.locator("#map")).to_have_attribute("src", re.compile(rf":{console.map_port}/?$"))
+    expect(page.locator("#map")).to_have_attribute("src", "/map/")  # the console's origin
     expect(page.locator("#map-note")).to_be_hidden()  # the viser page loaded in the iframe
     map_server = console.state.map_server
     assert map_server is not None, "the console started without its 3-D map"
