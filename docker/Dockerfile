@@ -34,8 +34,9 @@ RUN pip install --no-deps --no-build-isolation -e . \
 
 USER spar
 VOLUME ["/data"]
-# 8000 console, 8080 viser map, 14540/udp MAVLink from a vehicle (PX4 SITL's default).
-EXPOSE 8000 8080 14540/udp
+# 8000 console (the 3-D map included, at /map/: viser's own port is loopback only),
+# 14540/udp MAVLink from a vehicle (PX4 SITL's default).
+EXPOSE 8000 14540/udp
 HEALTHCHECK --interval=10s --timeout=3s --start-period=30s --retries=3 \
     CMD ["python", "-c", "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/api/health', timeout=2)"]
 ENTRYPOINT ["spar"]

@@ -4,7 +4,8 @@
 #   docker compose -f docker/compose.yaml --env-file docker/.env up --build
 #   docker compose -f docker/compose.yaml --env-file docker/.env --profile sim up
 # Credentials come only from docker/.env (git-ignored); this file names no secret.
-# The console and the map are published on the host's loopback only.
+# One port is published, the console's, on the host's loopback only: the 3-D map is
+# served through it at /map/ behind the login (viser's own port stays inside the container).
 x-spar: &spar
   build:
     context: ..
@@ -40,10 +41,9 @@ services:
 
   server:
     <<: *spar
-    command: ["serve", "--host", "0.0.0.0", "--port", "8000", "--map-port", "8080"]
+    command: ["serve", "--host", "0.0.0.0", "--port", "8000"]
     ports:
       - "127.0.0.1:8000:8000"
-      - "127.0.0.1:8080:8080"
       - "127.0.0.1:14540:14540/udp"  # MAVLink from PX4 SITL on the host network
     depends_on:
       migrate:

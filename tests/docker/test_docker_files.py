@@ -99,10 +99,21 @@ def test_published_ports_are_loopback_only_and_match_the_served_ones():
     server = compose()["services"]["server"]
     command = server["command"]
     port = command[command.index("--port") + 1]
-    map_port = command[command.index("--map-port") + 1]
     published = {p.split(":")[1].split("/")[0]: p for p in server["ports"]}
-    assert {port, map_port} <= set(published)
+    assert port in published
     assert all(p.startswith("127.0.0.1:") for p in server["ports"])
+
+
+def test_the_map_port_is_neither_published_nor_exposed():
+    """One origin (issue 20): the map is served at /map/ through the console's port;
+    viser's own port (8080 unless --map-port says otherwise) stays inside the container."""
+    server = compose()["services"]["server"]
+    command = server["command"]
+    map_port = command[command.index("--map-port") + 1] if "--map-port" in command else "8080"
+    published = {p.split(":")[1].split("/")[0] for p in server["ports"]}
+    assert map_port not in published
+    assert map_port not in dict(dockerfile_instructions())["EXPOSE"].split()
+    assert "SPAR_MAP_HOST" not in (server.get("environment") or {})  # loopback, the default
 
 
 def test_no_credential_is_written_into_the_compose_file():
@@ -163,4 +174,4 @@ def test_the_healthcheck_probes_a_route_the_server_serves():
     routes = {"/api" + str(getattr(r, "path", "")) for r in health.router.routes}
     assert path.group(1) in routes
     exposed = dict(dockerfile_instructions())["EXPOSE"].split()
-    assert {"8000", "8080"} <= set(exposed)
+    assert "8000" in exposed
