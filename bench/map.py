@@ -14,6 +14,10 @@ get serialised and sent):
   rendered it already;
 - ``viewer_bytes_per_step``: what the viewer received per step, both ways;
 - ``add_sortie_ms``: drawing the river (geometry + meshes), once.
+- ``proxy``: what serving the map through the console's origin adds (``bench/map_proxy.py``):
+  round trips and throughput of the relay alone, direct and relayed, and per step the
+  time until a viewer on viser's port and one through the console's ``/map`` get it,
+  with the ratios (proxied / direct).
 
 Calls are paced at ``--hz`` (default 50) to leave viser's sender thread its share of the
 interpreter, as in a live sortie. Prints the figures and writes ``bench/results/map.json``.
@@ -38,6 +42,7 @@ import viser
 import websockets.asyncio.client
 from websockets.typing import Subprotocol
 
+from bench.map_proxy import proxy_figures
 from bench.reporting import machine_context, write_results
 from core.sim import RiverConfig, RiverEnv
 from core.sim.kinematics import Pose
@@ -138,6 +143,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--hz", type=float, default=50.0, help="call pace")
     parser.add_argument("--port", type=int, default=PORT)
     parser.add_argument("--out", type=Path, default=RESULTS)
+    parser.add_argument(
+        "--proxy-steps", type=int, default=200, help="steps timed direct vs through /map"
+    )
     args = parser.parse_args(argv)
     if args.steps < 20 or not 1.0 <= args.hz <= 1000.0:
         parser.error("--steps must be >= 20 and --hz within 1..1000")
@@ -162,6 +170,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         fpv, fpv_cpu, fpv_bytes = time_steps(map_server, 2, poses, frames, 1 / args.hz, viewer)
         viewer_messages = viewer.messages
 
+    proxy = proxy_figures(n_steps=args.proxy_steps)
     step, step_fpv = _stats(plain), _stats(fpv)
     step_cpu, step_fpv_cpu = _stats(plain_cpu), _stats(fpv_cpu)
     render = _stats(np.array(render_ms[1:]))  # the first frame also built the camera
@@ -177,6 +186,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             "with_fpv": round(fpv_bytes),
         },
         "add_sortie_ms": round(add_sortie_ms, 2),
+        "proxy": proxy,
         "context": {
             "preset": "medium",
             "river_seed": 7,
@@ -194,6 +204,24 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         f"if not yet rendered); CPU p50 {step_cpu['p50']} / {step_fpv_cpu['p50']} ms; viewer gets "
         f"{plain_bytes:.0f} / {fpv_bytes:.0f} B per step; add_sortie {add_sortie_ms:.1f} ms"
     )
+    rtt, rate = proxy["relay_round_trip_ms"], proxy["relay_throughput_mb_s"]
+    viser_step = proxy["viser_step_to_viewer_ms"]
+    small, large = rtt["small_64B"], rtt["large_64KiB"]
+    print(
+        f"relay round trip added (p50): 64 B +{small['proxied_added_ms_p50']} ms "
+        f"(x{small['proxied_ratio_p50']}); 64 KiB +{large['proxied_added_ms_p50']} ms "
+        f"(x{large['proxied_ratio_p50']}) with permessage-deflate, "
+        f"+{large['proxied_no_deflate_added_ms_p50']} ms without; throughput "
+        f"{rate['direct']} MB/s direct, {rate['proxied']} relayed "
+        f"(x{rate['proxied_ratio']}), {rate['proxied_no_deflate']} without deflate"
+    )
+    for label in ("pose_only", "with_fpv"):
+        v = viser_step[label]
+        print(
+            f"viser step -> viewer ({label}): p50 {v['direct']['p50']} ms direct, "
+            f"{v['proxied']['p50']} ms through /map (x{v['ratio_p50']}; added p50 "
+            f"{v['added_ms']['p50']} ms, mean {v['added_ms']['mean']} ms)"
+        )
     write_results(args.out, results)
     return results
 

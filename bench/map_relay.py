@@ -8,6 +8,7 @@ does. A client then talks to the echo either directly or through the front.
 from __future__ import annotations
 
 import asyncio
+import logging
 import os
 import socket
 import threading
@@ -24,6 +25,8 @@ from starlette.websockets import WebSocket
 from server.map.relay import MAX_MAP_MESSAGE_BYTES, Refusal, relay
 
 BLAST = b"blast:"
+_QUIET = logging.getLogger("bench.map_relay.echo")
+_QUIET.setLevel(logging.CRITICAL)
 
 
 def free_port() -> int:
@@ -35,9 +38,9 @@ def free_port() -> int:
 class EchoMap:
     """A WebSocket server on loopback that echoes; ``greeting`` frames go out first."""
 
-    def __init__(self, greeting: tuple[bytes | str, ...] = ()) -> None:
+    def __init__(self, greeting: tuple[bytes | str, ...] = (), port: int | None = None) -> None:
         self.greeting = greeting
-        self.port = free_port()
+        self.port = port or free_port()
         self.url = f"ws://127.0.0.1:{self.port}/"
         self._ready = threading.Event()
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -65,6 +68,7 @@ class EchoMap:
             self.port,
             max_size=MAX_MAP_MESSAGE_BYTES,
             compression=None,  # as viser's server
+            logger=_QUIET,  # a port probe's half-open connection is not an error here
         ):
             self._ready.set()
             await self._stop.wait()
@@ -90,10 +94,10 @@ class RelayFront:
     """uvicorn serving ``/relay``: accept, connect to ``upstream_url``, relay until one
     side ends. ``refusal`` (settable) is the session check each frame is held to."""
 
-    def __init__(self, upstream_url: str) -> None:
+    def __init__(self, upstream_url: str, port: int | None = None) -> None:
         self.upstream_url = upstream_url
         self.refused: tuple[int, str] | None = None
-        self.port = free_port()
+        self.port = port or free_port()
         self.url = f"ws://127.0.0.1:{self.port}/relay"
         app = Starlette(routes=[WebSocketRoute("/relay", self._endpoint)])
         self._server = uvicorn.Server(
@@ -130,3 +134,28 @@ class RelayFront:
     ) -> None:
         self._server.should_exit = True
         self._thread.join(30)
+
+
+def main(argv: list[str] | None = None) -> None:
+    """``python -m bench.map_relay echo PORT`` or ``front PORT UPSTREAM_URL``: one of the
+    two in a process of its own (the benchmark's paths then share no interpreter lock)."""
+    import argparse
+
+    parser = argparse.ArgumentParser(description=main.__doc__)
+    parser.add_argument("role", choices=["echo", "front"])
+    parser.add_argument("port", type=int)
+    parser.add_argument("upstream", nargs="?")
+    args = parser.parse_args(argv)
+    server: EchoMap | RelayFront
+    if args.role == "echo":
+        server = EchoMap(port=args.port)
+    else:
+        if not args.upstream:
+            parser.error("front needs the upstream URL")
+        server = RelayFront(args.upstream, port=args.port)
+    with server:
+        threading.Event().wait()
+
+
+if __name__ == "__main__":
+    main()
