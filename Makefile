@@ -53,7 +53,7 @@ system-deps:
 	fi
 
 # The console on the embedded defaults: SQLite under data/, the simulated river, the
-# shipped novice, http://127.0.0.1:8000 (map on :8080). Ctrl-C stops it cleanly.
+# shipped novice, http://127.0.0.1:8000 (the map at /map/). Ctrl-C stops it cleanly.
 run: setup
 	$(VENV)/bin/spar serve
 
