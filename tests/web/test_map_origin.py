@@ -57,14 +57,19 @@ def test_the_overseer_page_shows_the_map_through_the_console(
     assert urlsplit(fetched.url).netloc == urlsplit(console.base_url).netloc  # one origin
     # viser's client connected through the console's relay and drew the scene: once its
     # canvas has a camera, it reports the camera's pose, which viser then holds.
-    wait_for(lambda: _map_sockets(console, "olga"), what="the map socket through the console")
+    # viser's page is 800 KB of script that a loaded 2-core machine takes a while to start.
+    wait_for(
+        lambda: _map_sockets(console, "olga"),
+        timeout_s=90,
+        what="the map socket through the console",
+    )
 
     def rendering() -> bool:
         return any(
             c.camera.update_timestamp > 0 for c in map_server.viser_server.get_clients().values()
         )
 
-    wait_for(rendering, timeout_s=60, what="viser's client rendering the scene")
+    wait_for(rendering, timeout_s=120, what="viser's client rendering the scene")
     shoot(page, "map-through-the-console")
 
     page.get_by_role("button", name="log out").click()
