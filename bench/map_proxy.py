@@ -11,7 +11,14 @@ in one run so that the ratio compares like with like on the same loaded machine:
   viser's loopback port and one through the console's ``/map`` with a session cookie,
   connected at once; per step (``add_step`` + ``update_drone``) the time until each
   viewer has the first frame sent after it. The added milliseconds are per step,
-  proxied minus direct, so viser's own sending windows cancel out.
+  proxied minus direct, so viser's own sending windows cancel out; except where the two
+  viewers' first frames after a step fall in different windows (one window is about
+  16-20 ms): those steps make the p95 of ``added_ms``, the p50 and mean are the relay's.
+
+The viewers offer permessage-deflate, as browsers do, and uvicorn (``spar serve``'s
+defaults) accepts it: the console then deflates every frame it sends to the browser,
+viser's already zstd-compressed ones included. ``proxied_no_deflate`` shows the relay
+without that cost (uvicorn's ``ws_per_message_deflate=False``, a server-wide setting).
 """
 
 from __future__ import annotations
