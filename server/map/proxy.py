@@ -66,7 +66,9 @@ _FILE_PATH = re.compile(r"^(?:[A-Za-z0-9_-][A-Za-z0-9._-]*)(?:/[A-Za-z0-9_-][A-Z
 PASSED_HEADERS = ("content-type", "content-encoding")
 MAP_HEADERS = {
     "Cache-Control": "no-store",
-    "Content-Security-Policy": "frame-ancestors 'self'",
+    # Only the console's pages may frame the map, and the map's page may connect to this
+    # origin only: viser's client would follow a ?websocket= to any server's scene.
+    "Content-Security-Policy": "frame-ancestors 'self'; connect-src 'self'",
     "X-Frame-Options": "SAMEORIGIN",
     "X-Content-Type-Options": "nosniff",
 }
@@ -111,6 +113,7 @@ async def map_file(
 ) -> Response:
     """One of viser's files (``/map/`` is its page), fetched from the loopback port."""
     map_server = _map_of(state)
+    _refuse_foreign_scene(request)
     if len(path) > MAX_PATH_CHARS or (path and not _FILE_PATH.match(path)):
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"no map file at {MAP_PATH}{path[:80]}")
     headers = {"Accept-Encoding": request.headers.get("accept-encoding", "identity")}
@@ -135,6 +138,22 @@ async def map_file(
         )
     passed = {k: upstream.headers[k] for k in PASSED_HEADERS if k in upstream.headers}
     return Response(body, headers=passed | MAP_HEADERS)
+
+
+def _refuse_foreign_scene(request: Request) -> None:
+    """A 400 for a link that would make viser's page show another server's scene (or a
+    recorded file) under the console's name: ``?websocket=`` other than this ``/map``,
+    ``?playbackPath=``. viser's page writes its own ``?websocket=`` into its URL, so a
+    reload sends that one, which passes."""
+    host = request.headers.get("host", "")
+    own = {f"{scheme}://{host}/map" for scheme in ("ws", "wss")}
+    servers = request.query_params.getlist("websocket")
+    if any(s not in own for s in servers) or "playbackPath" in request.query_params:
+        raise HTTPException(
+            status.HTTP_400_BAD_REQUEST,
+            "the map shows this console's scene only: no ?websocket= to another server, "
+            "no ?playbackPath=",
+        )
 
 
 @router.api_route("/map/{path:path}", methods=["POST", "PUT", "PATCH", "DELETE"])

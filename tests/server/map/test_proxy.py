@@ -90,7 +90,8 @@ def test_the_map_page_is_viser_s_through_the_console_with_a_session(server, toke
             assert page.content == VISER_PAGE.read_bytes()  # gzip passed through, decoded here
             assert page.headers["content-type"].startswith("text/html")
             assert page.headers["cache-control"] == "no-store"
-            assert page.headers["content-security-policy"] == "frame-ancestors 'self'"
+            policy = page.headers["content-security-policy"]
+            assert policy == "frame-ancestors 'self'; connect-src 'self'"
         head = http.head(MAP_PATH, headers=_cookie(tokens.overseer))
         assert head.status_code == 200 and head.content == b""
         # /api/console points the overseer page's iframe here, never at viser's port.
@@ -108,6 +109,21 @@ def test_an_unknown_map_path_is_a_clear_404(server, tokens: Tokens, path: str):
         res = http.get(MAP_PATH + path, headers=_cookie(tokens.overseer))
     assert res.status_code == 404, (path, res.status_code)
     assert res.json()["detail"].startswith("no map file at /map/")
+
+
+def test_a_link_to_another_scene_is_refused(server, tokens: Tokens):
+    own = f"{server.ws_url}/map"
+    with httpx.Client(base_url=server.url, headers=_cookie(tokens.overseer)) as http:
+        # viser's page writes its own server into its URL: a reload sends it back.
+        assert http.get(MAP_PATH, params={"websocket": own}).status_code == 200
+        for params in (
+            {"websocket": "ws://evil.example:8080"},
+            {"websocket": f"ws://127.0.0.1:{server.state.map_server.port}"},  # viser's own
+            {"playbackPath": "https://evil.example/scene.viser"},
+        ):
+            res = http.get(MAP_PATH, params=params)
+            assert res.status_code == 400, params
+            assert "this console's scene only" in res.json()["detail"]
 
 
 def test_the_map_is_read_only(server, tokens: Tokens):
