@@ -12,7 +12,6 @@ from playwright.sync_api import expect
 
 from server.connections import LiveConnection
 from tests.web.conftest import OpenPage, create_sortie, wait_for
-from tests.web.console_pages import shoot
 from tests.web.live_console import LiveConsole
 
 pytestmark = pytest.mark.slow  # a real browser rendering viser's WebGL in software
@@ -70,9 +69,15 @@ def test_the_overseer_page_shows_the_map_through_the_console(
         )
 
     wait_for(rendering, timeout_s=120, what="viser's client rendering the scene")
-    shoot(page, "map-through-the-console")
 
-    page.get_by_role("button", name="log out").click()
-    page.wait_for_url("**/")
+    # Log out with the page's own session (its cookies), the page and its iframe staying
+    # open: the server, not a navigation, must cut the map's socket.
+    csrf = next(c["value"] for c in page.context.cookies() if c["name"] == "spar_csrf")
+    logout = page.context.request.post("/api/auth/logout", headers={"X-CSRF-Token": csrf})
+    assert logout.status == 204
     wait_for(lambda: not _map_sockets(console, "olga"), what="the logout to cut the map")
+    expect(page.locator("#map")).to_have_attribute("src", "/map/")  # the iframe is still there
     console.call("olga", "POST", f"/api/sorties/{sortie['id']}/stop")
+    # Closed here, not photographed by the fixture: software WebGL can starve a
+    # screenshot for longer than its timeout on a loaded machine.
+    page.close()
