@@ -68,7 +68,7 @@ MAP_HEADERS = {
     "Cache-Control": "no-store",
     # Only the console's pages may frame the map, and the map's page may connect to this
     # origin only: viser's client would follow a ?websocket= to any server's scene.
-    "Content-Security-Policy": "frame-ancestors 'self'; connect-src 'self'",
+    "Content-Security-Policy": "frame-ancestors 'self'; connect-src 'self' data: blob:",
     "X-Frame-Options": "SAMEORIGIN",
     "X-Content-Type-Options": "nosniff",
 }

@@ -70,14 +70,22 @@ def test_the_overseer_page_shows_the_map_through_the_console(
 
     wait_for(rendering, timeout_s=120, what="viser's client rendering the scene")
 
-    # Log out with the page's own session (its cookies), the page and its iframe staying
-    # open: the server, not a navigation, must cut the map's socket.
-    csrf = next(c["value"] for c in page.context.cookies() if c["name"] == "spar_csrf")
-    logout = page.context.request.post("/api/auth/logout", headers={"X-CSRF-Token": csrf})
+    # Ended first, so that the page has nothing left to fetch when it closes.
+    console.call("olga", "POST", f"/api/sorties/{sortie['id']}/stop")
+    expect(page.get_by_test_id("state")).to_contain_text("ENDED")
+    page.close()  # viser renders in software: one map at a time on this machine
+    wait_for(lambda: not _map_sockets(console, "olga"), what="the closed page's map socket")
+
+    # The map alone in a tab of the same session; a logout with that session's cookies
+    # while the tab stays open: the server, not a navigation, must cut the map's socket.
+    context = page.context
+    alone = context.new_page()
+    answer = alone.goto("/map/")
+    assert answer is not None and answer.status == 200
+    wait_for(lambda: _map_sockets(console, "olga"), timeout_s=90, what="the tab's map socket")
+    csrf = next(c["value"] for c in context.cookies() if c["name"] == "spar_csrf")
+    logout = context.request.post("/api/auth/logout", headers={"X-CSRF-Token": csrf})
     assert logout.status == 204
     wait_for(lambda: not _map_sockets(console, "olga"), what="the logout to cut the map")
-    expect(page.locator("#map")).to_have_attribute("src", "/map/")  # the iframe is still there
-    console.call("olga", "POST", f"/api/sorties/{sortie['id']}/stop")
-    # Closed here, not photographed by the fixture: software WebGL can starve a
-    # screenshot for longer than its timeout on a loaded machine.
-    page.close()
+    assert not alone.is_closed() and urlsplit(alone.url).path == "/map/"
+    alone.close()  # not photographed by the fixture: software WebGL can starve a screenshot

@@ -91,7 +91,7 @@ def test_the_map_page_is_viser_s_through_the_console_with_a_session(server, toke
             assert page.headers["content-type"].startswith("text/html")
             assert page.headers["cache-control"] == "no-store"
             policy = page.headers["content-security-policy"]
-            assert policy == "frame-ancestors 'self'; connect-src 'self'"
+            assert policy == "frame-ancestors 'self'; connect-src 'self' data: blob:"
         head = http.head(MAP_PATH, headers=_cookie(tokens.overseer))
         assert head.status_code == 200 and head.content == b""
         # /api/console points the overseer page's iframe here, never at viser's port.
