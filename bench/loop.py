@@ -56,6 +56,7 @@ from core.runner import LoopObserver, PolicySlot, ScriptedDecider, fly_episode, 
 from core.runner.interfaces import DecisionRequest
 from core.runner.types import Decision, Execution, Frame, LoopStep, Proposal
 from core.sim import RiverConfig, RiverEnv
+from server.checkpoint_files import load_registered
 from server.online import OnlineRetrainer
 from server.sorties.store_sink import StoreSink
 from server.swap import ActiveCheckpointWatcher, CheckpointSwapper
@@ -185,8 +186,8 @@ def measure_online(
             scenario_id = get_or_create_sim_scenario(s, preset="medium", river_seed=river_seed).id
             active = active_checkpoint(s)
             assert active is not None
-            start_id, start_path = active.id, active.path
-        net, _ = load_checkpoint(start_path)
+            start_id = active.id
+            net, _ = load_registered(s, active)  # from the store, sha256-checked
         env = RiverEnv(RiverConfig(preset="medium", river_seed=river_seed))
         sortie_id = recorder.start_sortie(
             vehicle_id=vehicle_id, scenario_id=scenario_id, start_checkpoint_id=start_id
@@ -377,8 +378,7 @@ def profile_components(
         buffer = build_buffer(s, job.sortie_ids)
         detail = job.detail or {}
         parent_row = get_checkpoint(s, job.base_checkpoint_id or detail["parent_id"])
-        parent_path = parent_row.path
-    parent = load_checkpoint(parent_path)
+        parent = load_registered(s, parent_row)
     method, config = product_default()
     dataset_t, _ = _timed(lambda: _build(sessions, job.sortie_ids), repeats)
     retrain_t, (candidate, stats) = _timed(lambda: retrain(parent, buffer, method, config), repeats)

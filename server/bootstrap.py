@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import logging
 import secrets
-import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -54,15 +53,15 @@ def open_store(settings: ServerSettings) -> Store:
     current, head = current_revision(engine), head_revision()
     if current is None:
         log.info("creating the store at %s (schema %s)", where, head)
-        upgrade(engine)
+        upgrade(engine, data_dir=store.data_dir)
     elif current != head:
         log.warning("upgrading the store at %s from schema %s to %s", where, current, head)
-        upgrade(engine)
+        upgrade(engine, data_dir=store.data_dir)
     sessions = make_sessionmaker(engine)
     frames = FrameStore(store.frames_dir)
     with sessions() as session:
         password = _ensure_admin(session, settings)
-        _ensure_active_checkpoint(session, store.data_dir)
+        _ensure_active_checkpoint(session)
         orphans = close_orphaned_sorties(session, SortieRecorder(engine, frames))
     if orphans:
         log.warning("closed %d sortie(s) left open by an earlier run: %s", len(orphans), orphans)
@@ -78,28 +77,22 @@ def _ensure_admin(session: Session, settings: ServerSettings) -> str | None:
     return None if given else password
 
 
-def _ensure_active_checkpoint(session: Session, data_dir: Path) -> None:
+def _ensure_active_checkpoint(session: Session) -> None:
     """On a store with no checkpoint at all, the shipped novice becomes the active one.
 
-    The file is copied into the data directory so the store stays self-contained.
+    Its bytes go into the database with its row, so the store stays self-contained.
     """
     if has_checkpoints(session):
         return
-    source = novice_path()
-    net, meta = load_checkpoint(source)
+    data = novice_path().read_bytes()
+    net, meta = load_checkpoint(data)  # verified before it is registered
     assert meta.sha256 is not None
-    target_dir = data_dir / "checkpoints"
-    target_dir.mkdir(parents=True, exist_ok=True)
-    target = target_dir / f"{meta.sha256}.pt"
-    if not target.exists():
-        shutil.copyfile(source, target)
-    load_checkpoint(target)  # the copy is verified before it is registered
     checkpoint = register_candidate(
         session,
         method=meta.method,
         config={"net": net.cfg.to_dict(), "meta": meta.to_dict()},
         sha256=meta.sha256,
-        path=str(target.resolve()),
+        data=data,
         metrics=dict(meta.metrics),
     )
     promote(session, checkpoint.id)

@@ -1,14 +1,15 @@
 """Hot-swap: a promoted checkpoint reaches every running sortie between two of its steps.
 
-``CheckpointSwapper.deliver`` loads the file off the loop threads (``load_checkpoint``
-verifies the file's seal and the architecture), checks it is the file the registry
-names (sha256), and offers a copy to each live ``PolicySlot``; each loop swaps it in
+``CheckpointSwapper.deliver`` loads the checkpoint off the loop threads (``load_checkpoint``
+verifies the seal and the architecture), checks it is the one the registry names
+(sha256), and offers a copy to each live ``PolicySlot``; each loop swaps it in
 before its next proposal, keeping the GRU state. A corrupt or mismatched file is
 refused and the slots keep the weights they fly.
 
 ``ActiveCheckpointWatcher`` is how promotions reach the server, wherever they happen
 (a REST promote, a rollback, a worker's online auto-promotion, another server on the
-same store): it polls the registry's active checkpoint and delivers each change.
+same store): it polls the registry's active checkpoint and delivers each change, its
+bytes read from the store (``server.checkpoint_files``: no shared disk).
 """
 
 from __future__ import annotations
@@ -18,7 +19,6 @@ import logging
 import threading
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
@@ -27,8 +27,9 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from core.actions import NOOP
 from core.model import RiverNet
-from core.model.checkpoint import CheckpointError, load_checkpoint
+from core.model.checkpoint import CheckpointError, CheckpointSource, load_checkpoint
 from core.runner import PolicySlot, SwapRefusedError
+from server.checkpoint_files import CheckpointFileError, registered_bytes
 from storage.checkpoints import active_checkpoint
 
 log = logging.getLogger(__name__)
@@ -63,7 +64,7 @@ class CheckpointSwapper:
         self._lock = threading.Lock()  # one delivery at a time, in the order asked
         self.history: list[SwapResult] = []
 
-    def deliver(self, *, checkpoint_id: int, path: str | Path, sha256: str) -> SwapResult:
+    def deliver(self, *, checkpoint_id: int, path: CheckpointSource, sha256: str) -> SwapResult:
         """Load, verify and offer (blocking: call it from a background thread)."""
         with self._lock:
             result = SwapResult(checkpoint_id)
@@ -74,7 +75,7 @@ class CheckpointSwapper:
             else:
                 if meta.sha256 != sha256:
                     result.error = (
-                        f"checkpoint {checkpoint_id}: {path} hashes to {meta.sha256},"
+                        f"checkpoint {checkpoint_id}: {_named(path)} hashes to {meta.sha256},"
                         f" the registry holds {sha256}"
                     )
                 else:
@@ -85,7 +86,7 @@ class CheckpointSwapper:
             return result
 
     def deliver_in_background(
-        self, *, checkpoint_id: int, path: str | Path, sha256: str
+        self, *, checkpoint_id: int, path: CheckpointSource, sha256: str
     ) -> threading.Thread:
         """``deliver`` on a thread of its own; returns the started thread."""
         thread = threading.Thread(
@@ -112,6 +113,10 @@ class CheckpointSwapper:
                 result.refused.append(str(exc))
                 continue
             result.offered += 1
+
+
+def _named(source: CheckpointSource) -> str:
+    return f"its bytes ({len(source)} B)" if isinstance(source, bytes) else str(source)
 
 
 class ActiveCheckpointWatcher:
@@ -146,10 +151,18 @@ class ActiveCheckpointWatcher:
         self._wake.set()
         self._thread.join(timeout=10)
 
-    def _active(self) -> tuple[int, str, str] | None:
+    def _active(self) -> tuple[int, str] | None:
         with self._sessions() as session:
             row = active_checkpoint(session)
-            return (row.id, row.path, row.sha256) if row is not None else None
+            return (row.id, row.sha256) if row is not None else None
+
+    def _bytes(self, checkpoint_id: int) -> bytes:
+        """The active checkpoint's bytes from the store, read once per change."""
+        with self._sessions() as session:
+            row = active_checkpoint(session)
+            if row is None or row.id != checkpoint_id:
+                raise CheckpointFileError(f"checkpoint {checkpoint_id} is no longer active")
+            return registered_bytes(session, row)
 
     def _run(self) -> None:
         while not self._stop.is_set():
@@ -165,8 +178,19 @@ class ActiveCheckpointWatcher:
             if active is None or active[0] == self._seen:
                 continue
             self._seen = active[0]
-            checkpoint_id, path, sha256 = active
-            self.swapper.deliver(checkpoint_id=checkpoint_id, path=path, sha256=sha256)
+            checkpoint_id, sha256 = active
+            try:
+                data = self._bytes(checkpoint_id)
+            except SQLAlchemyError as exc:  # the store away: the next look retries
+                self._seen = None
+                log.warning("cannot read checkpoint %s: %s", checkpoint_id, exc)
+                continue
+            except CheckpointFileError as exc:  # corrupt: refused, the sorties keep theirs
+                result = SwapResult(checkpoint_id, error=str(exc))
+                log.error("hot-swap refused, sorties keep their weights: %s", result.error)
+                self.swapper.history.append(result)
+                continue
+            self.swapper.deliver(checkpoint_id=checkpoint_id, path=data, sha256=sha256)
 
 
 class LiveSorties(Protocol):

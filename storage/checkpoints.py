@@ -9,6 +9,10 @@ concurrent promotes cannot both win.
 The validation gate: a retrained checkpoint that never flew (it has a parent and was
 never active) is promoted only when its stored gate report passed, or with a written
 ``override_reason``, which is audited with the failures it overrode.
+
+The bytes: ``register_candidate(data=...)`` stores them with the row (checked against its
+sha256, ``storage.checkpoint_blobs``); ``path=`` registers a file only the registry's
+tests and pre-0008 rows use.
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from storage.audit import record_audit
+from storage.checkpoint_blobs import CorruptCheckpointError, check_bytes, put_checkpoint_bytes
 from storage.errors import (
     CheckpointStateError,
     DeletionRefusedError,
@@ -30,7 +35,14 @@ from storage.errors import (
     NotFoundError,
     UnknownSortieError,
 )
-from storage.models import Checkpoint, CheckpointSortie, CheckpointStatus, RetrainJob, Sortie
+from storage.models import (
+    Checkpoint,
+    CheckpointBlob,
+    CheckpointSortie,
+    CheckpointStatus,
+    RetrainJob,
+    Sortie,
+)
 from storage.models.base import utcnow
 
 _SHA256 = re.compile(r"^[0-9a-f]{64}$")
@@ -42,15 +54,27 @@ def register_candidate(
     method: str,
     config: dict[str, Any],
     sha256: str,
-    path: str,
+    data: bytes | None = None,
+    path: str = "",
     metrics: dict[str, Any] | None = None,
     parent_id: int | None = None,
     trained_on: Iterable[int] = (),
     actor_id: int | None = None,
 ) -> Checkpoint:
-    """Record a new candidate checkpoint and the sorties it was trained on."""
+    """Record a new candidate checkpoint, its bytes and the sorties it was trained on.
+
+    ``data`` (the sealed checkpoint, ``core.model.checkpoint.checkpoint_bytes``) is refused
+    (``InvalidRecordError``) unless it hashes to ``sha256``; it is committed with the row.
+    """
     if not _SHA256.match(sha256):
         raise InvalidRecordError(f"sha256 must be 64 lowercase hex digits, got {sha256!r}")
+    if (data is None) == (not path):
+        raise InvalidRecordError("a checkpoint is registered with its bytes (or a file path)")
+    if data is not None:
+        try:
+            check_bytes(data, sha256, "the checkpoint's bytes")
+        except CorruptCheckpointError as exc:
+            raise InvalidRecordError(str(exc)) from exc
     if parent_id is not None and session.get(Checkpoint, parent_id) is None:
         raise NotFoundError(f"parent checkpoint {parent_id} does not exist")
     sortie_ids = sorted(set(int(i) for i in trained_on))
@@ -72,6 +96,8 @@ def register_candidate(
         session.add_all(
             CheckpointSortie(checkpoint_id=checkpoint.id, sortie_id=i) for i in sortie_ids
         )
+        if data is not None:
+            put_checkpoint_bytes(session, checkpoint, data)
         record_audit(
             session,
             action="checkpoint.register",
@@ -128,6 +154,7 @@ def discard_candidate(
         session.execute(
             delete(CheckpointSortie).where(CheckpointSortie.checkpoint_id == checkpoint_id)
         )
+        session.execute(delete(CheckpointBlob).where(CheckpointBlob.checkpoint_id == checkpoint_id))
         session.execute(delete(Checkpoint).where(Checkpoint.id == checkpoint_id))
         record_audit(
             session,

@@ -47,12 +47,17 @@ def current_revision(engine: Engine) -> str | None:
         raise DatabaseUnreachableError(f"cannot read schema revision: {exc.orig}") from exc
 
 
-def upgrade(engine: Engine, revision: str = "head") -> str:
-    """Migrate the database up to ``revision`` (default: head); returns the new revision."""
+def upgrade(engine: Engine, revision: str = "head", *, data_dir: Path | None = None) -> str:
+    """Migrate the database up to ``revision`` (default: head); returns the new revision.
+
+    ``data_dir``: where pre-0008 checkpoint files are looked for (migration 0008 copies
+    them into the database); default ``SPAR_DATA_DIR``, else ``data``.
+    """
     check_connection(engine)
     cfg = alembic_config(engine)
     with engine.begin() as conn:
         cfg.attributes["connection"] = conn
+        cfg.attributes["data_dir"] = data_dir
         command.upgrade(cfg, revision)
     new = current_revision(engine)
     return new or ""

@@ -38,7 +38,6 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass, field, replace
-from pathlib import Path
 from typing import Any
 
 import torch
@@ -62,7 +61,7 @@ from core.learn.gate_verdicts import (
 from core.learn.rollout import EnvFactory, EvalResult, evaluate_policy
 from core.learn.seeds import EpisodeSpec
 from core.model import RiverNet
-from core.model.checkpoint import CheckpointError, config_diff, load_checkpoint
+from core.model.checkpoint import CheckpointError, CheckpointSource, config_diff, load_checkpoint
 
 __all__ = [
     "ActiveEvalCache",
@@ -157,7 +156,7 @@ def weights_check(net: RiverNet) -> GateCheck:
 
 
 def load_candidate(
-    path: str | Path, expected_sha256: str, active: RiverNet
+    path: CheckpointSource, expected_sha256: str, active: RiverNet
 ) -> tuple[list[GateCheck], RiverNet | None]:
     """The hash and architecture checks; the candidate net when both pass."""
     try:
@@ -296,7 +295,7 @@ def fly_paired(
 
 def run_gate(
     *,
-    candidate_path: str | Path,
+    candidate_path: CheckpointSource,
     candidate_sha256: str,
     loss_per_epoch: Sequence[float],
     active: RiverNet,

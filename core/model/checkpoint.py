@@ -68,8 +68,12 @@ class Checkpoint(NamedTuple):
     meta: CheckpointMeta
 
 
-def save_checkpoint(path: str | Path, net: RiverNet, meta: CheckpointMeta) -> str:
-    """Write ``net`` and ``meta`` to ``path`` atomically; return the file's sha256."""
+# What ``load_checkpoint`` reads: a file's path, or a checkpoint's bytes (a database blob).
+CheckpointSource = str | Path | bytes
+
+
+def checkpoint_bytes(net: RiverNet, meta: CheckpointMeta) -> tuple[bytes, str]:
+    """``net`` and ``meta`` as a checkpoint's bytes (what a file holds) and their sha256."""
     payload = {
         "arch": ARCH,
         "config": json.dumps(net.cfg.to_dict(), sort_keys=True),
@@ -80,28 +84,40 @@ def save_checkpoint(path: str | Path, net: RiverNet, meta: CheckpointMeta) -> st
     torch.save(payload, buf)
     body = buf.getvalue()
     digest = hashlib.sha256(body).hexdigest()
+    return MAGIC + digest.encode() + b"\n" + body, digest
+
+
+def save_checkpoint(path: str | Path, net: RiverNet, meta: CheckpointMeta) -> str:
+    """Write ``net`` and ``meta`` to ``path`` atomically; return the file's sha256."""
+    data, digest = checkpoint_bytes(net, meta)
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "wb") as f:
-        f.write(MAGIC + digest.encode() + b"\n" + body)
+        f.write(data)
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, path)  # readers never see a half-written checkpoint
     return digest
 
 
-def load_checkpoint(path: str | Path, expected_config: RiverNetConfig | None = None) -> Checkpoint:
-    """Load and verify a checkpoint; raise ``CheckpointError`` saying why it is refused.
+def load_checkpoint(
+    source: CheckpointSource, expected_config: RiverNetConfig | None = None
+) -> Checkpoint:
+    """Load and verify a checkpoint (a file, or its bytes); raise ``CheckpointError`` saying
+    why it is refused.
 
     Refused: not a SPAR checkpoint, a hash mismatch (tampered or truncated), another
     architecture, a config record that does not rebuild, weights that do not fit the
     config, or a config different from ``expected_config`` when given.
     """
-    path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except OSError as e:
-        raise CheckpointError(f"cannot read checkpoint {path}: {e}") from e
+    if isinstance(source, bytes):
+        raw, path = source, f"checkpoint bytes ({len(source)} B)"
+    else:
+        path = str(source)
+        try:
+            raw = Path(source).read_bytes()
+        except OSError as e:
+            raise CheckpointError(f"cannot read checkpoint {path}: {e}") from e
     if not raw.startswith(MAGIC):
         raise CheckpointError(f"{path} is not a SPAR checkpoint (no {MAGIC!r} header)")
     head, sep, body = raw[len(MAGIC) :].partition(b"\n")

@@ -85,9 +85,10 @@ def upgrade(url: UrlOption = None, data_dir: DataDirOption = None) -> None:
     from storage.migrate import current_revision
     from storage.migrate import upgrade as run_upgrade
 
-    with _engine(_settings(url, data_dir), create=True) as engine:
+    settings = _settings(url, data_dir)
+    with _engine(settings, create=True) as engine:
         before = current_revision(engine)
-        after = run_upgrade(engine)
+        after = run_upgrade(engine, data_dir=settings.data_dir)
         if before == after:
             typer.echo(f"{_where(engine)}: already at revision {after}")
         else:

@@ -10,7 +10,6 @@ import threading
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -19,13 +18,13 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from core.end_reasons import EndReason
 from core.model import RiverNet
-from core.model.checkpoint import load_checkpoint
 from core.perception.water_segmenter import WaterSegmenterParams
 from core.runner import DecisionGate, GateMode, LoopObserver, PolicySlot
 from core.runner.interfaces import Segmenter
 from core.sim import RiverEnv
 from core.vehicle import FailsafeEvent
 from core.vehicle.sites import SiteGeometry
+from server.checkpoint_files import CheckpointFileError, load_registered
 from server.segmenter_settings import SegmenterSettings
 from server.sorties.hub import SortieHub
 from server.sorties.rigs import MavlinkRigBuilder, RigBuilder, SimRigBuilder
@@ -55,10 +54,9 @@ SiteObserverFactory = Callable[[int, SiteGeometry], Sequence[LoopObserver]]
 
 @dataclass(frozen=True)
 class _SortieRows:
-    """The ids (and checkpoint file) of the store's rows a new sortie refers to."""
+    """The ids of the store's rows a new sortie refers to."""
 
     checkpoint_id: int
-    checkpoint_path: str
     vehicle_kind: str
     vehicle_id: int
     scenario_id: int
@@ -145,7 +143,7 @@ class SortieManager:
                 )
             rows = self._rows(spec, checkpoint_id)
             spec = replace(spec, vehicle=rows.vehicle_kind)
-            net = self._net(rows.checkpoint_id, rows.checkpoint_path)
+            net = self._net(rows.checkpoint_id)
             gate = (
                 None
                 if spec.mode == GateMode.AUTO
@@ -220,7 +218,7 @@ class SortieManager:
                 scenario = get_or_create_sim_scenario(
                     session, preset=spec.preset, river_seed=spec.river_seed
                 )
-            return _SortieRows(checkpoint.id, checkpoint.path, kind, vehicle.id, scenario.id)
+            return _SortieRows(checkpoint.id, kind, vehicle.id, scenario.id)
 
     def _rig_builder(self, spec: SortieSpec, gate: DecisionGate | None) -> RigBuilder:
         """The builder of the sortie's rig: the simulator, or this server's MAVLink vehicle
@@ -333,11 +331,16 @@ class SortieManager:
             if flight is not None:
                 flight.guard.resume()
 
-    def _net(self, checkpoint_id: int, path: str) -> RiverNet:
+    def _net(self, checkpoint_id: int) -> RiverNet:
         # Each sortie gets its own copy: a hot-swap replaces one sortie's net object, and
         # numpy snapshots (FastPolicy) must not be shared across threads mid-update.
         if checkpoint_id not in self._nets:
-            self._nets[checkpoint_id] = load_checkpoint(Path(path)).net.eval()
+            with self.sessions() as session:  # the store's bytes, sha256-checked
+                try:
+                    loaded = load_registered(session, get_checkpoint(session, checkpoint_id))
+                except CheckpointFileError as exc:
+                    raise NoCheckpointError(f"cannot fly it: {exc}") from exc
+            self._nets[checkpoint_id] = loaded.net.eval()
         return copy.deepcopy(self._nets[checkpoint_id])
 
     def _event(self, sortie_id: int, kind: str, t: int | None, detail: dict[str, Any]) -> None:

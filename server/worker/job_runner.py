@@ -1,4 +1,4 @@
-"""One retrain job, start to end: dataset -> retrain -> candidate file -> registry -> gate.
+"""One retrain job, start to end: dataset -> retrain -> candidate (in the store) -> gate.
 
 The job's rows are read and written through ``storage`` only, the learning through
 ``core`` only; this module sequences them and turns every refusal into a failed job
@@ -7,9 +7,13 @@ it happens: the stage, per epoch the losses, the KL and the FOCOPS gate acceptan
 the gate's looks.
 
 Refusals with a reason: data with fewer usable interventions than the job's floor
-(``core.learn.data_floor``; no candidate is produced), a parent whose file does not load.
+(``core.learn.data_floor``; no candidate is produced), a parent that does not load.
 A retry of a job whose worker died after registering its candidate reuses that
-candidate (or discards it when its file is unusable): one job, one checkpoint.
+candidate (or discards it when it is unusable): one job, one checkpoint.
+
+Checkpoints go through the store only (``server.checkpoint_files``): the candidate's bytes
+are registered in the database with its row, parents and references are read from it,
+sha256-checked. The worker's data directory holds nothing another host needs.
 """
 
 from __future__ import annotations
@@ -35,8 +39,9 @@ from core.learn.rollout import EnvFactory, make_env_factory
 from core.learn.validation_gate import ActiveEvalCache, GateReport, reference_flights, run_gate
 from core.model import RiverNet
 from core.model.checkpoint import Checkpoint as LoadedCheckpoint
-from core.model.checkpoint import CheckpointError, save_checkpoint
-from server.checkpoint_files import CheckpointFileError, resolve_path, verify_checkpoint_file
+from core.model.checkpoint import CheckpointError, checkpoint_bytes
+from server.checkpoint_files import CheckpointFileError, load_registered, registered_bytes
+from storage.checkpoint_blobs import legacy_file, stored_bytes
 from storage.checkpoints import (
     active_checkpoint,
     discard_candidate,
@@ -59,7 +64,7 @@ from storage.errors import StorageError
 from storage.jobs import fail_job, get_job, report_progress, succeed_job
 from storage.models import Checkpoint, CheckpointStatus, JobStatus, RetrainJob
 
-__all__ = ["JobOutcome", "JobRunner", "resolve_path"]
+__all__ = ["JobOutcome", "JobRunner"]
 
 log = logging.getLogger(__name__)
 
@@ -99,8 +104,8 @@ class JobRunner:
     _nets: dict[str, RiverNet] = field(default_factory=dict)
 
     @property
-    def checkpoint_dir(self) -> Path:
-        """Where candidate files are written."""
+    def legacy_dir(self) -> Path:
+        """Where candidate files were written before checkpoints moved into the database."""
         return self.data_dir / "checkpoints"
 
     def prepare(self) -> None:
@@ -118,17 +123,17 @@ class JobRunner:
                 active = active_checkpoint(session)
                 if active is None:
                     return
-                net = self._reference_net(active)
+                net = self._reference_net(session, active)
                 sha256 = active.sha256
         except (SQLAlchemyError, CheckpointFileError, OSError) as exc:
             log.warning("gate warm-up skipped: %s", exc)
             return
         reference_flights(factory, net, sha256, specs, settings, self._active_evals)
 
-    def _reference_net(self, row: Checkpoint) -> RiverNet:
+    def _reference_net(self, session: Session, row: Checkpoint) -> RiverNet:
         """The net of a checkpoint the gate compares against, loaded once per worker."""
         if row.sha256 not in self._nets:
-            self._nets[row.sha256] = self._load(row).net
+            self._nets[row.sha256] = self._load(session, row).net
         return self._nets[row.sha256]
 
     def _factory(self, preset: str) -> EnvFactory:
@@ -210,8 +215,8 @@ class JobRunner:
         parent_row: Checkpoint,
         progress: _Progress,
     ) -> tuple[Checkpoint, list[float]]:
-        """Dataset -> the intervention floor -> retrain -> candidate file -> registry."""
-        parent = self._load(parent_row)
+        """Dataset -> the intervention floor -> retrain -> candidate (in the store) -> registry."""
+        parent = self._load(session, parent_row)
         progress.stage("dataset", LOADED, parent_id=parent_row.id, method=spec.method.value)
         buffer = build_buffer(session, job.sortie_ids)
         minimum = self.min_interventions
@@ -222,10 +227,8 @@ class JobRunner:
         )
         # A retrain with nothing to learn (e.g. no preference pair for SPAR-P) says so.
         progress.stage("retrained", TRAINED, noop_reason=stats.noop_reason)
-        path = self.checkpoint_dir / f"job-{job.id}-attempt-{job.attempts}.pt"
-        path.parent.mkdir(parents=True, exist_ok=True)
-        sha = save_checkpoint(path, candidate.net, candidate.meta)
-        row = register_candidate(
+        data, sha = checkpoint_bytes(candidate.net, candidate.meta)
+        row = register_candidate(  # the bytes are committed with the row: no file anywhere
             session,
             method=spec.method.value,
             config={
@@ -235,7 +238,7 @@ class JobRunner:
                 "data": candidate.meta.data,
             },
             sha256=sha,
-            path=str(path.resolve()),
+            data=data,
             metrics=stats.to_dict(),
             parent_id=parent_row.id,
             trained_on=job.sortie_ids,
@@ -249,8 +252,8 @@ class JobRunner:
         """The candidate an earlier attempt of this job registered, if it can be reused.
 
         A worker killed after registering (e.g. during the gate) leaves the row behind; the
-        retry gates (or has gated) that one instead of registering a second. One whose file
-        no longer loads is discarded with its file, and the job retrains.
+        retry gates (or has gated) that one instead of registering a second. One that no
+        longer loads (its bytes corrupted) is discarded, and the job retrains.
         """
         reusable: tuple[Checkpoint, list[float]] | None = None
         for row in job_candidates(session, job.id):
@@ -259,7 +262,7 @@ class JobRunner:
             if reusable is None and isinstance(losses, list):
                 if not settled:
                     try:
-                        verify_checkpoint_file(row, self.data_dir)
+                        load_registered(session, row, self.data_dir)
                     except CheckpointFileError as exc:
                         self._discard(session, row, f"retry of job {job.id}: {exc}")
                         continue
@@ -269,10 +272,10 @@ class JobRunner:
         return reusable
 
     def _discard(self, session: Session, row: Checkpoint, reason: str) -> None:
-        path = resolve_path(row.path, self.data_dir)
-        discard_candidate(session, row.id, reason=reason)
-        if path.parent.resolve() == self.checkpoint_dir.resolve():
-            path.unlink(missing_ok=True)  # only a file a job of the workers wrote
+        path = legacy_file(row.path, self.data_dir) if row.path else None
+        discard_candidate(session, row.id, reason=reason)  # its bytes go with it
+        if path is not None and path.parent.resolve() == self.legacy_dir.resolve():
+            path.unlink(missing_ok=True)  # a pre-0008 file a job of the workers wrote
         log.warning("checkpoint %s discarded: %s", row.id, reason)
 
     def _auto_promote(
@@ -313,9 +316,15 @@ class JobRunner:
             raise JobRefusedError("the job names no parent and no checkpoint is active")
         return active
 
-    def _load(self, row: Checkpoint) -> LoadedCheckpoint:
-        """The file of a registered checkpoint, refused unless it hashes to the registry's."""
-        return verify_checkpoint_file(row, self.data_dir)
+    def _load(self, session: Session, row: Checkpoint) -> LoadedCheckpoint:
+        """A registered checkpoint from the store, refused unless it hashes to the registry's."""
+        return load_registered(session, row, self.data_dir)
+
+    def _candidate_bytes(self, session: Session, row: Checkpoint) -> bytes:
+        """The candidate's bytes as stored, for the gate: its hash check judges them, so a
+        corrupted candidate fails the gate with the reason in its report."""
+        data = stored_bytes(session, row.id)
+        return data if data is not None else registered_bytes(session, row, self.data_dir)
 
     def _gate(
         self, session: Session, candidate: Checkpoint, losses: list[float], progress: _Progress
@@ -327,7 +336,7 @@ class JobRunner:
             if active_row is not None
             else get_checkpoint(session, candidate.parent_id or candidate.id)
         )
-        reference_net = self._reference_net(reference)
+        reference_net = self._reference_net(session, reference)
         lineage_sorties = {
             s for c in lineage(session, candidate.id) for s in trained_on(session, c.id)
         }
@@ -338,7 +347,7 @@ class JobRunner:
         factory = self._factory(settings.preset)
         started = time.perf_counter()
         report = run_gate(
-            candidate_path=resolve_path(candidate.path, self.data_dir),
+            candidate_path=self._candidate_bytes(session, candidate),
             candidate_sha256=candidate.sha256,
             loss_per_epoch=losses,
             active=reference_net,

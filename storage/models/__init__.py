@@ -1,7 +1,12 @@
 """All tables of the store; importing this package registers them on ``Base.metadata``."""
 
 from storage.models.base import Base
-from storage.models.checkpoints import Checkpoint, CheckpointSortie, CheckpointStatus
+from storage.models.checkpoints import (
+    Checkpoint,
+    CheckpointBlob,
+    CheckpointSortie,
+    CheckpointStatus,
+)
 from storage.models.events import AuditEvent, FailsafeEvent
 from storage.models.fleet import Scenario, ScenarioKind, Vehicle
 from storage.models.jobs import JobStatus, RetrainJob
@@ -13,6 +18,7 @@ __all__ = [
     "AuditEvent",
     "Base",
     "Checkpoint",
+    "CheckpointBlob",
     "CheckpointSortie",
     "CheckpointStatus",
     "DecisionSource",

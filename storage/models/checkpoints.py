@@ -1,4 +1,4 @@
-"""Policy checkpoints (a lineage tree) and the sorties each was trained on."""
+"""Policy checkpoints (a lineage tree), their bytes, and the sorties each was trained on."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ from datetime import datetime
 from enum import StrEnum
 from typing import Any
 
-from sqlalchemy import JSON, ForeignKey, Index, String, text
+from sqlalchemy import JSON, BigInteger, ForeignKey, Index, LargeBinary, String, text
 from sqlalchemy.orm import Mapped, mapped_column
 
 from storage.models.base import Base, BigId, UtcDateTime, str_enum, utcnow
@@ -36,6 +36,8 @@ class Checkpoint(Base):
     method: Mapped[str] = mapped_column(String(32))
     config: Mapped[dict[str, Any]] = mapped_column(JSON)
     sha256: Mapped[str] = mapped_column(String(64), unique=True)
+    # A file the bytes were registered from before migration 0008 ("" when the bytes are
+    # in ``checkpoint_blobs``, the only place since; storage.checkpoint_blobs reads both).
     path: Mapped[str] = mapped_column(String(1024))
     metrics: Mapped[dict[str, Any]] = mapped_column(JSON)
     status: Mapped[CheckpointStatus] = mapped_column(
@@ -45,6 +47,24 @@ class Checkpoint(Base):
     promoted_at: Mapped[datetime | None] = mapped_column(UtcDateTime)
     # Migration 0005: the validation gate's report (core.learn.validation_gate), once run.
     gate_report: Mapped[dict[str, Any] | None] = mapped_column(JSON)
+
+
+class CheckpointBlob(Base):
+    """A checkpoint's bytes (the whole sealed file, ``core.model.checkpoint``), migration 0008.
+
+    In the database so a worker or server on any host needs only the database URL. A row
+    of its own, so listing the registry never reads ~100-300 KB per checkpoint. BLOB on
+    SQLite, BYTEA on PostgreSQL (TOAST-compressed and stored out of line).
+    """
+
+    __tablename__ = "checkpoint_blobs"
+
+    checkpoint_id: Mapped[int] = mapped_column(
+        ForeignKey("checkpoints.id", ondelete="CASCADE"), primary_key=True
+    )
+    size: Mapped[int] = mapped_column(BigInteger)  # len(data): the readiness probe's cheap key
+    data: Mapped[bytes] = mapped_column(LargeBinary)
+    created_at: Mapped[datetime] = mapped_column(UtcDateTime, default=utcnow)
 
 
 class CheckpointSortie(Base):

@@ -1,23 +1,22 @@
-"""A corrupt checkpoint file is never made active, and readiness says when the active one
-cannot load (the issue's D3: a promoted corrupt file answered every new sortie with 422
-while /api/ready said ready)."""
+"""A corrupt checkpoint is never made active, and readiness says when the active one cannot
+load (the issue's D3: a promoted corrupt file answered every new sortie with 422 while
+/api/ready said ready). Since migration 0008 the bytes are in the database: the damage
+here is done to the stored blob, as a failing disk or a stray UPDATE would."""
 
 from __future__ import annotations
 
-import shutil
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
+from sqlalchemy import update
 
-from core.model.checkpoint import CheckpointMeta, load_checkpoint, save_checkpoint
+from core.model.checkpoint import CheckpointMeta, checkpoint_bytes, load_checkpoint
+from server.checkpoint_files import ActiveCheckpointProbe, CheckpointFileError, load_registered
 from server.embedded import LiveServer, live_server
-from storage.checkpoints import (
-    active_checkpoint,
-    get_checkpoint,
-    register_candidate,
-    set_gate_report,
-)
+from storage.checkpoint_blobs import stored_bytes
+from storage.checkpoints import active_checkpoint, register_candidate, set_gate_report
+from storage.models import CheckpointBlob
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -25,18 +24,33 @@ ADMIN_PASSWORD = "admin-pass-1"
 NOVICE = Path(__file__).resolve().parents[2] / "core" / "model" / "novice" / "novice.pt"
 
 
-def flip_16_bytes(path: Path) -> None:
-    raw = bytearray(path.read_bytes())
+def flip_16_bytes(raw: bytes) -> bytes:
+    out = bytearray(raw)
     for i in range(16):
-        raw[len(raw) // 2 + i] ^= 0xFF
-    path.write_bytes(bytes(raw))
+        out[len(out) // 2 + i] ^= 0xFF
+    return bytes(out)
 
 
-def truncate(path: Path) -> None:
-    path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+def truncate(raw: bytes) -> bytes:
+    return raw[: len(raw) // 2]
 
 
-DAMAGE: dict[str, Callable[[Path], None]] = {"flipped": flip_16_bytes, "truncated": truncate}
+DAMAGE: dict[str, Callable[[bytes], bytes]] = {"flipped": flip_16_bytes, "truncated": truncate}
+
+
+def rewrite_blob(server: LiveServer, checkpoint_id: int, change: Callable[[bytes], bytes]) -> bytes:
+    """Replace a stored checkpoint's bytes with ``change(bytes)``; returns the original."""
+    with server.state.store.sessions() as s:
+        original = stored_bytes(s, checkpoint_id)
+        assert original is not None
+        new = change(original)
+        s.execute(
+            update(CheckpointBlob)
+            .where(CheckpointBlob.checkpoint_id == checkpoint_id)
+            .values(data=new, size=len(new))
+        )
+        s.commit()
+    return original
 
 
 @pytest.fixture
@@ -49,20 +63,20 @@ def _admin(server: LiveServer) -> str:
     return server.login("admin", ADMIN_PASSWORD)
 
 
-def _candidate(server: LiveServer, tmp_path: Path, damage: Callable[[Path], None]) -> int:
-    """A retrained-looking candidate whose file was damaged after it was registered."""
+def _candidate(server: LiveServer, damage: Callable[[bytes], bytes] | None) -> int:
+    """A retrained-looking candidate whose stored bytes were damaged after registration."""
     net, _ = load_checkpoint(NOVICE)
-    path = tmp_path / "candidate.pt"
-    sha = save_checkpoint(path, net, CheckpointMeta(method="SPAR-HA"))
+    data, sha = checkpoint_bytes(net, CheckpointMeta(method="SPAR-HA"))
     with server.state.store.sessions() as s:
         active = active_checkpoint(s)
         assert active is not None
         row = register_candidate(
-            s, method="SPAR-HA", config={}, sha256=sha, path=str(path), parent_id=active.id
+            s, method="SPAR-HA", config={}, sha256=sha, data=data, parent_id=active.id
         )
         set_gate_report(s, row.id, {"passed": True, "failures": [], "checks": []})
         candidate_id = row.id
-    damage(path)
+    if damage is not None:
+        rewrite_blob(server, candidate_id, damage)
     return candidate_id
 
 
@@ -79,31 +93,39 @@ def _new_sortie(server: LiveServer, token: str) -> int:
     return r.status_code
 
 
+def test_the_shipped_novice_is_stored_in_the_database_not_the_data_dir(server, tmp_path):
+    with server.state.store.sessions() as s:
+        active = active_checkpoint(s)
+        assert active is not None and active.path == ""
+        assert stored_bytes(s, active.id) == NOVICE.read_bytes()
+        assert load_registered(s, active).meta.sha256 == active.sha256
+    assert not (tmp_path / "console" / "checkpoints").exists()
+
+
 @pytest.mark.parametrize("damage", sorted(DAMAGE))
-def test_a_damaged_file_is_not_promoted_even_with_a_reason(server, tmp_path, damage):
+def test_a_damaged_checkpoint_is_not_promoted_even_with_a_reason(server, damage):
     admin = _admin(server)
     before = _active_id(server)
-    candidate = _candidate(server, tmp_path, DAMAGE[damage])
+    candidate = _candidate(server, DAMAGE[damage])
     with server.client(admin) as c:
         r = c.post(f"/api/checkpoints/{candidate}/promote", json={"reason": "looks fine to me"})
     assert r.status_code == 409, r.text
     detail = r.json()["detail"]
     assert detail.startswith(f"checkpoint {candidate}: ") and "not promoted" in detail
+    assert "modified or truncated" in detail
     assert _active_id(server) == before
     assert _new_sortie(server, admin) == 201  # new sorties still start from the active one
     with server.client() as c:
         assert c.get("/api/ready").json()["ready"] is True
 
 
-def test_a_rollback_to_a_damaged_file_is_refused(server, tmp_path):
+def test_a_rollback_to_a_damaged_checkpoint_is_refused(server):
     admin = _admin(server)
     novice = _active_id(server)
-    candidate = _candidate(server, tmp_path, lambda p: None)  # sound, for now
+    candidate = _candidate(server, None)  # sound, for now
     with server.client(admin) as c:
         assert c.post(f"/api/checkpoints/{candidate}/promote", json={}).status_code == 200
-        with server.state.store.sessions() as s:
-            novice_path = Path(get_checkpoint(s, novice).path)
-        truncate(novice_path)
+        rewrite_blob(server, novice, truncate)
         r = c.post("/api/checkpoints/rollback", json={})
         assert r.status_code == 409 and "not rolled back to" in r.json()["detail"], r.text
         r = c.post("/api/checkpoints/rollback", json={"to": novice})
@@ -111,22 +133,46 @@ def test_a_rollback_to_a_damaged_file_is_refused(server, tmp_path):
     assert _active_id(server) == candidate
 
 
-def test_ready_says_not_ready_while_the_active_file_cannot_load(server, tmp_path):
-    with server.state.store.sessions() as s:
-        active = active_checkpoint(s)
-        assert active is not None
-        path, active_id = Path(active.path), active.id
+def test_a_sortie_on_a_damaged_checkpoint_is_refused_with_the_reason(server):
+    admin = _admin(server)
+    candidate = _candidate(server, flip_16_bytes)
+    with server.client(admin) as c:
+        r = c.post(
+            "/api/sorties",
+            json={"preset": "easy", "river_seed": 3, "ic_seed": 1, "checkpoint_id": candidate},
+        )
+    assert r.status_code == 409, r.text
+    assert f"checkpoint {candidate}: " in r.json()["detail"]
+
+
+def test_ready_says_not_ready_while_the_active_checkpoint_cannot_load(server):
+    active_id = _active_id(server)
     with server.client() as c:
         ok = c.get("/api/ready")
         assert ok.status_code == 200 and ok.json()["checkpoint"] == "ok"
-        backup = tmp_path / "backup.pt"
-        shutil.copyfile(path, backup)
-        flip_16_bytes(path)
+        original = rewrite_blob(server, active_id, truncate)
         broken = c.get("/api/ready")
         assert broken.status_code == 503, broken.text
         body = broken.json()
         assert body["ready"] is False and body["database"] == "ok"
         assert body["checkpoint"].startswith(f"error: checkpoint {active_id}: ")
-        shutil.copyfile(backup, path)  # repaired: ready again
+        rewrite_blob(server, active_id, lambda _: original)  # repaired: ready again
         again = c.get("/api/ready")
         assert again.status_code == 200 and again.json()["ready"] is True
+
+
+def test_the_probe_sees_a_same_size_corruption_once_its_verdict_is_old(server):
+    """A flip keeps the blob's size: the probe's cached verdict stands until ``recheck_s``."""
+    active_id = _active_id(server)
+    probe = ActiveCheckpointProbe(recheck_s=0.0)
+    with server.state.store.sessions() as s:
+        row = active_checkpoint(s)
+        assert row is not None and probe.problem(s, row) is None
+    rewrite_blob(server, active_id, flip_16_bytes)
+    with server.state.store.sessions() as s:
+        row = active_checkpoint(s)
+        assert row is not None
+        problem = probe.problem(s, row)
+        assert problem is not None and problem.startswith(f"checkpoint {active_id}: ")
+        with pytest.raises(CheckpointFileError, match="modified or truncated"):
+            load_registered(s, row)

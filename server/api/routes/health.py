@@ -1,8 +1,8 @@
 """Liveness and readiness (no credentials: for load balancers and `docker compose`).
 
 Ready means a sortie can be created as the console creates it: the store answers and the
-active checkpoint's file loads and hashes to the registry's sha256 (checked again only
-when the row or the file changes: ``server.checkpoint_files.ActiveCheckpointProbe``).
+active checkpoint loads and its stored bytes hash to the registry's sha256 (checked again
+when the row or its size changes, or after a minute: ``server.checkpoint_files``).
 """
 
 from __future__ import annotations
@@ -63,7 +63,7 @@ def _active_checkpoint_state(state: AppState) -> str:
             row = active_checkpoint(session)
             if row is None:
                 return "error: no active checkpoint"
-            problem = state.checkpoint_probe.problem(row)
+            problem = state.checkpoint_probe.problem(session, row)
     except Exception as exc:  # readiness reports, it never raises
         return f"error: {type(exc).__name__}"
     return "ok" if problem is None else f"error: {problem}"

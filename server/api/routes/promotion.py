@@ -17,7 +17,7 @@ from server.api.presenters import checkpoint_detail, checkpoint_public
 from server.api.retrain_schemas import CheckpointDetail, PromoteIn, RollbackIn
 from server.api.schemas import CheckpointPublic
 from server.api.strict_json import StrictJSONRoute
-from server.checkpoint_files import CheckpointFileError, verify_checkpoint_file
+from server.checkpoint_files import CheckpointFileError, load_registered
 from server.deps import Admin, CheckpointWatcherDep, SessionDep, StateDep
 from storage.checkpoints import (
     active_checkpoint,
@@ -45,10 +45,10 @@ def _checkpoint(session: SessionDep, checkpoint_id: int) -> Checkpoint:
         raise HTTPException(status.HTTP_404_NOT_FOUND, str(exc)) from exc
 
 
-def _loadable(state: StateDep, c: Checkpoint, what: str) -> None:
-    """409 unless the checkpoint's file loads and hashes to the registry's sha256."""
+def _loadable(state: StateDep, session: SessionDep, c: Checkpoint, what: str) -> None:
+    """409 unless the checkpoint loads and its bytes hash to the registry's sha256."""
     try:
-        verify_checkpoint_file(c, state.store.data_dir)
+        load_registered(session, c, state.store.data_dir)
     except CheckpointFileError as exc:
         raise HTTPException(
             status.HTTP_409_CONFLICT, f"{exc}; not {what}: the active checkpoint is unchanged"
@@ -101,7 +101,7 @@ def promote_checkpoint(
 ) -> CheckpointDetail:
     """Make it active; 409 past a failed gate without a ``reason`` (which is audited), and
     409 when its file does not load or hash to the registry's, reason or not."""
-    _loadable(state, _checkpoint(session, checkpoint_id), "promoted")
+    _loadable(state, session, _checkpoint(session, checkpoint_id), "promoted")
     try:
         promoted = promote(
             session, checkpoint_id, actor_id=principal.user_id, override_reason=body.reason
@@ -135,10 +135,10 @@ def rollback_checkpoint(
         if body.to is None:
             current = active_checkpoint(session)
             if current is not None and current.parent_id is not None:
-                _loadable(state, _checkpoint(session, current.parent_id), "rolled back to")
+                _loadable(state, session, _checkpoint(session, current.parent_id), "rolled back to")
             restored = rollback(session, actor_id=principal.user_id)
         else:
-            _loadable(state, _checkpoint(session, body.to), "rolled back to")
+            _loadable(state, session, _checkpoint(session, body.to), "rolled back to")
             restored = rollback_to(session, body.to, actor_id=principal.user_id)
     except CheckpointStateError as exc:
         raise HTTPException(status.HTTP_409_CONFLICT, str(exc)) from exc
