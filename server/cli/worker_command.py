@@ -11,7 +11,26 @@ from typing import Annotated
 
 import typer
 
-from server.cli.db_command import EXIT_NOT_MIGRATED, EXIT_UNREACHABLE, DataDirOption, UrlOption
+from server.cli.db_command import EXIT_NOT_MIGRATED, EXIT_UNREACHABLE
+
+# The database is all a worker needs: checkpoints are read from it and its candidates
+# written to it (storage.checkpoint_blobs), so a worker on any host shares no disk.
+DbOption = Annotated[
+    str | None,
+    typer.Option(
+        "--db",
+        "--url",
+        help="Database URL (default: $SPAR_DATABASE_URL or SQLite in the data dir).",
+    ),
+]
+DataDirOption = Annotated[
+    Path | None,
+    typer.Option(
+        "--data-dir",
+        help="Data directory (default: $SPAR_DATA_DIR or ./data): only the default SQLite"
+        " file and checkpoint files from before migration 0008 are looked for there.",
+    ),
+]
 
 NameOption = Annotated[
     str | None, typer.Option("--name", help="Worker name in the job records (default host:pid).")
@@ -19,7 +38,7 @@ NameOption = Annotated[
 
 
 def worker_command(
-    url: UrlOption = None,
+    url: DbOption = None,
     data_dir: DataDirOption = None,
     name: NameOption = None,
     lease: Annotated[
@@ -66,7 +85,8 @@ def worker_command(
 ) -> None:
     """Take queued retrain jobs one at a time: retrain, store the candidate, run the gate.
 
-    Several workers (on several hosts) may share one PostgreSQL store; use one with SQLite.
+    Several workers (on several hosts) may share one PostgreSQL store: each needs only its
+    URL, no shared data directory. Use one worker with SQLite.
     The first Ctrl-C / SIGTERM finishes the job in hand and exits.
     """
     from dataclasses import replace
@@ -121,7 +141,7 @@ def worker_command(
     signal.signal(signal.SIGTERM, _stop)
     warm_up()  # torch's one-time costs before the start line (and before the first job)
     where = engine.url.render_as_string(hide_password=True)
-    typer.echo(f"worker {settings.name} on {where}, data in {store.data_dir}")
+    typer.echo(f"worker {settings.name} on {where} (checkpoints in the database)")
 
     def _announce_ready() -> None:  # after the gate's warm-up flights, before the first claim
         if worker.ready.wait():

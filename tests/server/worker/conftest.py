@@ -66,8 +66,8 @@ def make_worker(store: Store, name: str = "w-test", lease_s: float = 5.0) -> Wor
 def store(db_url: str, engine: Engine, session: Session, world: World, tmp_path: Path) -> Store:
     _, meta = load_checkpoint(NOVICE)
     assert meta.sha256 is not None
-    novice = register_candidate(
-        session, method="novice", config={}, sha256=meta.sha256, path=str(NOVICE)
+    novice = register_candidate(  # in the database, as the server's bootstrap stores it
+        session, method="novice", config={}, sha256=meta.sha256, data=NOVICE.read_bytes()
     )
     promote(session, novice.id)
     recorder = SortieRecorder(engine)

@@ -7,18 +7,19 @@ from typing import Any
 
 import pytest
 import torch
-from sqlalchemy import func, select
+from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session
 
 from core.learn.gate_settings import GATE_RIVER_SEEDS, gate_specs
 from core.model.checkpoint import CheckpointMeta, load_checkpoint, save_checkpoint
+from server.checkpoint_files import load_registered
 from server.worker.job_runner import JobOutcome
 from server.worker.requests import RetrainRequestError, queue_retrain
 from storage.checkpoints import active_checkpoint, get_checkpoint, promote, register_candidate
 from storage.checkpoints import trained_on as trained_on_of
 from storage.errors import GateNotPassedError
 from storage.jobs import cancel_job, get_job
-from storage.models import Checkpoint, CheckpointStatus, JobStatus, RetrainJob
+from storage.models import Checkpoint, CheckpointBlob, CheckpointStatus, JobStatus, RetrainJob
 from tests.polling import wait_for
 from tests.server.worker.conftest import NOVICE, TRAIN_RIVER, Store, make_worker
 
@@ -64,7 +65,8 @@ def test_a_job_stores_a_gated_candidate_with_lineage_progress_and_shadow_figures
         cand = _result(s, done)
         assert cand.status is CheckpointStatus.CANDIDATE and cand.parent_id == store.novice_id
         assert list(trained_on_of(s, cand.id)) == sorted(store.trained)
-        _, meta = load_checkpoint(cand.path)
+        assert cand.path == "" and not store.data_dir.exists()  # in the database, no file
+        _, meta = load_registered(s, cand)
         assert meta.sha256 == cand.sha256 and cand.config["job_id"] == job.id
         assert cand.metrics["n_interventions"] > 0
         report = _report(cand)
@@ -136,17 +138,24 @@ def test_a_cancelled_job_stops_at_the_next_epoch(store):
         assert _detail(cancelled)["epoch"] < 20_000
 
 
-def test_a_corrupt_candidate_file_fails_the_gate_and_cannot_be_promoted(store, monkeypatch):
+def test_a_corrupt_candidate_fails_the_gate_and_cannot_be_promoted(store, monkeypatch):
     import server.worker.job_runner as job_runner
 
-    def save_then_corrupt(path, net, meta):
-        digest = save_checkpoint(path, net, meta)
-        raw = bytearray(path.read_bytes())
-        raw[-10] ^= 0xFF  # a flipped bit on disk after the write
-        path.write_bytes(bytes(raw))
-        return digest
+    real_register = job_runner.register_candidate
 
-    monkeypatch.setattr(job_runner, "save_checkpoint", save_then_corrupt)
+    def register_then_corrupt(session, **kw):
+        row = real_register(session, **kw)
+        raw = bytearray(kw["data"])
+        raw[-10] ^= 0xFF  # a flipped bit in the stored blob after the write
+        session.execute(
+            update(CheckpointBlob)
+            .where(CheckpointBlob.checkpoint_id == row.id)
+            .values(data=bytes(raw))
+        )
+        session.commit()
+        return row
+
+    monkeypatch.setattr(job_runner, "register_candidate", register_then_corrupt)
     with store.sessions() as s:
         job = queue_retrain(s, sortie_ids=store.trained, hyperparams={"epochs": 2})
     assert _run_one(store) is JobOutcome.SUCCEEDED
@@ -256,7 +265,8 @@ def test_online_jobs_fly_each_checkpoint_once_and_build_no_river_in_a_job(store,
     cached = worker.runner._active_evals[
         validation_gate.flight_key(first.sha256, specs, PASSING_GATE)
     ]
-    net, _ = load_checkpoint(first.path)
+    with store.sessions() as s:
+        net, _ = load_registered(s, get_checkpoint(s, first.id))
     factory = rollout.make_env_factory(PASSING_GATE.preset)
     monkeypatch.setattr(rollout, "RiverEnv", real_env)
     assert real_fly(factory, net, specs, PASSING_GATE, "active") == cached
