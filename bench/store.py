@@ -11,6 +11,10 @@ validation, a realistic step: grid, 12 branch probabilities, pose, rewards; no f
 - ``postgres_durable_steps_per_s``: one transaction per step on a throwaway PostgreSQL
   cluster with fsync and synchronous_commit on.
 
+Beside them (``bench/store_blobs.py``): what a step's frames cost on the recording
+server's disk and what they would cost in PostgreSQL (``frames``), and a checkpoint's
+bytes stored and loaded through the database (``checkpoint_blob``).
+
 Each figure is the median of several runs (the machine is shared); every run is saved
 too. Prints the figures and writes ``bench/results/store.json``.
 Budget (ARCHITECTURE.md): sqlite_durable_steps_per_s >= 1000.
@@ -34,6 +38,7 @@ if __package__ in (None, ""):  # run as a script: make the repo root importable
 from sqlalchemy import Engine
 
 from bench.reporting import machine_context, write_results
+from bench.store_blobs import measure as measure_blobs
 from storage.db import SqliteSync, make_engine, make_sessionmaker
 from storage.fleet import get_or_create_vehicle
 from storage.migrate import upgrade
@@ -134,6 +139,13 @@ def main() -> dict[str, Any]:
         postgres_durable, postgres_durable_runs = _median_rate(
             cluster.create_database("bench"), N_DURABLE, _one_per_transaction
         )
+        with tempfile.TemporaryDirectory(prefix="spar-bench-blobs-") as tmp:
+            blobs = measure_blobs(
+                cluster.create_database("bench_ckpt"),
+                cluster.create_database("bench_frames"),
+                f"sqlite:///{tmp}/blobs.db",
+                REPEATS,
+            )
     results = {
         "sqlite_durable_steps_per_s": round(sqlite_durable, 1),
         "sqlite_batched_steps_per_s": round(sqlite_batched, 1),
@@ -159,10 +171,24 @@ def main() -> dict[str, Any]:
             "sqlite_normal": sqlite_normal_runs,
             "postgres_durable": postgres_durable_runs,
         },
+        **blobs,
         "machine": machine_context(),  # read at the end of the runs
     }
     for key in ("sqlite_durable", "sqlite_batched", "sqlite_normal", "postgres_durable"):
         print(f"{key:>18}: {results[f'{key}_steps_per_s']:>9.1f} steps/s")
+    frames = results["frames"]
+    print(
+        f"frames: {frames['bytes_per_step']:.0f} B/step; local disk"
+        f" {frames['local_write_ms_per_step']:.3f} ms/step; in PostgreSQL (not chosen)"
+        f" {frames['alternative_postgres_write_ms_per_step']:.3f} ms/step,"
+        f" {frames['alternative_postgres_wal_bytes_per_step']:.0f} WAL B/step"
+    )
+    for dialect, blob in results["checkpoint_blob"].items():
+        if isinstance(blob, dict) and "bytes" in blob:
+            print(
+                f"checkpoint blob ({dialect}): {blob['bytes']} B, store {blob['store_ms']:.2f} ms,"
+                f" load {blob['load_ms']:.2f} ms"
+            )
     verdict = "within" if results["sqlite_durable_within_budget"] else "OVER"
     print(f"budget sqlite_durable >= {BUDGET_SQLITE_DURABLE:.0f} steps/s: {verdict}")
     write_results(RESULTS, results)

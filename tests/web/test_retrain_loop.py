@@ -16,9 +16,9 @@ import pytest
 from playwright.sync_api import expect
 
 from core.learn.gate_settings import GateSettings
-from core.model.checkpoint import load_checkpoint, save_checkpoint
+from core.model.checkpoint import save_checkpoint
+from server.checkpoint_files import load_registered
 from server.worker import Worker, WorkerSettings
-from server.worker.job_runner import resolve_path
 from storage.checkpoints import get_checkpoint, register_candidate, set_gate_report
 from tests.web.conftest import OpenPage, create_sortie, steps_of, wait_for
 from tests.web.console_pages import override_with_pad, shoot, wait_executed, wait_open_step
@@ -191,9 +191,8 @@ def test_promoting_past_a_failed_gate_needs_a_written_reason(
         " (checked at the last look)"
     ]
     with store.sessions() as s:
-        parent_path = resolve_path(get_checkpoint(s, active["id"]).path, store.data_dir)
+        net, meta = load_registered(s, get_checkpoint(s, active["id"]))
     # A real file of its own (its own sha256): the parent's weights, said to be SPAR-H's.
-    net, meta = load_checkpoint(parent_path)
     path = store.data_dir / "checkpoints" / "failed-gate.pt"
     path.parent.mkdir(parents=True, exist_ok=True)
     sha = save_checkpoint(path, net, replace(meta, method="SPAR-H", parent_sha256=meta.sha256))
