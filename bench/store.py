@@ -16,12 +16,15 @@ server's disk and what they would cost in PostgreSQL (``frames``), and a checkpo
 bytes stored and loaded through the database (``checkpoint_blob``).
 
 Each figure is the median of several runs (the machine is shared); every run is saved
-too. Prints the figures and writes ``bench/results/store.json``.
+too. Prints the figures and writes ``bench/results/store.json``; ``--blobs-only`` runs
+only the frames and checkpoint measurements and replaces those keys (each section records
+the machine's load when it was measured).
 Budget (ARCHITECTURE.md): sqlite_durable_steps_per_s >= 1000.
 """
 
 from __future__ import annotations
 
+import json
 import statistics
 import sys
 import tempfile
@@ -123,6 +126,42 @@ def _batched(recorder: SortieRecorder, sortie: int, steps: list[StepRecord]) -> 
         recorder.record_steps(sortie, steps[i : i + BATCH])
 
 
+def _blobs(cluster: PostgresCluster) -> dict[str, Any]:
+    with tempfile.TemporaryDirectory(prefix="spar-bench-blobs-") as tmp:
+        return measure_blobs(
+            cluster.create_database("bench_ckpt"),
+            cluster.create_database("bench_frames"),
+            f"sqlite:///{tmp}/blobs.db",
+            REPEATS,
+        )
+
+
+def _print_blobs(results: dict[str, Any]) -> None:
+    frames = results["frames"]
+    print(
+        f"frames: {frames['bytes_per_step']:.0f} B/step; local disk"
+        f" {frames['local_write_ms_per_step']:.3f} ms/step; in PostgreSQL (not chosen)"
+        f" {frames['alternative_postgres_write_ms_per_step']:.3f} ms/step,"
+        f" {frames['alternative_postgres_wal_bytes_per_step']:.0f} WAL B/step"
+    )
+    for dialect in ("postgresql", "sqlite"):
+        blob = results["checkpoint_blob"][dialect]
+        print(
+            f"checkpoint blob ({dialect}): {blob['bytes']} B, store {blob['store_ms']:.2f} ms,"
+            f" read+check {blob['read_ms']:.2f} ms, load {blob['load_ms']:.2f} ms"
+        )
+
+
+def blobs_only() -> dict[str, Any]:
+    """Measure frames and checkpoint blobs only; replace their keys in the JSON."""
+    results: dict[str, Any] = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}
+    with PostgresCluster(durable=True) as cluster:
+        results.update(_blobs(cluster))
+    _print_blobs(results)
+    write_results(RESULTS, results)
+    return results
+
+
 def main() -> dict[str, Any]:
     """Run the three measurements, print them and write the JSON."""
     with tempfile.TemporaryDirectory(prefix="spar-bench-store-") as tmp:
@@ -139,13 +178,7 @@ def main() -> dict[str, Any]:
         postgres_durable, postgres_durable_runs = _median_rate(
             cluster.create_database("bench"), N_DURABLE, _one_per_transaction
         )
-        with tempfile.TemporaryDirectory(prefix="spar-bench-blobs-") as tmp:
-            blobs = measure_blobs(
-                cluster.create_database("bench_ckpt"),
-                cluster.create_database("bench_frames"),
-                f"sqlite:///{tmp}/blobs.db",
-                REPEATS,
-            )
+        blobs = _blobs(cluster)
     results = {
         "sqlite_durable_steps_per_s": round(sqlite_durable, 1),
         "sqlite_batched_steps_per_s": round(sqlite_batched, 1),
@@ -176,19 +209,7 @@ def main() -> dict[str, Any]:
     }
     for key in ("sqlite_durable", "sqlite_batched", "sqlite_normal", "postgres_durable"):
         print(f"{key:>18}: {results[f'{key}_steps_per_s']:>9.1f} steps/s")
-    frames = results["frames"]
-    print(
-        f"frames: {frames['bytes_per_step']:.0f} B/step; local disk"
-        f" {frames['local_write_ms_per_step']:.3f} ms/step; in PostgreSQL (not chosen)"
-        f" {frames['alternative_postgres_write_ms_per_step']:.3f} ms/step,"
-        f" {frames['alternative_postgres_wal_bytes_per_step']:.0f} WAL B/step"
-    )
-    for dialect, blob in results["checkpoint_blob"].items():
-        if isinstance(blob, dict) and "bytes" in blob:
-            print(
-                f"checkpoint blob ({dialect}): {blob['bytes']} B, store {blob['store_ms']:.2f} ms,"
-                f" load {blob['load_ms']:.2f} ms"
-            )
+    _print_blobs(results)
     verdict = "within" if results["sqlite_durable_within_budget"] else "OVER"
     print(f"budget sqlite_durable >= {BUDGET_SQLITE_DURABLE:.0f} steps/s: {verdict}")
     write_results(RESULTS, results)
@@ -196,4 +217,4 @@ def main() -> dict[str, Any]:
 
 
 if __name__ == "__main__":
-    main()
+    blobs_only() if "--blobs-only" in sys.argv[1:] else main()

@@ -21,11 +21,13 @@ from typing import Any
 import numpy as np
 from sqlalchemy import Engine, text
 
+from bench.reporting import machine_context
 from core.model.checkpoint import CheckpointMeta, checkpoint_bytes, load_checkpoint
 from core.model.novice import novice_path
 from core.runner.sim_vehicle import SimVehicle
 from core.sim import RiverConfig, RiverEnv
 from server.checkpoint_files import load_registered
+from storage.checkpoint_blobs import read_checkpoint_bytes
 from storage.checkpoints import get_checkpoint, register_candidate
 from storage.db import make_engine, make_sessionmaker
 from storage.frames import FrameStore, encode_mask_png, encode_rgb_png
@@ -104,7 +106,10 @@ def checkpoint_round_trips(url: str, n: int) -> dict[str, Any]:
         sessions = make_sessionmaker(engine)
         net, _ = load_checkpoint(novice_path())
         blobs = [checkpoint_bytes(net, CheckpointMeta(method=f"bench-{i}")) for i in range(n)]
-        store_ms, load_ms, ids = [], [], []
+        store_ms: list[float] = []
+        read_ms: list[float] = []
+        load_ms: list[float] = []
+        ids: list[int] = []
         with sessions() as s:
             for i, (data, sha) in enumerate(blobs):
                 start = time.perf_counter()
@@ -115,15 +120,22 @@ def checkpoint_round_trips(url: str, n: int) -> dict[str, Any]:
             with sessions() as s:  # a fresh session, as a sortie, the watcher or a worker
                 row = get_checkpoint(s, checkpoint_id)
                 start = time.perf_counter()
-                load_registered(s, row)
+                read_checkpoint_bytes(s, row)  # the bytes, sha256-checked
+                read_ms.append((time.perf_counter() - start) * 1000)
+            with sessions() as s:
+                row = get_checkpoint(s, checkpoint_id)
+                start = time.perf_counter()
+                load_registered(s, row)  # the same read, then parsed into a net
                 load_ms.append((time.perf_counter() - start) * 1000)
     finally:
         engine.dispose()
     return {
         "bytes": len(blobs[0][0]),
         "store_ms": round(statistics.median(store_ms), 3),
+        "read_ms": round(statistics.median(read_ms), 3),
         "load_ms": round(statistics.median(load_ms), 3),
         "store_ms_runs": [round(v, 3) for v in store_ms],
+        "read_ms_runs": [round(v, 3) for v in read_ms],
         "load_ms_runs": [round(v, 3) for v in load_ms],
     }
 
@@ -150,6 +162,7 @@ def measure(pg_url: str, pg_scratch_url: str, sqlite_url: str, repeats: int) -> 
             "runs_postgres_ms": [round(v, 3) for v in in_pg["runs_ms"]],
             "steps": N_FRAME_STEPS,
             "rgb_width": STORED_FRAME_WIDTH,
+            "machine": machine_context(),  # read at the end of these runs
             "source": "simulated river (medium, seed 3), flying forward, PNGs as the store sink"
             " encodes them; durable writes (fsync) in both",
         },
@@ -157,8 +170,10 @@ def measure(pg_url: str, pg_scratch_url: str, sqlite_url: str, repeats: int) -> 
             "postgresql": checkpoint_round_trips(pg_url, N_CHECKPOINTS),
             "sqlite": checkpoint_round_trips(sqlite_url, N_CHECKPOINTS),
             "column": {"sqlite": "BLOB", "postgresql": "BYTEA"},
-            "load": "one SELECT of the blob, sha256 of the payload checked against the"
-            " registry, then parsed (core.model.checkpoint.load_checkpoint)",
+            "read": "one SELECT of the blob, the sha256 of its payload checked against the"
+            " registry (storage.checkpoint_blobs.read_checkpoint_bytes)",
+            "load": "the read, then parsed into a net (server.checkpoint_files.load_registered)",
             "checkpoints": N_CHECKPOINTS,
+            "machine": machine_context(),  # read at the end of these runs
         },
     }

@@ -22,6 +22,7 @@ import hashlib
 from pathlib import Path
 
 from sqlalchemy import select
+from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from storage.errors import StorageError
@@ -115,7 +116,10 @@ def read_checkpoint_bytes(
         ) from exc
     check_bytes(data, checkpoint.sha256, f"{what}: file {path}")
     put_checkpoint_bytes(session, checkpoint, data)
-    session.commit()  # adopted: from now on no host needs the file
+    try:
+        session.commit()  # adopted: from now on no host needs the file
+    except IntegrityError:  # another host adopted it at the same moment: same bytes
+        session.rollback()
     return data
 
 

@@ -146,7 +146,8 @@ checkpoints = sa.table(
 def _old_row(conn: sa.Connection, checkpoint_id: int, sha: str, path: str) -> None:
     """A pre-0008 row; ids come from the table's own sequence (asserted: 1, 2, ...)."""
     inserted = conn.execute(
-        checkpoints.insert().values(
+        checkpoints.insert()
+        .values(
             method="spar-h",
             config={},
             sha256=sha,
@@ -194,7 +195,7 @@ def test_0008_copies_old_files_in_keeps_unreadable_ones_and_downgrades_without_l
             assert stored_bytes(s, 1) == absolute and stored_bytes(s, 2) == relative
             assert stored_bytes(s, 3) is None and stored_bytes(s, 4) is None  # file-backed
             assert read_checkpoint_bytes(s, get_checkpoint(s, 2)) == relative
-            with pytest.raises(CorruptCheckpointError, match="elsewhere.pt cannot be read"):
+            with pytest.raises(CorruptCheckpointError, match=r"elsewhere\.pt cannot be read"):
                 read_checkpoint_bytes(s, get_checkpoint(s, 3))
             new, _ = register(s, b"registered after 0008")
             new_id, new_data, new_sha = new.id, stored_bytes(s, new.id), new.sha256

@@ -34,7 +34,7 @@ def _checkpoint_files(root: Path) -> list[Path]:
 
 @pytest.mark.postgres
 @pytest.mark.parametrize("backend", ["postgresql"], indirect=True)
-def test_a_worker_with_its_own_data_dir_feeds_a_server_with_another(store, world, tmp_path):
+def test_a_worker_with_its_own_data_dir_feeds_a_server_with_another(store: Store, world, tmp_path):
     worker_dir, server_dir = tmp_path / "worker-host", tmp_path / "server-host"
     with store.sessions() as s:
         set_password(s, user_id=world.admin.id, password=PASSWORD)
