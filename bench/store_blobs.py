@@ -151,7 +151,9 @@ def measure(pg_url: str, pg_scratch_url: str, sqlite_url: str, repeats: int) -> 
         "frames": {
             "decision": "each server keeps the frames it records on its own disk and serves"
             " them; annotators reach them through that server (no shared disk, none in the"
-            " database)",
+            " database). The files are written behind the step's commit, off the decision ->"
+            " command path (server.sorties.store_sink); in the database every step's PNGs"
+            " would go through the one shared WAL that all servers' durable steps need",
             "bytes_per_step": round(rgb_b + mask_b, 1),
             "rgb_png_bytes_per_step": round(rgb_b, 1),
             "mask_png_bytes_per_step": round(mask_b, 1),

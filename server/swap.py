@@ -156,12 +156,13 @@ class ActiveCheckpointWatcher:
             row = active_checkpoint(session)
             return (row.id, row.sha256) if row is not None else None
 
-    def _bytes(self, checkpoint_id: int) -> bytes:
-        """The active checkpoint's bytes from the store, read once per change."""
+    def _bytes(self, checkpoint_id: int) -> bytes | None:
+        """The active checkpoint's bytes from the store, read once per change (None: it is
+        no longer the active one; the next look delivers its successor)."""
         with self._sessions() as session:
             row = active_checkpoint(session)
             if row is None or row.id != checkpoint_id:
-                raise CheckpointFileError(f"checkpoint {checkpoint_id} is no longer active")
+                return None
             return registered_bytes(session, row)
 
     def _run(self) -> None:
@@ -189,6 +190,9 @@ class ActiveCheckpointWatcher:
                 result = SwapResult(checkpoint_id, error=str(exc))
                 log.error("hot-swap refused, sorties keep their weights: %s", result.error)
                 self.swapper.history.append(result)
+                continue
+            if data is None:
+                self._seen = None
                 continue
             self.swapper.deliver(checkpoint_id=checkpoint_id, path=data, sha256=sha256)
 

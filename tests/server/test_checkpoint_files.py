@@ -15,8 +15,9 @@ from core.model.checkpoint import CheckpointMeta, checkpoint_bytes, load_checkpo
 from server.checkpoint_files import ActiveCheckpointProbe, CheckpointFileError, load_registered
 from server.embedded import LiveServer, live_server
 from storage.checkpoint_blobs import stored_bytes
-from storage.checkpoints import active_checkpoint, register_candidate, set_gate_report
+from storage.checkpoints import active_checkpoint, promote, register_candidate, set_gate_report
 from storage.models import CheckpointBlob
+from tests.polling import wait_for
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -176,3 +177,21 @@ def test_the_probe_sees_a_same_size_corruption_once_its_verdict_is_old(server):
         assert problem is not None and problem.startswith(f"checkpoint {active_id}: ")
         with pytest.raises(CheckpointFileError, match="modified or truncated"):
             load_registered(s, row)
+
+
+def test_the_watcher_refuses_an_active_checkpoint_corrupted_in_the_store(server):
+    """Made active behind the routes' back (no load check) with damaged bytes: the hot-swap
+    refuses it with the reason and the live sortie keeps the weights it flies."""
+    admin = _admin(server)
+    novice = _active_id(server)
+    assert _new_sortie(server, admin) == 201
+    [run] = server.state.manager.live_runs()
+    candidate = _candidate(server, flip_16_bytes)
+    with server.state.store.sessions() as s:
+        promote(s, candidate)
+    server.state.checkpoint_watcher.poke()
+    history = server.state.checkpoint_watcher.swapper.history
+    wait_for(lambda: any(h.checkpoint_id == candidate for h in history), 30, "the watcher")
+    [refused] = [h for h in history if h.checkpoint_id == candidate]
+    assert refused.error is not None and "modified or truncated" in refused.error
+    assert refused.offered == 0 and run.loop.policy.checkpoint_id == novice
