@@ -89,14 +89,34 @@ def test_bad_observations_say_what_is_wrong(obs, message) -> None:
 
 
 def test_refusals_say_which_rule_was_broken() -> None:
-    with raises_exactly(BufferError, "on an intervened step the executed action is the human's"):
+    human_flies = "on an intervened or demonstrated step the executed action is the human's"
+    with raises_exactly(BufferError, human_flies):
         HitlStep(OBS, FORWARD, LEFT, FORWARD, True)
+    with raises_exactly(BufferError, human_flies):
+        HitlStep(OBS, FORWARD, LEFT, FORWARD, False, demonstrated=True)
     with raises_exactly(BufferError, "on an approved step the executed action is the agent's"):
         HitlStep(OBS, FORWARD, None, LEFT, False)
     with raises_exactly(BufferError, "an intervened step needs the human action"):
         HitlStep(OBS, FORWARD, None, FORWARD, True)
     with raises_exactly(BufferError, "an episode needs at least one step"):
         HitlBuffer().append_episode([])
+    with raises_exactly(BufferError, "a step is an answered query or an intervention, not both"):
+        HitlStep(OBS, FORWARD, LEFT, LEFT, True, demonstrated=True)
+    with raises_exactly(BufferError, "an answered query needs the demonstrated action"):
+        HitlStep(OBS, FORWARD, None, FORWARD, False, demonstrated=True)
+    with raises_exactly(BufferError, "query_probability must be in (0, 1], got 0.0"):
+        HitlStep(OBS, FORWARD, LEFT, LEFT, False, demonstrated=True, query_probability=0.0)
+
+
+def test_an_answered_query_is_a_weighted_label_and_no_intervention() -> None:
+    demo = HitlStep(OBS, FORWARD, LEFT, LEFT, False, demonstrated=True, query_probability=0.25)
+    approved = HitlStep(OBS, FORWARD, None, FORWARD, False)
+    override = HitlStep(OBS, FORWARD, LEFT, LEFT, True)
+    assert (demo.label_weight, override.label_weight, approved.label_weight) == (4.0, 1.0, 0.0)
+    assert demo.is_label and override.is_label and not approved.is_label
+    assert not demo.is_preference  # D_pref stays the paper's: interventions only
+    buf = HitlBuffer([[demo, approved, override]])
+    assert (buf.n_labels, buf.n_demonstrations, buf.n_interventions) == (2, 1, 1)
 
 
 def test_a_step_holds_uint8_bits_and_action_tuples_whatever_it_was_given() -> None:
