@@ -5,6 +5,7 @@ from storage.models.checkpoints import Checkpoint, CheckpointSortie, CheckpointS
 from storage.models.events import AuditEvent, FailsafeEvent
 from storage.models.fleet import Scenario, ScenarioKind, Vehicle
 from storage.models.jobs import JobStatus, RetrainJob
+from storage.models.servers import ConsoleServer
 from storage.models.sorties import DecisionSource, Relabel, Sortie, SortieDeletionPermit, Step
 from storage.models.users import ApiToken, Role, User
 
@@ -15,6 +16,7 @@ __all__ = [
     "Checkpoint",
     "CheckpointSortie",
     "CheckpointStatus",
+    "ConsoleServer",
     "DecisionSource",
     "FailsafeEvent",
     "JobStatus",

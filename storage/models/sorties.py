@@ -64,6 +64,11 @@ class Sortie(Base):
     # The observation after the last step: offline-RL formats need T+1 observations.
     final_obs_bits: Mapped[bytes | None] = mapped_column(LargeBinary(32))
     notes: Mapped[str | None] = mapped_column(Text)
+    # The server process that flies it while it is open (migration 0009); its lease says
+    # whether it still does.
+    owner_server_id: Mapped[str | None] = mapped_column(
+        ForeignKey("console_servers.id", ondelete="SET NULL"), index=True
+    )
 
 
 class Step(Base):

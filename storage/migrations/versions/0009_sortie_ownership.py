@@ -1,0 +1,54 @@
+"""Sortie ownership: console servers under leases, and the server that owns each sortie.
+
+Several ``spar serve`` processes can share one store. Each registers a row in
+``console_servers`` and renews its lease by a heartbeat; an open sortie names its owner in
+``sorties.owner_server_id``. A sortie whose owner's lease ran out is ended by any other
+server (``storage.server_leases.reap_orphaned_sorties``). Sorties from before this
+revision have no owner: those still open are orphans, closed at the next start as before.
+
+Revision ID: 0009
+Revises: 0006
+"""
+
+from collections.abc import Sequence
+
+import sqlalchemy as sa
+from alembic import op
+
+revision: str = "0009"
+down_revision: str | Sequence[str] | None = "0006"
+branch_labels: str | Sequence[str] | None = None
+depends_on: str | Sequence[str] | None = None
+
+
+def upgrade() -> None:
+    """Add the servers' table and each sortie's owner."""
+    op.create_table(
+        "console_servers",
+        sa.Column("id", sa.String(96), nullable=False),
+        sa.Column("url", sa.String(512), nullable=False),
+        sa.Column("started_at", sa.DateTime(timezone=True), nullable=False),
+        sa.Column("heartbeat_at", sa.DateTime(timezone=True), nullable=False),
+        sa.Column("lease_expires_at", sa.DateTime(timezone=True), nullable=False),
+        sa.Column("stopped_at", sa.DateTime(timezone=True), nullable=True),
+        sa.PrimaryKeyConstraint("id", name="pk_console_servers"),
+    )
+    with op.batch_alter_table("sorties") as batch:
+        batch.add_column(sa.Column("owner_server_id", sa.String(96), nullable=True))
+        batch.create_foreign_key(
+            "fk_sorties_owner_server_id_console_servers",
+            "console_servers",
+            ["owner_server_id"],
+            ["id"],
+            ondelete="SET NULL",
+        )
+        batch.create_index("ix_sorties_owner_server_id", ["owner_server_id"])
+
+
+def downgrade() -> None:
+    """Drop them again (who owned which sortie is lost; the sorties stay)."""
+    with op.batch_alter_table("sorties") as batch:
+        batch.drop_index("ix_sorties_owner_server_id")
+        batch.drop_constraint("fk_sorties_owner_server_id_console_servers", type_="foreignkey")
+        batch.drop_column("owner_server_id")
+    op.drop_table("console_servers")
