@@ -47,6 +47,7 @@ from server.bootstrap import ADMIN_USERNAME, open_store
 from server.log_redaction import install_token_redaction
 from server.login_limits import LoginLimiter, LoginLimits
 from server.map import MapServer, map_observer_factory, site_map_observer_factory
+from server.ownership import ServerLease, new_server_id
 from server.segmenter_settings import SegmenterSettings
 from server.settings import ServerSettings
 from server.sorties.manager import ObserverFactory, SortieManager
@@ -59,6 +60,8 @@ log = logging.getLogger("spar.serve")
 
 WEB_DIR = Path(__file__).resolve().parent.parent / "web"
 SHUTDOWN_REASON = "server shutdown"
+# This server lost its lease (server.ownership): another server may have ended its sorties.
+LEASE_LOST_REASON = "this server lost its lease in the store"
 API_PREFIX = "/api"
 # The REST routers, in the order their routes match; then the drone's video (issue 12)
 # and retraining (issue 11).
@@ -112,7 +115,8 @@ def create_app(
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        store = await run_in_threadpool(open_store, settings)
+        server_id = new_server_id()
+        store = await run_in_threadpool(open_store, settings, server_id)
         if store.first_admin_password is not None and announce:
             # Printed once to the terminal, never logged or written anywhere.
             print(
@@ -141,7 +145,16 @@ def create_app(
                 settings.data_dir, dict(settings.segmenter_params)
             ),
             site_observer_factory=site_map_observer_factory(map_server) if map_server else None,
+            server_id=server_id,
         )
+        lease = ServerLease(
+            store.sessions,
+            server_id,
+            url=settings.internal_url,
+            lease_s=settings.server_lease_s,
+            on_lost=lambda: manager.stop_live(LEASE_LOST_REASON),
+        )
+        await run_in_threadpool(lease.start)
         state = AppState(
             settings=settings,
             store=store,
@@ -167,6 +180,7 @@ def create_app(
             token_recheck.cancel()
             state.checkpoint_watcher.stop()
             await run_in_threadpool(manager.stop_all, SHUTDOWN_REASON)
+            await run_in_threadpool(lease.stop)  # after its sorties ended: nothing to reap
             if map_server is not None:
                 await run_in_threadpool(map_server.stop)
             store.engine.dispose()

@@ -17,14 +17,13 @@ from sqlalchemy.orm import Session, sessionmaker
 from core.model.checkpoint import load_checkpoint
 from core.model.novice import novice_path
 from server.settings import ServerSettings
-from server.sorties.manager import close_orphaned_sorties
 from storage.accounts import has_users
 from storage.checkpoints import has_checkpoints, promote, register_candidate
 from storage.db import make_engine, make_sessionmaker
 from storage.frames import FrameStore
 from storage.migrate import current_revision, head_revision, upgrade
 from storage.models import Role
-from storage.recorder import SortieRecorder
+from storage.server_leases import reap_orphaned_sorties
 from storage.users import create_user
 
 log = logging.getLogger("spar.serve")
@@ -44,9 +43,10 @@ class Store:
     closed_orphans: list[int]
 
 
-def open_store(settings: ServerSettings) -> Store:
+def open_store(settings: ServerSettings, server_id: str = "spar-serve") -> Store:
     """Migrate (new database: create; older revision: upgrade, said in the log), then
-    make sure an admin and an active checkpoint exist."""
+    make sure an admin and an active checkpoint exist, and end the sorties no server flies
+    any more (``server_id`` is this server, named in their notes)."""
     store = settings.store()
     store.data_dir.mkdir(parents=True, exist_ok=True)
     engine = make_engine(store.database_url, sqlite_synchronous=store.sqlite_synchronous)
@@ -63,9 +63,12 @@ def open_store(settings: ServerSettings) -> Store:
     with sessions() as session:
         password = _ensure_admin(session, settings)
         _ensure_active_checkpoint(session, store.data_dir)
-        orphans = close_orphaned_sorties(session, SortieRecorder(engine, frames))
+        # Sorties without an owner (from before ownership) and those whose owner's lease ran
+        # out; a dead server's sorties whose lease still runs are ended by the heartbeat
+        # (server.ownership) once it has: another live server may still be flying them.
+        orphans = reap_orphaned_sorties(session, by_server=server_id, grace_s=0.0)
     if orphans:
-        log.warning("closed %d sortie(s) left open by an earlier run: %s", len(orphans), orphans)
+        log.warning("ended %d sortie(s) no server flies any more: %s", len(orphans), orphans)
     return Store(engine, sessions, frames, store.data_dir, password, orphans)
 
 

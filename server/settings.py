@@ -7,6 +7,7 @@ import time, so tests point it at a temporary store.
 
 from __future__ import annotations
 
+import socket
 from pathlib import Path
 from typing import Annotated, Literal
 
@@ -56,6 +57,11 @@ class ServerSettings(BaseSettings):
     # Origins besides the console's own allowed to open the WebSocket / send cookies.
     allowed_origins: list[str] = Field(default_factory=list)
     max_live_sorties: Annotated[int, Field(ge=1, le=256)] = 16
+    # Several servers on one store (README, "More than one machine"): the base URL the
+    # other servers reach this one at (default http://<host>:<port>, the host name when
+    # bound to every interface), and the lease its heartbeat renews (server.ownership).
+    server_url: str | None = None
+    server_lease_s: Annotated[float, Field(ge=1, le=300)] = 10.0
     # Stored RGB frames are downscaled to this width (height keeps the 4:3 aspect).
     stored_frame_width: Annotated[int, Field(ge=64, le=640)] = 320
     # The vehicle sorties fly: the built-in simulator, a MAVLink autopilot at vehicle_url
@@ -84,6 +90,14 @@ class ServerSettings(BaseSettings):
     def console_url(self) -> str:
         """Where a browser on this machine opens the console."""
         return f"http://{_browser_host(self.host)}:{self.port}"
+
+    @property
+    def internal_url(self) -> str:
+        """Where the other servers on the same store reach this one."""
+        if self.server_url:
+            return self.server_url.rstrip("/")
+        host = socket.gethostname() if self.host in ("0.0.0.0", "::", "") else self.host
+        return f"http://{host}:{self.port}"
 
     @property
     def map_url(self) -> str:

@@ -151,9 +151,15 @@ class SortieRecorder:
         config: dict[str, Any] | None = None,
         started_at: datetime | None = None,
         notes: str | None = None,
+        owner_server_id: str | None = None,
     ) -> int:
-        """Open a sortie; returns its id. Unknown vehicle/scenario/checkpoint is refused."""
+        """Open a sortie; returns its id. Unknown vehicle/scenario/checkpoint is refused.
+
+        ``owner_server_id``: the console server that flies it (``storage.server_leases``),
+        written in the same INSERT so that no other server ever sees it without an owner.
+        """
         values = {
+            "owner_server_id": owner_server_id,
             "vehicle_id": vehicle_id,
             "scenario_id": scenario_id,
             "start_checkpoint_id": start_checkpoint_id,

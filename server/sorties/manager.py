@@ -34,7 +34,6 @@ from server.sorties.store_sink import StoreSink
 from server.sorties.vehicles import FlightCommandError, MavlinkFlight, MavlinkSettings
 from storage.audit import record_audit, record_failsafe
 from storage.checkpoints import active_checkpoint, get_checkpoint
-from storage.errors import NotFoundError
 from storage.fleet import (
     get_or_create_sim_scenario,
     get_or_create_site_scenario,
@@ -42,7 +41,6 @@ from storage.fleet import (
 )
 from storage.frames import FrameStore
 from storage.recorder import SortieRecorder
-from storage.sorties import open_sortie_ids
 
 log = logging.getLogger(__name__)
 
@@ -88,6 +86,7 @@ class SortieManager:
         vehicle: MavlinkSettings | None = None,
         segmenter_settings: SegmenterSettings | None = None,
         site_observer_factory: SiteObserverFactory | None = None,
+        server_id: str | None = None,
     ) -> None:
         self.engine = engine
         self.sessions = sessions
@@ -98,6 +97,8 @@ class SortieManager:
         self.frame_width = frame_width
         self.observer_factory = observer_factory
         self.site_observer_factory = site_observer_factory  # sorties at an imported site
+        # This server's id in the store (``server.ownership``): the owner of its sorties.
+        self.server_id = server_id
         # Frame encoding and writing, off the loops' threads (see StoreSink, _Publisher).
         # A decided step's record waits for its PNG, so the store's encoding has its own
         # pool: it never queues behind viewers' JPEGs (of this sortie or another).
@@ -164,6 +165,7 @@ class SortieManager:
                     overseer_id=creator[0],
                     ic_seed=spec.ic_seed,
                     config=self._config(spec, builder.segmenter),
+                    owner_server_id=self.server_id,
                 )
             except BaseException:
                 builder.abandon()
@@ -370,27 +372,17 @@ class SortieManager:
                 flight.close()  # lands the drone, then lets go of the link
 
     # -------------------------------------------------------------- shutdown
-    def stop_all(self, reason: str) -> None:
+    def stop_live(self, reason: str) -> None:
         """End every live sortie with ``reason`` (each finishes the step in progress)."""
         for run in self.live_runs():
             try:
                 run.stop(reason)
             except Exception:
                 log.exception("sortie %s did not stop cleanly", run.sortie_id)
+
+    def stop_all(self, reason: str) -> None:
+        """``stop_live``, then let go of the encoding and writing pools (shutdown)."""
+        self.stop_live(reason)
         self.media.shutdown(wait=True)
         self.store_encoder.shutdown(wait=True)
         self.frame_writer.shutdown(wait=True)
-
-
-def close_orphaned_sorties(session: Session, recorder: SortieRecorder) -> list[int]:
-    """Sorties left open by a process that died: closed with a note saying so."""
-    ids = open_sortie_ids(session)
-    for sortie_id in ids:
-        with contextlib.suppress(NotFoundError):  # deleted meanwhile
-            recorder.end_sortie(
-                sortie_id,
-                end_reason=None,
-                notes="closed at server start: left open by a server that stopped"
-                " without ending it",
-            )
-    return ids
