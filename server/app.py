@@ -47,6 +47,7 @@ from server.bootstrap import ADMIN_USERNAME, open_store
 from server.log_redaction import install_token_redaction
 from server.login_limits import LoginLimiter, LoginLimits
 from server.map import MapServer, map_observer_factory, site_map_observer_factory
+from server.owner_proxy import OwnerProxy
 from server.ownership import ServerLease, new_server_id
 from server.segmenter_settings import SegmenterSettings
 from server.settings import ServerSettings
@@ -194,6 +195,9 @@ def create_app(
     app.include_router(api_router())
     routes = api_routes()
     declare_errors(app, routes)
+    # Inside the body limit (a middleware added later wraps the ones before): a request
+    # relayed to another server was bounded here first.
+    app.add_middleware(OwnerProxy)
     app.add_middleware(BodyLimit, max_body_bytes=settings.max_body_bytes)
     app.add_exception_handler(
         StarletteHTTPException,

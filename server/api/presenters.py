@@ -76,16 +76,29 @@ def audit_public(e: AuditEvent, names: dict[int, str]) -> AuditPublic:
 
 
 # ------------------------------------------------------------------------------ sorties
-def sortie_public(summary: SortieSummary, run: SortieRun | None) -> SortiePublic:
-    """A sortie as stored, with the live run's counts and state while it flies here."""
+def sortie_public(
+    summary: SortieSummary, run: SortieRun | None, *, live_servers: frozenset[str] = frozenset()
+) -> SortiePublic:
+    """A sortie as stored, with the live run's counts and state while it flies here; one
+    that another live server flies (its owner in ``live_servers``) is ``remote``: its live
+    routes and WebSocket answer here too, relayed to the owner (``server.owner_proxy``)."""
     s = summary.sortie
+    remote = run is None and s.ended_at is None and s.owner_server_id in live_servers
     config = s.config or {}
     steps = run.stats.steps if run is not None and run.live else summary.steps
     interventions = (
         run.stats.interventions if run is not None and run.live else summary.interventions
     )
     reward = run.stats.episode_reward if run is not None and run.live else summary.reward
-    state = str(run.state) if run is not None else ("ended" if s.ended_at else "orphaned")
+    state = (
+        str(run.state)
+        if run is not None
+        else "ended"
+        if s.ended_at
+        else "remote"
+        if remote
+        else "orphaned"
+    )
     return SortiePublic(
         id=s.id,
         state=state,
@@ -108,7 +121,8 @@ def sortie_public(summary: SortieSummary, run: SortieRun | None) -> SortiePublic
         if s.end_reason
         else (str(run.end_reason) if run is not None and run.end_reason else None),
         stop_reason=s.notes if s.ended_at else (run.stop_reason if run is not None else None),
-        live=bool(run is not None and run.live),
+        live=bool(run is not None and run.live) or remote,
+        owner_server=s.owner_server_id if s.ended_at is None else None,
         segmenter=config.get("segmenter"),
     )
 

@@ -161,6 +161,8 @@ class SortiePublic(BaseModel):
     end_reason: str | None
     stop_reason: str | None
     live: bool
+    # The server process that flies it while it is open (several servers on one store).
+    owner_server: str | None = None
     # The segmenter the sortie flies with and its parameters (None: ground truth).
     segmenter: SegmenterUsed | None = None
 

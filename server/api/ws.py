@@ -31,6 +31,7 @@ from server.api.presenters import sortie_public
 from server.api.schemas import DecisionIn
 from server.connections import CLOSE_FORBIDDEN, CLOSE_UNAUTHENTICATED, LiveConnection
 from server.deps import Principal, authenticate_token
+from server.owner_proxy import relay_socket, remote_owner
 from server.security import SESSION_COOKIE, bearer_token
 from server.sorties.hub import Viewer
 from server.sorties.run import NotInControlError, SortieRun, SortieStateError
@@ -157,6 +158,12 @@ async def sortie_socket(ws: WebSocket, sortie_id: str) -> None:
     # refused by the path's validation.
     number = _sortie_number(sortie_id)
     run = state.manager.get(number) if number is not None else None
+    if run is None and number is not None and token is not None:
+        # Flown by another server on the same store: relayed there (server.owner_proxy).
+        owner = await asyncio.to_thread(remote_owner, state, number)
+        if owner is not None:
+            await relay_socket(ws, owner, f"/api/sorties/{number}/ws", token)
+            return
     if run is None:
         await _refuse(ws, CLOSE_UNKNOWN_SORTIE, f"sortie {sortie_id} is not live here")
         return

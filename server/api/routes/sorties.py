@@ -38,6 +38,7 @@ from storage.audit import record_audit
 from storage.errors import NotFoundError
 from storage.models import Role
 from storage.relabels import decision_history, latest_relabel, latest_relabels
+from storage.server_leases import live_servers
 from storage.sortie_queries import SortieFilter, search_sorties, summaries
 from storage.sorties import sortie_exists, step_at, step_page
 
@@ -52,7 +53,12 @@ def _public(session: Session, state: StateDep, sortie_id: int) -> SortiePublic:
     found = summaries(session, [sortie_id])
     if not found:
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"sortie {sortie_id} does not exist")
-    return sortie_public(found[0], state.manager.get(sortie_id))
+    return sortie_public(found[0], state.manager.get(sortie_id), live_servers=_alive(session))
+
+
+def _alive(session: Session) -> frozenset[str]:
+    """The servers whose lease holds: their open sorties are live, here or elsewhere."""
+    return frozenset(server.id for server in live_servers(session))
 
 
 def _live(state: StateDep, session: Session, sortie_id: int) -> SortieRun:
@@ -126,7 +132,8 @@ def list_sorties(
         open_only=live,
     )
     rows, total = search_sorties(session, f, limit=limit, offset=offset)
-    items = [sortie_public(r, state.manager.get(r.sortie.id)) for r in rows]
+    alive = _alive(session)
+    items = [sortie_public(r, state.manager.get(r.sortie.id), live_servers=alive) for r in rows]
     return SortieList(items=items, total=total, limit=limit, offset=offset)
 
 
