@@ -9,7 +9,8 @@ so a server that dies has its sorties ended, with a note saying so, within
 A server whose own renewal fails because the lease had already run out (a stall, a
 database outage longer than the lease) no longer owns its sorties: another server may
 have ended them. It stops them itself (``on_lost``); the store refuses their steps in any
-case, so none can fly on unrecorded. Between the owner's death and the reaping, a
+case, so none can fly on unrecorded. Then it takes a new lease, so that the sorties
+it creates from then on are owned again. Between the owner's death and the reaping, a
 vehicle is held by its own link: the built-in simulator stops with its process; a MAVLink
 vehicle leaves offboard mode and holds once setpoints stop for 0.5 s
 (``core.vehicle.simulator.OFFBOARD_SETPOINT_TIMEOUT_S``; PX4's ``COM_OF_LOSS_T`` on a real
@@ -31,6 +32,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from storage.server_leases import (
     reap_orphaned_sorties,
     register_server,
+    rejoin_server,
     release_server,
     renew_server,
 )
@@ -61,7 +63,7 @@ class ServerLease:
         self.sessions, self.server_id, self.url, self.lease_s = sessions, server_id, url, lease_s
         self.interval_s = lease_s / 4
         self.on_lost, self.on_reaped = on_lost, on_reaped
-        self.lost = threading.Event()
+        self.losses = 0  # how often the lease ran out before a renewal (a stall, an outage)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="server-lease", daemon=True)
 
@@ -86,11 +88,11 @@ class ServerLease:
         """One heartbeat: renew, then reap. Run by the thread; callable from tests."""
         with self.sessions() as session:
             if not renew_server(session, self.server_id, lease_s=self.lease_s):
-                if not self.lost.is_set():
-                    self.lost.set()
-                    log.error("server %s lost its lease; stopping its sorties", self.server_id)
-                    if self.on_lost is not None:
-                        self.on_lost()
+                self.losses += 1
+                log.error("server %s lost its lease; stopping its sorties", self.server_id)
+                if self.on_lost is not None:
+                    self.on_lost()
+                rejoin_server(session, self.server_id, lease_s=self.lease_s)
                 return
             reaped = reap_orphaned_sorties(session, by_server=self.server_id, grace_s=self.lease_s)
         if reaped:
@@ -99,7 +101,7 @@ class ServerLease:
                 self.on_reaped(reaped)
 
     def _run(self) -> None:
-        while not self._stop.wait(self.interval_s) and not self.lost.is_set():
+        while not self._stop.wait(self.interval_s):
             try:
                 self.beat()
             except SQLAlchemyError as exc:  # a database blip: the next beat retries

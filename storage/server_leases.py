@@ -88,6 +88,23 @@ def renew_server(
     return changed > 0
 
 
+def rejoin_server(
+    session: Session, server_id: str, *, lease_s: float, now: datetime | None = None
+) -> None:
+    """A server that lost its lease takes a new one (after stopping what it flew), so the
+    sorties it creates from now on are owned under a lease that holds."""
+    now = now or utcnow()
+    session.execute(
+        update(ConsoleServer)
+        .where(ConsoleServer.id == server_id)
+        .values(
+            heartbeat_at=now, lease_expires_at=now + timedelta(seconds=lease_s), stopped_at=None
+        )
+        .execution_options(synchronize_session=False)
+    )
+    session.commit()
+
+
 def release_server(session: Session, server_id: str, *, now: datetime | None = None) -> None:
     """A server stopping cleanly: its lease ends now (its sorties were ended by it)."""
     now = now or utcnow()

@@ -39,7 +39,7 @@ def test_a_beat_renews_and_ends_the_sorties_of_a_server_whose_lease_ran_out(engi
         lease.beat()
     finally:
         lease.stop()
-    assert reaped == [[orphan]] and not lease.lost.is_set()
+    assert reaped == [[orphan]] and lease.losses == 0
     session.expire_all()
     row = session.get(Sortie, orphan)
     assert row is not None and row.ended_at is not None and "server dead" in (row.notes or "")
@@ -47,7 +47,7 @@ def test_a_beat_renews_and_ends_the_sorties_of_a_server_whose_lease_ran_out(engi
     assert me is not None and me.stopped_at is not None  # released at stop
 
 
-def test_a_server_that_lost_its_lease_stops_its_sorties_once(engine, session):
+def test_a_server_that_lost_its_lease_stops_its_sorties_once_and_takes_a_new_one(engine, session):
     sessions = make_sessionmaker(engine)
     stops: list[str] = []
     lease = ServerLease(
@@ -66,7 +66,10 @@ def test_a_server_that_lost_its_lease_stops_its_sorties_once(engine, session):
         lease.beat()
     finally:
         lease.stop()
-    assert stops == ["x"] and lease.lost.is_set()
+    assert stops == ["x"] and lease.losses == 1
+    session.expire_all()
+    row = session.get(ConsoleServer, "late")
+    assert row is not None and row.stopped_at is not None  # released at stop, after rejoining
 
 
 def test_server_ids_are_unique_per_process_start():
