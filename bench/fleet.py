@@ -16,12 +16,13 @@ durable PostgreSQL cluster on this machine:
 - ``jobs_per_min_by_workers``: 1, 2 and 3 `spar worker` processes on a stream of small
   retrain jobs, from the first claim to the last finish.
 - The chaos round: 2 servers with gate-mode sorties whose overseers (WebSocket clients)
-  approve every proposal and log every ``decided`` acknowledgement, and 2 workers on a job
-  stream; then `kill -9` of one server and one worker mid-run.
+  approve every proposal, and 2 workers on a job stream; then `kill -9` of one server and
+  one worker mid-run. A step is acknowledged when the server announces it flown (its
+  ``step`` message, sent after the record is durable and the command issued; the
+  ``decided`` reply to a decision only says that it won the step).
   ``chaos_lost_acknowledged_steps``: acknowledged steps missing from the store (0 is the
-  promise: a step is durable before its acknowledgement and its command).
-  ``decision_to_ack_p95_ms``: a client's decision sent -> its acknowledgement received
-  (decision -> durable record on the server, the command follows at once), on loopback.
+  promise). ``decision_to_ack_p95_ms``: a client's decision sent -> that step's
+  announcement received (decision -> durable record -> command -> message), on loopback.
   Also: the surviving server's sorties' rate after the kill, how long until the dead
   server's sorties were ended by the survivor, and the jobs all finishing.
 
@@ -226,7 +227,10 @@ class Overseer(threading.Thread):
                     if event["type"] == "proposal" and event["t"] not in sent:
                         sent[event["t"]] = time.perf_counter()
                         conn.send(json.dumps({"type": "decide", "t": event["t"], "action": None}))
-                    elif event["type"] == "decided":
+                    elif event["type"] == "step":
+                        # The server announces a step once it flew it, which it does only
+                        # after the record is durable: this is the acknowledgement. (The
+                        # "decided" reply only says the decision won the step.)
                         self.acked.append(int(event["t"]))
                         if event["t"] in sent:
                             self.ack_ms.append((time.perf_counter() - sent[event["t"]]) * 1e3)
@@ -363,6 +367,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seconds", type=float, default=8.0, help="window per capacity trial")
     parser.add_argument("--promotions", type=int, default=3)
     parser.add_argument("--out", type=Path, default=RESULTS)
+    parser.add_argument(
+        "--only",
+        choices=("capacity", "promotion", "jobs", "chaos"),
+        help="one round only (a short capacity round first flies what the jobs train on)",
+    )
     args = parser.parse_args(argv)
     seconds = 3.0 if args.quick else args.seconds
     ladders = (
@@ -379,6 +388,8 @@ def main(argv: list[str] | None = None) -> int:
             db_url = cluster.create_database("bench_fleet")
             sessions = make_sessionmaker(make_engine(db_url))
             capacity: dict[str, Any] = {}
+            if args.only not in (None, "capacity"):
+                ladders = {1: [2]}  # only the sorties the jobs train on
             for processes, ladder in ladders.items():
                 print(f"capacity: {processes} server process(es)", flush=True)
                 capacity[str(processes)] = measure_capacity(
@@ -388,25 +399,30 @@ def main(argv: list[str] | None = None) -> int:
                 k: v["sorties_at_10hz"] for k, v in capacity.items()
             }
             results["capacity"] = capacity
-            print("promotion across 2 servers", flush=True)
-            results |= measure_promotion(
-                db_url, root, sessions, 1 if args.quick else args.promotions, 2
-            )
+            if args.only in (None, "promotion"):
+                print("promotion across 2 servers", flush=True)
+                results |= measure_promotion(
+                    db_url, root, sessions, 1 if args.quick else args.promotions, 2
+                )
             with sessions() as s:
                 train_on = list(
                     s.scalars(
                         select(Step.sortie_id).where(Step.intervened.is_(True)).distinct()
                     ).all()
                 )[:4]
-            print("jobs by workers", flush=True)
-            results["jobs_per_min_by_workers"] = {
-                str(w): measure_jobs(db_url, root, sessions, train_on, 2 if args.quick else 6, w)[
-                    "jobs_per_min"
-                ]
-                for w in ((1, 2) if args.quick else (1, 2, 3))
-            }
-            print("chaos: kill -9 of one server and one worker", flush=True)
-            results |= chaos_round(db_url, root, sessions, train_on, 2, 6.0 if args.quick else 16.0)
+            if args.only in (None, "jobs"):
+                print("jobs by workers", flush=True)
+                n_jobs = 2 if args.quick else 6
+                results["jobs_per_min_by_workers"] = {
+                    str(w): measure_jobs(db_url, root, sessions, train_on, n_jobs, w)[
+                        "jobs_per_min"
+                    ]
+                    for w in ((1, 2) if args.quick else (1, 2, 3))
+                }
+            if args.only in (None, "chaos"):
+                print("chaos: kill -9 of one server and one worker", flush=True)
+                window = 6.0 if args.quick else 16.0
+                results |= chaos_round(db_url, root, sessions, train_on, 2, window)
     finally:
         shutil.rmtree(root, ignore_errors=True)
     results["wall_s"] = round(time.monotonic() - started, 1)
