@@ -10,6 +10,7 @@ from storage.models.checkpoints import (
 from storage.models.events import AuditEvent, FailsafeEvent
 from storage.models.fleet import Scenario, ScenarioKind, Vehicle
 from storage.models.jobs import JobStatus, RetrainJob
+from storage.models.servers import ConsoleServer
 from storage.models.sorties import DecisionSource, Relabel, Sortie, SortieDeletionPermit, Step
 from storage.models.users import ApiToken, Role, User
 
@@ -21,6 +22,7 @@ __all__ = [
     "CheckpointBlob",
     "CheckpointSortie",
     "CheckpointStatus",
+    "ConsoleServer",
     "DecisionSource",
     "FailsafeEvent",
     "JobStatus",
