@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import logging
 import secrets
-import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -17,14 +16,13 @@ from sqlalchemy.orm import Session, sessionmaker
 from core.model.checkpoint import load_checkpoint
 from core.model.novice import novice_path
 from server.settings import ServerSettings
-from server.sorties.manager import close_orphaned_sorties
 from storage.accounts import has_users
 from storage.checkpoints import has_checkpoints, promote, register_candidate
 from storage.db import make_engine, make_sessionmaker
 from storage.frames import FrameStore
 from storage.migrate import current_revision, head_revision, upgrade
 from storage.models import Role
-from storage.recorder import SortieRecorder
+from storage.server_leases import reap_orphaned_sorties
 from storage.users import create_user
 
 log = logging.getLogger("spar.serve")
@@ -44,9 +42,10 @@ class Store:
     closed_orphans: list[int]
 
 
-def open_store(settings: ServerSettings) -> Store:
+def open_store(settings: ServerSettings, server_id: str = "spar-serve") -> Store:
     """Migrate (new database: create; older revision: upgrade, said in the log), then
-    make sure an admin and an active checkpoint exist."""
+    make sure an admin and an active checkpoint exist, and end the sorties no server flies
+    any more (``server_id`` is this server, named in their notes)."""
     store = settings.store()
     store.data_dir.mkdir(parents=True, exist_ok=True)
     engine = make_engine(store.database_url, sqlite_synchronous=store.sqlite_synchronous)
@@ -54,18 +53,21 @@ def open_store(settings: ServerSettings) -> Store:
     current, head = current_revision(engine), head_revision()
     if current is None:
         log.info("creating the store at %s (schema %s)", where, head)
-        upgrade(engine)
+        upgrade(engine, data_dir=store.data_dir)
     elif current != head:
         log.warning("upgrading the store at %s from schema %s to %s", where, current, head)
-        upgrade(engine)
+        upgrade(engine, data_dir=store.data_dir)
     sessions = make_sessionmaker(engine)
     frames = FrameStore(store.frames_dir)
     with sessions() as session:
         password = _ensure_admin(session, settings)
-        _ensure_active_checkpoint(session, store.data_dir)
-        orphans = close_orphaned_sorties(session, SortieRecorder(engine, frames))
+        _ensure_active_checkpoint(session)
+        # Sorties without an owner (from before ownership) and those whose owner's lease ran
+        # out; a dead server's sorties whose lease still runs are ended by the heartbeat
+        # (server.ownership) once it has: another live server may still be flying them.
+        orphans = reap_orphaned_sorties(session, by_server=server_id, grace_s=0.0)
     if orphans:
-        log.warning("closed %d sortie(s) left open by an earlier run: %s", len(orphans), orphans)
+        log.warning("ended %d sortie(s) no server flies any more: %s", len(orphans), orphans)
     return Store(engine, sessions, frames, store.data_dir, password, orphans)
 
 
@@ -78,28 +80,22 @@ def _ensure_admin(session: Session, settings: ServerSettings) -> str | None:
     return None if given else password
 
 
-def _ensure_active_checkpoint(session: Session, data_dir: Path) -> None:
+def _ensure_active_checkpoint(session: Session) -> None:
     """On a store with no checkpoint at all, the shipped novice becomes the active one.
 
-    The file is copied into the data directory so the store stays self-contained.
+    Its bytes go into the database with its row, so the store stays self-contained.
     """
     if has_checkpoints(session):
         return
-    source = novice_path()
-    net, meta = load_checkpoint(source)
+    data = novice_path().read_bytes()
+    net, meta = load_checkpoint(data)  # verified before it is registered
     assert meta.sha256 is not None
-    target_dir = data_dir / "checkpoints"
-    target_dir.mkdir(parents=True, exist_ok=True)
-    target = target_dir / f"{meta.sha256}.pt"
-    if not target.exists():
-        shutil.copyfile(source, target)
-    load_checkpoint(target)  # the copy is verified before it is registered
     checkpoint = register_candidate(
         session,
         method=meta.method,
         config={"net": net.cfg.to_dict(), "meta": meta.to_dict()},
         sha256=meta.sha256,
-        path=str(target.resolve()),
+        data=data,
         metrics=dict(meta.metrics),
     )
     promote(session, checkpoint.id)

@@ -10,7 +10,6 @@ import threading
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -19,13 +18,13 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from core.end_reasons import EndReason
 from core.model import RiverNet
-from core.model.checkpoint import load_checkpoint
 from core.perception.water_segmenter import WaterSegmenterParams
 from core.runner import DecisionGate, GateMode, LoopObserver, PolicySlot
 from core.runner.interfaces import Segmenter
 from core.sim import RiverEnv
 from core.vehicle import FailsafeEvent
 from core.vehicle.sites import SiteGeometry
+from server.checkpoint_files import CheckpointFileError, load_registered
 from server.segmenter_settings import SegmenterSettings
 from server.sorties.hub import SortieHub
 from server.sorties.rigs import MavlinkRigBuilder, RigBuilder, SimRigBuilder
@@ -34,7 +33,6 @@ from server.sorties.store_sink import StoreSink
 from server.sorties.vehicles import FlightCommandError, MavlinkFlight, MavlinkSettings
 from storage.audit import record_audit, record_failsafe
 from storage.checkpoints import active_checkpoint, get_checkpoint
-from storage.errors import NotFoundError
 from storage.fleet import (
     get_or_create_sim_scenario,
     get_or_create_site_scenario,
@@ -42,7 +40,6 @@ from storage.fleet import (
 )
 from storage.frames import FrameStore
 from storage.recorder import SortieRecorder
-from storage.sorties import open_sortie_ids
 
 log = logging.getLogger(__name__)
 
@@ -55,10 +52,9 @@ SiteObserverFactory = Callable[[int, SiteGeometry], Sequence[LoopObserver]]
 
 @dataclass(frozen=True)
 class _SortieRows:
-    """The ids (and checkpoint file) of the store's rows a new sortie refers to."""
+    """The ids of the store's rows a new sortie refers to."""
 
     checkpoint_id: int
-    checkpoint_path: str
     vehicle_kind: str
     vehicle_id: int
     scenario_id: int
@@ -88,6 +84,7 @@ class SortieManager:
         vehicle: MavlinkSettings | None = None,
         segmenter_settings: SegmenterSettings | None = None,
         site_observer_factory: SiteObserverFactory | None = None,
+        server_id: str | None = None,
     ) -> None:
         self.engine = engine
         self.sessions = sessions
@@ -98,6 +95,8 @@ class SortieManager:
         self.frame_width = frame_width
         self.observer_factory = observer_factory
         self.site_observer_factory = site_observer_factory  # sorties at an imported site
+        # This server's id in the store (``server.ownership``): the owner of its sorties.
+        self.server_id = server_id
         # Frame encoding and writing, off the loops' threads (see StoreSink, _Publisher).
         # A decided step's record waits for its PNG, so the store's encoding has its own
         # pool: it never queues behind viewers' JPEGs (of this sortie or another).
@@ -145,7 +144,7 @@ class SortieManager:
                 )
             rows = self._rows(spec, checkpoint_id)
             spec = replace(spec, vehicle=rows.vehicle_kind)
-            net = self._net(rows.checkpoint_id, rows.checkpoint_path)
+            net = self._net(rows.checkpoint_id)
             gate = (
                 None
                 if spec.mode == GateMode.AUTO
@@ -164,6 +163,7 @@ class SortieManager:
                     overseer_id=creator[0],
                     ic_seed=spec.ic_seed,
                     config=self._config(spec, builder.segmenter),
+                    owner_server_id=self.server_id,
                 )
             except BaseException:
                 builder.abandon()
@@ -220,7 +220,7 @@ class SortieManager:
                 scenario = get_or_create_sim_scenario(
                     session, preset=spec.preset, river_seed=spec.river_seed
                 )
-            return _SortieRows(checkpoint.id, checkpoint.path, kind, vehicle.id, scenario.id)
+            return _SortieRows(checkpoint.id, kind, vehicle.id, scenario.id)
 
     def _rig_builder(self, spec: SortieSpec, gate: DecisionGate | None) -> RigBuilder:
         """The builder of the sortie's rig: the simulator, or this server's MAVLink vehicle
@@ -333,11 +333,16 @@ class SortieManager:
             if flight is not None:
                 flight.guard.resume()
 
-    def _net(self, checkpoint_id: int, path: str) -> RiverNet:
+    def _net(self, checkpoint_id: int) -> RiverNet:
         # Each sortie gets its own copy: a hot-swap replaces one sortie's net object, and
         # numpy snapshots (FastPolicy) must not be shared across threads mid-update.
         if checkpoint_id not in self._nets:
-            self._nets[checkpoint_id] = load_checkpoint(Path(path)).net.eval()
+            with self.sessions() as session:  # the store's bytes, sha256-checked
+                try:
+                    loaded = load_registered(session, get_checkpoint(session, checkpoint_id))
+                except CheckpointFileError as exc:
+                    raise NoCheckpointError(f"cannot fly it: {exc}") from exc
+            self._nets[checkpoint_id] = loaded.net.eval()
         return copy.deepcopy(self._nets[checkpoint_id])
 
     def _event(self, sortie_id: int, kind: str, t: int | None, detail: dict[str, Any]) -> None:
@@ -370,27 +375,17 @@ class SortieManager:
                 flight.close()  # lands the drone, then lets go of the link
 
     # -------------------------------------------------------------- shutdown
-    def stop_all(self, reason: str) -> None:
+    def stop_live(self, reason: str) -> None:
         """End every live sortie with ``reason`` (each finishes the step in progress)."""
         for run in self.live_runs():
             try:
                 run.stop(reason)
             except Exception:
                 log.exception("sortie %s did not stop cleanly", run.sortie_id)
+
+    def stop_all(self, reason: str) -> None:
+        """``stop_live``, then let go of the encoding and writing pools (shutdown)."""
+        self.stop_live(reason)
         self.media.shutdown(wait=True)
         self.store_encoder.shutdown(wait=True)
         self.frame_writer.shutdown(wait=True)
-
-
-def close_orphaned_sorties(session: Session, recorder: SortieRecorder) -> list[int]:
-    """Sorties left open by a process that died: closed with a note saying so."""
-    ids = open_sortie_ids(session)
-    for sortie_id in ids:
-        with contextlib.suppress(NotFoundError):  # deleted meanwhile
-            recorder.end_sortie(
-                sortie_id,
-                end_reason=None,
-                notes="closed at server start: left open by a server that stopped"
-                " without ending it",
-            )
-    return ids
