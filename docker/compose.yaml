@@ -39,19 +39,25 @@ services:
       postgres:
         condition: service_healthy
 
+  # Scales: `--scale server=2` (up to 4) runs several consoles on the one database; each
+  # replica takes the next free host port of the range (8000, 8001, ...), lists every
+  # sortie and relays a sortie another replica flies to it (README, "More than one
+  # machine"); the replicas reach each other by their container hostnames.
   server:
     <<: *spar
     command: ["serve", "--host", "0.0.0.0", "--port", "8000"]
     ports:
-      - "127.0.0.1:8000:8000"
-      - "127.0.0.1:14540:14540/udp"  # MAVLink from PX4 SITL on the host network
+      - "127.0.0.1:8000-8003:8000"
+      - "127.0.0.1:14540-14543:14540/udp"  # MAVLink from PX4 SITL on the host network
     depends_on:
       migrate:
         condition: service_completed_successfully
 
+  # Scales: `--scale worker=3`; a worker needs only the database (checkpoints are in it).
   worker:
     <<: *spar
     command: ["worker"]
+    volumes: []
     depends_on:
       migrate:
         condition: service_completed_successfully

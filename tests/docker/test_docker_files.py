@@ -100,8 +100,23 @@ def test_published_ports_are_loopback_only_and_match_the_served_ones():
     command = server["command"]
     port = command[command.index("--port") + 1]
     published = {p.split(":")[1].split("/")[0]: p for p in server["ports"]}
-    assert port in published
+    # A range (8000-8003) lets `--scale server=N` give each replica its own host port.
+    first = {key.split("-")[0] for key in published}
+    assert port in first
     assert all(p.startswith("127.0.0.1:") for p in server["ports"])
+
+
+def test_servers_and_workers_scale_as_shipped():
+    services = compose()["services"]
+    server, worker = services["server"], services["worker"]
+    for name, service in (("server", server), ("worker", worker)):
+        # A fixed container name or a single host port would make a second replica fail.
+        assert "container_name" not in service, name
+    for mapping in server["ports"]:
+        host = mapping.split(":")[1].split("/")[0]
+        low, _, high = host.partition("-")
+        assert high and int(high) - int(low) >= 1, f"{mapping}: one host port, no second replica"
+    assert worker.get("volumes") == []  # a worker needs only the database URL
 
 
 def test_the_map_port_is_neither_published_nor_exposed():
