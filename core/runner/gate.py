@@ -18,6 +18,15 @@ page showed; with none open (between two steps, or a held step between its tries
 next step to open waits for the overseer. A late (or early) decision is not applied to a
 step the overseer has not seen: it stops that step's countdown the same way, so the step
 waits to be offered again. A stopped step stays stopped through its holds and retries.
+
+Queries (``demonstrate``, asked by ``core.runner.querying.QueryingDecider``): the step
+opens as a query, its proposal hidden, and waits for ``answer``: one of the distinct
+motions the vehicle flies (``core.actions.distinct_motions``), which flies and is a
+label, or "can't tell" (a skip: no label), after which the step is decided as usual
+(proposal shown; in veto mode with a fresh countdown). A query has no countdown: in veto
+mode too the vehicle holds until it is answered, and past the decision timeout it holds
+as a gate step does. Approving or overriding a query, answering a step that is not one,
+or a motion outside the set is refused and changes nothing.
 """
 
 from __future__ import annotations
@@ -25,63 +34,36 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
-from enum import StrEnum
+from dataclasses import replace
 
-from core.actions import Action, validate_action
+from core.actions import Action, ActionSwitches, distinct_motions, validate_action
+from core.queries.types import QueryAnswer, QueryAsk, QueryResult
+from core.runner.gate_types import (
+    HOLD_CLOSED,
+    HOLD_ESTOP,
+    HOLD_NO_OVERSEER,
+    HOLD_TIMEOUT,
+    CountdownStop,
+    DecisionConflictError,
+    GateMode,
+    NotAQueryError,
+    OpenStep,
+)
 from core.runner.interfaces import DecisionRequest
 from core.runner.types import Decision, DecisionOrigin, Hold
 
-
-class GateMode(StrEnum):
-    """How a sortie's steps are decided."""
-
-    GATE = "gate"
-    VETO = "veto"
-    AUTO = "auto"
-
-
-@dataclass(frozen=True)
-class OpenStep:
-    """The step waiting for a decision, as the console shows it."""
-
-    t: int
-    mode: GateMode
-    offered_at: float  # monotonic seconds
-    countdown_ends_at: float | None  # veto mode, while the countdown runs (monotonic)
-    decision_deadline: float  # monotonic seconds; past it the vehicle holds
-    countdown_stopped: bool = False  # veto mode: the overseer stopped it; waits like gate mode
-
-
-@dataclass(frozen=True)
-class CountdownStop:
-    """What a countdown stop (or a decision that came too late) did."""
-
-    seen_t: int | None  # the step the overseer's page showed, if it said
-    step: OpenStep | None  # the open step, now waiting; None: the next one to open waits
-
-    @property
-    def t(self) -> int | None:
-        """The step whose countdown is stopped (None: the next step to open)."""
-        return self.step.t if self.step is not None else None
-
-
-class DecisionConflictError(Exception):
-    """A decision for a step that is not awaiting one (late, early or already decided).
-
-    ``stop`` says which countdown the refused decision stopped (veto mode, a decision for a
-    step that already flew or is not open yet), None when it stopped none (a duplicate, gate
-    mode)."""
-
-    def __init__(self, message: str, stop: CountdownStop | None = None) -> None:
-        super().__init__(message)
-        self.stop = stop
-
-
-HOLD_NO_OVERSEER = "no overseer connected"
-HOLD_TIMEOUT = "decision timeout"
-HOLD_ESTOP = "e-stop"
-HOLD_CLOSED = "sortie stopping"
+__all__ = [
+    "HOLD_CLOSED",
+    "HOLD_ESTOP",
+    "HOLD_NO_OVERSEER",
+    "HOLD_TIMEOUT",
+    "CountdownStop",
+    "DecisionConflictError",
+    "DecisionGate",
+    "GateMode",
+    "NotAQueryError",
+    "OpenStep",
+]
 
 
 class DecisionGate:
@@ -94,6 +76,7 @@ class DecisionGate:
         decision_timeout_s: float = 30.0,
         veto_window_s: float = 2.0,
         clock: Callable[[], float] = time.monotonic,
+        switches: ActionSwitches | None = None,
     ) -> None:
         if mode == GateMode.AUTO:
             raise ValueError("auto mode is decided by the scripted overseer, not by a gate")
@@ -113,6 +96,11 @@ class DecisionGate:
         self._suspended: str | None = None
         self._closed = False
         self._held_t: int | None = None
+        # What a query may be answered with: the motions the vehicle flies.
+        self.motions: tuple[Action, ...] = tuple(distinct_motions(switches or ActionSwitches()))
+        self._skip: QueryResult | None = None  # the open query was skipped ("can't tell")
+        self._skipped: QueryResult | None = None  # a skipped query whose step is undecided
+        self._answered_t: int | None = None  # the last step whose query was answered
         # Told (under the gate's lock, so keep it quick) each time a step opens: only
         # from then on can a decision for it be taken, so that is when to show it.
         self.on_open: Callable[[OpenStep], None] | None = None
@@ -254,6 +242,11 @@ class DecisionGate:
         action: Action | None = validate_action(human_action) if human_action is not None else None
         with self._cond:
             open_step = self._open
+            if open_step is not None and open_step.is_query and open_step.t == t:
+                raise DecisionConflictError(
+                    f"step {t} is a query: answer it with a motion or can't tell"
+                    " (its proposal is hidden until then)"
+                )
             if open_step is None or open_step.t != t or self._decision is not None:
                 reason = self._conflict_reason(t)
                 if self.mode != GateMode.VETO or self._human_t == t:
@@ -295,7 +288,10 @@ class DecisionGate:
     def _stop(self, seen_t: int | None) -> CountdownStop:
         """Stop the open step's countdown, or the next step's (caller holds the lock)."""
         open_step = self._open
-        if open_step is None or self._decision is not None:
+        if open_step is not None and open_step.is_query and self._decision is None:
+            # A query has no countdown to stop; its step, once skipped, gets a fresh one.
+            stop = CountdownStop(seen_t, open_step)
+        elif open_step is None or self._decision is not None:
             # Between two steps (or the open one is decided and about to fly): the next
             # step to open, a held step's retry included, starts without a countdown.
             self._stop_next = True
@@ -317,3 +313,107 @@ class DecisionGate:
         if open_step.t != t:
             return f"step {t} is not awaiting a decision (step {open_step.t} is)"
         return f"step {t} was already decided"
+
+    # --------------------------------------------------------------- queries
+    def demonstrate(self, request: DecisionRequest, ask: QueryAsk) -> Decision | Hold:
+        """Ask the overseer to demonstrate step ``request.t`` (proposal hidden): the answered
+        Decision, a Hold (timeout, no overseer, e-stop; a retry asks again), or after a skip
+        the step decided as usual, its Decision carrying the skipped query."""
+        with self._cond:
+            skipped = self._skipped
+            if skipped is None or skipped.ask.t != request.t:
+                outcome = self._ask(request, ask)
+                if not isinstance(outcome, QueryResult):
+                    return outcome
+                self._skipped = skipped = outcome
+        decision = self.decide(request)  # skipped: shown and decided like any step
+        if isinstance(decision, Hold):
+            return decision  # the retry goes straight to deciding: no second ask
+        with self._cond:
+            self._skipped = None
+        return replace(decision, query=skipped)
+
+    def _ask(self, request: DecisionRequest, ask: QueryAsk) -> Decision | Hold | QueryResult:
+        """Open step ``request.t`` as a query and wait (caller holds the lock): the answer,
+        the skip, or a hold."""
+        now = self._clock()
+        retry = self._held_t == request.t
+        self._decision, self._skip = None, None
+        self._open = open_step = OpenStep(
+            t=request.t,
+            mode=self.mode,
+            offered_at=now,
+            countdown_ends_at=None,  # a query stops the countdown: the vehicle waits
+            decision_deadline=now + self.decision_timeout_s,
+            query=ask,
+            motions=self.motions,
+        )
+        if self._closed or self._suspended:
+            return self._hold(request.t, HOLD_CLOSED if self._closed else self._suspended)
+        if self.on_open is not None:
+            self.on_open(open_step)
+        if not self._present and not retry:
+            return self._hold(request.t, HOLD_NO_OVERSEER)
+        while True:
+            outcome: Decision | QueryResult | None = self._decision or self._skip
+            if outcome is not None:
+                self._open, self._held_t, self._skip = None, None, None
+                return outcome
+            if self._closed or self._suspended:
+                return self._hold(request.t, HOLD_CLOSED if self._closed else self._suspended)
+            now = self._clock()
+            if now >= open_step.decision_deadline:
+                return self._hold(request.t, HOLD_TIMEOUT if self._present else HOLD_NO_OVERSEER)
+            self._cond.wait(timeout=open_step.decision_deadline - now)
+
+    def answer(
+        self,
+        t: int,
+        *,
+        motion: Sequence[int] | None,
+        user_id: int | None = None,
+        received_at: float | None = None,
+    ) -> QueryResult:
+        """Answer the open query of step ``t``: ``motion`` (one of ``motions``) flies and is
+        a label; None is "can't tell" (no label; the step is then decided as usual).
+
+        Raises ``DecisionConflictError`` when step ``t`` is not open (late, early, or its
+        query already answered) and ``NotAQueryError`` when the open step is no query or
+        the motion is not one the vehicle flies; nothing is applied then.
+        """
+        action = validate_action(motion) if motion is not None else None
+        with self._cond:
+            open_step = self._open
+            settled = self._decision is not None or self._skip is not None
+            if open_step is None or open_step.t != t or settled or self._answered_t == t:
+                if self._answered_t == t:
+                    raise DecisionConflictError(f"the query of step {t} was already answered")
+                raise DecisionConflictError(self._conflict_reason(t))
+            if open_step.query is None:
+                raise NotAQueryError(f"step {t} is not a query: approve or override it")
+            if action is not None and action not in open_step.motions:
+                raise NotAQueryError(
+                    f"{list(action)} is not a motion this vehicle flies; answer one of"
+                    f" {[list(m) for m in open_step.motions]} or can't tell"
+                )
+            now = self._clock()
+            if received_at is not None:
+                now = max(min(received_at, now), open_step.offered_at)
+            latency = (now - open_step.offered_at) * 1e3
+            answer = QueryAnswer.SKIPPED if action is None else QueryAnswer.DEMONSTRATED
+            result = QueryResult(open_step.query, answer, latency)
+            self._answered_t = t
+            if action is None:
+                self._skip = result
+            else:
+                self._decision = Decision(
+                    origin=DecisionOrigin.HUMAN,
+                    human_action=action,
+                    decided_by=user_id,
+                    latency_ms=latency,
+                    taken_at=now,
+                    query=result,
+                )
+                self._human_t = t
+            self._cond.notify_all()
+            return result
