@@ -5,7 +5,9 @@ revision of a step sets its a^h, m, f and exclusion. a^e stays as recorded (what
 flown); a relabelled step carries ``relabelled=True`` so the buffer knows a^e may then
 differ from the revised decision (e.g. a missed intervention: m=1, a^h=X, a^e=a^a).
 Excluded steps stay in their episode, flagged, so the recurrent encoder still sees the
-whole sequence; the learning core leaves them out of the losses.
+whole sequence; the learning core leaves them out of the losses. An answered query
+(migration 0007) becomes a step with ``demonstrated=True`` and its ``query_probability``,
+so a learner weights the label by its inverse (``HitlStep.label_weight``).
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ from core.learn.validation_gate import ShadowEpisodes
 from storage.codec import decode_action, unpack_obs
 from storage.errors import DatasetError, UnknownSortieError
 from storage.models import DecisionSource, Relabel, Scenario, Sortie, Step
-from storage.relabels import latest_relabels, recorded_decision, relabel_decision
+from storage.relabels import Decision, latest_relabels, recorded_decision, relabel_decision
 
 
 def build_buffer(session: Session, sortie_ids: Sequence[int]) -> HitlBuffer:
@@ -53,10 +55,24 @@ def build_buffer(session: Session, sortie_ids: Sequence[int]) -> HitlBuffer:
     return buffer
 
 
+def is_demonstration(step: Step, decision: Decision, relabelled: bool) -> bool:
+    """Whether a stored step is an answered query in the buffer: asked, and its decision
+    gives a motion without calling it an override. As recorded, the answer says so; an
+    annotator's revision of an asked step that sets a motion (m = 0) is a demonstration
+    too (its inclusion probability is the ask's), one that makes it an override is an
+    intervention, one that clears the motion is no label."""
+    if step.query_rule is None or decision.intervened or decision.human_action is None:
+        return False
+    return relabelled or step.query_answer == "demonstrated"
+
+
 def to_hitl_step(step: Step, relabel: Relabel | None) -> HitlStep:
     """One stored step (and its winning revision, if any) as a buffer step."""
     decision = relabel_decision(relabel) if relabel is not None else recorded_decision(step)
+    demonstrated = is_demonstration(step, decision, relabel is not None)
     return HitlStep(
+        demonstrated=demonstrated,
+        query_probability=float(step.query_probability or 1.0) if demonstrated else 1.0,
         obs=unpack_obs(step.obs_bits),
         agent_action=decode_action(step.agent_action),
         human_action=decision.human_action,

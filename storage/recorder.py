@@ -76,6 +76,49 @@ class StepRecord:
     done: bool = False
     end_reason: EndReason | None = None
     excluded: bool = False
+    query: QueryRecord | None = None  # the step was asked as a query
+
+
+QUERY_ANSWERS = ("demonstrated", "skipped")
+
+
+@dataclass(frozen=True, kw_only=True)
+class QueryRecord:
+    """A step asked as a query: the rule, its score, its inclusion probability, the answer
+    ('demonstrated': ``human_action`` flew; 'skipped': decided as usual), its latency."""
+
+    rule: str
+    score: float
+    probability: float
+    answer: str
+    latency_ms: float | None = None
+
+
+def _query_columns(step: StepRecord) -> dict[str, Any]:
+    """The query's columns (all None when the step was not asked); raises when invalid."""
+    q = step.query
+    if q is None:
+        return dict.fromkeys(
+            ("query_rule", "query_score", "query_probability", "query_answer", "query_latency_ms")
+        )
+    if not isinstance(q.rule, str) or not 0 < len(q.rule) <= 16:
+        raise InvalidRecordError(f"step t={step.t}: a query's rule is 1-16 characters")
+    if q.answer not in QUERY_ANSWERS:
+        raise InvalidRecordError(f"step t={step.t}: a query's answer is one of {QUERY_ANSWERS}")
+    probability = check_finite(q.probability, "query probability")
+    if probability is None or not 0.0 < probability <= 1.0:
+        raise InvalidRecordError(f"step t={step.t}: inclusion probability must be in (0, 1]")
+    if q.answer == "demonstrated" and (step.intervened or step.human_action is None):
+        raise InvalidRecordError(
+            f"step t={step.t}: an answered query has the demonstrated motion and no override"
+        )
+    return {
+        "query_rule": q.rule,
+        "query_score": check_finite(q.score, "query score"),
+        "query_probability": probability,
+        "query_answer": q.answer,
+        "query_latency_ms": check_finite(q.latency_ms, "query latency"),
+    }
 
 
 def step_row(sortie_id: int, step: StepRecord) -> dict[str, Any]:
@@ -87,7 +130,9 @@ def step_row(sortie_id: int, step: StepRecord) -> dict[str, Any]:
     executed = encode_action(step.executed_action, "executed action")
     if step.intervened and human is None:
         raise InvalidRecordError(f"step t={step.t}: an intervened step needs the human action")
-    expected, who = (human, "human's") if step.intervened else (agent, "agent's")
+    query = _query_columns(step)
+    flies_human = step.intervened or query["query_answer"] == "demonstrated"
+    expected, who = (human, "human's") if flies_human else (agent, "agent's")
     if executed != expected:
         raise InvalidRecordError(
             f"step t={step.t}: the executed action must be the {who} (a^e = a^h if m else a^a)"
@@ -124,6 +169,7 @@ def step_row(sortie_id: int, step: StepRecord) -> dict[str, Any]:
         "end_reason": end_reason,
         "excluded": bool(step.excluded),
         "recorded_at": utcnow(),
+        **query,
     }
 
 

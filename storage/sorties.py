@@ -59,16 +59,39 @@ def open_sortie_ids(session: Session) -> list[int]:
     return list(session.scalars(select(Sortie.id).where(Sortie.ended_at.is_(None))))
 
 
+STEP_QUERY_FILTERS = ("asked", "demonstrated", "skipped", "not_asked")
+
+
 def step_page(
-    session: Session, sortie_id: int, *, offset: int, limit: int, intervened: bool | None = None
+    session: Session,
+    sortie_id: int,
+    *,
+    offset: int,
+    limit: int,
+    intervened: bool | None = None,
+    query: str | None = None,
 ) -> tuple[list[Step], int]:
     """A page of a sortie's steps in time order (as recorded), and how many steps match in
-    all; ``intervened`` keeps only the overridden steps (True) or only the others (False)."""
+    all; ``intervened`` keeps only the overridden steps (True) or only the others (False);
+    ``query`` (``STEP_QUERY_FILTERS``) the steps asked as queries, answered, skipped, or
+    never asked."""
     stmt = select(Step).where(Step.sortie_id == sortie_id)
     count = select(func.count(Step.id)).where(Step.sortie_id == sortie_id)
+    conditions = []
     if intervened is not None:
-        stmt = stmt.where(Step.intervened.is_(intervened))
-        count = count.where(Step.intervened.is_(intervened))
+        conditions.append(Step.intervened.is_(intervened))
+    if query is not None:
+        if query not in STEP_QUERY_FILTERS:
+            raise ValueError(f"query filter is one of {', '.join(STEP_QUERY_FILTERS)}")
+        conditions.append(
+            Step.query_rule.is_not(None)
+            if query == "asked"
+            else Step.query_rule.is_(None)
+            if query == "not_asked"
+            else Step.query_answer == query
+        )
+    for condition in conditions:
+        stmt, count = stmt.where(condition), count.where(condition)
     steps = list(session.scalars(stmt.order_by(Step.t).offset(offset).limit(limit)))
     return steps, int(session.scalar(count) or 0)
 

@@ -21,10 +21,11 @@ from concurrent.futures import Executor, Future
 
 import numpy as np
 
+from core.queries import QueryResult
 from core.runner import Frame, LoopObserver, LoopStep, Proposal, VehiclePose
 from storage.frames import FrameStore, encode_mask_png, encode_rgb_png, frame_address
 from storage.models import DecisionSource
-from storage.recorder import GeoPosition, Pose, SortieRecorder, StepRecord
+from storage.recorder import GeoPosition, Pose, QueryRecord, SortieRecorder, StepRecord
 
 log = logging.getLogger(__name__)
 
@@ -39,6 +40,19 @@ def _png(data: bytes) -> Png:
 def _mask_png(mask: np.ndarray) -> Png:
     """The stored mask: water (>= 0.5) as 255, as the policy's patch rule reads it."""
     return _png(encode_mask_png(((np.asarray(mask) >= 0.5) * 255).astype(np.uint8)))
+
+
+def _query_record(query: QueryResult | None) -> QueryRecord | None:
+    """The stored form of an asked step's query (in the step's own row: as durable)."""
+    if query is None:
+        return None
+    return QueryRecord(
+        rule=query.ask.rule,
+        score=query.ask.score,
+        probability=query.ask.probability,
+        answer=str(query.answer),
+        latency_ms=query.latency_ms,
+    )
 
 
 class StoreSink(LoopObserver):
@@ -138,6 +152,7 @@ class StoreSink(LoopObserver):
             done=hitl.done,
             end_reason=hitl.end_reason,
             excluded=hitl.excluded,
+            query=_query_record(decision.query),
         )
         self.last_step_id = self.recorder.record_step(self.sortie_id, record)
         pngs = [png[0] for png in (rgb, mask) if png is not None]

@@ -76,9 +76,16 @@ class Step(Base):
         _joint_action_check("executed_action"),
         CheckConstraint(
             "(intervened AND human_action IS NOT NULL AND executed_action = human_action)"
-            " OR (NOT intervened AND executed_action = agent_action)",
+            " OR (NOT intervened AND executed_action = agent_action)"
+            # An answered query (0007) flies the demonstrated motion, not as an override.
+            " OR (query_answer = 'demonstrated' AND NOT intervened"
+            " AND human_action IS NOT NULL AND executed_action = human_action)",
             name="executed_matches_decision",
         ),
+        CheckConstraint(
+            "query_probability > 0 AND query_probability <= 1", name="query_probability"
+        ),
+        CheckConstraint("query_answer IN ('demonstrated', 'skipped')", name="query_answer"),
     )
 
     id: Mapped[int] = mapped_column(BigId, primary_key=True)
@@ -117,6 +124,14 @@ class Step(Base):
     end_reason: Mapped[EndReason | None] = mapped_column(str_enum(EndReason, "step_end_reason"))
     excluded: Mapped[bool] = mapped_column(Boolean, default=False)
     recorded_at: Mapped[datetime] = mapped_column(UtcDateTime, default=utcnow)
+    # The step was asked as a query (migration 0007): the rule, its score, the inclusion
+    # probability (the label's weight is 1 / it), the answer, ask shown -> answer sent.
+    # Who answered is ``decided_by_id``. All None on a step nobody asked.
+    query_rule: Mapped[str | None] = mapped_column(String(16))
+    query_score: Mapped[float | None] = mapped_column(Float)
+    query_probability: Mapped[float | None] = mapped_column(Float)
+    query_answer: Mapped[str | None] = mapped_column(String(16))
+    query_latency_ms: Mapped[float | None] = mapped_column(Float)
 
 
 class Relabel(Base):

@@ -16,7 +16,14 @@ from storage.errors import InvalidRecordError, SortieClosedError, UnknownSortieE
 from storage.frames import FrameStore
 from storage.models import DecisionSource, Sortie, Step
 from storage.models.base import utcnow
-from storage.recorder import GeoPosition, Pose, SortieRecorder, StepRecord, step_row
+from storage.recorder import (
+    GeoPosition,
+    Pose,
+    QueryRecord,
+    SortieRecorder,
+    StepRecord,
+    step_row,
+)
 from tests.exact import raises_exactly
 from tests.storage.rollouts import synthetic_rollout
 
@@ -210,6 +217,9 @@ def test_every_field_of_a_step_and_a_sortie_is_stored_as_given(engine, session, 
         done=True,
         end_reason="Collision",
         excluded=True,
+        query=QueryRecord(
+            rule="Q1", score=0.5, probability=0.125, answer="skipped", latency_ms=3.0
+        ),
     )
     before = utcnow()
     step_id = recorder.record_step(sortie, record)
@@ -256,6 +266,11 @@ def test_every_field_of_a_step_and_a_sortie_is_stored_as_given(engine, session, 
         "done": True,
         "end_reason": EndReason.COLLISION,
         "excluded": True,
+        "query_rule": "Q1",
+        "query_score": 0.5,
+        "query_probability": 0.125,
+        "query_answer": "skipped",
+        "query_latency_ms": 3.0,
     }
     assert (s.vehicle_id, s.scenario_id, s.start_checkpoint_id, s.overseer_id) == (
         world.vehicle_id,
