@@ -37,6 +37,7 @@ from server.api.routes import (
     jobs,
     online,
     promotion,
+    queries,
     relabels,
     segmenter,
     sorties,
@@ -66,6 +67,7 @@ REST_ROUTERS = (
     *(health, auth, console, sorties, relabels, frames, checkpoints, users),
     segmenter,
     *(jobs, promotion, online, stats),
+    queries,  # issue 19: active queries
 )
 
 

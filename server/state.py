@@ -12,6 +12,7 @@ from server.connections import ConnectionRegistry
 from server.login_limits import LoginLimiter
 from server.map.scene import MapServer
 from server.online import OnlineRetrainer
+from server.query_settings import QueryDefaults
 from server.settings import ServerSettings
 from server.sorties.manager import SortieManager
 from server.swap import ActiveCheckpointWatcher
@@ -35,6 +36,9 @@ class AppState:
     online_retrainers: dict[int, OnlineRetrainer] = field(default_factory=dict)
     # /api/ready's check of the active checkpoint's file; it remembers the last file it read.
     checkpoint_probe: ActiveCheckpointProbe = field(init=False)
+    # The query settings a sortie created without its own asks with (the admin sets them).
+    query_defaults: QueryDefaults = field(init=False)
 
     def __post_init__(self) -> None:
         self.checkpoint_probe = ActiveCheckpointProbe(self.store.data_dir)
+        self.query_defaults = QueryDefaults(self.store.data_dir)

@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any, cast
 
-from sqlalchemy import CursorResult, delete, func, insert, select
+from sqlalchemy import ColumnElement, CursorResult, delete, func, insert, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -77,7 +77,7 @@ def step_page(
     never asked."""
     stmt = select(Step).where(Step.sortie_id == sortie_id)
     count = select(func.count(Step.id)).where(Step.sortie_id == sortie_id)
-    conditions = []
+    conditions: list[ColumnElement[bool]] = []
     if intervened is not None:
         conditions.append(Step.intervened.is_(intervened))
     if query is not None:

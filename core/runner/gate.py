@@ -290,8 +290,9 @@ class DecisionGate:
         open_step = self._open
         if open_step is not None and open_step.is_query and self._decision is None:
             # A query has no countdown to stop; its step, once skipped, gets a fresh one.
-            stop = CountdownStop(seen_t, open_step)
-        elif open_step is None or self._decision is not None:
+            # Viewers are not told: the stop's message would show the hidden proposal.
+            return CountdownStop(seen_t, open_step)
+        if open_step is None or self._decision is not None:
             # Between two steps (or the open one is decided and about to fly): the next
             # step to open, a held step's retry included, starts without a countdown.
             self._stop_next = True

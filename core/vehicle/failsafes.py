@@ -25,6 +25,7 @@ import numpy as np
 
 from core.actions import Action
 from core.end_reasons import EndReason
+from core.queries.types import QueryAsk
 from core.runner.interfaces import Decider, DecisionRequest
 from core.runner.types import Decision, Hold, VehiclePose
 from core.sim.corridor import CorridorLimits, corridor_violation
@@ -287,6 +288,20 @@ class FailsafeGuard:
             return decision
         return self.fence_decision(request.t, decision, request.proposal.action)
 
+    def demonstrate(self, request: DecisionRequest, ask: QueryAsk) -> Decision | Hold:
+        """A query through the guard: held when a failsafe is tripped; the demonstrated
+        motion is fenced like an override (``core.runner.querying.Demonstrator``)."""
+        demonstrate = getattr(self.inner, "demonstrate", None)
+        if demonstrate is None:
+            raise TypeError(f"{type(self.inner).__name__} cannot be asked to demonstrate")
+        held = self.check(request.t)
+        if held is not None:
+            return Hold(held)
+        decision = demonstrate(request, ask)
+        if isinstance(decision, Hold):
+            return decision
+        return self.fence_decision(request.t, decision, request.proposal.action)
+
     def fence_decision(self, t: int, decision: Decision, proposed: Action) -> Decision | Hold:
         """``decision`` if its executed action stays inside the fence, else a refusal hold."""
         if self.fence is None:
@@ -296,7 +311,13 @@ class FailsafeGuard:
         why = self.fence.check(target)
         if why is None:
             return decision
-        source = "override" if decision.intervened else "policy"
+        source = (
+            "override"
+            if decision.intervened
+            else "demonstration"
+            if decision.demonstrated
+            else "policy"
+        )
         self._emit(
             FailsafeEvent(
                 FailsafeKind.GEOFENCE,

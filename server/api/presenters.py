@@ -28,6 +28,7 @@ from server.api.schemas import (
     SegmenterParamsOut,
     SortiePublic,
     StepPublic,
+    StepQueryPublic,
     TokenPublic,
     UserPublic,
 )
@@ -110,6 +111,8 @@ def sortie_public(summary: SortieSummary, run: SortieRun | None) -> SortiePublic
         stop_reason=s.notes if s.ended_at else (run.stop_reason if run is not None else None),
         live=bool(run is not None and run.live),
         segmenter=config.get("segmenter"),
+        queries=config.get("queries"),
+        labels=run.planner.counts() if run is not None and run.planner is not None else None,
     )
 
 
@@ -152,6 +155,15 @@ def step_public(
         done=step.done,
         end_reason=str(step.end_reason) if step.end_reason else None,
         recorded_at=step.recorded_at,
+        query=StepQueryPublic(
+            rule=step.query_rule,
+            score=step.query_score,
+            probability=step.query_probability,
+            answer=step.query_answer or "",
+            latency_ms=step.query_latency_ms,
+        )
+        if step.query_rule is not None
+        else None,
         effective=EffectiveDecision(
             human_action=list(eff.human_action) if eff.human_action else None,
             intervened=eff.intervened,

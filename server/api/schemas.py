@@ -59,6 +59,16 @@ class LoginOut(BaseModel):
     user: UserPublic
 
 
+class QueriesIn(Strict):
+    """A sortie's query settings (``core.queries.QuerySettings``); a field not given takes
+    the admin's default (``GET /api/queries/defaults``). The values are checked by
+    ``QuerySettings`` (422 with its reason)."""
+
+    rule: Annotated[str, StringConstraints(min_length=1, max_length=16)] | None = None
+    label_budget: StrictInt | None = None
+    min_gap: StrictInt | None = None
+
+
 class SortieCreate(Strict):
     preset: str = "medium"
     river_seed: Annotated[StrictInt, Field(ge=0, le=2**31 - 1)] = 0
@@ -68,6 +78,7 @@ class SortieCreate(Strict):
     veto_window_s: Annotated[Seconds, Field(ge=0.2, le=30)] = 2.0
     decision_timeout_s: Annotated[Seconds, Field(ge=1, le=600)] | None = None
     step_hz: Annotated[Seconds, Field(ge=0.5, le=50)] = 10.0
+    queries: QueriesIn | None = None  # None: the admin's defaults
 
     @field_validator("preset")
     @classmethod
@@ -163,6 +174,10 @@ class SortiePublic(BaseModel):
     live: bool
     # The segmenter the sortie flies with and its parameters (None: ground truth).
     segmenter: SegmenterUsed | None = None
+    # Its query settings (rule, label_budget, min_gap; None: flown before queries), and
+    # while it flies here its planner's counts (labels_used, label_budget, ...).
+    queries: dict[str, Any] | None = None
+    labels: dict[str, int] | None = None
 
 
 class SortieList(BaseModel):
@@ -224,6 +239,14 @@ class RevisionPublic(BaseModel):
     excluded: bool
 
 
+class StepQueryPublic(BaseModel):
+    rule: str
+    score: float | None
+    probability: float | None
+    answer: str  # demonstrated | skipped
+    latency_ms: float | None
+
+
 class StepPublic(BaseModel):
     id: int
     t: int
@@ -247,6 +270,7 @@ class StepPublic(BaseModel):
     done: bool
     end_reason: str | None
     recorded_at: datetime
+    query: StepQueryPublic | None = None  # the step was asked as a query (decided_by answered)
     effective: EffectiveDecision
     history: list[RevisionPublic] | None = None
 

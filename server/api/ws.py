@@ -25,13 +25,16 @@ from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from pydantic import ValidationError
 
 from core.runner import DecisionConflictError
+from core.runner.gate import NotAQueryError
 from server import connections
 from server.api import strict_json
 from server.api.presenters import sortie_public
+from server.api.query_schemas import AnswerIn
 from server.api.schemas import DecisionIn
 from server.connections import CLOSE_FORBIDDEN, CLOSE_UNAUTHENTICATED, LiveConnection
 from server.deps import Principal, authenticate_token
 from server.security import SESSION_COOKIE, bearer_token
+from server.sorties.answers import answer_query
 from server.sorties.hub import Viewer
 from server.sorties.run import NotInControlError, SortieRun, SortieStateError
 from server.state import AppState
@@ -294,6 +297,12 @@ def _handle(
                 "executed": list(executed),
                 "intervened": decision.intervened,
             }
+        if kind == "answer":
+            # A query's answer: {"t", "motion": [4 ints]} or {"t", "skip": true}.
+            answer = AnswerIn.model_validate({k: v for k, v in message.items() if k != "type"})
+            return answer_query(
+                run, principal.user_id, answer.t, answer.motion, received_at=received_at
+            )
         if kind == "countdown_stop":
             # t: the step the page showed (it may be behind); the stop applies to the
             # step open now all the same, and the viewers hear which one it stopped.
@@ -307,6 +316,8 @@ def _handle(
     except ValidationError as exc:
         detail = "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in exc.errors())
         return {"type": "error", "code": 422, "detail": detail, "t": t}
+    except NotAQueryError as exc:
+        return {"type": "error", "code": 422, "detail": str(exc), "t": t}
     except DecisionConflictError as exc:
         reply = {"type": "error", "code": 409, "detail": str(exc), "t": t}
         if exc.stop is not None:  # a late decision stopped the countdown it would have lost to

@@ -28,13 +28,14 @@ from core.vehicle import FailsafeEvent
 from core.vehicle.sites import SiteGeometry
 from server.segmenter_settings import SegmenterSettings
 from server.sorties.hub import SortieHub
+from server.sorties.orphans import close_orphaned_sorties
+from server.sorties.queries import asking, query_planner
 from server.sorties.rigs import MavlinkRigBuilder, RigBuilder, SimRigBuilder
 from server.sorties.run import SortieRun, SortieSpec, SortieStateError
 from server.sorties.store_sink import StoreSink
 from server.sorties.vehicles import FlightCommandError, MavlinkFlight, MavlinkSettings
 from storage.audit import record_audit, record_failsafe
 from storage.checkpoints import active_checkpoint, get_checkpoint
-from storage.errors import NotFoundError
 from storage.fleet import (
     get_or_create_sim_scenario,
     get_or_create_site_scenario,
@@ -42,9 +43,10 @@ from storage.fleet import (
 )
 from storage.frames import FrameStore
 from storage.recorder import SortieRecorder
-from storage.sorties import open_sortie_ids
 
 log = logging.getLogger(__name__)
+
+__all__ = ["NoCheckpointError", "SortieManager", "TooManySortiesError", "close_orphaned_sorties"]
 
 SIM_VEHICLE_NAME = "sim"
 MEDIA_WORKERS = 2  # encoding (CPU) per pool: JPEG for viewers; PNG for the frame store
@@ -153,6 +155,7 @@ class SortieManager:
                     spec.mode,
                     decision_timeout_s=spec.decision_timeout_s,
                     veto_window_s=spec.veto_window_s,
+                    switches=net.cfg.switches,  # a query offers the motions these fly
                 )
             )
             builder = self._rig_builder(spec, gate)
@@ -168,7 +171,8 @@ class SortieManager:
             except BaseException:
                 builder.abandon()
                 raise
-            rig = builder.build(sortie_id)
+            planner = query_planner(spec.queries, sortie_id, net.cfg.switches)
+            rig = asking(builder.build(sortie_id), planner)
             sink = StoreSink(
                 self.recorder,
                 self.frames,
@@ -192,6 +196,7 @@ class SortieManager:
                 controller=creator,
                 record_event=lambda kind, t, detail: self._event(sortie_id, kind, t, detail),
                 record_end=lambda reason, obs, note: self._end(sortie_id, reason, obs, note),
+                planner=planner,
             )
             self._runs[sortie_id] = run
             flight = builder.flight
@@ -380,17 +385,3 @@ class SortieManager:
         self.media.shutdown(wait=True)
         self.store_encoder.shutdown(wait=True)
         self.frame_writer.shutdown(wait=True)
-
-
-def close_orphaned_sorties(session: Session, recorder: SortieRecorder) -> list[int]:
-    """Sorties left open by a process that died: closed with a note saying so."""
-    ids = open_sortie_ids(session)
-    for sortie_id in ids:
-        with contextlib.suppress(NotFoundError):  # deleted meanwhile
-            recorder.end_sortie(
-                sortie_id,
-                end_reason=None,
-                notes="closed at server start: left open by a server that stopped"
-                " without ending it",
-            )
-    return ids

@@ -24,6 +24,7 @@ from core.runner import Execution, Frame, GateMode, LoopObserver, LoopStep, Poli
 from core.runner.gate import CountdownStop, OpenStep
 from server.sorties.hub import FRAME_MASK_PNG, FRAME_RGB_JPEG, SortieHub
 from server.sorties.media import encode_jpeg, encode_mask_png
+from server.sorties.queries import query_message
 
 RATE_WINDOW = 50  # steps in the intervention-rate moving average (CONSOLE.md)
 
@@ -85,6 +86,7 @@ class SortiePublisher(LoopObserver):
         policy: PolicySlot,
         mode: GateMode,
         auto: bool,
+        labels: Callable[[], dict[str, int]] | None = None,
     ) -> None:
         self.hub = hub
         self.media = media
@@ -92,6 +94,8 @@ class SortiePublisher(LoopObserver):
         self.mode = mode
         self.auto = auto
         self.stats = SortieStats()
+        self.labels = labels  # the sortie's query planner's counts, when it asks
+        self._query: dict[str, Any] | None = None  # the open query's message, if one is open
         self._lock = threading.Lock()
         self._proposal: dict[str, Any] | None = None  # the last step's `proposal` message
         self._frame: Frame | None = None  # and its frame, as read
@@ -101,7 +105,9 @@ class SortiePublisher(LoopObserver):
     def open_proposal(self, t: int) -> dict[str, Any] | None:
         """The ``proposal`` message of step ``t``, if that is the step last proposed."""
         with self._lock:
-            proposal = self._proposal
+            proposal, query = self._proposal, self._query
+        if query is not None and query["t"] == t:
+            return query  # the proposal stays hidden while its query is open
         return proposal if proposal is not None and proposal["t"] == t else None
 
     def frames_of(self, t: int) -> list[FramePayload]:
@@ -169,6 +175,8 @@ class SortiePublisher(LoopObserver):
             self.hub.publish_frame(kind, ft, payload)
 
     def on_step(self, step: LoopStep, execution: Execution) -> None:
+        with self._lock:
+            self._query = None
         self.stats.add(step.decision.intervened, execution.reward)
         pose = execution.pose
         self.hub.publish_json(
@@ -186,6 +194,8 @@ class SortiePublisher(LoopObserver):
                 "done": execution.done,
                 "end_reason": str(execution.end_reason) if execution.end_reason else None,
                 "stats": self.stats.to_dict(),
+                "demonstrated": step.decision.demonstrated,
+                "labels": self.labels() if self.labels is not None else None,
             }
         )
 
@@ -198,7 +208,16 @@ class SortiePublisher(LoopObserver):
 
     # ------------------------------------------------------------- the gate
     def step_opened(self, open_step: OpenStep) -> None:
-        """The gate takes decisions for this step from now on: show its proposal."""
+        """The gate takes decisions for this step from now on: show its proposal, or for
+        a query the motions to choose from and not the proposal."""
+        if open_step.is_query:
+            query = query_message(open_step, self.labels() if self.labels is not None else None)
+            with self._lock:
+                self._query = query
+            self.hub.publish_json(query)
+            return
+        with self._lock:
+            self._query = None
         countdown = open_step.countdown_ends_at
 
         def with_timers(message: dict[str, Any]) -> dict[str, Any]:

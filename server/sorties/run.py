@@ -17,12 +17,13 @@ from __future__ import annotations
 import threading
 from collections.abc import Sequence
 from concurrent.futures import Executor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any
 
 from core.actions import Action
 from core.end_reasons import EndReason
+from core.queries import QueryPlanner, QuerySettings
 from core.runner import Decision, DecisionGate, Frame, GateMode, StepLoop
 from core.runner.gate import HOLD_ESTOP, CountdownStop
 from server.sorties.driver import EndSink, EventSink, SortieDriver
@@ -61,6 +62,7 @@ class SortieSpec:
     decision_timeout_s: float
     step_hz: float
     vehicle: str = "sim"
+    queries: QuerySettings = field(default_factory=QuerySettings)  # asked steps (core.queries)
 
     def to_config(self) -> dict[str, Any]:
         """The sortie row's ``config`` (JSON)."""
@@ -73,6 +75,7 @@ class SortieSpec:
             "decision_timeout_s": self.decision_timeout_s,
             "step_hz": self.step_hz,
             "vehicle": self.vehicle,
+            "queries": self.queries.to_dict(),
         }
 
 
@@ -93,8 +96,10 @@ class SortieRun:
         record_event: EventSink,
         record_end: EndSink,
         media: Executor,
+        planner: QueryPlanner | None = None,
     ) -> None:
         self.sortie_id = sortie_id
+        self.planner = planner  # asks the overseer to demonstrate (None: asks nothing)
         self.spec = spec
         self.loop = loop
         self.gate = gate
@@ -109,7 +114,12 @@ class SortieRun:
         self._cond = threading.Condition()
         self._stop = False
         self._publisher = SortiePublisher(
-            hub=hub, media=media, policy=loop.policy, mode=spec.mode, auto=gate is None
+            hub=hub,
+            media=media,
+            policy=loop.policy,
+            mode=spec.mode,
+            auto=gate is None,
+            labels=planner.counts if planner is not None else None,
         )
         loop.observers.append(self._publisher)
         if gate is not None:
@@ -161,6 +171,7 @@ class SortieRun:
             "mode": str(self.spec.mode),
             "t": self.loop.t,
             "checkpoint_id": self.loop.policy.checkpoint_id,
+            "labels": self.planner.counts() if self.planner is not None else None,
         }
 
     def resync_messages(self) -> list[dict[str, Any]]:

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, HTTPException, Query, status
 from sqlalchemy.orm import Session
 
+from core.queries import QuerySettings, QuerySettingsError
 from core.runner import DecisionConflictError
 from core.vehicle import CommandFailedError, PreflightError
 from server.api.params import IdPath, OffsetQuery, OptionalIdQuery, StepPath
@@ -72,7 +73,14 @@ def _live(state: StateDep, session: Session, sortie_id: int) -> SortieRun:
 def create_sortie(
     body: SortieCreate, principal: Flier, session: SessionDep, state: StateDep
 ) -> SortiePublic:
-    """Open a simulated sortie (state ``ready``); its creator controls it."""
+    """Open a simulated sortie (state ``ready``); its creator controls it. ``queries``
+    (rule, label_budget, min_gap; fields not given take the admin's defaults) says which
+    steps the overseer is asked to demonstrate; 422 with the reason for values it refuses."""
+    given = body.queries.model_dump(exclude_none=True) if body.queries is not None else {}
+    try:
+        queries = QuerySettings.from_dict({**state.query_defaults.get().to_dict(), **given})
+    except QuerySettingsError as exc:
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, f"queries: {exc}") from exc
     spec = SortieSpec(
         preset=body.preset,
         river_seed=body.river_seed,
@@ -81,6 +89,7 @@ def create_sortie(
         veto_window_s=body.veto_window_s,
         decision_timeout_s=body.decision_timeout_s or state.settings.decision_timeout_s,
         step_hz=body.step_hz,
+        queries=queries,
     )
     try:
         run = state.manager.create(
@@ -345,11 +354,15 @@ def list_steps(
     offset: OffsetQuery = 0,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
     intervened: bool | None = None,
+    query: Literal["asked", "demonstrated", "skipped", "not_asked"] | None = None,
 ) -> StepList:
-    """A page of a sortie's steps in time order (with their effective decisions)."""
+    """A page of a sortie's steps in time order (with their effective decisions);
+    ``intervened`` and ``query`` (asked, demonstrated, skipped, not_asked) filter them."""
     if not sortie_exists(session, sortie_id):
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"sortie {sortie_id} does not exist")
-    steps, total = step_page(session, sortie_id, offset=offset, limit=limit, intervened=intervened)
+    steps, total = step_page(
+        session, sortie_id, offset=offset, limit=limit, intervened=intervened, query=query
+    )
     latest = latest_relabels(session, step_ids=[s.id for s in steps])
     names = usernames(session)
     return StepList(
