@@ -17,6 +17,7 @@ from pydantic import (
 )
 
 from core.actions import InvalidActionError, validate_action
+from core.queries.types import MAX_LABEL_BUDGET, MAX_MIN_GAP
 from core.runner import GateMode
 from core.sim.presets import PRESETS
 from server.api.params import RowId, StepIndex
@@ -65,8 +66,8 @@ class QueriesIn(Strict):
     ``QuerySettings`` (422 with its reason)."""
 
     rule: Annotated[str, StringConstraints(min_length=1, max_length=16)] | None = None
-    label_budget: StrictInt | None = None
-    min_gap: StrictInt | None = None
+    label_budget: Annotated[StrictInt, Field(ge=0, le=MAX_LABEL_BUDGET)] | None = None
+    min_gap: Annotated[StrictInt, Field(ge=0, le=MAX_MIN_GAP)] | None = None
 
 
 class SortieCreate(Strict):
