@@ -8,6 +8,7 @@ import { StatsChart, movingRate } from "./chart.js";
 import { FpvView } from "./fpv.js";
 import { applyFrame, applyMessage } from "./overseer_messages.js";
 import { bindKeys, buildPad } from "./overseer_pad.js";
+import { bindQuery, queryKey, renderQuery } from "./overseer_query.js";
 import {
   STATE_WORDS,
   controllerName,
@@ -60,6 +61,8 @@ export class FlightView {
     this.youControlFlag = false; // hello's you_control, for a controller the server leaves unnamed
     this.padButtons = []; // the pad's buttons, one row per branch
     this.shownWhy = ""; // the shown reason deciding is off, cleared with it
+    this.query = null; // the open query (DEMONSTRATE, proposal hidden), overseer_query.js
+    this.labels = null; // the planner's counts: labels_used / label_budget
   }
 
   async open() {
@@ -69,6 +72,7 @@ export class FlightView {
     this.padButtons = buildPad($("pad"), (b, c) => this.compose(b, c, false));
     this.bindControls();
     this.bindKeys();
+    bindQuery(this);
     this.showMap();
     try {
       this.sortie = await api(`/api/sorties/${this.id}`);
@@ -109,6 +113,7 @@ export class FlightView {
     this.mode = s.mode;
     this.controller = s.controller;
     this.stateReason = s.end_reason ?? s.stop_reason ?? "";
+    this.labels = s.labels ?? this.labels;
   }
 
   async loadCheckpoints() {
@@ -293,6 +298,7 @@ export class FlightView {
   bindKeys() {
     bindKeys({
       estop: () => this.estop(),
+      query: (key) => queryKey(this, key),
       anyKey: () => this.stopCountdown(),
       approve: () => this.approve(),
       send: () => this.sendOverride(),
@@ -329,5 +335,6 @@ export class FlightView {
     renderTopbar(this);
     renderProposal(this);
     renderControls(this);
+    renderQuery(this);
   }
 }

@@ -4,6 +4,7 @@
 import { describeAction } from "./actions.js";
 import { ApiError, showError } from "./api.js";
 import { decodeImage } from "./fpv.js";
+import { onAnswered, onQuery } from "./overseer_query.js";
 import { renderControls, renderFpvNote } from "./overseer_render.js";
 import { FRAME_MASK, FRAME_RGB } from "./ws.js";
 
@@ -14,6 +15,7 @@ export function applyMessage(view, m) {
   switch (m.type) {
     case "hello":
       view.applySortie(m.sortie);
+      view.labels = m.sortie.labels ?? view.labels;
       view.youControlFlag = Boolean(m.you_control);
       break;
     case "state":
@@ -22,10 +24,18 @@ export function applyMessage(view, m) {
       view.stateReason = m.reason ?? "";
       view.controller = m.controller ?? null;
       if (m.mode) view.mode = m.mode;
-      if (m.state === "ended") view.proposal = null;
+      if (m.labels) view.labels = m.labels;
+      if (m.state === "ended") view.proposal = view.query = null;
       break;
     case "proposal":
+      if (view.query && view.query.t === m.t) view.query = null; // skipped: shown now
       onProposal(view, m);
+      break;
+    case "query":
+      onQuery(view, m);
+      break;
+    case "answered":
+      onAnswered(view, m);
       break;
     case "step":
       onStep(view, m);
@@ -71,6 +81,7 @@ export function applyMessage(view, m) {
       break;
     case "error":
       if (m.t !== undefined && view.sentFor === m.t) view.sentFor = null;
+      if (view.query && view.query.t === m.t) view.query.sent = false; // refused: answer again
       if (m.countdown_stopped) {
         // Veto mode: the decision came after its step flew. It was not applied; the step
         // open now waits instead, and countdown_stopped (next) offers it to decide.
@@ -147,6 +158,8 @@ function stoppedText(view, t, seen) {
 
 function onStep(view, m) {
   if (view.proposal && view.proposal.t === m.t) view.proposal = null;
+  if (view.query && view.query.t === m.t) view.query = null;
+  if (m.labels) view.labels = m.labels;
   if (view.countdown && view.countdown.t === m.t) view.countdown = null;
   if (view.sentFor === m.t) view.sentFor = null;
   view.composed = null;

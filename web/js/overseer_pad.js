@@ -57,8 +57,9 @@ function formatProb(p) {
   return p >= 0.995 ? "1.00" : p.toFixed(2).replace(/^0/, "");
 }
 
-/** The page's keys, outside form fields: ``on`` has estop, anyKey (every key but Escape
- * and bare modifiers, first), approve, send, clear, toggleMask and compose(branch, choice). */
+/** The page's keys, outside form fields: ``on`` has estop, query(key) (an open DEMONSTRATE
+ * prompt's, first; true when it took the key), anyKey (every key but Escape and bare
+ * modifiers), approve, send, clear, toggleMask and compose(branch, choice). */
 export function bindKeys(on) {
   document.addEventListener("keydown", (event) => {
     if (event.ctrlKey || event.metaKey || event.altKey) return;
@@ -71,6 +72,10 @@ export function bindKeys(on) {
       return;
     }
     if (["Shift", "Control", "Alt", "Meta", "Tab"].includes(key)) return;
+    if (on.query?.(key)) {
+      event.preventDefault(); // a DEMONSTRATE prompt took it (overseer_query.js)
+      return;
+    }
     on.anyKey();
     if (key === " ") {
       event.preventDefault(); // no page scroll, no click on a focused button

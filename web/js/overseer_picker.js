@@ -14,7 +14,20 @@ export async function showPicker(consoleInfo) {
   $("refresh-list").addEventListener("click", loadSortieList);
   $("live-only").addEventListener("change", loadSortieList);
   $("create-form").addEventListener("submit", createSortie);
-  await loadSortieList();
+  await Promise.all([loadSortieList(), loadQueryDefaults()]);
+}
+
+/** The create form's query fields start at the admin's defaults (GET /api/queries/defaults). */
+async function loadQueryDefaults() {
+  try {
+    const d = await api("/api/queries/defaults");
+    fillSelect($("c-rule"), d.rules, d.rule);
+    $("c-budget").value = String(d.label_budget);
+    $("c-gap").value = String(d.min_gap);
+  } catch (err) {
+    fillSelect($("c-rule"), ["off"], "off");
+    showError(err, "query defaults");
+  }
 }
 
 function fillSelect(select, values, preferred) {
@@ -60,6 +73,11 @@ async function createSortie(event) {
     veto_window_s: Number(data.get("veto_window_s")),
     decision_timeout_s: Number(data.get("decision_timeout_s")),
     step_hz: Number(data.get("step_hz")),
+    queries: {
+      rule: data.get("query_rule"),
+      label_budget: Number(data.get("label_budget")),
+      min_gap: Number(data.get("min_gap")),
+    },
   };
   try {
     const sortie = await api("/api/sorties", { method: "POST", body });
