@@ -115,6 +115,19 @@ def test_a_query_hides_its_proposal_takes_an_answer_or_a_skip_and_is_stored(
         assert asked[1]["query"]["answer"] == "skipped" and not asked[1]["intervened"]
         bad = c.get(f"/api/sorties/{sid}/steps", params={"query": "maybe"})
         assert bad.status_code == 422
+    with server.client(tokens.annotator) as a:  # relabelled like any decision
+        yaw = [1, 0, 1, 1]
+        body = {"intervened": False, "human_action": yaw, "reason": "I meant yaw"}
+        r = a.post(f"/api/steps/{asked[0]['id']}/relabels", json=body)
+        assert r.status_code == 201, r.text
+        again = a.get(f"/api/sorties/{sid}/steps/{answered}").json()
+        assert again["effective"]["human_action"] == yaw and not again["effective"]["intervened"]
+        assert again["query"]["answer"] == "demonstrated" and again["executed_action"] == UP
+        plain = next(
+            s for s in a.get(f"/api/sorties/{sid}/steps").json()["items"] if not s["query"]
+        )
+        r = a.post(f"/api/steps/{plain['id']}/relabels", json={**body, "reason": "approval"})
+        assert r.status_code == 201 and r.json()["human_action"] is None  # no motion off a query
     with server.client(tokens.admin) as admin:
         rows = admin.get("/api/stats/labels").json()["sorties"]
         (row,) = [r for r in rows if r["sortie_id"] == sid]

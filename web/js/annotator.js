@@ -2,6 +2,7 @@
 // proposal, decision), relabel a decision with a reason. The original decision and
 // every revision stay visible; the address always names the view
 // (/annotator.html?sortie=12&t=40 plus the list's filters), so it can be pasted.
+import { drawQueries, nextQuery, queryRows } from "./annotator_queries.js";
 import { BRANCHES, BRANCH_LABELS, CHOICE_NAMES, describeAction } from "./actions.js";
 import { api, el, formatTime, requireRole, showError, sortiePlace } from "./api.js";
 import { FpvView, decodeImage } from "./fpv.js";
@@ -221,6 +222,7 @@ class Annotator {
     const n = this.steps.length;
     const last = this.steps[n - 1]?.t ?? 0;
     const x = (t) => (last === 0 ? W / 2 : 8 + (t / last) * (W - 16));
+    drawQueries(ctx, this.steps, x, H);
     for (const s of this.steps) {
       if (effective(s).intervened) {
         ctx.fillStyle = "#e5484d";
@@ -315,12 +317,13 @@ class Annotator {
     );
     const rows = [
       ["t", `${step.t}${step.done ? ` · end: ${step.end_reason ?? "done"}` : ""} · checkpoint ${step.checkpoint_id ?? "—"} · ${formatTime(step.recorded_at)}`],
-      ["as recorded", step.intervened ? `override: ${describeAction(step.human_action)}` : "approved"],
+      ["as recorded", step.intervened ? `override: ${describeAction(step.human_action)}` : step.query?.answer === "demonstrated" ? `demonstrated: ${describeAction(step.human_action)}` : "approved"],
       ["executed", describeAction(step.executed_action)],
       ["decided by", `${step.decided_by ?? "—"} (${step.decision_source ?? "?"})${typeof step.decision_latency_ms === "number" ? ` in ${step.decision_latency_ms.toFixed(0)} ms` : ""}`],
       ["reward", `true ${fmt(step.true_reward)} · estimated ${fmt(step.estimated_reward)} · log p ${fmt(step.agent_logp)}`],
       ["label, excl.", `${fmt(step.label)} · ${step.excluded ? "excluded" : "kept"}`],
       ["now counts as", `${eff.intervened ? `override: ${describeAction(eff.human_action)}` : "approved"} · label ${fmt(eff.label)}${eff.excluded ? " · excluded" : ""}`],
+      ...queryRows(step),
     ];
     $("decision-facts").replaceChildren(...rows.map(([k, v]) => el("tr", {}, el("th", { text: k }), el("td", { text: String(v) }))));
   }
@@ -366,7 +369,7 @@ class Annotator {
   }
 
   syncActionEnabled() {
-    const on = $("rl-intervened").checked && this.canRelabel;
+    const on = ($("rl-intervened").checked || Boolean(this.detail?.query)) && this.canRelabel;
     for (const s of this.actionSelects) s.disabled = !on;
   }
 
@@ -398,7 +401,8 @@ class Annotator {
     const intervened = $("rl-intervened").checked;
     const body = {
       intervened,
-      human_action: intervened ? this.actionSelects.map((s) => Number(s.value)) : null,
+      // On an asked step the selects are the demonstrated motion (annotator_queries.js).
+      human_action: intervened || step.query ? this.actionSelects.map((s) => Number(s.value)) : null,
       label,
       excluded: $("rl-excluded").checked,
       reason,
@@ -462,6 +466,10 @@ class Annotator {
       else if (e.key === "End") this.goTo(this.steps[this.steps.length - 1].t);
       else if (e.key === "n") this.jumpIntervention(1);
       else if (e.key === "p") this.jumpIntervention(-1);
+      else if (e.key === "q" || e.key === "Q") {
+        const to = nextQuery(this.steps, i, e.key === "q" ? 1 : -1);
+        if (to !== null) this.goTo(to);
+      }
       else if (e.key === "m") {
         this.fpv.toggleMask();
         const step = this.steps[i];

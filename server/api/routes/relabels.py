@@ -12,6 +12,7 @@ from server.api.strict_json import StrictJSONRoute
 from server.deps import AnyRole, Labeller, SessionDep
 from storage.accounts import usernames
 from storage.errors import AuthError, InvalidRecordError, MissingStepError
+from storage.models import Step
 from storage.relabels import decision_history, relabel_step
 
 router = APIRouter(prefix="/steps", tags=["relabels"], route_class=StrictJSONRoute)
@@ -33,6 +34,10 @@ def relabel(
         raise HTTPException(
             status.HTTP_422_UNPROCESSABLE_CONTENT, "an override (intervened) needs its human_action"
         )
+    # On a step asked as a query the motion is kept without an override: the demonstration
+    # as revised (storage.dataset.is_demonstration); elsewhere an approval has no motion.
+    step = session.get(Step, step_id)
+    asked = step is not None and step.query_rule is not None
     try:
         row = relabel_step(
             session,
@@ -40,7 +45,7 @@ def relabel(
             author_id=principal.user_id,
             reason=body.reason,
             human_action=tuple(body.human_action)
-            if body.intervened and body.human_action
+            if (body.intervened or asked) and body.human_action
             else None,
             intervened=body.intervened,
             label=body.label,
