@@ -70,6 +70,12 @@ MATRIX: dict[tuple[str, str], set[str] | None] = {
     ("GET", "/api/segmenter"): {ADMIN},
     ("PUT", "/api/segmenter"): {ADMIN},
     ("POST", "/api/segmenter/reset"): {ADMIN},
+    # Queries (issue 19): the defaults are read by fliers and set by the admin; the
+    # controller answers; labels per sortie are admin's, like the intervention rates.
+    ("GET", "/api/queries/defaults"): FLY,
+    ("PUT", "/api/queries/defaults"): {ADMIN},
+    ("POST", "/api/sorties/{sortie_id}/answers"): FLY,
+    ("GET", "/api/stats/labels"): {ADMIN},
 }
 
 # Bodies that pass validation where one is needed (so an allowed role is not refused
@@ -88,6 +94,8 @@ BODIES = {
     ("POST", "/api/checkpoints/rollback"): {"to": 999999},
     ("POST", "/api/sorties/{sortie_id}/online"): {"enabled": True},
     ("PUT", "/api/segmenter"): {"hue_min": 500},  # allowed role: 422 (out of range)
+    ("PUT", "/api/queries/defaults"): {"rule": "nope"},  # allowed role: 422 (unknown rule)
+    ("POST", "/api/sorties/{sortie_id}/answers"): {"t": 0, "skip": True},
 }
 FILL = {
     "{sortie_id}": "999999",

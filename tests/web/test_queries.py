@@ -143,3 +143,29 @@ def test_demonstrate_by_key_is_stored_and_a_retrain_counts_it(
         metrics = get_checkpoint(s, job["result_checkpoint_id"]).metrics or {}
     # The retrain's own stats: its buffer held the answered query as a label.
     assert metrics["n_demonstrations"] >= 1 and metrics["n_interventions"] >= 1, metrics
+
+
+def test_the_admin_sets_the_query_defaults_and_the_create_form_starts_from_them(
+    pages: OpenPage, console: LiveConsole
+) -> None:
+    admin = pages("admin", next_path="/admin.html")
+    admin.goto("/admin.html")
+    try:
+        admin.select_option("#qd-rule", "Q2")
+        admin.fill("#qd-budget", "-3")
+        admin.click("#qd-save")
+        expect(admin.locator("#qd-status")).to_contain_text("refused")
+        admin.fill("#qd-budget", "9")
+        admin.fill("#qd-gap", "4")
+        admin.click("#qd-save")
+        expect(admin.locator("#qd-status")).to_contain_text("saved: Q2, budget 9, gap 4")
+        got = console.call("admin", "GET", "/api/queries/defaults").json()
+        assert (got["rule"], got["label_budget"], got["min_gap"]) == ("Q2", 9, 4)
+        overseer = pages("olga", next_path="/overseer.html")
+        overseer.goto("/overseer.html")
+        expect(overseer.locator("#c-rule")).to_have_value("Q2")
+        expect(overseer.locator("#c-budget")).to_have_value("9")
+        expect(overseer.locator("#c-gap")).to_have_value("4")
+    finally:
+        body = {"rule": "off", "label_budget": 150, "min_gap": 5}
+        assert console.call("admin", "PUT", "/api/queries/defaults", json=body).status_code == 200
