@@ -7,6 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from core.queries import QueryAnswer, QueryAsk, QueryResult
 from core.runner import Decision, DecisionOrigin, Hold, Proposal, VehiclePose
 from core.sim import RiverEnv
 from core.sim.kinematics import StepSizes
@@ -173,3 +174,41 @@ def test_failsafe_config_is_validated():
         FailsafeConfig(link_timeout_s=0)
     with pytest.raises(ValueError, match="low_battery_pct"):
         FailsafeConfig(low_battery_pct=100)
+
+
+class Demonstrate(Approve):
+    """Answers every query with ``motion`` (a gate asked to demonstrate)."""
+
+    def __init__(self, motion) -> None:
+        super().__init__()
+        self.motion = motion
+
+    def demonstrate(self, request, ask):
+        self.asked += 1
+        result = QueryResult(ask, QueryAnswer.DEMONSTRATED, 1.0)
+        return Decision(origin=DecisionOrigin.HUMAN, human_action=self.motion, query=result)
+
+
+def test_a_demonstrated_motion_is_fenced_like_an_override_and_a_failsafe_holds_a_query():
+    wide = replace(
+        CONFIG,
+        step_sizes=StepSizes(vertical_m=30.0, yaw_deg=15.0, longitudinal_m=1.0, lateral_m=60.0),
+    )
+    ask = QueryAsk(t=0, rule="Q1", score=0.5, probability=0.5)
+    with airborne(config=wide) as (sim, vehicle):
+        guard, events = guard_for(vehicle, Demonstrate((1, 1, 1, 0)), fence=river_fence())
+        held = guard.demonstrate(Request(0), ask)  # 60 m to the left: off the river
+        assert isinstance(held, Hold) and held.reason.startswith("geofence: demonstration")
+        assert events[-1].detail["source"] == "demonstration"
+        guard.inner = Demonstrate((1, 1, 0, 1))
+        flown = guard.demonstrate(Request(0), ask)
+        assert isinstance(flown, Decision) and flown.demonstrated
+        sim.drop_link(60.0)
+        wait_for(lambda: not vehicle.link_alive(), 10.0, "the vehicle to see the link lost")
+        asked = guard.inner.asked
+        assert isinstance(guard.demonstrate(Request(1), ask), Hold)
+        assert guard.inner.asked == asked  # nobody is asked while the link is down
+        sim.restore_link()
+    guard.inner = Approve()
+    with pytest.raises(TypeError, match="cannot be asked"):
+        guard.demonstrate(Request(0), ask)
