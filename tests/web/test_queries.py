@@ -119,6 +119,14 @@ def test_demonstrate_by_key_is_stored_and_a_retrain_counts_it(
     assert q["latency_ms"] is not None and steps[answered]["decided_by"] == "olga"
     assert steps[answered]["executed_action"] == UP and not steps[answered]["intervened"]
     assert steps[skipped]["query"]["answer"] == "skipped"
+    # The annotator finds the queries (q jumps to the next one) and sees what was asked.
+    annotator = pages("anna", next_path=f"/annotator.html?sortie={sid}&t=0")
+    annotator.goto(f"/annotator.html?sortie={sid}&t=0")
+    expect(annotator.locator("#decision-facts")).to_contain_text("t")
+    annotator.keyboard.press("q")
+    first = min(s["t"] for s in asked)
+    annotator.wait_for_url(f"**/annotator.html?sortie={sid}&t={first}")
+    expect(annotator.locator("#decision-facts")).to_contain_text("Q1 · score")
     store = console.state.store
     with store.sessions() as s:
         buffer = build_buffer(s, [sid])
