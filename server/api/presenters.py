@@ -28,6 +28,7 @@ from server.api.schemas import (
     SegmenterParamsOut,
     SortiePublic,
     StepPublic,
+    StepQueryPublic,
     TokenPublic,
     UserPublic,
 )
@@ -124,6 +125,8 @@ def sortie_public(
         live=bool(run is not None and run.live) or remote,
         owner_server=s.owner_server_id if s.ended_at is None else None,
         segmenter=config.get("segmenter"),
+        queries=config.get("queries"),
+        labels=run.planner.counts() if run is not None and run.planner is not None else None,
     )
 
 
@@ -166,6 +169,15 @@ def step_public(
         done=step.done,
         end_reason=str(step.end_reason) if step.end_reason else None,
         recorded_at=step.recorded_at,
+        query=StepQueryPublic(
+            rule=step.query_rule,
+            score=step.query_score,
+            probability=step.query_probability,
+            answer=step.query_answer or "",
+            latency_ms=step.query_latency_ms,
+        )
+        if step.query_rule is not None
+        else None,
         effective=EffectiveDecision(
             human_action=list(eff.human_action) if eff.human_action else None,
             intervened=eff.intervened,

@@ -27,6 +27,7 @@ from core.vehicle.sites import SiteGeometry
 from server.checkpoint_files import CheckpointFileError, load_registered
 from server.segmenter_settings import SegmenterSettings
 from server.sorties.hub import SortieHub
+from server.sorties.queries import asking, query_planner
 from server.sorties.rigs import MavlinkRigBuilder, RigBuilder, SimRigBuilder
 from server.sorties.run import SortieRun, SortieSpec, SortieStateError
 from server.sorties.store_sink import StoreSink
@@ -42,6 +43,8 @@ from storage.frames import FrameStore
 from storage.recorder import SortieRecorder
 
 log = logging.getLogger(__name__)
+
+__all__ = ["NoCheckpointError", "SortieManager", "TooManySortiesError"]
 
 SIM_VEHICLE_NAME = "sim"
 MEDIA_WORKERS = 2  # encoding (CPU) per pool: JPEG for viewers; PNG for the frame store
@@ -152,6 +155,7 @@ class SortieManager:
                     spec.mode,
                     decision_timeout_s=spec.decision_timeout_s,
                     veto_window_s=spec.veto_window_s,
+                    switches=net.cfg.switches,  # a query offers the motions these fly
                 )
             )
             builder = self._rig_builder(spec, gate)
@@ -168,7 +172,8 @@ class SortieManager:
             except BaseException:
                 builder.abandon()
                 raise
-            rig = builder.build(sortie_id)
+            planner = query_planner(spec.queries, sortie_id, net.cfg.switches)
+            rig = asking(builder.build(sortie_id), planner)
             sink = StoreSink(
                 self.recorder,
                 self.frames,
@@ -192,6 +197,7 @@ class SortieManager:
                 controller=creator,
                 record_event=lambda kind, t, detail: self._event(sortie_id, kind, t, detail),
                 record_end=lambda reason, obs, note: self._end(sortie_id, reason, obs, note),
+                planner=planner,
             )
             self._runs[sortie_id] = run
             flight = builder.flight

@@ -13,7 +13,7 @@ table, so no checkpoint is lost. The data directory: the one ``storage.migrate.u
 was given, else ``SPAR_DATA_DIR``, else ``data``.
 
 Revision ID: 0008
-Revises: 0006 (the coordinator renumbers onto 0007)
+Revises: 0007
 """
 
 import hashlib
@@ -27,7 +27,7 @@ import sqlalchemy as sa
 from alembic import op
 
 revision: str = "0008"
-down_revision: str | Sequence[str] | None = "0006"
+down_revision: str | Sequence[str] | None = "0007"
 branch_labels: str | Sequence[str] | None = None
 depends_on: str | Sequence[str] | None = None
 

@@ -33,22 +33,15 @@ def upgrade() -> None:
         sa.Column("stopped_at", sa.DateTime(timezone=True), nullable=True),
         sa.PrimaryKeyConstraint("id", name="pk_console_servers"),
     )
-    with op.batch_alter_table("sorties") as batch:
-        batch.add_column(sa.Column("owner_server_id", sa.String(96), nullable=True))
-        batch.create_foreign_key(
-            "fk_sorties_owner_server_id_console_servers",
-            "console_servers",
-            ["owner_server_id"],
-            ["id"],
-            ondelete="SET NULL",
-        )
-        batch.create_index("ix_sorties_owner_server_id", ["owner_server_id"])
+    # A plain column and index, no foreign key: the owner is a soft reference (a server's
+    # row may be pruned while its ended sorties stay), and SQLite can then add and drop it
+    # in place instead of rebuilding the sorties table under its steps' foreign keys.
+    op.add_column("sorties", sa.Column("owner_server_id", sa.String(96), nullable=True))
+    op.create_index("ix_sorties_owner_server_id", "sorties", ["owner_server_id"])
 
 
 def downgrade() -> None:
     """Drop them again (who owned which sortie is lost; the sorties stay)."""
-    with op.batch_alter_table("sorties") as batch:
-        batch.drop_index("ix_sorties_owner_server_id")
-        batch.drop_constraint("fk_sorties_owner_server_id_console_servers", type_="foreignkey")
-        batch.drop_column("owner_server_id")
+    op.drop_index("ix_sorties_owner_server_id", table_name="sorties")
+    op.drop_column("sorties", "owner_server_id")
     op.drop_table("console_servers")
