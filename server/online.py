@@ -11,9 +11,16 @@ promoted only when the gate found it decisively better. The promotion reaches th
 (and every other live one) through the hot-swap watcher, and new sorties start from it:
 the weights carry over.
 
-The observer runs on the loop's thread, so it only counts; queueing happens on a thread
-of its own. One online job per sortie is in flight at a time: a trigger while the last
-one is still queued or running waits for the next N-th step.
+Given the sortie's ``slot`` and the store's ``data_dir``, the same trigger also runs the
+**fast path** (``server.online_fast``): an in-process retrain of the cumulative buffer from a
+warm cache, a cheap check of the candidate (finite, bounded divergence, labels not
+unlearned, a short paired safety screen) and a swap into this sortie only, seconds after the
+trigger; the full gate above still decides promotion to the fleet and new sorties.
+
+The observer runs on the loop's thread, so it only counts (and hands the step to the fast
+path, an append); queueing and the fast path each run on a thread of their own. One online
+job per sortie is in flight at a time, and one fast update: a trigger while the last one is
+still queued, running or updating waits for the next N-th step.
 """
 
 from __future__ import annotations
@@ -23,12 +30,15 @@ import threading
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from sqlalchemy.orm import Session, sessionmaker
 
+from core.learn.gate_fast import FAST_CHECK, FastCheckSettings
 from core.learn.product_default import PRODUCT_DEFAULT_MIN_INTERVENTIONS
-from core.runner import LoopObserver
+from core.runner import LoopObserver, PolicySlot
 from core.runner.types import Execution, LoopStep
+from server.online_fast import FastUpdate, Learner, SortieFastPath, product_default_learner
 from server.worker.requests import ONLINE_PRIORITY, queue_retrain
 from storage.checkpoints import active_checkpoint, trained_on
 from storage.jobs import get_job, recorded_interventions
@@ -43,6 +53,8 @@ DEFAULT_PROMOTE_EVERY = 50
 
 # Told of each queued online job: (job id, the step index that triggered it).
 RetrainNotice = Callable[[int, int], None]
+# Told of each fast update when it is done (admitted and offered, refused or skipped).
+FastNotice = Callable[[FastUpdate], None]
 
 
 @dataclass
@@ -62,11 +74,24 @@ class OnlineRetrainer(LoopObserver):
     # Job id -> the step that triggered it, and the trigger step of the last promoted one.
     triggered_at: dict[int, int] = field(default_factory=dict)
     last_promoted_at: int | None = None
-    _since: int = 0  # interventions since the last queued retrain
+    # The fast path runs when both are given: the sortie's slot and the store's data dir.
+    slot: PolicySlot | None = None
+    data_dir: Path | None = None
+    fast_settings: FastCheckSettings = FAST_CHECK
+    fast_learner: Learner = product_default_learner
+    fast_notice: FastNotice | None = None
+    queue_jobs: bool = True  # the worker path (False: the fast path alone, for the bench)
+    fast: SortieFastPath | None = None
+    _since: int = 0  # labels since the last queued retrain
+    _fast_since: int = 0  # labels since the last fast update
+    _fast_busy: bool = False
     _in_flight: int | None = None
     _lock: threading.Lock = field(default_factory=threading.Lock)
     _executor: ThreadPoolExecutor = field(
         default_factory=lambda: ThreadPoolExecutor(max_workers=1, thread_name_prefix="online")
+    )
+    _fast_executor: ThreadPoolExecutor = field(
+        default_factory=lambda: ThreadPoolExecutor(max_workers=1, thread_name_prefix="online-fast")
     )
 
     def __post_init__(self) -> None:
@@ -74,18 +99,64 @@ class OnlineRetrainer(LoopObserver):
             raise ValueError(f"online mode retrains every N >= 1 steps, got {self.every!r}")
         if not isinstance(self.promote_every, int) or self.promote_every < 0:
             raise ValueError(f"promote_every must be an int >= 0, got {self.promote_every!r}")
+        if self.fast is None and self.slot is not None and self.data_dir is not None:
+            self.fast = SortieFastPath(
+                self.sessions,
+                self.sortie_id,
+                self.slot,
+                self.data_dir,
+                settings=self.fast_settings,
+                min_labels=self.min_interventions,
+                learner=self.fast_learner,
+                requested_by_id=self.requested_by_id,
+            )
+        if self.fast is not None:  # the cache and the parent's screen, before a trigger
+            self._fast_busy = True
+            self._fast_executor.submit(self._fast_logged, None)
+
+    @property
+    def fast_updates(self) -> list[FastUpdate]:
+        """The fast path's updates so far (empty without one)."""
+        return list(self.fast.updates) if self.fast is not None else []
 
     def on_step(self, step: LoopStep, execution: Execution) -> None:
-        """Count interventions; on every N-th step with new ones, queue (off this thread)."""
+        """Count labels (interventions and answered queries); on every N-th step with new
+        ones, queue and update the fast path (both off this thread)."""
+        if self.fast is not None:
+            self.fast.record(step)
+        label = int(step.hitl.is_label)
         with self._lock:
-            self._since += int(step.decision.intervened)
-            if (step.t + 1) % self.every != 0 or self._since == 0:
+            self._since += label
+            self._fast_since += label
+            if (step.t + 1) % self.every != 0:
                 return
-            self._executor.submit(self._queue_logged, step.t)
+            if self.queue_jobs and self._since > 0:
+                self._executor.submit(self._queue_logged, step.t)
+            if self.fast is not None and self._fast_since > 0 and not self._fast_busy:
+                self._fast_busy, self._fast_since = True, 0
+                self._fast_executor.submit(self._fast_logged, step.t)
 
     def close(self) -> None:
-        """Let a queueing in progress finish; queue nothing more."""
+        """Let a queueing or a fast update in progress finish; start nothing more."""
         self._executor.shutdown(wait=True)
+        self._fast_executor.shutdown(wait=True)
+
+    def _fast_logged(self, t: int | None) -> FastUpdate | None:
+        assert self.fast is not None
+        try:
+            if t is None:
+                self.fast.warm_up()
+                return None
+            update = self.fast.update(t)
+        except Exception:  # the sortie flies on with its weights; the next N-th step retries
+            log.exception("sortie %s: online fast update failed at step %s", self.sortie_id, t)
+            return None
+        finally:
+            with self._lock:
+                self._fast_busy = False
+        if self.fast_notice is not None:
+            self.fast_notice(update)
+        return update
 
     def submit_now(self, t: int) -> Future[int | None]:
         """Queue a retrain at once (the bench and tests use it to time one trigger)."""

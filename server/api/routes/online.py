@@ -55,6 +55,9 @@ def set_online(
         requested_by_id=principal.user_id,
         notice=notice,
         jobs=list(current.jobs) if current is not None else [],
+        # The fast path: this sortie's own candidates, fast-checked, swapped into it alone.
+        slot=run.loop.policy,
+        data_dir=state.store.data_dir,
     )
     state.online_retrainers[sortie_id] = retrainer
     run.loop.observers.append(retrainer)  # heard from the next step on
