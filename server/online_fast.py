@@ -146,6 +146,7 @@ class SortieFastPath:
         self.warm_up_s: dict[str, float] = {}
         self._base: _Base | None = None
         self._mine: set[int] = set()  # candidates this path offered to the slot
+        self._registered: dict[str, int] = {}  # sha256 -> id of the candidates it registered
         self._lock = threading.Lock()
         self._steps: list[HitlStep] = []
         self._features: list[np.ndarray] = []
@@ -279,6 +280,9 @@ class SortieFastPath:
         path = self.data_dir / "checkpoints" / "online" / f"sortie-{self.sortie_id}-t{t}.pt"
         path.parent.mkdir(parents=True, exist_ok=True)
         sha = save_checkpoint(path, candidate.net, candidate.meta)
+        if sha in self._registered:  # the same data and parent again: the same weights
+            path.unlink(missing_ok=True)
+            return self._registered[sha]
         with self.sessions() as session:
             row = register_candidate(
                 session,
@@ -301,6 +305,7 @@ class SortieFastPath:
                 trained_on=[*base.sortie_ids, self.sortie_id],
                 actor_id=self.requested_by_id,
             )
+            self._registered[sha] = int(row.id)
             return int(row.id)
 
     def _offer(

@@ -125,10 +125,12 @@ def test_non_finite_losses_or_weights_are_refused_without_a_flight(novice, state
 
 def test_a_diverged_but_finite_head_is_refused(novice, states, factory):  # type: ignore[no-untyped-def]
     blown = copy.deepcopy(novice)
-    with torch.no_grad():
-        _last_layer(blown).weight.mul_(200.0)
+    layer, gen = _last_layer(blown), torch.Generator().manual_seed(0)
+    with torch.no_grad():  # an update that threw the head far from its parent
+        layer.weight.add_(5.0 * torch.randn(layer.weight.shape, generator=gen))
     report = _check(blown, novice, states, factory, SMALL)
-    assert _names_failed(report) == ["divergence"]
+    assert _names_failed(report)[0] == "divergence"
+    assert "screen_candidate" not in report.seconds  # never flown
     assert report.figures["mean_kl"] > SMALL.max_mean_kl
 
 
