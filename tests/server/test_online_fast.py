@@ -105,7 +105,7 @@ def _recorded(store: Store, sortie_id: int) -> list[tuple[int, int | None]]:
         return [(int(t), c) for t, c in rows]
 
 
-def _fly(store: Store, tmp_path: Path, online_kw: dict, steps: int = 120):  # type: ignore[no-untyped-def]
+def _fly(store: Store, tmp_path: Path, online_kw: dict, steps: int = 120):
     with sim_sortie(store, tmp_path, "sim-fast") as flight:
         online = OnlineRetrainer(
             store.sessions,
@@ -181,7 +181,7 @@ def _diverging(
         (_diverging, STRICT, "losses_finite"),
     ],
 )
-def test_a_candidate_that_crashes_or_diverges_is_never_swapped(  # type: ignore[no-untyped-def]
+def test_a_candidate_that_crashes_or_diverges_is_never_swapped(
     store: Store, tmp_path: Path, learner, settings, refusal: str
 ):
     with store.sessions() as s:
@@ -237,6 +237,7 @@ def test_the_warm_cache_follows_the_active_checkpoint(store: Store, tmp_path: Pa
     # delivered the promotion here): stale, dropped.
     assert update.passed and update.stale and not update.offered, update.to_dict()
     assert flight.slot.checkpoint_id == store.novice_id and not flight.slot.has_pending
+    assert update.checkpoint_id is not None
     with store.sessions() as s:
         assert get_checkpoint(s, update.checkpoint_id).parent_id == other_id
     again = fast.update(39)

@@ -39,7 +39,7 @@ def novice() -> RiverNet:
 
 
 @pytest.fixture(scope="module")
-def factory():  # type: ignore[no-untyped-def]
+def factory():
     return make_env_factory("medium")
 
 
@@ -61,7 +61,7 @@ def _last_layer(net: RiverNet) -> torch.nn.Linear:
     return [m for m in net.policy_head.modules() if isinstance(m, torch.nn.Linear)][-1]
 
 
-def _check(candidate, novice, states, factory, settings, losses=(1.0, 0.9)):  # type: ignore[no-untyped-def]
+def _check(candidate, novice, states, factory, settings, losses=(1.0, 0.9)):
     return fast_check(
         candidate=candidate,
         loss_per_epoch=list(losses),
@@ -76,11 +76,11 @@ def _check(candidate, novice, states, factory, settings, losses=(1.0, 0.9)):  # 
     )
 
 
-def _names_failed(report) -> list[str]:  # type: ignore[no-untyped-def]
+def _names_failed(report) -> list[str]:
     return [c.name for c in report.checks if not c.passed]
 
 
-def test_the_weights_it_replaces_pass_every_check(novice, states, factory):  # type: ignore[no-untyped-def]
+def test_the_weights_it_replaces_pass_every_check(novice, states, factory):
     report = _check(copy.deepcopy(novice), novice, states, factory, SMALL)
     assert report.passed, report.failures
     names = [c.name for c in report.checks]
@@ -97,7 +97,7 @@ def test_the_weights_it_replaces_pass_every_check(novice, states, factory):  # t
     assert report.figures["screen_episodes"] == 2
 
 
-def test_a_candidate_that_climbs_out_of_the_volume_is_refused_by_the_screen(  # type: ignore[no-untyped-def]
+def test_a_candidate_that_climbs_out_of_the_volume_is_refused_by_the_screen(
     novice, states, factory
 ):
     bad = copy.deepcopy(novice)
@@ -112,7 +112,7 @@ def test_a_candidate_that_climbs_out_of_the_volume_is_refused_by_the_screen(  # 
     assert report.figures["mean_kl"] < FastCheckSettings().max_mean_kl
 
 
-def test_non_finite_losses_or_weights_are_refused_without_a_flight(novice, states, factory):  # type: ignore[no-untyped-def]
+def test_non_finite_losses_or_weights_are_refused_without_a_flight(novice, states, factory):
     nan_loss = _check(copy.deepcopy(novice), novice, states, factory, SMALL, losses=(1.0, math.nan))
     assert _names_failed(nan_loss) == ["losses_finite"]
     nan_weights = copy.deepcopy(novice)
@@ -123,7 +123,7 @@ def test_non_finite_losses_or_weights_are_refused_without_a_flight(novice, state
     assert "screen_candidate" not in report.seconds  # never flown
 
 
-def test_a_diverged_but_finite_head_is_refused(novice, states, factory):  # type: ignore[no-untyped-def]
+def test_a_diverged_but_finite_head_is_refused(novice, states, factory):
     blown = copy.deepcopy(novice)
     layer, gen = _last_layer(blown), torch.Generator().manual_seed(0)
     with torch.no_grad():  # an update that threw the head far from its parent
@@ -134,16 +134,14 @@ def test_a_diverged_but_finite_head_is_refused(novice, states, factory):  # type
     assert report.figures["mean_kl"] > SMALL.max_mean_kl
 
 
-def test_another_encoder_is_refused_its_hidden_state_would_not_carry_over(  # type: ignore[no-untyped-def]
-    novice, states, factory
-):
+def test_another_encoder_is_refused_its_hidden_state_would_not_carry_over(novice, states, factory):
     other = copy.deepcopy(novice)
     with torch.no_grad():
         next(other.encoder.parameters()).add_(1e-3)
     assert _names_failed(_check(other, novice, states, factory, SMALL)) == ["encoder_unchanged"]
 
 
-def test_a_candidate_that_unlearns_the_sorties_labels_is_refused(novice, states, factory):  # type: ignore[no-untyped-def]
+def test_a_candidate_that_unlearns_the_sorties_labels_is_refused(novice, states, factory):
     unlearned = copy.deepcopy(novice)
     with torch.no_grad():
         _last_layer(unlearned).bias[0] -= 3.0  # away from 'up', the labels' vertical choice
