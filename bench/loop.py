@@ -14,6 +14,15 @@ flights made).
   episodes; the full gate's paired flights cost more, see ``profile``); median and max over
   the promotions seen. ``trigger_to_verdict_s``: from each trigger to its gate's verdict,
   promoted or not.
+- ``step_to_new_weights_s_at_6000``: online mode's fast path (``server.online_fast``) on a
+  sortie whose cumulative buffer holds ~6,000 steps (``bench/loop_fast.py``): from the
+  trigger to the first proposal by the sortie's own fast-checked candidate (budget <= 2 s),
+  with its stages and the retrain's share apart (``fast_*``).
+- ``full_path_stages_s``: where the full path's seconds go (median over its promoted
+  jobs): queueing, the worker's poll (claim), the buffer rebuilt from the store, the
+  retrain, the candidate file + registry, the gate's flights, the report + promotion, the
+  watcher's poll + load (promotion -> offer) and the wait for the next step (offer -> first
+  proposal).
 - ``swap_pause_ms``: the longest extra pause a swap adds between two steps: the time from
   one step's end to the next proposal on swap steps, minus the median on the others
   (budget <= 5 ms; negative when no swap step was slower than a median step). Beside it,
@@ -49,6 +58,7 @@ from typing import Any
 if __package__ in (None, ""):  # run as a script: make the repo root importable
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from bench.loop_fast import TimedSlot, measure_fast_at_6000
 from bench.reporting import machine_context, write_results
 from core.model.checkpoint import load_checkpoint
 from core.overseer.scripted import ScriptedOverseer
@@ -76,7 +86,11 @@ RESULTS = REPO / "bench" / "results" / "loop.json"
 NOVICE = REPO / "core" / "model" / "novice" / "novice.pt"
 STEP_HZ = 10.0  # the console's auto-mode pace
 EVERY = 10  # online mode's N
-BUDGETS = {"step_to_new_weights_s": 2.0, "swap_pause_ms": 5.0}
+BUDGETS = {
+    "step_to_new_weights_s": 2.0,
+    "step_to_new_weights_s_at_6000": 2.0,
+    "swap_pause_ms": 5.0,
+}
 
 
 class PacedDecider:
@@ -179,6 +193,7 @@ def measure_online(
     # triggered in one sortie may land in the next (the gate takes longer than a sortie's end).
     triggered: list[tuple[int, float, Timeline]] = []
     timelines: list[Timeline] = []
+    slots: list[TimedSlot] = []
     media = ThreadPoolExecutor(max_workers=1)
     for k in range(sorties):
         river_seed, ic_seed = 3 + k, k
@@ -192,7 +207,8 @@ def measure_online(
         sortie_id = recorder.start_sortie(
             vehicle_id=vehicle_id, scenario_id=scenario_id, start_checkpoint_id=start_id
         )
-        slot = PolicySlot(net, start_id)
+        slot = TimedSlot(net, start_id)
+        slots.append(slot)
         # The server's own watcher settings (WATCH_INTERVAL_S), as `spar serve` runs it.
         watcher = ActiveCheckpointWatcher(sessions, CheckpointSwapper([slot].copy))
         timeline = Timeline()
@@ -258,9 +274,13 @@ def measure_online(
             first = [when for when, ckpt in proposals if ckpt == result and when > at]
             if result is not None and detail.get("promoted") and first:
                 latencies.append(first[0] - at)
-                outcomes[-1]["breakdown_s"] = breakdown(job, at, first[0], timeline)
+                offers = [sl.offered_at[result] for sl in slots if result in sl.offered_at]
+                outcomes[-1]["breakdown_s"] = breakdown(
+                    job, at, first[0], timeline, min(offers) if offers else None
+                )
     plain_median = statistics.median(plain_gaps) if plain_gaps else 0.0
     return {
+        "full_path_stages_s": full_path_stages(outcomes),
         "online_triggers": triggers,
         "online_jobs": outcomes,
         "swaps_seen": len(swap_gaps),
@@ -287,15 +307,50 @@ def _wait_finished(sessions: Any, job_ids: list[int], timeout_s: float = 600) ->
         time.sleep(0.5)
 
 
+# The full path's stages by name, from ``breakdown``'s keys.
+FULL_PATH_STAGES = {
+    "queue": "queue_s",
+    "worker_poll_claim": "claim_wait_s",
+    "buffer_rebuild_from_store": "job_dataset_s",
+    "retrain": "job_retrain_s",
+    "candidate_file_and_registry": "job_retrained_s",
+    "gate_flights": "job_gate_s",
+    "gate_report_and_promotion": "job_gated_s",
+    "job_end": "job_promoted_s",
+    "watcher_poll_and_load": "promoted_to_offer_s",
+    "swap_wait_for_next_step": "offer_to_first_proposal_s",
+}
+
+
+def full_path_stages(outcomes: list[dict[str, Any]]) -> dict[str, Any]:
+    """Median seconds of each full-path stage over the promoted jobs (their breakdowns),
+    with the total and the gate's share."""
+    rows = [o["breakdown_s"] for o in outcomes if "breakdown_s" in o]
+    out: dict[str, Any] = {"promoted_jobs": len(rows)}
+    for name, key in FULL_PATH_STAGES.items():
+        values = [r[key] for r in rows if r.get(key) is not None]
+        out[name] = round(statistics.median(values), 3) if values else None
+    known = [v for k, v in out.items() if k in FULL_PATH_STAGES and v is not None]
+    out["sum"] = round(sum(known), 3) if known else None
+    if out.get("gate_flights") is not None and out["sum"]:
+        out["gate_share"] = round(out["gate_flights"] / out["sum"], 3)
+    return out
+
+
 def breakdown(
-    job: Any, trigger: float, first_proposal: float, timeline: Timeline
+    job: Any,
+    trigger: float,
+    first_proposal: float,
+    timeline: Timeline,
+    offered: float | None = None,
 ) -> dict[str, Any]:
     """Where one trigger's seconds went: queueing (trigger -> job row), waiting for a
     worker's claim, the job's stages (``job_<stage>_s``: from that stage's start to the
     next one's: dataset, retrain, retrained = candidate file + registry, gate, gated =
     report stored + promotion, promoted = the job's own end), and from the promotion's
     commit to the first proposal by its weights (the server's watcher poll, the load, and
-    the wait for the next step boundary at 10 Hz), which overlaps the job's end."""
+    the wait for the next step boundary at 10 Hz), which overlaps the job's end; with
+    ``offered`` (when the slot got the weights), that last span split at the offer."""
 
     def perf(at: Any) -> float:
         return float(at.timestamp()) + timeline.wall_offset
@@ -317,6 +372,12 @@ def breakdown(
             first_proposal - perf(job.started_at) - float(stages["promoted"]), 3
         )
         if "promoted" in stages
+        else None,
+        "promoted_to_offer_s": round(offered - perf(job.started_at) - float(stages["promoted"]), 3)
+        if "promoted" in stages and offered is not None
+        else None,
+        "offer_to_first_proposal_s": round(first_proposal - offered, 3)
+        if offered is not None
         else None,
     }
 
@@ -522,12 +583,67 @@ def jobs_through_two_workers(
     }
 
 
+def _full(args: argparse.Namespace, cluster: Any, data_dir: Path, results: dict[str, Any]) -> None:
+    """The full path (worker, full gate), its profile, the swap cost and the two workers."""
+    url = cluster.create_database("bench_loop")
+    engine = make_engine(url)
+    upgrade(engine)
+    sessions = make_sessionmaker(engine)
+    (data_dir / "checkpoints").mkdir(parents=True)
+    novice_copy = data_dir / "checkpoints" / "novice.pt"
+    shutil.copyfile(NOVICE, novice_copy)
+    _, meta = load_checkpoint(novice_copy)
+    assert meta.sha256 is not None
+    with sessions() as s:
+        novice = register_candidate(
+            s, method="novice", config={}, sha256=meta.sha256, path=str(novice_copy)
+        )
+        promote(s, novice.id)
+    print("online mode: one worker process (full gate), sorties at 10 Hz", flush=True)
+    worker = spawn_worker(url, data_dir, "bench-online")
+    try:
+        wait_started(worker)
+        online = measure_online(sessions, engine, data_dir, args.sorties, args.max_steps)
+    finally:
+        worker.terminate()
+        worker.wait(timeout=60)
+    results |= online
+    started = [j["job"] for j in online["online_jobs"] if "dataset" in (j["stage_s"] or {})]
+    if started:  # the data and parent of the last online job, whether it finished or not
+        print("component profile (this process, one torch thread)", flush=True)
+        results["profile"] = profile_components(sessions, data_dir, started[-1])
+    with sessions() as s:
+        flown = [x.id for x in list_sorties(s)]
+    results |= isolated_swap_cost()
+    print(f"{args.jobs} small jobs through two worker processes", flush=True)
+    results |= jobs_through_two_workers(url, sessions, data_dir, flown, args.jobs)
+    engine.dispose()
+
+
+def _fast(cluster: Any, data_dir: Path, steps: int) -> dict[str, Any]:
+    """The fast path's figures, on a database and a data directory of their own."""
+    engine = make_engine(cluster.create_database("bench_fast"))
+    upgrade(engine)
+    try:
+        return measure_fast_at_6000(
+            make_sessionmaker(engine), engine, data_dir, NOVICE, steps, STEP_HZ
+        )
+    finally:
+        engine.dispose()
+
+
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     """Run the three measurements, print them and write the results."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sorties", type=int, default=2, help="online sorties to fly")
     parser.add_argument("--max-steps", type=int, default=500, help="steps per online sortie")
     parser.add_argument("--jobs", type=int, default=20, help="small jobs for the 2 workers")
+    parser.add_argument(
+        "--fast-steps", type=int, default=300, help="steps of the fast path's 6,000 sortie"
+    )
+    parser.add_argument(
+        "--only-fast", action="store_true", help="only the fast path at 6,000 (a quick look)"
+    )
     parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args(argv)
     data_dir = Path(tempfile.mkdtemp(prefix="spar-bench-loop-"))
@@ -536,39 +652,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     results["settings"] |= {"step_hz": STEP_HZ, "every": EVERY, "backend": "postgresql"}
     try:
         with PostgresCluster() as cluster:
-            url = cluster.create_database("bench_loop")
-            engine = make_engine(url)
-            upgrade(engine)
-            sessions = make_sessionmaker(engine)
-            (data_dir / "checkpoints").mkdir(parents=True)
-            novice_copy = data_dir / "checkpoints" / "novice.pt"
-            shutil.copyfile(NOVICE, novice_copy)
-            _, meta = load_checkpoint(novice_copy)
-            assert meta.sha256 is not None
-            with sessions() as s:
-                novice = register_candidate(
-                    s, method="novice", config={}, sha256=meta.sha256, path=str(novice_copy)
-                )
-                promote(s, novice.id)
-            print("online mode: one worker process (full gate), sorties at 10 Hz", flush=True)
-            worker = spawn_worker(url, data_dir, "bench-online")
-            try:
-                wait_started(worker)
-                online = measure_online(sessions, engine, data_dir, args.sorties, args.max_steps)
-            finally:
-                worker.terminate()
-                worker.wait(timeout=60)
-            results |= online
-            started = [j["job"] for j in online["online_jobs"] if "dataset" in (j["stage_s"] or {})]
-            if started:  # the data and parent of the last online job, whether it finished or not
-                print("component profile (this process, one torch thread)", flush=True)
-                results["profile"] = profile_components(sessions, data_dir, started[-1])
-            with sessions() as s:
-                flown = [x.id for x in list_sorties(s)]
-            results |= isolated_swap_cost()
-            print(f"{args.jobs} small jobs through two worker processes", flush=True)
-            results |= jobs_through_two_workers(url, sessions, data_dir, flown, args.jobs)
-            engine.dispose()
+            print("online fast path at a 6,000-step buffer, a sortie at 10 Hz", flush=True)
+            results |= _fast(cluster, data_dir / "fast", args.fast_steps)
+            if not args.only_fast:
+                _full(args, cluster, data_dir, results)
     finally:
         shutil.rmtree(data_dir, ignore_errors=True)
     verdicts = {
@@ -578,6 +665,12 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     for key in (
         "step_to_new_weights_s",
         "step_to_new_weights_median_s",
+        "full_path_stages_s",
+        "step_to_new_weights_s_at_6000",
+        "step_to_new_weights_median_s_at_6000",
+        "fast_stages_median_s",
+        "fast_retrain_median_s",
+        "fast_without_retrain_median_s",
         "swap_pause_ms",
         "swap_cost_isolated_median_ms",
         "jobs_per_min_2_workers",
