@@ -167,7 +167,7 @@ def measure_fast_at_6000(
             max_steps=steps,
         )
     finally:
-        online.close()
+        online.close(wait_fast=True)  # nothing left running into the next measurement
         media.shutdown()
     recorder.end_sortie(sortie_id, end_reason=episode.end_reason)
     load_after = os.getloadavg()
@@ -184,7 +184,8 @@ def measure_fast_at_6000(
             "sortie_steps": episode.steps,
             "sortie_end": str(episode.end_reason),
             "interventions": episode.interventions,
-            "torch_threads": torch.get_num_threads(),
+            "torch_threads_loop": torch.get_num_threads(),
+            "torch_threads_fast_path": 1,  # server.online: its thread's initializer
             "load_average_before": [round(x, 2) for x in load_before],
             "load_average_after": [round(x, 2) for x in load_after],
         },

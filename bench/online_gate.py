@@ -12,7 +12,8 @@ gate stopped (no one-sided paired drop of reward or coverage below the level, no
 safety-violation endings, both means at or above the relative floors), and that two
 promotions' trigger steps are at least ``promote_every`` apart unless the later one was
 decisively better. Every online job is listed with its trigger step, verdict and the
-gate's cost.
+gate's cost; beside them the fast path's updates (``server.online_fast``: candidates
+fast-checked and swapped into this sortie only, never promoted by it).
 """
 
 from __future__ import annotations
@@ -115,6 +116,12 @@ def fly(server: LiveServer, token: str, args: argparse.Namespace) -> dict[str, A
         "triggered_at": {int(k): v for k, v in retrainer.triggered_at.items()},
         "promote_every": retrainer.promote_every,
         "checkpoints_flown": sorted({s["checkpoint_id"] for s in steps}),
+        # The fast path's candidates fly this sortie only; promotion stays the gate's.
+        "fast_updates": [
+            {k: u.to_dict()[k] for k in ("t", "passed", "failures", "offered", "checkpoint_id")}
+            for u in retrainer.fast_updates
+            if u.skipped is None
+        ],
     }
 
 
@@ -247,6 +254,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         f" interventions, {len(results['online_jobs'])} online jobs {results['jobs_by_outcome']}"
     )
     print(f"promotions: {results['promotions']} {results['promoted_checkpoints']}")
+    fast = results["flight"]["fast_updates"]
+    print(
+        f"fast path: {sum(u['offered'] for u in fast)} candidates swapped into the sortie,"
+        f" {sum(not u['passed'] for u in fast)} refused"
+    )
     print(
         f"every promotion's paired evidence says not worse: {results['every_promotion_not_worse']}"
     )

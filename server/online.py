@@ -32,6 +32,7 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import torch
 from sqlalchemy.orm import Session, sessionmaker
 
 from core.learn.gate_fast import FAST_CHECK, FastCheckSettings
@@ -55,6 +56,10 @@ DEFAULT_PROMOTE_EVERY = 50
 RetrainNotice = Callable[[int, int], None]
 # Told of each fast update when it is done (admitted and offered, refused or skipped).
 FastNotice = Callable[[FastUpdate], None]
+
+
+def _one_torch_thread() -> None:
+    torch.set_num_threads(1)
 
 
 @dataclass
@@ -90,8 +95,13 @@ class OnlineRetrainer(LoopObserver):
     _executor: ThreadPoolExecutor = field(
         default_factory=lambda: ThreadPoolExecutor(max_workers=1, thread_name_prefix="online")
     )
+    # One torch thread for the fast path's retrains, as ``spar worker`` runs them (a second
+    # intra-op thread only slows them on shared cores); OpenMP's setting is per thread, so
+    # the loop's own thread keeps its own.
     _fast_executor: ThreadPoolExecutor = field(
-        default_factory=lambda: ThreadPoolExecutor(max_workers=1, thread_name_prefix="online-fast")
+        default_factory=lambda: ThreadPoolExecutor(
+            max_workers=1, thread_name_prefix="online-fast", initializer=_one_torch_thread
+        )
     )
 
     def __post_init__(self) -> None:
@@ -115,6 +125,11 @@ class OnlineRetrainer(LoopObserver):
             self._fast_executor.submit(self._fast_logged, None)
 
     @property
+    def fast_busy(self) -> bool:
+        """A fast update (or the warm-up) is in progress."""
+        return self._fast_busy
+
+    @property
     def fast_updates(self) -> list[FastUpdate]:
         """The fast path's updates so far (empty without one)."""
         return list(self.fast.updates) if self.fast is not None else []
@@ -136,10 +151,19 @@ class OnlineRetrainer(LoopObserver):
                 self._fast_busy, self._fast_since = True, 0
                 self._fast_executor.submit(self._fast_logged, step.t)
 
-    def close(self) -> None:
-        """Let a queueing or a fast update in progress finish; start nothing more."""
+    def on_end(self, reason: str | None) -> None:
+        """The sortie ended: its fast path offers nothing more and lets its cache go."""
+        if self.fast is not None:
+            self.fast.close()
+
+    def close(self, *, wait_fast: bool = False) -> None:
+        """Let a queueing in progress finish; start nothing more. A fast update in progress
+        offers nothing (it is not waited for unless ``wait_fast``: a route switching online
+        mode off answers at once)."""
         self._executor.shutdown(wait=True)
-        self._fast_executor.shutdown(wait=True)
+        if self.fast is not None:
+            self.fast.close()
+        self._fast_executor.shutdown(wait=wait_fast, cancel_futures=True)
 
     def _fast_logged(self, t: int | None) -> FastUpdate | None:
         assert self.fast is not None

@@ -87,6 +87,9 @@ def product_default_learner(
     return retrain(parent, buffer, method, config)
 
 
+CLOSED = "online mode was switched off or the sortie ended"
+
+
 @dataclass
 class FastUpdate:
     """One trigger of the fast path: what it trained on, its stages and its verdict."""
@@ -147,6 +150,7 @@ class SortieFastPath:
         self._base: _Base | None = None
         self._mine: set[int] = set()  # candidates this path offered to the slot
         self._registered: dict[str, int] = {}  # sha256 -> id of the candidates it registered
+        self.closed = False  # the sortie ended or online mode was switched off
         self._lock = threading.Lock()
         self._steps: list[HitlStep] = []
         self._features: list[np.ndarray] = []
@@ -166,13 +170,18 @@ class SortieFastPath:
             self._labelled.append(hitl.is_label and not hitl.excluded)
             self._human.append(hitl.human_action or hitl.agent_action)
 
+    def close(self) -> None:
+        """Start nothing more, offer nothing more; let the cache go (any thread)."""
+        self.closed = True
+        self._base = None
+
     # -- the fast path's thread ----------------------------------------------------------
     def warm_up(self) -> dict[str, float]:
         """Fill the cache for the active checkpoint (and fly its screen) ahead of a trigger."""
         t0 = time.perf_counter()
         with self.sessions() as session:
             base = self._current_base(session, self.warm_up_s)
-        if base is not None:
+        if base is not None and not self.closed:
             t1 = time.perf_counter()
             self.screens.reference(
                 self.env_factory, base.parent.net, base.sha256, base.specs, self.settings
@@ -193,6 +202,9 @@ class SortieFastPath:
             up.stages_s[name] = round(now - mark, 4)
             mark = now
 
+        if self.closed:
+            up.skipped = CLOSED
+            return up
         with self.sessions() as session:
             base = self._current_base(session, up.stages_s)
         stage("cache")
@@ -223,6 +235,9 @@ class SortieFastPath:
             up.failures = [f"losses_finite: {exc}"]
             return up
         stage("retrain")
+        if self.closed:
+            up.skipped = CLOSED
+            return up
         report = fast_check(
             candidate=candidate.net,
             loss_per_epoch=losses,
@@ -313,6 +328,8 @@ class SortieFastPath:
     ) -> tuple[bool, bool]:
         """Park the candidate in this sortie's slot, unless the weights it replaces are no
         longer the parent's line (a promotion arrived meanwhile). (offered, stale)"""
+        if self.closed:  # the sortie ended or online mode is off: nothing new flies
+            return False, True
         with self.sessions() as session:
             row = active_checkpoint(session)
         flying = self.slot.checkpoint_id

@@ -21,9 +21,9 @@ from core.model.checkpoint import load_checkpoint, save_checkpoint
 from core.overseer.scripted import ScriptedOverseer
 from core.runner import LoopObserver, ScriptedDecider
 from core.runner.interfaces import DecisionRequest
-from core.runner.types import Decision
+from core.runner.types import Decision, Execution, LoopStep
 from server.online import OnlineRetrainer
-from server.online_fast import product_default_learner
+from server.online_fast import CLOSED, SortieFastPath, product_default_learner
 from storage.checkpoints import (
     GateNotPassedError,
     active_checkpoint,
@@ -75,15 +75,28 @@ SCREEN_ONLY = FastCheckSettings(
 )
 
 
-class Paced:
-    """The scripted overseer at a steady pace (so that updates land mid-sortie)."""
+class WaitsForUpdates:
+    """The scripted overseer, who does not decide while a fast update is in progress (as a
+    person may take a moment): each update lands mid-sortie however loaded the machine."""
 
-    def __init__(self, inner: ScriptedDecider, period_s: float) -> None:
-        self.inner, self.period_s = inner, period_s
+    def __init__(self, inner: ScriptedDecider, online: OnlineRetrainer) -> None:
+        self.inner, self.online = inner, online
 
     def decide(self, request: DecisionRequest) -> Decision:
-        time.sleep(self.period_s)
+        deadline = time.monotonic() + 90
+        while self.online.fast_busy and time.monotonic() < deadline:
+            time.sleep(0.01)
         return self.inner.decide(request)
+
+
+@dataclass
+class Feeds(LoopObserver):
+    """Hands each decided step to a fast path (what ``OnlineRetrainer.on_step`` does)."""
+
+    fast: SortieFastPath
+
+    def on_step(self, step: LoopStep, execution: Execution) -> None:
+        self.fast.record(step)
 
 
 @dataclass
@@ -105,12 +118,12 @@ def _recorded(store: Store, sortie_id: int) -> list[tuple[int, int | None]]:
         return [(int(t), c) for t, c in rows]
 
 
-def _fly(store: Store, tmp_path: Path, online_kw: dict, steps: int = 120):
+def _fly(store: Store, tmp_path: Path, online_kw: dict, steps: int = 80):
     with sim_sortie(store, tmp_path, "sim-fast") as flight:
         online = OnlineRetrainer(
             store.sessions,
             flight.sortie_id,
-            every=5,
+            every=10,
             min_interventions=1,
             slot=flight.slot,
             data_dir=store.data_dir,
@@ -118,11 +131,11 @@ def _fly(store: Store, tmp_path: Path, online_kw: dict, steps: int = 120):
             **online_kw,
         )
         swaps = Swaps()
-        decider = Paced(ScriptedDecider(ScriptedOverseer(seed=0), flight.env), 0.03)
+        decider = WaitsForUpdates(ScriptedDecider(ScriptedOverseer(seed=0), flight.env), online)
         try:
             flight.fly(decider, [online, swaps], max_steps=steps)
         finally:
-            online.close()
+            online.close(wait_fast=True)
     return flight, online, swaps
 
 
@@ -204,23 +217,18 @@ def test_the_warm_cache_follows_the_active_checkpoint(store: Store, tmp_path: Pa
     (its sorties read from the store, its file the parent); a candidate trained on the old
     parent is dropped, not offered."""
     with sim_sortie(store, tmp_path, "sim-cache") as flight:
-        online = OnlineRetrainer(
+        fast = SortieFastPath(
             store.sessions,
             flight.sortie_id,
-            every=10_000,  # no trigger: the test calls the updates itself
-            min_interventions=1,
-            slot=flight.slot,
-            data_dir=store.data_dir,
-            queue_jobs=False,
-            fast_settings=OPEN,
+            flight.slot,
+            store.data_dir,
+            settings=OPEN,
+            min_labels=1,
         )
+        fast.warm_up()
+        assert "store_rebuild" in fast.warm_up_s  # the novice was trained on nothing
         decider = ScriptedDecider(ScriptedOverseer(seed=0), flight.env)
-        try:
-            flight.fly(decider, [online], max_steps=40)
-        finally:
-            online.close()
-    fast = online.fast
-    assert fast is not None and "store_rebuild" in fast.warm_up_s  # the warm-up filled it
+        flight.fly(decider, [Feeds(fast)], max_steps=40)
     net, meta = load_checkpoint(NOVICE)
     path = tmp_path / "other.pt"  # the novice's weights as another file: a new parent
     sha = save_checkpoint(path, net, replace(meta, hyperparams={"copy": 1}))
@@ -242,3 +250,5 @@ def test_the_warm_cache_follows_the_active_checkpoint(store: Store, tmp_path: Pa
         assert get_checkpoint(s, update.checkpoint_id).parent_id == other_id
     again = fast.update(39)
     assert "store_rebuild" not in again.stages_s  # cached now
+    fast.close()  # the sortie ended: nothing more is trained or offered
+    assert fast.update(39).skipped == CLOSED and not flight.slot.has_pending
