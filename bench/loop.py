@@ -43,6 +43,7 @@ with the functions that take the most own time.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import shutil
 import statistics
@@ -159,6 +160,17 @@ def spawn_worker(url: str, data_dir: Path, name: str, *extra: str) -> subprocess
     return subprocess.Popen(
         [*argv, *extra], env=env, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE
     )
+
+
+def stop_worker(proc: subprocess.Popen[bytes], grace_s: float = 60) -> None:
+    """SIGTERM (the worker finishes its step and exits); killed when it does not in time
+    (a gate's flights on loaded cores can outlast the grace)."""
+    proc.terminate()
+    try:
+        proc.wait(timeout=grace_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(timeout=grace_s)
 
 
 def wait_started(proc: subprocess.Popen[bytes], timeout: float = 600) -> None:
@@ -605,8 +617,7 @@ def _full(args: argparse.Namespace, cluster: Any, data_dir: Path, results: dict[
         wait_started(worker)
         online = measure_online(sessions, engine, data_dir, args.sorties, args.max_steps)
     finally:
-        worker.terminate()
-        worker.wait(timeout=60)
+        stop_worker(worker)
     results |= online
     started = [j["job"] for j in online["online_jobs"] if "dataset" in (j["stage_s"] or {})]
     if started:  # the data and parent of the last online job, whether it finished or not
@@ -618,6 +629,11 @@ def _full(args: argparse.Namespace, cluster: Any, data_dir: Path, results: dict[
     print(f"{args.jobs} small jobs through two worker processes", flush=True)
     results |= jobs_through_two_workers(url, sessions, data_dir, flown, args.jobs)
     engine.dispose()
+
+
+def _is_fast_key(key: str) -> bool:
+    """A key the fast-path measurement writes."""
+    return key.startswith("fast_") or key.endswith("_at_6000")
 
 
 def _fast(cluster: Any, data_dir: Path, steps: int) -> dict[str, Any]:
@@ -642,7 +658,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "--fast-steps", type=int, default=300, help="steps of the fast path's 6,000 sortie"
     )
     parser.add_argument(
-        "--only-fast", action="store_true", help="only the fast path at 6,000 (a quick look)"
+        "--only-fast",
+        action="store_true",
+        help="only the fast path at 6,000; the other figures of --out are kept as they were",
     )
     parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args(argv)
@@ -658,6 +676,13 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                 _full(args, cluster, data_dir, results)
     finally:
         shutil.rmtree(data_dir, ignore_errors=True)
+    if args.only_fast and args.out.exists():  # keep the full path's figures as measured
+        earlier = json.loads(args.out.read_text())
+        kept = {k: v for k, v in earlier.items() if not _is_fast_key(k)}
+        kept["full_path_context"] = earlier.get("full_path_context", earlier.get("context"))
+        kept["full_path_stages_s"] = full_path_stages(kept.get("online_jobs") or [])
+        results = kept | {k: v for k, v in results.items() if _is_fast_key(k)}
+        results["context"] = machine_context()
     verdicts = {
         k: (results.get(k) is not None and results[k] <= budget) for k, budget in BUDGETS.items()
     }
