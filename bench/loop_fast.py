@@ -35,7 +35,7 @@ import torch
 
 from bench.retrain import synthetic_buffer
 from core.buffer import HitlBuffer
-from core.model.checkpoint import load_checkpoint, save_checkpoint
+from core.model.checkpoint import checkpoint_bytes, load_checkpoint
 from core.overseer.scripted import ScriptedOverseer
 from core.runner import PolicySlot, ScriptedDecider, fly_episode, sim_rig
 from core.sim import RiverConfig, RiverEnv
@@ -99,12 +99,10 @@ def seed_store(sessions: Any, engine: Any, data_dir: Path, novice: Path) -> tupl
         vehicle_id = get_or_create_vehicle(s, name="bench-synthetic", kind="sim").id
     ids = record_buffer(SortieRecorder(engine), vehicle_id, buffer)
     net, meta = load_checkpoint(novice)
-    path = data_dir / "checkpoints" / "parent-6000.pt"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    sha = save_checkpoint(path, net, replace(meta, hyperparams={"bench": "parent of 6,000"}))
+    data, sha = checkpoint_bytes(net, replace(meta, hyperparams={"bench": "parent of 6,000"}))
     with sessions() as s:
         row = register_candidate(
-            s, method="novice", config={}, sha256=sha, path=str(path), trained_on=ids
+            s, method="novice", config={}, sha256=sha, data=data, trained_on=ids
         )
         promote(s, row.id, override_reason="bench/loop_fast: the parent of a synthetic buffer")
         return buffer.n_steps, int(row.id)
@@ -132,8 +130,7 @@ def measure_fast_at_6000(
     with sessions() as s:
         vehicle_id = get_or_create_vehicle(s, name="bench-fast", kind="sim").id
         scenario_id = get_or_create_sim_scenario(s, preset="medium", river_seed=3).id
-    parent_path = data_dir / "checkpoints" / "parent-6000.pt"
-    net, _ = load_checkpoint(parent_path)
+    net, _ = load_checkpoint(novice)  # the parent's weights (its meta differs only)
     env = RiverEnv(RiverConfig(preset="medium", river_seed=3))
     sortie_id = recorder.start_sortie(
         vehicle_id=vehicle_id, scenario_id=scenario_id, start_checkpoint_id=parent_id

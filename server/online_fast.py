@@ -17,7 +17,7 @@ server beside the sortie's loop:
    architecture, unchanged GRU (the sortie's hidden state carries over), bounded KL to
    the parent on this sortie's states, this sortie's labels not unlearned, and a paired
    short-flight safety screen against the parent on held-out gate rivers;
-4. **register** the admitted candidate (a file and a registry row, status candidate, no
+4. **register** the admitted candidate (a registry row with its bytes, status candidate, no
    gate report: it cannot be promoted without the full gate or an audited override, and
    ``active_checkpoint`` never names it, so new sorties never start from it) so that every
    step it proposes is recorded with its id;
@@ -66,10 +66,10 @@ from core.learn.retrain_types import RetrainDivergedError, RetrainStats
 from core.learn.rollout import EnvFactory, make_env_factory
 from core.learn.seeds import EpisodeSpec
 from core.model.checkpoint import Checkpoint as LoadedCheckpoint
-from core.model.checkpoint import save_checkpoint
+from core.model.checkpoint import checkpoint_bytes
 from core.runner import PolicySlot, SwapRefusedError
 from core.runner.types import LoopStep
-from server.checkpoint_files import verify_checkpoint_file
+from server.checkpoint_files import load_registered
 from storage.checkpoints import active_checkpoint, register_candidate, trained_on
 from storage.dataset import build_buffer, sortie_river_seeds
 
@@ -275,7 +275,7 @@ class SortieFastPath:
         ids = [i for i in trained_on(session, row.id) if i != self.sortie_id]
         episodes = build_buffer(session, ids).episodes if ids else []
         t1 = time.perf_counter()
-        parent = verify_checkpoint_file(row, self.data_dir)
+        parent = load_registered(session, row, self.data_dir)
         rivers = sortie_river_seeds(session, [*ids, self.sortie_id])
         self._base = _Base(
             row.id, row.sha256, parent, ids, episodes, screen_specs(self.settings, rivers)
@@ -292,11 +292,8 @@ class SortieFastPath:
         report: dict[str, Any],
         t: int,
     ) -> int:
-        path = self.data_dir / "checkpoints" / "online" / f"sortie-{self.sortie_id}-t{t}.pt"
-        path.parent.mkdir(parents=True, exist_ok=True)
-        sha = save_checkpoint(path, candidate.net, candidate.meta)
+        data, sha = checkpoint_bytes(candidate.net, candidate.meta)
         if sha in self._registered:  # the same data and parent again: the same weights
-            path.unlink(missing_ok=True)
             return self._registered[sha]
         with self.sessions() as session:
             row = register_candidate(
@@ -314,7 +311,7 @@ class SortieFastPath:
                     },
                 },
                 sha256=sha,
-                path=str(path.resolve()),
+                data=data,  # in the database with the row, as the worker stores its own
                 metrics=stats.to_dict(),
                 parent_id=base.checkpoint_id,
                 trained_on=[*base.sortie_ids, self.sortie_id],

@@ -17,7 +17,7 @@ from core.buffer import HitlBuffer
 from core.learn.gate_fast import FastCheckSettings
 from core.learn.retrain_types import RetrainDivergedError, RetrainStats
 from core.model.checkpoint import Checkpoint as LoadedCheckpoint
-from core.model.checkpoint import load_checkpoint, save_checkpoint
+from core.model.checkpoint import checkpoint_bytes, load_checkpoint
 from core.overseer.scripted import ScriptedOverseer
 from core.runner import LoopObserver, ScriptedDecider
 from core.runner.interfaces import DecisionRequest
@@ -229,12 +229,11 @@ def test_the_warm_cache_follows_the_active_checkpoint(store: Store, tmp_path: Pa
         assert "store_rebuild" in fast.warm_up_s  # the novice was trained on nothing
         decider = ScriptedDecider(ScriptedOverseer(seed=0), flight.env)
         flight.fly(decider, [Feeds(fast)], max_steps=40)
-    net, meta = load_checkpoint(NOVICE)
-    path = tmp_path / "other.pt"  # the novice's weights as another file: a new parent
-    sha = save_checkpoint(path, net, replace(meta, hyperparams={"copy": 1}))
+    net, meta = load_checkpoint(NOVICE)  # the novice's weights as another checkpoint
+    data, sha = checkpoint_bytes(net, replace(meta, hyperparams={"copy": 1}))
     with store.sessions() as s:
         other = register_candidate(
-            s, method="novice", config={}, sha256=sha, path=str(path), trained_on=store.trained
+            s, method="novice", config={}, sha256=sha, data=data, trained_on=store.trained
         )
         promote(s, other.id, override_reason="test: a promotion while the sortie flies")
         other_id = other.id
