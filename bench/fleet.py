@@ -15,8 +15,9 @@ durable PostgreSQL cluster on this machine:
   polled through its owner), the worst of ``--promotions`` promotions.
 - ``jobs_per_min_by_workers``: 1, 2 and 3 `spar worker` processes on a stream of small
   retrain jobs, from the first claim to the last finish.
-- The chaos round: 2 servers with gate-mode sorties whose overseers (WebSocket clients)
-  approve every proposal, and 2 workers on a job stream; then `kill -9` of one server and
+- The chaos round: 2 servers, each with a gate-mode sortie whose overseer (a WebSocket
+  client) approves every proposal and an auto-mode one a client watches, and 2 workers on
+  a job stream; then `kill -9` of one server and
   one worker mid-run. A step is acknowledged when the server announces it flown (its
   ``step`` message, sent after the record is durable and the command issued; the
   ``decided`` reply to a decision only says that it won the step).
@@ -205,9 +206,9 @@ def measure_promotion(
 class Overseer(threading.Thread):
     """A WebSocket client approving every proposal of one sortie, logging each ack."""
 
-    def __init__(self, server: ServerProcess, sortie_id: int) -> None:
+    def __init__(self, server: ServerProcess, sortie_id: int, *, decides: bool) -> None:
         super().__init__(daemon=True)
-        self.server, self.sortie_id = server, sortie_id
+        self.server, self.sortie_id, self.decides = server, sortie_id, decides
         self.acked: list[int] = []
         self.ack_ms: list[float] = []
         self.stop_flag = threading.Event()
@@ -223,7 +224,7 @@ class Overseer(threading.Thread):
                     if isinstance(message, bytes):
                         continue
                     event = json.loads(message)
-                    if event["type"] == "proposal" and event["t"] not in sent:
+                    if self.decides and event["type"] == "proposal" and event["t"] not in sent:
                         sent[event["t"]] = time.perf_counter()
                         conn.send(json.dumps({"type": "decide", "t": event["t"], "action": None}))
                     elif event["type"] == "step":
@@ -296,8 +297,13 @@ def chaos_round(
     try:
         for server in servers:
             for i in range(per_server):
-                sid = server.create_sortie(mode="gate", step_hz=10, ic_seed=70 + i)
-                overseer = Overseer(server, sid)
+                # Every other sortie in gate mode, its overseer approving each proposal (the
+                # decision -> acknowledgement figure); the others in auto mode, which the
+                # scripted overseer keeps flying through the window (the rate after the kill:
+                # the novice approved blindly ends its flight within seconds).
+                mode = "gate" if i % 2 == 0 else "auto"
+                sid = server.create_sortie(mode=mode, preset="easy", step_hz=10, ic_seed=70 + i)
+                overseer = Overseer(server, sid, decides=mode == "gate")
                 overseer.start()
                 time.sleep(0.5)  # the overseer is watching before the sortie starts
                 server.call("POST", f"/api/sorties/{sid}/start")
@@ -323,12 +329,21 @@ def chaos_round(
                 ended_after = time.monotonic() - killed_at
                 break
             time.sleep(0.1)
-        by = _rates(sessions, survivors, before, after)
+        with sessions() as s:  # a survivor whose episode ended by itself says nothing
+            flying = set(
+                s.scalars(
+                    select(Sortie.id).where(
+                        Sortie.id.in_(survivors),
+                        (Sortie.ended_at.is_(None)) | (Sortie.ended_at > after),
+                    )
+                ).all()
+            )
+        by = _rates(sessions, sorted(flying), before, after)
         window = (after - before).total_seconds()
-        after_rates = [len(by.get(sid, [])) / window for sid in survivors]
+        after_rates = [len(by.get(sid, [])) / window for sid in sorted(flying)]
         for o in overseers:
             o.stop_flag.set()
-        for sid in survivors:
+        for sid in flying:
             survivor.call("POST", f"/api/sorties/{sid}/stop")
         job_rows = _wait_jobs(sessions, jobs, 900)
     finally:
@@ -350,6 +365,7 @@ def chaos_round(
         "chaos_acknowledged_steps": acked,
         "decision_to_ack_p95_ms": round(p95(ack_ms) or 0.0, 2),
         "survivor_min_steps_per_s_after_kill": round(min(after_rates), 2) if after_rates else None,
+        "survivor_sorties_flying_through_the_window": len(after_rates),
         "dead_server_sorties_ended_after_s": round(ended_after, 2) if ended_after else None,
         "lease_s": LEASE_S,
         "jobs_after_worker_kill": {

@@ -4,73 +4,22 @@ driven and watched through the other, and ended by it once its owner is killed."
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 import uuid
 from collections.abc import Iterator
 from pathlib import Path
 
-import httpx
 import pytest
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
-from server.embedded import free_port
 from tests.polling import wait_for
+from tests.server.served import LEASE_S, Served
 from tests.storage import conftest as store_fixtures
 
 pg_cluster = store_fixtures.pg_cluster
 pg_template = store_fixtures.pg_template
 
-SPAR = Path(sys.executable).with_name("spar")
-PASSWORD = "two-servers-admin-1"
-LEASE_S = 2.0
 pytestmark = [pytest.mark.timeout(240), pytest.mark.postgres]
-
-
-class Served:
-    def __init__(self, db_url: str, data_dir: Path) -> None:
-        self.port = free_port()
-        self.url = f"http://127.0.0.1:{self.port}"
-        env = {
-            **os.environ,
-            "SPAR_DATABASE_URL": db_url,
-            "SPAR_DATA_DIR": str(data_dir),
-            "SPAR_ADMIN_PASSWORD": PASSWORD,
-            "SPAR_SERVER_LEASE_S": str(LEASE_S),
-        }
-        self.proc = subprocess.Popen(
-            [str(SPAR), "serve", "--port", str(self.port), "--no-map"],
-            env=env,
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-        )
-
-    def wait_ready(self) -> None:
-        def ready() -> bool:
-            assert self.proc.poll() is None, "spar serve exited"
-            try:
-                return bool(httpx.get(f"{self.url}/api/ready", timeout=2).json().get("ready"))
-            except httpx.HTTPError:
-                return False
-
-        wait_for(ready, 120, "spar serve to become ready", interval_s=0.3)
-
-    def client(self) -> httpx.Client:
-        token = httpx.post(
-            f"{self.url}/api/auth/login",
-            json={"username": "admin", "password": PASSWORD},
-            timeout=20,
-        ).json()["token"]
-        return httpx.Client(
-            base_url=self.url, timeout=20, headers={"Authorization": f"Bearer {token}"}
-        )
-
-    def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.kill()
-        self.proc.wait(timeout=30)
 
 
 @pytest.fixture
