@@ -50,7 +50,7 @@ import numpy as np
 if __package__ in (None, ""):  # run as a script: make the repo root importable
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from sqlalchemy import select
+from sqlalchemy import func, select
 from websockets.sync.client import connect
 
 from bench.fleet_processes import LEASE_S, ServerProcess, spawn_worker, start_servers
@@ -61,7 +61,7 @@ from server.worker.requests import queue_retrain
 from storage.checkpoints import register_candidate
 from storage.db import make_engine, make_sessionmaker
 from storage.jobs import get_job
-from storage.models import Sortie, Step
+from storage.models import JobStatus, RetrainJob, Sortie, Step
 from storage.testing.pg_cluster import PostgresCluster
 
 RESULTS = Path(__file__).resolve().parent / "results" / "fleet.json"
@@ -259,6 +259,22 @@ def _wait_jobs(sessions: Any, jobs: list[int], timeout_s: float) -> list[Any]:
     raise RuntimeError("jobs did not finish")
 
 
+def _running_on(sessions: Any, worker: str, timeout_s: float) -> int | None:
+    """The job ``worker`` is running, once it runs one (None if it ran none in time)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        with sessions() as s:
+            job = s.scalar(
+                select(RetrainJob.id).where(
+                    RetrainJob.worker == worker, RetrainJob.status == JobStatus.RUNNING
+                )
+            )
+        if job is not None:
+            return int(job)
+        time.sleep(0.05)
+    return None
+
+
 def measure_jobs(
     db_url: str, root: Path, sessions: Any, train_on: list[int], jobs: int, workers: int
 ) -> dict[str, Any]:
@@ -293,7 +309,7 @@ def chaos_round(
         spawn_worker(db_url, root / "chaos" / f"worker-{i}", f"chaos-{i}", *SMALL_JOB_WORKER)
         for i in range(2)
     ]
-    jobs = _queue_jobs(sessions, train_on, 6)
+    jobs = _queue_jobs(sessions, train_on, 12)
     try:
         for server in servers:
             for i in range(per_server):
@@ -312,6 +328,9 @@ def chaos_round(
         before = datetime.now().astimezone()
         victim.kill()
         killed_at = time.monotonic()
+        # The worker is killed holding a job (its lease then runs out and the job is
+        # re-queued for the other), not between two.
+        caught = _running_on(sessions, "chaos-1", timeout_s=120)
         workers[1].kill()
         workers[1].wait(timeout=30)
         time.sleep(seconds / 2)
@@ -325,8 +344,9 @@ def chaos_round(
                 open_ = s.scalars(
                     select(Sortie.id).where(Sortie.id.in_(lost_ids), Sortie.ended_at.is_(None))
                 ).all()
-            if not open_:
-                ended_after = time.monotonic() - killed_at
+            if not open_:  # when the store says they ended, not when this loop looked
+                last = s.scalar(select(func.max(Sortie.ended_at)).where(Sortie.id.in_(lost_ids)))
+                ended_after = (last - before).total_seconds() if last is not None else None
                 break
             time.sleep(0.1)
         with sessions() as s:  # a survivor whose episode ended by itself says nothing
@@ -371,7 +391,13 @@ def chaos_round(
         "jobs_after_worker_kill": {
             "queued": len(job_rows),
             "succeeded": sum(r.status == "succeeded" for r in job_rows),
+            "killed_worker_held_job": caught,
             "retried": sum(r.attempts > 1 for r in job_rows),
+            "not_succeeded": [
+                {"job": r.id, "status": r.status, "attempts": r.attempts, "error": r.error}
+                for r in job_rows
+                if r.status != "succeeded"
+            ],
         },
     }
 
