@@ -97,6 +97,11 @@ def test_fly_through_a_a_sortie_b_flies_and_a_promotion_on_a_reaches_b(
         )
         shoot(page, "two-servers-flown-through-a")
         assert on_a.post(f"/api/sorties/{flown}/stop").status_code == 200  # relayed to B
+        wait_for(  # it ends after the step in progress; a job refuses a sortie still open
+            lambda: on_a.get(f"/api/sorties/{flown}").json().get("state") == "ended",
+            60,
+            "the stopped sortie to end",
+        )
         steps = on_a.get(f"/api/sorties/{flown}/steps").json()["items"]
         assert [s["t"] for s in steps if s["intervened"]] == sorted(OVERRIDES)
         assert errors == []
@@ -106,7 +111,7 @@ def test_fly_through_a_a_sortie_b_flies_and_a_promotion_on_a_reaches_b(
         assert on_b.post(f"/api/sorties/{live}/start").status_code == 200
         job = on_a.post("/api/jobs", json={"sortie_ids": [flown]}).json()
         finished = _wait_job(on_a, job["id"])
-        assert finished["status"] == "succeeded", finished
+        assert finished["status"] == "succeeded", finished.get("error")
         candidate = finished["result_checkpoint_id"]
         promoted = on_a.post(
             f"/api/checkpoints/{candidate}/promote", json={"reason": "two-server test"}
