@@ -127,11 +127,20 @@ def sortie_river_seeds(session: Session, sortie_ids: Sequence[int]) -> set[int]:
 
 
 def recent_sorties(session: Session, *, exclude: Sequence[int] = (), limit: int = 5) -> list[int]:
-    """The ``limit`` most recent sorties with recorded steps, leaving out ``exclude``."""
+    """The ``limit`` most recent ended sorties with recorded steps, leaving out ``exclude``.
+
+    Ended only: an open sortie is still being recorded (here or on another server), so two
+    reads of it (its buffer, then who decided each step) would not agree on its length.
+    """
     if limit <= 0:
         return []
     has_steps = select(Step.id).where(Step.sortie_id == Sortie.id).exists()
-    stmt = select(Sortie.id).where(has_steps).order_by(Sortie.id.desc()).limit(limit)
+    stmt = (
+        select(Sortie.id)
+        .where(has_steps, Sortie.ended_at.is_not(None))
+        .order_by(Sortie.id.desc())
+        .limit(limit)
+    )
     if exclude:
         stmt = stmt.where(Sortie.id.not_in([int(i) for i in exclude]))
     return [int(i) for i in session.scalars(stmt)]

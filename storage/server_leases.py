@@ -146,6 +146,22 @@ def sortie_owner(
     return SortieOwner(server_id=row.id, url=row.url, alive=row.lease_expires_at >= now)
 
 
+def recording_server(
+    session: Session, sortie_id: int, *, now: datetime | None = None
+) -> SortieOwner | None:
+    """The server that flew sortie ``sortie_id`` (open or ended: its frames are on that
+    server's disk), if it is known; ``alive`` says whether its lease still holds."""
+    now = now or utcnow()
+    row = session.execute(
+        select(ConsoleServer.id, ConsoleServer.url, ConsoleServer.lease_expires_at)
+        .join(Sortie, Sortie.owner_server_id == ConsoleServer.id)
+        .where(Sortie.id == sortie_id)
+    ).first()
+    if row is None:
+        return None
+    return SortieOwner(server_id=row.id, url=row.url, alive=row.lease_expires_at >= now)
+
+
 def live_servers(session: Session, *, now: datetime | None = None) -> list[ConsoleServer]:
     """The servers whose lease holds, oldest first."""
     now = now or utcnow()

@@ -68,6 +68,11 @@ def test_a_sortie_on_b_is_flown_through_a_and_ended_by_a_when_b_dies(two_servers
                     decided += 1
             steps = on_a.get(f"/api/sorties/{sid}/steps").json()
             assert steps["total"] >= 3
+            # Frames stay on B's disk (A has a data directory of its own); A fetches them.
+            sha = next(s["rgb_frame"] for s in steps["items"] if s["rgb_frame"])
+            assert on_a.get(f"/api/frames/{sha}").status_code == 404
+            png = on_a.get(f"/api/frames/{sha}?sortie={sid}")
+            assert png.status_code == 200 and png.content.startswith(b"\x89PNG")
             b.stop()  # kill -9: its lease runs out, A ends what it flew
             with pytest.raises(ConnectionClosed):
                 while True:

@@ -160,13 +160,18 @@ def test_river_seeds_of_the_sorties_asked_for_and_only_simulated_ones(engine, se
     assert sortie_river_seeds(session, [nowhere]) == set()
 
 
-def test_recent_sorties_are_the_latest_with_steps(engine, session, world):
+def test_recent_sorties_are_the_latest_ended_ones_with_steps(engine, session, world):
     recorder = SortieRecorder(engine)
     flown = [
         record_rollout(recorder, synthetic_rollout(seed=s, n_steps=2), vehicle_id=world.vehicle_id)
         for s in range(4)
     ]
     recorder.start_sortie(vehicle_id=world.vehicle_id)  # newest, but no step recorded
+    # Open, with steps: still being recorded, so never a shadow sortie (two reads of it
+    # would not agree on its length).
+    flying = recorder.start_sortie(vehicle_id=world.vehicle_id)
+    for rec in synthetic_rollout(seed=9, n_steps=2).records:
+        recorder.record_step(flying, rec)
     assert recent_sorties(session, limit=2) == [flown[3], flown[2]]
     assert recent_sorties(session, exclude=[flown[3], flown[1]], limit=2) == [flown[2], flown[0]]
     assert recent_sorties(session) == flown[::-1]  # default limit 5, only 4 have steps

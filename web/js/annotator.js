@@ -267,7 +267,7 @@ class Annotator {
         this.fpv.mask = null;
         this.fpv.draw();
       }
-      $("step-mask").src = step.mask_frame ? `/api/frames/${step.mask_frame}` : "";
+      $("step-mask").src = step.mask_frame ? this.frameUrl(step.mask_frame) : "";
       note.replaceChildren(
         `t=${t} · ${rgb ? "" : "no RGB frame stored · "}mask overlay ${this.fpv.showMask ? "on" : "off"} `,
         el("kbd", { text: "m" }),
@@ -277,6 +277,13 @@ class Annotator {
     }
   }
 
+  // The sortie named too: a frame lives on the server that recorded it, and this one
+  // fetches it from there when it is not its own (several servers on one store).
+  frameUrl(sha) {
+    const sortie = this.sortie ? `?sortie=${this.sortie.id}` : "";
+    return `/api/frames/${encodeURIComponent(sha)}${sortie}`;
+  }
+
   frame(sha) {
     if (this.frames.has(sha)) {
       const hit = this.frames.get(sha);
@@ -284,7 +291,7 @@ class Annotator {
       this.frames.set(sha, hit);
       return hit;
     }
-    const promise = fetch(`/api/frames/${encodeURIComponent(sha)}`, { credentials: "same-origin" }).then(async (res) => {
+    const promise = fetch(this.frameUrl(sha), { credentials: "same-origin" }).then(async (res) => {
       if (!res.ok) throw new Error(`${res.status}`);
       return decodeImage(await res.blob());
     });
