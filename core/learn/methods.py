@@ -1,8 +1,10 @@
 """The seven HITL methods compared in the paper, and the product default, with their names.
 
-``SPAR-HA`` (anchored SPAR-H) is not in the paper: it is the product's default method
-(``core.learn.product_default``), SPAR-H with an anchor that keeps the executed actions
-likely; see ``core.learn.losses.spar_ha_loss``.
+``SPAR-HA`` (anchored SPAR-H) and ``SPAR-Q`` are not in the paper. SPAR-Q is the
+product's default method (``core.learn.product_default``): it learns the demonstrated
+motion from every label, interventions and answered queries (``core.learn.spar_q``).
+SPAR-HA, the previous default, is SPAR-H with an anchor that keeps the executed actions
+likely (``core.learn.losses.spar_ha_loss``); it keeps running beside it.
 """
 
 from __future__ import annotations
@@ -24,12 +26,13 @@ class Method(Enum):
     IWR = "IWR"
     HG_DAGGER = "HG-DAgger"
     COACH = "COACH"
-    SPAR_HA = "SPAR-HA"  # the product default; not one of the paper's seven
+    SPAR_HA = "SPAR-HA"  # the previous product default; not one of the paper's seven
+    SPAR_Q = "SPAR-Q"  # the product default (core.learn.spar_q); not one of the seven
 
     @classmethod
     def paper_methods(cls) -> list[Method]:
         """The seven methods the paper compares, in its order."""
-        return [m for m in cls if m is not cls.SPAR_HA]
+        return [m for m in cls if m not in (cls.SPAR_HA, cls.SPAR_Q)]
 
     @classmethod
     def parse(cls, name: str | Method) -> Method:
@@ -62,3 +65,8 @@ class Method(Enum):
     def needs_interventions(self) -> bool:
         """Imitation methods with nothing to learn when no step was intervened."""
         return self in (Method.IWR, Method.HG_DAGGER, Method.SPAR_HA)
+
+    @property
+    def needs_labels(self) -> bool:
+        """Methods with nothing to learn when no step is labelled (intervened or answered)."""
+        return self is Method.SPAR_Q

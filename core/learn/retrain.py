@@ -14,7 +14,8 @@ encoder is frozen, which makes E epochs cheap), and each epoch does full-batch s
 4. the method's policy loss, policy head only: SPAR-H = SPAR-P + alpha FOCOPS,
    SPAR-R = FOCOPS, SPAR-P, SPAR-D (reference refreshed by snapshot at each epoch, as
    the paper says), IWR, HG-DAgger, COACH; and the product default SPAR-HA = anchor +
-   SPAR-P + alpha FOCOPS (``losses.spar_ha_loss``).
+   SPAR-P + alpha FOCOPS (``losses.spar_ha_loss``). The product default SPAR-Q has its
+   own bounded loop over a minibatch of labels and sampled approvals (``core.learn.spar_q``).
 
 SPAR-HA alone holds out a split of the buffer's intervened steps (every
 1/``holdout_fraction``-th, in buffer order) from all its losses, scores -log pi(a^h|s) on
@@ -56,6 +57,7 @@ from core.learn.retrain_types import (
     RetrainDivergedError,
     RetrainStats,
 )
+from core.learn.spar_q import spar_q_inner
 from core.model import RiverNet
 from core.model.checkpoint import Checkpoint, CheckpointMeta, load_checkpoint
 
@@ -102,7 +104,9 @@ def retrain(
     stats.reward_pref_acc_before, stats.policy_pref_acc_before = _pref_accuracy(net, z, batch)
 
     stats.noop_reason = _noop_reason(m, batch)
-    if stats.noop_reason is None:
+    if stats.noop_reason is None and m is Method.SPAR_Q:
+        spar_q_inner(net, z, ref_logits, batch, cfg, stats)
+    elif stats.noop_reason is None:
         _inner_loop(net, z, ref_logits, batch, m, cfg, stats, on_epoch)
 
     with torch.no_grad():
@@ -149,6 +153,8 @@ def _noop_reason(m: Method, b: HitlBatch) -> str | None:
         return f"{m.value}: no preference pair (Eq. pref_dataset) among {b.n_steps} steps"
     if m.needs_interventions and b.n_interventions == 0:
         return f"{m.value}: no intervened step among {b.n_steps} steps"
+    if m.needs_labels and b.n_labels == 0:
+        return f"{m.value}: no labelled step (intervention or answered query) among {b.n_steps}"
     if m.uses_focops and b.n_preferences == 0 and focops_steps == 0:
         return f"{m.value}: neither a preference pair nor an approved (m=0) step"
     return None

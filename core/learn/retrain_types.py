@@ -41,13 +41,27 @@ class RetrainConfig:
     # many epochs without a better held-out score end the retrain.
     holdout_fraction: float = 0.2
     patience: int = 3
+    # SPAR-Q only (``core.learn.spar_q``): the preference and anchor weights c_p, c_a,
+    # the most labels and approved steps sampled into the minibatch, and the FOCOPS ablation switch.
+    q_pref_weight: float = 1.0
+    q_anchor_weight: float = 0.1
+    q_max_labels: int = 512
+    q_max_approvals: int = 256
+    q_focops: bool = False
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.holdout_fraction < 1.0:
             raise RetrainConfigError(
                 f"holdout_fraction must be in [0, 1), got {self.holdout_fraction!r}"
             )
-        for name in ("epochs", "k", "steps_per_epoch", "patience"):
+        for name in (
+            "epochs",
+            "k",
+            "steps_per_epoch",
+            "patience",
+            "q_max_labels",
+            "q_max_approvals",
+        ):
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
                 raise RetrainConfigError(f"{name} must be an int >= 1, got {v!r}")
@@ -56,6 +70,9 @@ class RetrainConfig:
                 raise RetrainConfigError(f"{name} must be > 0, got {getattr(self, name)!r}")
         if not 0 <= self.gamma <= 1:
             raise RetrainConfigError(f"gamma must be in [0, 1], got {self.gamma!r}")
+        for name in ("q_pref_weight", "q_anchor_weight"):
+            if not getattr(self, name) >= 0:
+                raise RetrainConfigError(f"{name} must be >= 0, got {getattr(self, name)!r}")
         if self.alpha < 0:
             raise RetrainConfigError(f"alpha must be >= 0, got {self.alpha!r}")
 
@@ -93,6 +110,9 @@ class RetrainStats:
     holdout_nll_before: float | None = None
     holdout_nll_kept: float | None = None
     kept_epoch: int | None = None
+    # SPAR-Q's bounded cost: gradient steps taken and the steps in its minibatch.
+    gradient_steps: int = 0
+    minibatch_steps: int = 0
     seconds: float = 0.0
 
     def to_dict(self) -> dict[str, Any]:

@@ -17,9 +17,11 @@ def test_names_and_parse() -> None:
         "HG-DAgger",
         "COACH",
         "SPAR-HA",
+        "SPAR-Q",
     ]
     assert [m.value for m in Method.paper_methods()] == [m.value for m in Method][:7]
     assert Method.parse("spar_ha") is Method.SPAR_HA
+    assert Method.parse("spar-q") is Method.SPAR_Q
     assert Method.parse("SPAR-H") is Method.SPAR_H
     assert Method.parse("spar_h") is Method.SPAR_H
     assert Method.parse("hg-dagger") is Method.HG_DAGGER

@@ -1,4 +1,4 @@
-"""The product default (SPAR-HA): importable, accepted by retrain(), early stopping honest."""
+"""The product default (SPAR-Q; SPAR-HA beside it): importable, taken by retrain(), honest."""
 
 from __future__ import annotations
 
@@ -25,13 +25,15 @@ def _net() -> RiverNet:
     return RiverNet(RiverNetConfig(latent_dim=32, policy_hidden=32, reward_hidden=32))
 
 
-def test_product_default_is_spar_ha_and_retrain_takes_it() -> None:
+def test_product_default_is_spar_q_and_retrain_takes_it() -> None:
     method, cfg = product_default()
-    assert method is Method.SPAR_HA and isinstance(cfg, RetrainConfig)
+    assert method is Method.SPAR_Q and isinstance(cfg, RetrainConfig)
     record = product_default_record()
-    assert record["method"] == "SPAR-HA" and record["retrain"] == cfg.to_dict()
-    (_, meta), stats = retrain((_net(), CheckpointMeta()), make_buffer(), "SPAR-HA", cfg)
-    assert meta.method == "SPAR-HA" and stats.noop_reason is None
+    assert record["method"] == "SPAR-Q" and record["retrain"] == cfg.to_dict()
+    assert record["query_rule"] in ("Q1", "Q2", "Q3") and record["label_budget"] == 150
+    (_, meta), stats = retrain((_net(), CheckpointMeta()), make_buffer(), "SPAR-Q", cfg)
+    assert meta.method == "SPAR-Q" and stats.noop_reason is None
+    assert stats.gradient_steps == cfg.epochs * cfg.steps_per_epoch
     assert meta.hyperparams["steps_per_epoch"] == cfg.steps_per_epoch
 
 

@@ -322,6 +322,11 @@ def test_the_edges_of_each_retrain_setting_are_allowed() -> None:
         "coach_use_labels": True,
         "holdout_fraction": 0.2,
         "patience": 3,
+        "q_pref_weight": 1.0,
+        "q_anchor_weight": 0.1,
+        "q_max_labels": 512,
+        "q_max_approvals": 256,
+        "q_focops": False,
     }
 
 
