@@ -12,6 +12,7 @@ from core.queries.rules import (
     EntropyProportional,
     QueryRule,
     StratifiedRandom,
+    UncertainNovel,
     make_rule,
     motion_entropy,
 )
@@ -37,6 +38,7 @@ __all__ = [
     "QuerySettings",
     "QuerySettingsError",
     "StratifiedRandom",
+    "UncertainNovel",
     "make_rule",
     "motion_entropy",
 ]

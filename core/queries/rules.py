@@ -136,10 +136,89 @@ class EntropyProportional:
         return QueryAsk(t=ctx.t, rule=self.name, score=h, probability=p)
 
 
+class UncertainNovel:
+    """Q3: ask where the policy is unsure *and* few states like this one were asked.
+
+        u_t = H_t / Hbar_t                          (motion entropy, relative to the sortie)
+        k_t = sum_{j in A_t} exp(-||z_t - z_j||^2 / sigma_t^2)   (asked states near z_t)
+        n_t = 1 / (1 + k_t)                          (novelty: 1 where nothing near was asked)
+        s_t = u_t * n_t
+        p_t = min(1, rho ((1 - eps) s_t / sbar_t + eps)),   rho = 1 / (2 g),
+
+    with ``A_t`` the steps asked so far in the sortie, ``z`` their features (the GRU
+    output the heads read), ``sigma_t^2 = kappa vbar_t`` where ``vbar_t`` is the running
+    mean of ``||z_t - zbar_t||^2`` (the spread of the sortie's states, ``zbar_t`` their
+    running mean; ``kappa`` = 0.1, fixed a priori), and ``sbar_t`` the running mean of
+    ``s``. The step is asked with probability ``p_t`` if the gap allows, and ``1 / p_t``
+    is the label's importance weight, as in Q2. The novelty factor is what Q2 lacks:
+    entropy alone bunches queries into consecutive turns (issue 19: 83 % turns), whereas
+    here a state near many already labelled scores low, so the queries spread over the
+    sortie's states. Without features (``ctx.features`` None) it is Q2. Cost: one
+    (|A|, 64) distance per step, |A| <= the label budget: microseconds.
+    """
+
+    name = "Q3"
+
+    def __init__(
+        self,
+        min_gap: int,
+        eps: float = 0.3,
+        switches: ActionSwitches | None = None,
+        kappa: float = 0.1,
+    ):
+        if not 0.0 < eps <= 1.0:
+            raise QuerySettingsError(f"eps must be in (0, 1], got {eps}")
+        self.min_gap = min_gap
+        self.rate = 1.0 / (2 * min_gap)
+        self.eps = eps
+        self.kappa = kappa
+        self.switches = switches or ActionSwitches()
+        self._asked_z: np.ndarray | None = None  # (|A|, d), grown at each ask
+        self._z_sum: np.ndarray | None = None
+        self._sum = {"h": 0.0, "v": 0.0, "s": 0.0}
+        self._n = 0
+
+    def novelty(self, features: np.ndarray | None) -> float:
+        """n_t = 1 / (1 + k_t) (the docstring's equation); 1 without features."""
+        if features is None:
+            return 1.0
+        z = np.asarray(features, dtype=np.float64).reshape(-1)
+        self._z_sum = z.copy() if self._z_sum is None else self._z_sum + z
+        self._sum["v"] += float(((z - self._z_sum / self._n) ** 2).sum())
+        sigma2 = self.kappa * self._sum["v"] / self._n
+        if self._asked_z is None or sigma2 <= 0:
+            return 1.0
+        d = ((self._asked_z - z) ** 2).sum(1)
+        return 1.0 / (1.0 + float(np.exp(-d / sigma2).sum()))
+
+    def consider(
+        self, ctx: QueryContext, last_query_t: int | None, rng: np.random.Generator
+    ) -> QueryAsk | None:
+        self._n += 1
+        h = motion_entropy(ctx.probs, self.switches)
+        self._sum["h"] += h
+        mean_h = self._sum["h"] / self._n
+        u = h / mean_h if mean_h > 0 else 1.0
+        s = u * self.novelty(ctx.features)
+        self._sum["s"] += s
+        mean_s = self._sum["s"] / self._n
+        ratio = s / mean_s if mean_s > 0 else 1.0
+        p = min(1.0, self.rate * ((1.0 - self.eps) * ratio + self.eps))
+        u_draw = float(rng.random())  # drawn on every step, as in Q2
+        if u_draw >= p or not _gap_ok(ctx.t, last_query_t, self.min_gap):
+            return None
+        if ctx.features is not None:
+            z = np.asarray(ctx.features, dtype=np.float64).reshape(1, -1)
+            self._asked_z = z if self._asked_z is None else np.vstack([self._asked_z, z])
+        return QueryAsk(t=ctx.t, rule=self.name, score=s, probability=p)
+
+
 def make_rule(settings: QuerySettings, switches: ActionSwitches | None = None) -> QueryRule:
     """A fresh rule for one sortie with ``settings`` (not "off")."""
     if settings.rule == "Q1":
         return StratifiedRandom(settings.min_gap)
     if settings.rule == "Q2":
         return EntropyProportional(settings.min_gap, switches=switches)
+    if settings.rule == "Q3":
+        return UncertainNovel(settings.min_gap, switches=switches)
     raise QuerySettingsError(f"query rule {settings.rule!r} asks nothing; no rule to make")

@@ -9,7 +9,7 @@ from typing import Any, Final
 import numpy as np
 
 # "off" asks nothing (the paper's literal protocol); the others are ``core.queries.rules``.
-QUERY_RULES: Final = ("off", "Q1", "Q2")
+QUERY_RULES: Final = ("off", "Q1", "Q2", "Q3")
 MAX_LABEL_BUDGET: Final = 100_000
 MAX_MIN_GAP: Final = 10_000
 
