@@ -7,7 +7,10 @@ of that window when the window holds at least one intervention (no intervention,
 retrain), and the new weights fly from the next step on; weights carry over to the next
 sortie. Three arms fly the same starts with the same overseer and sampling streams:
 SPAR-H with the retrain config the bench was given, the product default
-(``core.learn.product_default``) with its own config, and the novice without learning.
+(``core.learn.product_default``) with its own config, the product default *with queries*
+(its rule, label budget and gap per sortie; every retrain on the cumulative buffer of
+the sorties so far, as the product's online mode does; triggered by any label in the
+window), and the novice without learning.
 Each overseer model of the run (conservative, attentive) flies all three arms.
 """
 
@@ -25,17 +28,25 @@ from bench.paper.protocol import ProtocolSettings, make_overseer, method_config
 from bench.paper.seeding import online_river_seed, stream_seed
 from core.buffer import HitlBuffer, HitlStep
 from core.learn import Method, RetrainConfig, product_default, retrain
+from core.learn.product_default import product_default_queries
 from core.model.checkpoint import Checkpoint, load_checkpoint
 from core.overseer import ScriptedOverseer
+from core.queries import QueryPlanner, QuerySettings
 from core.runner import Execution, LoopObserver, LoopStep, ScriptedDecider, fly_episode, sim_rig
+from core.runner.interfaces import Decider
+from core.runner.querying import with_queries
 from core.sim import InitialCondition, River, RiverConfig, RiverEnv
 
 # Arm name -> the method it retrains with (None: the novice, no learning).
 ONLINE_ARMS: dict[str, str | None] = {
     "spar_h": Method.SPAR_H.value,
     "default": product_default()[0].value,
+    "default_queries": product_default()[0].value,
     "novice": None,
 }
+# Arms that also ask queries (the product default's rule, budget and gap, per sortie) and
+# retrain on the cumulative buffer of labels so far, as the product's online mode does.
+QUERYING_ARMS = frozenset({"default_queries"})
 SPAWN_ALTITUDE_M = 8.0
 BRIDGE_CLEARANCE_M = 15.0
 BANK_STRIDE = 8  # keep every 8th centre-line sample (4 m) of the banks for the map
@@ -113,17 +124,31 @@ def fly_sorties(
     settings: ProtocolSettings,
     retrain_config: RetrainConfig,
     overseer_model: str = "conservative",
+    queries: QuerySettings | None = None,
 ) -> dict[str, Any]:
     """Fly every sortie in order with the overseer model; retrain online with ``method``
-    (None: the novice, no learning)."""
+    (None: the novice, no learning). With ``queries`` each sortie also asks (a fresh
+    planner per sortie) and every retrain takes the cumulative buffer of the sorties so
+    far (the product's online mode), triggered by any label in the window."""
     assert settings.online is not None
     learn = method is not None
+    done: list[list[HitlStep]] = []  # finished sorties (cumulative mode)
+    current_sortie: list[HitlStep] = []
 
     def retrain_on_window(window: list[HitlStep], current: Checkpoint) -> Checkpoint | None:
-        # Field protocol: a window without an intervention triggers no retrain.
-        if method is None or not any(s.intervened and not s.excluded for s in window):
+        if method is None:
             return None
-        new, _ = retrain(current, HitlBuffer([list(window)]), method, retrain_config)
+        if queries is None:
+            # Field protocol: a window without an intervention triggers no retrain.
+            if not any(s.intervened and not s.excluded for s in window):
+                return None
+            buffer = HitlBuffer([list(window)])
+        else:
+            current_sortie.extend(window)
+            if not any(s.is_label and not s.excluded for s in window):
+                return None
+            buffer = HitlBuffer([*done, list(current_sortie)])
+        new, _ = retrain(current, buffer, method, retrain_config)
         new.net.eval()
         return new
 
@@ -139,11 +164,19 @@ def fly_sorties(
             checkpoint, settings.online.retrain_every, retrain_on_window if learn else None
         )
         reset_seed = stream_seed(seed, "online-reset", k)
-        rig = sim_rig(env, ScriptedDecider(overseer, env), ic=ic, reset_seed=reset_seed)
+        decider: Decider = ScriptedDecider(overseer, env)
+        planner = None
+        if queries is not None:
+            planner = QueryPlanner(queries, stream_seed(seed, "online-queries", k))
+            decider = with_queries(decider, planner)
+        rig = sim_rig(env, decider, ic=ic, reset_seed=reset_seed)
         episode = fly_episode(
             rig, checkpoint.net, observers=[watcher], seed=stream_seed(seed, "online", k)
         )
         checkpoint = watcher.checkpoint
+        if current_sortie:
+            done.append(list(current_sortie))
+            current_sortie.clear()
         flags = [s.intervened for s in episode.history]
         n = len(flags)
         sorties.append(
@@ -155,6 +188,7 @@ def fly_sorties(
                 "reward": episode.total_reward,
                 "end_reason": str(episode.end_reason),
                 "retrains": watcher.retrains,
+                "answered_queries": planner.answered if planner is not None else 0,
                 "intervened": flags,
                 "xy": watcher.xy,
             }
@@ -204,6 +238,7 @@ def run_online(
                 settings=settings,
                 retrain_config=method_config(method, retrain_config) if method else retrain_config,
                 overseer_model=model,
+                queries=product_default_queries() if arm in QUERYING_ARMS else None,
             )
             for arm, method in ONLINE_ARMS.items()
         }

@@ -1,0 +1,268 @@
+"""The product protocol: HITL with queries at equal label budgets (issue 19).
+
+Beside the paper's literal protocol (interventions only, a fixed five-episode buffer),
+the product asks its overseer for labels on ordinary steps. One *arm* is a query rule
+("off" = interventions only, Q1, Q2, Q3) flown with a learner (the product default,
+SPAR-Q, unless told otherwise) on one seed:
+
+1. Episode i flies from the seed's training IC ``i mod 5`` (the paper protocol's ICs),
+   proposed by the *policy of the moment* (the novice, then the checkpoint retrained
+   after every episode, as a deployment would), decided by the scripted overseer model
+   with its per-episode stream (episode i of the "off" arm is the paper protocol's HITL
+   episode i), and asked through a ``QueryPlanner`` with the arm's rule, the label
+   budget left and the gap. The simulated overseer answers a query with its best motion
+   (``ScriptedDecider.demonstrate`` via ``QueryingDecider``).
+2. After each episode the learner retrains the previous checkpoint on the cumulative
+   buffer. Episodes stop when the largest budget is reached or after ``max_episodes``.
+3. Nested budgets in one run: the checkpoint *at* budget n is the previous episode
+   boundary's checkpoint retrained on the buffer cut right after its n-th label (the step
+   included), so it holds exactly n labels (overshoot within the episode is cut off); a
+   run that ends below n reports its last checkpoint with the labels it has
+   (``labels`` per budget says how many).
+4. Each budget's checkpoint flies the seed's five training ICs and five held-out ICs
+   (``extra_eval_episodes`` each, the same seeded streams as the novice's), and the
+   novice flies them with the same episode count, so every difference is paired.
+
+Ceilings on the same ICs (``run_product_ceilings``): behaviour cloning of the overseer on
+n uniformly random labelled steps of the seed's interventions-only HITL data, for every
+budget n, with nested draws (one permutation per draw, its first n steps) and
+``bc_draws`` draws per seed. The novice and the overseer alone come from the paper
+protocol's run on the same ICs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from bench.paper.protocol import (
+    HitlData,
+    ProtocolSettings,
+    draw_initial_conditions,
+    evaluate_heldout,
+    evaluate_on_ic,
+    extra_eval,
+    load_net,
+    make_env,
+    make_overseer,
+)
+from bench.paper.seeding import heldout_river_seed, protocol_river_seed, stream_seed
+from core.buffer import HitlBuffer, HitlStep
+from core.learn import RetrainConfig, product_default, retrain
+from core.learn.behaviour_cloning import clone_overseer
+from core.learn.retrain_types import RetrainDivergedError
+from core.model.checkpoint import Checkpoint, load_checkpoint
+from core.queries import QueryPlanner, QuerySettings
+from core.runner import ScriptedDecider, fly_episode, sim_rig
+from core.runner.querying import with_queries
+
+PRODUCT_RULES: tuple[str, ...] = ("off", "Q1", "Q2", "Q3")
+
+
+@dataclass(frozen=True)
+class ProductSettings:
+    """What the product protocol flies; recorded in results.json."""
+
+    label_budgets: tuple[int, ...] = (25, 50, 100, 150)
+    rules: tuple[str, ...] = PRODUCT_RULES
+    min_gap: int = 5
+    max_episodes: int = 8  # the most HITL episodes an arm flies to reach its largest budget
+    bc_draws: int = 3  # draws per seed of the random-label BC ceiling (nested budgets)
+    overseer_model: str = "conservative"
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready record."""
+        return {
+            "label_budgets": list(self.label_budgets),
+            "rules": list(self.rules),
+            "min_gap": self.min_gap,
+            "max_episodes": self.max_episodes,
+            "bc_draws": self.bc_draws,
+            "overseer_model": self.overseer_model,
+        }
+
+
+def quick_product_settings() -> ProductSettings:
+    """A genuinely short product protocol for smoke tests (every path, tiny budgets)."""
+    return ProductSettings(label_budgets=(3, 6), min_gap=2, max_episodes=3, bc_draws=3)
+
+
+def product_frame(seed: int, settings: ProtocolSettings, overseer_model: str) -> HitlData:
+    """The seed's ICs (training and held-out) as the paper protocol draws them, without
+    flying its HITL episodes: what an arm needs when it collects its own data."""
+    river = protocol_river_seed(seed)
+    ic_seeds, ics = draw_initial_conditions(make_env(river, settings), seed, settings.n_episodes)
+    heldout = heldout_river_seed(seed)
+    env_h = make_env(heldout, settings)
+    heldout_ic_seeds, _ = draw_initial_conditions(env_h, seed, settings.n_episodes, "heldout-ics")
+    return HitlData(
+        seed,
+        river,
+        ic_seeds,
+        ics,
+        HitlBuffer(),
+        [],
+        overseer_model=overseer_model,
+        heldout_river_seed=heldout,
+        heldout_ic_seeds=heldout_ic_seeds,
+    )
+
+
+def cut_after_labels(buffer: HitlBuffer, n: int) -> HitlBuffer:
+    """The buffer as it stood right after its ``n``-th label (an intervention or an
+    answered query; the step included)."""
+    out = HitlBuffer()
+    seen = 0
+    for episode in buffer.episodes:
+        kept: list[HitlStep] = []
+        for step in episode:
+            kept.append(step)
+            seen += step.is_label
+            if seen >= n:
+                out.append_episode(kept)
+                return out
+        out.append_episode(kept)
+    return out
+
+
+def _retrain(
+    checkpoint: Checkpoint, buffer: HitlBuffer, method: str, config: RetrainConfig
+) -> Checkpoint:
+    """Retrain, keeping the incoming weights on divergence (as the product's gate would)."""
+    try:
+        new, _ = retrain(checkpoint, buffer, method, config)
+    except RetrainDivergedError:
+        return checkpoint
+    new.net.eval()
+    return new
+
+
+def run_product_arm(
+    hitl: HitlData,
+    novice_path: Path,
+    settings: ProtocolSettings,
+    product: ProductSettings,
+    rule: str,
+    method: str | None = None,
+    config: RetrainConfig | None = None,
+) -> dict[str, Any]:
+    """One arm on one seed (see the module docstring): per budget the labels it holds,
+    the training-IC and held-out-IC rewards of its checkpoint; and the episodes flown."""
+    default_method, default_config = product_default()
+    method = method or default_method.value
+    config = config or default_config
+    torch.manual_seed(stream_seed(hitl.seed, "product", rule, method))
+    env = make_env(hitl.river_seed, settings)
+    extra = extra_eval(settings)
+    checkpoint = load_checkpoint(novice_path)
+    checkpoint.net.eval()
+    buffer = HitlBuffer()
+    top = max(product.label_budgets)
+    at_budget: dict[int, tuple[Checkpoint, int]] = {}
+    episodes: list[dict[str, Any]] = []
+    for i in range(product.max_episodes):
+        if buffer.n_labels >= top:
+            break
+        j = i % len(hitl.ic_seeds)
+        overseer = make_overseer(
+            hitl.overseer_model, settings, stream_seed(hitl.seed, "overseer", i)
+        )
+        queries = QuerySettings(
+            rule=rule, label_budget=max(0, top - buffer.n_labels), min_gap=product.min_gap
+        )
+        planner = QueryPlanner(queries, stream_seed(hitl.seed, "queries", rule, i))
+        decider = with_queries(ScriptedDecider(overseer, env), planner)
+        rig = sim_rig(env, decider, ic_seed=hitl.ic_seeds[j])
+        flown = fly_episode(rig, checkpoint.net, seed=stream_seed(hitl.seed, "hitl", i))
+        before = checkpoint
+        buffer.append_episode(list(flown.history))
+        counts = planner.counts()
+        episodes.append(
+            {
+                "episode": i,
+                "ic": j,
+                "steps": flown.steps,
+                "interventions": flown.interventions,
+                "answered": counts["queries_answered"],
+                "labels_total": buffer.n_labels,
+                "reward": flown.total_reward,
+            }
+        )
+        checkpoint = _retrain(before, buffer, method, config)
+        for b in product.label_budgets:
+            if b not in at_budget and buffer.n_labels >= b:
+                cut = cut_after_labels(buffer, b)
+                at_budget[b] = (_retrain(before, cut, method, config), cut.n_labels)
+    out: dict[str, Any] = {"rule": rule, "method": method, "episodes": episodes, "budgets": {}}
+    for b in product.label_budgets:
+        ck, n = at_budget.get(b, (checkpoint, buffer.n_labels))
+        out["budgets"][str(b)] = {
+            "labels": n,
+            "final": [evaluate_on_ic(env, ck.net, hitl, k, extra) for k in range(len(hitl.ics))],
+            "heldout": evaluate_heldout(ck.net, hitl, extra),
+        }
+    return out
+
+
+def run_product_novice(
+    hitl: HitlData, novice_path: Path, settings: ProtocolSettings
+) -> dict[str, list[float]]:
+    """The novice on the same ICs with the same episode count as the arms' checkpoints."""
+    net = load_net(novice_path)
+    env = make_env(hitl.river_seed, settings)
+    extra = extra_eval(settings)
+    return {
+        "final": [evaluate_on_ic(env, net, hitl, k, extra) for k in range(len(hitl.ics))],
+        "heldout": evaluate_heldout(net, hitl, extra),
+    }
+
+
+def run_product_ceilings(
+    hitl: HitlData, novice_path: Path, settings: ProtocolSettings, product: ProductSettings
+) -> dict[str, Any]:
+    """BC of the overseer on n uniformly random labelled steps of the seed's HITL data,
+    nested draws (draw d's first n steps for every n), ``bc_draws`` draws: per budget
+    the per-draw training-IC and held-out-IC rewards."""
+    if hitl.labels is None:
+        raise ValueError("the random-label ceiling needs HITL data with record_labels=True")
+    env = make_env(hitl.river_seed, settings)
+    extra = extra_eval(settings)
+    novice = load_net(novice_path)
+    out: dict[str, Any] = {str(b): {"final": [], "heldout": []} for b in product.label_budgets}
+    for d in range(product.bc_draws):
+        gen_seed = stream_seed(hitl.seed, "product-bc", d)
+        for b in product.label_budgets:
+            # The same generator seed for every n: the same permutation, so draws nest.
+            gen = torch.Generator().manual_seed(gen_seed)
+            net, _ = clone_overseer(
+                novice,
+                hitl.buffer,
+                hitl.labels,
+                steps=settings.bc_steps,
+                lr=settings.bc_lr,
+                label_budget=b,
+                generator=gen,
+            )
+            out[str(b)]["final"].append(
+                [evaluate_on_ic(env, net, hitl, k, extra) for k in range(len(hitl.ics))]
+            )
+            out[str(b)]["heldout"].append(evaluate_heldout(net, hitl, extra))
+    return out
+
+
+def ablation_config(name: str) -> tuple[str, RetrainConfig]:
+    """The learner variants the product sweep compares with the default (by name)."""
+    method, cfg = product_default()
+    variants = {
+        "default": (method.value, cfg),
+        "focops": (method.value, replace(cfg, q_focops=True)),
+        "no_anchor": (method.value, replace(cfg, q_anchor_weight=0.0)),
+        "steps300": (method.value, replace(cfg, steps_per_epoch=3 * cfg.steps_per_epoch)),
+        "lr1e-3": (method.value, replace(cfg, lr=1e-3)),
+    }
+    if name not in variants:
+        raise ValueError(f"unknown learner variant {name!r}; known: {', '.join(variants)}")
+    return variants[name]
