@@ -5,9 +5,11 @@ Builds a synthetic cumulative buffer of the paper's size (846 steps over 5 episo
 per method at E = 10 (median of several runs after a warm-up) and the batch-1 policy
 forward used by runners (``RiverNet.act``: GRU step + policy head + R_phi estimate),
 then prints the figures and writes ``bench/results/retrain.json``.
-The product default (``core.learn.product_default``: SPAR-HA with its own update budget)
+The product default (``core.learn.product_default``: SPAR-Q with its own update budget)
 is timed the same way on the same buffer as ``default_retrain_s``, with its CPU seconds
-beside the wall time (on shared cores the wall time includes waiting for a core).
+beside the wall time (on shared cores the wall time includes waiting for a core), and
+again on 4x and 8x the buffer (``default_retrain_s_at_3384``, ``..._at_6768``): its
+bounded cost keeps those flat.
 Budgets (ARCHITECTURE.md, issue 9): spar_h_retrain_s <= 1.0 on 2 cores,
 default_retrain_s <= 1.0 on one thread, policy_forward_ms <= 0.1.
 """
@@ -72,6 +74,15 @@ def synthetic_buffer(seed: int = 0) -> HitlBuffer:
             k += 1
         buf.append_episode(steps)
     return buf
+
+
+def scaled_buffer(scale: int) -> HitlBuffer:
+    """``scale`` synthetic buffers of other seeds end to end (scale x 846 steps)."""
+    out = HitlBuffer()
+    for seed in range(scale):
+        for episode in synthetic_buffer(seed).episodes:
+            out.append_episode(episode)
+    return out
 
 
 def time_retrain(
@@ -166,6 +177,19 @@ def main() -> dict[str, Any]:
         f"product default {method.value} retrain ({config.epochs} x {config.steps_per_epoch} "
         f"steps, {N_STEPS} steps): {wall:.3f} s wall, {cpu:.3f} s CPU"
     )
+    # The cost bound: the same retrain on 4x and 8x the buffer (3,384 and 6,768 steps,
+    # the paper's synthetic buffer repeated with other seeds) stays flat, because SPAR-Q
+    # takes a fixed number of gradient steps over a capped minibatch.
+    for scale in (4, 8):
+        big = scaled_buffer(scale)
+        wall_k, cpu_k = time_retrain_wall_and_cpu(net, big, method, 3, config)
+        key = f"default_retrain_s_at_{big.n_steps}"
+        results[key] = round(wall_k, 4)
+        results[f"default_retrain_cpu_s_at_{big.n_steps}"] = round(cpu_k, 4)
+        print(
+            f"product default retrain on {big.n_steps} steps: {wall_k:.3f} s wall, "
+            f"{cpu_k:.3f} s CPU"
+        )
     torch.set_num_threads(min(2, os.cpu_count() or 1))
     results["spar_h_retrain_s_2_threads"] = round(
         time_retrain(net, buf, Method.SPAR_H, repeats=5), 4
@@ -190,6 +214,7 @@ def main() -> dict[str, Any]:
     results["within_budget"] = {
         "spar_h_retrain_s": results["spar_h_retrain_s"] <= 1.0,
         "default_retrain_s": results["default_retrain_s"] <= 1.0,
+        "default_retrain_s_at_6768": results["default_retrain_s_at_6768"] <= 1.0,
         "policy_forward_ms": results["policy_forward_ms"] <= 0.1,
     }
     results["context"] = {

@@ -37,7 +37,9 @@ def _arm_task(
 def _novice_task(
     seed: int, novice: Path, settings: ProtocolSettings, product: ProductSettings
 ) -> dict[str, list[float]]:
-    return run_product_novice(product_frame(seed, settings, product.overseer_model), novice, settings)
+    return run_product_novice(
+        product_frame(seed, settings, product.overseer_model), novice, settings
+    )
 
 
 def _ceiling_task(

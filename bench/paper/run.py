@@ -29,6 +29,11 @@ from tqdm import tqdm
 from bench.paper.analysis import build_results
 from bench.paper.figures import write_figures, write_sweep_figure
 from bench.paper.online import run_online
+from bench.paper.product import ProductSettings, quick_product_settings
+from bench.paper.product_analysis import analyse_product
+from bench.paper.product_report import render_product
+from bench.paper.product_run import collect_product, n_product_tasks, submit_product
+from bench.paper.product_sweep import PRODUCT_SWEEP_FILE
 from bench.paper.protocol import (
     DEFAULT_MISTAKE_KIND,
     MISTAKE_KINDS,
@@ -365,19 +370,30 @@ Records = dict[str, list[dict[str, Any]]]  # overseer model -> per-seed flat rec
 
 
 def run_protocol(
-    args: RunArgs, settings: ProtocolSettings, retrain_config: RetrainConfig
+    args: RunArgs,
+    settings: ProtocolSettings,
+    retrain_config: RetrainConfig,
+    product_out: dict[str, Any] | None = None,
 ) -> tuple[
     dict[str, list[dict[str, Any]]], dict[str, list[dict[str, Any]]], list[Any], dict[str, float]
 ]:
     """Per overseer model, every reported seed's and every further seed's flat record
-    (ordered by seed); the online records; the wall time of each phase."""
+    (ordered by seed); the online records; the wall time of each phase. With
+    ``product_out`` the product protocol (``bench.paper.product_run``) runs on the same
+    pool and its records land in ``product_out["records"]``."""
     models = settings.overseer_models
+    product = quick_product_settings() if args.quick else ProductSettings()
     further_methods = [PRODUCT_DEFAULT]
     n_tasks = (
         sum(len(methods_for(m, args.methods, settings)) + 3 for m in models) * len(args.seeds)
         + len(args.seeds)
         + len(settings.further_overseer_models) * len(args.further_seeds) * 3
         + (len(args.seeds) if args.online else 0)
+        + (
+            n_product_tasks(args.seeds, args.further_seeds, product)
+            if product_out is not None
+            else 0
+        )
     )
     timing: dict[str, float] = {}
     ctx = multiprocessing.get_context("spawn")  # no forked torch state in the workers
@@ -401,6 +417,13 @@ def run_protocol(
                 ]
                 if args.online and settings.online is not None
                 else []
+            )
+            product_futs = (
+                submit_product(
+                    pool.submit, args.seeds, args.further_seeds, args.novice, settings, product
+                )
+                if product_out is not None
+                else None
             )
             hitl: list[HitlData] = _wait(hitl_futs, bar)
             timing["hitl_s"] = time.perf_counter() - t0
@@ -429,6 +452,9 @@ def run_protocol(
             methods = [_wait(futs, bar) for futs in method_futs]
             ceilings = [_wait([f], bar)[0] if f is not None else None for f in ceiling_futs]
             online = _wait(online_futs, bar)
+            if product_out is not None and product_futs is not None:
+                product_out["records"] = collect_product(product_futs, lambda: bar.update(1))
+                product_out["settings"] = product.to_dict()
             timing["total_protocol_s"] = time.perf_counter() - t0
     finally:
         if isinstance(pool, ProcessPoolExecutor):
@@ -483,7 +509,8 @@ def write_outputs(results: dict[str, Any], out: Path) -> dict[str, str]:
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(results, sort_keys=True, indent=1) + "\n")
     figures = write_figures(results, out)
-    (out / "report.md").write_text(render_report(results, figures))
+    report = render_report(results, figures) + render_product(results.get("product"))
+    (out / "report.md").write_text(report)
     return figures
 
 
@@ -524,10 +551,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     t0 = time.perf_counter()
     if args.sweep:
         return _main_sweep(args, settings, t0)
+    product_out: dict[str, Any] = {}
     if args.from_raw is not None:
-        records, further, online, timing = pickle.loads(args.from_raw.read_bytes())
+        records, further, online, timing = pickle.loads(args.from_raw.read_bytes())[:4]
+        product_out = (pickle.loads(args.from_raw.read_bytes())[4:] or [{}])[0]
     else:
-        records, further, online, timing = run_protocol(args, settings, retrain_config)
+        records, further, online, timing = run_protocol(args, settings, retrain_config, product_out)
     config = {
         "seeds": args.seeds,
         "further_seeds": args.further_seeds,
@@ -547,6 +576,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     sweep_path = args.out / SWEEP_FILE
     sweep = json.loads(sweep_path.read_text()) if sweep_path.is_file() else None
     results = build_results(records, args.methods, config, further, online, sweep)
+    if product_out.get("records"):
+        product_sweep_path = args.out / PRODUCT_SWEEP_FILE
+        product_sweep = (
+            json.loads(product_sweep_path.read_text()) if product_sweep_path.is_file() else None
+        )
+        results["product"] = analyse_product(
+            product_out["records"],
+            product_out["settings"],
+            records,
+            results["online"],
+            product_sweep,
+        )
     write_outputs(results, args.out)
     if args.from_raw is not None:  # a re-render: the timing is the saved run's
         (args.out / "timing.json").write_text(json.dumps(timing, sort_keys=True, indent=1) + "\n")
@@ -563,7 +604,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     timing["cpu_s"] = own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
     (args.out / "timing.json").write_text(json.dumps(timing, sort_keys=True, indent=1) + "\n")
     if args.save_raw is not None:  # saved with the finished timing, which a re-render keeps
-        args.save_raw.write_bytes(pickle.dumps((records, further, online, timing)))
+        args.save_raw.write_bytes(pickle.dumps((records, further, online, timing, product_out)))
     _print_summary(results, timing, args.out)
     return 0
 

@@ -1,0 +1,118 @@
+"""The product protocol's section of report.md (held-out ICs first, training ICs beside)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+ARM_NAMES = {
+    "off": "interventions only",
+    "Q1": "+ Q1 (random)",
+    "Q2": "+ Q2 (entropy)",
+    "Q3": "+ Q3 (uncertain x novel)",
+}
+
+
+def _iv(d: Mapping[str, Any] | None) -> str:
+    if not d:
+        return "-"
+    lo, hi = d["ci95"]
+    return f"{d['mean']:+.2f} [{lo:+.2f}, {hi:+.2f}]"
+
+
+def _arm_rows(group: Mapping[str, Any], with_q1: bool) -> list[str]:
+    budgets = list(group["arms"][next(iter(group["arms"]))])
+    head = "| arm | labels | held-out mean | x novice | vs novice (paired t) |"
+    head += " vs Q1 (paired t) |" if with_q1 else ""
+    head += " training mean | x novice | vs novice (paired t) |"
+    head += " vs Q1 (paired t) |" if with_q1 else ""
+    sep = "|" + "---|" * (head.count("|") - 1)
+    lines = [head, sep]
+    for arm, table in group["arms"].items():
+        for b in budgets:
+            row = table[b]
+            cells = [
+                f"{ARM_NAMES.get(arm, arm)} @ {b}",
+                f"{min(row['labels'])}-{max(row['labels'])}",
+            ]
+            for where in ("heldout", "final"):
+                c = row[where]
+                ratio = f"{c['ratio_to_novice']:.2f}x" if c["ratio_to_novice"] is not None else "-"
+                cells += [f"{c['mean']:.2f}", ratio, _iv(c["versus_novice"])]
+                if with_q1:
+                    cells.append(_iv(c.get("versus_Q1")) if arm != "Q1" else "(control)")
+            lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
+def _ceilings(group: Mapping[str, Any]) -> list[str]:
+    lines = ["| ceiling | held-out mean | training mean |", "|---|---|---|"]
+    nov = group["novice"]
+    lines.append(f"| novice | {nov['heldout']['mean']:.2f} | {nov['final']['mean']:.2f} |")
+    oa = group.get("overseer_alone")
+    if oa:
+        lines.append(
+            f"| overseer alone | {oa['heldout']['mean']:.2f} | {oa['final']['mean']:.2f} |"
+        )
+    for b, row in (group.get("bc_random") or {}).items():
+        lines.append(
+            f"| BC on {b} random labels ({row['heldout']['draws']} nested draws per seed) | "
+            f"{row['heldout']['mean']:.2f} | {row['final']['mean']:.2f} |"
+        )
+    return lines
+
+
+def render_product(product: Mapping[str, Any] | None) -> str:
+    """The Markdown section (empty when the product protocol did not run)."""
+    if not product:
+        return ""
+    d = product["default"]
+    out = [
+        "",
+        "## Product protocol: queries at equal label budgets (issue 19)",
+        "",
+        f"Product default: **{d['method']}** with query rule **{d['query_rule']}**, label budget "
+        f"{d['label_budget']} per seed, minimum gap {d['min_gap']}. A label is an intervention "
+        "or an answered query. Each arm flies HITL episodes with the policy of the moment "
+        "(retrained after every episode) until its largest budget; the checkpoint at budget n "
+        "is retrained on the buffer cut right after its n-th label. Evaluations: one sampled "
+        "episode per IC for every arm, ceiling and the novice (the same seeded streams). "
+        "Intervals: paired t over seeds of per-seed means over five ICs.",
+        "",
+        "### Acceptance",
+        "",
+    ]
+    for a in product["acceptance"]:
+        out.append(f"- **{a['verdict']}** - {a['criterion']}: {a['evidence']}")
+    for group, title in (
+        ("further", "Further seeds (no choice used them)"),
+        ("reported", "Reported seeds"),
+    ):
+        g = product.get(group)
+        if not g:
+            continue
+        out += [
+            "",
+            f"### {title}: {g['seeds']}",
+            "",
+            "Held-out ICs first, training ICs beside them.",
+            "",
+        ]
+        out += _arm_rows(g, with_q1="Q1" in g["arms"] and len(g["arms"]) > 1)
+        out += ["", "Ceilings and floors on the same ICs:", "", *_ceilings(g)]
+    sw = product.get("sweep")
+    if sw:
+        out += ["", f"### The product sweep (reserved seeds {sw['seeds']})", ""]
+        out.append(f"Rule of choice: {sw['rule_of_choice']}. Choice: `{sw['choice']}`.")
+        out += [
+            "",
+            "| arm | budget | mean (train+held-out) | vs Q1 (paired t) | vs novice (paired t) |",
+            "|---|---|---|---|---|",
+        ]
+        for arm, rows in sw["table"].items():
+            for b, r in rows.items():
+                vs_q1, vs_nov = _iv(r.get("versus_Q1")), _iv(r["versus_novice"])
+                out.append(f"| {arm} | {b} | {r['mean']:.2f} | {vs_q1} | {vs_nov} |")
+        check = product["choice_check"]
+        out += ["", f"Constants equal the recorded choice: **{check['matches']}**."]
+    return "\n".join(out) + "\n"

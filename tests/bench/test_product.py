@@ -1,0 +1,203 @@
+"""The product protocol: label cuts, a quick arm, its statistics, its verdicts, the sweep's
+reserved seeds and the choice check (each check shown to fail on a bad input)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+import pytest
+
+from bench.paper.product import (
+    ProductSettings,
+    cut_after_labels,
+    product_frame,
+    quick_product_settings,
+    run_product_arm,
+    run_product_novice,
+)
+from bench.paper.product_analysis import (
+    analyse_product,
+    online_target,
+    product_choice_check,
+    rule_target,
+)
+from bench.paper.product_report import render_product
+from bench.paper.product_sweep import SweepSeedError, analyse, check_reserved, main
+from bench.paper.protocol import quick_settings
+from core.buffer import HitlBuffer, HitlStep
+from core.learn.product_default import product_default, product_default_record
+
+BUDGETS = (25, 150)
+
+
+def _step(kind: str) -> HitlStep:
+    obs = np.zeros(256, np.uint8)
+    a, h = (1, 1, 0, 1), (1, 0, 1, 1)
+    if kind == "i":
+        return HitlStep(obs, a, h, h, intervened=True)
+    if kind == "q":
+        return HitlStep(obs, a, h, h, intervened=False, demonstrated=True, query_probability=0.1)
+    return HitlStep(obs, a, None, a, intervened=False)
+
+
+def test_cut_after_labels_keeps_exactly_n_labels_and_the_step_of_the_nth() -> None:
+    buf = HitlBuffer([[_step(k) for k in "aqaia"], [_step(k) for k in "qaai"]])
+    for n in (1, 2, 3, 4):
+        cut = cut_after_labels(buf, n)
+        assert cut.n_labels == n
+        last = list(cut.steps())[-1]
+        assert last.is_label  # cut right after the n-th label
+    assert cut_after_labels(buf, 99).n_steps == buf.n_steps  # fewer labels: all of it
+
+
+def test_a_quick_arm_flies_with_queries_and_holds_its_budgets() -> None:
+    from core.model import novice
+
+    novice_path = novice.novice_path()
+    settings = replace(quick_settings(), online=None)
+    product = quick_product_settings()
+    hitl = product_frame(190, settings, "conservative")
+    arm = run_product_arm(hitl, novice_path, settings, product, "Q3")
+    assert arm["method"] == product_default()[0].value
+    assert sum(e["answered"] for e in arm["episodes"]) > 0  # it asked, the overseer answered
+    for b in product.label_budgets:
+        rec = arm["budgets"][str(b)]
+        assert rec["labels"] <= b
+        assert len(rec["final"]) == len(rec["heldout"]) == 5
+    assert arm["budgets"][str(max(product.label_budgets))]["labels"] == max(product.label_budgets)
+    nov = run_product_novice(hitl, novice_path, settings)
+    assert len(nov["final"]) == len(nov["heldout"]) == 5
+
+
+def _arm(scale: float, labels: int, rng: np.random.Generator) -> dict[str, Any]:
+    return {
+        "rule": "x",
+        "method": "SPAR-Q",
+        "episodes": [],
+        "budgets": {
+            str(b): {
+                "labels": min(b, labels),
+                "final": list(scale * (10 + rng.random(5))),
+                "heldout": list(scale * (10 + rng.random(5))),
+            }
+            for b in BUDGETS
+        },
+    }
+
+
+def _records(default_scale: float, labels: int = 150) -> dict[str, list[dict[str, Any]]]:
+    rng = np.random.default_rng(0)
+    rule = product_default_record()["query_rule"]
+
+    def rec(seed: int, arms: dict[str, float]) -> dict[str, Any]:
+        return {
+            "seed": seed,
+            "novice": {"final": list(10 + rng.random(5)), "heldout": list(10 + rng.random(5))},
+            "arms": {a: _arm(s, labels, rng) for a, s in arms.items()},
+            "bc_random": None,
+        }
+
+    return {
+        "reported": [rec(s, {"off": 1.5, "Q1": default_scale, "Q3": 2.0}) for s in range(5)],
+        "further": [rec(s, {rule: default_scale}) for s in range(5, 10)],
+    }
+
+
+def _settings() -> dict[str, Any]:
+    return {**ProductSettings().to_dict(), "label_budgets": list(BUDGETS)}
+
+
+def test_the_ratio_target_holds_on_good_data_and_fails_on_bad() -> None:
+    good = analyse_product(_records(3.0), _settings(), None, None, None)
+    bad = analyse_product(_records(2.0), _settings(), None, None, None)
+    over = analyse_product(_records(3.0, labels=151), _settings(), None, None, None)
+    verdicts = [
+        {a["criterion"][:40]: a["verdict"] for a in r["acceptance"][:2]} for r in (good, bad, over)
+    ]
+    assert set(verdicts[0].values()) == {"holds"}
+    assert set(verdicts[1].values()) == {"does not hold"}  # 2x the novice: short of 2.5x
+    # 151 labels at the 150 budget would break "<= 150 labels per seed".
+    over_rec = _records(3.0, labels=151)
+    for r in over_rec["further"]:
+        for arm in r["arms"].values():
+            arm["budgets"]["150"]["labels"] = 151
+    over = analyse_product(over_rec, _settings(), None, None, None)
+    assert {a["verdict"] for a in over["acceptance"][:2]} == {"does not hold"}
+    rep = good["reported"]["arms"]["Q3"]["150"]["heldout"]
+    assert rep["versus_Q1"]["mean"] < 0 and rep["versus_novice"]["ci95"][0] > 0
+    text = render_product(good)
+    assert "Held-out ICs first" in text and "**holds**" in text
+
+
+def _online(rates: list[float], novice: list[float]) -> dict[str, Any]:
+    return {
+        "per_seed": [
+            {
+                "overseers": {
+                    "conservative": {
+                        "default_queries": {"last_two_sorties_rate": r},
+                        "novice": {"last_two_sorties_rate": n},
+                    }
+                }
+            }
+            for r, n in zip(rates, novice, strict=True)
+        ]
+    }
+
+
+def test_the_online_target_is_paired_and_fails_on_a_bad_arm() -> None:
+    novice = [0.10, 0.12, 0.08, 0.11, 0.09]
+    assert online_target(_online([0.02, 0.03, 0.01, 0.02, 0.02], novice))["verdict"] == "holds"
+    assert (
+        online_target(_online([0.09, 0.1, 0.07, 0.1, 0.08], novice))["verdict"] == "does not hold"
+    )
+    assert online_target(None)["verdict"] == "not run"
+
+
+def test_the_sweep_refuses_reported_seeds() -> None:
+    check_reserved([190, 199])
+    with pytest.raises(SweepSeedError, match=r"reserved seeds 190\.\.199"):
+        check_reserved([189, 190])
+    assert main(["--seeds", "0-4"]) == 2
+    assert main(["--seeds", "190-191", "--variants", "nonsense"]) == 2
+
+
+def _sweep_records(q3_gain: float) -> list[dict[str, Any]]:
+    rng = np.random.default_rng(1)
+    out = []
+    for s in range(190, 195):
+        arms = {}
+        for a, g in (("off", 0.0), ("Q1", 0.0), ("Q2", 0.0), ("Q3", q3_gain), ("Q1+focops", 0.0)):
+            arms[a] = _arm(1.0, 150, rng)
+            for b in arms[a]["budgets"].values():
+                b["final"] = [v + g for v in b["final"]]
+        out.append(
+            {"seed": s, "novice": {"final": [10.0] * 5, "heldout": [10.0] * 5}, "arms": arms}
+        )
+    return out
+
+
+def test_the_sweep_picks_a_rule_only_when_it_beats_q1_and_the_check_compares_constants() -> None:
+    product = replace(ProductSettings(), label_budgets=BUDGETS)
+    assert analyse(_sweep_records(0.0), product, ["focops"])["choice"]["query_rule"] == "Q1"
+    won = analyse(_sweep_records(5.0), product, ["focops"])
+    assert won["choice"]["query_rule"] == "Q3"
+    assert won["table"]["Q3"]["150"]["versus_Q1"]["ci95"][0] > 0
+    # The constants are checked against the record: a record that differs is caught.
+    rec = analyse(_sweep_records(0.0), product, ["focops"])
+    d = product_default_record()
+    rec["choice"].update(query_rule=d["query_rule"], label_budget=d["label_budget"])
+    rec["choice"]["min_gap"] = d["min_gap"]
+    rec["choice"]["retrain"] = {
+        k: product_default()[1].to_dict()[k] for k in rec["choice"]["retrain"]
+    }
+    assert product_choice_check(rec)["matches"]
+    rec["choice"]["retrain"]["lr"] = 123.0
+    assert not product_choice_check(rec)["matches"]
+    rec["seeds"] = [0, 1]
+    assert not product_choice_check(rec)["sweep_seeds_reserved"]
+    assert product_choice_check(None)["matches"] is False
+    # The rule target: Q1 as the default holds; another rule must beat Q1.
+    assert rule_target(won)["verdict"] == "holds"
