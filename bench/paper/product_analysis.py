@@ -235,7 +235,10 @@ def analyse_product(
         if recs:
             out[group] = group_view(recs, budgets, alone)
     rule = out["default"]["query_rule"]
+    # The default's budget; a run without it (--quick's tiny budgets) checks its largest.
     top = int(out["default"]["label_budget"])
+    if top not in budgets:
+        top = max(budgets)
     acceptance: list[dict[str, Any]] = []
     further = out.get("further")
     if further and rule in further["arms"] and str(top) in further["arms"][rule]:
