@@ -38,6 +38,7 @@ from core.actions import NOOP, Action
 from core.buffer import HitlBuffer, HitlStep
 from core.learn import Method, RetrainConfig, build_batch, product_default, retrain
 from core.learn.behaviour_cloning import clone_overseer, labelled_buffer
+from core.learn.product_default import spar_ha_config
 from core.learn.retrain_types import RetrainDivergedError
 from core.model import RiverNet, RiverNetConfig
 from core.model.checkpoint import Checkpoint, load_checkpoint
@@ -159,9 +160,12 @@ def make_overseer(
 
 
 def method_config(method: str, retrain_config: RetrainConfig) -> RetrainConfig:
-    """The product default keeps its own config; the paper's methods share the bench's."""
+    """The product default keeps its own config, SPAR-HA (the previous default) the budget
+    its sweep chose; the paper's methods share the bench's."""
     if method == PRODUCT_DEFAULT:
         return product_default()[1]
+    if method == Method.SPAR_HA.value:
+        return spar_ha_config()
     return retrain_config
 
 

@@ -15,7 +15,11 @@ from dataclasses import dataclass, fields, replace
 from typing import Any, Final
 
 from core.learn.methods import Method
-from core.learn.product_default import PRODUCT_DEFAULT_METHOD, product_default_config
+from core.learn.product_default import (
+    PRODUCT_DEFAULT_METHOD,
+    product_default_config,
+    spar_ha_config,
+)
 from core.learn.retrain_types import RetrainConfig, RetrainConfigError
 
 # Ceilings a queued job may ask for: a bigger budget is almost surely a typo, and one job
@@ -36,7 +40,11 @@ class RetrainSpec:
 
 def method_defaults(method: Method) -> RetrainConfig:
     """The hyperparameters a method runs with when a job overrides none."""
-    return product_default_config() if method is PRODUCT_DEFAULT_METHOD else RetrainConfig()
+    if method is PRODUCT_DEFAULT_METHOD:
+        return product_default_config()
+    if method is Method.SPAR_HA:  # the previous default keeps the budget its sweep chose
+        return spar_ha_config()
+    return RetrainConfig()
 
 
 def resolve_retrain_spec(

@@ -87,7 +87,7 @@ def test_online_mode_retrains_promotes_and_the_same_sortie_flies_the_new_weights
         assert first.result_checkpoint_id is not None
         assert first.config["gate"] == "full" and first.config["auto_promote"] is True
         assert first.config["promote_only_if_decisive"] is False  # nothing promoted before it
-        assert first.method == "SPAR-HA" and first.priority > 0
+        assert first.method == "SPAR-Q" and first.priority > 0
         assert sortie_id in first.sortie_ids
         candidate = get_checkpoint(s, first.result_checkpoint_id)
         report = candidate.gate_report

@@ -53,7 +53,7 @@ def _run_one(store: Store) -> JobOutcome:
 def test_a_job_stores_a_gated_candidate_with_lineage_progress_and_shadow_figures(store):
     with store.sessions() as s:
         job = queue_retrain(s, sortie_ids=store.trained, hyperparams={"epochs": 4})
-    assert job.method == "SPAR-HA" and job.config["retrain"]["epochs"] == 4
+    assert job.method == "SPAR-Q" and job.config["retrain"]["epochs"] == 4
     assert _run_one(store) is JobOutcome.SUCCEEDED
     with store.sessions() as s:
         done = get_job(s, job.id)
