@@ -155,7 +155,7 @@ def test_default_names_the_product_default_and_reported_seeds_avoid_the_reserved
         ["--methods", "IWR,default,SPAR-HA", "--novice", str(checkpoint)]
     )
     args = validate(ns)
-    assert args.methods == ["IWR", "SPAR-HA"]
+    assert args.methods == ["IWR", "SPAR-Q", "SPAR-HA"]  # default = SPAR-Q (issue 19)
     assert args.seeds == [0, 1, 2, 3, 4] and args.further_seeds == [5, 6, 7, 8, 9]
     assert not set(args.seeds + args.further_seeds) & set(RESERVED_SEEDS)
     sweep = validate(

@@ -10,7 +10,17 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
-METHODS = ["SPAR-H", "SPAR-P", "SPAR-R", "SPAR-D", "IWR", "HG-DAgger", "COACH", "SPAR-HA"]
+METHODS = [
+    "SPAR-H",
+    "SPAR-P",
+    "SPAR-R",
+    "SPAR-D",
+    "IWR",
+    "HG-DAgger",
+    "COACH",
+    "SPAR-HA",
+    "SPAR-Q",
+]
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
 
@@ -32,7 +42,7 @@ def test_quick_run_writes_report_and_is_deterministic(tmp_path):
     assert sweep.returncode == 0, sweep.stderr
     assert "product default choice" in sweep.stdout
     swept = json.loads((a / "sweep.json").read_text())
-    assert swept["seeds"] == [190] and swept["choice"]["method"] == "SPAR-HA"
+    assert swept["seeds"] == [190] and swept["choice"]["method"] == "SPAR-Q"
     assert (a / "sweep.png").read_bytes()[:4] == b"\x89PNG"
     b.mkdir()
     (b / "sweep.json").write_bytes((a / "sweep.json").read_bytes())
@@ -53,7 +63,11 @@ def test_quick_run_writes_report_and_is_deterministic(tmp_path):
 
     results = json.loads((a / "results.json").read_text())
     assert results["methods"] == METHODS
-    assert results["config"]["product_default"]["method"] == "SPAR-HA"
+    assert results["config"]["product_default"]["method"] == "SPAR-Q"
+    # The product protocol (issue 19) ran its arms and checked its choice.
+    assert set(results["product"]["reported"]["arms"]) == {"off", "Q1", "Q2", "Q3"}
+    assert results["product"]["further"]["labels_per_seed"]
+    assert "Product protocol" in (a / "report.md").read_text()
     assert results["sweep"]["seeds_disjoint"] and results["further"]
     assert sorted(results["by_overseer"]) == ["attentive", "conservative"]  # keys are sorted
     for g in results["by_overseer"].values():

@@ -239,7 +239,7 @@ def test_online_retrains_only_on_windows_with_interventions(checkpoint, settings
         ) / sum(s["steps"] for s in last)
     # SPAR-H retrains with the config the bench was given, the product default with its own.
     assert {c for m, c in configs if m == "SPAR-H"} == {given}
-    assert {c for m, c in configs if m == "SPAR-HA"} == {product_default_config()}
+    assert {c for m, c in configs if m == "SPAR-Q"} == {product_default_config()}
 
 
 def _record_overseers(monkeypatch, module) -> list[OverseerConfig]:

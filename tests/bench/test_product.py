@@ -201,3 +201,36 @@ def test_the_sweep_picks_a_rule_only_when_it_beats_q1_and_the_check_compares_con
     assert product_choice_check(None)["matches"] is False
     # The rule target: Q1 as the default holds; another rule must beat Q1.
     assert rule_target(won)["verdict"] == "holds"
+
+
+def test_the_online_arm_with_queries_asks_and_retrains() -> None:
+    from bench.paper.product_main import run_online_product
+    from core.model import novice
+
+    rec = run_online_product(0, novice.novice_path(), quick_settings())
+    arms = rec["overseers"]["conservative"]
+    assert set(arms) == {"novice", "default_queries"}
+    asked = arms["default_queries"]
+    assert sum(s["answered_queries"] for s in asked["sorties"]) > 0
+    assert asked["retrains"] > 0 and arms["novice"]["retrains"] == 0
+    assert 0.0 <= asked["last_two_sorties_rate"] <= 1.0
+
+
+@pytest.mark.slow
+def test_product_main_quick_writes_results_report_and_refuses_reserved_seeds(tmp_path) -> None:
+    from bench.paper.product_main import main as product_main
+
+    assert product_main(["--quick", "--seeds", "190-190", "--out", str(tmp_path)]) == 2
+    code = product_main(
+        ["--quick", "--seeds", "0-0", "--further-seeds", "1-1", "--out", str(tmp_path)]
+    )
+    assert code == 0
+    import json
+
+    res = json.loads((tmp_path / "product_results.json").read_text())
+    assert res["default"]["method"] == "SPAR-Q"
+    assert set(res["reported"]["arms"]) == {"off", "Q1", "Q2", "Q3"}
+    assert res["reported"]["bc_random"]["3"]["heldout"]["draws"] == 3
+    assert res["further"]["labels_per_seed"]
+    assert len(res["acceptance"]) == 5
+    assert "Product protocol" in (tmp_path / "product_report.md").read_text()
