@@ -21,7 +21,7 @@ def _iv(d: Mapping[str, Any] | None) -> str:
 
 
 def _arm_rows(group: Mapping[str, Any], with_q1: bool) -> list[str]:
-    budgets = list(group["arms"][next(iter(group["arms"]))])
+    budgets = sorted(group["arms"][next(iter(group["arms"]))], key=int)
     head = "| arm | labels | held-out mean | x novice | vs novice (paired t) |"
     head += " vs Q1 (paired t) |" if with_q1 else ""
     head += " training mean | x novice | vs novice (paired t) |"
@@ -54,7 +54,7 @@ def _ceilings(group: Mapping[str, Any]) -> list[str]:
         lines.append(
             f"| overseer alone | {oa['heldout']['mean']:.2f} | {oa['final']['mean']:.2f} |"
         )
-    for b, row in (group.get("bc_random") or {}).items():
+    for b, row in sorted((group.get("bc_random") or {}).items(), key=lambda kv: int(kv[0])):
         lines.append(
             f"| BC on {b} random labels ({row['heldout']['draws']} nested draws per seed) | "
             f"{row['heldout']['mean']:.2f} | {row['final']['mean']:.2f} |"
@@ -110,7 +110,7 @@ def render_product(product: Mapping[str, Any] | None) -> str:
             "|---|---|---|---|---|",
         ]
         for arm, rows in sw["table"].items():
-            for b, r in rows.items():
+            for b, r in sorted(rows.items(), key=lambda kv: int(kv[0])):
                 vs_q1, vs_nov = _iv(r.get("versus_Q1")), _iv(r["versus_novice"])
                 out.append(f"| {arm} | {b} | {r['mean']:.2f} | {vs_q1} | {vs_nov} |")
         check = product["choice_check"]
