@@ -234,3 +234,15 @@ def test_product_main_quick_writes_results_report_and_refuses_reserved_seeds(tmp
     assert res["further"]["labels_per_seed"]
     assert len(res["acceptance"]) == 5
     assert "Product protocol" in (tmp_path / "product_report.md").read_text()
+
+
+def test_the_rule_target_fails_when_a_non_control_default_does_not_beat_q1(monkeypatch) -> None:
+    import bench.paper.product_analysis as pa
+
+    product = replace(ProductSettings(), label_budgets=BUDGETS)
+    tie = analyse(_sweep_records(0.0), product, ["focops"])
+    won = analyse(_sweep_records(5.0), product, ["focops"])
+    monkeypatch.setattr(pa, "product_default_record", lambda: {"query_rule": "Q3"})
+    assert pa.rule_target(tie)["verdict"] == "does not hold"
+    assert pa.rule_target(won)["verdict"] == "holds"
+    assert pa.rule_target(None)["verdict"] == "does not hold"
