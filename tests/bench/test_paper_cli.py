@@ -127,7 +127,7 @@ def test_mistake_options_reach_the_recorded_settings(checkpoint, tmp_path, monke
 
     seen = []
 
-    def fake_run_protocol(args, settings, retrain_config):
+    def fake_run_protocol(args, settings, retrain_config, product_out=None):
         seen.append(settings)
         raise _StopError  # no work: only what main hands the protocol matters here
 
