@@ -281,7 +281,8 @@ def test_mistake_rate_reaches_every_online_overseer(checkpoint, settings, monkey
     assert list(out["overseers"]) == ["conservative", "attentive"]
     assert settings.online is not None
     # every arm, every sortie, every overseer model
-    assert len(configs) == 3 * settings.online.n_sorties * len(settings.overseer_models)
+    n_arms = len(bench.paper.online.ONLINE_ARMS)  # 4 since issue 19: + default with queries
+    assert len(configs) == n_arms * settings.online.n_sorties * len(settings.overseer_models)
     assert all(c.mistake_rate == 1.0 and c.mistake_kind == "miss" for c in configs)
     for rec in out["overseers"].values():
         for arm in ("spar_h", "default", "novice"):
