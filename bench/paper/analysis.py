@@ -10,14 +10,16 @@ Definitions (also printed in the report):
 - final ``mean``: mean over seeds of the per-seed mean episodic reward of Cp4 over the
   five ICs; ``std``: the paper's error bar, the standard deviation over the five ICs,
   averaged over seeds; ``std_across_seeds``: spread of the per-seed means; ``ci95``:
-  percentile bootstrap interval of the mean, resampling seeds.
+  Student t interval of the mean over seeds (no resampling: one statistic, one interval).
 - per-checkpoint ``mean``/``std``/``ci95`` at Cp_i: over seeds, of the reward of Cp_i on IC i.
-- SPAR-R is "flat" when the 95 % bootstrap interval of its per-checkpoint gain over the
-  novice (pooled over seeds x checkpoints) contains zero.
-- comparisons between two methods are paired: the bootstrap CI95 of the per-seed
+- SPAR-R is "flat" when the t interval of its per-seed mean per-checkpoint gain over the
+  novice lies within +-10 % of the novice's mean (an equivalence test).
+- comparisons between two methods are paired: the paired t CI95 of the per-seed
   difference of final means (same seeds, same ICs, same sampling streams); a verdict is
   "holds" when that interval lies on the claimed side of zero, "does not hold" when it
-  lies on the other side, "inconclusive" when it spans zero.
+  lies on the other side, "inconclusive" when it spans zero. The acceptance targets are
+  judged on the same paired intervals, never on two intervals' overlap.
+- a table, and a paired difference, only combine evaluations of one episode count per IC.
 """
 
 from __future__ import annotations
@@ -27,6 +29,8 @@ from typing import Any
 
 import numpy as np
 
+from bench.paper.at_best import at_best
+from bench.paper.budget_tables import default_at_budget, sample_efficiency
 from bench.paper.claims import (
     ONLINE_TARGET_FRACTION,
     TARGET_INTERVENTIONS,
@@ -39,20 +43,18 @@ from bench.paper.evaluations import (
     CEILINGS,
     NOVICE,
     AnalysisError,
+    ceiling_episodes,
     ceilings,
-    ci_seed,
-    default_at_budget,
     final,
     gap_closed,
     heldout,
     per_checkpoint,
     ranking,
-    sample_efficiency,
     summary_dict,
     table1,
     versus_novice,
 )
-from bench.paper.stats import direction_verdict, moving_average, paired_difference
+from bench.paper.stats import direction_verdict, moving_average, paired_t_interval
 
 
 def _online_arm(arm_rec: Mapping[str, Any], window: int, keep_xy: bool) -> dict[str, Any]:
@@ -112,11 +114,7 @@ def online(seeds: Sequence[Mapping[str, Any]] | None, window: int) -> dict[str, 
                 continue
             rates = [e[arm]["last_two_sorties_rate"] for e in per_seed]
             # The target: rate <= f x the novice's, i.e. rate - f x novice <= 0 per seed.
-            d = paired_difference(
-                rates,
-                [ONLINE_TARGET_FRACTION * v for v in novice],
-                seed=ci_seed("online", model, arm, "target"),
-            )
+            d = paired_t_interval(rates, [ONLINE_TARGET_FRACTION * v for v in novice])
             group["versus_novice"][arm] = {
                 "mean_rate": float(np.mean(rates)),
                 "novice_mean_rate": float(np.mean(novice)),
@@ -177,8 +175,35 @@ def reward_estimates(seeds: Sequence[Mapping[str, Any]]) -> dict[str, Any] | Non
     return out
 
 
+# The share of approved steps flying the overseer's own motion is judged against a half:
+# above it, an anchor on approvals mostly teaches the overseer's choice.
+AGREEMENT_HALF = 0.5
+
+
+def approved_agreement(table: Mapping[str, Any]) -> dict[str, Any] | None:
+    """Per-seed ``approved_label_agreement`` (motion flown vs the overseer's motion), its t
+    interval over seeds and the verdict on "more than half of the approved steps"."""
+    vals = [
+        float(p["approved_label_agreement"])
+        for p in table["per_seed"]
+        if p.get("approved_label_agreement") is not None
+    ]
+    if not vals:
+        return None
+    d = paired_t_interval(vals, [AGREEMENT_HALF] * len(vals))
+    return {
+        **summary_dict(vals, "approved_label_agreement"),
+        "per_seed": vals,
+        "threshold": AGREEMENT_HALF,
+        "verdict": direction_verdict(d),
+    }
+
+
 def analyse_group(
-    seeds: Sequence[Mapping[str, Any]], methods: Sequence[str], budgets: Sequence[int]
+    seeds: Sequence[Mapping[str, Any]],
+    methods: Sequence[str],
+    budgets: Sequence[int],
+    best_budgets: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Everything about one overseer model's reported seeds."""
     for rec in seeds:
@@ -190,8 +215,14 @@ def analyse_group(
     est = reward_estimates(seeds)
     ceil = ceilings(seeds)
     ho = heldout(seeds, methods)
+    # The methods and the novice on the training ICs at the ceilings' episode count, so
+    # the ceilings' table and its paired differences never mix evaluations.
+    k = ceiling_episodes(seeds)
+    base = final(seeds, methods, k) if ceil and k is not None else fin
+    t1 = table1(seeds)
     return {
-        "table1": table1(seeds),
+        "table1": t1,
+        "approved_label_agreement": approved_agreement(t1),
         "per_checkpoint": ckpt,
         "final": fin,
         "ranking": ranking(fin, methods),
@@ -199,11 +230,13 @@ def analyse_group(
         "heldout": ho,
         "heldout_versus_novice": versus_novice(ho, [*methods, *CEILINGS], "heldout"),
         "ceilings": ceil,
-        "ceilings_versus_novice": versus_novice({**fin, **(ceil or {})}, CEILINGS, "ceil"),
-        "gap_closed": gap_closed(fin, ceil, methods),
+        "ceilings_baseline": base,
+        "ceilings_versus_novice": versus_novice({**base, **(ceil or {})}, CEILINGS, "ceil"),
+        "gap_closed": gap_closed(base, ceil, methods),
         "sample_efficiency": sample_efficiency(seeds, methods, budgets),
         "claims": claims(fin, ckpt, methods) + reward_claims(est),
         "reward_estimates": est,
+        "at_best": at_best(seeds, methods, fin, ckpt, best_budgets),
         "seeds": [{k: v for k, v in rec.items() if k != "reward_estimates"} for rec in seeds],
     }
 
@@ -251,9 +284,12 @@ def build_results(
         # The first model runs every method; a later one may run a subset
         # (ProtocolSettings.model_methods), the same on every seed.
         names = list(methods) if k == 0 else [m for m in methods if m in recs[0]["methods"]]
-        by[model] = {"methods": names, **analyse_group(recs, names, budgets)}
+        best = config.get("best_budgets") if k == 0 else None
+        by[model] = {"methods": names, **analyse_group(recs, names, budgets, best)}
         by[model]["default_at_budget"] = (
-            default_at_budget(recs, default, TARGET_INTERVENTIONS) if default in names else None
+            default_at_budget(recs, default, TARGET_INTERVENTIONS, TARGET_RATIO)
+            if default in names
+            else None
         )
     further_out: dict[str, Any] = {}
     for model, recs in (further or {}).items():
@@ -267,7 +303,9 @@ def build_results(
             "versus_novice": versus_novice(fin, names, "further"),
             "heldout": heldout(recs, names),
             "hitl": [{"seed": r["seed"], **r["hitl"]["overall"]} for r in recs],
-            "default_at_budget": default_at_budget(recs, default, TARGET_INTERVENTIONS)
+            "default_at_budget": default_at_budget(
+                recs, default, TARGET_INTERVENTIONS, TARGET_RATIO
+            )
             if default in names
             else None,
         }

@@ -3,9 +3,10 @@
 Each paper claim is one small function from the analysed numbers to a verdict and the
 evidence behind it; a table of claims drives them (``RANKING_CLAIMS`` for the final
 ranking, ``REWARD_CLAIMS`` for the reward estimator), so a claim is added by writing its
-function and one table row. A verdict is holds / does not hold / inconclusive (the CI95
-of the paired per-seed difference spans zero) / not tested (a method the claim names was
-not run); ``holds`` is True / False / None accordingly.
+function and one table row. A verdict is holds / does not hold / inconclusive (the paired
+t CI95 of the per-seed difference spans zero) / not tested (a method the claim names was
+not run); ``holds`` is True / False / None accordingly. Every interval is a paired t
+interval over seeds (``bench.paper.stats``), the acceptance targets' too.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from bench.paper.evaluations import PAPER_METHODS, ci_seed, paired, ranking
+from bench.paper.evaluations import NOVICE, PAPER_METHODS, paired, ranking
 from bench.paper.stats import (
     FAILS,
     HOLDS,
@@ -23,7 +24,8 @@ from bench.paper.stats import (
     Summary,
     Verdict,
     direction_verdict,
-    paired_difference,
+    paired_t_interval,
+    within_verdict,
 )
 
 TARGET_RATIO = 2.5  # issue 9: the product default's final mean >= 2.5x the novice's
@@ -36,7 +38,7 @@ def _fmt(x: float) -> str:
 
 
 def _show(d: Summary) -> str:
-    return f"{_fmt(d.mean)} (CI95 [{_fmt(d.ci95[0])}, {_fmt(d.ci95[1])}])"
+    return f"{_fmt(d.mean)} (t CI95 [{_fmt(d.ci95[0])}, {_fmt(d.ci95[1])}])"
 
 
 def _verdict_fields(c: dict[str, Any], verdict: Verdict) -> None:
@@ -84,11 +86,7 @@ def spar_h_lowest_std(r: Ranking) -> tuple[Verdict, str]:
     other method's."""
     std = {m: r.final[m]["std"] for m in r.paper}
     low = min(r.rivals("SPAR-H"), key=lambda m: std[m])
-    d = paired_difference(
-        r.final[low]["per_seed_std"],
-        r.final["SPAR-H"]["per_seed_std"],
-        seed=ci_seed("claim", "std", low),
-    )
+    d = paired_t_interval(r.final[low]["per_seed_std"], r.final["SPAR-H"]["per_seed_std"])
     return direction_verdict(d), (
         f"SPAR-H std {_fmt(std['SPAR-H'])} vs lowest other {low} {_fmt(std[low])}; "
         f"paired per-seed difference ({low} minus SPAR-H) {_show(d)}"
@@ -116,14 +114,25 @@ def spar_p_second(r: Ranking) -> tuple[Verdict, str]:
     )
 
 
+# "Flat" = a per-checkpoint gain smaller than this share of the novice's mean reward, in
+# either direction (fixed before any run): an interval that merely contains zero shows no
+# absence of a gain, so the claim is judged as an equivalence.
+FLAT_MARGIN = 0.1
+
+
 def spar_r_flat(r: Ranking) -> tuple[Verdict, str]:
-    """SPAR-R flat in its per-checkpoint gain over the novice (evaluation 1)."""
+    """SPAR-R flat in its per-checkpoint gain over the novice (evaluation 1): the t CI95
+    of the per-seed mean gain lies within +-``FLAT_MARGIN`` x the novice's mean."""
     g = r.per_checkpoint["SPAR-R"]["gain_over_novice"]
     lo, hi = g["ci95"]
-    # A claim of no effect: it holds while the interval contains zero.
-    return HOLDS if lo <= 0.0 <= hi else FAILS, (
+    margin = FLAT_MARGIN * abs(float(r.per_checkpoint["SPAR-R"]["novice_mean"]))
+    d = Summary(g["n"], g["mean"], g["std"], (lo, hi))
+    verdict = within_verdict(d, margin) if margin > 0 else INCONCLUSIVE
+    return verdict, (
         f"mean gain of SPAR-R's Cp_i over the novice on IC i: {_fmt(g['mean'])} "
-        f"(CI95 [{_fmt(lo)}, {_fmt(hi)}], n={g['n']} seed x checkpoint pairs)"
+        f"(t CI95 [{_fmt(lo)}, {_fmt(hi)}] over {g['n']} seeds, each seed's mean over its "
+        f"checkpoints); flat means within +-{_fmt(margin)} ({FLAT_MARGIN:g} x the novice's "
+        "mean)"
     )
 
 
@@ -298,6 +307,39 @@ def reward_claims(est: Mapping[str, Any] | None) -> list[dict[str, Any]]:
 # ---------------------------------------------------------------- issue 9's targets
 
 
+def ratio_target_verdict(d: Mapping[str, Any]) -> Verdict:
+    """The ratio target from ``default_at_budget``'s record: the ratio of means at least
+    the target and the paired t CI95 of the per-seed difference to the novice above zero.
+
+    holds: both; does not hold: the ratio is short of the target or the difference is
+    clearly below zero; inconclusive: the ratio is met but the paired interval spans
+    zero (the seeds disagree on the sign)."""
+    ratio = d["ratio"]
+    diff = d["paired_difference"]
+    if ratio is None or ratio < d["target_ratio"] or diff["verdict"] == FAILS:
+        return FAILS
+    return HOLDS if diff["verdict"] == HOLDS else INCONCLUSIVE
+
+
+def target_verdict(d: Mapping[str, Any], default: str, which: str, model: str) -> dict[str, Any]:
+    """One ratio-target row of the acceptance list, evidence included."""
+    diff, to_target = d["paired_difference"], d["difference_to_target"]
+    ratio = _fmt(d["ratio"]) if d["ratio"] is not None else "n/a"
+    return {
+        "id": f"default_{TARGET_RATIO}x_{which}_{model}",
+        "criterion": f"{default} final mean >= {TARGET_RATIO}x the novice's, paired t CI95 of "
+        f"the per-seed difference above zero, <= {TARGET_INTERVENTIONS} interventions per "
+        f"seed ({which} seeds, {model} overseer)",
+        "verdict": ratio_target_verdict(d),
+        "evidence": f"{default} {_fmt(d['mean'])} vs {NOVICE} {_fmt(d['novice_mean'])} "
+        f"({d['episodes']} episode(s) per IC): ratio {ratio}; paired difference "
+        f"{_fmt(diff['mean'])} (t CI95 [{_fmt(diff['ci95'][0])}, {_fmt(diff['ci95'][1])}]); "
+        f"difference to {TARGET_RATIO}x the novice {_fmt(to_target['mean'])} (t CI95 "
+        f"[{_fmt(to_target['ci95'][0])}, {_fmt(to_target['ci95'][1])}]); interventions used "
+        f"per seed {d['interventions_used']}",
+    }
+
+
 def acceptance(
     by_overseer: Mapping[str, Any],
     further: Mapping[str, Any],
@@ -311,21 +353,7 @@ def acceptance(
     for which, model, d in groups:
         if d is None:
             continue
-        ok = d["ratio"] is not None and d["ratio"] >= TARGET_RATIO and not d["ci95_overlap"]
-        out.append(
-            {
-                "id": f"default_{TARGET_RATIO}x_{which}_{model}",
-                "criterion": f"{default} final mean >= {TARGET_RATIO}x the novice's, CI95 not "
-                f"overlapping, <= {TARGET_INTERVENTIONS} interventions per seed ({which} "
-                f"seeds, {model} overseer)",
-                "verdict": HOLDS if ok else FAILS,
-                "evidence": f"{default} {_fmt(d['mean'])} (CI95 [{_fmt(d['ci95'][0])}, "
-                f"{_fmt(d['ci95'][1])}]) vs novice {_fmt(d['novice_mean'])} (CI95 "
-                f"[{_fmt(d['novice_ci95'][0])}, {_fmt(d['novice_ci95'][1])}]): ratio "
-                + (_fmt(d["ratio"]) if d["ratio"] is not None else "n/a")
-                + f"; interventions used per seed {d['interventions_used']}",
-            }
-        )
+        out.append(target_verdict(d, default, which, model))
     for model, g in (onl or {}).get("by_overseer", {}).items():
         v = g["versus_novice"].get("default")
         if v is None:
@@ -339,7 +367,7 @@ def acceptance(
                 "verdict": v["verdict"],
                 "evidence": f"{default} {_fmt(v['mean_rate'])} vs novice "
                 f"{_fmt(v['novice_mean_rate'])}; per-seed rate minus {v['fraction']} x "
-                f"novice's: {_fmt(dd['mean'])} (CI95 [{_fmt(dd['ci95'][0])}, "
+                f"novice's: {_fmt(dd['mean'])} (paired t CI95 [{_fmt(dd['ci95'][0])}, "
                 f"{_fmt(dd['ci95'][1])}])",
             }
         )

@@ -3,14 +3,22 @@
 Per overseer model: the HITL table (Table 1), evaluation 1 (Cp_i on IC i), evaluation 2
 (Cp4 on the five ICs), the held-out river, the ceilings (the overseer alone, behaviour
 cloning of it) and the share of the gap to them each method closes, the paired
-differences against the novice, and the final reward per intervention budget. Every
-bootstrap interval is seeded from the statistic's name (``ci_seed``), so a re-render of
-the same records gives the same bytes.
+differences against the novice, and the final reward per intervention budget.
+
+Every interval is a t interval (``bench.paper.stats``): one-sample on a mean over seeds,
+paired on per-seed differences. None draws from a stream, so one statistic has one
+interval in every table (the novice's interval is the same everywhere it appears) and a
+re-render of the same records gives the same bytes.
+
+Episode counts: an evaluation averages ``k`` sampled episodes per IC, the first ``k`` of
+the same seeded streams. A table or a paired difference only ever combines evaluations
+of one ``k`` (``one_episode_count``); the protocol records every episode of the main
+evaluations (``final_episodes``, ``novice_episodes``), so the full run can be shown
+beside the budget cuts at the cuts' ``k``.
 """
 
 from __future__ import annotations
 
-import zlib
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -18,11 +26,11 @@ import numpy as np
 
 from bench.paper.stats import (
     Summary,
-    bootstrap_ci95,
     direction_verdict,
-    paired_difference,
+    paired_t_interval,
     sample_std,
     summarise,
+    t_interval,
 )
 
 NOVICE = "novice"
@@ -46,15 +54,46 @@ class AnalysisError(ValueError):
     """Raw seed records that do not fit together (different methods, missing fields)."""
 
 
-def ci_seed(*parts: str) -> int:
-    """The bootstrap seed of the statistic named by ``parts``."""
-    # A stable (process-independent) seed per statistic, unlike Python's salted hash().
-    return zlib.crc32("/".join(parts).encode())
+def summary_dict(values: Sequence[float] | np.ndarray, *name: str) -> dict[str, Any]:
+    """``summarise`` of ``values`` as a JSON-ready record. ``name`` names the statistic at
+    the call site; a t interval draws from no stream, so nothing is seeded from it."""
+    return summarise(values).to_dict()
 
 
-def summary_dict(values: Sequence[float] | np.ndarray, *parts: str) -> dict[str, Any]:
-    """``summarise`` of ``values`` as a JSON-ready record, seeded by the statistic's name."""
-    return summarise(values, seed=ci_seed(*parts)).to_dict()
+def one_episode_count(counts: Mapping[str, int | None], what: str) -> int:
+    """The one episode count per IC shared by every evaluation of a table (``counts``
+    maps each cell to its count); ``AnalysisError`` if they differ or one is unknown.
+
+    A table that mixed them would compare a mean over k episodes with one over k' != k:
+    different noise, and (on a budget table) a budget effect that is an evaluation one."""
+    seen = set(counts.values())
+    if len(seen) != 1 or None in seen:
+        shown = ", ".join(f"{k}: {v}" for k, v in counts.items())
+        raise AnalysisError(f"{what} would mix evaluations of different episode counts ({shown})")
+    (k,) = seen
+    assert k is not None
+    return int(k)
+
+
+def first_episodes(per_ic: Sequence[Sequence[float]], k: int, what: str) -> list[float]:
+    """Per IC, the mean of the first ``k`` recorded episodes (the evaluation at ``k``)."""
+    if any(len(eps) < k for eps in per_ic):
+        raise AnalysisError(f"{what}: fewer than {k} episodes recorded per IC")
+    return [float(np.mean(eps[:k])) for eps in per_ic]
+
+
+def novice_at(rec: Mapping[str, Any], k: int) -> list[float]:
+    """The novice on the seed's five ICs, evaluated at ``k`` episodes per IC."""
+    if "novice_episodes" not in rec:
+        raise AnalysisError(f"seed {rec['seed']}: the novice's episodes were not recorded")
+    return first_episodes(rec["novice_episodes"], k, f"seed {rec['seed']} novice")
+
+
+def final_at(rec: Mapping[str, Any], res: Mapping[str, Any], k: int, name: str) -> list[float]:
+    """A method's Cp4 (``res``) on the seed's five ICs, evaluated at ``k`` episodes per IC."""
+    if "final_episodes" not in res:
+        raise AnalysisError(f"seed {rec['seed']}: {name}'s Cp4 episodes were not recorded")
+    return first_episodes(res["final_episodes"], k, f"seed {rec['seed']} {name}")
 
 
 def table1(seeds: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
@@ -95,21 +134,24 @@ def per_checkpoint(seeds: Sequence[Mapping[str, Any]], methods: Sequence[str]) -
             "reward": rewards.tolist(),
             "mean": rewards.mean(axis=0).tolist(),
             "std": [sample_std(rewards[:, i]) for i in range(rewards.shape[1])],
-            "ci95": [
-                list(bootstrap_ci95(rewards[:, i], seed=ci_seed("per_checkpoint", name, str(i))))
-                for i in range(rewards.shape[1])
-            ],
+            "ci95": [list(t_interval(rewards[:, i])) for i in range(rewards.shape[1])],
         }
         if name != NOVICE:
-            gain = rewards - novice  # (S, 5)
-            entry["gain_over_novice"] = summary_dict(gain.ravel(), "gain", name)
+            # One gain per seed (its mean over the checkpoints): the seeds are the
+            # independent units; the checkpoints of one seed share its river and buffer.
+            gain = (rewards - novice).mean(axis=1)  # (S,)
+            entry["gain_over_novice"] = summary_dict(gain, "gain", name)
+            entry["novice_mean"] = float(novice.mean())
             entry["checkpoints_above_novice"] = int((rewards.mean(0) > novice.mean(0)).sum())
         out[name] = entry
     return out
 
 
-def reward_stats(rewards_list: Sequence[Sequence[float]], *parts: str) -> dict[str, Any]:
-    """Rewards (seeds x ICs): per-seed means and stds, their means, the CI95 over seeds."""
+def reward_stats(
+    rewards_list: Sequence[Sequence[float]], *name: str, episodes: int | None = None
+) -> dict[str, Any]:
+    """Rewards (seeds x ICs): per-seed means and stds, their means, the t CI95 over seeds,
+    and the episodes per IC each reward averages (None: not recorded)."""
     rewards = np.array(rewards_list, dtype=np.float64)  # (S, ICs)
     seed_means = rewards.mean(axis=1)  # (S,)
     seed_stds = np.array([sample_std(r) for r in rewards])  # (S,)
@@ -120,19 +162,54 @@ def reward_stats(rewards_list: Sequence[Sequence[float]], *parts: str) -> dict[s
         "mean": float(seed_means.mean()),
         "std": float(seed_stds.mean()),
         "std_across_seeds": sample_std(seed_means),
-        "ci95": list(bootstrap_ci95(seed_means, seed=ci_seed(*parts))),
+        "ci95": list(t_interval(seed_means)),
+        "episodes": episodes,
     }
 
 
-def final(seeds: Sequence[Mapping[str, Any]], methods: Sequence[str]) -> dict[str, Any]:
-    """Evaluation 2: Cp4 on all five ICs; mean, std (over ICs), CI95 (over seeds)."""
+def _count(per_ic: Sequence[Sequence[float]] | None) -> int | None:
+    """Episodes per IC of a recorded per-episode evaluation (None if not recorded)."""
+    if not per_ic:
+        return None
+    counts = {len(eps) for eps in per_ic}
+    return counts.pop() if len(counts) == 1 else None
+
+
+def _main_count(seeds: Sequence[Mapping[str, Any]], name: str) -> int | None:
+    counts = {
+        _count(
+            rec.get("novice_episodes")
+            if name == NOVICE
+            else rec["methods"][name].get("final_episodes")
+        )
+        for rec in seeds
+    }
+    return counts.pop() if len(counts) == 1 else None
+
+
+def final(
+    seeds: Sequence[Mapping[str, Any]], methods: Sequence[str], episodes: int | None = None
+) -> dict[str, Any]:
+    """Evaluation 2: Cp4 on all five ICs; mean, std (over ICs), CI95 (over seeds).
+
+    ``episodes`` None: the evaluation as flown (``eval_episodes`` per IC); k: the first k
+    recorded episodes per IC, to sit beside evaluations flown with k."""
     out: dict[str, Any] = {}
     for name in [NOVICE, *methods]:
-        if name == NOVICE:
-            rewards = [rec["novice"] for rec in seeds]
+        if episodes is not None:
+            rewards = [
+                novice_at(rec, episodes)
+                if name == NOVICE
+                else final_at(rec, rec["methods"][name], episodes, name)
+                for rec in seeds
+            ]
+            count: int | None = episodes
         else:
-            rewards = [rec["methods"][name]["final"] for rec in seeds]
-        out[name] = reward_stats(rewards, "final", name)
+            rewards = [
+                rec["novice"] if name == NOVICE else rec["methods"][name]["final"] for rec in seeds
+            ]
+            count = _main_count(seeds, name)
+        out[name] = reward_stats(rewards, "final", name, episodes=count)
         out[name]["diverged_retrains"] = (
             0
             if name == NOVICE
@@ -146,41 +223,66 @@ def final(seeds: Sequence[Mapping[str, Any]], methods: Sequence[str]) -> dict[st
 
 
 def heldout(seeds: Sequence[Mapping[str, Any]], methods: Sequence[str]) -> dict[str, Any]:
-    """Cp4 (and the novice, the ceilings) on the held-out ICs of a river no one trained on."""
-    out: dict[str, Any] = {NOVICE: reward_stats([r["novice_heldout"] for r in seeds], "ho")}
+    """Cp4 (and the novice, the ceilings) on the held-out ICs of a river no one trained on;
+    all flown with ``extra_eval_episodes`` per IC (``heldout_episodes`` in the records)."""
+    k = {rec.get("heldout_episodes") for rec in seeds}
+    count = k.pop() if len(k) == 1 else None
+    out: dict[str, Any] = {
+        NOVICE: reward_stats([r["novice_heldout"] for r in seeds], "ho", episodes=count)
+    }
     for name in methods:
-        out[name] = reward_stats([r["methods"][name]["heldout"] for r in seeds], "ho", name)
+        out[name] = reward_stats(
+            [r["methods"][name]["heldout"] for r in seeds], "ho", name, episodes=count
+        )
     if all(r.get("ceilings") for r in seeds):
         for name in CEILINGS:
-            out[name] = reward_stats([r["ceilings"][name]["heldout"] for r in seeds], "ho", name)
+            out[name] = reward_stats(
+                [r["ceilings"][name]["heldout"] for r in seeds], "ho", name, episodes=count
+            )
     return out
+
+
+def ceiling_episodes(seeds: Sequence[Mapping[str, Any]]) -> int | None:
+    """Episodes per IC of the ceilings' evaluations on the training ICs (one per run)."""
+    k = {(r.get("ceilings") or {}).get("episodes") for r in seeds}
+    return k.pop() if len(k) == 1 else None
 
 
 def ceilings(seeds: Sequence[Mapping[str, Any]]) -> dict[str, Any] | None:
     """The overseer alone and behaviour cloning of it, on the five ICs (final-style stats)."""
     if not all(r.get("ceilings") for r in seeds):
         return None
+    k = ceiling_episodes(seeds)
     out: dict[str, Any] = {}
     for name in CEILINGS:
-        out[name] = reward_stats([r["ceilings"][name]["final"] for r in seeds], "ceil", name)
+        out[name] = reward_stats(
+            [r["ceilings"][name]["final"] for r in seeds], "ceil", name, episodes=k
+        )
         if name != "overseer_alone":
             out[name]["labels_per_seed"] = [r["ceilings"][name]["labels"] for r in seeds]
     return out
 
 
-def paired(a: Mapping[str, Any], b: Mapping[str, Any], *parts: str) -> Summary:
-    """The paired per-seed difference of two ``reward_stats``' means, a minus b."""
-    return paired_difference(a["per_seed_mean"], b["per_seed_mean"], seed=ci_seed(*parts))
+def paired(a: Mapping[str, Any], b: Mapping[str, Any], *name: str) -> Summary:
+    """The paired t interval of the per-seed difference of two ``reward_stats``' means,
+    a minus b; ``AnalysisError`` if they average different episode counts per IC."""
+    if a.get("episodes") != b.get("episodes"):
+        raise AnalysisError(
+            f"{' '.join(name) or 'a paired difference'} would pair evaluations of "
+            f"{a.get('episodes')} and {b.get('episodes')} episodes per IC"
+        )
+    return paired_t_interval(a["per_seed_mean"], b["per_seed_mean"])
 
 
-def _diff_record(d: Summary, sign: int = 1) -> dict[str, Any]:
+def diff_record(d: Summary, sign: int = 1) -> dict[str, Any]:
+    """A paired difference's record with its three-valued verdict on sign * d > 0."""
     return {**d.to_dict(), "verdict": direction_verdict(d, sign)}
 
 
 def versus_novice(stats: Mapping[str, Any], names: Sequence[str], tag: str) -> dict[str, Any]:
     """Paired per-seed difference of each name's final mean against the novice's."""
     return {
-        n: _diff_record(paired(stats[n], stats[NOVICE], "vs_novice", tag, n))
+        n: diff_record(paired(stats[n], stats[NOVICE], "vs_novice", tag, n))
         for n in names
         if n in stats
     }
@@ -189,12 +291,16 @@ def versus_novice(stats: Mapping[str, Any], names: Sequence[str], tag: str) -> d
 def gap_closed(
     fin: Mapping[str, Any], ceil: Mapping[str, Any] | None, methods: Sequence[str]
 ) -> dict[str, Any] | None:
-    """Share of the novice-to-ceiling gap each method closes: (m - novice) / (c - novice)."""
+    """Share of the novice-to-ceiling gap each method closes: (m - novice) / (c - novice);
+    ``fin`` must be evaluated at the ceilings' episode count (``AnalysisError`` if not)."""
     if not ceil:
         return None
     novice = fin[NOVICE]["mean"]
     out: dict[str, Any] = {}
     for c in CEILINGS:
+        one_episode_count(
+            {c: ceil[c].get("episodes"), NOVICE: fin[NOVICE].get("episodes")}, "the gap closed"
+        )
         gap = ceil[c]["mean"] - novice
         out[c] = {
             "ceiling": ceil[c]["mean"],
@@ -204,108 +310,6 @@ def gap_closed(
     return out
 
 
-def _within_budget(rec: Mapping[str, Any], method: str, budget: int) -> tuple[list[float], int]:
-    """Cp4 rewards of ``method`` using at most ``budget`` interventions, and how many."""
-    total = int(rec["hitl"]["overall"]["interventions"])
-    res = rec["methods"][method]
-    if budget >= total:
-        return res["final"], total
-    if str(budget) not in res["sample_efficiency"]:
-        raise AnalysisError(
-            f"seed {rec['seed']}: {method} has {total} interventions and no run cut at "
-            f"{budget}; add {budget} to the settings' intervention_budgets"
-        )
-    return res["sample_efficiency"][str(budget)], budget
-
-
-def sample_efficiency(
-    seeds: Sequence[Mapping[str, Any]], methods: Sequence[str], budgets: Sequence[int]
-) -> dict[str, Any]:
-    """Final reward against the interventions consumed: per method, per budget and 'all'."""
-    out: dict[str, Any] = {"budgets": [*map(str, budgets), "all"], "methods": {}}
-    for m in methods:
-        rows = []
-        for b in [*budgets, None]:
-            vals, used = [], []
-            for rec in seeds:
-                r, n = (
-                    _within_budget(rec, m, b)
-                    if b is not None
-                    else (
-                        rec["methods"][m]["final"],
-                        int(rec["hitl"]["overall"]["interventions"]),
-                    )
-                )
-                vals.append(r)
-                used.append(n)
-            st = reward_stats(vals, "sample_eff", m, str(b))
-            rows.append(
-                {
-                    "budget": "all" if b is None else str(b),
-                    "interventions_used": float(np.mean(used)),
-                    "mean": st["mean"],
-                    "ci95": st["ci95"],
-                    "per_seed_mean": st["per_seed_mean"],
-                }
-            )
-        out["methods"][m] = rows
-    out["bc_labels"] = _bc_label_budgets(seeds, budgets)
-    return out
-
-
-def _bc_label_budgets(
-    seeds: Sequence[Mapping[str, Any]], budgets: Sequence[int]
-) -> list[dict[str, Any]] | None:
-    """Behaviour cloning of the overseer (GRU frozen) on n random labelled steps per budget
-    n, then on every step ('all'): what as many labels as interventions could teach."""
-    if not all((r.get("ceilings") or {}).get("bc_frozen_budget") for r in seeds):
-        return None
-    rows = []
-    for b in [*budgets, None]:
-        if b is None:
-            vals = [r["ceilings"]["bc_frozen"]["final"] for r in seeds]
-            labels = float(np.mean([r["ceilings"]["bc_frozen"]["labels"] for r in seeds]))
-        else:
-            vals = [r["ceilings"]["bc_frozen_budget"][str(b)] for r in seeds]
-            labels = float(b)
-        st = reward_stats(vals, "bc_labels", str(b))
-        rows.append(
-            {
-                "budget": "all" if b is None else str(b),
-                "labels": labels,
-                "mean": st["mean"],
-                "ci95": st["ci95"],
-                "per_seed_mean": st["per_seed_mean"],
-            }
-        )
-    return rows
-
-
 def ranking(final_stats: Mapping[str, Any], methods: Sequence[str]) -> list[str]:
     """Methods by final mean, best first; ties keep the order of ``methods``."""
     return sorted(methods, key=lambda m: -final_stats[m]["mean"])
-
-
-def default_at_budget(
-    seeds: Sequence[Mapping[str, Any]], method: str, budget: int
-) -> dict[str, Any]:
-    """The method's Cp4 using at most ``budget`` interventions per seed, against the novice."""
-    rewards, used = zip(*(_within_budget(r, method, budget) for r in seeds), strict=True)
-    st = reward_stats(list(rewards), "budget", method, str(budget))
-    nov = reward_stats([r["novice"] for r in seeds], "budget", NOVICE)
-    (lo, hi), (nlo, nhi) = st["ci95"], nov["ci95"]
-    return {
-        "method": method,
-        "budget": budget,
-        "interventions_used": list(used),
-        "mean": st["mean"],
-        "ci95": st["ci95"],
-        "per_seed_mean": st["per_seed_mean"],
-        "novice_mean": nov["mean"],
-        "novice_ci95": nov["ci95"],
-        "ratio": st["mean"] / nov["mean"] if nov["mean"] > 0 else None,
-        "ci95_overlap": not (lo > nhi or nlo > hi),
-        "paired_difference": _diff_record(
-            paired_difference(st["per_seed_mean"], nov["per_seed_mean"], seed=ci_seed("b", method))
-        ),
-    }

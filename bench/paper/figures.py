@@ -123,13 +123,17 @@ def make_sample_efficiency(results: Mapping[str, Any]) -> Figure:
         x = [r["interventions_used"] for r in rows]
         y = [r["mean"] for r in rows]
         ax.plot(x, y, marker="o", color=_colour(m), label=m)
-    novice = results["final"]["novice"]["mean"]
+    # The novice at the table's episode count, like every point of the figure.
+    novice = (se.get("novice") or results["final"]["novice"])["mean"]
     ax.axhline(novice, color=NOVICE_COLOUR, ls="--", label="novice")
     for name, stats in (results.get("ceilings") or {}).items():
         ax.axhline(stats["mean"], color=CEILING_COLOURS[name], ls=":", label=name)
     ax.set_xlabel("interventions consumed per seed (mean over seeds)")
     ax.set_ylabel("final episodic reward (Cp4, five ICs)")
-    ax.set_title("Sample efficiency: reward against the corrections it took")
+    ax.set_title(
+        "Sample efficiency: reward against the corrections it took "
+        f"({se.get('episodes', '?')} episode(s) per IC)"
+    )
     ax.legend(ncol=3, fontsize=7)
     return fig
 

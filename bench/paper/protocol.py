@@ -34,12 +34,12 @@ import numpy as np
 import torch
 
 from bench.paper.seeding import heldout_river_seed, protocol_river_seed, stream_seed
-from core.actions import NOOP, Action
+from core.actions import NOOP, Action, ActionSwitches, effective_action
 from core.buffer import HitlBuffer, HitlStep
-from core.learn import Method, RetrainConfig, build_batch, product_default, retrain
-from core.learn.behaviour_cloning import clone_overseer, labelled_buffer
+from core.learn import Method, RetrainConfig, product_default, retrain
+from core.learn.behaviour_cloning import clone_overseer
 from core.learn.retrain_types import RetrainDivergedError
-from core.model import RiverNet, RiverNetConfig
+from core.model import RiverNet
 from core.model.checkpoint import Checkpoint, load_checkpoint
 from core.overseer import AttentiveOverseer, OverseerConfig, ScriptedOverseer
 from core.runner import ScriptedDecider, Unreviewed, fly_episode, sim_rig
@@ -180,7 +180,7 @@ class HitlData:
     heldout_river_seed: int = 0
     heldout_ic_seeds: list[int] = field(default_factory=list)
     unfitted: list[HitlStep] = field(default_factory=list)  # a HITL episode on the held-out river
-    # Share of the approved steps whose executed action is the overseer's own best one
+    # Share of the approved steps whose motion flown is the overseer's own best one
     # (None without labels): how much an anchor on approvals teaches of the overseer.
     approved_label_agreement: float | None = None
 
@@ -277,47 +277,71 @@ def collect_hitl(
         heldout_ic_seeds=heldout_ic_seeds,
         unfitted=unfitted,
         approved_label_agreement=(
-            approved_label_agreement(buffer, labels, novice.net.cfg) if record_labels else None
+            approved_label_agreement(buffer, labels, env.config.switches) if record_labels else None
         ),
     )
 
 
 def approved_label_agreement(
-    buffer: HitlBuffer, labels: Sequence[Sequence[Action]], cfg: RiverNetConfig
+    buffer: HitlBuffer, labels: Sequence[Sequence[Action]], switches: ActionSwitches
 ) -> float | None:
-    """Share of the valid approved steps whose executed action equals the overseer's label,
-    both in the learner's canonical form (None when no step was approved)."""
-    flown = build_batch(buffer, cfg)
-    wanted = build_batch(labelled_buffer(buffer, labels), cfg)
-    approved = flown.valid & ~flown.intervened
-    if not bool(approved.any()):
-        return None
-    same = (flown.executed == wanted.human).all(-1) & approved
-    return float(same.sum() / approved.sum())
+    """Share of the approved, non-excluded steps on which the motion flown is the motion
+    the overseer would have chosen (None when no step was approved).
+
+    Both sides go through ``effective_action`` under the env's switches: under
+    ``first_branch_wins`` a 4-branch proposal and a one-branch label that fly the same
+    motion differ as raw actions, and what an anchor on approvals teaches is the motion.
+    """
+    approved = same = 0
+    for episode, wanted in zip(buffer.episodes, labels, strict=True):
+        if len(episode) != len(wanted):
+            raise ValueError(f"{len(wanted)} labels for an episode of {len(episode)} steps")
+        for step, label in zip(episode, wanted, strict=True):
+            if step.intervened or step.demonstrated or step.excluded:
+                continue
+            approved += 1
+            flown = effective_action(step.executed_action, switches)
+            same += flown == effective_action(label, switches)
+    return same / approved if approved else None
+
+
+def _alone_rewards(
+    env: RiverEnv, net: RiverNet, ic_seed: int, seeds: Sequence[int], greedy: bool
+) -> list[float]:
+    """Episodic rewards of ``net`` flying alone from ``ic_seed``, one episode per seed."""
+    out = []
+    for seed in seeds:
+        rig = sim_rig(env, Unreviewed(), ic_seed=ic_seed)
+        out.append(fly_episode(rig, net, seed=seed, greedy=greedy).total_reward)
+    return out
 
 
 def _mean_alone_reward(
     env: RiverEnv, net: RiverNet, ic_seed: int, seeds: Sequence[int], greedy: bool
 ) -> float:
     """Mean episodic reward of ``net`` flying alone from ``ic_seed``, one episode per seed."""
-    total = 0.0
-    for seed in seeds:
-        rig = sim_rig(env, Unreviewed(), ic_seed=ic_seed)
-        total += fly_episode(rig, net, seed=seed, greedy=greedy).total_reward
-    return total / len(seeds)
+    return float(np.mean(_alone_rewards(env, net, ic_seed, seeds, greedy)))
+
+
+def evaluate_episodes_on_ic(
+    env: RiverEnv, net: RiverNet, hitl: HitlData, i: int, settings: ProtocolSettings
+) -> list[float]:
+    """Episodic rewards of ``net`` flying alone (no overseer) from the seed's IC ``i``, one
+    per each of ``settings.eval_episodes`` episodes, in stream order.
+
+    The sampling seeds depend on (seed, IC, repeat) only: every method and the novice
+    meet the same random numbers on the same IC, and the first k episodes of a longer
+    evaluation are the evaluation at k (so it can sit beside one flown with k).
+    """
+    seeds = [stream_seed(hitl.seed, "eval", i, r) for r in range(settings.eval_episodes)]
+    return _alone_rewards(env, net, hitl.ic_seeds[i], seeds, settings.eval_greedy)
 
 
 def evaluate_on_ic(
     env: RiverEnv, net: RiverNet, hitl: HitlData, i: int, settings: ProtocolSettings
 ) -> float:
-    """Mean episodic reward of ``net`` flying alone (no overseer) from the seed's IC ``i``
-    over ``settings.eval_episodes`` episodes.
-
-    The sampling seeds depend on (seed, IC, repeat) only: every method and the novice
-    meet the same random numbers on the same IC.
-    """
-    seeds = [stream_seed(hitl.seed, "eval", i, r) for r in range(settings.eval_episodes)]
-    return _mean_alone_reward(env, net, hitl.ic_seeds[i], seeds, settings.eval_greedy)
+    """Mean episodic reward of ``net`` alone from IC ``i`` (``evaluate_episodes_on_ic``)."""
+    return float(np.mean(evaluate_episodes_on_ic(env, net, hitl, i, settings)))
 
 
 def evaluate_heldout(net: RiverNet, hitl: HitlData, settings: ProtocolSettings) -> list[float]:
@@ -340,12 +364,15 @@ def evaluate_heldout(net: RiverNet, hitl: HitlData, settings: ProtocolSettings) 
 
 def evaluate_novice(
     hitl: HitlData, novice_path: Path, settings: ProtocolSettings
-) -> dict[str, list[float]]:
-    """The baseline: the novice on each of the seed's ICs and on the held-out ICs."""
+) -> dict[str, Any]:
+    """The baseline: the novice on each of the seed's ICs (the mean, and every episode)
+    and on the held-out ICs."""
     net = load_net(novice_path)
     env = make_env(hitl.river_seed, settings)
+    episodes = [evaluate_episodes_on_ic(env, net, hitl, i, settings) for i in range(len(hitl.ics))]
     return {
-        "ics": [evaluate_on_ic(env, net, hitl, i, settings) for i in range(len(hitl.ics))],
+        "ics": [float(np.mean(e)) for e in episodes],
+        "ics_episodes": episodes,
         "heldout": evaluate_heldout(net, hitl, extra_eval(settings)),
     }
 
@@ -473,32 +500,36 @@ def run_method(
     novice_path: Path,
     settings: ProtocolSettings,
     retrain_config: RetrainConfig,
+    cuts: bool = True,
 ) -> dict[str, Any]:
-    """Cp0..Cp4 of ``method`` by sequential retraining, evaluations 1 and 2, the held-out
-    ICs, and the sample-efficiency reruns on the buffer cut after n interventions."""
+    """Cp0..Cp4 of ``method`` by sequential retraining, evaluations 1 and 2 (every episode
+    of evaluation 2 kept in ``final_episodes``), the held-out ICs, and with ``cuts`` the
+    sample-efficiency reruns on the buffer cut after n interventions."""
     torch.manual_seed(stream_seed(hitl.seed, "method", method))
     novice = load_checkpoint(novice_path)
     novice.net.eval()
     env = make_env(hitl.river_seed, settings)
     config = method_config(method, retrain_config)
-    per_checkpoint: list[float] = []
+    per_checkpoint: list[list[float]] = []
 
     def evaluate_1(i: int, checkpoint: Checkpoint) -> None:
-        per_checkpoint.append(evaluate_on_ic(env, checkpoint.net, hitl, i, settings))
+        per_checkpoint.append(evaluate_episodes_on_ic(env, checkpoint.net, hitl, i, settings))
 
     checkpoint, records, seconds = retrain_chain(novice, hitl.buffer, method, config, evaluate_1)
     n = len(hitl.buffer.episodes)
     # Evaluation 2 reuses evaluation 1's last entry: Cp4 on IC 4 with the same streams.
-    final = [evaluate_on_ic(env, checkpoint.net, hitl, j, settings) for j in range(n - 1)]
+    final = [evaluate_episodes_on_ic(env, checkpoint.net, hitl, j, settings) for j in range(n - 1)]
     final.append(per_checkpoint[-1])
     out: dict[str, Any] = {
-        "per_checkpoint": per_checkpoint,
-        "final": final,
+        "per_checkpoint": [float(np.mean(e)) for e in per_checkpoint],
+        "final": [float(np.mean(e)) for e in final],
+        "final_episodes": final,
         "heldout": evaluate_heldout(checkpoint.net, hitl, extra_eval(settings)),
         "retrain": records,
         "retrain_seconds": seconds,
-        "sample_efficiency": sample_efficiency(hitl, method, novice, env, settings, config),
     }
+    if cuts:
+        out["sample_efficiency"] = sample_efficiency(hitl, method, novice, env, settings, config)
     if method == Method.SPAR_H.value:
         out["reward_estimates"] = reward_estimates(
             hitl.seed, novice.net, checkpoint.net, hitl.buffer, hitl.unfitted
@@ -515,19 +546,20 @@ def sample_efficiency(
     config: RetrainConfig,
 ) -> dict[str, Any]:
     """Cp of the buffer cut after its first n interventions, on all five ICs, per budget n
-    below the buffer's count (the full buffer is the main run's Cp4)."""
+    below the buffer's count (the full buffer is the main run's Cp4), each IC flown with
+    ``episodes`` (= ``extra_eval_episodes``) sampled episodes."""
     total = hitl.buffer.n_interventions
-    out: dict[str, Any] = {}
+    extra = extra_eval(settings)
+    rewards: dict[str, list[float]] = {}
     for budget in settings.intervention_budgets:
         if budget >= total:
             continue
         cut = truncate_after_interventions(hitl.buffer, budget)
         checkpoint, _, _ = retrain_chain(novice, cut, method, config)
-        out[str(budget)] = [
-            evaluate_on_ic(env, checkpoint.net, hitl, j, extra_eval(settings))
-            for j in range(len(hitl.ics))
+        rewards[str(budget)] = [
+            evaluate_on_ic(env, checkpoint.net, hitl, j, extra) for j in range(len(hitl.ics))
         ]
-    return out
+    return {"episodes": extra.eval_episodes, "rewards": rewards}
 
 
 def run_overseer_alone(hitl: HitlData, settings: ProtocolSettings) -> dict[str, Any]:
@@ -566,6 +598,8 @@ def run_ceilings(
     novice = load_net(novice_path)
     labels = hitl.labels
     extra = extra_eval(settings)
+    # The BC evaluations' episodes per IC (the overseer alone is deterministic: any count).
+    out["episodes"] = extra.eval_episodes
 
     def clone(**how: Any) -> tuple[RiverNet, float]:
         return clone_overseer(

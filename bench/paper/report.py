@@ -6,6 +6,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from bench.paper.figures import FIGURE_FILES, figure_key
+from bench.paper.report_at_best import section_at_best
 
 CEILING_LABELS = {
     "overseer_alone": "overseer alone",
@@ -149,16 +150,16 @@ def _section_final(results: Mapping[str, Any], figures: Mapping[str, str]) -> li
     fin = results["final"]
     order = results["ranking"]
     vs = results["versus_novice"]
-    resamples = results["config"]["bootstrap_resamples"]
+    intervals = results["config"].get("intervals", "Student t 95 %")
     out = [
         "### Evaluation 2: the final checkpoint Cp4 on all five ICs",
         "",
         "`mean`: mean over seeds of the mean episodic reward over the five ICs; `std`: the "
         "paper's error bar (standard deviation over the five ICs), averaged over seeds; "
-        "`std across seeds`: spread of the per-seed means; `CI95`: percentile bootstrap "
-        f"of the mean over seeds ({resamples:,} resamples, seeded); `vs novice`: the paired "
-        "per-seed difference to the novice with its bootstrap CI95 and the three-valued "
-        "verdict on 'better than the novice'. One seed gives a zero-width interval.",
+        "`std across seeds`: spread of the per-seed means; `CI95`: the t interval of the "
+        "mean over seeds; `vs novice`: the paired per-seed difference to the novice with "
+        "its paired t CI95 and the three-valued verdict on 'better than the novice' "
+        f"(intervals: {intervals}). One seed gives a zero-width interval.",
         "",
     ]
     rows = []
@@ -195,7 +196,9 @@ def _section_final(results: Mapping[str, Any], figures: Mapping[str, str]) -> li
 
 def _section_heldout_and_ceilings(results: Mapping[str, Any]) -> list[str]:
     ho, hv = results["heldout"], results["heldout_versus_novice"]
-    fin, ceil = results["final"], results.get("ceilings")
+    fin, ceil = results.get("ceilings_baseline") or results["final"], results.get("ceilings")
+    k = fin["novice"].get("episodes")
+    k_ho = ho["novice"].get("episodes")
     out = [
         "### Generalisation, ceilings and floors",
         "",
@@ -204,7 +207,10 @@ def _section_heldout_and_ceilings(results: Mapping[str, Any]) -> list[str]:
         "and behaviour cloning (BC) of the overseer's own best action on every step of the "
         f"same rollouts ({results['config']['settings']['bc_steps']} full-batch Adam steps at "
         f"lr {results['config']['settings']['bc_lr']}, GRU frozen, and unfrozen as an "
-        "ablation). `gap closed`: (method - novice) / (ceiling - novice) on the training ICs.",
+        "ablation). `gap closed`: (method - novice) / (ceiling - novice) on the training ICs. "
+        f"Every training-IC cell averages {k if k is not None else '?'} sampled episode(s) "
+        f"per IC, every held-out cell {k_ho if k_ho is not None else '?'} (the first of "
+        "the same streams), so no column mixes evaluations.",
         "",
     ]
     gap = results.get("gap_closed") or {}
@@ -241,7 +247,9 @@ def _section_sample_efficiency(results: Mapping[str, Any], figures: Mapping[str,
         "",
         "Each method rerun from the novice on the buffer cut right after its first n "
         "interventions (a budget at or above a seed's count is its full run); Cp4 on the five "
-        "ICs, mean over seeds (interventions actually consumed in brackets).",
+        "ICs, mean over seeds (interventions actually consumed in brackets). Every cell, "
+        f"the full run's and the novice's included, averages {se.get('episodes', '?')} "
+        "sampled episode(s) per IC: the table never mixes episode counts.",
         "",
     ]
     rows = []
@@ -258,7 +266,8 @@ def _section_sample_efficiency(results: Mapping[str, Any], figures: Mapping[str,
     ceil = results.get("ceilings") or {}
     out += [
         "",
-        f"Floor: the novice {_f(results['final']['novice']['mean'])}; ceilings: "
+        f"Floor: the novice {_f((se.get('novice') or results['final']['novice'])['mean'])}; "
+        "ceilings: "
         + ", ".join(f"{CEILING_LABELS[c]} {_f(v['mean'])}" for c, v in ceil.items())
         + ".",
     ]
@@ -573,7 +582,20 @@ def _section_sweep(results: Mapping[str, Any], figures: Mapping[str, str]) -> li
         rows.append(row)
     out += _table(["Method", *labels], rows)
     choice = sw.get("choice")
-    if choice:
+    default = results["config"]["product_default"]["method"]
+    if not choice:
+        out += [
+            "",
+            f"This sweep did not cover the product default ({default}): its budget "
+            "is chosen elsewhere (`core/learn/product_default.py`).",
+        ]
+    elif choice["method"] != default:
+        out += [
+            "",
+            f"The sweep's choice is for {choice['method']}, which is not the shipped "
+            f"product default ({default}).",
+        ]
+    else:
         out += [
             "",
             f"The product default's choice (its best grid point): {choice['method']} with "
@@ -621,7 +643,8 @@ def _section_what_worked(results: Mapping[str, Any]) -> list[str]:
             f"inconclusive {', '.join(unclear) or 'none'}."
         )
         ceil = g.get("ceilings")
-        fin = g["final"]
+        # Beside the ceilings, everything at the ceilings' episode count (one per table).
+        fin = g.get("ceilings_baseline") or g["final"]
         if ceil and default in fin:
             target = results["targets"]["ratio"] * fin["novice"]["mean"]
             reach = [c for c, v in ceil.items() if v["mean"] >= target]
@@ -634,38 +657,39 @@ def _section_what_worked(results: Mapping[str, Any]) -> list[str]:
                 f"{', '.join(CEILING_LABELS[c] for c in reach) or 'none'}. {default} reaches "
                 f"{_f(fin[default]['mean'])}."
             )
-        agreement = [
-            p["approved_label_agreement"]
-            for p in g["table1"]["per_seed"]
-            if p.get("approved_label_agreement") is not None
-        ]
-        if agreement:
-            share = sum(agreement) / len(agreement)
-            lesson = (
-                "approvals mostly teach the novice's own behaviour, and only interventions "
-                "carry the overseer's"
-                if share < 0.5
-                else "approvals mostly carry the overseer's own choice"
-            )
+        agree = g.get("approved_label_agreement")
+        if agree:
+            lesson = {
+                "holds": "approvals mostly carry the overseer's own choice",
+                "does not hold": "approvals mostly teach the novice's own behaviour, and only "
+                "interventions carry the overseer's",
+                "inconclusive": "whether approvals mostly carry the overseer's choice is not "
+                "settled by these seeds",
+            }[agree["verdict"]]
             out.append(
-                f"- {model} overseer: at the approved steps, the action flown (the novice's "
-                f"sample, which an anchor on approvals keeps likely) is the overseer's own "
-                f"best action on {_f(100 * share)} % of them (mean over {len(agreement)} "
-                f"seeds): {lesson}."
+                f"- {model} overseer: at the approved steps, the motion flown (the novice's "
+                f"sample, which an anchor on approvals keeps likely) is the motion the "
+                f"overseer would have chosen on {_f(100 * agree['mean'])} % of them (mean "
+                f"over {agree['n']} seeds, t CI95 [{_f(100 * agree['ci95'][0])}, "
+                f"{_f(100 * agree['ci95'][1])}] %; both compared as the motion flown under "
+                f"the env's action switches): {lesson}."
             )
         bc_n = (g.get("sample_efficiency") or {}).get("bc_labels")
         cap = str(results["targets"]["interventions"])
         at_cap = next((c for c in bc_n or [] if c["budget"] == cap), None)
-        if ceil and default in fin and at_cap is not None:
+        se_novice = (g.get("sample_efficiency") or {}).get("novice")
+        if ceil and default in fin and at_cap is not None and se_novice:
+            target = results["targets"]["ratio"] * se_novice["mean"]
             enough = "are enough" if at_cap["mean"] >= target else "are not enough"
             out.append(
                 f"- {model} overseer: with {cap} labels (the target's intervention cap) on "
                 f"random steps, behaviour cloning of the overseer reaches "
                 f"{_f(at_cap['mean'])} {_ci(at_cap['ci95'])}: {cap} of this overseer's "
                 f"labels {enough} to reach the target {_f(target)} by imitation alone; "
-                f"{default}'s {cap} interventions (or fewer) reach {_f(fin[default]['mean'])}."
+                f"{default}'s {cap} interventions (or fewer) reach "
+                f"{_f(_at_budget(g, default, cap))}."
             )
-        if default in fin and "SPAR-H" in fin:
+        if default in g["final"] and "SPAR-H" in g["final"]:
             d = g["versus_novice"][default]
             h = g["versus_novice"]["SPAR-H"]
             out.append(
@@ -674,6 +698,12 @@ def _section_what_worked(results: Mapping[str, Any]) -> list[str]:
                 f"({h['verdict']})."
             )
     return [*out, ""]
+
+
+def _at_budget(group: Mapping[str, Any], method: str, budget: str) -> float:
+    """``method``'s mean in the sample-efficiency table's column ``budget``."""
+    rows = group["sample_efficiency"]["methods"][method]
+    return float(next(r["mean"] for r in rows if r["budget"] == budget))
 
 
 def _group_view(results: Mapping[str, Any], model: str) -> dict[str, Any]:
@@ -701,6 +731,7 @@ def render_report(results: Mapping[str, Any], figures: Mapping[str, str]) -> str
         lines += _section_final(view, figures)
         lines += _section_heldout_and_ceilings(view)
         lines += _section_sample_efficiency(view, figures)
+        lines += section_at_best(view)
         lines += _section_reward_estimates(view, figures)
         lines += _section_claims(view)
     lines += _section_further(results)

@@ -17,7 +17,7 @@ import pickle
 import resource
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -40,6 +40,7 @@ from bench.paper.protocol import (
     ProtocolSettings,
     collect_hitl,
     evaluate_novice,
+    extra_eval,
     methods_for,
     quick_settings,
     run_ceilings,
@@ -48,8 +49,14 @@ from bench.paper.protocol import (
 )
 from bench.paper.report import render_report
 from bench.paper.seeding import MAX_SEEDS, RESERVED_SEEDS
-from bench.paper.stats import DEFAULT_RESAMPLES
-from bench.paper.sweep import SWEEP_FILE, analyse_sweep, run_sweep, sweep_grid
+from bench.paper.sweep import (
+    SWEEP_FILE,
+    analyse_sweep,
+    best_budgets,
+    best_config,
+    run_sweep,
+    sweep_grid,
+)
 from core.learn import Method, RetrainConfig, UnknownMethodError, product_default_record
 from core.model.checkpoint import CheckpointError, load_checkpoint
 
@@ -94,6 +101,10 @@ PAPER_REFERENCE: dict[str, Any] = {
     "field_second_half_rate_source": "paper, Results, field experiment: the moving-average "
     "intervention rate stays below 0.23 in the second half of the flight",
 }
+
+
+# How every interval of the report is computed (bench.paper.stats), recorded with it.
+INTERVALS = "Student t 95 %: one-sample on a mean over seeds, paired on per-seed differences"
 
 
 class UsageError(Exception):
@@ -365,16 +376,23 @@ Records = dict[str, list[dict[str, Any]]]  # overseer model -> per-seed flat rec
 
 
 def run_protocol(
-    args: RunArgs, settings: ProtocolSettings, retrain_config: RetrainConfig
+    args: RunArgs,
+    settings: ProtocolSettings,
+    retrain_config: RetrainConfig,
+    best: Mapping[str, RetrainConfig] | None = None,
 ) -> tuple[
     dict[str, list[dict[str, Any]]], dict[str, list[dict[str, Any]]], list[Any], dict[str, float]
 ]:
     """Per overseer model, every reported seed's and every further seed's flat record
-    (ordered by seed); the online records; the wall time of each phase."""
+    (ordered by seed); the online records; the wall time of each phase. ``best`` maps a
+    paper method to its best swept config where that is not the literal one: the first
+    overseer model's reported seeds also run it there (``methods_at_best``)."""
     models = settings.overseer_models
     further_methods = [PRODUCT_DEFAULT]
+    at_best = {m: c for m, c in (best or {}).items() if m in args.methods}
     n_tasks = (
-        sum(len(methods_for(m, args.methods, settings)) + 3 for m in models) * len(args.seeds)
+        len(at_best) * len(args.seeds)
+        + sum(len(methods_for(m, args.methods, settings)) + 3 for m in models) * len(args.seeds)
         + len(args.seeds)
         + len(settings.further_overseer_models) * len(args.further_seeds) * 3
         + (len(args.seeds) if args.online else 0)
@@ -414,6 +432,15 @@ def run_protocol(
                 ]
                 for h, (_, model, main) in zip(hitl, jobs, strict=True)
             ]
+            best_futs = [
+                {
+                    m: pool.submit(run_method, h, m, args.novice, settings, cfg, False)
+                    for m, cfg in at_best.items()
+                }
+                if main and model == models[0]
+                else {}
+                for h, (_, model, main) in zip(hitl, jobs, strict=True)
+            ]
             # The overseer alone is the same search for every model: once per seed.
             first_of_seed = {s: h for h, (s, _, main) in zip(hitl, jobs, strict=True) if main}
             alone_futs = {
@@ -427,6 +454,7 @@ def run_protocol(
             ]
             novice = _wait(novice_futs, bar)
             methods = [_wait(futs, bar) for futs in method_futs]
+            bests = [dict(zip(fs, _wait(list(fs.values()), bar), strict=True)) for fs in best_futs]
             ceilings = [_wait([f], bar)[0] if f is not None else None for f in ceiling_futs]
             online = _wait(online_futs, bar)
             timing["total_protocol_s"] = time.perf_counter() - t0
@@ -445,6 +473,10 @@ def run_protocol(
             key = f"retrain_{m}_s"
             retrain_seconds[key] = retrain_seconds.get(key, 0.0) + res.pop("retrain_seconds")
             per_method[m] = res
+        for m, res in bests[k].items():
+            key = f"retrain_{m}_at_best_s"
+            retrain_seconds[key] = retrain_seconds.get(key, 0.0) + res.pop("retrain_seconds")
+            res.pop("reward_estimates", None)  # the literal run's SPAR-H series are the figures
         est = per_method.get(Method.SPAR_H.value, {}).pop("reward_estimates", None)
         record = {
             "seed": seed,
@@ -456,8 +488,11 @@ def run_protocol(
             "heldout_ic_seeds": h.heldout_ic_seeds,
             "hitl": {"episodes": h.table, "overall": _overall(h)},
             "novice": novice[k]["ics"],
+            "novice_episodes": novice[k]["ics_episodes"],
             "novice_heldout": novice[k]["heldout"],
+            "heldout_episodes": extra_eval(settings).eval_episodes,
             "methods": per_method,
+            "methods_at_best": bests[k],
             "ceilings": ceilings[k],
             "reward_estimates": est,
         }
@@ -476,6 +511,16 @@ def _overall(h: HitlData) -> dict[str, Any]:
         "excluded_steps": sum(s.excluded for s in b.steps()),
         "approved_label_agreement": h.approved_label_agreement,
     }
+
+
+def read_sweep(out: Path) -> dict[str, Any] | None:
+    """The sweep record the protocol reads its best budgets from: ``out``'s sweep.json,
+    else the committed one (bench/results/paper), else None (no run at best budgets)."""
+    for path in (out / SWEEP_FILE, DEFAULT_OUT / SWEEP_FILE):
+        if path.is_file():
+            record: dict[str, Any] = json.loads(path.read_text())
+            return record
+    return None
 
 
 def write_outputs(results: dict[str, Any], out: Path) -> dict[str, str]:
@@ -524,10 +569,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     t0 = time.perf_counter()
     if args.sweep:
         return _main_sweep(args, settings, t0)
+    sweep = read_sweep(args.out)
+    budgets = best_budgets(sweep, args.methods, retrain_config)
     if args.from_raw is not None:
         records, further, online, timing = pickle.loads(args.from_raw.read_bytes())
     else:
-        records, further, online, timing = run_protocol(args, settings, retrain_config)
+        best = {m: best_config(b, retrain_config) for m, b in budgets.items() if not b["literal"]}
+        records, further, online, timing = run_protocol(args, settings, retrain_config, best)
     config = {
         "seeds": args.seeds,
         "further_seeds": args.further_seeds,
@@ -538,14 +586,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         "settings": settings.to_dict(),
         "retrain": retrain_config.to_dict(),
         "product_default": product_default_record(),
+        "best_budgets": budgets,
         "eval_policy": "greedy" if args.eval_greedy else "sample",
         "online_window": settings.online.window if settings.online else 0,
-        "bootstrap_resamples": DEFAULT_RESAMPLES,
+        "intervals": INTERVALS,
         "paper_reference": PAPER_REFERENCE,
         "notes": NOTES,
     }
-    sweep_path = args.out / SWEEP_FILE
-    sweep = json.loads(sweep_path.read_text()) if sweep_path.is_file() else None
     results = build_results(records, args.methods, config, further, online, sweep)
     write_outputs(results, args.out)
     if args.from_raw is not None:  # a re-render: the timing is the saved run's
@@ -571,6 +618,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 def _main_sweep(args: RunArgs, settings: ProtocolSettings, t0: float) -> int:
     grid = sweep_grid(args.quick)
     raw = run_sweep(args.seeds, args.methods, args.novice, settings, grid, args.workers)
+    if args.save_raw is not None:  # the raw points, to re-analyse without rerunning
+        args.save_raw.write_bytes(pickle.dumps(raw))
     sweep = analyse_sweep(raw, args.methods, grid, args.seeds)
     sweep["wall_s"] = time.perf_counter() - t0
     args.out.mkdir(parents=True, exist_ok=True)

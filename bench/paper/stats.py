@@ -1,4 +1,10 @@
-"""Summary statistics of the protocol: mean, sample std and a seeded percentile bootstrap CI."""
+"""Summary statistics of the protocol: mean, sample std, Student t intervals, verdicts.
+
+Every interval is a t interval (one-sample on a mean, paired on per-seed differences):
+at n = 5 seeds a percentile bootstrap is too narrow (it treats the sample's spread as
+known), and a t interval needs no resampling stream, so one statistic has one interval
+wherever a table shows it.
+"""
 
 from __future__ import annotations
 
@@ -7,8 +13,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-DEFAULT_RESAMPLES = 10_000
-
 
 class StatsError(ValueError):
     """Statistics asked of an empty or non-finite sample."""
@@ -16,7 +20,7 @@ class StatsError(ValueError):
 
 @dataclass(frozen=True)
 class Summary:
-    """Mean, sample standard deviation and 95 % bootstrap interval of the mean of a sample."""
+    """Mean, sample standard deviation and 95 % t interval of the mean of a sample."""
 
     n: int
     mean: float
@@ -43,37 +47,26 @@ def sample_std(values: Sequence[float] | np.ndarray) -> float:
     return float(np.std(x, ddof=1)) if x.size > 1 else 0.0
 
 
-def bootstrap_ci95(
-    values: Sequence[float] | np.ndarray, *, seed: int, resamples: int = DEFAULT_RESAMPLES
-) -> tuple[float, float]:
-    """Percentile bootstrap 95 % interval of the mean, from a generator seeded ``seed``.
+def t_interval(values: Sequence[float] | np.ndarray) -> tuple[float, float]:
+    """95 % Student t interval of the mean: xbar +- t_{0.975, n-1} s / sqrt(n).
 
-    A single value gives the degenerate interval (v, v): one seed carries no information
-    about run-to-run spread, and the report says so rather than inventing a width.
+    No resampling stream: the same values give the same interval wherever they appear
+    (the novice's interval is one interval in every table). A single value gives the
+    degenerate interval (v, v): one seed carries no information about run-to-run spread,
+    and the report says so rather than inventing a width.
     """
     x = _as_sample(values)
-    if resamples < 1:
-        raise StatsError(f"resamples must be >= 1, got {resamples}")
+    mean = float(x.mean())
     if x.size == 1:
-        return float(x[0]), float(x[0])
-    rng = np.random.default_rng(seed)
-    idx = rng.integers(0, x.size, size=(resamples, x.size))
-    means = x[idx].mean(axis=1)
-    lo, hi = np.percentile(means, [2.5, 97.5])
-    return float(lo), float(hi)
+        return mean, mean
+    half = t_quantile_975(x.size - 1) * sample_std(x) / float(np.sqrt(x.size))
+    return mean - half, mean + half
 
 
-def summarise(
-    values: Sequence[float] | np.ndarray, *, seed: int, resamples: int = DEFAULT_RESAMPLES
-) -> Summary:
-    """Mean, sample std and bootstrap CI95 of the mean of ``values``."""
+def summarise(values: Sequence[float] | np.ndarray) -> Summary:
+    """Mean, sample std and the 95 % t interval of the mean of ``values``."""
     x = _as_sample(values)
-    return Summary(
-        n=int(x.size),
-        mean=float(x.mean()),
-        std=sample_std(x),
-        ci95=bootstrap_ci95(x, seed=seed, resamples=resamples),
-    )
+    return Summary(n=int(x.size), mean=float(x.mean()), std=sample_std(x), ci95=t_interval(x))
 
 
 def moving_average(flags: Sequence[float] | np.ndarray, window: int) -> list[float]:
@@ -95,24 +88,6 @@ def moving_average(flags: Sequence[float] | np.ndarray, window: int) -> list[flo
 
 Verdict = str  # "holds" | "does not hold" | "inconclusive" | "not tested"
 HOLDS, FAILS, INCONCLUSIVE, NOT_TESTED = "holds", "does not hold", "inconclusive", "not tested"
-
-
-def paired_difference(
-    a: Sequence[float] | np.ndarray,
-    b: Sequence[float] | np.ndarray,
-    *,
-    seed: int,
-    resamples: int = DEFAULT_RESAMPLES,
-) -> Summary:
-    """Mean and bootstrap CI95 of the per-seed difference a - b (same seeds, same ICs).
-
-    Resampling the paired differences keeps what the two share (river, ICs, sampling
-    streams) out of the interval, unlike comparing two independent intervals.
-    """
-    x, y = _as_sample(a), _as_sample(b)
-    if x.shape != y.shape:
-        raise StatsError(f"paired samples differ in size: {x.size} vs {y.size}")
-    return summarise(x - y, seed=seed, resamples=resamples)
 
 
 # Student t quantiles t_{0.975, df} for df = 1..30 (beyond, the Cornish-Fisher expansion
@@ -146,12 +121,7 @@ def paired_t_interval(a: Sequence[float] | np.ndarray, b: Sequence[float] | np.n
     x, y = _as_sample(a), _as_sample(b)
     if x.shape != y.shape:
         raise StatsError(f"paired samples differ in size: {x.size} vs {y.size}")
-    d = x - y
-    mean, sd = float(d.mean()), sample_std(d)
-    if d.size == 1:
-        return Summary(n=1, mean=mean, std=0.0, ci95=(mean, mean))
-    half = t_quantile_975(d.size - 1) * sd / float(np.sqrt(d.size))
-    return Summary(n=int(d.size), mean=mean, std=sd, ci95=(mean - half, mean + half))
+    return summarise(x - y)
 
 
 def direction_verdict(diff: Summary, sign: int = 1) -> Verdict:
@@ -166,5 +136,24 @@ def direction_verdict(diff: Summary, sign: int = 1) -> Verdict:
     if lo > 0:
         return HOLDS
     if hi < 0:
+        return FAILS
+    return INCONCLUSIVE
+
+
+def within_verdict(diff: Summary, margin: float) -> Verdict:
+    """Three-valued verdict on "no effect": |difference| < ``margin`` (an equivalence test).
+
+    holds: the whole CI95 lies inside (-margin, margin); does not hold: it lies wholly
+    outside [-margin, margin] (a clear effect); inconclusive: it straddles a bound, or one
+    seed (no spread). An interval that merely contains zero proves no absence of effect.
+    """
+    if margin <= 0:
+        raise StatsError(f"an equivalence margin must be > 0, got {margin}")
+    if diff.n < 2:
+        return INCONCLUSIVE
+    lo, hi = diff.ci95
+    if -margin < lo and hi < margin:
+        return HOLDS
+    if lo > margin or hi < -margin:
         return FAILS
     return INCONCLUSIVE

@@ -5,16 +5,23 @@ each point of a coarse grid of update budgets, gradient steps per retrain (E x
 ``steps_per_epoch``) x learning rate, on the protocol seeds reserved for choosing
 (``seeding.RESERVED_SEEDS``) and with the conservative overseer; Cp4 flies the five ICs.
 Per point it records the final reward, the last retrain's policy preference accuracy
-P(log pi(a^h) > log pi(a^a)) on D_pref and its KL to the incoming policy. The product
-default's budget is the grid point where the product default's mean final reward over
-the reserved seeds is highest (ties: the smaller budget, then the smaller lr).
+P(log pi(a^h) > log pi(a^a)) on D_pref and its KL to the incoming policy. Each method's
+best budget is the grid point where its mean final reward over the reserved seeds is
+highest (ties: the smaller budget, then the smaller lr); the protocol runs every paper
+method at it beside its literal budget (``best_budgets``), and the product default's
+choice is its best point when it was swept.
+
+The grid stops at 500 gradient steps per retrain: a retrain chain (Cp0..Cp4 on a ~2,100
+step buffer, one thread) costs about 6-20 CPU s at 500 steps for the paper's methods
+(0.3-1.7 s at 10), and the protocol reruns each method whose best point is not its
+literal one on every reported seed, which must fit the benchmark's 20 minutes.
 """
 
 from __future__ import annotations
 
 import multiprocessing
 import sys
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import replace
 from pathlib import Path
@@ -24,6 +31,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from bench.paper.evaluations import PAPER_METHODS
 from bench.paper.protocol import (
     PRODUCT_DEFAULT,
     ProtocolSettings,
@@ -119,12 +127,12 @@ def analyse_sweep(
     table: dict[str, list[dict[str, Any]]] = {}
     for m in methods:
         rows = []
-        for k, (label, spe, lr) in enumerate(grid):
+        for label, spe, lr in grid:
             pts = [p for p in raw["points"] if p["method"] == m and p["label"] == label]
             per_seed = [float(np.mean(p["final"])) for p in pts]
             accs = [p["policy_pref_acc"] for p in pts if p["policy_pref_acc"] is not None]
             kls = [p["kl"] for p in pts if p["kl"] is not None]
-            summary = summarise(per_seed, seed=1_000 + k).to_dict()
+            summary = summarise(per_seed).to_dict()
             rows.append(
                 {
                     "label": label,
@@ -159,3 +167,32 @@ def analyse_sweep(
         "best": best,
         "choice": choice,
     }
+
+
+def best_budgets(
+    sweep: Mapping[str, Any] | None, methods: Sequence[str], literal: RetrainConfig
+) -> dict[str, dict[str, Any]]:
+    """Per paper method of ``methods`` that the sweep covered: its best grid point, and
+    whether that point is the literal config (the paper's methods share ``literal``)."""
+    if not sweep:
+        return {}
+    out: dict[str, dict[str, Any]] = {}
+    for m in methods:
+        best = sweep.get("best", {}).get(m)
+        if m not in PAPER_METHODS or best is None:
+            continue
+        spe, lr = int(best["steps_per_epoch"]), float(best["lr"])
+        out[m] = {
+            "label": best["label"],
+            "steps_per_epoch": spe,
+            "lr": lr,
+            "gradient_steps": literal.epochs * spe,
+            "sweep_mean": best["mean"],
+            "literal": spe == literal.steps_per_epoch and lr == literal.lr,
+        }
+    return out
+
+
+def best_config(budget: Mapping[str, Any], literal: RetrainConfig) -> RetrainConfig:
+    """The literal config with a best budget's steps per epoch and learning rate."""
+    return replace(literal, steps_per_epoch=int(budget["steps_per_epoch"]), lr=budget["lr"])

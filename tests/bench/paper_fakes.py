@@ -76,6 +76,11 @@ def _online(seed: int, rng: np.random.Generator) -> dict[str, Any]:
     }
 
 
+def _episodes(means: list[float]) -> list[list[float]]:
+    """Two sampled episodes per IC averaging to ``means`` (the first one above the mean)."""
+    return [[v + 0.5, v - 0.5] for v in means]
+
+
 def fake_record(
     seed: int,
     methods: list[str],
@@ -96,8 +101,12 @@ def fake_record(
         per_method[m] = {
             "per_checkpoint": [float(v + rng.normal()) for v in novice],
             "final": final,
+            "final_episodes": _episodes(final),
             "heldout": [float(v + 1.0) for v in final],
-            "sample_efficiency": {str(b): [float(v - 1.0) for v in final] for b in BUDGETS},
+            "sample_efficiency": {
+                "episodes": 1,
+                "rewards": {str(b): [float(v - 1.0) for v in final] for b in BUDGETS},
+            },
             "retrain": [],
         }
     n0 = table[0]["steps"]
@@ -119,7 +128,7 @@ def fake_record(
     }
     est["unfitted_agent"] = {**est["episode0_agent"], "episode": -1}
     est["unfitted_executed"] = {**est["episode4_executed"], "episode": -1}
-    ceilings = {
+    ceilings: dict[str, Any] = {
         name: {
             "final": [float(v + bonus) for v in novice],
             "heldout": [float(v + bonus) for v in novice],
@@ -127,10 +136,13 @@ def fake_record(
         }
         for name, bonus in (("overseer_alone", 30.0), ("bc_frozen", 10.0), ("bc_unfrozen", 12.0))
     }
+    ceilings["episodes"] = 1
     return {
         "seed": seed,
         "overseer_model": "conservative",
         "novice_heldout": list(novice),
+        "heldout_episodes": 1,
+        "novice_episodes": _episodes(novice),
         "ceilings": ceilings,
         "river_seed": 100 + seed,
         "ic_seeds": [1, 2, 3, 4, 5],
@@ -160,7 +172,7 @@ def fake_config() -> dict[str, Any]:
         "reserved_seeds": [190, 199],
         "quick": True,
         "online_window": 10,
-        "bootstrap_resamples": 10_000,
+        "intervals": "Student t 95 %",
         "paper_reference": {
             "field_second_half_rate_below": 0.23,
             "field_second_half_rate_source": "x",

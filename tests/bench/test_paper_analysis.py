@@ -86,7 +86,7 @@ def test_claims_hold_when_the_numbers_say_so():
     means = {"SPAR-H": 30, "SPAR-P": 25, "IWR": 20, "HG-DAgger": 18, "COACH": 15}
     means |= {"SPAR-D": 12, "SPAR-R": 10, "SPAR-HA": 5}
     spread = {m: 3.0 for m in ALL_METHODS} | {"SPAR-H": 0.5}
-    results, _ = _results(means, spread)
+    results, _ = _results(means, spread, n_seeds=5)
     assert _group(results)["ranking"][:2] == ["SPAR-H", "SPAR-P"]
     for cid in ("spar_h_highest_mean", "spar_h_lowest_std", "spar_p_second", "spar_d_below_spar_p"):
         assert _claim(results, cid)["verdict"] == "holds", cid
@@ -206,12 +206,13 @@ def test_report_sentences_follow_the_numbers():
     )
     assert "learn from fewer corrections per step" in render_report(fewer, {})
     # The constants come from results.json, not from the report's code.
-    assert "10,000 resamples" in report and "below 0.23" in report
+    assert "(intervals: Student t 95 %)" in report and "below 0.23" in report
     other = copy.deepcopy(results)
-    other["config"]["bootstrap_resamples"] = 2_000
+    other["config"]["intervals"] = "some other rule"
     other["config"]["paper_reference"]["field_second_half_rate_below"] = 0.31
     text = render_report(other, {})
-    assert "2,000 resamples" in text and "below 0.31" in text and "below 0.23" not in text
+    assert "(intervals: some other rule)" in text and "below 0.31" in text
+    assert "below 0.23" not in text
 
 
 def test_acceptance_is_computed_from_the_product_default_and_the_novice():
@@ -292,7 +293,7 @@ def test_online_moving_average_and_last_two_sorties():
 
 
 def test_reward_estimator_claims_follow_the_margins():
-    recs = [fake_record(s, ALL_METHODS) for s in range(3)]
+    recs = [fake_record(s, ALL_METHODS) for s in range(5)]
     keys = ("episode0_agent", "episode4_executed", "unfitted_agent", "unfitted_executed")
     signs = {"episode0_agent": -1.0, "episode4_executed": 1.0}
     signs |= {"unfitted_agent": -1.0, "unfitted_executed": 1.0}
@@ -310,7 +311,7 @@ def test_reward_estimator_claims_follow_the_margins():
         "r_phi_lifts_human_unfitted",
     ):
         assert _claim(results, cid)["verdict"] == "holds", cid
-    assert "on 3 of 3 seeds" in _claim(results, "r_phi_lifts_human")["evidence"]
+    assert "on 5 of 5 seeds" in _claim(results, "r_phi_lifts_human")["evidence"]
     for r in recs:  # flip all: all claims fail
         for key in keys:
             s = r["reward_estimates"][key]
