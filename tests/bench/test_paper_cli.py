@@ -127,7 +127,7 @@ def test_mistake_options_reach_the_recorded_settings(checkpoint, tmp_path, monke
 
     seen = []
 
-    def fake_run_protocol(args, settings, retrain_config):
+    def fake_run_protocol(args, settings, retrain_config, best=None):
         seen.append(settings)
         raise _StopError  # no work: only what main hands the protocol matters here
 
@@ -145,6 +145,35 @@ def test_mistake_options_reach_the_recorded_settings(checkpoint, tmp_path, monke
     assert imperfect["overseer_mistake_kind"] == "random"
     cfg = seen[1].overseer_config()
     assert (cfg.mistake_rate, cfg.mistake_kind) == (0.25, "random")
+
+
+def test_the_protocol_gets_each_paper_methods_best_swept_config(checkpoint, tmp_path, monkeypatch):
+    import json
+    from dataclasses import replace
+
+    from bench.paper import run
+    from core.learn import RetrainConfig
+
+    seen = []
+
+    def fake_run_protocol(args, settings, retrain_config, best=None):
+        seen.append(best)
+        raise _StopError
+
+    monkeypatch.setattr(run, "run_protocol", fake_run_protocol)
+    monkeypatch.setattr(run, "_init_worker", lambda: None)
+    out = tmp_path / "o"
+    out.mkdir()
+    best = {
+        "IWR": {"label": "50 steps, lr 0.003", "steps_per_epoch": 5, "lr": 3e-3, "mean": 2.0},
+        "COACH": {"label": "10 steps, lr 0.0003", "steps_per_epoch": 1, "lr": 3e-4, "mean": 1.0},
+        "SPAR-HA": {"label": "200 steps", "steps_per_epoch": 20, "lr": 3e-4, "mean": 3.0},
+    }
+    (out / "sweep.json").write_text(json.dumps({"best": best}))
+    with pytest.raises(_StopError):
+        main(["--quick", "--novice", str(checkpoint), "--out", str(out)])
+    # COACH's best is its literal budget (the same run); the product default keeps its own.
+    assert seen == [{"IWR": replace(RetrainConfig(), steps_per_epoch=5, lr=3e-3)}]
 
 
 def test_default_names_the_product_default_and_reported_seeds_avoid_the_reserved(checkpoint):

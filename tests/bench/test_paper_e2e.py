@@ -61,6 +61,7 @@ def test_quick_run_writes_report_and_is_deterministic(tmp_path):
             assert g[key], key
         for key in ("heldout", "ceilings", "sample_efficiency", "default_at_budget"):
             assert g[key], key
+        assert g["sample_efficiency"]["episodes"] == g["default_at_budget"]["episodes"] == 1
         for m in METHODS:
             f = g["final"][m]
             assert {"mean", "std", "ci95"} <= set(f)
@@ -74,6 +75,12 @@ def test_quick_run_writes_report_and_is_deterministic(tmp_path):
             "inconclusive",
             "not tested",
         }
+    # The paper's method in the sweep also ran at its best swept budget, beside its literal.
+    best = results["config"]["best_budgets"]
+    assert set(best) == {"IWR"}
+    at_best = results["by_overseer"]["conservative"]["at_best"]
+    assert at_best["methods"] == ["IWR"] and at_best["budgets"]["IWR"] == best["IWR"]
+    assert results["by_overseer"]["attentive"]["at_best"] is None  # the sweep's model only
     assert set(results["online"]["by_overseer"]) == {"conservative", "attentive"}
     assert {a["id"].split("_")[0] for a in results["acceptance"]} == {"default", "online"}
     assert "wall" not in json.dumps(results)  # timing lives in timing.json only
@@ -92,6 +99,7 @@ def test_quick_run_writes_report_and_is_deterministic(tmp_path):
         "Diagnosis: the update-budget sweep",
         "What made learning work here",
         "Further seeds",
+        "The paper's methods at their best swept update budget",
     ):
         assert heading in report
     assert "wall time" in res_a.stdout

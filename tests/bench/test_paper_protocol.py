@@ -314,13 +314,27 @@ def test_truncation_keeps_the_steps_up_to_the_nth_intervention(hitl):
 
 
 def test_sample_efficiency_and_ceilings_fly_the_same_ics(hitl, checkpoint, settings):
-    res = run_method(hitl, "IWR", checkpoint, settings, RetrainConfig())
+    two = replace(settings, eval_episodes=2)
+    res = run_method(hitl, "IWR", checkpoint, two, RetrainConfig())
     total = hitl.buffer.n_interventions
-    assert set(res["sample_efficiency"]) == {
-        str(b) for b in settings.intervention_budgets if b < total
-    }
-    assert all(len(v) == 5 for v in res["sample_efficiency"].values())
+    cuts = res["sample_efficiency"]
+    assert cuts["episodes"] == two.extra_eval_episodes == 1
+    assert set(cuts["rewards"]) == {str(b) for b in settings.intervention_budgets if b < total}
+    assert all(len(v) == 5 for v in cuts["rewards"].values())
+    # Every episode of evaluation 2 is kept: its mean is the final reward, and its first
+    # episode is what an evaluation at one episode flies (the same first stream).
+    eps = res["final_episodes"]
+    assert [len(e) for e in eps] == [2] * 5
+    assert res["final"] == pytest.approx([float(np.mean(e)) for e in eps])
+    one = run_method(hitl, "IWR", checkpoint, replace(two, eval_episodes=1), RetrainConfig())
+    assert [e[0] for e in eps] == pytest.approx(one["final"])
+    assert "sample_efficiency" not in run_method(
+        hitl, "IWR", checkpoint, settings, RetrainConfig(), False
+    )
+    nov = evaluate_novice(hitl, checkpoint, two)
+    assert nov["ics"] == pytest.approx([float(np.mean(e)) for e in nov["ics_episodes"]])
     ceil = run_ceilings(hitl, checkpoint, settings)
+    assert ceil.pop("episodes") == settings.extra_eval_episodes
     assert set(ceil) == {"overseer_alone", "bc_frozen", "bc_unfrozen", "bc_frozen_budget"}
     for key in ("overseer_alone", "bc_frozen", "bc_unfrozen"):
         assert len(ceil[key]["final"]) == 5 and len(ceil[key]["heldout"]) == 5
@@ -333,24 +347,29 @@ def test_sample_efficiency_and_ceilings_fly_the_same_ics(hitl, checkpoint, setti
         run_ceilings(replace(hitl, labels=None), checkpoint, settings)
 
 
-def test_approved_label_agreement_counts_approvals_that_flew_the_overseers_choice(hitl, checkpoint):
+def test_approved_label_agreement_compares_the_motion_flown(hitl, checkpoint, settings):
     from bench.paper.protocol import approved_label_agreement
-    from core.model.checkpoint import load_checkpoint
+    from core.actions import ActionSwitches, effective_action
 
-    cfg = load_checkpoint(checkpoint).net.cfg
+    switches = make_env(hitl.river_seed, settings).config.switches
+    assert switches.first_branch_wins  # the default, where raw actions mislead
     assert hitl.approved_label_agreement is not None
     assert 0.0 <= hitl.approved_label_agreement <= 1.0
-    assert approved_label_agreement(hitl.buffer, hitl.labels, cfg) == pytest.approx(
+    assert approved_label_agreement(hitl.buffer, hitl.labels, switches) == pytest.approx(
         hitl.approved_label_agreement
     )
     flown = [[s.executed_action for s in ep] for ep in hitl.buffer.episodes]
-    assert approved_label_agreement(hitl.buffer, flown, cfg) == 1.0
-    # Every approved step gets a label it did not fly (vertical changed): none agree.
-    other = [
-        [(s.executed_action[0] + 1) % 3, *s.executed_action[1:]]
-        for ep in hitl.buffer.episodes
-        for s in ep
-    ]
-    it = iter(other)
-    shifted = [[tuple(next(it)) for _ in ep] for ep in hitl.buffer.episodes]
-    assert approved_label_agreement(hitl.buffer, shifted, cfg) == 0.0
+    assert approved_label_agreement(hitl.buffer, flown, switches) == 1.0
+    # The one-branch motion of each flown action, as a label: raw actions differ wherever
+    # the proposal set more than one branch, the motions never do.
+    motions = [[effective_action(a, switches) for a in ep] for ep in flown]
+    assert approved_label_agreement(hitl.buffer, motions, switches) == 1.0
+    raw_differs = motions != flown
+    both_off = ActionSwitches(block_backward=False, first_branch_wins=False)
+    if raw_differs:  # with the switches off, the raw action is the motion
+        assert approved_label_agreement(hitl.buffer, motions, both_off) < 1.0
+    # Every approved step gets a label that flies another motion: none agree.
+    other = [[(1, 1, 1, 1) if m != (1, 1, 1, 1) else (0, 1, 1, 1) for m in ep] for ep in motions]
+    assert approved_label_agreement(hitl.buffer, other, switches) == 0.0
+    with pytest.raises(ValueError, match="labels for an episode"):
+        approved_label_agreement(hitl.buffer, [ep[:-1] for ep in flown], switches)
