@@ -196,7 +196,13 @@ def run_product_arm(
             if b not in at_budget and buffer.n_labels >= b:
                 cut = cut_after_labels(buffer, b)
                 at_budget[b] = (_retrain(before, cut, method, config), cut.n_labels)
-    out: dict[str, Any] = {"rule": rule, "method": method, "episodes": episodes, "budgets": {}}
+    out: dict[str, Any] = {
+        "rule": rule,
+        "method": method,
+        "episodes": episodes,
+        "eval_episodes": extra.eval_episodes,  # per IC, every budget's cell
+        "budgets": {},
+    }
     for b in product.label_budgets:
         ck, n = at_budget.get(b, (checkpoint, buffer.n_labels))
         out["budgets"][str(b)] = {
@@ -209,7 +215,7 @@ def run_product_arm(
 
 def run_product_novice(
     hitl: HitlData, novice_path: Path, settings: ProtocolSettings
-) -> dict[str, list[float]]:
+) -> dict[str, Any]:
     """The novice on the same ICs with the same episode count as the arms' checkpoints."""
     net = load_net(novice_path)
     env = make_env(hitl.river_seed, settings)
@@ -217,6 +223,7 @@ def run_product_novice(
     return {
         "final": [evaluate_on_ic(env, net, hitl, k, extra) for k in range(len(hitl.ics))],
         "heldout": evaluate_heldout(net, hitl, extra),
+        "eval_episodes": extra.eval_episodes,
     }
 
 
@@ -232,6 +239,7 @@ def run_product_ceilings(
     extra = extra_eval(settings)
     novice = load_net(novice_path)
     out: dict[str, Any] = {str(b): {"final": [], "heldout": []} for b in product.label_budgets}
+    out["eval_episodes"] = extra.eval_episodes
     for d in range(product.bc_draws):
         gen_seed = stream_seed(hitl.seed, "product-bc", d)
         for b in product.label_budgets:
