@@ -24,6 +24,7 @@ METHOD_COLOURS: dict[str, str] = {
     "HG-DAgger": "tab:cyan",
     "COACH": "tab:brown",
     "SPAR-HA": "tab:green",
+    "SPAR-Q": "darkgoldenrod",
 }
 
 # Figure key -> file name; per-overseer figures get the model's name as a suffix.
@@ -182,10 +183,13 @@ def make_reward_estimate(series: Mapping[str, Any], title: str) -> Figure:
     return fig
 
 
+# Online arm -> (legend label, colour). The product default (SPAR-Q since issue 19) flies
+# twice: without queries (its method's colour) and with them (a colour of its own).
 ONLINE_ARM_STYLE = {
-    "spar_h": ("SPAR-H, retrained online", "SPAR-H"),
-    "default": ("product default, retrained online", "SPAR-HA"),
-    "novice": ("novice, no learning", "novice"),
+    "spar_h": ("SPAR-H, retrained online", METHOD_COLOURS["SPAR-H"]),
+    "default": ("product default, retrained online", METHOD_COLOURS["SPAR-Q"]),
+    "default_queries": ("product default with queries, retrained online", "darkmagenta"),
+    "novice": ("novice, no learning", NOVICE_COLOUR),
 }
 
 
@@ -195,8 +199,7 @@ def make_online_rate(online: Mapping[str, Any], model: str, reference: float | N
     arms = rec["overseers"][model]
     fig, ax = _axes((10, 3.5))
     for arm, arm_rec in arms.items():
-        label, key = ONLINE_ARM_STYLE.get(arm, (arm, arm))
-        colour = NOVICE_COLOUR if key == "novice" else _colour(key)
+        label, colour = ONLINE_ARM_STYLE.get(arm, (arm, "k"))
         ma = arm_rec["moving_average"]
         ax.plot(np.arange(len(ma)), ma, color=colour, label=label)
         ends = np.cumsum([s["steps"] for s in arm_rec["sorties"]])[:-1]

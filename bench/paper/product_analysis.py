@@ -2,7 +2,9 @@
 
 Every comparison is a paired t-interval over seeds (``stats.paired_t_interval``) of
 per-seed means over the seed's five ICs (held-out ICs and training ICs apart); a
-verdict "holds" only when the whole interval lies on the claimed side.
+verdict "holds" only when the whole interval lies on the claimed side. Every cell of a
+group (novice, every arm at every budget, the random-label ceilings) is an evaluation
+with one episode count per IC (``group_episodes`` refuses a group that would mix).
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from bench.paper.evaluations import one_episode_count
 from bench.paper.stats import paired_t_interval
 from core.learn.product_default import product_default, product_default_record
 
@@ -65,6 +68,20 @@ def _add_versus_q1(arms: dict[str, Any], budgets: Sequence[int]) -> None:
                 )
 
 
+def group_episodes(recs: Sequence[Mapping[str, Any]]) -> int:
+    """The one episode count per IC of a group's evaluations (``AnalysisError`` if mixed
+    or unrecorded): a paired difference of means over k and k' != k episodes would
+    compare different noise."""
+    counts: dict[str, int | None] = {}
+    for r in recs:
+        counts[f"seed {r['seed']} novice"] = r["novice"].get("eval_episodes")
+        for arm, res in r["arms"].items():
+            counts[f"seed {r['seed']} {arm}"] = res.get("eval_episodes")
+        if r.get("bc_random"):
+            counts[f"seed {r['seed']} bc_random"] = r["bc_random"].get("eval_episodes")
+    return one_episode_count(counts, "the product protocol's group")
+
+
 def group_view(
     recs: Sequence[Mapping[str, Any]],
     budgets: Sequence[int],
@@ -76,6 +93,7 @@ def group_view(
     novice = {w: _per_seed([r["novice"][w] for r in recs]) for w in WHERE}
     out: dict[str, Any] = {
         "seeds": [r["seed"] for r in recs],
+        "episodes": group_episodes(recs),
         "novice": {w: {"per_seed": v, "mean": float(np.mean(v))} for w, v in novice.items()},
         "arms": arms,
         "labels_per_seed": {

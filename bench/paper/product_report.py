@@ -62,6 +62,14 @@ def _ceilings(group: Mapping[str, Any]) -> list[str]:
     return lines
 
 
+def _episodes(product: Mapping[str, Any]) -> str:
+    """The groups' episode count per IC (each group has one; shown per group if they differ)."""
+    counts = {g: product[g].get("episodes") for g in ("further", "reported") if product.get(g)}
+    if len(set(counts.values())) == 1:
+        return str(next(iter(counts.values())))
+    return ", ".join(f"{v} ({g} seeds)" for g, v in counts.items()) or "?"
+
+
 def render_product(product: Mapping[str, Any] | None) -> str:
     """The Markdown section (empty when the product protocol did not run)."""
     if not product:
@@ -75,8 +83,9 @@ def render_product(product: Mapping[str, Any] | None) -> str:
         f"{d['label_budget']} per seed, minimum gap {d['min_gap']}. A label is an intervention "
         "or an answered query. Each arm flies HITL episodes with the policy of the moment "
         "(retrained after every episode) until its largest budget; the checkpoint at budget n "
-        "is retrained on the buffer cut right after its n-th label. Evaluations: one sampled "
-        "episode per IC for every arm, ceiling and the novice (the same seeded streams). "
+        "is retrained on the buffer cut right after its n-th label. Evaluations: "
+        f"{_episodes(product)} sampled episode(s) per IC for every arm, ceiling and the "
+        "novice (the same seeded streams; a group never mixes counts). "
         "Intervals: paired t over seeds of per-seed means over five ICs.",
         "",
         "### Acceptance",

@@ -156,7 +156,7 @@ def test_the_protocol_gets_each_paper_methods_best_swept_config(checkpoint, tmp_
 
     seen = []
 
-    def fake_run_protocol(args, settings, retrain_config, best=None):
+    def fake_run_protocol(args, settings, retrain_config, best=None, product_out=None):
         seen.append(best)
         raise _StopError
 

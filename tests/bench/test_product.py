@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from bench.paper.evaluations import AnalysisError
 from bench.paper.product import (
     ProductSettings,
     cut_after_labels,
@@ -76,6 +77,7 @@ def _arm(scale: float, labels: int, rng: np.random.Generator) -> dict[str, Any]:
         "rule": "x",
         "method": "SPAR-Q",
         "episodes": [],
+        "eval_episodes": 2,
         "budgets": {
             str(b): {
                 "labels": min(b, labels),
@@ -94,7 +96,11 @@ def _records(default_scale: float, labels: int = 150) -> dict[str, list[dict[str
     def rec(seed: int, arms: dict[str, float]) -> dict[str, Any]:
         return {
             "seed": seed,
-            "novice": {"final": list(10 + rng.random(5)), "heldout": list(10 + rng.random(5))},
+            "novice": {
+                "final": list(10 + rng.random(5)),
+                "heldout": list(10 + rng.random(5)),
+                "eval_episodes": 2,
+            },
             "arms": {a: _arm(s, labels, rng) for a, s in arms.items()},
             "bc_random": None,
         }
@@ -107,6 +113,19 @@ def _records(default_scale: float, labels: int = 150) -> dict[str, list[dict[str
 
 def _settings() -> dict[str, Any]:
     return {**ProductSettings().to_dict(), "label_budgets": list(BUDGETS)}
+
+
+def test_a_group_that_would_mix_episode_counts_is_refused() -> None:
+    good = analyse_product(_records(3.0), _settings(), None, None, None)
+    assert good["further"]["episodes"] == 2
+    mixed = _records(3.0)
+    mixed["further"][2]["arms"][product_default_record()["query_rule"]]["eval_episodes"] = 1
+    with pytest.raises(AnalysisError, match="mix evaluations of different episode counts"):
+        analyse_product(mixed, _settings(), None, None, None)
+    unrecorded = _records(3.0)
+    del unrecorded["reported"][0]["novice"]["eval_episodes"]
+    with pytest.raises(AnalysisError, match="seed 0 novice: None"):
+        analyse_product(unrecorded, _settings(), None, None, None)
 
 
 def test_the_ratio_target_holds_on_good_data_and_fails_on_bad() -> None:
