@@ -17,7 +17,7 @@ import pickle
 import resource
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -29,6 +29,11 @@ from tqdm import tqdm
 from bench.paper.analysis import build_results
 from bench.paper.figures import write_figures, write_sweep_figure
 from bench.paper.online import run_online
+from bench.paper.product import ProductSettings, quick_product_settings
+from bench.paper.product_analysis import analyse_product
+from bench.paper.product_report import render_product
+from bench.paper.product_run import collect_product, n_product_tasks, submit_product
+from bench.paper.product_sweep import PRODUCT_SWEEP_FILE
 from bench.paper.protocol import (
     DEFAULT_MISTAKE_KIND,
     MISTAKE_KINDS,
@@ -40,6 +45,7 @@ from bench.paper.protocol import (
     ProtocolSettings,
     collect_hitl,
     evaluate_novice,
+    extra_eval,
     methods_for,
     quick_settings,
     run_ceilings,
@@ -48,8 +54,14 @@ from bench.paper.protocol import (
 )
 from bench.paper.report import render_report
 from bench.paper.seeding import MAX_SEEDS, RESERVED_SEEDS
-from bench.paper.stats import DEFAULT_RESAMPLES
-from bench.paper.sweep import SWEEP_FILE, analyse_sweep, run_sweep, sweep_grid
+from bench.paper.sweep import (
+    SWEEP_FILE,
+    analyse_sweep,
+    best_budgets,
+    best_config,
+    run_sweep,
+    sweep_grid,
+)
 from core.learn import Method, RetrainConfig, UnknownMethodError, product_default_record
 from core.model.checkpoint import CheckpointError, load_checkpoint
 
@@ -94,6 +106,10 @@ PAPER_REFERENCE: dict[str, Any] = {
     "field_second_half_rate_source": "paper, Results, field experiment: the moving-average "
     "intervention rate stays below 0.23 in the second half of the flight",
 }
+
+
+# How every interval of the report is computed (bench.paper.stats), recorded with it.
+INTERVALS = "Student t 95 %: one-sample on a mean over seeds, paired on per-seed differences"
 
 
 class UsageError(Exception):
@@ -365,19 +381,35 @@ Records = dict[str, list[dict[str, Any]]]  # overseer model -> per-seed flat rec
 
 
 def run_protocol(
-    args: RunArgs, settings: ProtocolSettings, retrain_config: RetrainConfig
+    args: RunArgs,
+    settings: ProtocolSettings,
+    retrain_config: RetrainConfig,
+    best: Mapping[str, RetrainConfig] | None = None,
+    product_out: dict[str, Any] | None = None,
 ) -> tuple[
     dict[str, list[dict[str, Any]]], dict[str, list[dict[str, Any]]], list[Any], dict[str, float]
 ]:
     """Per overseer model, every reported seed's and every further seed's flat record
-    (ordered by seed); the online records; the wall time of each phase."""
+    (ordered by seed); the online records; the wall time of each phase. ``best`` maps a
+    paper method to its best swept config where that is not the literal one: the first
+    overseer model's reported seeds also run it there (``methods_at_best``). With
+    ``product_out`` the product protocol (``bench.paper.product_run``) runs on the same
+    pool and its records land in ``product_out["records"]``."""
     models = settings.overseer_models
+    product = quick_product_settings() if args.quick else ProductSettings()
     further_methods = [PRODUCT_DEFAULT]
+    at_best = {m: c for m, c in (best or {}).items() if m in args.methods}
     n_tasks = (
-        sum(len(methods_for(m, args.methods, settings)) + 3 for m in models) * len(args.seeds)
+        len(at_best) * len(args.seeds)
+        + sum(len(methods_for(m, args.methods, settings)) + 3 for m in models) * len(args.seeds)
         + len(args.seeds)
         + len(settings.further_overseer_models) * len(args.further_seeds) * 3
         + (len(args.seeds) if args.online else 0)
+        + (
+            n_product_tasks(args.seeds, args.further_seeds, product)
+            if product_out is not None
+            else 0
+        )
     )
     timing: dict[str, float] = {}
     ctx = multiprocessing.get_context("spawn")  # no forked torch state in the workers
@@ -402,6 +434,13 @@ def run_protocol(
                 if args.online and settings.online is not None
                 else []
             )
+            product_futs = (
+                submit_product(
+                    pool.submit, args.seeds, args.further_seeds, args.novice, settings, product
+                )
+                if product_out is not None
+                else None
+            )
             hitl: list[HitlData] = _wait(hitl_futs, bar)
             timing["hitl_s"] = time.perf_counter() - t0
             novice_futs = [pool.submit(evaluate_novice, h, args.novice, settings) for h in hitl]
@@ -412,6 +451,15 @@ def run_protocol(
                         methods_for(model, args.methods, settings) if main else further_methods
                     )
                 ]
+                for h, (_, model, main) in zip(hitl, jobs, strict=True)
+            ]
+            best_futs = [
+                {
+                    m: pool.submit(run_method, h, m, args.novice, settings, cfg, False)
+                    for m, cfg in at_best.items()
+                }
+                if main and model == models[0]
+                else {}
                 for h, (_, model, main) in zip(hitl, jobs, strict=True)
             ]
             # The overseer alone is the same search for every model: once per seed.
@@ -427,8 +475,12 @@ def run_protocol(
             ]
             novice = _wait(novice_futs, bar)
             methods = [_wait(futs, bar) for futs in method_futs]
+            bests = [dict(zip(fs, _wait(list(fs.values()), bar), strict=True)) for fs in best_futs]
             ceilings = [_wait([f], bar)[0] if f is not None else None for f in ceiling_futs]
             online = _wait(online_futs, bar)
+            if product_out is not None and product_futs is not None:
+                product_out["records"] = collect_product(product_futs, lambda: bar.update(1))
+                product_out["settings"] = product.to_dict()
             timing["total_protocol_s"] = time.perf_counter() - t0
     finally:
         if isinstance(pool, ProcessPoolExecutor):
@@ -445,6 +497,10 @@ def run_protocol(
             key = f"retrain_{m}_s"
             retrain_seconds[key] = retrain_seconds.get(key, 0.0) + res.pop("retrain_seconds")
             per_method[m] = res
+        for m, res in bests[k].items():
+            key = f"retrain_{m}_at_best_s"
+            retrain_seconds[key] = retrain_seconds.get(key, 0.0) + res.pop("retrain_seconds")
+            res.pop("reward_estimates", None)  # the literal run's SPAR-H series are the figures
         est = per_method.get(Method.SPAR_H.value, {}).pop("reward_estimates", None)
         record = {
             "seed": seed,
@@ -456,8 +512,11 @@ def run_protocol(
             "heldout_ic_seeds": h.heldout_ic_seeds,
             "hitl": {"episodes": h.table, "overall": _overall(h)},
             "novice": novice[k]["ics"],
+            "novice_episodes": novice[k]["ics_episodes"],
             "novice_heldout": novice[k]["heldout"],
+            "heldout_episodes": extra_eval(settings).eval_episodes,
             "methods": per_method,
+            "methods_at_best": bests[k],
             "ceilings": ceilings[k],
             "reward_estimates": est,
         }
@@ -478,12 +537,23 @@ def _overall(h: HitlData) -> dict[str, Any]:
     }
 
 
+def read_sweep(out: Path) -> dict[str, Any] | None:
+    """The sweep record the protocol reads its best budgets from: ``out``'s sweep.json,
+    else the committed one (bench/results/paper), else None (no run at best budgets)."""
+    for path in (out / SWEEP_FILE, DEFAULT_OUT / SWEEP_FILE):
+        if path.is_file():
+            record: dict[str, Any] = json.loads(path.read_text())
+            return record
+    return None
+
+
 def write_outputs(results: dict[str, Any], out: Path) -> dict[str, str]:
     """results.json (sorted keys), the figures and report.md in ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(results, sort_keys=True, indent=1) + "\n")
     figures = write_figures(results, out)
-    (out / "report.md").write_text(render_report(results, figures))
+    report = render_report(results, figures) + render_product(results.get("product"))
+    (out / "report.md").write_text(report)
     return figures
 
 
@@ -524,10 +594,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     t0 = time.perf_counter()
     if args.sweep:
         return _main_sweep(args, settings, t0)
+    sweep = read_sweep(args.out)
+    budgets = best_budgets(sweep, args.methods, retrain_config)
+    product_out: dict[str, Any] = {}
     if args.from_raw is not None:
-        records, further, online, timing = pickle.loads(args.from_raw.read_bytes())
+        records, further, online, timing = pickle.loads(args.from_raw.read_bytes())[:4]
+        product_out = (pickle.loads(args.from_raw.read_bytes())[4:] or [{}])[0]
     else:
-        records, further, online, timing = run_protocol(args, settings, retrain_config)
+        best = {m: best_config(b, retrain_config) for m, b in budgets.items() if not b["literal"]}
+        records, further, online, timing = run_protocol(
+            args, settings, retrain_config, best, product_out
+        )
+        if args.save_raw is not None:  # before the analysis: a failing render loses no run
+            args.save_raw.write_bytes(pickle.dumps((records, further, online, timing, product_out)))
     config = {
         "seeds": args.seeds,
         "further_seeds": args.further_seeds,
@@ -538,15 +617,26 @@ def main(argv: Sequence[str] | None = None) -> int:
         "settings": settings.to_dict(),
         "retrain": retrain_config.to_dict(),
         "product_default": product_default_record(),
+        "best_budgets": budgets,
         "eval_policy": "greedy" if args.eval_greedy else "sample",
         "online_window": settings.online.window if settings.online else 0,
-        "bootstrap_resamples": DEFAULT_RESAMPLES,
+        "intervals": INTERVALS,
         "paper_reference": PAPER_REFERENCE,
         "notes": NOTES,
     }
-    sweep_path = args.out / SWEEP_FILE
-    sweep = json.loads(sweep_path.read_text()) if sweep_path.is_file() else None
     results = build_results(records, args.methods, config, further, online, sweep)
+    if product_out.get("records"):
+        product_sweep_path = args.out / PRODUCT_SWEEP_FILE
+        product_sweep = (
+            json.loads(product_sweep_path.read_text()) if product_sweep_path.is_file() else None
+        )
+        results["product"] = analyse_product(
+            product_out["records"],
+            product_out["settings"],
+            records,
+            results["online"],
+            product_sweep,
+        )
     write_outputs(results, args.out)
     if args.from_raw is not None:  # a re-render: the timing is the saved run's
         (args.out / "timing.json").write_text(json.dumps(timing, sort_keys=True, indent=1) + "\n")
@@ -563,7 +653,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     timing["cpu_s"] = own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
     (args.out / "timing.json").write_text(json.dumps(timing, sort_keys=True, indent=1) + "\n")
     if args.save_raw is not None:  # saved with the finished timing, which a re-render keeps
-        args.save_raw.write_bytes(pickle.dumps((records, further, online, timing)))
+        args.save_raw.write_bytes(pickle.dumps((records, further, online, timing, product_out)))
     _print_summary(results, timing, args.out)
     return 0
 
@@ -571,6 +661,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 def _main_sweep(args: RunArgs, settings: ProtocolSettings, t0: float) -> int:
     grid = sweep_grid(args.quick)
     raw = run_sweep(args.seeds, args.methods, args.novice, settings, grid, args.workers)
+    if args.save_raw is not None:  # the raw points, to re-analyse without rerunning
+        args.save_raw.write_bytes(pickle.dumps(raw))
     sweep = analyse_sweep(raw, args.methods, grid, args.seeds)
     sweep["wall_s"] = time.perf_counter() - t0
     args.out.mkdir(parents=True, exist_ok=True)

@@ -10,7 +10,17 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
-METHODS = ["SPAR-H", "SPAR-P", "SPAR-R", "SPAR-D", "IWR", "HG-DAgger", "COACH", "SPAR-HA"]
+METHODS = [
+    "SPAR-H",
+    "SPAR-P",
+    "SPAR-R",
+    "SPAR-D",
+    "IWR",
+    "HG-DAgger",
+    "COACH",
+    "SPAR-HA",
+    "SPAR-Q",
+]
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
 
@@ -32,7 +42,7 @@ def test_quick_run_writes_report_and_is_deterministic(tmp_path):
     assert sweep.returncode == 0, sweep.stderr
     assert "product default choice" in sweep.stdout
     swept = json.loads((a / "sweep.json").read_text())
-    assert swept["seeds"] == [190] and swept["choice"]["method"] == "SPAR-HA"
+    assert swept["seeds"] == [190] and swept["choice"]["method"] == "SPAR-Q"
     assert (a / "sweep.png").read_bytes()[:4] == b"\x89PNG"
     b.mkdir()
     (b / "sweep.json").write_bytes((a / "sweep.json").read_bytes())
@@ -53,7 +63,11 @@ def test_quick_run_writes_report_and_is_deterministic(tmp_path):
 
     results = json.loads((a / "results.json").read_text())
     assert results["methods"] == METHODS
-    assert results["config"]["product_default"]["method"] == "SPAR-HA"
+    assert results["config"]["product_default"]["method"] == "SPAR-Q"
+    # The product protocol (issue 19) ran its arms and checked its choice.
+    assert set(results["product"]["reported"]["arms"]) == {"off", "Q1", "Q2", "Q3"}
+    assert results["product"]["further"]["labels_per_seed"]
+    assert "Product protocol" in (a / "report.md").read_text()
     assert results["sweep"]["seeds_disjoint"] and results["further"]
     assert sorted(results["by_overseer"]) == ["attentive", "conservative"]  # keys are sorted
     for g in results["by_overseer"].values():
@@ -61,6 +75,7 @@ def test_quick_run_writes_report_and_is_deterministic(tmp_path):
             assert g[key], key
         for key in ("heldout", "ceilings", "sample_efficiency", "default_at_budget"):
             assert g[key], key
+        assert g["sample_efficiency"]["episodes"] == g["default_at_budget"]["episodes"] == 1
         for m in METHODS:
             f = g["final"][m]
             assert {"mean", "std", "ci95"} <= set(f)
@@ -74,6 +89,12 @@ def test_quick_run_writes_report_and_is_deterministic(tmp_path):
             "inconclusive",
             "not tested",
         }
+    # The paper's method in the sweep also ran at its best swept budget, beside its literal.
+    best = results["config"]["best_budgets"]
+    assert set(best) == {"IWR"}
+    at_best = results["by_overseer"]["conservative"]["at_best"]
+    assert at_best["methods"] == ["IWR"] and at_best["budgets"]["IWR"] == best["IWR"]
+    assert results["by_overseer"]["attentive"]["at_best"] is None  # the sweep's model only
     assert set(results["online"]["by_overseer"]) == {"conservative", "attentive"}
     assert {a["id"].split("_")[0] for a in results["acceptance"]} == {"default", "online"}
     assert "wall" not in json.dumps(results)  # timing lives in timing.json only
@@ -92,6 +113,7 @@ def test_quick_run_writes_report_and_is_deterministic(tmp_path):
         "Diagnosis: the update-budget sweep",
         "What made learning work here",
         "Further seeds",
+        "The paper's methods at their best swept update budget",
     ):
         assert heading in report
     assert "wall time" in res_a.stdout
