@@ -17,7 +17,8 @@ that one sortie after these cheap checks, each a ``GateCheck``, in order:
    ``max_mean_kl`` nats. A candidate is one bounded retrain away from the promoted
    checkpoint (its parent, which the full gate passed); a blown-up head is far from it;
 5. ``labels_learned``: on this sortie's labels (interventions and answered queries, the
-   overseer's action a^h), the candidate's mean log pi(a^h | z_t) is not below its
+   overseer's action a^h), the candidate's mean log P(motion of a^h | z_t) (every raw
+   action that flies that motion, as the product default learns it) is not below its
    parent's by more than ``label_margin``. These are labels it trained on: this is not a
    generalisation test, it catches an update that unlearns what it was shown (a sign
    error, a wrong target). Held-out agreement is the learner's own early stopping;
@@ -47,6 +48,7 @@ from core.learn import losses as L
 from core.learn.gate_settings import GATE_RIVER_SEEDS, GateCheck
 from core.learn.rollout import EnvFactory
 from core.learn.seeds import EpisodeSpec, check_eval_seeds
+from core.learn.spar_q import motion_log_probs, motion_of
 from core.learn.validation_gate import losses_check, weights_check
 from core.model import RiverNet, canonical_actions
 from core.runner import Episode, Unreviewed, fly_episode, sim_rig
@@ -219,15 +221,21 @@ def _head_checks(
         return checks, figures
     zl = torch.as_tensor(states.features[idx], dtype=torch.float32)
     human = canonical_actions(torch.as_tensor(states.human[idx], dtype=torch.long), parent.cfg)
-    ll_c = float(RiverNet.log_prob(candidate.policy_logits(zl), human).mean())
-    ll_p = float(RiverNet.log_prob(parent.policy_logits(zl), human).mean())
+    # The likelihood of the motion the overseer chose (every raw action that flies it), as
+    # the product default learns it: a learner that moves probability between raw actions
+    # of one motion has not unlearned the label.
+    sw = parent.cfg.switches
+    motion = motion_of(human, sw).unsqueeze(-1)
+    ll_c = float(motion_log_probs(candidate.policy_logits(zl), sw).gather(-1, motion).mean())
+    ll_p = float(motion_log_probs(parent.policy_logits(zl), sw).gather(-1, motion).mean())
     figures |= {"labels": len(idx), "label_logp_candidate": ll_c, "label_logp_parent": ll_p}
     ok = math.isfinite(ll_c) and ll_c >= ll_p - settings.label_margin
     checks.append(
         GateCheck(
             "labels_learned",
             ok,
-            f"mean log pi(a^h) on this sortie's {len(idx)} labels {ll_c:.3f} vs the parent's"
+            f"mean log P(motion of a^h) on this sortie's {len(idx)} labels {ll_c:.3f} vs the"
+            f" parent's"
             f" {ll_p:.3f} (margin {settings.label_margin})",
         )
     )
