@@ -368,7 +368,8 @@ def test_approved_label_agreement_compares_the_motion_flown(hitl, checkpoint, se
     raw_differs = motions != flown
     both_off = ActionSwitches(block_backward=False, first_branch_wins=False)
     if raw_differs:  # with the switches off, the raw action is the motion
-        assert approved_label_agreement(hitl.buffer, motions, both_off) < 1.0
+        raw = approved_label_agreement(hitl.buffer, motions, both_off)
+        assert raw is not None and raw < 1.0
     # Every approved step gets a label that flies another motion: none agree.
     other = [[(1, 1, 1, 1) if m != (1, 1, 1, 1) else (0, 1, 1, 1) for m in ep] for ep in motions]
     assert approved_label_agreement(hitl.buffer, other, switches) == 0.0

@@ -91,7 +91,7 @@ def _arm(scale: float, labels: int, rng: np.random.Generator) -> dict[str, Any]:
 
 def _records(default_scale: float, labels: int = 150) -> dict[str, list[dict[str, Any]]]:
     rng = np.random.default_rng(0)
-    rule = product_default_record()["query_rule"]
+    rule = str(product_default_record()["query_rule"])
 
     def rec(seed: int, arms: dict[str, float]) -> dict[str, Any]:
         return {

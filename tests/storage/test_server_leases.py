@@ -82,7 +82,8 @@ def test_reaping_ends_the_sorties_of_a_lapsed_owner_only_and_they_take_no_more_s
     assert row.notes == (
         "ended by server alive: its owner, server dead, stopped renewing its lease"
     )
-    assert session.get(Sortie, kept).ended_at is None  # type: ignore[union-attr]
+    kept_row = session.get(Sortie, kept)
+    assert kept_row is not None and kept_row.ended_at is None
     assert sortie_owner(session, lost) is None
     # The dead server, were it to come back, cannot record (and so cannot fly) the sortie.
     with pytest.raises(SortieClosedError):

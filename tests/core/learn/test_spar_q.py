@@ -39,7 +39,7 @@ def test_motion_marginal_equals_brute_force(switches: ActionSwitches) -> None:
     for row in range(3):
         want: dict[tuple[int, ...], float] = {}
         for a in all_actions():
-            joint = float(sum(logp[row, b, a[b]] for b in range(4)).exp())
+            joint = float(torch.stack([logp[row, b, a[b]] for b in range(4)]).sum().exp())
             key = effective_action(a, switches)
             want[key] = want.get(key, 0.0) + joint
         # Each raw action's motion index points at the brute-force sum of its motion.

@@ -9,7 +9,7 @@ import pytest
 from core.actions import ActionSwitches, distinct_motions
 from core.queries import QueryAnswer, QueryAsk
 from core.runner import Decision, DecisionConflictError, DecisionGate, DecisionOrigin, GateMode
-from core.runner.gate import HOLD_NO_OVERSEER, HOLD_TIMEOUT, NotAQueryError
+from core.runner.gate import HOLD_NO_OVERSEER, HOLD_TIMEOUT, NotAQueryError, OpenStep
 from core.runner.types import Hold
 from tests.core.runner.test_gate import request, wait_open
 
@@ -36,7 +36,7 @@ def present(mode: GateMode = GateMode.GATE, **kw: float) -> DecisionGate:
 @pytest.mark.timeout(20)
 def test_an_answered_query_flies_the_motion_and_carries_the_ask():
     gate = present()
-    opened = []
+    opened: list[OpenStep] = []
     gate.on_open = opened.append
     thread, out = ask_in_thread(gate)
     wait_open(gate, 0)
@@ -62,7 +62,7 @@ def test_an_answered_query_flies_the_motion_and_carries_the_ask():
 @pytest.mark.timeout(20)
 def test_a_skip_is_no_label_and_the_step_is_then_decided_as_usual():
     gate = present()
-    opened = []
+    opened: list[OpenStep] = []
     gate.on_open = opened.append
     thread, out = ask_in_thread(gate)
     wait_open(gate, 0)

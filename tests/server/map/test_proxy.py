@@ -15,6 +15,7 @@ import httpx
 import pytest
 import typer
 import viser
+from pydantic import SecretStr
 from sqlalchemy import update
 from typer.testing import CliRunner
 from websockets.exceptions import ConnectionClosed
@@ -256,7 +257,10 @@ def test_viser_binds_loopback_only():
 
 def test_a_console_asked_to_publish_viser_does_not_start(tmp_path: Path):
     settings = ServerSettings(
-        data_dir=tmp_path, map_host="0.0.0.0", map_port=free_port(), admin_password="a" * 12
+        data_dir=tmp_path,
+        map_host="0.0.0.0",
+        map_port=free_port(),
+        admin_password=SecretStr("a" * 12),
     )
     app = create_app(settings, announce=False)
 

@@ -48,7 +48,8 @@ def test_a_stream_from_the_map_arrives_whole_and_in_order(front: RelayFront):
         ws.send(b"blast:50:70000")
         frames = [ws.recv(timeout=10) for _ in range(50)]
         assert all(len(f) == 70000 for f in frames)
-        assert len({bytes(f) for f in frames}) == 1  # the same payload, none cut or mixed
+        assert all(isinstance(f, bytes) for f in frames)
+        assert len(set(frames)) == 1  # the same payload, none cut or mixed
 
 
 def test_a_refused_session_closes_the_viewer_at_its_next_frame(front: RelayFront):
