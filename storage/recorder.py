@@ -205,7 +205,6 @@ class SortieRecorder:
         written in the same INSERT so that no other server ever sees it without an owner.
         """
         values = {
-            "owner_server_id": owner_server_id,
             "vehicle_id": vehicle_id,
             "scenario_id": scenario_id,
             "start_checkpoint_id": start_checkpoint_id,
@@ -215,6 +214,8 @@ class SortieRecorder:
             "started_at": started_at or utcnow(),
             "notes": notes,
         }
+        if owner_server_id is not None:  # named only when given: tools that record without
+            values["owner_server_id"] = owner_server_id  # a server (older schemas too) omit it
         try:
             with self.engine.begin() as conn:
                 result = conn.execute(insert(Sortie).values(**values))

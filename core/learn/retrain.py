@@ -105,7 +105,7 @@ def retrain(
 
     stats.noop_reason = _noop_reason(m, batch)
     if stats.noop_reason is None and m is Method.SPAR_Q:
-        spar_q_inner(net, z, ref_logits, batch, cfg, stats)
+        spar_q_inner(net, z, ref_logits, batch, cfg, stats, on_epoch)
     elif stats.noop_reason is None:
         _inner_loop(net, z, ref_logits, batch, m, cfg, stats, on_epoch)
 

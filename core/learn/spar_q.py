@@ -51,7 +51,13 @@ from torch import Tensor
 from core.actions import ActionSwitches, action_to_index, all_actions, effective_action
 from core.learn import losses as L
 from core.learn.batch import HitlBatch
-from core.learn.retrain_types import RetrainConfig, RetrainDivergedError, RetrainStats
+from core.learn.retrain_types import (
+    EpochCallback,
+    EpochReport,
+    RetrainConfig,
+    RetrainDivergedError,
+    RetrainStats,
+)
 from core.model import RiverNet
 
 N_JOINT = 81
@@ -156,9 +162,11 @@ def spar_q_inner(
     b: HitlBatch,
     cfg: RetrainConfig,
     stats: RetrainStats,
+    on_epoch: EpochCallback | None = None,
 ) -> None:
     """``epochs * steps_per_epoch`` Adam steps of L_Q on the policy head over the minibatch
-    (and, with ``q_focops``, SPAR-H's reward BT and FOCOPS terms on the full buffer)."""
+    (and, with ``q_focops``, SPAR-H's reward BT and FOCOPS terms on the full buffer);
+    ``on_epoch`` hears each epoch's report (the worker's progress, the admin's loss curve)."""
     sw = net.cfg.switches
     index, is_label, is_approval = minibatch_index(b, cfg.q_max_labels, cfg.q_max_approvals)
     stats.minibatch_steps = len(index)
@@ -200,6 +208,20 @@ def spar_q_inner(
             stats.policy_loss_per_epoch.append(float(loss.detach()))
             stats.reward_loss_per_epoch.append(0.0)
             stats.loss_per_epoch.append(float(loss.detach()))
+            if on_epoch is not None:
+                with torch.no_grad():
+                    kl = L.masked_mean(L.categorical_kl(net.policy_logits(z), ref_logits), b.valid)
+                on_epoch(
+                    EpochReport(
+                        epoch=(step + 1) // cfg.steps_per_epoch,
+                        epochs=cfg.epochs,
+                        loss=stats.loss_per_epoch[-1],
+                        policy_loss=stats.policy_loss_per_epoch[-1],
+                        reward_loss=0.0,
+                        kl=float(kl),
+                        gate_acceptance=None,
+                    )
+                )
 
 
 class _FocopsParts:

@@ -5,15 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from alembic import command
-from sqlalchemy import text
+from sqlalchemy import insert, inspect, text
 from sqlalchemy.exc import IntegrityError
 
 from storage.db import make_engine, make_sessionmaker
-from storage.errors import InvalidRecordError
 from storage.fleet import get_or_create_sim_scenario, get_or_create_vehicle
 from storage.migrate import alembic_config, current_revision, upgrade
-from storage.models import DecisionSource
-from storage.recorder import SortieRecorder, StepRecord
+from storage.models import DecisionSource, Step
+from storage.recorder import SortieRecorder, StepRecord, step_row
 
 
 def _step(t: int, source: DecisionSource) -> StepRecord:
@@ -58,14 +57,23 @@ def test_scripted_steps_are_stored_once_migrated(db_url):
         engine.dispose()
 
 
+def _record_at_old_schema(engine, sortie: int, step: StepRecord) -> None:
+    """A step as the recorder writes it, in the columns a 0002 store has (the recorder's own
+    statement names the columns of the current schema: queries, 0007)."""
+    columns = {c["name"] for c in inspect(engine).get_columns("steps")}
+    row = {k: v for k, v in step_row(sortie, step).items() if k in columns}
+    with engine.begin() as conn:
+        conn.execute(insert(Step.__table__).values(**row))
+
+
 def test_upgrade_from_0002_keeps_steps_and_admits_scripted(empty_db_url):
     engine = make_engine(empty_db_url)
     try:
         upgrade(engine, "0002")
         recorder, sortie = _open_sortie(engine)
-        recorder.record_step(sortie, _step(0, DecisionSource.HUMAN))
-        with pytest.raises(InvalidRecordError):
-            recorder.record_step(sortie, _step(1, DecisionSource.SCRIPTED))
+        _record_at_old_schema(engine, sortie, _step(0, DecisionSource.HUMAN))
+        with pytest.raises(IntegrityError):
+            _record_at_old_schema(engine, sortie, _step(1, DecisionSource.SCRIPTED))
         assert upgrade(engine) == current_revision(engine) != "0002"
         recorder = SortieRecorder(engine)  # new statements against the widened schema
         recorder.record_step(sortie, _step(1, DecisionSource.SCRIPTED))

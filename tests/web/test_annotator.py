@@ -131,7 +131,9 @@ def test_scrub_with_keys_and_timeline_marks_interventions(
     assert ticks == [6, 9]
     # The FPV and mask of the step come from /api/frames.
     step = console.call("anna", "GET", f"/api/sorties/{sortie_id}/steps/6").json()
-    expect(page.locator("#step-mask")).to_have_attribute("src", f"/api/frames/{step['mask_frame']}")
+    # The sortie is named: a frame lives on the server that recorded it (several servers).
+    mask_src = f"/api/frames/{step['mask_frame']}?sortie={sortie_id}"
+    expect(page.locator("#step-mask")).to_have_attribute("src", mask_src)
     page.wait_for_function(
         "document.getElementById('step-mask').complete"
         " && document.getElementById('step-mask').naturalWidth === 128"

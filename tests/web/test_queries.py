@@ -93,8 +93,10 @@ def test_demonstrate_by_key_is_stored_and_a_retrain_counts_it(
                 wait_executed(page, t)
             else:
                 page.keyboard.press("x")  # can't tell: the step is then decided as usual
-                assert open_kind(page, t) == "proposal"
+                # Waits for the server's answer to reach the page (the proposal shown), then
+                # checks it is the same step, now offered as an ordinary proposal.
                 expect(page.locator("#headline")).to_be_visible()
+                assert open_kind(page, t) == "proposal"
                 page.keyboard.press("Space")
                 skipped = t
                 wait_executed(page, t)
