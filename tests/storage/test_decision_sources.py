@@ -63,7 +63,7 @@ def _record_at_old_schema(engine, sortie: int, step: StepRecord) -> None:
     columns = {c["name"] for c in inspect(engine).get_columns("steps")}
     row = {k: v for k, v in step_row(sortie, step).items() if k in columns}
     with engine.begin() as conn:
-        conn.execute(insert(Step.__table__).values(**row))
+        conn.execute(insert(Step).values(**row))
 
 
 def test_upgrade_from_0002_keeps_steps_and_admits_scripted(empty_db_url):
