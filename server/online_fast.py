@@ -187,8 +187,24 @@ class SortieFastPath:
                 self.env_factory, base.parent.net, base.sha256, base.specs, self.settings
             )
             self.warm_up_s["screen_parent"] = round(time.perf_counter() - t1, 4)
+            self._warm_learner(base)
         self.warm_up_s["total"] = round(time.perf_counter() - t0, 4)
         return self.warm_up_s
+
+    def _warm_learner(self, base: _Base) -> None:
+        """Run the learner once on the cached episodes and throw the result away: the first
+        retrain of a process pays torch's one-time costs (the autograd engine's threads,
+        the optimiser's kernels, allocator growth), measured at 1.4 s more than the next
+        one at a 6,000-step buffer; paid here, off the trigger path, not by the first
+        update the overseer waits for."""
+        if not base.episodes:
+            return
+        t0 = time.perf_counter()
+        try:
+            self.learner(base.parent, HitlBuffer(list(base.episodes)))
+        except (RetrainDivergedError, ValueError) as exc:  # nothing to learn yet: fine
+            log.debug("sortie %s: learner warm-up skipped: %s", self.sortie_id, exc)
+        self.warm_up_s["learner"] = round(time.perf_counter() - t0, 4)
 
     def update(self, t: int) -> FastUpdate:
         """One trigger at step ``t``: retrain, check, register and offer (or say why not)."""

@@ -48,9 +48,10 @@ from bench.paper.protocol import (
     load_net,
     make_env,
     make_overseer,
+    truncate_after,
 )
 from bench.paper.seeding import heldout_river_seed, protocol_river_seed, stream_seed
-from core.buffer import HitlBuffer, HitlStep
+from core.buffer import HitlBuffer
 from core.learn import RetrainConfig, product_default, retrain
 from core.learn.behaviour_cloning import clone_overseer
 from core.learn.retrain_types import RetrainDivergedError
@@ -114,18 +115,7 @@ def product_frame(seed: int, settings: ProtocolSettings, overseer_model: str) ->
 def cut_after_labels(buffer: HitlBuffer, n: int) -> HitlBuffer:
     """The buffer as it stood right after its ``n``-th label (an intervention or an
     answered query; the step included)."""
-    out = HitlBuffer()
-    seen = 0
-    for episode in buffer.episodes:
-        kept: list[HitlStep] = []
-        for step in episode:
-            kept.append(step)
-            seen += step.is_label
-            if seen >= n:
-                out.append_episode(kept)
-                return out
-        out.append_episode(kept)
-    return out
+    return truncate_after(buffer, n, lambda step: step.is_label)
 
 
 def _retrain(
@@ -267,6 +257,7 @@ def ablation_config(name: str) -> tuple[str, RetrainConfig]:
     variants = {
         "default": (method.value, cfg),
         "focops": (method.value, replace(cfg, q_focops=True)),
+        "no_mirror": (method.value, replace(cfg, q_mirror=False)),
         "no_anchor": (method.value, replace(cfg, q_anchor_weight=0.0)),
         "steps300": (method.value, replace(cfg, steps_per_epoch=3 * cfg.steps_per_epoch)),
         "lr1e-3": (method.value, replace(cfg, lr=1e-3)),

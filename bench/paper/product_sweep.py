@@ -46,7 +46,7 @@ from bench.paper.seeding import RESERVED_SEEDS
 from bench.paper.stats import paired_t_interval
 
 PRODUCT_SWEEP_FILE = "product_sweep.json"
-VARIANTS: tuple[str, ...] = ("focops", "no_anchor", "steps300", "lr1e-3")
+VARIANTS: tuple[str, ...] = ("focops", "no_mirror", "no_anchor", "steps300", "lr1e-3")
 REPO_ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -153,7 +153,14 @@ def analyse(
             "method": method,
             "retrain": {
                 k: cfg.to_dict()[k]
-                for k in ("epochs", "steps_per_epoch", "lr", "q_focops", "q_anchor_weight")
+                for k in (
+                    "epochs",
+                    "steps_per_epoch",
+                    "lr",
+                    "q_focops",
+                    "q_mirror",
+                    "q_anchor_weight",
+                )
             },
         },
         "rule_of_choice": "a rule other than Q1 only if its paired t-interval against Q1 at "

@@ -381,20 +381,25 @@ def evaluate_novice(
     }
 
 
-def truncate_after_interventions(buffer: HitlBuffer, n: int) -> HitlBuffer:
-    """The buffer as it stood right after its ``n``-th intervention (the step included)."""
+def truncate_after(buffer: HitlBuffer, n: int, counts: Callable[[HitlStep], bool]) -> HitlBuffer:
+    """The buffer as it stood right after its ``n``-th step that ``counts`` (included)."""
     out = HitlBuffer()
     seen = 0
     for episode in buffer.episodes:
         kept: list[HitlStep] = []
         for step in episode:
             kept.append(step)
-            seen += step.intervened
+            seen += counts(step)
             if seen >= n:
                 out.append_episode(kept)
                 return out
         out.append_episode(kept)
     return out
+
+
+def truncate_after_interventions(buffer: HitlBuffer, n: int) -> HitlBuffer:
+    """The buffer as it stood right after its ``n``-th intervention (the step included)."""
+    return truncate_after(buffer, n, lambda step: step.intervened)
 
 
 def reward_series(net: RiverNet, episode: list[HitlStep], which: str) -> list[float]:

@@ -6,9 +6,10 @@ demonstrated motion on every label (interventions and answered queries), a prefe
 term where the motions differ and an anchor on sampled approvals, with a fixed gradient
 budget over a bounded minibatch. Where each constant was chosen:
 
-- method, update budget (gradient steps, lr) and the FOCOPS ablation (``q_focops``
-  off): by the product sweep on the protocol seeds reserved for choosing
-  (``bench.paper.seeding.RESERVED_SEEDS``, 190-199), never on the reported ones; its
+- method, update budget (gradient steps, lr), the FOCOPS ablation (``q_focops`` off)
+  and the mirror images (``q_mirror`` on, ``core.learn.mirror``): by the product sweep
+  on the protocol seeds reserved for choosing (``bench.paper.seeding.RESERVED_SEEDS``,
+  190-199), never on the reported ones; its
   record is ``bench/results/paper/product_sweep.json`` and the paper report checks these
   constants against it (``bench.paper.product_analysis.product_choice_check``).
 - query rule, label budget and minimum gap (``PRODUCT_DEFAULT_QUERIES``): the same sweep,
@@ -36,6 +37,7 @@ PRODUCT_DEFAULT_EPOCHS: Final = 1
 PRODUCT_DEFAULT_STEPS_PER_EPOCH: Final = 100
 PRODUCT_DEFAULT_LR: Final = 3e-3
 PRODUCT_DEFAULT_Q_FOCOPS: Final = False
+PRODUCT_DEFAULT_Q_MIRROR: Final = True
 PRODUCT_DEFAULT_QUERIES: Final = QuerySettings(rule="Q1", label_budget=150, min_gap=5)
 # SPAR-HA's budget, chosen by the update-budget sweep (sweep.json) when it was the default.
 PRODUCT_DEFAULT_HA_EPOCHS: Final = 10
@@ -54,6 +56,7 @@ def product_default_config() -> RetrainConfig:
         steps_per_epoch=PRODUCT_DEFAULT_STEPS_PER_EPOCH,
         lr=PRODUCT_DEFAULT_LR,
         q_focops=PRODUCT_DEFAULT_Q_FOCOPS,
+        q_mirror=PRODUCT_DEFAULT_Q_MIRROR,
     )
 
 

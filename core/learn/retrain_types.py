@@ -42,12 +42,15 @@ class RetrainConfig:
     holdout_fraction: float = 0.2
     patience: int = 3
     # SPAR-Q only (``core.learn.spar_q``): the preference and anchor weights c_p, c_a,
-    # the most labels and approved steps sampled into the minibatch, and the FOCOPS ablation switch.
+    # the most labels and approved steps sampled into the minibatch, the FOCOPS ablation
+    # switch, and whether each step's left-right mirror image is learned too
+    # (``core.learn.mirror``; off here so that a stored config without it means what it did).
     q_pref_weight: float = 1.0
     q_anchor_weight: float = 0.1
     q_max_labels: int = 512
     q_max_approvals: int = 256
     q_focops: bool = False
+    q_mirror: bool = False
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.holdout_fraction < 1.0:

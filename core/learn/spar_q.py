@@ -33,6 +33,10 @@ frozen, so z is computed once per retrain (one forward pass of the encoder, the 
 part linear in the buffer); the incoming checkpoint is the warm start. So the gradient
 work does not grow with the buffer.
 
+Mirror images (``q_mirror``, on in the product default): the sums above also run over
+the left-right mirror image of every step (the grid flipped, yaw and lateral choices
+swapped, ``core.learn.mirror``), with the same weights; the minibatch caps double.
+
 SPAR-H's reward head and FOCOPS are not part of SPAR-Q: with ``q_focops`` (an ablation
 switch) a Bradley-Terry step on the reward head over D_pref and a FOCOPS term on the
 approved steps are added at every gradient step, as in SPAR-H; the ablation on the
@@ -51,6 +55,7 @@ from torch import Tensor
 from core.actions import ActionSwitches, action_to_index, all_actions, effective_action
 from core.learn import losses as L
 from core.learn.batch import HitlBatch
+from core.learn.mirror import mirror_actions, mirror_obs, mirrored_batch
 from core.learn.retrain_types import (
     EpochCallback,
     EpochReport,
@@ -168,7 +173,17 @@ def spar_q_inner(
     (and, with ``q_focops``, SPAR-H's reward BT and FOCOPS terms on the full buffer);
     ``on_epoch`` hears each epoch's report (the worker's progress, the admin's loss curve)."""
     sw = net.cfg.switches
-    index, is_label, is_approval = minibatch_index(b, cfg.q_max_labels, cfg.q_max_approvals)
+    max_labels, max_approvals = cfg.q_max_labels, cfg.q_max_approvals
+    if cfg.q_mirror:
+        # Every step again as its mirror image (``core.learn.mirror``): the frozen GRU
+        # encodes the mirrored episodes once, like the originals; the caps double so that
+        # the mirror adds to the minibatch rather than displacing originals.
+        with torch.no_grad():
+            z_m, _ = net.encode(mirror_obs(b.obs), mirror_actions(b.prev_actions))
+            ref_logits = torch.cat([ref_logits, net.policy_logits(z_m)])
+        z, b = torch.cat([z, z_m]), mirrored_batch(b)
+        max_labels, max_approvals = 2 * max_labels, 2 * max_approvals
+    index, is_label, is_approval = minibatch_index(b, max_labels, max_approvals)
     stats.minibatch_steps = len(index)
     flat = lambda x: x.reshape(-1, *x.shape[2:])[index]  # noqa: E731
     zb = flat(z)

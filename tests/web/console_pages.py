@@ -34,6 +34,17 @@ def shoot(page: Page, name: str) -> Path:
     return path
 
 
+def assert_inside(page: Page, selector: str, container: str) -> None:
+    """``selector`` is visible and lies wholly inside ``container``'s box: not clipped by
+    an ``overflow: hidden`` parent (a counter cut off at the end of a bar)."""
+    expect(page.locator(selector)).to_be_visible()
+    inner = page.locator(selector).bounding_box()
+    outer = page.locator(container).bounding_box()
+    assert inner is not None and outer is not None
+    assert inner["width"] > 0 and inner["x"] >= outer["x"] - 0.5, (inner, outer)
+    assert inner["x"] + inner["width"] <= outer["x"] + outer["width"] + 0.5, (inner, outer)
+
+
 def open_page(
     browser: Browser, base_url: str, errors: list[str], storage_state: StorageState | None = None
 ) -> Page:

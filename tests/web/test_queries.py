@@ -15,7 +15,7 @@ from server.worker import Worker, WorkerSettings
 from storage.checkpoints import get_checkpoint
 from storage.dataset import build_buffer
 from tests.web.conftest import OpenPage, create_sortie, steps_of, wait_for
-from tests.web.console_pages import override_with_pad, shoot, wait_executed
+from tests.web.console_pages import assert_inside, override_with_pad, shoot, wait_executed
 from tests.web.live_console import LiveConsole
 from tests.web.test_retrain_loop import WEB_GATE, keep_active  # noqa: F401  (a fixture)
 
@@ -110,6 +110,9 @@ def test_demonstrate_by_key_is_stored_and_a_retrain_counts_it(
         t += 1
     assert None not in (answered, skipped, overridden), (answered, skipped, overridden)
     expect(page.get_by_test_id("labels")).to_have_text("labels 2/20")  # answer + override
+    # The counter is whole on screen beside every other fact of a flying sortie (it was cut
+    # off at the bar's end once the checkpoint and vehicle facts were long).
+    assert_inside(page, "#f-labels", "#facts")
     console.call("olga", "POST", f"/api/sorties/{sid}/stop")
 
     steps = {s["t"]: s for s in steps_of(console, "admin", sid)["items"]}

@@ -327,6 +327,7 @@ def test_the_edges_of_each_retrain_setting_are_allowed() -> None:
         "q_max_labels": 512,
         "q_max_approvals": 256,
         "q_focops": False,
+        "q_mirror": False,
     }
 
 
