@@ -130,20 +130,47 @@ def group_view(
     return out
 
 
-def _target(table: Mapping[str, Any], where: str, label_budget: int, what: str) -> dict[str, Any]:
+def _target(
+    table: Mapping[str, Any],
+    where: str,
+    label_budget: int,
+    what: str,
+    ceiling: float | None = None,
+) -> dict[str, Any]:
+    """One ratio target; with ``ceiling`` (the overseer alone on the same ICs) the evidence
+    also says how much of the novice-to-overseer gap the target and the default close."""
     row = table[str(label_budget)]
     cell = row[where]
     ratio, vs = cell["ratio_to_novice"], cell["versus_novice"]
     labels_ok = all(n <= TARGET_LABELS for n in row["labels"])
     ok = ratio is not None and ratio >= TARGET_RATIO and vs is not None and vs["ci95"][0] > 0
+    evidence = "no data"
+    out: dict[str, Any] = {}
+    if ratio is not None and vs is not None:
+        evidence = (
+            f"{cell['mean']:.2f} vs novice, ratio {ratio:.2f}x, difference {vs['mean']:.2f} "
+            f"[{vs['ci95'][0]:.2f}, {vs['ci95'][1]:.2f}], labels {row['labels']}"
+        )
+        novice = cell["mean"] - vs["mean"]
+        if ceiling is not None and ceiling > novice:
+            gap = ceiling - novice
+            out = {
+                "overseer_alone": ceiling,
+                "target_share_of_gap": (TARGET_RATIO - 1) * novice / gap,
+                "share_of_gap": vs["mean"] / gap,
+            }
+            evidence += (
+                f"; the overseer alone flies {ceiling:.2f} on these ICs, so {TARGET_RATIO}x the "
+                f"novice ({TARGET_RATIO * novice:.2f}) means closing "
+                f"{100 * out['target_share_of_gap']:.0f} % of the novice-to-overseer gap; the "
+                f"default closes {100 * out['share_of_gap']:.0f} %"
+            )
     return {
         "criterion": f"{what}: product default's final mean >= {TARGET_RATIO}x the novice's "
         f"with <= {TARGET_LABELS} labels per seed, paired interval of the difference > 0",
         "verdict": "holds" if ok and labels_ok else "does not hold",
-        "evidence": f"{cell['mean']:.2f} vs novice, ratio {ratio:.2f}x, difference "
-        f"{vs['mean']:.2f} [{vs['ci95'][0]:.2f}, {vs['ci95'][1]:.2f}], labels {row['labels']}"
-        if ratio is not None and vs is not None
-        else "no data",
+        "evidence": evidence,
+        **out,
     }
 
 
@@ -247,6 +274,11 @@ def analyse_product(
             oa = (r.get("ceilings") or {}).get("overseer_alone")
             if oa:
                 alone[int(r["seed"])] = {"final": oa["final"], "heldout": oa["heldout"]}
+    for recs in records.values():  # the further seeds fly it in the product protocol
+        for r in recs:
+            oa = r.get("overseer_alone")
+            if oa:
+                alone[int(r["seed"])] = {"final": oa["final"], "heldout": oa["heldout"]}
     out: dict[str, Any] = {"settings": dict(settings), "default": product_default_record()}
     for group in ("reported", "further"):
         recs = records.get(group) or []
@@ -261,8 +293,10 @@ def analyse_product(
     further = out.get("further")
     if further and rule in further["arms"] and str(top) in further["arms"][rule]:
         table = further["arms"][rule]
-        acceptance.append(_target(table, "heldout", top, "further seeds, held-out ICs"))
-        acceptance.append(_target(table, "final", top, "further seeds, training ICs"))
+        oa = further.get("overseer_alone")
+        for where, what in (("heldout", "held-out ICs"), ("final", "training ICs")):
+            ceiling = oa[where]["mean"] if oa else None
+            acceptance.append(_target(table, where, top, f"further seeds, {what}", ceiling=ceiling))
     acceptance.append(rule_target(sweep))
     acceptance.append(online_target(online))
     check = product_choice_check(sweep)

@@ -70,6 +70,34 @@ def _episodes(product: Mapping[str, Any]) -> str:
     return ", ".join(f"{v} ({g} seeds)" for g, v in counts.items()) or "?"
 
 
+# What each learner variant of the sweep changes in the default (``ablation_config``).
+_VARIANT_MEANS = {
+    "focops": "adding SPAR-H's reward head and FOCOPS",
+    "no_mirror": "removing the mirror images",
+    "no_anchor": "removing the anchor on approvals",
+    "steps300": "3x the gradient steps",
+    "lr1e-3": "lr 1e-3 instead of 3e-3",
+}
+
+
+def _ablations(sw: Mapping[str, Any]) -> list[str]:
+    """The sweep's learner variants against the default at the largest budget."""
+    top = str(max(int(b) for b in sw["budgets"]))
+    lines = [
+        f"The default learner against each variant at {top} labels (variant minus default, "
+        "paired t over the reserved seeds; the default stays unless a variant's interval "
+        "lies above zero):",
+        "",
+    ]
+    for arm, rows in sw["table"].items():
+        rule, _, variant = arm.partition("+")
+        if rule != "Q1" or not variant or top not in rows:
+            continue
+        what = _VARIANT_MEANS.get(variant, variant)
+        lines.append(f"- {what} (`{variant}`): {_iv(rows[top].get('versus_Q1'))}")
+    return lines
+
+
 def render_product(product: Mapping[str, Any] | None) -> str:
     """The Markdown section (empty when the product protocol did not run)."""
     if not product:
@@ -122,6 +150,7 @@ def render_product(product: Mapping[str, Any] | None) -> str:
             for b, r in sorted(rows.items(), key=lambda kv: int(kv[0])):
                 vs_q1, vs_nov = _iv(r.get("versus_Q1")), _iv(r["versus_novice"])
                 out.append(f"| {arm} | {b} | {r['mean']:.2f} | {vs_q1} | {vs_nov} |")
+        out += ["", *_ablations(sw)]
         check = product["choice_check"]
         out += ["", f"Constants equal the recorded choice: **{check['matches']}**."]
     return "\n".join(out) + "\n"

@@ -3,8 +3,9 @@
 On the reported seeds every arm of ``ProductSettings.rules`` flies with the product
 default's learner (interventions only, +Q1, +Q2, +Q3), beside the novice on the same
 ICs and the random-label BC ceiling; on the further seeds (which no choice used) the
-product default alone flies with its chosen rule, beside the novice. Tasks are one
-(seed, arm) each on the run's worker pool.
+product default alone flies with its chosen rule, beside the novice and the overseer
+flying alone (the ceiling that says how far 2.5x the novice is from what the overseer
+itself flies on those rivers). Tasks are one (seed, arm) each on the run's worker pool.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from bench.paper.product import (
     run_product_ceilings,
     run_product_novice,
 )
-from bench.paper.protocol import ProtocolSettings, collect_hitl
+from bench.paper.protocol import ProtocolSettings, collect_hitl, run_overseer_alone
 from core.learn.product_default import product_default_queries
 
 Submit = Callable[..., Future[Any]]
@@ -49,6 +50,12 @@ def _ceiling_task(
     return run_product_ceilings(hitl, novice, settings, product)
 
 
+def _alone_task(
+    seed: int, settings: ProtocolSettings, product: ProductSettings
+) -> dict[str, list[float]]:
+    return run_overseer_alone(product_frame(seed, settings, product.overseer_model), settings)
+
+
 def submit_product(
     submit: Submit,
     seeds: Sequence[int],
@@ -65,19 +72,21 @@ def submit_product(
             "novice": submit(_novice_task, s, novice, settings, product),
             "arms": {r: submit(_arm_task, s, novice, settings, product, r) for r in product.rules},
             "bc_random": submit(_ceiling_task, s, novice, settings, product),
+            "overseer_alone": None,  # the paper protocol's ceilings fly it on these seeds
         }
     for s in further_seeds:
         futs["further"][s] = {
             "novice": submit(_novice_task, s, novice, settings, product),
             "arms": {rule: submit(_arm_task, s, novice, settings, product, rule)},
             "bc_random": None,
+            "overseer_alone": submit(_alone_task, s, settings, product),
         }
     return futs
 
 
 def n_product_tasks(seeds: Sequence[int], further: Sequence[int], product: ProductSettings) -> int:
     """How many tasks ``submit_product`` submits (for the progress bar)."""
-    return len(seeds) * (len(product.rules) + 2) + len(further) * 2
+    return len(seeds) * (len(product.rules) + 2) + len(further) * 3
 
 
 def collect_product(futs: dict[str, Any], on_done: Callable[[], None]) -> dict[str, Any]:
@@ -98,6 +107,7 @@ def collect_product(futs: dict[str, Any], on_done: Callable[[], None]) -> dict[s
                 "novice": get(f["novice"]),
                 "arms": {r: get(x) for r, x in f["arms"].items()},
                 "bc_random": get(f["bc_random"]),
+                "overseer_alone": get(f.get("overseer_alone")),
             }
             for s, f in sorted(by_seed.items())
         ]

@@ -24,7 +24,7 @@ from bench.paper.product_analysis import (
     product_choice_check,
     rule_target,
 )
-from bench.paper.product_report import render_product
+from bench.paper.product_report import _ablations, render_product
 from bench.paper.product_sweep import SweepSeedError, analyse, check_reserved, main
 from bench.paper.protocol import quick_settings
 from core.buffer import HitlBuffer, HitlStep
@@ -150,6 +150,25 @@ def test_the_ratio_target_holds_on_good_data_and_fails_on_bad() -> None:
     assert "Held-out ICs first" in text and "**holds**" in text
 
 
+def test_the_target_says_how_much_of_the_gap_to_the_overseer_it_asks_for() -> None:
+    recs = _records(2.0)  # the novice ~10.5, the default ~21: 2x, short of 2.5x
+    for r in recs["further"]:
+        r["overseer_alone"] = {"final": [40.0] * 5, "heldout": [30.0] * 5}
+    res = analyse_product(recs, _settings(), None, None, None)
+    assert res["further"]["overseer_alone"]["heldout"]["mean"] == 30.0
+    held = res["acceptance"][0]
+    novice = res["further"]["novice"]["heldout"]["mean"]
+    mine = res["further"]["arms"][product_default_record()["query_rule"]]["150"]["heldout"]
+    assert held["overseer_alone"] == 30.0
+    assert held["target_share_of_gap"] == pytest.approx(1.5 * novice / (30.0 - novice))
+    assert held["share_of_gap"] == pytest.approx((mine["mean"] - novice) / (30.0 - novice))
+    assert "of the novice-to-overseer gap" in held["evidence"]
+    assert held["verdict"] == "does not hold"
+    # Without the overseer's flights the evidence says nothing about a gap.
+    plain = analyse_product(_records(2.0), _settings(), None, None, None)["acceptance"][0]
+    assert "gap" not in plain["evidence"] and "share_of_gap" not in plain
+
+
 def _online(rates: list[float], novice: list[float]) -> dict[str, Any]:
     return {
         "per_seed": [
@@ -220,6 +239,16 @@ def test_the_sweep_picks_a_rule_only_when_it_beats_q1_and_the_check_compares_con
     assert product_choice_check(None)["matches"] is False
     # The rule target: Q1 as the default holds; another rule must beat Q1.
     assert rule_target(won)["verdict"] == "holds"
+
+
+def test_the_report_lists_each_learner_variant_against_the_default() -> None:
+    product = replace(ProductSettings(), label_budgets=BUDGETS)
+    sweep = analyse(_sweep_records(0.0), product, ["focops"])
+    lines = _ablations(sweep)
+    row = sweep["table"]["Q1+focops"]["150"]["versus_Q1"]
+    want = f"{row['mean']:+.2f} [{row['ci95'][0]:+.2f}, {row['ci95'][1]:+.2f}]"
+    assert f"- adding SPAR-H's reward head and FOCOPS (`focops`): {want}" in lines
+    assert not any("Q2" in line or "Q3" in line for line in lines)  # rules are not variants
 
 
 def test_the_online_arm_with_queries_asks_and_retrains() -> None:
