@@ -27,6 +27,10 @@ BUSY_LOOP = """() => {
         while (performance.now() < end) {}
     }, 50);
 }"""
+# A key that reaches the server after the episode's last step stops nothing: at the 0.2 s
+# window the page lags the server by a step or two (the docstring), so the episode may fly
+# that many steps after the key; more would mean the key was lost.
+LAST_STEPS_AFTER_A_KEY = 3
 SHOWS_A_COUNTDOWN = (
     "() => window.sparFlight.countdown !== null || window.sparFlight.state === 'ended'"
 )
@@ -47,17 +51,25 @@ def fly_until_stopped(page: Page, run: SortieRun) -> tuple[int, int] | str:
     shown = page.evaluate("window.sparFlight.proposal?.t ?? -1")
     if page.evaluate("window.sparFlight.state") == "ended":
         return "ended"
+    flown_at_press = run.stats.steps
     page.keyboard.press("q")  # no command of its own: only "any key stops the countdown"
     gate = run.gate
     assert gate is not None
     wait_for(
-        lambda: stopped_step(run) is not None or (not run.live and gate.stop_pending),
+        lambda: stopped_step(run) is not None or not run.live,
         what=f"the server to stop a countdown after the key (the page showed t={shown})",
     )
     stopped = stopped_step(run)
     if stopped is None:
-        # The stop came after the last step was decided: it would have made the next step
-        # wait, but that step ended the episode (the page was behind by that much).
+        # The episode ended before the stop could hold a step: the stop came after the last
+        # step was decided (it would have made the next step wait, ``stop_pending``) or
+        # after the sortie had ended (the page was behind by that much). Either way within
+        # a step or two of the key; a key that was lost would have let it fly on.
+        flown_after = run.stats.steps - flown_at_press
+        assert flown_after <= LAST_STEPS_AFTER_A_KEY, (
+            f"the key at t={shown} stopped nothing: {flown_after} more steps flew before the "
+            f"episode ended (stop pending: {gate.stop_pending})"
+        )
         return "too late"
     return int(shown), stopped
 
