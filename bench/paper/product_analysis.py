@@ -136,9 +136,11 @@ def _target(
     label_budget: int,
     what: str,
     ceiling: float | None = None,
+    scaling: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """One ratio target; with ``ceiling`` (the overseer alone on the same ICs) the evidence
-    also says how much of the novice-to-overseer gap the target and the default close."""
+    also says how much of the novice-to-overseer gap the target and the default close, and
+    with ``scaling`` (the sweep's ``label_scaling``) what more labels did on reserved seeds."""
     row = table[str(label_budget)]
     cell = row[where]
     ratio, vs = cell["ratio_to_novice"], cell["versus_novice"]
@@ -165,6 +167,14 @@ def _target(
                 f"{100 * out['target_share_of_gap']:.0f} % of the novice-to-overseer gap; the "
                 f"default closes {100 * out['share_of_gap']:.0f} %"
             )
+        if scaling:
+            sv = scaling["versus_base"]
+            evidence += (
+                f"; on the reserved seeds {scaling['budget']} labels instead of "
+                f"{scaling['base_budget']} change the default's score by {sv['mean']:+.2f} "
+                f"[{sv['ci95'][0]:+.2f}, {sv['ci95'][1]:+.2f}]"
+            )
+            out["label_scaling"] = sv
     return {
         "criterion": f"{what}: product default's final mean >= {TARGET_RATIO}x the novice's "
         f"with <= {TARGET_LABELS} labels per seed, paired interval of the difference > 0",
@@ -187,15 +197,27 @@ def online_target(online: Mapping[str, Any] | None, model: str = "conservative")
         return {"criterion": crit, "verdict": "not run", "evidence": f"no {ONLINE_ARM} arm"}
     rates = [e[ONLINE_ARM]["last_two_sorties_rate"] for e in per]
     novice = [e["novice"]["last_two_sorties_rate"] for e in per]
-    d = paired_t_interval(rates, [ONLINE_FRACTION * v for v in novice])
+    half = [ONLINE_FRACTION * v for v in novice]
+    d = paired_t_interval(rates, half)
+    # The best any learner could do: no intervention at all in the last two sorties. When
+    # even that interval reaches zero, the novice's own rates are too uneven across these
+    # seeds for a paired test at this n to show the target, whatever the learner.
+    floor = paired_t_interval([0.0] * len(novice), half)
+    evidence = (
+        f"{100 * np.mean(rates):.2f} % vs {100 * np.mean(novice):.2f} % without "
+        f"learning; rate - {ONLINE_FRACTION} x novice {d.mean:.4f} [{d.ci95[0]:.4f}, "
+        f"{d.ci95[1]:.4f}] over {d.n} seeds; with no intervention at all it would be "
+        f"{floor.mean:.4f} [{floor.ci95[0]:.4f}, {floor.ci95[1]:.4f}]"
+    )
+    if floor.ci95[1] >= 0:
+        evidence += ", so no learner can show the target on these seeds"
     return {
         "criterion": crit,
         "verdict": "holds" if d.ci95[1] < 0 else "does not hold",
-        "evidence": f"{100 * np.mean(rates):.2f} % vs {100 * np.mean(novice):.2f} % without "
-        f"learning; rate - {ONLINE_FRACTION} x novice {d.mean:.4f} [{d.ci95[0]:.4f}, "
-        f"{d.ci95[1]:.4f}] over {d.n} seeds",
+        "evidence": evidence,
         "rates": rates,
         "novice_rates": novice,
+        "no_intervention_interval": floor.to_dict(),
     }
 
 
@@ -296,7 +318,16 @@ def analyse_product(
         oa = further.get("overseer_alone")
         for where, what in (("heldout", "held-out ICs"), ("final", "training ICs")):
             ceiling = oa[where]["mean"] if oa else None
-            acceptance.append(_target(table, where, top, f"further seeds, {what}", ceiling=ceiling))
+            acceptance.append(
+                _target(
+                    table,
+                    where,
+                    top,
+                    f"further seeds, {what}",
+                    ceiling=ceiling,
+                    scaling=(sweep or {}).get("label_scaling"),
+                )
+            )
     acceptance.append(rule_target(sweep))
     acceptance.append(online_target(online))
     check = product_choice_check(sweep)

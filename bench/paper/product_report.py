@@ -98,6 +98,25 @@ def _ablations(sw: Mapping[str, Any]) -> list[str]:
     return lines
 
 
+def _label_scaling(ls: Mapping[str, Any] | None) -> list[str]:
+    """Would more labels help? The control arm flown on to a larger budget."""
+    if not ls:
+        return []
+    vs = ls["versus_base"]
+    if vs["ci95"][0] > 0:
+        verdict = "more labels help the default"
+    elif vs["ci95"][1] < 0:
+        verdict = "more labels make the default worse"
+    else:
+        verdict = "more labels do not measurably help: the label budget is not what limits it"
+    return [
+        "",
+        f"Label scaling: the default (Q1) flown on to {ls['budget']} labels scores "
+        f"{ls['mean']:.2f} against {ls['base_mean']:.2f} at {ls['base_budget']} "
+        f"({_iv(vs)}, paired t over the reserved seeds): {verdict}.",
+    ]
+
+
 def render_product(product: Mapping[str, Any] | None) -> str:
     """The Markdown section (empty when the product protocol did not run)."""
     if not product:
@@ -151,6 +170,7 @@ def render_product(product: Mapping[str, Any] | None) -> str:
                 vs_q1, vs_nov = _iv(r.get("versus_Q1")), _iv(r["versus_novice"])
                 out.append(f"| {arm} | {b} | {r['mean']:.2f} | {vs_q1} | {vs_nov} |")
         out += ["", *_ablations(sw)]
+        out += _label_scaling(sw.get("label_scaling"))
         check = product["choice_check"]
         out += ["", f"Constants equal the recorded choice: **{check['matches']}**."]
     return "\n".join(out) + "\n"

@@ -5,8 +5,9 @@ the product protocol (``bench.paper.product``) on protocol seeds reserved for ch
 (``RESERVED_SEEDS``, 190-199) only, and refuses any other seed, as ``--sweep`` does:
 every query rule with the default learner, and each learner variant
 (``product.ablation_config``: SPAR-H's reward head + FOCOPS, no anchor, 3x the steps,
-a lower lr) with Q1. It writes ``product_sweep.json`` with the per-seed rewards and
-the choice:
+a lower lr) with Q1; the Q1 control flies on to twice the largest budget
+(``label_scaling``: would more labels help the default at all?). It writes
+``product_sweep.json`` with the per-seed rewards and the choice:
 
 - rule: the rule (Q2 or Q3) whose paired t-interval of the difference to Q1 at the
   largest budget (mean of training and held-out ICs per seed) lies above zero, the
@@ -47,6 +48,11 @@ from bench.paper.stats import paired_t_interval
 
 PRODUCT_SWEEP_FILE = "product_sweep.json"
 VARIANTS: tuple[str, ...] = ("focops", "no_mirror", "no_anchor", "steps300", "lr1e-3")
+# The control arm (Q1, default learner) flies on to this many times the largest budget,
+# so the sweep also measures whether more labels would help the default at all. Its
+# checkpoints at the ordinary budgets are the ones it would have without (the same
+# streams; the checkpoint at n is cut after the n-th label), so nothing else changes.
+SCALED_BUDGET_FACTOR = 2
 REPO_ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -81,9 +87,46 @@ def _seed_task(
     out["arms"] = {}
     for rule, variant in arms:
         method, config = ablation_config(variant)
-        res = run_product_arm(hitl, novice, settings, product, rule, method, config)
+        flown = scaled_settings(product) if (rule, variant) == ("Q1", "default") else product
+        res = run_product_arm(hitl, novice, settings, flown, rule, method, config)
         out["arms"][arm_name(rule, variant)] = res
     return out
+
+
+def scaled_settings(product: ProductSettings) -> ProductSettings:
+    """The control arm's settings: one more budget, ``SCALED_BUDGET_FACTOR`` x the largest,
+    and as many more episodes to reach it."""
+    top = max(product.label_budgets)
+    return replace(
+        product,
+        label_budgets=(*product.label_budgets, SCALED_BUDGET_FACTOR * top),
+        max_episodes=SCALED_BUDGET_FACTOR * product.max_episodes,
+    )
+
+
+def label_scaling(
+    records: list[dict[str, Any]], product: ProductSettings, novice: list[float]
+) -> dict[str, Any] | None:
+    """The control arm at the scaled budget against itself at the largest budget (paired
+    t over seeds), or None when the records have no scaled budget."""
+    top = max(product.label_budgets)
+    scaled = SCALED_BUDGET_FACTOR * top
+    if not records or any(
+        str(scaled) not in r["arms"].get("Q1", {}).get("budgets", {}) for r in records
+    ):
+        return None
+    per = [seed_score(r, "Q1", scaled) for r in records]
+    base = [seed_score(r, "Q1", top) for r in records]
+    return {
+        "budget": scaled,
+        "base_budget": top,
+        "per_seed": per,
+        "mean": float(np.mean(per)),
+        "base_mean": float(np.mean(base)),
+        "labels": [r["arms"]["Q1"]["budgets"][str(scaled)]["labels"] for r in records],
+        "versus_base": paired_t_interval(per, base).to_dict(),
+        "versus_novice": paired_t_interval(per, novice).to_dict(),
+    }
 
 
 def arm_name(rule: str, variant: str) -> str:
@@ -141,6 +184,7 @@ def analyse(
                 learner, best = v, row["mean"]
     method, cfg = ablation_config(learner)
     return {
+        "label_scaling": label_scaling(records, product, novice),
         "seeds": [r["seed"] for r in records],
         "budgets": list(product.label_budgets),
         "novice": {"per_seed": novice, "mean": float(np.mean(novice))},
@@ -230,6 +274,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(json.dumps(out["choice"], indent=1))
     for arm, rows in out["table"].items():
         print(arm, {b: round(r["mean"], 2) for b, r in rows.items()})
+    if out["label_scaling"]:
+        ls = out["label_scaling"]
+        print(f"label scaling: {ls['budget']} labels {ls['mean']:.2f} vs {ls['base_mean']:.2f}")
     print(f"wall {time.perf_counter() - t0:.1f} s")
     return 0
 

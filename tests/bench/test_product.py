@@ -24,8 +24,15 @@ from bench.paper.product_analysis import (
     product_choice_check,
     rule_target,
 )
-from bench.paper.product_report import _ablations, render_product
-from bench.paper.product_sweep import SweepSeedError, analyse, check_reserved, main
+from bench.paper.product_report import _ablations, _label_scaling, render_product
+from bench.paper.product_sweep import (
+    SweepSeedError,
+    _seed_task,
+    analyse,
+    check_reserved,
+    main,
+    scaled_settings,
+)
 from bench.paper.protocol import quick_settings
 from core.buffer import HitlBuffer, HitlStep
 from core.learn.product_default import product_default, product_default_record
@@ -194,6 +201,19 @@ def test_the_online_target_is_paired_and_fails_on_a_bad_arm() -> None:
     assert online_target(None)["verdict"] == "not run"
 
 
+def test_the_online_target_says_when_no_learner_could_show_it() -> None:
+    # Novice rates this uneven (the last run's: 10, 1, 1, 10 and 17 of 240 steps) leave
+    # the paired interval above zero even for an arm that never needed the overseer.
+    uneven = [n / 240 for n in (10, 1, 1, 10, 17)]
+    perfect = online_target(_online([0.0] * 5, uneven))
+    assert perfect["verdict"] == "does not hold"
+    assert perfect["no_intervention_interval"]["ci95"][1] > 0
+    assert "no learner can show the target" in perfect["evidence"]
+    even = online_target(_online([0.0] * 5, [0.10, 0.12, 0.08, 0.11, 0.09]))
+    assert even["verdict"] == "holds"
+    assert "no learner" not in even["evidence"]
+
+
 def test_the_sweep_refuses_reported_seeds() -> None:
     check_reserved([190, 199])
     with pytest.raises(SweepSeedError, match=r"reserved seeds 190\.\.199"):
@@ -294,3 +314,52 @@ def test_the_rule_target_fails_when_a_non_control_default_does_not_beat_q1(monke
     assert pa.rule_target(tie)["verdict"] == "does not hold"
     assert pa.rule_target(won)["verdict"] == "holds"
     assert pa.rule_target(None)["verdict"] == "does not hold"
+
+
+def _with_scaled_budget(records: list[dict[str, Any]], gain: float) -> list[dict[str, Any]]:
+    rng = np.random.default_rng(2)
+    for r in records:
+        top = r["arms"]["Q1"]["budgets"]["150"]
+        r["arms"]["Q1"]["budgets"]["300"] = {
+            "labels": 300,
+            "final": [v + gain + rng.random() for v in top["final"]],
+            "heldout": [v + gain + rng.random() for v in top["heldout"]],
+        }
+    return records
+
+
+def test_label_scaling_says_whether_more_labels_help_and_can_say_no() -> None:
+    product = replace(ProductSettings(), label_budgets=BUDGETS)
+    assert analyse(_sweep_records(0.0), product, ["focops"])["label_scaling"] is None
+    flat = analyse(_with_scaled_budget(_sweep_records(0.0), -0.5), product, ["focops"])
+    more = analyse(_with_scaled_budget(_sweep_records(0.0), 5.0), product, ["focops"])
+    assert flat["label_scaling"]["budget"] == 300
+    assert (
+        flat["label_scaling"]["versus_base"]["ci95"][0]
+        < 0
+        < flat["label_scaling"]["versus_base"]["ci95"][1]
+    )
+    assert more["label_scaling"]["versus_base"]["ci95"][0] > 0
+    assert "do not measurably help" in _label_scaling(flat["label_scaling"])[-1]
+    assert "more labels help" in _label_scaling(more["label_scaling"])[-1]
+    # The ratio target carries it into its evidence.
+    res = analyse_product(_records(2.0), _settings(), None, None, flat)
+    first = res["acceptance"][0]
+    assert "300 labels instead of 150" in first["evidence"]
+    assert first["label_scaling"] == flat["label_scaling"]["versus_base"]
+
+
+def test_the_sweeps_control_flies_on_to_the_scaled_budget_without_changing_the_others() -> None:
+    from core.model import novice
+
+    settings = replace(quick_settings(), online=None)
+    product = quick_product_settings()
+    hitl = product_frame(190, settings, "conservative")
+    plain = run_product_arm(hitl, novice.novice_path(), settings, product, "Q1")
+    scaled = _seed_task(190, novice.novice_path(), settings, product, [("Q1", "default")])
+    arm = scaled["arms"]["Q1"]["budgets"]
+    top = max(product.label_budgets)
+    assert scaled_settings(product).label_budgets == (*product.label_budgets, 2 * top)
+    assert arm[str(2 * top)]["labels"] > top
+    for b in product.label_budgets:
+        assert arm[str(b)] == plain["budgets"][str(b)]
