@@ -26,9 +26,7 @@ interpreter, as in a live sortie. Prints the figures and writes ``bench/results/
 from __future__ import annotations
 
 import argparse
-import asyncio
 import sys
-import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -38,11 +36,9 @@ import numpy as np
 if __package__ in (None, ""):  # run as a script: make the repo root importable
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-import viser
-import websockets.asyncio.client
-from websockets.typing import Subprotocol
 
 from bench.map_proxy import proxy_figures
+from bench.map_viewer import MapViewer
 from bench.reporting import machine_context, write_results
 from core.sim import RiverConfig, RiverEnv
 from core.sim.kinematics import Pose
@@ -52,42 +48,17 @@ RESULTS = Path(__file__).resolve().parent / "results" / "map.json"
 PORT = 55438  # inside the map tests' private range (55420-55439)
 
 
-class ByteCountingViewer:
-    """A WebSocket client of the map, in its own thread, counting the bytes it receives."""
+class ByteCountingViewer(MapViewer):
+    """A viewer of the map counting the bytes and messages it receives."""
 
     def __init__(self, url: str) -> None:
-        self.url = url.replace("http://", "ws://")
+        super().__init__(url)
         self.bytes = 0
         self.messages = 0
-        self._stop = threading.Event()
-        self._ready = threading.Event()
-        self._thread = threading.Thread(target=lambda: asyncio.run(self._run()), daemon=True)
 
-    def __enter__(self) -> ByteCountingViewer:
-        self._thread.start()
-        if not self._ready.wait(timeout=10):
-            raise RuntimeError(f"viewer could not connect to {self.url}")
-        return self
-
-    def __exit__(self, *_: object) -> None:
-        self._stop.set()
-        self._thread.join(timeout=10)
-
-    async def _run(self) -> None:
-        protocol = f"viser-v{viser.__version__}"
-        async with websockets.asyncio.client.connect(
-            self.url,
-            subprotocols=[Subprotocol(protocol)],
-            max_size=None,
-        ) as ws:
-            self._ready.set()
-            while not self._stop.is_set():
-                try:
-                    data = await asyncio.wait_for(ws.recv(), timeout=0.1)
-                except TimeoutError:
-                    continue
-                self.bytes += len(data)
-                self.messages += 1
+    def on_message(self, data: str | bytes) -> None:
+        self.bytes += len(data)
+        self.messages += 1
 
 
 def flight_poses(env: RiverEnv, n: int) -> list[Pose]:

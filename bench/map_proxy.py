@@ -23,13 +23,11 @@ without that cost (uvicorn's ``ws_per_message_deflate=False``, a server-wide set
 
 from __future__ import annotations
 
-import asyncio
 import os
 import socket
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -37,12 +35,10 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-import viser
-import websockets.asyncio.client
 from websockets.sync.client import connect
 from websockets.sync.connection import Connection
-from websockets.typing import Subprotocol
 
+from bench.map_viewer import MapViewer
 from core.sim import RiverConfig, RiverEnv
 from core.sim.kinematics import Pose
 from server.embedded import free_port, live_server
@@ -139,41 +135,15 @@ def relay_figures(n_small: int, n_large: int) -> dict[str, Any]:
     return results
 
 
-class ArrivalViewer:
-    """A viser viewer in its own thread noting when each frame arrives."""
+class ArrivalViewer(MapViewer):
+    """A viewer of the map noting when each frame arrives."""
 
     def __init__(self, url: str, headers: dict[str, str] | None = None) -> None:
-        self.url = url
-        self.headers = headers
+        super().__init__(url, headers)
         self.arrivals: list[float] = []
-        self._stop = threading.Event()
-        self._ready = threading.Event()
-        self._thread = threading.Thread(target=lambda: asyncio.run(self._run()), daemon=True)
 
-    def __enter__(self) -> ArrivalViewer:
-        self._thread.start()
-        if not self._ready.wait(timeout=10):
-            raise RuntimeError(f"viewer could not connect to {self.url}")
-        return self
-
-    def __exit__(self, *_: object) -> None:
-        self._stop.set()
-        self._thread.join(timeout=10)
-
-    async def _run(self) -> None:
-        async with websockets.asyncio.client.connect(
-            self.url,
-            subprotocols=[Subprotocol(f"viser-v{viser.__version__}")],
-            max_size=None,
-            additional_headers=self.headers,
-        ) as ws:
-            self._ready.set()
-            while not self._stop.is_set():
-                try:
-                    await asyncio.wait_for(ws.recv(), timeout=0.1)
-                except TimeoutError:
-                    continue
-                self.arrivals.append(time.perf_counter())
+    def on_message(self, data: str | bytes) -> None:
+        self.arrivals.append(time.perf_counter())
 
 
 def _first_after(arrivals: list[float], t0: float) -> float | None:

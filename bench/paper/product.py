@@ -32,6 +32,7 @@ protocol's run on the same ICs.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -251,17 +252,32 @@ def run_product_ceilings(
     return out
 
 
+# The learner variants the product sweep compares with the default: name -> (what it
+# changes, in the report's words; the change to the default's retrain config).
+LEARNER_VARIANTS: dict[str, tuple[str, Callable[[RetrainConfig], RetrainConfig]]] = {
+    "default": ("the default", lambda c: c),
+    "focops": ("adding SPAR-H's reward head and FOCOPS", lambda c: replace(c, q_focops=True)),
+    "no_mirror": ("removing the mirror images", lambda c: replace(c, q_mirror=False)),
+    "no_anchor": ("removing the anchor on approvals", lambda c: replace(c, q_anchor_weight=0.0)),
+    "steps300": (
+        "3x the gradient steps",
+        lambda c: replace(c, steps_per_epoch=3 * c.steps_per_epoch),
+    ),
+    "lr1e-3": ("lr 1e-3 instead of 3e-3", lambda c: replace(c, lr=1e-3)),
+}
+
+
 def ablation_config(name: str) -> tuple[str, RetrainConfig]:
-    """The learner variants the product sweep compares with the default (by name)."""
+    """The method and retrain config of a learner variant (``LEARNER_VARIANTS``) by name."""
+    if name not in LEARNER_VARIANTS:
+        known = ", ".join(LEARNER_VARIANTS)
+        raise ValueError(f"unknown learner variant {name!r}; known: {known}")
     method, cfg = product_default()
-    variants = {
-        "default": (method.value, cfg),
-        "focops": (method.value, replace(cfg, q_focops=True)),
-        "no_mirror": (method.value, replace(cfg, q_mirror=False)),
-        "no_anchor": (method.value, replace(cfg, q_anchor_weight=0.0)),
-        "steps300": (method.value, replace(cfg, steps_per_epoch=3 * cfg.steps_per_epoch)),
-        "lr1e-3": (method.value, replace(cfg, lr=1e-3)),
-    }
-    if name not in variants:
-        raise ValueError(f"unknown learner variant {name!r}; known: {', '.join(variants)}")
-    return variants[name]
+    return method.value, LEARNER_VARIANTS[name][1](cfg)
+
+
+def variant_meaning(name: str) -> str:
+    """What a learner variant changes in the default, in the report's words (its name when
+    the variant is unknown, e.g. in an older sweep record)."""
+    entry = LEARNER_VARIANTS.get(name)
+    return entry[0] if entry else name

@@ -5,6 +5,8 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
+from bench.paper.product import variant_meaning
+
 ARM_NAMES = {
     "off": "interventions only",
     "Q1": "+ Q1 (random)",
@@ -70,16 +72,6 @@ def _episodes(product: Mapping[str, Any]) -> str:
     return ", ".join(f"{v} ({g} seeds)" for g, v in counts.items()) or "?"
 
 
-# What each learner variant of the sweep changes in the default (``ablation_config``).
-_VARIANT_MEANS = {
-    "focops": "adding SPAR-H's reward head and FOCOPS",
-    "no_mirror": "removing the mirror images",
-    "no_anchor": "removing the anchor on approvals",
-    "steps300": "3x the gradient steps",
-    "lr1e-3": "lr 1e-3 instead of 3e-3",
-}
-
-
 def _ablations(sw: Mapping[str, Any]) -> list[str]:
     """The sweep's learner variants against the default at the largest budget."""
     top = str(max(int(b) for b in sw["budgets"]))
@@ -93,7 +85,7 @@ def _ablations(sw: Mapping[str, Any]) -> list[str]:
         rule, _, variant = arm.partition("+")
         if rule != "Q1" or not variant or top not in rows:
             continue
-        what = _VARIANT_MEANS.get(variant, variant)
+        what = variant_meaning(variant)
         lines.append(f"- {what} (`{variant}`): {_iv(rows[top].get('versus_Q1'))}")
     return lines
 

@@ -35,6 +35,7 @@ import numpy as np
 import torch
 
 from bench.paper.product import (
+    LEARNER_VARIANTS,
     ProductSettings,
     ablation_config,
     product_frame,
@@ -47,7 +48,7 @@ from bench.paper.seeding import RESERVED_SEEDS
 from bench.paper.stats import paired_t_interval
 
 PRODUCT_SWEEP_FILE = "product_sweep.json"
-VARIANTS: tuple[str, ...] = ("focops", "no_mirror", "no_anchor", "steps300", "lr1e-3")
+VARIANTS: tuple[str, ...] = tuple(v for v in LEARNER_VARIANTS if v != "default")
 # The control arm (Q1, default learner) flies on to this many times the largest budget,
 # so the sweep also measures whether more labels would help the default at all. Its
 # checkpoints at the ordinary budgets are the ones it would have without (the same

@@ -11,6 +11,19 @@ import pytest
 from websockets.sync.client import ClientConnection, connect
 
 from server.embedded import LiveServer, live_server
+from tests.server.worker import conftest as worker_fixtures
+
+# The worker tests' store (migrated, the shipped novice active, recorded sorties), for the
+# server tests that hot-swap weights into a running sortie (test_online*, test_swap).
+pg_cluster = worker_fixtures.pg_cluster
+pg_template = worker_fixtures.pg_template
+sqlite_template = worker_fixtures.sqlite_template
+backend = worker_fixtures.backend
+db_url = worker_fixtures.db_url
+engine = worker_fixtures.engine
+session = worker_fixtures.session
+world = worker_fixtures.world
+store = worker_fixtures.store
 
 ADMIN_PASSWORD = "admin-pass-1"
 PASSWORDS = {

@@ -33,19 +33,9 @@ from storage.checkpoints import (
     trained_on,
 )
 from tests.server.sim_sortie import sim_sortie
-from tests.server.worker import conftest as worker_fixtures
 from tests.server.worker.conftest import NOVICE, Store
 
-pg_cluster = worker_fixtures.pg_cluster
-pg_template = worker_fixtures.pg_template
-sqlite_template = worker_fixtures.sqlite_template
-backend = worker_fixtures.backend
-db_url = worker_fixtures.db_url
-engine = worker_fixtures.engine
-session = worker_fixtures.session
-world = worker_fixtures.world
-store = worker_fixtures.store
-
+# The store fixtures (the worker tests', novice active) come from tests/server/conftest.py.
 pytestmark = [
     pytest.mark.parametrize("backend", ["sqlite"], indirect=True),
     pytest.mark.timeout(120),

@@ -21,20 +21,9 @@ from storage.checkpoints import promote, register_candidate, set_gate_report
 from storage.models import Step
 from storage.sorties import count_steps
 from tests.server.sim_sortie import sim_sortie
-from tests.server.worker import conftest as worker_fixtures
 from tests.server.worker.conftest import NOVICE, Store
 
-# The worker tests' store (novice active, recorded sorties), on SQLite here.
-pg_cluster = worker_fixtures.pg_cluster
-pg_template = worker_fixtures.pg_template
-sqlite_template = worker_fixtures.sqlite_template
-backend = worker_fixtures.backend
-db_url = worker_fixtures.db_url
-engine = worker_fixtures.engine
-session = worker_fixtures.session
-world = worker_fixtures.world
-store = worker_fixtures.store
-
+# The store fixtures (the worker tests', novice active) come from tests/server/conftest.py.
 pytestmark = pytest.mark.parametrize("backend", ["sqlite"], indirect=True)
 
 
