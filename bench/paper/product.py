@@ -32,7 +32,7 @@ protocol's run on the same ICs.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -52,7 +52,8 @@ from bench.paper.protocol import (
     truncate_after,
 )
 from bench.paper.seeding import heldout_river_seed, protocol_river_seed, stream_seed
-from core.buffer import HitlBuffer
+from core.actions import ActionSwitches, effective_action
+from core.buffer import HitlBuffer, HitlStep
 from core.learn import RetrainConfig, product_default, retrain
 from core.learn.behaviour_cloning import clone_overseer
 from core.learn.retrain_types import RetrainDivergedError
@@ -131,6 +132,22 @@ def _retrain(
     return new
 
 
+def query_agreement(history: Sequence[HitlStep], switches: ActionSwitches) -> float | None:
+    """The share of answered queries on which the hidden proposal flies the motion the
+    overseer demonstrated (under the switches): under Q1, whose queries are a uniform
+    sample of the policy's own steps, how often the policy of the moment, as sampled,
+    already does what the overseer would. None without an answered query."""
+    asked = [s for s in history if s.demonstrated and s.human_action is not None]
+    if not asked:
+        return None
+    same = sum(
+        effective_action(s.agent_action, switches) == effective_action(s.human_action, switches)
+        for s in asked
+        if s.human_action is not None
+    )
+    return same / len(asked)
+
+
 def run_product_arm(
     hitl: HitlData,
     novice_path: Path,
@@ -178,6 +195,7 @@ def run_product_arm(
                 "steps": flown.steps,
                 "interventions": flown.interventions,
                 "answered": counts["queries_answered"],
+                "query_agreement": query_agreement(flown.history, checkpoint.net.cfg.switches),
                 "labels_total": buffer.n_labels,
                 "reward": flown.total_reward,
             }

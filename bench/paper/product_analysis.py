@@ -82,6 +82,26 @@ def group_episodes(recs: Sequence[Mapping[str, Any]]) -> int:
     return one_episode_count(counts, "the product protocol's group")
 
 
+def _query_agreement(recs: Sequence[Mapping[str, Any]], arm: str) -> dict[str, Any] | None:
+    """Per seed the ``query_agreement`` of the arm's first and last HITL episode that
+    asked, and their means; None when some seed has none (an arm without queries, or
+    records from before it was kept)."""
+    first, last = [], []
+    for r in recs:
+        shares = [e.get("query_agreement") for e in r["arms"][arm]["episodes"]]
+        shares = [v for v in shares if v is not None]
+        if not shares:
+            return None
+        first.append(float(shares[0]))
+        last.append(float(shares[-1]))
+    return {
+        "first_per_seed": first,
+        "last_per_seed": last,
+        "first": float(np.mean(first)),
+        "last": float(np.mean(last)),
+    }
+
+
 def group_view(
     recs: Sequence[Mapping[str, Any]],
     budgets: Sequence[int],
@@ -100,6 +120,9 @@ def group_view(
             arm: {str(b): t[str(b)]["labels"] for b in budgets} for arm, t in arms.items()
         },
     }
+    agreement = {arm: a for arm in arms if (a := _query_agreement(recs, arm))}
+    if agreement:
+        out["query_agreement"] = agreement
     if recs[0].get("bc_random"):
         bc: dict[str, Any] = {}
         for b in budgets:

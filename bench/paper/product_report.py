@@ -47,6 +47,24 @@ def _arm_rows(group: Mapping[str, Any], with_q1: bool) -> list[str]:
     return lines
 
 
+def _agreement(agreement: Mapping[str, Any] | None) -> list[str]:
+    """How often the policy of the moment already proposed what the overseer demonstrated."""
+    if not agreement:
+        return []
+    lines = [
+        "",
+        "Answered queries on which the hidden proposal flew the overseer's own motion "
+        "(the policy of the moment as sampled; mean over seeds):",
+        "",
+    ]
+    for arm, a in agreement.items():
+        lines.append(
+            f"- {ARM_NAMES.get(arm, arm)}: {100 * a['first']:.0f} % in the first HITL episode "
+            f"that asked, {100 * a['last']:.0f} % in the last"
+        )
+    return lines
+
+
 def _ceilings(group: Mapping[str, Any]) -> list[str]:
     lines = ["| ceiling | held-out mean | training mean |", "|---|---|---|"]
     nov = group["novice"]
@@ -147,6 +165,7 @@ def render_product(product: Mapping[str, Any] | None) -> str:
             "",
         ]
         out += _arm_rows(g, with_q1="Q1" in g["arms"] and len(g["arms"]) > 1)
+        out += _agreement(g.get("query_agreement"))
         out += ["", "Ceilings and floors on the same ICs:", "", *_ceilings(g)]
     sw = product.get("sweep")
     if sw:

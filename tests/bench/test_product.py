@@ -14,6 +14,7 @@ from bench.paper.product import (
     ProductSettings,
     cut_after_labels,
     product_frame,
+    query_agreement,
     quick_product_settings,
     run_product_arm,
     run_product_novice,
@@ -34,6 +35,7 @@ from bench.paper.product_sweep import (
     scaled_settings,
 )
 from bench.paper.protocol import quick_settings
+from core.actions import ActionSwitches
 from core.buffer import HitlBuffer, HitlStep
 from core.learn.product_default import product_default, product_default_record
 
@@ -75,6 +77,10 @@ def test_a_quick_arm_flies_with_queries_and_holds_its_budgets() -> None:
         assert rec["labels"] <= b
         assert len(rec["final"]) == len(rec["heldout"]) == 5
     assert arm["budgets"][str(max(product.label_budgets))]["labels"] == max(product.label_budgets)
+    for e in arm["episodes"]:
+        share = e["query_agreement"]
+        assert (share is None) == (e["answered"] == 0)
+        assert share is None or 0.0 <= share <= 1.0
     nov = run_product_novice(hitl, novice_path, settings)
     assert len(nov["final"]) == len(nov["heldout"]) == 5
 
@@ -363,3 +369,39 @@ def test_the_sweeps_control_flies_on_to_the_scaled_budget_without_changing_the_o
     assert arm[str(2 * top)]["labels"] > top
     for b in product.label_budgets:
         assert arm[str(b)] == plain["budgets"][str(b)]
+
+
+def test_query_agreement_compares_the_motion_flown_not_the_raw_action() -> None:
+    obs = np.zeros(256, np.uint8)
+    fwd, fwd_lat, up = (1, 1, 0, 1), (1, 1, 0, 2), (2, 1, 1, 1)  # longitudinal 0 = forward
+
+    def asked(proposal: tuple[int, int, int, int], shown: tuple[int, int, int, int]) -> HitlStep:
+        return HitlStep(obs, proposal, shown, shown, intervened=False, demonstrated=True)
+
+    switches = ActionSwitches()
+    # Forward with a lateral choice behind it still flies forward: the same motion.
+    assert query_agreement([asked(fwd_lat, fwd)], switches) == 1.0
+    assert query_agreement([asked(up, fwd), asked(fwd, fwd), _step("a")], switches) == 0.5
+    assert query_agreement([_step("a"), _step("i")], switches) is None
+
+
+def test_the_report_says_how_often_the_policy_already_did_what_it_was_shown() -> None:
+    recs = _records(3.0)
+    for r in recs["further"]:
+        for arm in r["arms"].values():
+            arm["episodes"] = [
+                {"query_agreement": None},
+                {"query_agreement": 0.4},
+                {"query_agreement": 0.8},
+            ]
+    view = analyse_product(recs, _settings(), None, None, None)["further"]
+    rule = str(product_default_record()["query_rule"])
+    a = view["query_agreement"][rule]
+    assert a["first"] == pytest.approx(0.4) and a["last"] == pytest.approx(0.8)
+    text = render_product(analyse_product(recs, _settings(), None, None, None))
+    assert "40 % in the first HITL episode that asked, 80 % in the last" in text
+    # Records without it (older runs, arms that never asked) show no such line.
+    assert (
+        "query_agreement"
+        not in analyse_product(_records(3.0), _settings(), None, None, None)["further"]
+    )
