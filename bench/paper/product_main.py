@@ -30,7 +30,7 @@ from bench.paper.product import ProductSettings, quick_product_settings
 from bench.paper.product_analysis import analyse_product
 from bench.paper.product_report import render_product
 from bench.paper.product_run import collect_product, submit_product
-from bench.paper.product_sweep import PRODUCT_SWEEP_FILE
+from bench.paper.product_sweep import read_product_sweep
 from bench.paper.protocol import ProtocolSettings, quick_settings
 from bench.paper.seeding import RESERVED_SEEDS, online_river_seed, stream_seed
 from core.learn import RetrainConfig, product_default
@@ -137,8 +137,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         paper = json.loads(ns.paper_results.read_text())
         group = paper["by_overseer"].get(product.overseer_model, {})
         main_records = {product.overseer_model: group.get("seeds", [])}
-    sweep_path = ns.out / PRODUCT_SWEEP_FILE
-    sweep = json.loads(sweep_path.read_text()) if sweep_path.is_file() else None
+    sweep = read_product_sweep(ns.out)
     online = {"per_seed": online_recs} if online_recs else None
     result = analyse_product(records, product.to_dict(), main_records, online, sweep)
     result["online"] = online

@@ -55,6 +55,18 @@ VARIANTS: tuple[str, ...] = tuple(v for v in LEARNER_VARIANTS if v != "default")
 # streams; the checkpoint at n is cut after the n-th label), so nothing else changes.
 SCALED_BUDGET_FACTOR = 2
 REPO_ROOT = Path(__file__).resolve().parents[2]
+COMMITTED_RESULTS = REPO_ROOT / "bench" / "results" / "paper"
+
+
+def read_product_sweep(out: Path) -> dict[str, Any] | None:
+    """The product sweep a report checks the product default against: ``out``'s
+    product_sweep.json, else the committed one (bench/results/paper), else None. A report
+    rendered into another directory (``--from-raw``, ``--out``) still finds the choice."""
+    for path in (out / PRODUCT_SWEEP_FILE, COMMITTED_RESULTS / PRODUCT_SWEEP_FILE):
+        if path.is_file():
+            record: dict[str, Any] = json.loads(path.read_text())
+            return record
+    return None
 
 
 class SweepSeedError(ValueError):
@@ -246,7 +258,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--quick", action="store_true")
     p.add_argument("--variants", default=",".join(VARIANTS))
     p.add_argument("--novice", type=Path, default=None)
-    p.add_argument("--out", type=Path, default=REPO_ROOT / "bench" / "results" / "paper")
+    p.add_argument("--out", type=Path, default=COMMITTED_RESULTS)
     ns = p.parse_args(argv)
     try:
         first, _, last = ns.seeds.partition("-")

@@ -33,7 +33,7 @@ from bench.paper.product import ProductSettings, quick_product_settings
 from bench.paper.product_analysis import analyse_product
 from bench.paper.product_report import render_product
 from bench.paper.product_run import collect_product, n_product_tasks, submit_product
-from bench.paper.product_sweep import PRODUCT_SWEEP_FILE
+from bench.paper.product_sweep import read_product_sweep
 from bench.paper.protocol import (
     DEFAULT_MISTAKE_KIND,
     MISTAKE_KINDS,
@@ -626,16 +626,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     }
     results = build_results(records, args.methods, config, further, online, sweep)
     if product_out.get("records"):
-        product_sweep_path = args.out / PRODUCT_SWEEP_FILE
-        product_sweep = (
-            json.loads(product_sweep_path.read_text()) if product_sweep_path.is_file() else None
-        )
         results["product"] = analyse_product(
             product_out["records"],
             product_out["settings"],
             records,
             results["online"],
-            product_sweep,
+            read_product_sweep(args.out),
         )
     write_outputs(results, args.out)
     if args.from_raw is not None:  # a re-render: the timing is the saved run's

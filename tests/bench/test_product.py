@@ -3,6 +3,7 @@ reserved seeds and the choice check (each check shown to fail on a bad input).""
 
 from __future__ import annotations
 
+import json
 from dataclasses import replace
 from typing import Any
 
@@ -32,6 +33,7 @@ from bench.paper.product_sweep import (
     analyse,
     check_reserved,
     main,
+    read_product_sweep,
     scaled_settings,
 )
 from bench.paper.protocol import quick_settings
@@ -299,8 +301,6 @@ def test_product_main_quick_writes_results_report_and_refuses_reserved_seeds(tmp
         ["--quick", "--seeds", "0-0", "--further-seeds", "1-1", "--out", str(tmp_path)]
     )
     assert code == 0
-    import json
-
     res = json.loads((tmp_path / "product_results.json").read_text())
     assert res["default"]["method"] == "SPAR-Q"
     assert set(res["reported"]["arms"]) == {"off", "Q1", "Q2", "Q3"}
@@ -405,3 +405,10 @@ def test_the_report_says_how_often_the_policy_already_did_what_it_was_shown() ->
         "query_agreement"
         not in analyse_product(_records(3.0), _settings(), None, None, None)["further"]
     )
+
+
+def test_a_report_rendered_elsewhere_still_finds_the_committed_product_sweep(tmp_path) -> None:
+    committed = read_product_sweep(tmp_path)  # nothing in tmp_path: the committed record
+    assert committed is not None and committed["seeds"] == list(range(190, 200))
+    (tmp_path / "product_sweep.json").write_text(json.dumps({"seeds": [190]}))
+    assert read_product_sweep(tmp_path) == {"seeds": [190]}  # the out directory's own first
