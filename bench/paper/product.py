@@ -137,14 +137,14 @@ def query_agreement(history: Sequence[HitlStep], switches: ActionSwitches) -> fl
     overseer demonstrated (under the switches): under Q1, whose queries are a uniform
     sample of the policy's own steps, how often the policy of the moment, as sampled,
     already does what the overseer would. None without an answered query."""
-    asked = [s for s in history if s.demonstrated and s.human_action is not None]
+    asked = [
+        (s.agent_action, s.human_action)
+        for s in history
+        if s.demonstrated and s.human_action is not None
+    ]
     if not asked:
         return None
-    same = sum(
-        effective_action(s.agent_action, switches) == effective_action(s.human_action, switches)
-        for s in asked
-        if s.human_action is not None
-    )
+    same = sum(effective_action(a, switches) == effective_action(h, switches) for a, h in asked)
     return same / len(asked)
 
 

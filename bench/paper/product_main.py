@@ -32,13 +32,12 @@ from bench.paper.product_report import render_product
 from bench.paper.product_run import collect_product, submit_product
 from bench.paper.product_sweep import read_product_sweep
 from bench.paper.protocol import ProtocolSettings, quick_settings
+from bench.paper.results_files import PAPER_RESULTS
 from bench.paper.seeding import RESERVED_SEEDS, online_river_seed, stream_seed
 from core.learn import RetrainConfig, product_default
 from core.learn.product_default import product_default_queries
 from core.model.checkpoint import load_checkpoint
 from core.sim import RiverConfig, RiverEnv
-
-REPO_ROOT = Path(__file__).resolve().parents[2]
 
 
 def _init_worker() -> None:
@@ -96,7 +95,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--quick", action="store_true")
     p.add_argument("--no-online", action="store_true")
     p.add_argument("--paper-results", type=Path, default=None)
-    p.add_argument("--out", type=Path, default=REPO_ROOT / "bench" / "results" / "paper")
+    p.add_argument("--out", type=Path, default=PAPER_RESULTS)
     ns = p.parse_args(argv)
 
     def seeds_of(text: str) -> list[int]:

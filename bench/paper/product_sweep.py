@@ -44,6 +44,7 @@ from bench.paper.product import (
     run_product_novice,
 )
 from bench.paper.protocol import ProtocolSettings, quick_settings
+from bench.paper.results_files import PAPER_RESULTS, read_record
 from bench.paper.seeding import RESERVED_SEEDS
 from bench.paper.stats import paired_t_interval
 
@@ -54,19 +55,11 @@ VARIANTS: tuple[str, ...] = tuple(v for v in LEARNER_VARIANTS if v != "default")
 # checkpoints at the ordinary budgets are the ones it would have without (the same
 # streams; the checkpoint at n is cut after the n-th label), so nothing else changes.
 SCALED_BUDGET_FACTOR = 2
-REPO_ROOT = Path(__file__).resolve().parents[2]
-COMMITTED_RESULTS = REPO_ROOT / "bench" / "results" / "paper"
 
 
 def read_product_sweep(out: Path) -> dict[str, Any] | None:
-    """The product sweep a report checks the product default against: ``out``'s
-    product_sweep.json, else the committed one (bench/results/paper), else None. A report
-    rendered into another directory (``--from-raw``, ``--out``) still finds the choice."""
-    for path in (out / PRODUCT_SWEEP_FILE, COMMITTED_RESULTS / PRODUCT_SWEEP_FILE):
-        if path.is_file():
-            record: dict[str, Any] = json.loads(path.read_text())
-            return record
-    return None
+    """The product sweep a report checks the product default against (``read_record``)."""
+    return read_record(out, PRODUCT_SWEEP_FILE)
 
 
 class SweepSeedError(ValueError):
@@ -258,7 +251,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--quick", action="store_true")
     p.add_argument("--variants", default=",".join(VARIANTS))
     p.add_argument("--novice", type=Path, default=None)
-    p.add_argument("--out", type=Path, default=COMMITTED_RESULTS)
+    p.add_argument("--out", type=Path, default=PAPER_RESULTS)
     ns = p.parse_args(argv)
     try:
         first, _, last = ns.seeds.partition("-")

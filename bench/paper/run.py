@@ -53,6 +53,7 @@ from bench.paper.protocol import (
     run_overseer_alone,
 )
 from bench.paper.report import render_report
+from bench.paper.results_files import PAPER_RESULTS, read_record
 from bench.paper.seeding import MAX_SEEDS, RESERVED_SEEDS
 from bench.paper.sweep import (
     SWEEP_FILE,
@@ -66,7 +67,7 @@ from core.learn import Method, RetrainConfig, UnknownMethodError, product_defaul
 from core.model.checkpoint import CheckpointError, load_checkpoint
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
-DEFAULT_OUT = REPO_ROOT / "bench" / "results" / "paper"
+DEFAULT_OUT = PAPER_RESULTS
 
 NOTES = [
     "Evaluation flies the plain policy without the overseer. The paper does not say "
@@ -538,13 +539,9 @@ def _overall(h: HitlData) -> dict[str, Any]:
 
 
 def read_sweep(out: Path) -> dict[str, Any] | None:
-    """The sweep record the protocol reads its best budgets from: ``out``'s sweep.json,
-    else the committed one (bench/results/paper), else None (no run at best budgets)."""
-    for path in (out / SWEEP_FILE, DEFAULT_OUT / SWEEP_FILE):
-        if path.is_file():
-            record: dict[str, Any] = json.loads(path.read_text())
-            return record
-    return None
+    """The sweep record the protocol reads its best budgets from (``read_record``; None:
+    no run at best budgets)."""
+    return read_record(out, SWEEP_FILE)
 
 
 def write_outputs(results: dict[str, Any], out: Path) -> dict[str, str]:
