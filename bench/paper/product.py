@@ -20,8 +20,8 @@ SPAR-Q, unless told otherwise) on one seed:
    run that ends below n reports its last checkpoint with the labels it has
    (``labels`` per budget says how many).
 4. Each budget's checkpoint flies the seed's five training ICs and five held-out ICs
-   (``extra_eval_episodes`` each, the same seeded streams as the novice's), and the
-   novice flies them with the same episode count, so every difference is paired.
+   (``ProductSettings.eval_episodes`` each, the same seeded streams as the novice's), and
+   the novice flies them with the same episode count, so every difference is paired.
 
 Ceilings on the same ICs (``run_product_ceilings``): behaviour cloning of the overseer on
 n uniformly random labelled steps of the seed's interventions-only HITL data, for every
@@ -45,7 +45,6 @@ from bench.paper.protocol import (
     draw_initial_conditions,
     evaluate_heldout,
     evaluate_on_ic,
-    extra_eval,
     load_net,
     make_env,
     make_overseer,
@@ -75,6 +74,10 @@ class ProductSettings:
     max_episodes: int = 8  # the most HITL episodes an arm flies to reach its largest budget
     bc_draws: int = 3  # draws per seed of the random-label BC ceiling (nested budgets)
     overseer_model: str = "conservative"
+    # Sampled evaluation episodes per (checkpoint, IC), every arm, ceiling and the novice
+    # alike: the choice of ``bench.paper.eval_noise`` on the reserved seeds (its record,
+    # ``eval_noise.json``, says how much one sampled episode per IC widens the intervals).
+    eval_episodes: int = 3
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready record."""
@@ -85,12 +88,19 @@ class ProductSettings:
             "max_episodes": self.max_episodes,
             "bc_draws": self.bc_draws,
             "overseer_model": self.overseer_model,
+            "eval_episodes": self.eval_episodes,
         }
+
+    def evaluation(self, settings: ProtocolSettings) -> ProtocolSettings:
+        """``settings`` with this protocol's evaluation episode count."""
+        return replace(settings, eval_episodes=self.eval_episodes)
 
 
 def quick_product_settings() -> ProductSettings:
     """A genuinely short product protocol for smoke tests (every path, tiny budgets)."""
-    return ProductSettings(label_budgets=(3, 6), min_gap=2, max_episodes=3, bc_draws=3)
+    return ProductSettings(
+        label_budgets=(3, 6), min_gap=2, max_episodes=3, bc_draws=3, eval_episodes=1
+    )
 
 
 def product_frame(seed: int, settings: ProtocolSettings, overseer_model: str) -> HitlData:
@@ -148,7 +158,24 @@ def query_agreement(history: Sequence[HitlStep], switches: ActionSwitches) -> fl
     return same / len(asked)
 
 
-def run_product_arm(
+@dataclass
+class FlownArm:
+    """One arm's HITL flight on one seed: per budget the checkpoint that holds it and its
+    label count, the last checkpoint, and the episodes flown."""
+
+    at_budget: dict[int, tuple[Checkpoint, int]]
+    checkpoint: Checkpoint
+    labels: int
+    episodes: list[dict[str, Any]]
+    method: str
+
+    def budget(self, b: int) -> tuple[Checkpoint, int]:
+        """The checkpoint at budget ``b`` and its labels (the last one when the run ended
+        below ``b``)."""
+        return self.at_budget.get(b, (self.checkpoint, self.labels))
+
+
+def fly_product_arm(
     hitl: HitlData,
     novice_path: Path,
     settings: ProtocolSettings,
@@ -156,15 +183,13 @@ def run_product_arm(
     rule: str,
     method: str | None = None,
     config: RetrainConfig | None = None,
-) -> dict[str, Any]:
-    """One arm on one seed (see the module docstring): per budget the labels it holds,
-    the training-IC and held-out-IC rewards of its checkpoint; and the episodes flown."""
+) -> FlownArm:
+    """Steps 1-3 of the module docstring: the arm's HITL episodes and its checkpoints."""
     default_method, default_config = product_default()
     method = method or default_method.value
     config = config or default_config
     torch.manual_seed(stream_seed(hitl.seed, "product", rule, method))
     env = make_env(hitl.river_seed, settings)
-    extra = extra_eval(settings)
     checkpoint = load_checkpoint(novice_path)
     checkpoint.net.eval()
     buffer = HitlBuffer()
@@ -205,34 +230,53 @@ def run_product_arm(
             if b not in at_budget and buffer.n_labels >= b:
                 cut = cut_after_labels(buffer, b)
                 at_budget[b] = (_retrain(before, cut, method, config), cut.n_labels)
+    return FlownArm(at_budget, checkpoint, buffer.n_labels, episodes, method)
+
+
+def run_product_arm(
+    hitl: HitlData,
+    novice_path: Path,
+    settings: ProtocolSettings,
+    product: ProductSettings,
+    rule: str,
+    method: str | None = None,
+    config: RetrainConfig | None = None,
+) -> dict[str, Any]:
+    """One arm on one seed (see the module docstring): per budget the labels it holds,
+    the training-IC and held-out-IC rewards of its checkpoint; and the episodes flown."""
+    arm = fly_product_arm(hitl, novice_path, settings, product, rule, method, config)
+    env = make_env(hitl.river_seed, settings)
+    evaluation = product.evaluation(settings)
     out: dict[str, Any] = {
         "rule": rule,
-        "method": method,
-        "episodes": episodes,
-        "eval_episodes": extra.eval_episodes,  # per IC, every budget's cell
+        "method": arm.method,
+        "episodes": arm.episodes,
+        "eval_episodes": evaluation.eval_episodes,  # per IC, every budget's cell
         "budgets": {},
     }
     for b in product.label_budgets:
-        ck, n = at_budget.get(b, (checkpoint, buffer.n_labels))
+        ck, n = arm.budget(b)
         out["budgets"][str(b)] = {
             "labels": n,
-            "final": [evaluate_on_ic(env, ck.net, hitl, k, extra) for k in range(len(hitl.ics))],
-            "heldout": evaluate_heldout(ck.net, hitl, extra),
+            "final": [
+                evaluate_on_ic(env, ck.net, hitl, k, evaluation) for k in range(len(hitl.ics))
+            ],
+            "heldout": evaluate_heldout(ck.net, hitl, evaluation),
         }
     return out
 
 
 def run_product_novice(
-    hitl: HitlData, novice_path: Path, settings: ProtocolSettings
+    hitl: HitlData, novice_path: Path, settings: ProtocolSettings, product: ProductSettings
 ) -> dict[str, Any]:
     """The novice on the same ICs with the same episode count as the arms' checkpoints."""
     net = load_net(novice_path)
     env = make_env(hitl.river_seed, settings)
-    extra = extra_eval(settings)
+    evaluation = product.evaluation(settings)
     return {
-        "final": [evaluate_on_ic(env, net, hitl, k, extra) for k in range(len(hitl.ics))],
-        "heldout": evaluate_heldout(net, hitl, extra),
-        "eval_episodes": extra.eval_episodes,
+        "final": [evaluate_on_ic(env, net, hitl, k, evaluation) for k in range(len(hitl.ics))],
+        "heldout": evaluate_heldout(net, hitl, evaluation),
+        "eval_episodes": evaluation.eval_episodes,
     }
 
 
@@ -245,10 +289,10 @@ def run_product_ceilings(
     if hitl.labels is None:
         raise ValueError("the random-label ceiling needs HITL data with record_labels=True")
     env = make_env(hitl.river_seed, settings)
-    extra = extra_eval(settings)
+    evaluation = product.evaluation(settings)
     novice = load_net(novice_path)
     out: dict[str, Any] = {str(b): {"final": [], "heldout": []} for b in product.label_budgets}
-    out["eval_episodes"] = extra.eval_episodes
+    out["eval_episodes"] = evaluation.eval_episodes
     for d in range(product.bc_draws):
         gen_seed = stream_seed(hitl.seed, "product-bc", d)
         for b in product.label_budgets:
@@ -264,9 +308,9 @@ def run_product_ceilings(
                 generator=gen,
             )
             out[str(b)]["final"].append(
-                [evaluate_on_ic(env, net, hitl, k, extra) for k in range(len(hitl.ics))]
+                [evaluate_on_ic(env, net, hitl, k, evaluation) for k in range(len(hitl.ics))]
             )
-            out[str(b)]["heldout"].append(evaluate_heldout(net, hitl, extra))
+            out[str(b)]["heldout"].append(evaluate_heldout(net, hitl, evaluation))
     return out
 
 

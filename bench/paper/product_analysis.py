@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from bench.paper.eval_noise import noise_summary
 from bench.paper.evaluations import one_episode_count
 from bench.paper.stats import paired_t_interval
 from core.learn.product_default import product_default, product_default_record
@@ -310,8 +311,10 @@ def analyse_product(
     main_records: Mapping[str, Sequence[Mapping[str, Any]]] | None,
     online: Mapping[str, Any] | None,
     sweep: Mapping[str, Any] | None,
+    noise: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """``results["product"]``: both groups, the acceptance items, the choice check."""
+    """``results["product"]``: both groups, the acceptance items, the choice check and
+    the evaluation-noise record (``bench.paper.eval_noise``) with its check."""
     budgets = list(settings["label_budgets"])
     alone: dict[int, dict[str, list[float]]] = {}
     for recs in (main_records or {}).values():
@@ -366,4 +369,7 @@ def analyse_product(
     out["choice_check"] = check
     if sweep is not None:
         out["sweep"] = {k: v for k, v in sweep.items() if k != "records"}
+    flown = settings.get("eval_episodes")
+    if noise is not None and flown is not None:
+        out["eval_noise"] = noise_summary(noise, int(flown))
     return out

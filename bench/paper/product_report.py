@@ -90,6 +90,30 @@ def _episodes(product: Mapping[str, Any]) -> str:
     return ", ".join(f"{v} ({g} seeds)" for g, v in counts.items()) or "?"
 
 
+def _eval_noise(noise: Mapping[str, Any] | None) -> list[str]:
+    """Where the evaluation's episode count per IC comes from (empty without a record)."""
+    if not noise:
+        return []
+    table = noise["table"]
+    spreads = "; ".join(
+        f"{k}: "
+        + " / ".join(f"{table[k][ics]['sd_difference']:.2f}" for ics in ("final", "heldout"))
+        for k in sorted(table, key=int)
+    )
+    check = noise["check"]
+    verdict = "matches" if check["matches"] else "does not match"
+    return [
+        "",
+        f"Episodes per IC: chosen on the reserved seeds {noise['seeds']} by "
+        f"`bench.paper.eval_noise` (the product default and the novice, "
+        f"{noise['episodes']} sampled episodes per IC, the first k of them being the "
+        "evaluation at k). The spread (standard deviation over seeds) of the per-seed "
+        f"difference to the novice, training / held-out ICs, by episodes per IC: {spreads}. "
+        f"The fewest episodes within {round(100 * (noise['tolerance'] - 1))} % of the least "
+        f"spread: **{noise['choice']}**; this run flies {check['eval_episodes']}: {verdict}.",
+    ]
+
+
 def _ablations(sw: Mapping[str, Any]) -> list[str]:
     """The sweep's learner variants against the default at the largest budget."""
     top = str(max(int(b) for b in sw["budgets"]))
@@ -144,6 +168,7 @@ def render_product(product: Mapping[str, Any] | None) -> str:
         f"{_episodes(product)} sampled episode(s) per IC for every arm, ceiling and the "
         "novice (the same seeded streams; a group never mixes counts). "
         "Intervals: paired t over seeds of per-seed means over five ICs.",
+        *_eval_noise(product.get("eval_noise")),
         "",
         "### Acceptance",
         "",

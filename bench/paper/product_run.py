@@ -39,7 +39,7 @@ def _novice_task(
     seed: int, novice: Path, settings: ProtocolSettings, product: ProductSettings
 ) -> dict[str, list[float]]:
     return run_product_novice(
-        product_frame(seed, settings, product.overseer_model), novice, settings
+        product_frame(seed, settings, product.overseer_model), novice, settings, product
     )
 
 

@@ -71,7 +71,7 @@ def check_reserved(seeds: Sequence[int]) -> None:
     bad = [s for s in seeds if s not in RESERVED_SEEDS]
     if bad or not seeds:
         raise SweepSeedError(
-            f"the product sweep runs on the reserved seeds {RESERVED_SEEDS.start}.."
+            f"choices are made on the reserved seeds {RESERVED_SEEDS.start}.."
             f"{RESERVED_SEEDS.stop - 1} only, got {list(seeds)}"
         )
 
@@ -89,7 +89,10 @@ def _seed_task(
     arms: list[tuple[str, str]],
 ) -> dict[str, Any]:
     hitl = product_frame(seed, settings, product.overseer_model)
-    out: dict[str, Any] = {"seed": seed, "novice": run_product_novice(hitl, novice, settings)}
+    out: dict[str, Any] = {
+        "seed": seed,
+        "novice": run_product_novice(hitl, novice, settings, product),
+    }
     out["arms"] = {}
     for rule, variant in arms:
         method, config = ablation_config(variant)

@@ -320,13 +320,6 @@ def _alone_rewards(
     return out
 
 
-def _mean_alone_reward(
-    env: RiverEnv, net: RiverNet, ic_seed: int, seeds: Sequence[int], greedy: bool
-) -> float:
-    """Mean episodic reward of ``net`` flying alone from ``ic_seed``, one episode per seed."""
-    return float(np.mean(_alone_rewards(env, net, ic_seed, seeds, greedy)))
-
-
 def evaluate_episodes_on_ic(
     env: RiverEnv, net: RiverNet, hitl: HitlData, i: int, settings: ProtocolSettings
 ) -> list[float]:
@@ -348,14 +341,17 @@ def evaluate_on_ic(
     return float(np.mean(evaluate_episodes_on_ic(env, net, hitl, i, settings)))
 
 
-def evaluate_heldout(net: RiverNet, hitl: HitlData, settings: ProtocolSettings) -> list[float]:
-    """Mean episodic reward of ``net`` alone on each held-out IC (a river no one trained on).
+def evaluate_heldout_episodes(
+    net: RiverNet, hitl: HitlData, settings: ProtocolSettings
+) -> list[list[float]]:
+    """Episodic rewards of ``net`` alone on each held-out IC (a river no one trained on),
+    ``settings.eval_episodes`` per IC in stream order.
 
     Sampling streams depend on (seed, held-out IC, repeat) only, as in ``evaluate_on_ic``.
     """
     env = make_env(hitl.heldout_river_seed, settings)
     return [
-        _mean_alone_reward(
+        _alone_rewards(
             env,
             net,
             ic_seed,
@@ -364,6 +360,12 @@ def evaluate_heldout(net: RiverNet, hitl: HitlData, settings: ProtocolSettings) 
         )
         for i, ic_seed in enumerate(hitl.heldout_ic_seeds)
     ]
+
+
+def evaluate_heldout(net: RiverNet, hitl: HitlData, settings: ProtocolSettings) -> list[float]:
+    """Mean episodic reward of ``net`` alone on each held-out IC
+    (``evaluate_heldout_episodes``)."""
+    return [float(np.mean(r)) for r in evaluate_heldout_episodes(net, hitl, settings)]
 
 
 def evaluate_novice(

@@ -27,6 +27,7 @@ import torch
 from tqdm import tqdm
 
 from bench.paper.analysis import build_results
+from bench.paper.eval_noise import read_eval_noise
 from bench.paper.figures import write_figures, write_sweep_figure
 from bench.paper.online import run_online
 from bench.paper.product import ProductSettings, quick_product_settings
@@ -629,6 +630,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             records,
             results["online"],
             read_product_sweep(args.out),
+            read_eval_noise(args.out),
         )
     write_outputs(results, args.out)
     if args.from_raw is not None:  # a re-render: the timing is the saved run's

@@ -83,8 +83,18 @@ def test_a_quick_arm_flies_with_queries_and_holds_its_budgets() -> None:
         share = e["query_agreement"]
         assert (share is None) == (e["answered"] == 0)
         assert share is None or 0.0 <= share <= 1.0
-    nov = run_product_novice(hitl, novice_path, settings)
+    nov = run_product_novice(hitl, novice_path, settings, product)
     assert len(nov["final"]) == len(nov["heldout"]) == 5
+    assert arm["eval_episodes"] == nov["eval_episodes"] == product.eval_episodes
+
+
+def test_the_product_evaluation_flies_its_own_episode_count() -> None:
+    # Not the paper protocol's extra_eval_episodes: the product's own count, whatever the
+    # protocol settings say, so every product cell (arm, novice, ceiling) shares it.
+    settings = replace(quick_settings(), eval_episodes=1, extra_eval_episodes=1)
+    product = replace(quick_product_settings(), eval_episodes=4)
+    assert product.evaluation(settings).eval_episodes == 4
+    assert product.to_dict()["eval_episodes"] == 4
 
 
 def _arm(scale: float, labels: int, rng: np.random.Generator) -> dict[str, Any]:

@@ -1,0 +1,236 @@
+"""Evaluation noise: how many sampled episodes per IC the product protocol flies.
+
+``python -m bench.paper.eval_noise [--seeds 190-199] [--episodes 6] [--workers 2]
+[--quick]`` flies the product default (its rule, to its label budget) on protocol seeds
+reserved for choosing only (``product_sweep.check_reserved``), then evaluates its
+checkpoint and the novice ``--episodes`` times on each training and held-out IC, and
+writes ``eval_noise.json``.
+
+Why: an evaluation episode is one sampled flight whose reward is close to all or nothing
+(a crash in the first seconds, or most of the river), so a per-seed mean over five ICs of
+one episode each carries sampling noise of the order of the differences between seeds,
+and a paired t-interval over five seeds widens with it. For every k up to ``--episodes``
+the record gives, per IC set, the means, the ratio to the novice, the paired interval of
+the per-seed difference and its standard deviation, where the evaluation at k is the
+first k episodes of each IC (the streams nest, ``protocol.evaluate_episodes_on_ic``).
+
+The choice (``choose_episodes``): the smallest k whose standard deviation of the per-seed
+difference is within ``SD_TOLERANCE`` of the smallest at any k, on both IC sets;
+``ProductSettings.eval_episodes`` must equal it (``eval_episodes_check``; the product
+report shows the table and the check).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing
+import sys
+import time
+from collections.abc import Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from bench.paper.product import (
+    ProductSettings,
+    fly_product_arm,
+    product_frame,
+    quick_product_settings,
+)
+from bench.paper.product_sweep import SweepSeedError, check_reserved
+from bench.paper.protocol import (
+    ProtocolSettings,
+    evaluate_episodes_on_ic,
+    evaluate_heldout_episodes,
+    load_net,
+    make_env,
+    quick_settings,
+)
+from bench.paper.results_files import PAPER_RESULTS, read_record
+from bench.paper.stats import paired_t_interval
+from core.learn.product_default import product_default_queries
+from core.model.river_net import RiverNet
+
+EVAL_NOISE_FILE = "eval_noise.json"
+IC_SETS = ("final", "heldout")  # training ICs, held-out ICs (the report's names)
+# A k whose spread of per-seed differences is within 10 % of the least any k reaches
+# gains little from more episodes: the rest of the spread is the seeds' own.
+SD_TOLERANCE = 1.1
+
+
+def _episodes(net: RiverNet, hitl: Any, settings: ProtocolSettings) -> dict[str, Any]:
+    env = make_env(hitl.river_seed, settings)
+    return {
+        "final": [
+            evaluate_episodes_on_ic(env, net, hitl, i, settings) for i in range(len(hitl.ics))
+        ],
+        "heldout": evaluate_heldout_episodes(net, hitl, settings),
+    }
+
+
+def seed_task(
+    seed: int, novice: Path, settings: ProtocolSettings, product: ProductSettings, episodes: int
+) -> dict[str, Any]:
+    """One seed: the product default flown to its budget, then it and the novice
+    evaluated ``episodes`` times per IC (rewards per IC, per episode)."""
+    queries = product_default_queries()
+    budget = min(queries.label_budget, max(product.label_budgets))
+    flown = replace(product, label_budgets=(budget,))
+    hitl = product_frame(seed, settings, product.overseer_model)
+    arm = fly_product_arm(hitl, novice, settings, flown, queries.rule)
+    checkpoint, labels = arm.budget(budget)
+    evaluation = replace(settings, eval_episodes=episodes)
+    return {
+        "seed": seed,
+        "labels": labels,
+        "learned": _episodes(checkpoint.net, hitl, evaluation),
+        "novice": _episodes(load_net(novice), hitl, evaluation),
+    }
+
+
+def _per_seed_means(rewards: Sequence[Sequence[float]], k: int) -> float:
+    return float(np.mean([r[:k] for r in rewards]))
+
+
+def noise_table(records: Sequence[Mapping[str, Any]], episodes: int) -> dict[str, Any]:
+    """Per k (1..episodes) and IC set: the learned and novice means, their ratio, the
+    paired t-interval of the per-seed difference and its standard deviation."""
+    table: dict[str, Any] = {}
+    for k in range(1, episodes + 1):
+        row: dict[str, Any] = {}
+        for ics in IC_SETS:
+            learned = [_per_seed_means(r["learned"][ics], k) for r in records]
+            novice = [_per_seed_means(r["novice"][ics], k) for r in records]
+            diff = np.subtract(learned, novice)
+            row[ics] = {
+                "learned": float(np.mean(learned)),
+                "novice": float(np.mean(novice)),
+                "ratio": float(np.mean(learned) / np.mean(novice)) if np.mean(novice) else None,
+                "versus_novice": paired_t_interval(learned, novice).to_dict(),
+                "sd_difference": float(np.std(diff, ddof=1)) if len(diff) > 1 else 0.0,
+            }
+        table[str(k)] = row
+    return table
+
+
+def choose_episodes(table: Mapping[str, Any], tolerance: float = SD_TOLERANCE) -> int:
+    """The smallest k whose spread of per-seed differences is within ``tolerance`` of the
+    least at any k, on every IC set."""
+    ks = sorted(int(k) for k in table)
+    if not ks:
+        raise ValueError("an empty noise table has no choice")
+    least = {ics: min(table[str(k)][ics]["sd_difference"] for k in ks) for ics in IC_SETS}
+    for k in ks:
+        if all(table[str(k)][ics]["sd_difference"] <= tolerance * least[ics] for ics in IC_SETS):
+            return k
+    return ks[-1]  # unreachable: the least k satisfies its own bound
+
+
+def eval_episodes_check(record: Mapping[str, Any] | None, eval_episodes: int) -> dict[str, Any]:
+    """Whether a product protocol that flies ``eval_episodes`` per IC follows the
+    recorded choice (``matches`` None without a record)."""
+    if record is None:
+        return {"matches": None, "choice": None, "eval_episodes": eval_episodes}
+    return {
+        "matches": record["choice"] == eval_episodes,
+        "choice": record["choice"],
+        "eval_episodes": eval_episodes,
+        "quick": bool(record.get("quick")),
+        "seeds": record.get("seeds"),
+    }
+
+
+def noise_summary(record: Mapping[str, Any] | None, eval_episodes: int) -> dict[str, Any] | None:
+    """What a report says of the record (its table and choice, not its rewards) and the
+    check against the episode count flown; None without a record."""
+    if record is None:
+        return None
+    keep = ("seeds", "episodes", "quick", "tolerance", "table", "choice")
+    return {**{k: record.get(k) for k in keep}, "check": eval_episodes_check(record, eval_episodes)}
+
+
+def read_eval_noise(out: Path) -> dict[str, Any] | None:
+    """The noise record a report checks the product protocol against (``read_record``)."""
+    return read_record(out, EVAL_NOISE_FILE)
+
+
+def _init_worker() -> None:
+    torch.set_num_threads(1)
+    torch.use_deterministic_algorithms(True)
+
+
+def run(
+    seeds: Sequence[int],
+    novice: Path,
+    settings: ProtocolSettings,
+    product: ProductSettings,
+    episodes: int,
+    workers: int,
+) -> list[dict[str, Any]]:
+    """Every seed's record (one task per seed on ``workers`` processes)."""
+    check_reserved(seeds)
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker) as pool:
+        futs = [pool.submit(seed_task, s, novice, settings, product, episodes) for s in seeds]
+        return [f.result() for f in futs]
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Parse, refuse unreserved seeds, run, write eval_noise.json."""
+    p = argparse.ArgumentParser(prog="python -m bench.paper.eval_noise")
+    p.add_argument("--seeds", default="190-199", help="first-last, reserved seeds only")
+    p.add_argument("--episodes", type=int, default=6, help="sampled episodes per IC (>= 2)")
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--quick", action="store_true")
+    p.add_argument("--novice", type=Path, default=None)
+    p.add_argument("--out", type=Path, default=PAPER_RESULTS)
+    ns = p.parse_args(argv)
+    try:
+        first, _, last = ns.seeds.partition("-")
+        seeds = list(range(int(first), int(last or first) + 1))
+        check_reserved(seeds)
+        if ns.episodes < 2:
+            raise ValueError(f"--episodes must be >= 2 to compare counts, got {ns.episodes}")
+        if ns.workers < 1:
+            raise ValueError(f"--workers must be >= 1, got {ns.workers}")
+    except (ValueError, SweepSeedError) as e:
+        print(f"{p.prog}: error: {e}", file=sys.stderr)
+        return 2
+    from core.model import novice as shipped
+
+    novice = ns.novice or shipped.novice_path()
+    settings = replace(quick_settings() if ns.quick else ProtocolSettings(), online=None)
+    product = quick_product_settings() if ns.quick else ProductSettings()
+    t0 = time.perf_counter()
+    records = run(seeds, novice, settings, product, ns.episodes, ns.workers)
+    table = noise_table(records, ns.episodes)
+    out = {
+        "seeds": seeds,
+        "episodes": ns.episodes,
+        "quick": ns.quick,
+        "tolerance": SD_TOLERANCE,
+        "table": table,
+        "choice": choose_episodes(table),
+        "records": records,
+        "wall_s": time.perf_counter() - t0,
+    }
+    ns.out.mkdir(parents=True, exist_ok=True)
+    (ns.out / EVAL_NOISE_FILE).write_text(json.dumps(out, sort_keys=True, indent=1) + "\n")
+    for k, row in table.items():
+        cells = "  ".join(
+            f"{ics} {row[ics]['learned']:.2f}/{row[ics]['novice']:.2f} "
+            f"sd {row[ics]['sd_difference']:.2f}"
+            for ics in IC_SETS
+        )
+        print(f"k={k}  {cells}")
+    print(f"choice: {out['choice']} episodes per IC; wall {out['wall_s']:.1f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
