@@ -43,15 +43,9 @@ from bench.paper.product import (
     quick_product_settings,
 )
 from bench.paper.product_sweep import SweepSeedError, check_reserved
-from bench.paper.protocol import (
-    ProtocolSettings,
-    evaluate_episodes_on_ic,
-    evaluate_heldout_episodes,
-    load_net,
-    make_env,
-    quick_settings,
-)
+from bench.paper.protocol import ProtocolSettings, load_net, make_env, quick_settings
 from bench.paper.results_files import PAPER_RESULTS, read_record
+from bench.paper.solo_flights import evaluate_episodes_on_ic, evaluate_heldout_episodes
 from bench.paper.stats import paired_t_interval
 from core.learn.product_default import product_default_queries
 from core.model.river_net import RiverNet

@@ -43,14 +43,13 @@ from bench.paper.protocol import (
     HitlData,
     ProtocolSettings,
     draw_initial_conditions,
-    evaluate_heldout,
-    evaluate_on_ic,
     load_net,
     make_env,
     make_overseer,
     truncate_after,
 )
 from bench.paper.seeding import heldout_river_seed, protocol_river_seed, stream_seed
+from bench.paper.solo_flights import evaluate_heldout, evaluate_on_ic
 from core.actions import ActionSwitches, effective_action
 from core.buffer import HitlBuffer, HitlStep
 from core.learn import RetrainConfig, product_default, retrain

@@ -22,7 +22,8 @@ from bench.paper.product import (
     run_product_ceilings,
     run_product_novice,
 )
-from bench.paper.protocol import ProtocolSettings, collect_hitl, run_overseer_alone
+from bench.paper.protocol import ProtocolSettings, collect_hitl
+from bench.paper.solo_flights import run_overseer_alone
 from core.learn.product_default import product_default_queries
 
 Submit = Callable[..., Future[Any]]

@@ -2,383 +2,23 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from typing import Any
 
 from bench.paper.figures import FIGURE_FILES, figure_key
+from bench.paper.markdown import bold, ci, count_verdicts, figure, num, pct, table
 from bench.paper.report_at_best import section_at_best
-
-CEILING_LABELS = {
-    "overseer_alone": "overseer alone",
-    "bc_frozen": "BC of the overseer, GRU frozen",
-    "bc_unfrozen": "BC of the overseer, GRU unfrozen",
-}
-
-
-def _f(x: float, digits: int = 2) -> str:
-    return f"{x:.{digits}f}"
-
-
-def _pct(x: float) -> str:
-    return f"{100 * x:.2f} %"
-
-
-def _ci(ci: Sequence[float]) -> str:
-    return f"[{_f(ci[0])}, {_f(ci[1])}]"
-
-
-def _table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
-    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
-    lines += ["| " + " | ".join(r) + " |" for r in rows]
-    return lines
-
-
-def _verdict(verdict: str) -> str:
-    return f"**{verdict}**"
-
-
-def _fig(figures: Mapping[str, str], key: str, alt: str) -> list[str]:
-    return ["", f"![{alt}]({figures[key]})"] if key in figures else []
-
-
-def _section_config(results: Mapping[str, Any]) -> list[str]:
-    cfg = results["config"]
-    rows = [[k, f"`{cfg[k]}`"] for k in sorted(cfg) if k != "notes"]
-    return ["## Setup", "", *_table(["setting", "value"], rows), ""]
-
-
-def _section_table1(results: Mapping[str, Any]) -> list[str]:
-    t = results["table1"]
-    first, paper = t["first_seed"], t["paper"]
-    out = [
-        "### HITL demonstration data (the paper's table of HITL demonstration statistics)",
-        "",
-        f"Five HITL rollouts of the shipped novice with the {results['model']} overseer, seed "
-        f"{first['seed']} (every seed collects its own data on its own river). A terminal "
-        "transition caused by an unhandled safety violation is kept in the table but "
-        "excluded from retraining. The paper's numbers are shown beside ours.",
-        "",
-    ]
-    rows = []
-    for ep, ref in zip(first["episodes"], paper["episodes"], strict=False):
-        rows.append(
-            [
-                str(ep["episode"]),
-                str(ep["steps"]),
-                str(ep["interventions"]),
-                _pct(ep["intervention_rate"]),
-                ep["end_reason"],
-                "yes" if ep["terminal_excluded"] else "no",
-                f"{ref['steps']} / {ref['interventions']} / {_pct(ref['intervention_rate'])}",
-            ]
-        )
-    o, po = first["overall"], paper["overall"]
-    rows.append(
-        [
-            "**Overall**",
-            f"**{o['steps']}**",
-            f"**{o['interventions']}**",
-            f"**{_pct(o['intervention_rate'])}**",
-            "",
-            "",
-            f"**{po['steps']} / {po['interventions']} / {_pct(po['intervention_rate'])}**",
-        ]
-    )
-    header = [
-        "Episode",
-        "Steps",
-        "Interventions",
-        "Intervention rate",
-        "End reason",
-        "Terminal excluded",
-        "Paper (steps / interventions / rate)",
-    ]
-    out += _table(header, rows)
-    out += ["", "All seeds (each seed: five episodes on its own river):", ""]
-    rows = [
-        [str(p["seed"]), str(p["steps"]), str(p["interventions"]), _pct(p["intervention_rate"])]
-        for p in t["per_seed"]
-    ]
-    a = t["across_seeds"]
-    rows.append(
-        [
-            "**mean ± std (CI95)**",
-            f"{_f(a['steps']['mean'], 1)} ± {_f(a['steps']['std'], 1)} {_ci(a['steps']['ci95'])}",
-            f"{_f(a['interventions']['mean'], 1)} ± {_f(a['interventions']['std'], 1)} "
-            f"{_ci(a['interventions']['ci95'])}",
-            f"{_pct(a['intervention_rate']['mean'])} ± {_pct(a['intervention_rate']['std'])}",
-        ]
-    )
-    out += _table(["Seed", "Steps", "Interventions", "Intervention rate"], rows)
-    return [*out, ""]
-
-
-def _section_per_checkpoint(results: Mapping[str, Any], figures: Mapping[str, str]) -> list[str]:
-    per = results["per_checkpoint"]
-    names = ["novice", *results["methods"]]
-    n_ckpt = len(per["novice"]["mean"])
-    n_seeds = len(per["novice"]["reward"])
-    out = [
-        "### Evaluation 1: each checkpoint on the IC of the episode it was just trained on",
-        "",
-        f"Episodic reward of Cp_i on IC i, mean ± std over {n_seeds} seed(s); the novice "
-        "row is the baseline on the same IC. Last columns: mean gain over the novice "
-        "(pooled over seeds x checkpoints, CI95) and at how many checkpoints the mean "
-        "beats the novice's.",
-        "",
-    ]
-    rows = []
-    for name in names:
-        e = per[name]
-        cells = [f"{_f(e['mean'][i])} ± {_f(e['std'][i])}" for i in range(n_ckpt)]
-        if name == "novice":
-            cells += ["", ""]
-        else:
-            g = e["gain_over_novice"]
-            cells += [
-                f"{_f(g['mean'])} {_ci(g['ci95'])}",
-                f"{e['checkpoints_above_novice']}/{n_ckpt}",
-            ]
-        rows.append([name, *cells])
-    header = ["Method", *[f"Cp{i}" for i in range(n_ckpt)], "Gain vs novice", "Cp > novice"]
-    out += _table(header, rows)
-    out += _fig(figures, figure_key("per_checkpoint", results["model"]), "per-checkpoint")
-    return [*out, ""]
-
-
-def _section_final(results: Mapping[str, Any], figures: Mapping[str, str]) -> list[str]:
-    fin = results["final"]
-    order = results["ranking"]
-    vs = results["versus_novice"]
-    intervals = results["config"].get("intervals", "Student t 95 %")
-    out = [
-        "### Evaluation 2: the final checkpoint Cp4 on all five ICs",
-        "",
-        "`mean`: mean over seeds of the mean episodic reward over the five ICs; `std`: the "
-        "paper's error bar (standard deviation over the five ICs), averaged over seeds; "
-        "`std across seeds`: spread of the per-seed means; `CI95`: the t interval of the "
-        "mean over seeds; `vs novice`: the paired per-seed difference to the novice with "
-        "its paired t CI95 and the three-valued verdict on 'better than the novice' "
-        f"(intervals: {intervals}). One seed gives a zero-width interval.",
-        "",
-    ]
-    rows = []
-    for name in [*order, "novice"]:
-        e = fin[name]
-        rank = str(order.index(name) + 1) if name in order else "baseline"
-        d = vs.get(name)
-        rows.append(
-            [
-                rank,
-                name,
-                _f(e["mean"]),
-                _f(e["std"]),
-                _f(e["std_across_seeds"]),
-                _ci(e["ci95"]),
-                f"{_f(d['mean'])} {_ci(d['ci95'])} {d['verdict']}" if d else "",
-                ", ".join(_f(m, 1) for m in e["per_seed_mean"]),
-            ]
-        )
-    header = ["Rank", "Method", "mean", "std", "std across seeds", "CI95", "vs novice", "per seed"]
-    out += _table(header, rows)
-    diverged = [
-        f"{m} ({fin[m]['diverged_retrains']})" for m in order if fin[m]["diverged_retrains"]
-    ]
-    if diverged:
-        out += [
-            "",
-            "Retrains whose loss became non-finite (the incoming weights were kept, as the "
-            "product's validation gate would): " + ", ".join(diverged) + ".",
-        ]
-    out += _fig(figures, figure_key("final", results["model"]), "final checkpoint")
-    return [*out, ""]
-
-
-def _section_heldout_and_ceilings(results: Mapping[str, Any]) -> list[str]:
-    ho, hv = results["heldout"], results["heldout_versus_novice"]
-    fin, ceil = results.get("ceilings_baseline") or results["final"], results.get("ceilings")
-    k = fin["novice"].get("episodes")
-    k_ho = ho["novice"].get("episodes")
-    out = [
-        "### Generalisation, ceilings and floors",
-        "",
-        "Cp4 on the five training ICs (evaluation 2) and on five held-out ICs of a river no "
-        "checkpoint saw; the novice is the floor; the ceilings are the overseer flying alone "
-        "and behaviour cloning (BC) of the overseer's own best action on every step of the "
-        f"same rollouts ({results['config']['settings']['bc_steps']} full-batch Adam steps at "
-        f"lr {results['config']['settings']['bc_lr']}, GRU frozen, and unfrozen as an "
-        "ablation). `gap closed`: (method - novice) / (ceiling - novice) on the training ICs. "
-        f"Every training-IC cell averages {k if k is not None else '?'} sampled episode(s) "
-        f"per IC, every held-out cell {k_ho if k_ho is not None else '?'} (the first of "
-        "the same streams), so no column mixes evaluations.",
-        "",
-    ]
-    gap = results.get("gap_closed") or {}
-    rows = []
-    names = ["novice", *results["methods"], *(list(ceil) if ceil else [])]
-    for name in names:
-        train = ceil[name] if ceil and name in ceil else fin[name]
-        h = ho.get(name)
-        d = hv.get(name)
-        closed = [gap[c]["closed"].get(name) for c in ("bc_frozen", "overseer_alone") if c in gap]
-        rows.append(
-            [
-                CEILING_LABELS.get(name, name),
-                f"{_f(train['mean'])} {_ci(train['ci95'])}",
-                f"{_f(h['mean'])} {_ci(h['ci95'])}" if h else "",
-                f"{_f(d['mean'])} {_ci(d['ci95'])} {d['verdict']}" if d else "",
-                " / ".join(_pct(c) if c is not None else "n/a" for c in closed) if closed else "",
-            ]
-        )
-    header = [
-        "Controller",
-        "training ICs (CI95)",
-        "held-out ICs (CI95)",
-        "held-out vs novice (paired)",
-        "gap closed to BC frozen / overseer alone",
-    ]
-    return [*out, *_table(header, rows), ""]
-
-
-def _section_sample_efficiency(results: Mapping[str, Any], figures: Mapping[str, str]) -> list[str]:
-    se = results["sample_efficiency"]
-    out = [
-        "### Sample efficiency",
-        "",
-        "Each method rerun from the novice on the buffer cut right after its first n "
-        "interventions (a budget at or above a seed's count is its full run); Cp4 on the five "
-        "ICs, mean over seeds (interventions actually consumed in brackets). Every cell, "
-        f"the full run's and the novice's included, averages {se.get('episodes', '?')} "
-        "sampled episode(s) per IC: the table never mixes episode counts.",
-        "",
-    ]
-    rows = []
-    for m, cells in se["methods"].items():
-        rows.append([m, *[f"{_f(c['mean'])} ({_f(c['interventions_used'], 0)})" for c in cells]])
-    if se.get("bc_labels"):
-        rows.append(
-            [
-                "BC of the overseer on n random steps, GRU frozen (labels)",
-                *[f"{_f(c['mean'])} ({_f(c['labels'], 0)})" for c in se["bc_labels"]],
-            ]
-        )
-    out += _table(["Method", *[f"n = {b}" for b in se["budgets"]]], rows)
-    ceil = results.get("ceilings") or {}
-    out += [
-        "",
-        f"Floor: the novice {_f((se.get('novice') or results['final']['novice'])['mean'])}; "
-        "ceilings: "
-        + ", ".join(f"{CEILING_LABELS[c]} {_f(v['mean'])}" for c, v in ceil.items())
-        + ".",
-    ]
-    out += _fig(figures, figure_key("sample_efficiency", results["model"]), "sample efficiency")
-    return [*out, ""]
-
-
-def _section_reward_estimates(results: Mapping[str, Any], figures: Mapping[str, str]) -> list[str]:
-    est = results.get("reward_estimates")
-    out = ["### The reward estimator R_phi before and after SPAR-H", ""]
-    if not est:
-        return [*out, "SPAR-H was not among the methods run, so these figures are absent.", ""]
-    out += [
-        f"R_phi of the novice against SPAR-H's Cp4 along the recorded HITL episodes of seed "
-        f"{est['seed']}; s_t comes from the executed history. Mean estimate at intervened "
-        "and at approved steps, and their difference (the local preference margin):",
-        "",
-    ]
-    labels = {
-        "episode0_agent": "episode 0, agent actions a^a",
-        "episode4_executed": "episode 4, executed actions a^e",
-        "unfitted_agent": "unfitted episode (held-out river), a^a",
-        "unfitted_executed": "unfitted episode (held-out river), a^e",
-    }
-    labels = {k: v for k, v in labels.items() if k in est.get("series", labels)}
-    rows = []
-    for key, label in labels.items():
-        margins = est[key]["margins"]
-        if margins is None:
-            rows.append([label, "(no intervened or no approved step)", "", "", ""])
-            continue
-        for net in ("novice", "spar_h_cp4"):
-            m = margins[net]
-            rows.append(
-                [
-                    label,
-                    "novice" if net == "novice" else "SPAR-H Cp4",
-                    _f(m["intervened"], 3),
-                    _f(m["approved"], 3),
-                    _f(m["difference"], 3),
-                ]
-            )
-    out += _table(["Series", "Net", "mean R (intervened)", "mean R (approved)", "difference"], rows)
-    out += ["", "Change of the margin (Cp4 minus novice) over all seeds:", ""]
-    rows = []
-    for key, label in labels.items():
-        a = est["across_seeds"][key]
-        ch = a["change"]
-        rows.append(
-            [
-                label,
-                f"{_f(ch['mean'], 3)} {_ci(ch['ci95'])}" if ch else "n/a",
-                str(a["seeds_with_margins"]),
-            ]
-        )
-    out += _table(["Series", "mean change (CI95)", "seeds"], rows)
-    for key in ("reward_ep0_agent", "reward_ep4_executed"):
-        out += _fig(figures, figure_key(key, results["model"]), key)
-    return [*out, ""]
-
-
-def _count_verdicts(claims: Sequence[Mapping[str, Any]]) -> str:
-    tested = [c for c in claims if c["verdict"] != "not tested"]
-    counts = {v: sum(c["verdict"] == v for c in tested) for v in _VERDICTS}
-    return (
-        f"of {len(tested)} tested claims, {counts['holds']} hold, {counts['does not hold']} "
-        f"do not hold, {counts['inconclusive']} are inconclusive"
-    )
-
-
-_VERDICTS = ("holds", "does not hold", "inconclusive")
-
-
-def _claim_lines(claims: Sequence[Mapping[str, Any]]) -> list[str]:
-    out = [f"- {c['claim']}: {_verdict(c['verdict'])}. {c['evidence']}." for c in claims]
-    return [*out, "", f"In this run, {_count_verdicts(claims)}."]
-
-
-def _fewer_or_more(ours: float, paper: float) -> str:
-    if ours < paper:
-        return "fewer"
-    return "more" if ours > paper else "as many"
-
-
-def _section_claims(results: Mapping[str, Any]) -> list[str]:
-    claims = results["claims"]
-    t1 = results["table1"]
-    ours = t1["across_seeds"]["intervention_rate"]["mean"]
-    paper = t1["paper"]["overall"]["intervention_rate"]
-    out = [
-        "### Do the paper's claims hold here?",
-        "",
-        "Each claim is judged mechanically from paired per-seed differences (holds / does "
-        "not hold / inconclusive when the CI95 spans zero); the paper's seven methods all "
-        "run with the shared retrain config. Context: the "
-        f"{results['model']} overseer intervened on {_pct(ours)} of the HITL steps (mean "
-        f"over seeds), the paper's human on {_pct(paper)}, so the methods here learn from "
-        f"{_fewer_or_more(ours, paper)} corrections per step than the paper's.",
-        "",
-        "The claims about the final ranking and the per-checkpoint evaluation:",
-        "",
-        *_claim_lines([c for c in claims if c["group"] == "issue"]),
-        "",
-        "The paper's claims about the reward estimator (its two reward-estimate figures), "
-        "judged on every seed's recorded episodes 0 and 4, and on one HITL episode per seed "
-        "on the held-out river that no reward head was fitted on:",
-        "",
-        *_claim_lines([c for c in claims if c["group"] == "reward_estimator"]),
-    ]
-    return [*out, ""]
-
+from bench.paper.report_protocol import (
+    CEILING_LABELS,
+    section_claims,
+    section_config,
+    section_final,
+    section_heldout_and_ceilings,
+    section_per_checkpoint,
+    section_reward_estimates,
+    section_sample_efficiency,
+    section_table1,
+)
 
 ARM_LABELS = {"spar_h": "SPAR-H online", "default": "product default online", "novice": "novice"}
 
@@ -410,16 +50,15 @@ def _section_online(results: Mapping[str, Any], figures: Mapping[str, str]) -> l
             rows.append(
                 [
                     ARM_LABELS.get(arm, arm),
-                    f"{_pct(a['intervention_rate']['mean'])} ± "
-                    f"{_pct(a['intervention_rate']['std'])}",
-                    f"{_pct(a['last_two_sorties_rate']['mean'])} "
-                    f"{_ci(a['last_two_sorties_rate']['ci95'])}",
-                    f"{_f(a['second_half_moving_average_mean']['mean'], 3)} "
-                    f"{_ci(a['second_half_moving_average_mean']['ci95'])}",
-                    f"{_f(a['reward']['mean'], 1)} ± {_f(a['reward']['std'], 1)}",
+                    f"{pct(a['intervention_rate']['mean'])} ± {pct(a['intervention_rate']['std'])}",
+                    f"{pct(a['last_two_sorties_rate']['mean'])} "
+                    f"{ci(a['last_two_sorties_rate']['ci95'])}",
+                    f"{num(a['second_half_moving_average_mean']['mean'], 3)} "
+                    f"{ci(a['second_half_moving_average_mean']['ci95'])}",
+                    f"{num(a['reward']['mean'], 1)} ± {num(a['reward']['std'], 1)}",
                 ]
             )
-        out += _table(
+        out += table(
             [
                 "Arm",
                 "intervention rate",
@@ -433,10 +72,10 @@ def _section_online(results: Mapping[str, Any], figures: Mapping[str, str]) -> l
             d = v["difference_to_target"]
             out += [
                 "",
-                f"{ARM_LABELS.get(arm, arm)}: last-two-sorties rate {_pct(v['mean_rate'])} vs "
-                f"{v['fraction']} x the novice's {_pct(v['novice_mean_rate'])}; per-seed "
-                f"difference to that target {_f(d['mean'], 3)} {_ci(d['ci95'])}: "
-                f"{_verdict(v['verdict'])} (at most {v['fraction']} x the novice's).",
+                f"{ARM_LABELS.get(arm, arm)}: last-two-sorties rate {pct(v['mean_rate'])} vs "
+                f"{v['fraction']} x the novice's {pct(v['novice_mean_rate'])}; per-seed "
+                f"difference to that target {num(d['mean'], 3)} {ci(d['ci95'])}: "
+                f"{bold(v['verdict'])} (at most {v['fraction']} x the novice's).",
             ]
         if "field_second_half_rate_below" in ref:
             out += [
@@ -444,8 +83,8 @@ def _section_online(results: Mapping[str, Any], figures: Mapping[str, str]) -> l
                 f"Paper's field run: second-half moving average below "
                 f"{ref['field_second_half_rate_below']} ({ref['field_second_half_rate_source']}).",
             ]
-        out += _fig(figures, figure_key("online_rate", model), f"online rate, {model}")
-        out += _fig(figures, figure_key("online_trajectory", model), f"online map, {model}")
+        out += figure(figures, figure_key("online_rate", model), f"online rate, {model}")
+        out += figure(figures, figure_key("online_trajectory", model), f"online map, {model}")
         out += [""]
     return out
 
@@ -490,21 +129,21 @@ def _section_summary(results: Mapping[str, Any]) -> list[str]:
         fin = g["final"]
         issue = [c for c in g["claims"] if c["group"] == "issue"]
         out += [
-            f"- {model} overseer: HITL data {_f(across['steps']['mean'], 1)} steps and "
-            f"{_pct(across['intervention_rate']['mean'])} interventions per seed on average "
+            f"- {model} overseer: HITL data {num(across['steps']['mean'], 1)} steps and "
+            f"{pct(across['intervention_rate']['mean'])} interventions per seed on average "
             f"(paper: {t1['paper']['overall']['steps']} steps, "
-            f"{_pct(t1['paper']['overall']['intervention_rate'])}); final mean reward (best "
+            f"{pct(t1['paper']['overall']['intervention_rate'])}); final mean reward (best "
             "first): "
-            + ", ".join(f"{m} {_f(fin[m]['mean'])}" for m in g["ranking"])
-            + f"; the novice {_f(fin['novice']['mean'])}. The paper's ranking claims: "
-            + _count_verdicts(issue)
+            + ", ".join(f"{m} {num(fin[m]['mean'])}" for m in g["ranking"])
+            + f"; the novice {num(fin['novice']['mean'])}. The paper's ranking claims: "
+            + count_verdicts(issue, "claims")
             + ".",
         ]
     acc = results["acceptance"]
     if acc:
         out += [
             f"- Acceptance targets for the product default ({default}): "
-            + "; ".join(f"{a['criterion']}: {_verdict(a['verdict'])}" for a in acc)
+            + "; ".join(f"{a['criterion']}: {bold(a['verdict'])}" for a in acc)
             + ".",
         ]
     return [*out, ""]
@@ -521,8 +160,7 @@ def _section_acceptance(results: Mapping[str, Any]) -> list[str]:
         "",
     ]
     out += [
-        f"- {a['criterion']}: {_verdict(a['verdict'])}. {a['evidence']}."
-        for a in results["acceptance"]
+        f"- {a['criterion']}: {bold(a['verdict'])}. {a['evidence']}." for a in results["acceptance"]
     ]
     return [*out, ""]
 
@@ -547,14 +185,14 @@ def _section_further(results: Mapping[str, Any]) -> list[str]:
                 [
                     model,
                     name,
-                    f"{_f(e['mean'])} {_ci(e['ci95'])}",
-                    f"{_f(d['mean'])} {_ci(d['ci95'])} {d['verdict']}" if d else "",
-                    f"{_f(h['mean'])} {_ci(h['ci95'])}",
-                    ", ".join(_f(m, 1) for m in e["per_seed_mean"]),
+                    f"{num(e['mean'])} {ci(e['ci95'])}",
+                    f"{num(d['mean'])} {ci(d['ci95'])} {d['verdict']}" if d else "",
+                    f"{num(h['mean'])} {ci(h['ci95'])}",
+                    ", ".join(num(m, 1) for m in e["per_seed_mean"]),
                 ]
             )
     header = ["Overseer", "Controller", "final (CI95)", "vs novice", "held-out", "per seed"]
-    return [*out, *_table(header, rows), ""]
+    return [*out, *table(header, rows), ""]
 
 
 def _section_sweep(results: Mapping[str, Any], figures: Mapping[str, str]) -> list[str]:
@@ -567,7 +205,7 @@ def _section_sweep(results: Mapping[str, Any], figures: Mapping[str, str]) -> li
         f"{sw['seeds']} with the conservative overseer, {sw['eval_episodes']} sampled "
         "episodes per IC; Cp4's final reward (mean over seeds), and the last retrain's "
         "policy preference accuracy P(log pi(a^h) > log pi(a^a)) on D_pref and KL to the "
-        f"incoming policy. The novice on these seeds: {_f(sw['novice']['mean'])}. Seeds "
+        f"incoming policy. The novice on these seeds: {num(sw['novice']['mean'])}. Seeds "
         f"disjoint from every reported seed: {'yes' if sw['seeds_disjoint'] else 'NO'}.",
         "",
     ]
@@ -576,11 +214,11 @@ def _section_sweep(results: Mapping[str, Any], figures: Mapping[str, str]) -> li
     for m, cells in sw["table"].items():
         row = [m]
         for c in cells:
-            acc = _f(c["policy_pref_acc"]) if c["policy_pref_acc"] is not None else "-"
-            kl = _f(c["kl"], 3) if c["kl"] is not None else "-"
-            row.append(f"{_f(c['mean'])} (acc {acc}, KL {kl})")
+            acc = num(c["policy_pref_acc"]) if c["policy_pref_acc"] is not None else "-"
+            kl = num(c["kl"], 3) if c["kl"] is not None else "-"
+            row.append(f"{num(c['mean'])} (acc {acc}, KL {kl})")
         rows.append(row)
-    out += _table(["Method", *labels], rows)
+    out += table(["Method", *labels], rows)
     choice = sw.get("choice")
     default = results["config"]["product_default"]["method"]
     if not choice:
@@ -610,7 +248,7 @@ def _section_sweep(results: Mapping[str, Any], figures: Mapping[str, str]) -> li
         f"Methods whose best point is at the grid's largest budget ({10 * largest} steps), "
         f"for which a larger one might do better still: {', '.join(at_edge) or 'none'}.",
     ]
-    out += _fig(figures, "sweep", "update-budget sweep")
+    out += figure(figures, "sweep", "update-budget sweep")
     return [*out, ""]
 
 
@@ -628,9 +266,9 @@ def _section_what_worked(results: Mapping[str, Any]) -> list[str]:
                 continue
             word = "more" if best["gradient_steps"] > authors["gradient_steps"] else "no more"
             out.append(
-                f"- {m}: the shared (authors') budget gives {_f(authors['mean'])}, its best "
-                f"grid point ({best['label']}) {_f(best['mean'])}, so it gains from {word} update "
-                f"budget on the reserved seeds (novice {_f(sw['novice']['mean'])})."
+                f"- {m}: the shared (authors') budget gives {num(authors['mean'])}, its best "
+                f"grid point ({best['label']}) {num(best['mean'])}, so it gains from {word} update "
+                f"budget on the reserved seeds (novice {num(sw['novice']['mean'])})."
             )
     for model, g in results["by_overseer"].items():
         vs = g["versus_novice"]
@@ -650,12 +288,12 @@ def _section_what_worked(results: Mapping[str, Any]) -> list[str]:
             reach = [c for c, v in ceil.items() if v["mean"] >= target]
             out.append(
                 f"- {model} overseer: the target {results['targets']['ratio']}x the novice is "
-                f"{_f(target)}; behaviour cloning of the overseer on every step reaches "
-                f"{_f(ceil['bc_frozen']['mean'])} (GRU frozen) and "
-                f"{_f(ceil['bc_unfrozen']['mean'])} (unfrozen), the overseer alone "
-                f"{_f(ceil['overseer_alone']['mean'])}; ceilings at or above the target: "
+                f"{num(target)}; behaviour cloning of the overseer on every step reaches "
+                f"{num(ceil['bc_frozen']['mean'])} (GRU frozen) and "
+                f"{num(ceil['bc_unfrozen']['mean'])} (unfrozen), the overseer alone "
+                f"{num(ceil['overseer_alone']['mean'])}; ceilings at or above the target: "
                 f"{', '.join(CEILING_LABELS[c] for c in reach) or 'none'}. {default} reaches "
-                f"{_f(fin[default]['mean'])}."
+                f"{num(fin[default]['mean'])}."
             )
         agree = g.get("approved_label_agreement")
         if agree:
@@ -669,9 +307,9 @@ def _section_what_worked(results: Mapping[str, Any]) -> list[str]:
             out.append(
                 f"- {model} overseer: at the approved steps, the motion flown (the novice's "
                 f"sample, which an anchor on approvals keeps likely) is the motion the "
-                f"overseer would have chosen on {_f(100 * agree['mean'])} % of them (mean "
-                f"over {agree['n']} seeds, t CI95 [{_f(100 * agree['ci95'][0])}, "
-                f"{_f(100 * agree['ci95'][1])}] %; both compared as the motion flown under "
+                f"overseer would have chosen on {num(100 * agree['mean'])} % of them (mean "
+                f"over {agree['n']} seeds, t CI95 [{num(100 * agree['ci95'][0])}, "
+                f"{num(100 * agree['ci95'][1])}] %; both compared as the motion flown under "
                 f"the env's action switches): {lesson}."
             )
         bc_n = (g.get("sample_efficiency") or {}).get("bc_labels")
@@ -684,17 +322,17 @@ def _section_what_worked(results: Mapping[str, Any]) -> list[str]:
             out.append(
                 f"- {model} overseer: with {cap} labels (the target's intervention cap) on "
                 f"random steps, behaviour cloning of the overseer reaches "
-                f"{_f(at_cap['mean'])} {_ci(at_cap['ci95'])}: {cap} of this overseer's "
-                f"labels {enough} to reach the target {_f(target)} by imitation alone; "
+                f"{num(at_cap['mean'])} {ci(at_cap['ci95'])}: {cap} of this overseer's "
+                f"labels {enough} to reach the target {num(target)} by imitation alone; "
                 f"{default}'s {cap} interventions (or fewer) reach "
-                f"{_f(_at_budget(g, default, cap))}."
+                f"{num(_at_budget(g, default, cap))}."
             )
         if default in g["final"] and "SPAR-H" in g["final"]:
             d = g["versus_novice"][default]
             h = g["versus_novice"]["SPAR-H"]
             out.append(
-                f"- {model} overseer: {default} minus the novice {_f(d['mean'])} {_ci(d['ci95'])} "
-                f"({d['verdict']}); SPAR-H minus the novice {_f(h['mean'])} {_ci(h['ci95'])} "
+                f"- {model} overseer: {default} minus the novice {num(d['mean'])} {ci(d['ci95'])} "
+                f"({d['verdict']}); SPAR-H minus the novice {num(h['mean'])} {ci(h['ci95'])} "
                 f"({h['verdict']})."
             )
     return [*out, ""]
@@ -722,18 +360,18 @@ def render_report(results: Mapping[str, Any], figures: Mapping[str, str]) -> str
     ]
     lines += _section_summary(results)
     lines += _section_acceptance(results)
-    lines += _section_config(results)
+    lines += section_config(results)
     for model in results["by_overseer"]:
         view = _group_view(results, model)
         lines += [f"## The protocol with the {model} overseer", ""]
-        lines += _section_table1(view)
-        lines += _section_per_checkpoint(view, figures)
-        lines += _section_final(view, figures)
-        lines += _section_heldout_and_ceilings(view)
-        lines += _section_sample_efficiency(view, figures)
+        lines += section_table1(view)
+        lines += section_per_checkpoint(view, figures)
+        lines += section_final(view, figures)
+        lines += section_heldout_and_ceilings(view)
+        lines += section_sample_efficiency(view, figures)
         lines += section_at_best(view)
-        lines += _section_reward_estimates(view, figures)
-        lines += _section_claims(view)
+        lines += section_reward_estimates(view, figures)
+        lines += section_claims(view)
     lines += _section_further(results)
     lines += _section_sweep(results, figures)
     lines += _section_online(results, figures)

@@ -2,27 +2,10 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from typing import Any
 
-_VERDICTS = ("holds", "does not hold", "inconclusive")
-
-
-def _f(x: float) -> str:
-    return f"{x:.2f}"
-
-
-def _ci(ci: Sequence[float]) -> str:
-    return f"[{_f(ci[0])}, {_f(ci[1])}]"
-
-
-def _counts(claims: Sequence[Mapping[str, Any]]) -> str:
-    tested = [c for c in claims if c["verdict"] != "not tested"]
-    n = {v: sum(c["verdict"] == v for c in tested) for v in _VERDICTS}
-    return (
-        f"of {len(tested)} tested, {n['holds']} hold, {n['does not hold']} do not hold, "
-        f"{n['inconclusive']} are inconclusive"
-    )
+from bench.paper.markdown import ci, count_verdicts, num, table
 
 
 def section_at_best(results: Mapping[str, Any]) -> list[str]:
@@ -56,13 +39,13 @@ def section_at_best(results: Mapping[str, Any]) -> list[str]:
         rows.append(
             [
                 m,
-                f"{_f(lit[m]['mean'])} {_ci(lit[m]['ci95'])}",
+                f"{num(lit[m]['mean'])} {ci(lit[m]['ci95'])}",
                 str(rank_lit[m]),
                 "literal" if b["literal"] else b["label"],
-                f"{_f(best[m]['mean'])} {_ci(best[m]['ci95'])}",
+                f"{num(best[m]['mean'])} {ci(best[m]['ci95'])}",
                 str(rank_best[m]),
-                "same run" if b["literal"] else f"{_f(d['mean'])} {_ci(d['ci95'])} {d['verdict']}",
-                f"{_f(ab['heldout'][m]['mean'])} {_ci(ab['heldout'][m]['ci95'])}",
+                "same run" if b["literal"] else f"{num(d['mean'])} {ci(d['ci95'])} {d['verdict']}",
+                f"{num(ab['heldout'][m]['mean'])} {ci(ab['heldout'][m]['ci95'])}",
             ]
         )
     header = [
@@ -75,13 +58,13 @@ def section_at_best(results: Mapping[str, Any]) -> list[str]:
         "best - literal (paired)",
         "held-out at best",
     ]
-    out += _table(header, rows)
+    out += table(header, rows)
     out += [
         "",
         "Ranking at the literal budget: " + ", ".join(ab["ranking_literal"]) + "; at the best "
         "swept budgets: " + ", ".join(ab["ranking"]) + ". The paper's ranking claims at the "
-        f"literal budget: {_counts(ab['claims_literal'])}; at the best budgets: "
-        f"{_counts(ab['claims'])}.",
+        f"literal budget: {count_verdicts(ab['claims_literal'])}; at the best budgets: "
+        f"{count_verdicts(ab['claims'])}.",
         "",
     ]
     out += [
@@ -89,8 +72,3 @@ def section_at_best(results: Mapping[str, Any]) -> list[str]:
         for c in ab["claims"]
     ]
     return [*out, ""]
-
-
-def _table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
-    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
-    return lines + ["| " + " | ".join(r) + " |" for r in rows]

@@ -29,6 +29,7 @@ from tqdm import tqdm
 from bench.paper.analysis import build_results
 from bench.paper.eval_noise import read_eval_noise
 from bench.paper.figures import write_figures, write_sweep_figure
+from bench.paper.method_runs import run_ceilings, run_method
 from bench.paper.online import run_online
 from bench.paper.product import ProductSettings, quick_product_settings
 from bench.paper.product_analysis import analyse_product
@@ -45,17 +46,14 @@ from bench.paper.protocol import (
     OverseerModel,
     ProtocolSettings,
     collect_hitl,
-    evaluate_novice,
     extra_eval,
     methods_for,
     quick_settings,
-    run_ceilings,
-    run_method,
-    run_overseer_alone,
 )
 from bench.paper.report import render_report
 from bench.paper.results_files import PAPER_RESULTS, read_record
 from bench.paper.seeding import MAX_SEEDS, RESERVED_SEEDS
+from bench.paper.solo_flights import evaluate_novice, run_overseer_alone
 from bench.paper.sweep import (
     SWEEP_FILE,
     analyse_sweep,

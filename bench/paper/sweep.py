@@ -32,13 +32,9 @@ import torch
 from tqdm import tqdm
 
 from bench.paper.evaluations import PAPER_METHODS
-from bench.paper.protocol import (
-    PRODUCT_DEFAULT,
-    ProtocolSettings,
-    collect_hitl,
-    evaluate_novice,
-    run_sweep_point,
-)
+from bench.paper.method_runs import run_sweep_point
+from bench.paper.protocol import PRODUCT_DEFAULT, ProtocolSettings, collect_hitl
+from bench.paper.solo_flights import evaluate_novice
 from bench.paper.stats import summarise
 from core.learn import RetrainConfig
 

@@ -12,19 +12,17 @@ import torch
 
 import bench.paper.online
 import bench.paper.protocol
+from bench.paper.method_runs import reward_series, run_ceilings, run_method
 from bench.paper.online import SortieWatcher, fly_sorties, run_online, sortie_starts
 from bench.paper.protocol import (
     ProtocolSettings,
     collect_hitl,
-    evaluate_novice,
     make_env,
     quick_settings,
-    reward_series,
-    run_ceilings,
-    run_method,
     truncate_after_interventions,
 )
 from bench.paper.seeding import protocol_river_seed, stream_seed
+from bench.paper.solo_flights import evaluate_novice
 from core.buffer import HitlBuffer
 from core.learn import RetrainConfig, product_default_config
 from core.model import RiverNet
