@@ -98,7 +98,7 @@ def test_missing_bench_checkout_is_a_clear_error(tmp_path, monkeypatch):
 
 
 def test_relative_paths_mean_the_callers_directory(checkpoint, monkeypatch):
-    from bench.paper.run import build_parser, validate
+    from bench.paper.run_args import build_parser, validate
 
     monkeypatch.setenv(bench_command.CALLER_CWD_ENV, str(checkpoint.parent))
     args = validate(build_parser().parse_args(["--novice", checkpoint.name, "--out", "o"]))
@@ -177,7 +177,7 @@ def test_the_protocol_gets_each_paper_methods_best_swept_config(checkpoint, tmp_
 
 
 def test_default_names_the_product_default_and_reported_seeds_avoid_the_reserved(checkpoint):
-    from bench.paper.run import build_parser, validate
+    from bench.paper.run_args import build_parser, validate
     from bench.paper.seeding import RESERVED_SEEDS
 
     ns = build_parser().parse_args(
