@@ -53,8 +53,9 @@ if __package__ in (None, ""):  # run as a script: make the repo root importable
 from sqlalchemy import func, select
 from websockets.sync.client import connect
 
-from bench.fleet_processes import LEASE_S, ServerProcess, spawn_worker, start_servers
+from bench.fleet_processes import LEASE_S, ServerProcess, start_servers
 from bench.reporting import machine_context, write_results
+from bench.worker_procs import SMALL_JOB_WORKER, spawn_worker
 from core.model.checkpoint import CheckpointMeta, checkpoint_bytes, load_checkpoint
 from core.model.novice import novice_path
 from server.worker.requests import queue_retrain
@@ -66,8 +67,6 @@ from storage.testing.pg_cluster import PostgresCluster
 
 RESULTS = Path(__file__).resolve().parent / "results" / "fleet.json"
 HOLD_STEPS_PER_S = 9.5
-# Small jobs: a 2-episode gate and a floor of one intervention (as bench/loop.py's).
-SMALL_JOB_WORKER = ("--gate-rivers", "1", "--gate-ics", "2", "--min-interventions", "1")
 
 
 def p95(values: list[float]) -> float | None:

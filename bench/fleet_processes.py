@@ -107,13 +107,3 @@ def start_servers(db_url: str, root: Path, n: int) -> list[ServerProcess]:
             server.kill()
         raise
     return servers
-
-
-def spawn_worker(db_url: str, data_dir: Path, name: str, *extra: str) -> subprocess.Popen[bytes]:
-    """`spar worker` as its own process on its own data directory."""
-    data_dir.mkdir(parents=True, exist_ok=True)
-    env = {**os.environ, "PYTHONPATH": str(REPO), "SPAR_DATA_DIR": str(data_dir)}
-    argv = [sys.executable, "-m", "server.cli.main", "worker", "--url", db_url, "--name", name]
-    return subprocess.Popen(
-        [*argv, *extra], env=env, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE
-    )

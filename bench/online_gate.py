@@ -20,10 +20,8 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import os
 import secrets
 import shutil
-import subprocess
 import sys
 import tempfile
 import time
@@ -35,34 +33,12 @@ if __package__ in (None, ""):  # run as a script: make the repo root importable
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from bench.reporting import machine_context, write_results
+from bench.worker_procs import REPO, spawn_worker, stop_worker, wait_ready
 from server.embedded import LiveServer, live_server
 from storage.settings import default_sqlite_url
 
-REPO = Path(__file__).resolve().parent.parent
 RESULTS = REPO / "bench" / "results" / "online_gate.json"
 TERMINAL = {"succeeded", "failed", "cancelled"}
-
-
-def spawn_worker(data_dir: Path, name: str) -> subprocess.Popen[bytes]:
-    """`spar worker` on the console's store, with the product's defaults."""
-    env = {**os.environ, "PYTHONPATH": str(REPO), "SPAR_DATA_DIR": str(data_dir)}
-    argv = [sys.executable, "-m", "server.cli.main", "worker", "--name", name]
-    argv += ["--url", default_sqlite_url(data_dir)]
-    return subprocess.Popen(argv, env=env, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-
-
-def wait_ready(proc: subprocess.Popen[bytes], timeout_s: float = 900) -> None:
-    """Until the worker said it is ready (the gate's reference flights made)."""
-    assert proc.stdout is not None
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        line = proc.stdout.readline().decode()
-        if "ready" in line:
-            return
-        if proc.poll() is not None:
-            err = proc.stderr.read().decode() if proc.stderr else ""
-            raise RuntimeError(f"worker exited: {err[-2000:]}")
-    raise RuntimeError("the worker never got ready")
 
 
 def fly(server: LiveServer, token: str, args: argparse.Namespace) -> dict[str, Any]:
@@ -234,10 +210,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     password = secrets.token_urlsafe(12)
     try:
         with live_server(data_dir, admin_password=password) as server:
-            worker = spawn_worker(data_dir, "bench-online-gate")
+            worker = spawn_worker(default_sqlite_url(data_dir), data_dir, "bench-online-gate")
             try:
                 t0 = time.monotonic()
-                wait_ready(worker)
+                wait_ready(worker, timeout_s=900)
                 results["worker_warm_up_s"] = round(time.monotonic() - t0, 1)
                 print(f"worker ready after {results['worker_warm_up_s']} s", flush=True)
                 token = server.login("admin", password)
@@ -245,8 +221,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                 results["flight"] = flight
                 results |= collect(server, token, flight)
             finally:
-                worker.terminate()
-                worker.wait(timeout=60)
+                stop_worker(worker)
     finally:
         shutil.rmtree(data_dir, ignore_errors=True)
     print(
