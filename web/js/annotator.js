@@ -3,7 +3,8 @@
 // every revision stay visible; the address always names the view
 // (/annotator.html?sortie=12&t=40 plus the list's filters), so it can be pasted.
 import { drawQueries, nextQuery, queryRows } from "./annotator_queries.js";
-import { BRANCHES, BRANCH_LABELS, CHOICE_NAMES, describeAction } from "./actions.js";
+import { RelabelForm, effective } from "./annotator_relabel.js";
+import { describeAction } from "./actions.js";
 import { api, el, formatTime, requireRole, showError, sortiePlace } from "./api.js";
 import { FpvView, decodeImage } from "./fpv.js";
 
@@ -15,7 +16,11 @@ const FRAME_CACHE = 48;
 class Annotator {
   constructor(user) {
     this.user = user;
-    this.canRelabel = ["annotator", "admin"].includes(user.role);
+    // The form relabels the open step (none while another loads), then shows it again.
+    this.relabel = new RelabelForm(user, {
+      current: () => (this.detail && this.detail.t === this.t ? this.detail : null),
+      saved: () => this.goTo(this.t),
+    });
     this.offset = 0;
     this.sortie = null;
     this.steps = []; // StepPublic list of the open sortie, in t order
@@ -27,7 +32,7 @@ class Annotator {
   }
 
   async start() {
-    this.buildRelabelForm();
+    this.relabel.build();
     this.bindInputs();
     this.readFiltersFromUrl();
     await this.loadCheckpointFilter();
@@ -247,7 +252,7 @@ class Annotator {
     this.renderDecision(step);
     if (historyList) {
       this.renderHistory(step, historyList);
-      this.fillRelabelForm(step);
+      this.relabel.fill(step);
     }
     await this.renderFrames(step);
   }
@@ -354,78 +359,6 @@ class Annotator {
     }
   }
 
-  // ---- relabel form
-
-  buildRelabelForm() {
-    const box = $("rl-action");
-    this.actionSelects = BRANCHES.map((name, b) => {
-      const select = el("select", { "aria-label": `override ${name}`, dataset: { branch: String(b) } },
-        ...CHOICE_NAMES[b].map((choice, c) => el("option", { value: String(c), text: `${BRANCH_LABELS[b]} ${choice}` })));
-      box.append(select);
-      return select;
-    });
-    $("rl-intervened").addEventListener("change", () => this.syncActionEnabled());
-    $("relabel-form").addEventListener("submit", (e) => {
-      e.preventDefault();
-      this.saveRelabel();
-    });
-    if (!this.canRelabel) {
-      for (const node of $("relabel-form").querySelectorAll("input, select, button")) node.disabled = true;
-      $("relabel-form").append(el("p", { class: "muted", text: `Only annotators and admins relabel; you are ${this.user.role}.` }));
-    }
-  }
-
-  syncActionEnabled() {
-    const on = ($("rl-intervened").checked || Boolean(this.detail?.query)) && this.canRelabel;
-    for (const s of this.actionSelects) s.disabled = !on;
-  }
-
-  fillRelabelForm(step) {
-    const eff = effective(step);
-    $("rl-intervened").checked = Boolean(eff.intervened);
-    const action = eff.human_action ?? step.agent_action ?? [1, 1, 1, 1];
-    this.actionSelects.forEach((s, b) => (s.value = String(action[b] ?? 1)));
-    $("rl-label").value = String(eff.label ?? 0);
-    $("rl-excluded").checked = Boolean(eff.excluded);
-    $("rl-reason").value = "";
-    this.syncActionEnabled();
-  }
-
-  async saveRelabel() {
-    const step = this.detail;
-    if (!step || step.t !== this.t) return;
-    const reason = $("rl-reason").value.trim();
-    if (!reason) {
-      showError("a relabel needs a reason", "relabel");
-      $("rl-reason").focus();
-      return;
-    }
-    const label = Number($("rl-label").value);
-    if (!Number.isFinite(label)) {
-      showError("the label must be a number", "relabel");
-      return;
-    }
-    const intervened = $("rl-intervened").checked;
-    const body = {
-      intervened,
-      // On an asked step the selects are the demonstrated motion (annotator_queries.js).
-      human_action: intervened || step.query ? this.actionSelects.map((s) => Number(s.value)) : null,
-      label,
-      excluded: $("rl-excluded").checked,
-      reason,
-    };
-    $("rl-save").disabled = true;
-    try {
-      await api(`/api/steps/${step.id}/relabels`, { method: "POST", body });
-      await this.goTo(this.t);
-      $("rl-save").textContent = "Saved · save another";
-    } catch (err) {
-      showError(err, "relabel");
-    } finally {
-      $("rl-save").disabled = !this.canRelabel;
-    }
-  }
-
   // ---- input
 
   bindInputs() {
@@ -485,11 +418,6 @@ class Annotator {
       e.preventDefault();
     });
   }
-}
-
-/** The decision as it stands after relabels (the API's `effective`), or as recorded. */
-function effective(step) {
-  return step.effective ?? { human_action: step.human_action, intervened: step.intervened, label: step.label, excluded: step.excluded, revision: 0 };
 }
 
 /** "12-15 12:04": enough to tell sorties apart in a narrow list (full time on hover). */
