@@ -9,15 +9,22 @@ writes ``eval_noise.json``.
 Why: an evaluation episode is one sampled flight whose reward is close to all or nothing
 (a crash in the first seconds, or most of the river), so a per-seed mean over five ICs of
 one episode each carries sampling noise of the order of the differences between seeds,
-and a paired t-interval over five seeds widens with it. For every k up to ``--episodes``
-the record gives, per IC set, the means, the ratio to the novice, the paired interval of
-the per-seed difference and its standard deviation, where the evaluation at k is the
-first k episodes of each IC (the streams nest, ``protocol.evaluate_episodes_on_ic``).
+and a paired t-interval over five seeds widens with it.
 
-The choice (``choose_episodes``): the smallest k whose standard deviation of the per-seed
-difference is within ``SD_TOLERANCE`` of the smallest at any k, on both IC sets;
+The record (``noise_table``), for every k up to ``--episodes``, gives per IC set the
+means, the ratio to the novice, the paired interval of the per-seed difference and its
+spread, where the evaluation at k is the first k episodes of each IC (the streams nest,
+``bench.paper.solo_flights.evaluate_episodes_on_ic``). Beside it (``variance_components``), from all
+the episodes at once: the sampling variance of a seed's mean difference at one episode
+per IC, s_n^2 = mean over seeds of (1/I^2) sum_i var_r(d_sir) (d = learned - novice on
+the same stream; I ICs), the between-seed variance s_b^2 = var_s(D_s) - s_n^2 / K, and the
+factor by which sampling noise inflates the spread at k episodes,
+sqrt((s_b^2 + s_n^2 / k) / s_b^2).
+
+The choice (``choose_episodes``): the fewest episodes whose inflation is at most
+``INFLATION_TOLERANCE`` on both IC sets (all of them measured when none is);
 ``ProductSettings.eval_episodes`` must equal it (``eval_episodes_check``; the product
-report shows the table and the check).
+report shows the factors and the check).
 """
 
 from __future__ import annotations
@@ -52,9 +59,9 @@ from core.model.river_net import RiverNet
 
 EVAL_NOISE_FILE = "eval_noise.json"
 IC_SETS = ("final", "heldout")  # training ICs, held-out ICs (the report's names)
-# A k whose spread of per-seed differences is within 10 % of the least any k reaches
-# gains little from more episodes: the rest of the spread is the seeds' own.
-SD_TOLERANCE = 1.1
+# Sampling noise that adds at most 10 % to the spread of per-seed differences leaves the
+# seeds' own differences to decide an interval; fixed before any run.
+INFLATION_TOLERANCE = 1.1
 
 
 def _episodes(net: RiverNet, hitl: Any, settings: ProtocolSettings) -> dict[str, Any]:
@@ -74,9 +81,9 @@ def seed_task(
     evaluated ``episodes`` times per IC (rewards per IC, per episode)."""
     queries = product_default_queries()
     budget = min(queries.label_budget, max(product.label_budgets))
-    flown = replace(product, label_budgets=(budget,))
     hitl = product_frame(seed, settings, product.overseer_model)
-    arm = fly_product_arm(hitl, novice, settings, flown, queries.rule)
+    # The protocol's own budgets: the checkpoint at the budget is the one its arm evaluates.
+    arm = fly_product_arm(hitl, novice, settings, product, queries.rule)
     checkpoint, labels = arm.budget(budget)
     evaluation = replace(settings, eval_episodes=episodes)
     return {
@@ -112,17 +119,39 @@ def noise_table(records: Sequence[Mapping[str, Any]], episodes: int) -> dict[str
     return table
 
 
-def choose_episodes(table: Mapping[str, Any], tolerance: float = SD_TOLERANCE) -> int:
-    """The smallest k whose spread of per-seed differences is within ``tolerance`` of the
-    least at any k, on every IC set."""
-    ks = sorted(int(k) for k in table)
+def variance_components(records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """Per IC set, from every episode: s_n^2, s_b^2 and the inflation at each k (see the
+    module docstring). s_b^2 <= 0 (the spread is all sampling noise) gives no factor."""
+    out: dict[str, Any] = {}
+    for ics in IC_SETS:
+        d = np.array(
+            [np.subtract(r["learned"][ics], r["novice"][ics]) for r in records], dtype=float
+        )  # (seeds, ICs, episodes), paired by stream
+        n_seeds, n_ics, k_max = d.shape
+        if n_seeds < 2 or k_max < 2:
+            raise ValueError("variance components need >= 2 seeds and >= 2 episodes per IC")
+        sampling = float(np.mean(np.var(d, axis=2, ddof=1).sum(axis=1) / n_ics**2))
+        between = float(np.var(d.mean(axis=(1, 2)), ddof=1) - sampling / k_max)
+        inflation = {
+            str(k): float(np.sqrt((between + sampling / k) / between)) if between > 0 else None
+            for k in range(1, k_max + 1)
+        }
+        out[ics] = {"sampling_var_one_episode": sampling, "between_seed_var": between}
+        out[ics]["inflation"] = inflation
+    return out
+
+
+def choose_episodes(components: Mapping[str, Any], tolerance: float = INFLATION_TOLERANCE) -> int:
+    """The fewest episodes per IC whose inflation is at most ``tolerance`` on every IC
+    set; the most measured when none is (or when the spread is all sampling noise)."""
+    ks = sorted({int(k) for ics in IC_SETS for k in components[ics]["inflation"]})
     if not ks:
-        raise ValueError("an empty noise table has no choice")
-    least = {ics: min(table[str(k)][ics]["sd_difference"] for k in ks) for ics in IC_SETS}
+        raise ValueError("no episode counts to choose from")
     for k in ks:
-        if all(table[str(k)][ics]["sd_difference"] <= tolerance * least[ics] for ics in IC_SETS):
+        factors = [components[ics]["inflation"].get(str(k)) for ics in IC_SETS]
+        if all(f is not None and f <= tolerance for f in factors):
             return k
-    return ks[-1]  # unreachable: the least k satisfies its own bound
+    return ks[-1]
 
 
 def eval_episodes_check(record: Mapping[str, Any] | None, eval_episodes: int) -> dict[str, Any]:
@@ -144,13 +173,17 @@ def noise_summary(record: Mapping[str, Any] | None, eval_episodes: int) -> dict[
     check against the episode count flown; None without a record."""
     if record is None:
         return None
-    keep = ("seeds", "episodes", "quick", "tolerance", "table", "choice")
+    keep = ("seeds", "episodes", "quick", "tolerance", "table", "components", "choice")
     return {**{k: record.get(k) for k in keep}, "check": eval_episodes_check(record, eval_episodes)}
 
 
 def read_eval_noise(out: Path) -> dict[str, Any] | None:
     """The noise record a report checks the product protocol against (``read_record``)."""
     return read_record(out, EVAL_NOISE_FILE)
+
+
+def _factor(f: float | None) -> str:
+    return "-" if f is None else f"{f:.3f}"
 
 
 def _init_worker() -> None:
@@ -188,6 +221,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         first, _, last = ns.seeds.partition("-")
         seeds = list(range(int(first), int(last or first) + 1))
         check_reserved(seeds)
+        if len(seeds) < 2:
+            raise ValueError(f"--seeds needs at least 2 seeds (a spread over seeds), got {seeds}")
         if ns.episodes < 2:
             raise ValueError(f"--episodes must be >= 2 to compare counts, got {ns.episodes}")
         if ns.workers < 1:
@@ -203,13 +238,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     t0 = time.perf_counter()
     records = run(seeds, novice, settings, product, ns.episodes, ns.workers)
     table = noise_table(records, ns.episodes)
+    components = variance_components(records)
     out = {
         "seeds": seeds,
         "episodes": ns.episodes,
         "quick": ns.quick,
-        "tolerance": SD_TOLERANCE,
+        "tolerance": INFLATION_TOLERANCE,
         "table": table,
-        "choice": choose_episodes(table),
+        "components": components,
+        "choice": choose_episodes(components),
         "records": records,
         "wall_s": time.perf_counter() - t0,
     }
@@ -218,7 +255,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     for k, row in table.items():
         cells = "  ".join(
             f"{ics} {row[ics]['learned']:.2f}/{row[ics]['novice']:.2f} "
-            f"sd {row[ics]['sd_difference']:.2f}"
+            f"sd {row[ics]['sd_difference']:.2f} x{_factor(components[ics]['inflation'][k])}"
             for ics in IC_SETS
         )
         print(f"k={k}  {cells}")

@@ -76,7 +76,7 @@ class ProductSettings:
     # Sampled evaluation episodes per (checkpoint, IC), every arm, ceiling and the novice
     # alike: the choice of ``bench.paper.eval_noise`` on the reserved seeds (its record,
     # ``eval_noise.json``, says how much one sampled episode per IC widens the intervals).
-    eval_episodes: int = 3
+    eval_episodes: int = 5
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready record."""

@@ -94,11 +94,15 @@ def _eval_noise(noise: Mapping[str, Any] | None) -> list[str]:
     """Where the evaluation's episode count per IC comes from (empty without a record)."""
     if not noise:
         return []
-    table = noise["table"]
-    spreads = "; ".join(
-        f"{k}: "
-        + " / ".join(f"{table[k][ics]['sd_difference']:.2f}" for ics in ("final", "heldout"))
-        for k in sorted(table, key=int)
+    comp = noise["components"]
+
+    def factor(ics: str, k: str) -> str:
+        f = comp[ics]["inflation"][k]
+        return "-" if f is None else f"{f:.2f}"
+
+    factors = "; ".join(
+        f"{k}: {factor('final', k)} / {factor('heldout', k)}"
+        for k in sorted(comp["final"]["inflation"], key=int)
     )
     check = noise["check"]
     verdict = "matches" if check["matches"] else "does not match"
@@ -106,11 +110,11 @@ def _eval_noise(noise: Mapping[str, Any] | None) -> list[str]:
         "",
         f"Episodes per IC: chosen on the reserved seeds {noise['seeds']} by "
         f"`bench.paper.eval_noise` (the product default and the novice, "
-        f"{noise['episodes']} sampled episodes per IC, the first k of them being the "
-        "evaluation at k). The spread (standard deviation over seeds) of the per-seed "
-        f"difference to the novice, training / held-out ICs, by episodes per IC: {spreads}. "
-        f"The fewest episodes within {round(100 * (noise['tolerance'] - 1))} % of the least "
-        f"spread: **{noise['choice']}**; this run flies {check['eval_episodes']}: {verdict}.",
+        f"{noise['episodes']} sampled episodes per IC). How much sampling noise inflates the "
+        "spread over seeds of the per-seed difference to the novice, training / held-out "
+        f"ICs, by episodes per IC: {factors}. The fewest episodes within "
+        f"{round(100 * (noise['tolerance'] - 1))} % of the seeds' own spread: "
+        f"**{noise['choice']}**; this run flies {check['eval_episodes']}: {verdict}.",
     ]
 
 

@@ -32,7 +32,6 @@ class UsageError(Exception):
 
 
 @dataclass(frozen=True)
-@dataclass(frozen=True)
 class RunArgs:
     """The validated command line."""
 
@@ -132,7 +131,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--eval-episodes",
         type=int,
         default=None,
-        help="sampled episodes per (checkpoint, IC), averaged (default 2; 1 with --quick)",
+        help="the paper protocol's sampled episodes per (checkpoint, IC), averaged (default 2; "
+        "1 with --quick); the product protocol flies its own (ProductSettings.eval_episodes)",
     )
     p.add_argument("--no-online", action="store_true", help="skip the online scenario")
     p.add_argument(

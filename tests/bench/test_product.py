@@ -18,6 +18,7 @@ from bench.paper.product import (
     query_agreement,
     quick_product_settings,
     run_product_arm,
+    run_product_ceilings,
     run_product_novice,
 )
 from bench.paper.product_analysis import (
@@ -36,7 +37,8 @@ from bench.paper.product_sweep import (
     read_product_sweep,
     scaled_settings,
 )
-from bench.paper.protocol import quick_settings
+from bench.paper.protocol import collect_hitl, load_net, make_env, quick_settings
+from bench.paper.solo_flights import evaluate_episodes_on_ic
 from core.actions import ActionSwitches
 from core.buffer import HitlBuffer, HitlStep
 from core.learn.product_default import product_default, product_default_record
@@ -68,8 +70,8 @@ def test_a_quick_arm_flies_with_queries_and_holds_its_budgets() -> None:
     from core.model import novice
 
     novice_path = novice.novice_path()
-    settings = replace(quick_settings(), online=None)
-    product = quick_product_settings()
+    settings = replace(quick_settings(), online=None, eval_episodes=1, extra_eval_episodes=1)
+    product = replace(quick_product_settings(), eval_episodes=2)  # its own, not settings'
     hitl = product_frame(190, settings, "conservative")
     arm = run_product_arm(hitl, novice_path, settings, product, "Q3")
     assert arm["method"] == product_default()[0].value
@@ -85,16 +87,28 @@ def test_a_quick_arm_flies_with_queries_and_holds_its_budgets() -> None:
         assert share is None or 0.0 <= share <= 1.0
     nov = run_product_novice(hitl, novice_path, settings, product)
     assert len(nov["final"]) == len(nov["heldout"]) == 5
-    assert arm["eval_episodes"] == nov["eval_episodes"] == product.eval_episodes
+    assert arm["eval_episodes"] == nov["eval_episodes"] == product.eval_episodes == 2
+    # The novice's cell is the mean of the product's two episodes, not the settings' one.
+    env = make_env(hitl.river_seed, settings)
+    two = evaluate_episodes_on_ic(
+        env, load_net(novice_path), hitl, 0, replace(settings, eval_episodes=2)
+    )
+    assert len(two) == 2 and nov["final"][0] == pytest.approx(float(np.mean(two)))
 
 
 def test_the_product_evaluation_flies_its_own_episode_count() -> None:
     # Not the paper protocol's extra_eval_episodes: the product's own count, whatever the
     # protocol settings say, so every product cell (arm, novice, ceiling) shares it.
-    settings = replace(quick_settings(), eval_episodes=1, extra_eval_episodes=1)
-    product = replace(quick_product_settings(), eval_episodes=4)
-    assert product.evaluation(settings).eval_episodes == 4
-    assert product.to_dict()["eval_episodes"] == 4
+    from core.model import novice
+
+    settings = replace(quick_settings(), online=None, eval_episodes=1, extra_eval_episodes=1)
+    product = replace(quick_product_settings(), eval_episodes=3, label_budgets=(2,))
+    assert product.evaluation(settings).eval_episodes == 3
+    assert product.to_dict()["eval_episodes"] == 3
+    hitl = collect_hitl(191, novice.novice_path(), settings, "conservative", record_labels=True)
+    ceilings = run_product_ceilings(hitl, novice.novice_path(), settings, product)
+    assert ceilings["eval_episodes"] == 3
+    assert len(ceilings["2"]["heldout"]) == product.bc_draws
 
 
 def _arm(scale: float, labels: int, rng: np.random.Generator) -> dict[str, Any]:

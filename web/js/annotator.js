@@ -4,7 +4,7 @@
 // (/annotator.html?sortie=12&t=40 plus the list's filters), so it can be pasted.
 import { drawQueries, nextQuery, queryRows } from "./annotator_queries.js";
 import { RelabelForm, effective } from "./annotator_relabel.js";
-import { describeAction } from "./actions.js";
+import { BRANCH_LABELS, CHOICE_NAMES, describeAction } from "./actions.js";
 import { api, el, formatTime, requireRole, showError, sortiePlace } from "./api.js";
 import { FpvView, decodeImage } from "./fpv.js";
 
