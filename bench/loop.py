@@ -50,7 +50,6 @@ import sys
 import tempfile
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -59,13 +58,12 @@ if __package__ in (None, ""):  # run as a script: make the repo root importable
 
 from bench.loop_fast import TimedSlot, measure_fast_at_6000
 from bench.loop_profile import isolated_swap_cost, profile_components
+from bench.loop_timeline import PacedDecider, Timeline, TriggerTimes
 from bench.reporting import machine_context, write_results
 from bench.worker_procs import REPO, SMALL_JOB_WORKER, spawn_worker, stop_worker, wait_ready
 from core.model.checkpoint import load_checkpoint
 from core.overseer.scripted import ScriptedOverseer
-from core.runner import LoopObserver, ScriptedDecider, fly_episode, sim_rig
-from core.runner.interfaces import DecisionRequest
-from core.runner.types import Decision, Execution, Frame, LoopStep, Proposal
+from core.runner import ScriptedDecider, fly_episode, sim_rig
 from core.sim import RiverConfig, RiverEnv
 from server.checkpoint_files import load_registered
 from server.online import OnlineRetrainer
@@ -91,60 +89,6 @@ BUDGETS = {
     "step_to_new_weights_s_at_6000": 2.0,
     "swap_pause_ms": 5.0,
 }
-
-
-class PacedDecider:
-    """The scripted overseer, one decision per 1/STEP_HZ (the console's auto mode)."""
-
-    def __init__(self, inner: ScriptedDecider) -> None:
-        self.inner = inner
-        self.next_at = time.monotonic()
-
-    def decide(self, request: DecisionRequest) -> Decision:
-        self.next_at = max(self.next_at + 1.0 / STEP_HZ, time.monotonic())
-        time.sleep(max(0.0, self.next_at - time.monotonic()))
-        return self.inner.decide(request)
-
-
-@dataclass
-class Timeline(LoopObserver):
-    """When each step ended, each proposal was ready, and which steps swapped weights."""
-
-    step_end: dict[int, float] = field(default_factory=dict)
-    proposed: dict[int, tuple[float, int | None]] = field(default_factory=dict)
-    swapped: set[int] = field(default_factory=set)
-    # perf_counter - wall clock: the store's timestamps are wall-clock ones.
-    wall_offset: float = field(default_factory=lambda: time.perf_counter() - time.time())
-
-    def on_step(self, step: LoopStep, execution: Execution) -> None:
-        self.step_end[step.t] = time.perf_counter()
-
-    def on_swap(self, t: int, checkpoint_id: int | None) -> None:
-        self.swapped.add(t)
-
-    def on_proposal(self, t: int, frame: Frame, proposal: Proposal) -> None:
-        self.proposed.setdefault(t, (time.perf_counter(), proposal.checkpoint_id))
-
-    def gaps_ms(self) -> tuple[list[float], list[float]]:
-        """(step end -> next proposal) in ms, for swap steps and for the others."""
-        swap: list[float] = []
-        plain: list[float] = []
-        for t, (at, _) in self.proposed.items():
-            if t - 1 in self.step_end:
-                gap = (at - self.step_end[t - 1]) * 1e3
-                (swap if t in self.swapped else plain).append(gap)
-        return swap, plain
-
-
-@dataclass
-class TriggerTimes:
-    """Job id -> when the N-th step that queued it ended (the online notice)."""
-
-    timeline: Timeline
-    at: dict[int, float] = field(default_factory=dict)
-
-    def note(self, job_id: int, t: int) -> None:
-        self.at[job_id] = self.timeline.step_end[t]
 
 
 def measure_online(
@@ -186,7 +130,7 @@ def measure_online(
         trigger_at = TriggerTimes(timeline)
         online = OnlineRetrainer(sessions, sortie_id, every=EVERY, notice=trigger_at.note)
         sink = StoreSink(recorder, frames, sortie_id, frame_width=160, executor=media)
-        decider = PacedDecider(ScriptedDecider(ScriptedOverseer(seed=k), env))
+        decider = PacedDecider(ScriptedDecider(ScriptedOverseer(seed=k), env), STEP_HZ)
         rig = sim_rig(env, decider, ic_seed=ic_seed)
         watcher.start()
         try:

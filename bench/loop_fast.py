@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from bench.loop_timeline import PacedDecider, Timeline
 from bench.retrain import synthetic_buffer
 from core.buffer import HitlBuffer
 from core.model.checkpoint import checkpoint_bytes, load_checkpoint
@@ -120,7 +121,6 @@ def measure_fast_at_6000(
     sessions: Any, engine: Any, data_dir: Path, novice: Path, steps: int, step_hz: float
 ) -> dict[str, Any]:
     """Seed the store, fly one online sortie with the fast path, time every update."""
-    from bench.loop import PacedDecider, Timeline  # the full-path bench's own pieces
 
     t0 = time.perf_counter()
     base_steps, parent_id = seed_store(sessions, engine, data_dir, novice)
@@ -148,7 +148,7 @@ def measure_fast_at_6000(
         fast_notice=lambda up: done.append((up, time.perf_counter())),
     )
     sink = StoreSink(recorder, frames, sortie_id, frame_width=160, executor=media)
-    decider = PacedDecider(ScriptedDecider(ScriptedOverseer(seed=0), env))
+    decider = PacedDecider(ScriptedDecider(ScriptedOverseer(seed=0), env), step_hz)
     load_before = os.getloadavg()
     try:
         warm_deadline = time.monotonic() + 300
