@@ -154,27 +154,39 @@ def choose_episodes(components: Mapping[str, Any], tolerance: float = INFLATION_
     return ks[-1]
 
 
-def eval_episodes_check(record: Mapping[str, Any] | None, eval_episodes: int) -> dict[str, Any]:
-    """Whether a product protocol that flies ``eval_episodes`` per IC follows the
-    recorded choice (``matches`` None without a record)."""
-    if record is None:
-        return {"matches": None, "choice": None, "eval_episodes": eval_episodes}
-    return {
-        "matches": record["choice"] == eval_episodes,
-        "choice": record["choice"],
+def eval_episodes_check(
+    record: Mapping[str, Any] | None, eval_episodes: int, sweep_eval_episodes: int | None = None
+) -> dict[str, Any]:
+    """Whether a product protocol that flies ``eval_episodes`` per IC follows the recorded
+    choice, and the product sweep whose choice it reports flew the same count
+    (``sweep_eval_episodes``; None when no sweep is reported). ``matches`` is None
+    without a record."""
+    out: dict[str, Any] = {
         "eval_episodes": eval_episodes,
+        "sweep_eval_episodes": sweep_eval_episodes,
+    }
+    if record is None:
+        return {**out, "matches": None, "choice": None}
+    sweep_ok = sweep_eval_episodes is None or sweep_eval_episodes == eval_episodes
+    return {
+        **out,
+        "matches": record["choice"] == eval_episodes and sweep_ok,
+        "choice": record["choice"],
         "quick": bool(record.get("quick")),
         "seeds": record.get("seeds"),
     }
 
 
-def noise_summary(record: Mapping[str, Any] | None, eval_episodes: int) -> dict[str, Any] | None:
-    """What a report says of the record (its table and choice, not its rewards) and the
-    check against the episode count flown; None without a record."""
+def noise_summary(
+    record: Mapping[str, Any] | None, eval_episodes: int, sweep_eval_episodes: int | None = None
+) -> dict[str, Any] | None:
+    """What a report says of the record (its table, components and choice, not its
+    rewards) and the check against the episode counts flown; None without a record."""
     if record is None:
         return None
     keep = ("seeds", "episodes", "quick", "tolerance", "table", "components", "choice")
-    return {**{k: record.get(k) for k in keep}, "check": eval_episodes_check(record, eval_episodes)}
+    check = eval_episodes_check(record, eval_episodes, sweep_eval_episodes)
+    return {**{k: record.get(k) for k in keep}, "check": check}
 
 
 def read_eval_noise(out: Path) -> dict[str, Any] | None:

@@ -369,7 +369,13 @@ def analyse_product(
     out["choice_check"] = check
     if sweep is not None:
         out["sweep"] = {k: v for k, v in sweep.items() if k != "records"}
-    flown = settings.get("eval_episodes")
-    if noise is not None and flown is not None:
-        out["eval_noise"] = noise_summary(noise, int(flown))
+    if noise is not None:
+        # The count the groups flew (one each; the settings' when they differ).
+        flown = {int(out[g]["episodes"]) for g in ("reported", "further") if g in out}
+        count = flown.pop() if len(flown) == 1 else int(settings["eval_episodes"])
+        # A sweep recorded before the product had its own count flew the paper's extra one.
+        swept = (
+            None if sweep is None else int((sweep.get("settings") or {}).get("eval_episodes", 1))
+        )
+        out["eval_noise"] = noise_summary(noise, count, swept)
     return out

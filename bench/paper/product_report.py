@@ -106,6 +106,10 @@ def _eval_noise(noise: Mapping[str, Any] | None) -> list[str]:
     )
     check = noise["check"]
     verdict = "matches" if check["matches"] else "does not match"
+    swept = check.get("sweep_eval_episodes")
+    flown = f"this run flies {check['eval_episodes']}"
+    if swept is not None:
+        flown += f" and the product sweep flew {swept}"
     return [
         "",
         f"Episodes per IC: chosen on the reserved seeds {noise['seeds']} by "
@@ -114,7 +118,7 @@ def _eval_noise(noise: Mapping[str, Any] | None) -> list[str]:
         "spread over seeds of the per-seed difference to the novice, training / held-out "
         f"ICs, by episodes per IC: {factors}. The fewest episodes within "
         f"{round(100 * (noise['tolerance'] - 1))} % of the seeds' own spread: "
-        f"**{noise['choice']}**; this run flies {check['eval_episodes']}: {verdict}.",
+        f"**{noise['choice']}**; {flown}: {verdict}.",
     ]
 
 

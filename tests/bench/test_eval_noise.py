@@ -107,6 +107,9 @@ def test_the_check_fails_on_a_count_that_is_not_the_choice() -> None:
     assert eval_episodes_check(record, 3)["matches"] is True
     assert eval_episodes_check(record, 1)["matches"] is False
     assert eval_episodes_check(None, 3)["matches"] is None
+    # The sweep whose choice the report carries must have flown the same count.
+    assert eval_episodes_check(record, 3, sweep_eval_episodes=3)["matches"] is True
+    assert eval_episodes_check(record, 3, sweep_eval_episodes=1)["matches"] is False
 
 
 def test_the_committed_record_is_the_product_protocols_count() -> None:
@@ -133,6 +136,8 @@ def test_the_report_says_where_the_count_comes_from_and_whether_it_matches() -> 
     assert "within 10 %" in good and "**2**" in good and "flies 2: matches" in good
     bad = "\n".join(_eval_noise(noise_summary(record, 1)))
     assert "flies 1: does not match" in bad
+    old_sweep = "\n".join(_eval_noise(noise_summary(record, 2, sweep_eval_episodes=1)))
+    assert "the product sweep flew 1: does not match" in old_sweep
     assert _eval_noise(noise_summary(None, 2)) == []
 
 

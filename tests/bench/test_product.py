@@ -154,6 +154,16 @@ def _settings() -> dict[str, Any]:
     return {**ProductSettings().to_dict(), "label_budgets": list(BUDGETS)}
 
 
+def test_the_evaluation_count_flown_is_checked_against_the_noise_records_choice() -> None:
+    # The records flew 2 episodes per IC (``_records``).
+    noise = {"seeds": [190, 191], "episodes": 6, "tolerance": 1.1, "components": {}, "table": {}}
+    same = analyse_product(_records(3.0), _settings(), None, None, None, {**noise, "choice": 2})
+    assert same["eval_noise"]["check"]["matches"] is True
+    other = analyse_product(_records(3.0), _settings(), None, None, None, {**noise, "choice": 5})
+    assert other["eval_noise"]["check"]["matches"] is False
+    assert "eval_noise" not in analyse_product(_records(3.0), _settings(), None, None, None)
+
+
 def test_a_group_that_would_mix_episode_counts_is_refused() -> None:
     good = analyse_product(_records(3.0), _settings(), None, None, None)
     assert good["further"]["episodes"] == 2
