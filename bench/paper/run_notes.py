@@ -28,7 +28,9 @@ NOTES = [
     "Beyond the paper's two evaluations, the held-out ICs, the sample-efficiency cuts "
     "and the behaviour-cloning ceilings average `extra_eval_episodes` sampled episodes per "
     "IC (see settings), the first of the same seeded streams; the overseer alone is "
-    "deterministic and flies one episode per IC.",
+    "deterministic and flies one episode per IC. The product protocol flies its own count "
+    "for every arm, ceiling and the novice (`ProductSettings.eval_episodes`, chosen on the "
+    "reserved seeds by `bench.paper.eval_noise`).",
     "The attentive overseer model overrides a safe proposal whose search score is more "
     "than one segment's worth below its best action (`core/overseer/attentive.py`); the "
     "margin was fixed before any run, not tuned.",
