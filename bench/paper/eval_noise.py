@@ -49,7 +49,7 @@ from bench.paper.product import (
     product_frame,
     quick_product_settings,
 )
-from bench.paper.product_sweep import SweepSeedError, check_reserved
+from bench.paper.product_sweep import SweepSeedError, check_reserved, parse_reserved_seeds
 from bench.paper.protocol import ProtocolSettings, load_net, make_env, quick_settings
 from bench.paper.results_files import PAPER_RESULTS, read_record
 from bench.paper.solo_flights import evaluate_episodes_on_ic, evaluate_heldout_episodes
@@ -230,9 +230,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=PAPER_RESULTS)
     ns = p.parse_args(argv)
     try:
-        first, _, last = ns.seeds.partition("-")
-        seeds = list(range(int(first), int(last or first) + 1))
-        check_reserved(seeds)
+        seeds = parse_reserved_seeds(ns.seeds)
         if len(seeds) < 2:
             raise ValueError(f"--seeds needs at least 2 seeds (a spread over seeds), got {seeds}")
         if ns.episodes < 2:

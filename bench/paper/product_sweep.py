@@ -76,6 +76,15 @@ def check_reserved(seeds: Sequence[int]) -> None:
         )
 
 
+def parse_reserved_seeds(text: str) -> list[int]:
+    """``first-last`` (or one seed) as a list; ``ValueError`` if it is not one,
+    ``SweepSeedError`` unless every seed is reserved for choosing."""
+    first, _, last = text.partition("-")
+    seeds = list(range(int(first), int(last or first) + 1))
+    check_reserved(seeds)
+    return seeds
+
+
 def _init_worker() -> None:
     torch.set_num_threads(1)
     torch.use_deterministic_algorithms(True)
@@ -257,9 +266,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=PAPER_RESULTS)
     ns = p.parse_args(argv)
     try:
-        first, _, last = ns.seeds.partition("-")
-        seeds = list(range(int(first), int(last or first) + 1))
-        check_reserved(seeds)
+        seeds = parse_reserved_seeds(ns.seeds)
         variants = [v for v in ns.variants.split(",") if v]
         for v in variants:
             ablation_config(v)
