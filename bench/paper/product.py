@@ -32,7 +32,8 @@ protocol's run on the same ICs.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections import Counter
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -49,16 +50,18 @@ from bench.paper.protocol import (
     truncate_after,
 )
 from bench.paper.seeding import heldout_river_seed, protocol_river_seed, stream_seed
-from bench.paper.solo_flights import evaluate_heldout, evaluate_on_ic
-from core.actions import ActionSwitches, effective_action
+from bench.paper.solo_flights import EndTally, evaluate_heldout, evaluate_on_ic
+from core.actions import ActionSwitches, describe_action, effective_action
 from core.buffer import HitlBuffer, HitlStep
 from core.learn import RetrainConfig, product_default, retrain
 from core.learn.behaviour_cloning import clone_overseer
 from core.learn.retrain_types import RetrainDivergedError
+from core.model import RiverNet
 from core.model.checkpoint import Checkpoint, load_checkpoint
 from core.queries import QueryPlanner, QuerySettings
 from core.runner import ScriptedDecider, fly_episode, sim_rig
 from core.runner.querying import with_queries
+from core.sim import RiverEnv
 
 PRODUCT_RULES: tuple[str, ...] = ("off", "Q1", "Q2", "Q3")
 
@@ -157,21 +160,38 @@ def query_agreement(history: Sequence[HitlStep], switches: ActionSwitches) -> fl
     return same / len(asked)
 
 
+def label_motions(steps: Iterable[HitlStep], switches: ActionSwitches) -> dict[str, int]:
+    """How many labels (interventions and answered queries) among ``steps`` asked for each
+    motion, by name (``describe_action`` of the motion flown under the switches)."""
+    out: Counter[str] = Counter()
+    for s in steps:
+        if s.is_label and s.human_action is not None:
+            out[describe_action(effective_action(s.human_action, switches))] += 1
+    return dict(sorted(out.items()))
+
+
 @dataclass
 class FlownArm:
     """One arm's HITL flight on one seed: per budget the checkpoint that holds it and its
-    label count, the last checkpoint, and the episodes flown."""
+    label count, the last checkpoint, the episodes flown, and per budget the motions the
+    labels that checkpoint learned from asked for (``label_motions``)."""
 
     at_budget: dict[int, tuple[Checkpoint, int]]
     checkpoint: Checkpoint
     labels: int
     episodes: list[dict[str, Any]]
     method: str
+    motions_at: dict[int, dict[str, int]]
+    motions: dict[str, int]  # the whole buffer's
 
     def budget(self, b: int) -> tuple[Checkpoint, int]:
         """The checkpoint at budget ``b`` and its labels (the last one when the run ended
         below ``b``)."""
         return self.at_budget.get(b, (self.checkpoint, self.labels))
+
+    def budget_motions(self, b: int) -> dict[str, int]:
+        """The label motions of ``budget(b)``'s training data."""
+        return self.motions_at.get(b, self.motions)
 
 
 def fly_product_arm(
@@ -194,6 +214,8 @@ def fly_product_arm(
     buffer = HitlBuffer()
     top = max(product.label_budgets)
     at_budget: dict[int, tuple[Checkpoint, int]] = {}
+    motions_at: dict[int, dict[str, int]] = {}
+    switches = checkpoint.net.cfg.switches
     episodes: list[dict[str, Any]] = []
     for i in range(product.max_episodes):
         if buffer.n_labels >= top:
@@ -229,7 +251,16 @@ def fly_product_arm(
             if b not in at_budget and buffer.n_labels >= b:
                 cut = cut_after_labels(buffer, b)
                 at_budget[b] = (_retrain(before, cut, method, config), cut.n_labels)
-    return FlownArm(at_budget, checkpoint, buffer.n_labels, episodes, method)
+                motions_at[b] = label_motions(cut.steps(), switches)
+    return FlownArm(
+        at_budget,
+        checkpoint,
+        buffer.n_labels,
+        episodes,
+        method,
+        motions_at,
+        label_motions(buffer.steps(), switches),
+    )
 
 
 def run_product_arm(
@@ -257,12 +288,25 @@ def run_product_arm(
         ck, n = arm.budget(b)
         out["budgets"][str(b)] = {
             "labels": n,
-            "final": [
-                evaluate_on_ic(env, ck.net, hitl, k, evaluation) for k in range(len(hitl.ics))
-            ],
-            "heldout": evaluate_heldout(ck.net, hitl, evaluation),
+            **_evaluate(env, ck.net, hitl, evaluation),
+            "label_motions": arm.budget_motions(b),
         }
     return out
+
+
+def _evaluate(
+    env: RiverEnv, net: RiverNet, hitl: HitlData, evaluation: ProtocolSettings
+) -> dict[str, Any]:
+    """Per-IC mean rewards on the training and held-out ICs, and how the flights ended."""
+    ends: dict[str, EndTally] = {"final": Counter(), "heldout": Counter()}
+    return {
+        "final": [
+            evaluate_on_ic(env, net, hitl, k, evaluation, ends["final"])
+            for k in range(len(hitl.ics))
+        ],
+        "heldout": evaluate_heldout(net, hitl, evaluation, ends["heldout"]),
+        "end_reasons": {w: dict(c) for w, c in ends.items()},
+    }
 
 
 def run_product_novice(
@@ -272,11 +316,7 @@ def run_product_novice(
     net = load_net(novice_path)
     env = make_env(hitl.river_seed, settings)
     evaluation = product.evaluation(settings)
-    return {
-        "final": [evaluate_on_ic(env, net, hitl, k, evaluation) for k in range(len(hitl.ics))],
-        "heldout": evaluate_heldout(net, hitl, evaluation),
-        "eval_episodes": evaluation.eval_episodes,
-    }
+    return {**_evaluate(env, net, hitl, evaluation), "eval_episodes": evaluation.eval_episodes}
 
 
 def run_product_ceilings(

@@ -16,6 +16,7 @@ import numpy as np
 
 from bench.paper.eval_noise import noise_summary
 from bench.paper.evaluations import one_episode_count
+from bench.paper.product_endings import endings_view
 from bench.paper.stats import paired_t_interval
 from core.learn.product_default import product_default, product_default_record
 
@@ -317,26 +318,32 @@ def analyse_product(
     the evaluation-noise record (``bench.paper.eval_noise``) with its check."""
     budgets = list(settings["label_budgets"])
     alone: dict[int, dict[str, list[float]]] = {}
-    for recs in (main_records or {}).values():
-        for r in recs:
-            oa = (r.get("ceilings") or {}).get("overseer_alone")
-            if oa:
-                alone[int(r["seed"])] = {"final": oa["final"], "heldout": oa["heldout"]}
-    for recs in records.values():  # the further seeds fly it in the product protocol
-        for r in recs:
-            oa = r.get("overseer_alone")
-            if oa:
-                alone[int(r["seed"])] = {"final": oa["final"], "heldout": oa["heldout"]}
+    alone_ends: dict[int, dict[str, dict[str, int]]] = {}
+    main_alone = [
+        (r, (r.get("ceilings") or {}).get("overseer_alone"))
+        for g in (main_records or {}).values()
+        for r in g
+    ]
+    # The further seeds fly it in the product protocol.
+    product_alone = [(r, r.get("overseer_alone")) for g in records.values() for r in g]
+    for r, oa in main_alone + product_alone:
+        if oa:
+            alone[int(r["seed"])] = {"final": oa["final"], "heldout": oa["heldout"]}
+            if "end_reasons" in oa:
+                alone_ends[int(r["seed"])] = oa["end_reasons"]
     out: dict[str, Any] = {"settings": dict(settings), "default": product_default_record()}
-    for group in ("reported", "further"):
-        recs = records.get(group) or []
-        if recs:
-            out[group] = group_view(recs, budgets, alone)
     rule = out["default"]["query_rule"]
     # The default's budget; a run without it (--quick's tiny budgets) checks its largest.
     top = int(out["default"]["label_budget"])
     if top not in budgets:
         top = max(budgets)
+    for group in ("reported", "further"):
+        recs = records.get(group) or []
+        if recs:
+            out[group] = group_view(recs, budgets, alone)
+            endings = endings_view(recs, rule, top, alone_ends)
+            if endings:
+                out[group]["endings"] = endings
     acceptance: list[dict[str, Any]] = []
     further = out.get("further")
     if further and rule in further["arms"] and str(top) in further["arms"][rule]:

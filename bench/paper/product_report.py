@@ -6,6 +6,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from bench.paper.product import variant_meaning
+from bench.paper.product_endings import endings_table
 
 ARM_NAMES = {
     "off": "interventions only",
@@ -200,6 +201,22 @@ def render_product(product: Mapping[str, Any] | None) -> str:
         out += _arm_rows(g, with_q1="Q1" in g["arms"] and len(g["arms"]) > 1)
         out += _agreement(g.get("query_agreement"))
         out += ["", "Ceilings and floors on the same ICs:", "", *_ceilings(g)]
+        if g.get("endings"):
+            e = g["endings"]
+            out += [
+                "",
+                "How the evaluation flights end (share of episodes, pooled over the seeds; "
+                f"the default is its checkpoint at the {e['budget']}-label budget, "
+                f"{e['rule']} queries):",
+                "",
+                *endings_table(e),
+            ]
+        else:
+            out += [
+                "",
+                "(These records do not say how the flights ended: a run from before "
+                "the counts were kept.)",
+            ]
     sw = product.get("sweep")
     if sw:
         out += ["", f"### The product sweep (reserved seeds {sw['seeds']})", ""]

@@ -38,7 +38,7 @@ def _arm_task(
 
 def _novice_task(
     seed: int, novice: Path, settings: ProtocolSettings, product: ProductSettings
-) -> dict[str, list[float]]:
+) -> dict[str, Any]:
     return run_product_novice(
         product_frame(seed, settings, product.overseer_model), novice, settings, product
     )
@@ -51,9 +51,7 @@ def _ceiling_task(
     return run_product_ceilings(hitl, novice, settings, product)
 
 
-def _alone_task(
-    seed: int, settings: ProtocolSettings, product: ProductSettings
-) -> dict[str, list[float]]:
+def _alone_task(seed: int, settings: ProtocolSettings, product: ProductSettings) -> dict[str, Any]:
     return run_overseer_alone(product_frame(seed, settings, product.overseer_model), settings)
 
 

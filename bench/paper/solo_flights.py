@@ -5,10 +5,15 @@ Evaluation flies the plain policy, no overseer, ``eval_episodes`` sampled episod
 method and the novice (common random numbers), so two checkpoints that propose the same
 actions fly the same episodes, and the first k episodes of a longer evaluation are the
 evaluation at k.
+
+Where a caller passes an ``EndTally``, every flight also counts how it ended (a
+``core.end_reasons.EndReason`` value), so a report can say how a policy fails, not only
+how far it flies.
 """
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -17,26 +22,48 @@ import numpy as np
 
 from bench.paper.protocol import HitlData, ProtocolSettings, extra_eval, load_net, make_env
 from bench.paper.seeding import stream_seed
+from core.end_reasons import EndReason
 from core.model import RiverNet
 from core.overseer import ScriptedOverseer
 from core.runner import Unreviewed, fly_episode, sim_rig
 from core.runner.pilots import overseer_alone, stand_in_policy
 from core.sim import RiverEnv
 
+EndTally = Counter[str]  # end reason (``EndReason`` value) -> episodes that ended so
+UNENDED = "none"  # an episode the loop stopped with no end reason recorded
+
+
+def count_end(ends: EndTally | None, reason: EndReason | None) -> None:
+    """Count one flight's ending into ``ends`` (nothing when no tally is kept)."""
+    if ends is not None:
+        ends[reason.value if reason is not None else UNENDED] += 1
+
 
 def _alone_rewards(
-    env: RiverEnv, net: RiverNet, ic_seed: int, seeds: Sequence[int], greedy: bool
+    env: RiverEnv,
+    net: RiverNet,
+    ic_seed: int,
+    seeds: Sequence[int],
+    greedy: bool,
+    ends: EndTally | None = None,
 ) -> list[float]:
     """Episodic rewards of ``net`` flying alone from ``ic_seed``, one episode per seed."""
     out = []
     for seed in seeds:
         rig = sim_rig(env, Unreviewed(), ic_seed=ic_seed)
-        out.append(fly_episode(rig, net, seed=seed, greedy=greedy).total_reward)
+        episode = fly_episode(rig, net, seed=seed, greedy=greedy)
+        count_end(ends, episode.end_reason)
+        out.append(episode.total_reward)
     return out
 
 
 def evaluate_episodes_on_ic(
-    env: RiverEnv, net: RiverNet, hitl: HitlData, i: int, settings: ProtocolSettings
+    env: RiverEnv,
+    net: RiverNet,
+    hitl: HitlData,
+    i: int,
+    settings: ProtocolSettings,
+    ends: EndTally | None = None,
 ) -> list[float]:
     """Episodic rewards of ``net`` flying alone (no overseer) from the seed's IC ``i``, one
     per each of ``settings.eval_episodes`` episodes, in stream order.
@@ -46,18 +73,23 @@ def evaluate_episodes_on_ic(
     evaluation are the evaluation at k (so it can sit beside one flown with k).
     """
     seeds = [stream_seed(hitl.seed, "eval", i, r) for r in range(settings.eval_episodes)]
-    return _alone_rewards(env, net, hitl.ic_seeds[i], seeds, settings.eval_greedy)
+    return _alone_rewards(env, net, hitl.ic_seeds[i], seeds, settings.eval_greedy, ends)
 
 
 def evaluate_on_ic(
-    env: RiverEnv, net: RiverNet, hitl: HitlData, i: int, settings: ProtocolSettings
+    env: RiverEnv,
+    net: RiverNet,
+    hitl: HitlData,
+    i: int,
+    settings: ProtocolSettings,
+    ends: EndTally | None = None,
 ) -> float:
     """Mean episodic reward of ``net`` alone from IC ``i`` (``evaluate_episodes_on_ic``)."""
-    return float(np.mean(evaluate_episodes_on_ic(env, net, hitl, i, settings)))
+    return float(np.mean(evaluate_episodes_on_ic(env, net, hitl, i, settings, ends)))
 
 
 def evaluate_heldout_episodes(
-    net: RiverNet, hitl: HitlData, settings: ProtocolSettings
+    net: RiverNet, hitl: HitlData, settings: ProtocolSettings, ends: EndTally | None = None
 ) -> list[list[float]]:
     """Episodic rewards of ``net`` alone on each held-out IC (a river no one trained on),
     ``settings.eval_episodes`` per IC in stream order.
@@ -72,15 +104,18 @@ def evaluate_heldout_episodes(
             ic_seed,
             [stream_seed(hitl.seed, "heldout-eval", i, r) for r in range(settings.eval_episodes)],
             settings.eval_greedy,
+            ends,
         )
         for i, ic_seed in enumerate(hitl.heldout_ic_seeds)
     ]
 
 
-def evaluate_heldout(net: RiverNet, hitl: HitlData, settings: ProtocolSettings) -> list[float]:
+def evaluate_heldout(
+    net: RiverNet, hitl: HitlData, settings: ProtocolSettings, ends: EndTally | None = None
+) -> list[float]:
     """Mean episodic reward of ``net`` alone on each held-out IC
     (``evaluate_heldout_episodes``)."""
-    return [float(np.mean(r)) for r in evaluate_heldout_episodes(net, hitl, settings)]
+    return [float(np.mean(r)) for r in evaluate_heldout_episodes(net, hitl, settings, ends)]
 
 
 def evaluate_novice(
@@ -101,16 +136,21 @@ def evaluate_novice(
 def run_overseer_alone(hitl: HitlData, settings: ProtocolSettings) -> dict[str, Any]:
     """The ceiling of the overseer flying alone (its search's best action at every step)
     on the seed's ICs and held-out ICs. Every overseer model shares this search, so one
-    run per seed serves them all; it is deterministic, one episode per IC."""
+    run per seed serves them all; it is deterministic, one episode per IC. Also how each
+    set's flights ended (``end_reasons``: reason -> episodes)."""
     env = make_env(hitl.river_seed, settings)
     env_h = make_env(hitl.heldout_river_seed, settings)
     overseer = ScriptedOverseer(settings.overseer_config(), seed=stream_seed(hitl.seed, "alone"))
     pilot = overseer_alone(overseer)
+    ends: dict[str, EndTally] = {"final": Counter(), "heldout": Counter()}
 
-    def reward(env: RiverEnv, ic_seed: int) -> float:
-        return fly_episode(sim_rig(env, pilot, ic_seed=ic_seed), stand_in_policy()).total_reward
+    def reward(env: RiverEnv, ic_seed: int, where: str) -> float:
+        episode = fly_episode(sim_rig(env, pilot, ic_seed=ic_seed), stand_in_policy())
+        count_end(ends[where], episode.end_reason)
+        return episode.total_reward
 
     return {
-        "final": [reward(env, s) for s in hitl.ic_seeds],
-        "heldout": [reward(env_h, s) for s in hitl.heldout_ic_seeds],
+        "final": [reward(env, s, "final") for s in hitl.ic_seeds],
+        "heldout": [reward(env_h, s, "heldout") for s in hitl.heldout_ic_seeds],
+        "end_reasons": {w: dict(c) for w, c in ends.items()},
     }

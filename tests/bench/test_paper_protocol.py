@@ -24,6 +24,7 @@ from bench.paper.protocol import (
 from bench.paper.seeding import protocol_river_seed, stream_seed
 from bench.paper.solo_flights import evaluate_novice
 from core.buffer import HitlBuffer
+from core.end_reasons import EndReason
 from core.learn import RetrainConfig, product_default_config
 from core.model import RiverNet
 from core.model.checkpoint import Checkpoint, CheckpointMeta, load_checkpoint, save_checkpoint
@@ -337,6 +338,10 @@ def test_sample_efficiency_and_ceilings_fly_the_same_ics(hitl, checkpoint, setti
     assert set(ceil) == {"overseer_alone", "bc_frozen", "bc_unfrozen", "bc_frozen_budget"}
     for key in ("overseer_alone", "bc_frozen", "bc_unfrozen"):
         assert len(ceil[key]["final"]) == 5 and len(ceil[key]["heldout"]) == 5
+    # The overseer's flights also say how they ended: one ending per IC.
+    ends = ceil["overseer_alone"]["end_reasons"]
+    assert sum(ends["final"].values()) == sum(ends["heldout"].values()) == 5
+    assert set(ends["final"]) | set(ends["heldout"]) <= {r.value for r in EndReason}
     # Label-matched BC: one run per sample-efficiency budget (even above the buffer's
     # interventions: labels are drawn from every step), each on the same five ICs.
     assert set(ceil["bc_frozen_budget"]) == {str(b) for b in settings.intervention_budgets}

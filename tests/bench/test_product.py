@@ -27,6 +27,7 @@ from bench.paper.product_analysis import (
     product_choice_check,
     rule_target,
 )
+from bench.paper.product_endings import WHERE, endings_table
 from bench.paper.product_report import _ablations, _label_scaling, render_product
 from bench.paper.product_sweep import (
     SweepSeedError,
@@ -41,6 +42,7 @@ from bench.paper.protocol import collect_hitl, load_net, make_env, quick_setting
 from bench.paper.solo_flights import evaluate_episodes_on_ic
 from core.actions import ActionSwitches
 from core.buffer import HitlBuffer, HitlStep
+from core.end_reasons import EndReason
 from core.learn.product_default import product_default, product_default_record
 
 BUDGETS = (25, 150)
@@ -81,12 +83,20 @@ def test_a_quick_arm_flies_with_queries_and_holds_its_budgets() -> None:
         assert rec["labels"] <= b
         assert len(rec["final"]) == len(rec["heldout"]) == 5
     assert arm["budgets"][str(max(product.label_budgets))]["labels"] == max(product.label_budgets)
+    # Each budget's label motions are those of the labels its checkpoint learned from.
+    for rec in arm["budgets"].values():
+        assert sum(rec["label_motions"].values()) == rec["labels"]
     for e in arm["episodes"]:
         share = e["query_agreement"]
         assert (share is None) == (e["answered"] == 0)
         assert share is None or 0.0 <= share <= 1.0
     nov = run_product_novice(hitl, novice_path, settings, product)
     assert len(nov["final"]) == len(nov["heldout"]) == 5
+    # Every evaluation flight's ending is counted: 5 ICs x the product's 2 episodes.
+    for rec in (*arm["budgets"].values(), nov):
+        ends = rec["end_reasons"]
+        assert sum(ends["final"].values()) == sum(ends["heldout"].values()) == 10
+        assert set(ends["final"]) | set(ends["heldout"]) <= {r.value for r in EndReason}
     assert arm["eval_episodes"] == nov["eval_episodes"] == product.eval_episodes == 2
     # The novice's cell is the mean of the product's two episodes, not the settings' one.
     env = make_env(hitl.river_seed, settings)
@@ -446,3 +456,100 @@ def test_a_report_rendered_elsewhere_still_finds_the_committed_product_sweep(tmp
     assert committed is not None and committed["seeds"] == list(range(190, 200))
     (tmp_path / "product_sweep.json").write_text(json.dumps({"seeds": [190]}))
     assert read_product_sweep(tmp_path) == {"seeds": [190]}  # the out directory's own first
+
+
+def _with_endings(
+    recs: dict[str, list[dict[str, Any]]], held: dict[str, int], train: dict[str, int]
+) -> None:
+    """Give every record end counts: the default's at its budget as given (``held`` on
+    held-out ICs, ``train`` on training ICs), every other budget ending otherwise, the
+    novice and the overseer alone fixed (10 episodes per IC set each). The further seeds
+    carry the overseer's flights themselves; the reported seeds' come from the paper
+    protocol's ceilings (``main_records``), as in a full run."""
+    rule = str(product_default_record()["query_rule"])
+    top = str(product_default_record()["label_budget"])
+    for group in ("further", "reported"):
+        for r in recs[group]:
+            for b, cell in r["arms"][rule]["budgets"].items():
+                cell["end_reasons"] = (
+                    {"final": dict(train), "heldout": dict(held)}
+                    if b == top
+                    else {w: {"Collision": 10} for w in WHERE}
+                )
+                motions = {"longitudinal forward": 3, "yaw left": 1}
+                cell["label_motions"] = motions if b == top else {"vertical up": 9}
+            r["novice"]["end_reasons"] = {w: {"OutOfVolumeHorizontal": 10} for w in WHERE}
+    alone = {
+        "final": [40.0] * 5,
+        "heldout": [30.0] * 5,
+        "end_reasons": {w: {"Success": 7, "MaxStepReached": 3} for w in WHERE},
+    }
+    for r in recs["further"]:
+        r["overseer_alone"] = alone
+
+
+def _main_records(seeds: range, alone: dict[str, Any]) -> dict[str, list[dict[str, Any]]]:
+    return {"conservative": [{"seed": s, "ceilings": {"overseer_alone": alone}} for s in seeds]}
+
+
+def test_the_endings_name_where_the_default_fails_beyond_the_overseer() -> None:
+    recs = _records(2.0)
+    _with_endings(
+        recs,
+        held={"OutOfVolumeVertical": 4, "Success": 5, "Idle": 1},
+        train={"YawOverDeviation": 2, "Success": 8},
+    )
+    reported_alone = {
+        "final": [40.0] * 5,
+        "heldout": [30.0] * 5,
+        "end_reasons": {"final": {"Success": 10}, "heldout": {"Idle": 10}},
+    }
+    main = _main_records(range(5), reported_alone)
+    res = analyse_product(recs, _settings(), main, None, None)
+    view = res["further"]["endings"]
+    held, train = view["heldout"], view["final"]
+    assert held["default"]["episodes"] == 50 and held["overseer_alone"]["episodes"] == 50
+    # The default's cells are its checkpoint's at the default budget, not another budget's.
+    assert held["default"]["share"] == pytest.approx(
+        {"OutOfVolumeVertical": 0.4, "Success": 0.5, "Idle": 0.1}
+    )
+    assert train["default"]["share"] == pytest.approx({"YawOverDeviation": 0.2, "Success": 0.8})
+    assert held["novice"]["share"] == {"OutOfVolumeHorizontal": 1.0}
+    assert held["largest_excess"] == {
+        "reason": "OutOfVolumeVertical",
+        "default": 0.4,
+        "overseer_alone": 0.0,
+    }
+    assert train["largest_excess"]["reason"] == "YawOverDeviation"
+    assert view["label_motions"] == {
+        "labels": 20,
+        "share": {"longitudinal forward": 0.75, "yaw left": 0.25},
+    }
+    text = render_product(res)
+    assert "How the evaluation flights end" in text
+    # Columns: default, novice, overseer on held-out ICs, then the same on training ICs.
+    assert "| OutOfVolumeVertical | 40 % | 0 % | 0 % | 0 % | 0 % | 0 % |" in text
+    assert "| YawOverDeviation | 0 % | 0 % | 0 % | 20 % | 0 % | 0 % |" in text
+    assert "is **OutOfVolumeVertical**, 40 % of its episodes against 0 %" in text
+    assert "the 20 labels these checkpoints learned from (pooled over the seeds): " in text
+    assert "longitudinal forward 75 %; yaw left 25 %" in text
+    # The reported seeds' overseer flights come from the paper protocol's ceilings: there
+    # the overseer idles on every held-out IC, so Idle is no excess for the default.
+    rep = res["reported"]["endings"]
+    assert rep["heldout"]["overseer_alone"]["share"] == {"Idle": 1.0}
+    assert rep["heldout"]["largest_excess"]["reason"] == "OutOfVolumeVertical"
+    # Without counts (a run from before they were kept): no table, a note, nothing breaks.
+    old = analyse_product(_records(2.0), _settings(), None, None, None)
+    assert "endings" not in old["further"]
+    assert "do not say how the flights ended" in render_product(old)
+
+
+def test_the_endings_say_so_when_the_default_fails_no_more_than_the_overseer() -> None:
+    # The check must be able to come out empty: the default ending like the overseer, and
+    # a default succeeding more often than the overseer is no failure to name.
+    recs = _records(2.0)
+    _with_endings(recs, held={"Success": 7, "MaxStepReached": 3}, train={"Success": 10})
+    view = analyse_product(recs, _settings(), None, None, None)["further"]["endings"]
+    assert view["heldout"]["largest_excess"] is None and view["final"]["largest_excess"] is None
+    text = "\n".join(endings_table(view))
+    assert text.count("no failure ending is more common for the default") == 2
