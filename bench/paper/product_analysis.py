@@ -16,6 +16,7 @@ import numpy as np
 
 from bench.paper.eval_noise import noise_summary
 from bench.paper.evaluations import one_episode_count
+from bench.paper.motion_recall import recall_summary
 from bench.paper.product_endings import endings_view
 from bench.paper.stats import paired_t_interval
 from core.learn.product_default import product_default, product_default_record
@@ -313,9 +314,11 @@ def analyse_product(
     online: Mapping[str, Any] | None,
     sweep: Mapping[str, Any] | None,
     noise: Mapping[str, Any] | None = None,
+    recall: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """``results["product"]``: both groups, the acceptance items, the choice check and
-    the evaluation-noise record (``bench.paper.eval_noise``) with its check."""
+    """``results["product"]``: both groups, the acceptance items, the choice check, the
+    evaluation-noise record (``bench.paper.eval_noise``) with its check and the
+    motion-recall record (``bench.paper.motion_recall``)."""
     budgets = list(settings["label_budgets"])
     alone: dict[int, dict[str, list[float]]] = {}
     alone_ends: dict[int, dict[str, dict[str, int]]] = {}
@@ -385,4 +388,6 @@ def analyse_product(
             None if sweep is None else int((sweep.get("settings") or {}).get("eval_episodes", 1))
         )
         out["eval_noise"] = noise_summary(noise, count, swept)
+    if recall is not None:
+        out["motion_recall"] = recall_summary(recall)
     return out

@@ -26,6 +26,7 @@ from typing import Any
 import torch
 
 from bench.paper.eval_noise import read_eval_noise
+from bench.paper.motion_recall import read_motion_recall
 from bench.paper.online import fly_sorties, sortie_starts
 from bench.paper.product import ProductSettings, quick_product_settings
 from bench.paper.product_analysis import analyse_product
@@ -140,7 +141,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     sweep = read_product_sweep(ns.out)
     online = {"per_seed": online_recs} if online_recs else None
     noise = read_eval_noise(ns.out)
-    result = analyse_product(records, product.to_dict(), main_records, online, sweep, noise)
+    recall = read_motion_recall(ns.out)
+    result = analyse_product(records, product.to_dict(), main_records, online, sweep, noise, recall)
     result["online"] = online
     result["records"] = records
     result["config"] = {"seeds": seeds, "further_seeds": further, "quick": ns.quick}

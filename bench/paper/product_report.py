@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
+from bench.paper.motion_recall import recall_section
 from bench.paper.product import variant_meaning
 from bench.paper.product_endings import endings_table
 
@@ -217,6 +218,7 @@ def render_product(product: Mapping[str, Any] | None) -> str:
                 "(These records do not say how the flights ended: a run from before "
                 "the counts were kept.)",
             ]
+    out += recall_section(product.get("motion_recall"))
     sw = product.get("sweep")
     if sw:
         out += ["", f"### The product sweep (reserved seeds {sw['seeds']})", ""]

@@ -27,6 +27,7 @@ from bench.paper.analysis import build_results
 from bench.paper.eval_noise import read_eval_noise
 from bench.paper.figures import write_figures, write_sweep_figure
 from bench.paper.method_runs import run_ceilings, run_method
+from bench.paper.motion_recall import read_motion_recall
 from bench.paper.online import run_online
 from bench.paper.product import ProductSettings, quick_product_settings
 from bench.paper.product_analysis import analyse_product
@@ -345,6 +346,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             results["online"],
             read_product_sweep(args.out),
             read_eval_noise(args.out),
+            read_motion_recall(args.out),
         )
     write_outputs(results, args.out)
     if args.from_raw is not None:  # a re-render: the timing is the saved run's
