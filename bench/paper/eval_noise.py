@@ -29,29 +29,24 @@ report shows the factors and the check).
 
 from __future__ import annotations
 
-import argparse
 import json
-import multiprocessing
 import sys
 import time
 from collections.abc import Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
 from bench.paper.product import (
     ProductSettings,
     fly_product_arm,
     product_frame,
-    quick_product_settings,
 )
-from bench.paper.product_sweep import SweepSeedError, check_reserved, parse_reserved_seeds
-from bench.paper.protocol import ProtocolSettings, load_net, make_env, quick_settings
-from bench.paper.results_files import PAPER_RESULTS, read_record
+from bench.paper.protocol import ProtocolSettings, load_net, make_env
+from bench.paper.reserved_runs import parse_reserved_run, reserved_parser
+from bench.paper.results_files import read_record
 from bench.paper.solo_flights import evaluate_episodes_on_ic, evaluate_heldout_episodes
 from bench.paper.stats import paired_t_interval
 from core.learn.product_default import product_default_queries
@@ -198,61 +193,21 @@ def _factor(f: float | None) -> str:
     return "-" if f is None else f"{f:.3f}"
 
 
-def _init_worker() -> None:
-    torch.set_num_threads(1)
-    torch.use_deterministic_algorithms(True)
-
-
-def run(
-    seeds: Sequence[int],
-    novice: Path,
-    settings: ProtocolSettings,
-    product: ProductSettings,
-    episodes: int,
-    workers: int,
-) -> list[dict[str, Any]]:
-    """Every seed's record (one task per seed on ``workers`` processes)."""
-    check_reserved(seeds)
-    ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker) as pool:
-        futs = [pool.submit(seed_task, s, novice, settings, product, episodes) for s in seeds]
-        return [f.result() for f in futs]
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """Parse, refuse unreserved seeds, run, write eval_noise.json."""
-    p = argparse.ArgumentParser(prog="python -m bench.paper.eval_noise")
-    p.add_argument("--seeds", default="190-199", help="first-last, reserved seeds only")
-    p.add_argument("--episodes", type=int, default=6, help="sampled episodes per IC (>= 2)")
-    p.add_argument("--workers", type=int, default=2)
-    p.add_argument("--quick", action="store_true")
-    p.add_argument("--novice", type=Path, default=None)
-    p.add_argument("--out", type=Path, default=PAPER_RESULTS)
-    ns = p.parse_args(argv)
-    try:
-        seeds = parse_reserved_seeds(ns.seeds)
-        if len(seeds) < 2:
-            raise ValueError(f"--seeds needs at least 2 seeds (a spread over seeds), got {seeds}")
-        if ns.episodes < 2:
-            raise ValueError(f"--episodes must be >= 2 to compare counts, got {ns.episodes}")
-        if ns.workers < 1:
-            raise ValueError(f"--workers must be >= 1, got {ns.workers}")
-    except (ValueError, SweepSeedError) as e:
-        print(f"{p.prog}: error: {e}", file=sys.stderr)
+    p = reserved_parser("python -m bench.paper.eval_noise", 6, "sampled episodes per IC (>= 2)")
+    # Two seeds at least for a spread over seeds, two episodes to compare counts.
+    run = parse_reserved_run(p, argv, min_episodes=2, min_seeds=2)
+    if run is None:
         return 2
-    from core.model import novice as shipped
-
-    novice = ns.novice or shipped.novice_path()
-    settings = replace(quick_settings() if ns.quick else ProtocolSettings(), online=None)
-    product = quick_product_settings() if ns.quick else ProductSettings()
     t0 = time.perf_counter()
-    records = run(seeds, novice, settings, product, ns.episodes, ns.workers)
-    table = noise_table(records, ns.episodes)
+    records = run.records(seed_task)
+    table = noise_table(records, run.episodes)
     components = variance_components(records)
     out = {
-        "seeds": seeds,
-        "episodes": ns.episodes,
-        "quick": ns.quick,
+        "seeds": run.seeds,
+        "episodes": run.episodes,
+        "quick": run.quick,
         "tolerance": INFLATION_TOLERANCE,
         "table": table,
         "components": components,
@@ -260,8 +215,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         "records": records,
         "wall_s": time.perf_counter() - t0,
     }
-    ns.out.mkdir(parents=True, exist_ok=True)
-    (ns.out / EVAL_NOISE_FILE).write_text(json.dumps(out, sort_keys=True, indent=1) + "\n")
+    run.out.mkdir(parents=True, exist_ok=True)
+    (run.out / EVAL_NOISE_FILE).write_text(json.dumps(out, sort_keys=True, indent=1) + "\n")
     for k, row in table.items():
         cells = "  ".join(
             f"{ics} {row[ics]['learned']:.2f}/{row[ics]['novice']:.2f} "

@@ -8,56 +8,49 @@ each on the evaluation's own streams, and at every step asks the overseer (the p
 model, without letting it act) which motion it would fly. It writes ``motion_recall.json``.
 
 Why: the endings table (``product_endings``) says the default mostly leaves the corridor
-sideways; label scaling says twice the labels do not help. Both are consistent with a
-learner that flies forward well and corrections badly, which a mean reward cannot show.
-Per motion m the overseer would fly (its best action's motion under the switches),
+sideways; label scaling says twice the labels do not help. A mean reward cannot say which
+motions the learner flies where the overseer it learns from would fly them. Per motion m
+(the overseer's best action's motion under the switches),
 
     recall(m) = #{t : mu(a_t) = m, b_t = m} / #{t : b_t = m},
 
 with a_t the policy's sampled proposal (it flew: nobody overrides) and b_t the overseer's
-best action, pooled over the seeds' steps. A *correction* is any motion but forward;
-``correction`` pools them. ``before_failure`` looks at the last ``LAST_STEPS`` steps of
-every flight that ended in a failure (not Success or the step limit): how many of them
-the overseer would have corrected, and on how many of those the policy flew the
-correction. Per seed, the correction recall of the default and of the novice, and the
-paired t-interval of their difference. The figures describe; the one interval is the only
-comparison, so there is no verdict.
+best action, pooled over the seeds' steps. ``correction`` pools every m but forward: the
+steps on which the overseer's best motion is a turn, a side step, a climb, a descent or a
+hold. (Not every such step needs one: the conservative overseer lets a safe proposal
+through, so these are the steps on which it would fly otherwise, not those on which it
+would step in.) ``before_failure`` looks at the last ``LAST_STEPS`` steps of every flight
+that ended in a failure (not Success or the step limit) the same way. Per IC set and
+seed, the correction recall of the default and of the novice, and the paired t-interval
+of their difference (one per IC set). The figures describe; there is no verdict.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
-import multiprocessing
-import sys
 import time
 from collections import Counter
 from collections.abc import Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
-
-import torch
 
 from bench.paper.product import (
     ProductSettings,
     fly_product_arm,
     product_frame,
-    quick_product_settings,
 )
 from bench.paper.product_endings import NOT_FAILURES
-from bench.paper.product_sweep import SweepSeedError, parse_reserved_seeds
 from bench.paper.protocol import (
     HitlData,
     ProtocolSettings,
     load_net,
     make_env,
     make_overseer,
-    quick_settings,
 )
-from bench.paper.results_files import PAPER_RESULTS, read_record
+from bench.paper.reserved_runs import parse_reserved_run, reserved_parser
+from bench.paper.results_files import read_record
 from bench.paper.seeding import stream_seed
+from bench.paper.solo_flights import UNENDED, EndTally, count_end
 from bench.paper.stats import paired_t_interval
 from core.actions import NOOP_INDEX, ActionSwitches, describe_action, effective_action
 from core.learn.product_default import product_default_queries, product_default_record
@@ -70,8 +63,9 @@ from core.sim import RiverEnv
 
 MOTION_RECALL_FILE = "motion_recall.json"
 FORWARD = describe_action((NOOP_INDEX, NOOP_INDEX, 0, NOOP_INDEX))
-# The steps before a failure ending that ``before_failure`` looks at: about the overseer's
-# lookahead, the stretch in which a correction still changes the ending; fixed a priori.
+# The steps before a failure ending that ``before_failure`` looks at, fixed a priori: a
+# little more than the overseer's search horizon (6 steps), so the window holds the steps
+# on which it would still have seen the ending coming (some may have had no safe option).
 LAST_STEPS = 8
 WHERE = ("heldout", "final")  # held-out ICs first, as the report
 WHO = ("default", "novice")
@@ -113,8 +107,8 @@ def watched_flights(
     overseer = make_overseer(hitl.overseer_model, settings, stream_seed(hitl.seed, "watch"))
     every: Counter[tuple[str, str]] = Counter()
     last: Counter[tuple[str, str]] = Counter()
-    ends: Counter[str] = Counter()
-    rewards = []
+    ends: EndTally = Counter()
+    flights: list[dict[str, Any]] = []
     for i, ic_seed in enumerate(ic_seeds):
         for r in range(episodes):
             watch = OverseerWatch(overseer, env)
@@ -124,18 +118,29 @@ def watched_flights(
                 seed=stream_seed(hitl.seed, stream, i, r),
                 greedy=settings.eval_greedy,
             )
-            end = flown.end_reason.value if flown.end_reason is not None else "none"
-            ends[end] += 1
-            rewards.append(flown.total_reward)
-            every.update(watch.pairs)
-            if end not in NOT_FAILURES:
-                last.update(watch.pairs[-LAST_STEPS:])
+            count_end(ends, flown.end_reason)
+            end = flown.end_reason.value if flown.end_reason is not None else UNENDED
+            tally_flight(watch.pairs, end, every, last)
+            flights.append({"end": end, "steps": flown.steps, "reward": flown.total_reward})
     return {
         "confusion": _nested(every),
         "before_failure": _nested(last),
         "ends": dict(sorted(ends.items())),
-        "rewards": rewards,
+        "flights": flights,
     }
+
+
+def tally_flight(
+    pairs: Sequence[tuple[str, str]],
+    end: str,
+    every: Counter[tuple[str, str]],
+    last: Counter[tuple[str, str]],
+) -> None:
+    """Count one flight's (overseer's, policy's) motions into ``every``, and its last
+    ``LAST_STEPS`` into ``last`` when it ended in a failure."""
+    every.update(pairs)
+    if end not in NOT_FAILURES:
+        last.update(pairs[-LAST_STEPS:])
 
 
 def _nested(pairs: Counter[tuple[str, str]]) -> Confusion:
@@ -149,7 +154,6 @@ def seed_task(
     seed: int, novice: Path, settings: ProtocolSettings, product: ProductSettings, episodes: int
 ) -> dict[str, Any]:
     """One seed: the product default flown to its budget, then it and the novice watched."""
-    torch.set_num_threads(1)
     queries = product_default_queries()
     budget = min(queries.label_budget, max(product.label_budgets))
     hitl = product_frame(seed, settings, product.overseer_model)
@@ -239,17 +243,17 @@ def recall_table(view: Mapping[str, Any]) -> list[str]:
         ]
         for m in [*motions, "correction"]:
             cells = [_share(cell[who]["recall"].get(m)) for who in WHO]
-            label = "**any correction**" if m == "correction" else m
+            label = "**any motion but forward**" if m == "correction" else m
             lines.append(f"| {label} | {cells[0]} | {cells[1]} |")
         bf = [_share(cell[who]["before_failure"]["correction"]) for who in WHO]
         lines.append(
-            f"| correction, last {LAST_STEPS} steps before a failure | {bf[0]} | {bf[1]} |"
+            f"| any but forward, last {LAST_STEPS} steps before a failure | {bf[0]} | {bf[1]} |"
         )
         d = cell["default_minus_novice"]
         if d is not None:
             lines += [
                 "",
-                f"Correction recall, default minus novice over {d['n']} seeds (paired t): "
+                f"Any motion but forward, default minus novice over {d['n']} seeds (paired t): "
                 f"{100 * d['mean']:+.1f} points "
                 f"[{100 * d['ci95'][0]:+.1f}, {100 * d['ci95'][1]:+.1f}]",
             ]
@@ -270,8 +274,9 @@ def read_motion_recall(out: Path) -> dict[str, Any] | None:
 
 def recall_summary(record: Mapping[str, Any]) -> dict[str, Any]:
     """What the product report shows of a record: its view and where it came from, and
-    whether it flew the product default of this code (``matches``: a record flown with
-    other constants describes another learner)."""
+    whether it flew the product default of this code in the full protocol (``matches``: a
+    record flown with other constants describes another learner, a ``--quick`` one a
+    smoke test)."""
     return {
         "seeds": list(record["seeds"]),
         "episodes": record["episodes"],
@@ -279,7 +284,7 @@ def recall_summary(record: Mapping[str, Any]) -> dict[str, Any]:
         "last_steps": record["last_steps"],
         "view": record["view"],
         "default": record.get("default"),
-        "matches": record.get("default") == product_default_record(),
+        "matches": not record["quick"] and record.get("default") == product_default_record(),
     }
 
 
@@ -287,21 +292,31 @@ def recall_section(summary: Mapping[str, Any] | None) -> list[str]:
     """The product report's lines (none without a record)."""
     if not summary:
         return []
-    flown = (
-        "the product default of this code"
-        if summary["matches"]
-        else ("**another learner than this code's product default**")
-    )
+    if summary["matches"]:
+        flown = "the product default of this code"
+    elif summary["quick"]:
+        flown = "**the quick smoke-test settings, not the protocol's**"
+    else:
+        flown = "**another learner than this code's product default**"
     held = summary["view"]["heldout"]
-    d, n = (held[who]["recall"]["correction"]["share"] for who in WHO)
-    bf = held["default"]["before_failure"]["correction"]["share"]
-    fwd = held["default"]["recall"].get(FORWARD, {}).get("share")
+    fwd, d, bf = (
+        [held[who][part].get(m, {}).get("share") for who in WHO]
+        for part, m in (
+            ("recall", FORWARD),
+            ("recall", "correction"),
+            ("before_failure", "correction"),
+        )
+    )
+    diff = held["default_minus_novice"]
     gist = ""
-    if None not in (d, n, bf, fwd):
+    if None not in (*fwd, *d, *bf) and diff is not None:
         gist = (
-            f" On held-out ICs the default flies the overseer's forward on {100 * fwd:.0f} % "
-            f"of the steps where the overseer would, but its corrections on {100 * d:.0f} % "
-            f"(the novice {100 * n:.0f} %), and on {100 * bf:.0f} % in the last "
+            f" On held-out ICs the default flies forward on {100 * fwd[0]:.0f} % of the steps "
+            f"where that is the overseer's best motion (the novice {100 * fwd[1]:.0f} %), the "
+            f"overseer's other motions on {100 * d[0]:.0f} % (the novice {100 * d[1]:.0f} %; "
+            f"default minus novice per seed {100 * diff['mean']:+.1f} points "
+            f"[{100 * diff['ci95'][0]:+.1f}, {100 * diff['ci95'][1]:+.1f}], paired t), and "
+            f"on {100 * bf[0]:.0f} % (the novice {100 * bf[1]:.0f} %) in the last "
             f"{summary['last_steps']} steps before a failure."
         )
     return [
@@ -317,60 +332,28 @@ def recall_section(summary: Mapping[str, Any] | None) -> list[str]:
     ]
 
 
-def run(
-    seeds: Sequence[int],
-    novice: Path,
-    settings: ProtocolSettings,
-    product: ProductSettings,
-    episodes: int,
-    workers: int,
-) -> list[dict[str, Any]]:
-    """Every seed's task, ``workers`` at a time."""
-    ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
-        futs = [pool.submit(seed_task, s, novice, settings, product, episodes) for s in seeds]
-        return [f.result() for f in futs]
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """Parse, refuse unreserved seeds, run, write motion_recall.json, print the tables."""
-    p = argparse.ArgumentParser(prog="python -m bench.paper.motion_recall")
-    p.add_argument("--seeds", default="190-199", help="first-last, reserved seeds only")
-    p.add_argument("--episodes", type=int, default=1, help="sampled flights per IC (>= 1)")
-    p.add_argument("--workers", type=int, default=2)
-    p.add_argument("--quick", action="store_true")
-    p.add_argument("--novice", type=Path, default=None)
-    p.add_argument("--out", type=Path, default=PAPER_RESULTS)
-    ns = p.parse_args(argv)
-    try:
-        seeds = parse_reserved_seeds(ns.seeds)
-        if ns.episodes < 1:
-            raise ValueError(f"--episodes must be >= 1, got {ns.episodes}")
-        if ns.workers < 1:
-            raise ValueError(f"--workers must be >= 1, got {ns.workers}")
-    except (ValueError, SweepSeedError) as e:
-        print(f"{p.prog}: error: {e}", file=sys.stderr)
+    p = reserved_parser("python -m bench.paper.motion_recall", 1, "sampled flights per IC (>= 1)")
+    run = parse_reserved_run(p, argv)
+    if run is None:
         return 2
-    from core.model import novice as shipped
-
-    novice = ns.novice or shipped.novice_path()
-    settings = replace(quick_settings() if ns.quick else ProtocolSettings(), online=None)
-    product = quick_product_settings() if ns.quick else ProductSettings()
     t0 = time.perf_counter()
-    records = run(seeds, novice, settings, product, ns.episodes, ns.workers)
+    records = run.records(seed_task)
     view = recall_view(records)
     out = {
-        "seeds": seeds,
-        "episodes": ns.episodes,
-        "quick": ns.quick,
+        "seeds": run.seeds,
+        "episodes": run.episodes,
+        "quick": run.quick,
         "last_steps": LAST_STEPS,
         "default": product_default_record(),
+        "product_settings": run.product.to_dict(),
         "view": view,
         "records": records,
         "wall_s": time.perf_counter() - t0,
     }
-    ns.out.mkdir(parents=True, exist_ok=True)
-    (ns.out / MOTION_RECALL_FILE).write_text(json.dumps(out, sort_keys=True, indent=1) + "\n")
+    run.out.mkdir(parents=True, exist_ok=True)
+    (run.out / MOTION_RECALL_FILE).write_text(json.dumps(out, sort_keys=True, indent=1) + "\n")
     print("\n".join(recall_table(view)))
     print(f"wall {out['wall_s']:.1f} s")
     return 0

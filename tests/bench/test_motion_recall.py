@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from collections import Counter
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -13,6 +14,7 @@ from bench.paper.motion_recall import (
     FORWARD,
     LAST_STEPS,
     MOTION_RECALL_FILE,
+    OverseerWatch,
     main,
     read_motion_recall,
     recall,
@@ -20,16 +22,21 @@ from bench.paper.motion_recall import (
     recall_summary,
     recall_table,
     recall_view,
+    tally_flight,
     watched_flights,
 )
 from bench.paper.product import ProductSettings, product_frame
 from bench.paper.product_analysis import analyse_product
+from bench.paper.product_endings import NOT_FAILURES
 from bench.paper.product_report import render_product
 from bench.paper.protocol import load_net, make_env, quick_settings
 from bench.paper.results_files import PAPER_RESULTS
-from bench.paper.solo_flights import evaluate_episodes_on_ic, evaluate_heldout_episodes
+from bench.paper.solo_flights import EndTally, evaluate_episodes_on_ic, evaluate_heldout_episodes
+from core.actions import describe_action, effective_action
+from core.end_reasons import EndReason
 from core.learn.product_default import product_default_record
 from core.model import novice as shipped
+from core.runner import fly_episode, sim_rig
 
 YAW_LEFT = "yaw left"
 LATERAL_LEFT = "lateral left"
@@ -87,7 +94,9 @@ def test_the_table_shows_a_share_with_its_steps_and_a_dash_where_none_was_met() 
     text = "\n".join(recall_table(view))
     assert "| longitudinal forward | 100 % (40) | 100 % (40) |" in text
     assert f"| {YAW_LEFT} | 12 % (8) | 25 % (4) |" in text
-    assert f"correction, last {LAST_STEPS} steps before a failure | 0 % (4) | 0 % (4) |" in text
+    assert (
+        f"any but forward, last {LAST_STEPS} steps before a failure | 0 % (4) | 0 % (4) |" in text
+    )
     assert "held-out ICs" in text.split("training ICs")[0]
     # The pairing needs two seeds that both met a correction: here there is one.
     assert "paired t" not in text
@@ -99,17 +108,65 @@ def test_watching_a_flight_does_not_change_it() -> None:
     hitl = product_frame(190, settings, "conservative")
     net = load_net(shipped.novice_path())
     env = make_env(hitl.river_seed, settings)
+    ends: EndTally = Counter()
     plain = [
         r
         for i in range(len(hitl.ics))
-        for r in evaluate_episodes_on_ic(env, net, hitl, i, settings)
+        for r in evaluate_episodes_on_ic(env, net, hitl, i, settings, ends)
     ]
     watched = watched_flights(net, hitl, settings, 2, "final")
-    assert watched["rewards"] == plain
+    assert [f["reward"] for f in watched["flights"]] == plain
+    assert watched["ends"] == dict(ends)
     held = [r for ic in evaluate_heldout_episodes(net, hitl, settings) for r in ic]
-    assert watched_flights(net, hitl, settings, 2, "heldout")["rewards"] == held
+    held_watched = watched_flights(net, hitl, settings, 2, "heldout")
+    assert [f["reward"] for f in held_watched["flights"]] == held
+    # Every step is counted once; the last steps of each failed flight once more.
     steps = sum(n for row in watched["confusion"].values() for n in row.values())
-    assert steps > 0 and sum(watched["ends"].values()) == 2 * len(hitl.ics)
+    assert steps == sum(f["steps"] for f in watched["flights"]) > 0
+    failed = [f for f in watched["flights"] if f["end"] not in NOT_FAILURES]
+    last = sum(n for row in watched["before_failure"].values() for n in row.values())
+    assert last == sum(min(LAST_STEPS, f["steps"]) for f in failed)
+
+
+class _AlwaysYawLeft:
+    """An overseer whose best action is always the same: the watch must record it as the
+    overseer's side and the policy's proposal as the other."""
+
+    action = (1, 0, 1, 1)
+
+    def best_action(self, env: object) -> tuple[int, int, int, int]:
+        return self.action
+
+
+def test_the_watch_records_the_overseers_motion_then_the_policys() -> None:
+    settings = replace(quick_settings(), online=None)
+    hitl = product_frame(190, settings, "conservative")
+    net = load_net(shipped.novice_path())
+    env = make_env(hitl.river_seed, settings)
+    sw = env.config.switches
+    watch = OverseerWatch(_AlwaysYawLeft(), env)  # type: ignore[arg-type]
+    flown = fly_episode(sim_rig(env, watch, ic_seed=hitl.ic_seeds[0]), net, seed=3)
+    name = describe_action(effective_action(_AlwaysYawLeft.action, sw))
+    assert name == YAW_LEFT
+    assert {b for b, _ in watch.pairs} == {name}
+    proposed = [describe_action(effective_action(s.agent_action, sw)) for s in flown.history]
+    assert [p for _, p in watch.pairs] == proposed
+
+
+def test_a_flights_last_steps_count_only_when_it_failed() -> None:
+    pairs = [(FORWARD, FORWARD)] * 10 + [(YAW_LEFT, FORWARD)] * LAST_STEPS
+    every: Counter[tuple[str, str]] = Counter()
+    last: Counter[tuple[str, str]] = Counter()
+    tally_flight(pairs, EndReason.OUT_OF_VOLUME_HORIZONTAL.value, every, last)
+    assert every == Counter({(FORWARD, FORWARD): 10, (YAW_LEFT, FORWARD): LAST_STEPS})
+    assert last == Counter({(YAW_LEFT, FORWARD): LAST_STEPS})  # the last steps, not the first
+    for ok in (EndReason.SUCCESS, EndReason.MAX_STEP_REACHED):
+        kept: Counter[tuple[str, str]] = Counter()
+        tally_flight(pairs, ok.value, Counter(), kept)
+        assert not kept
+    short: Counter[tuple[str, str]] = Counter()
+    tally_flight(pairs[:3], EndReason.COLLISION.value, Counter(), short)
+    assert sum(short.values()) == 3
 
 
 def test_the_cli_refuses_bad_input_with_a_reason(capsys: pytest.CaptureFixture[str]) -> None:
@@ -119,6 +176,8 @@ def test_the_cli_refuses_bad_input_with_a_reason(capsys: pytest.CaptureFixture[s
     assert "--episodes must be >= 1" in capsys.readouterr().err
     assert main(["--seeds", "one", "--quick"]) == 2
     assert "error" in capsys.readouterr().err
+    assert main(["--seeds", "190-191", "--workers", "0", "--quick"]) == 2
+    assert "--workers must be >= 1" in capsys.readouterr().err
 
 
 def test_a_quick_run_writes_the_record(tmp_path: Path) -> None:
@@ -129,12 +188,13 @@ def test_a_quick_run_writes_the_record(tmp_path: Path) -> None:
     assert record["view"] == recall_view(record["records"])
 
 
-def _record_file(default: dict[str, object] | None) -> dict[str, Any]:
-    recs = [_record((1, 3), (2, 2)), _record((0, 4), (1, 3))]
+def _record_file(default: dict[str, object] | None, quick: bool = False) -> dict[str, Any]:
+    # Default corrections 3/4, 2/4, 4/4 per seed; the novice's 1/4, 0/4, 1/4.
+    recs = [_record((3, 1), (1, 3)), _record((2, 2), (0, 4)), _record((4, 0), (1, 3))]
     return {
-        "seeds": [190, 191],
+        "seeds": [190, 191, 192],
         "episodes": 1,
-        "quick": False,
+        "quick": quick,
         "last_steps": LAST_STEPS,
         "default": default,
         "view": recall_view(recs),
@@ -146,15 +206,23 @@ def test_the_report_says_whether_the_record_flew_this_codes_default() -> None:
     good = recall_summary(_record_file(product_default_record()))
     assert good["matches"] is True and "records" not in good
     text = "\n".join(recall_section(good))
-    assert "reserved seeds [190, 191]" in text
+    assert "reserved seeds [190, 191, 192]" in text
     assert "flown with the product default of this code." in text
-    # Held-out: forward 40 of 40; corrections 1 of 8 (novice 3 of 8); before a failure 0 of 4.
-    assert "forward on 100 %" in text and "corrections on 12 % (the novice 38 %)" in text
-    assert f"on 0 % in the last {LAST_STEPS} steps before a failure" in text
+    # Held-out: forward 60 of 60 each; other motions 9 of 12 (novice 2 of 12); before a
+    # failure 0 of 6. Per seed 0.5, 0.5, 0.75 more: mean 58.3 points, sd 14.4,
+    # t(2) 4.303 -> [22.5, 94.2]. The sign says default minus novice.
+    assert "flies forward on 100 % of the steps where that is the overseer's best" in text
+    assert "other motions on 75 % (the novice 17 %; default minus novice per seed" in text
+    assert "+58.3 points [+22.5, +94.2], paired t)" in text
+    assert f"on 0 % (the novice 0 %) in the last {LAST_STEPS} steps before a failure" in text
+    assert "Any motion but forward, default minus novice over 3 seeds (paired t): +58.3" in text
     # A record flown with other constants is named as such, not passed off as the default's.
     other = {**product_default_record(), "query_rule": "Q2"}
     stale = "\n".join(recall_section(recall_summary(_record_file(other))))
     assert "**another learner than this code's product default**" in stale
+    quick = recall_summary(_record_file(product_default_record(), quick=True))
+    assert quick["matches"] is False
+    assert "**the quick smoke-test settings" in "\n".join(recall_section(quick))
     assert recall_summary(_record_file(None))["matches"] is False
     assert recall_section(None) == []
 
