@@ -80,7 +80,10 @@ def parse_reserved_seeds(text: str) -> list[int]:
     """``first-last`` (or one seed) as a list; ``ValueError`` if it is not one,
     ``SweepSeedError`` unless every seed is reserved for choosing."""
     first, _, last = text.partition("-")
-    seeds = list(range(int(first), int(last or first) + 1))
+    lo, hi = int(first), int(last or first)
+    if hi < lo:
+        raise ValueError(f"seeds are first-last with first <= last, got {text!r}")
+    seeds = list(range(lo, hi + 1))
     check_reserved(seeds)
     return seeds
 

@@ -70,6 +70,11 @@ def reserved_run(ns: argparse.Namespace, min_episodes: int = 1, min_seeds: int =
         raise ValueError(f"--episodes must be >= {min_episodes}, got {ns.episodes}")
     if ns.workers < 1:
         raise ValueError(f"--workers must be >= 1, got {ns.workers}")
+    # Both checked before any flight: a run of minutes must not fail at its first or last step.
+    if ns.novice is not None and not ns.novice.is_file():
+        raise ValueError(f"--novice {ns.novice} is not a checkpoint file")
+    if ns.out.exists() and not ns.out.is_dir():
+        raise ValueError(f"--out {ns.out} is a file, not a directory for the record")
     from core.model import novice as shipped
 
     return ReservedRun(

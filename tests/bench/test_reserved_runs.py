@@ -35,7 +35,7 @@ def test_a_command_line_becomes_the_run_it_asks_for(tmp_path: Path) -> None:
     assert full.settings.max_steps > run.settings.max_steps
 
 
-def test_bad_input_gets_a_reason(capsys: pytest.CaptureFixture[str]) -> None:
+def test_bad_input_gets_a_reason(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     with pytest.raises(SweepSeedError, match=r"reserved seeds 190\.\.199 only"):
         reserved_run(_args("--seeds", "0-4"))
     with pytest.raises(ValueError, match="--episodes must be >= 4"):
@@ -44,6 +44,13 @@ def test_bad_input_gets_a_reason(capsys: pytest.CaptureFixture[str]) -> None:
         reserved_run(_args("--seeds", "190-191"), min_seeds=3)
     with pytest.raises(ValueError, match="--workers must be >= 1"):
         reserved_run(_args("--workers", "0"))
+    with pytest.raises(ValueError, match="first <= last"):
+        reserved_run(_args("--seeds", "199-190"))
+    with pytest.raises(ValueError, match="is not a checkpoint file"):
+        reserved_run(_args("--novice", str(tmp_path / "missing.pt")))
+    (tmp_path / "record.json").write_text("{}")
+    with pytest.raises(ValueError, match="is a file, not a directory"):
+        reserved_run(_args("--out", str(tmp_path / "record.json")))
     p = reserved_parser("prog", 1, "episodes")
     assert parse_reserved_run(p, ["--seeds", "x-y"]) is None
     assert capsys.readouterr().err.startswith("prog: error:")
