@@ -50,7 +50,7 @@ from bench.paper.protocol import (
 from bench.paper.reserved_runs import parse_reserved_run, reserved_parser
 from bench.paper.results_files import read_record
 from bench.paper.seeding import stream_seed
-from bench.paper.solo_flights import UNENDED, EndTally, count_end
+from bench.paper.solo_flights import end_name, eval_ics, eval_seeds
 from bench.paper.stats import paired_t_interval
 from core.actions import NOOP_INDEX, ActionSwitches, describe_action, effective_action
 from core.learn.product_default import product_default_queries, product_default_record
@@ -100,32 +100,28 @@ def watched_flights(
     """``episodes`` flights of ``net`` alone from each IC of ``where`` on the evaluation's
     streams (``solo_flights``): the confusion over all steps, the one over the last
     ``LAST_STEPS`` steps of failed flights, the endings and the rewards."""
-    heldout = where == "heldout"
-    env = make_env(hitl.heldout_river_seed if heldout else hitl.river_seed, settings)
-    ic_seeds = hitl.heldout_ic_seeds if heldout else hitl.ic_seeds
-    stream = "heldout-eval" if heldout else "eval"
+    river, ic_seeds = eval_ics(hitl, where)
+    env = make_env(river, settings)
     overseer = make_overseer(hitl.overseer_model, settings, stream_seed(hitl.seed, "watch"))
     every: Counter[tuple[str, str]] = Counter()
     last: Counter[tuple[str, str]] = Counter()
-    ends: EndTally = Counter()
     flights: list[dict[str, Any]] = []
     for i, ic_seed in enumerate(ic_seeds):
-        for r in range(episodes):
+        for seed in eval_seeds(hitl, where, i, episodes):
             watch = OverseerWatch(overseer, env)
             flown = fly_episode(
                 sim_rig(env, watch, ic_seed=ic_seed),
                 net,
-                seed=stream_seed(hitl.seed, stream, i, r),
+                seed=seed,
                 greedy=settings.eval_greedy,
             )
-            count_end(ends, flown.end_reason)
-            end = flown.end_reason.value if flown.end_reason is not None else UNENDED
+            end = end_name(flown.end_reason)
             tally_flight(watch.pairs, end, every, last)
             flights.append({"end": end, "steps": flown.steps, "reward": flown.total_reward})
     return {
         "confusion": _nested(every),
         "before_failure": _nested(last),
-        "ends": dict(sorted(ends.items())),
+        "ends": dict(sorted(Counter(f["end"] for f in flights).items())),
         "flights": flights,
     }
 

@@ -31,12 +31,32 @@ from core.sim import RiverEnv
 
 EndTally = Counter[str]  # end reason (``EndReason`` value) -> episodes that ended so
 UNENDED = "none"  # an episode the loop stopped with no end reason recorded
+# The sampling stream (``stream_seed`` name) of each IC set's evaluation flights.
+EVAL_STREAMS = {"final": "eval", "heldout": "heldout-eval"}
+
+
+def end_name(reason: EndReason | None) -> str:
+    """A flight's ending as a tally counts it."""
+    return reason.value if reason is not None else UNENDED
 
 
 def count_end(ends: EndTally | None, reason: EndReason | None) -> None:
     """Count one flight's ending into ``ends`` (nothing when no tally is kept)."""
     if ends is not None:
-        ends[reason.value if reason is not None else UNENDED] += 1
+        ends[end_name(reason)] += 1
+
+
+def eval_ics(hitl: HitlData, where: str) -> tuple[int, Sequence[int]]:
+    """The river seed and the IC seeds of an IC set: ``final`` (the seed's training ICs)
+    or ``heldout``."""
+    if where == "heldout":
+        return hitl.heldout_river_seed, hitl.heldout_ic_seeds
+    return hitl.river_seed, hitl.ic_seeds
+
+
+def eval_seeds(hitl: HitlData, where: str, i: int, episodes: int) -> list[int]:
+    """The policy-sampling seeds of the evaluation flights from IC ``i`` of ``where``."""
+    return [stream_seed(hitl.seed, EVAL_STREAMS[where], i, r) for r in range(episodes)]
 
 
 def _alone_rewards(
@@ -72,7 +92,7 @@ def evaluate_episodes_on_ic(
     meet the same random numbers on the same IC, and the first k episodes of a longer
     evaluation are the evaluation at k (so it can sit beside one flown with k).
     """
-    seeds = [stream_seed(hitl.seed, "eval", i, r) for r in range(settings.eval_episodes)]
+    seeds = eval_seeds(hitl, "final", i, settings.eval_episodes)
     return _alone_rewards(env, net, hitl.ic_seeds[i], seeds, settings.eval_greedy, ends)
 
 
@@ -96,17 +116,18 @@ def evaluate_heldout_episodes(
 
     Sampling streams depend on (seed, held-out IC, repeat) only, as in ``evaluate_on_ic``.
     """
-    env = make_env(hitl.heldout_river_seed, settings)
+    river, ic_seeds = eval_ics(hitl, "heldout")
+    env = make_env(river, settings)
     return [
         _alone_rewards(
             env,
             net,
             ic_seed,
-            [stream_seed(hitl.seed, "heldout-eval", i, r) for r in range(settings.eval_episodes)],
+            eval_seeds(hitl, "heldout", i, settings.eval_episodes),
             settings.eval_greedy,
             ends,
         )
-        for i, ic_seed in enumerate(hitl.heldout_ic_seeds)
+        for i, ic_seed in enumerate(ic_seeds)
     ]
 
 
